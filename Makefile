@@ -1,0 +1,30 @@
+# AcetaDesk: `make demo` sets everything up and runs the sample case; `make test` runs the tests.
+VENV := .venv
+BIN := $(VENV)/bin
+
+.PHONY: setup demo test lint bench bundle gui clean
+
+setup:
+	./scripts/setup.sh
+
+demo: setup
+	$(BIN)/acetadesk demo --out out/demo
+
+test: setup
+	$(BIN)/ruff check acetadesk tests bench
+	$(BIN)/python -m pytest -q
+
+lint: setup
+	$(BIN)/ruff check acetadesk tests bench
+
+bench: setup
+	$(BIN)/python bench/run_all.py
+
+gui: setup
+	$(BIN)/acetadesk gui --sample
+
+bundle: setup
+	./packaging/build_linux.sh
+
+clean:
+	rm -rf out build dist .pytest_cache tests/_artifacts

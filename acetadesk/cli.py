@@ -12,6 +12,7 @@ from acetadesk.errors import AcetaDeskError
 
 # Each module exposes `register(subparsers)`; adding a command group is one line here.
 COMMAND_MODULES = (
+    "acetadesk.commands.series_cmd",
     "acetadesk.commands.pipeline_cmds",
     "acetadesk.commands.printing_cmds",
     "acetadesk.commands.validation_cmds",

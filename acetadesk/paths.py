@@ -1,0 +1,51 @@
+"""Where AcetaDesk keeps its files: bundled resources, the user's data and settings folders."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+
+def resources_dir() -> Path:
+    """The read-only `resources/` folder (next to the package, or inside a PyInstaller bundle)."""
+    bundle = getattr(sys, "_MEIPASS", None)
+    if bundle:
+        return Path(bundle) / "resources"
+    return Path(__file__).resolve().parent.parent / "resources"
+
+
+def _home_override() -> Path | None:
+    value = os.environ.get("ACETADESK_HOME")
+    return Path(value) if value else None
+
+
+def user_data_dir() -> Path:
+    """The user's data folder (job record, Cura definitions, recent cases); `ACETADESK_HOME` overrides."""
+    override = _home_override()
+    if override:
+        path = override / "data"
+    elif sys.platform == "win32":
+        path = Path(os.environ.get("LOCALAPPDATA", Path.home() / "AppData/Local")) / "AcetaDesk"
+    else:
+        path = Path(os.environ.get("XDG_DATA_HOME", Path.home() / ".local/share")) / "acetadesk"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def user_config_dir() -> Path:
+    """The user's settings folder (editable printer profiles); `ACETADESK_HOME` overrides."""
+    override = _home_override()
+    if override:
+        path = override / "config"
+    elif sys.platform == "win32":
+        path = Path(os.environ.get("APPDATA", Path.home() / "AppData/Roaming")) / "AcetaDesk"
+    else:
+        path = Path(os.environ.get("XDG_CONFIG_HOME", Path.home() / ".config")) / "acetadesk"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def shared_data_dir() -> Path:
+    """`../shared/data` beside the repository (test data; absent in a user's clone)."""
+    return Path(__file__).resolve().parent.parent.parent / "shared" / "data"

@@ -9,6 +9,10 @@ class LoadError(AcetaDeskError):
     """A CT could not be read or was refused (broken file, unusable series)."""
 
 
+class ExportError(AcetaDeskError):
+    """A volume or series could not be written (unsupported format, folder missing or in use)."""
+
+
 class SegmentationError(AcetaDeskError):
     """A segmentation edit could not be applied (empty result, bad region, ...)."""
 

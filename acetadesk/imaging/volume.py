@@ -1,4 +1,4 @@
-"""The one volume type of the program: voxels plus geometry in DICOM patient coordinates (LPS, mm)."""
+"""The one volume type of the program: voxels and geometry in DICOM patient coordinates (LPS mm)."""
 
 from __future__ import annotations
 
@@ -79,7 +79,7 @@ class Volume:
         return m
 
     def physical_bounds(self) -> np.ndarray:
-        """Axis-aligned bounds (xmin, xmax, ymin, ymax, zmin, zmax) of the voxel centres in LPS mm."""
+        """Axis-aligned bounds (xmin, xmax, ymin, ymax, zmin, zmax) of voxel centres, LPS mm."""
         i, j, k = self.shape_ijk
         corners = np.array(
             [[a, b, c] for a in (0, i - 1) for b in (0, j - 1) for c in (0, k - 1)], dtype=float

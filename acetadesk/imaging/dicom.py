@@ -1,0 +1,525 @@
+"""DICOM series discovery (headers only) and reading one series into a `Volume` in HU.
+
+Discovery walks a folder recursively, ignores non-DICOM files and directory files (DICOMDIR,
+Philips DIRFILE), groups images by SeriesInstanceUID and splits a series whose images differ in size
+or orientation. Each series says whether it is a usable volume and, if not, why. Reading sorts the
+slices along their normal (never by file name or InstanceNumber), applies RescaleSlope/Intercept
+and PixelPaddingValue, decodes compressed transfer syntaxes, and resamples tilted or unevenly spaced
+stacks onto a regular grid with a warning.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pydicom
+from pydicom.uid import UID
+
+from acetadesk.errors import Cancelled, LoadError
+from acetadesk.imaging.geometry import (
+    SlicePlacement,
+    StackGeometry,
+    StackRefusal,
+    analyse_stack,
+    orientation_difference_deg,
+)
+from acetadesk.imaging.resample import regular_grid
+from acetadesk.imaging.volume import PatientInfo, Volume
+from acetadesk.progress import Task
+
+log = logging.getLogger(__name__)
+
+AIR_HU = -1000
+"""Value given to padding pixels and to voxels outside every slice after resampling."""
+
+SPLIT_ORIENTATION_DEG = 1.0
+"""Images of one series whose orientations differ by more than this form separate stacks."""
+
+DIRECTORY_SOP_CLASS = "1.2.840.10008.1.3.10"  # DICOMDIR and Philips DIRFILE
+SECONDARY_CAPTURE_PREFIX = "1.2.840.10008.5.1.4.1.1.7"  # SC and multi-frame SC image storage
+CT_IMAGE_STORAGE = "1.2.840.10008.5.1.4.1.1.2"
+
+
+@dataclass(frozen=True)
+class SliceHeader:
+    """The header facts of one DICOM image file (no patient identity)."""
+
+    path: Path
+    series_key: str
+    series_uid: str
+    sop_instance_uid: str
+    sop_class_uid: str
+    transfer_syntax: str
+    modality: str
+    description: str
+    series_number: int | None
+    instance_number: int | None
+    image_type: tuple[str, ...]
+    rows: int
+    columns: int
+    samples_per_pixel: int
+    frames: int
+    position: np.ndarray | None
+    orientation: np.ndarray | None
+    pixel_spacing: tuple[float, float] | None  # (dx between columns, dy between rows)
+    slice_thickness: float | None
+    gantry_tilt: float | None
+    slope: float
+    intercept: float
+    padding: tuple[float, float] | None  # PixelPaddingValue .. PixelPaddingRangeLimit (stored)
+
+    @property
+    def is_image(self) -> bool:
+        """True when the file holds pixels (Rows and Columns set)."""
+        return self.rows > 0 and self.columns > 0
+
+    def placement(self) -> SlicePlacement:
+        """The slice geometry for `analyse_stack`."""
+        return SlicePlacement(self.position, self.orientation, self.pixel_spacing, self.rows,
+                              self.columns, self.instance_number)
+
+
+@dataclass
+class SeriesInfo:
+    """One series (or one stack of a split series) found by discovery."""
+
+    uid: str
+    modality: str
+    description: str
+    series_number: int | None
+    files: list[Path]
+    headers: list[SliceHeader] = field(repr=False)
+    rows: int = 0
+    columns: int = 0
+    pixel_spacing: tuple[float, float] | None = None  # (dx, dy) mm
+    slice_step: float | None = None  # median step along the normal, mm
+    slice_thickness: float | None = None
+    image_type: tuple[str, ...] = ()
+    sop_class_uid: str = ""
+    transfer_syntax: str = ""
+    is_volume: bool = False
+    reason: str = ""  # why the series is not a usable volume ("" when it is)
+    warnings: list[str] = field(default_factory=list)  # what reading it will warn about
+    part: str = ""  # e.g. "stack 2 of 3 (orientation differs)" for a split series
+    patient: PatientInfo = field(default_factory=PatientInfo, repr=False)
+
+    @property
+    def n_images(self) -> int:
+        """Number of image files in the series."""
+        return len(self.files)
+
+    @property
+    def sop_class_name(self) -> str:
+        """Readable SOP class, e.g. 'CT Image Storage'."""
+        return UID(self.sop_class_uid).name if self.sop_class_uid else "unknown SOP class"
+
+    def label(self) -> str:
+        """How messages name the series: number, description, modality, count (no identity)."""
+        number = f"series {self.series_number}" if self.series_number is not None else "series"
+        desc = f' "{self.description}"' if self.description else ""
+        part = f", {self.part}" if self.part else ""
+        uid = f", UID …{self.uid[-12:]}" if self.uid else ", no SeriesInstanceUID"
+        return f"{number}{desc} ({self.modality or '?'}, {self.n_images} images{part}{uid})"
+
+    def refusal(self) -> str:
+        """The message for refusing this series: which, what is wrong, what to do."""
+        return (f"Cannot load {self.label()} as a CT volume: {self.reason}. Choose another series "
+                "(`acetadesk series FOLDER` lists them) or export this one again from the scanner "
+                "or PACS.")
+
+
+@dataclass
+class DicomScan:
+    """Everything discovery saw in a folder."""
+
+    series: list[SeriesInfo]
+    files_seen: int = 0
+    non_dicom: int = 0
+    directory_files: int = 0
+    unreadable: list[Path] = field(default_factory=list)
+
+
+# ---------------------------------------------------------------------------------------------
+# headers
+
+
+def _float_list(value: object, n: int) -> np.ndarray | None:
+    try:
+        arr = np.array([float(v) for v in value], float)  # type: ignore[attr-defined]
+    except (TypeError, ValueError):
+        return None
+    return arr if arr.shape == (n,) and np.all(np.isfinite(arr)) else None
+
+
+def _opt_float(value: object) -> float | None:
+    try:
+        return float(value) if value not in (None, "") else None  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+
+
+def _opt_int(value: object) -> int | None:
+    try:
+        return int(value) if value not in (None, "") else None  # type: ignore[call-overload]
+    except (TypeError, ValueError):
+        return None
+
+
+def _looks_like_dicom(path: Path) -> bool:
+    """Preamble + 'DICM', or (for files without preamble) a first tag in group 0x0002/0x0008."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(132)
+    except OSError:
+        return False
+    if len(head) >= 132 and head[128:132] == b"DICM":
+        return True
+    return len(head) >= 8 and head[:2] in (b"\x02\x00", b"\x08\x00") and head[2:4] < b"\x20\x00"
+
+
+def header_from_dataset(ds: pydicom.Dataset, path: Path) -> SliceHeader | None:
+    """The header facts of a dataset; None for directory files and non-image objects."""
+    meta = getattr(ds, "file_meta", None)
+    meta_sop = str(meta.get("MediaStorageSOPClassUID", "")) if meta is not None else ""
+    if meta_sop == DIRECTORY_SOP_CLASS or "DirectoryRecordSequence" in ds:
+        return None
+    sop = str(ds.get("SOPClassUID", "") or meta_sop)
+    series_uid = str(ds.get("SeriesInstanceUID", "") or "")
+    rows, columns = _opt_int(ds.get("Rows")) or 0, _opt_int(ds.get("Columns")) or 0
+    if not series_uid and not rows and not sop:
+        return None
+    description = str(ds.get("SeriesDescription", "") or "").strip()
+    series_number = _opt_int(ds.get("SeriesNumber"))
+    if series_uid:
+        key = series_uid
+    else:  # some exports blank the UIDs: fall back on what else names a series
+        key = "|".join(["no-uid", str(path.parent), str(series_number), description,
+                        str(ds.get("FrameOfReferenceUID", ""))])
+    ps = _float_list(ds.get("PixelSpacing"), 2)
+    padding = None
+    if "PixelPaddingValue" in ds and ds.PixelPaddingValue is not None:
+        ppv = float(ds.PixelPaddingValue)
+        limit = _opt_float(ds.get("PixelPaddingRangeLimit"))
+        padding = (min(ppv, limit), max(ppv, limit)) if limit is not None else (ppv, ppv)
+    slope = _opt_float(ds.get("RescaleSlope"))
+    intercept = _opt_float(ds.get("RescaleIntercept"))
+    return SliceHeader(
+        path=path,
+        series_key=key,
+        series_uid=series_uid,
+        sop_instance_uid=str(ds.get("SOPInstanceUID", "") or ""),
+        sop_class_uid=sop,
+        transfer_syntax=str(meta.get("TransferSyntaxUID", "")) if meta is not None else "",
+        modality=str(ds.get("Modality", "") or "").upper(),
+        description=description,
+        series_number=series_number,
+        instance_number=_opt_int(ds.get("InstanceNumber")),
+        image_type=tuple(str(v).upper() for v in (ds.get("ImageType") or ())),
+        rows=rows,
+        columns=columns,
+        samples_per_pixel=_opt_int(ds.get("SamplesPerPixel")) or 1,
+        frames=_opt_int(ds.get("NumberOfFrames")) or 1,
+        position=_float_list(ds.get("ImagePositionPatient"), 3),
+        orientation=_float_list(ds.get("ImageOrientationPatient"), 6),
+        pixel_spacing=(float(ps[1]), float(ps[0])) if ps is not None else None,
+        slice_thickness=_opt_float(ds.get("SliceThickness")),
+        gantry_tilt=_opt_float(ds.get("GantryDetectorTilt")),
+        slope=slope if slope not in (None, 0.0) else 1.0,
+        intercept=intercept if intercept is not None else 0.0,
+        padding=padding,
+    )
+
+
+def patient_from_dataset(ds: pydicom.Dataset) -> PatientInfo:
+    """Who the scan belongs to, for display only."""
+    return PatientInfo(
+        name=str(ds.get("PatientName", "") or ""),
+        patient_id=str(ds.get("PatientID", "") or ""),
+        birth_date=str(ds.get("PatientBirthDate", "") or ""),
+        study_date=str(ds.get("StudyDate", "") or ""),
+        study_description=str(ds.get("StudyDescription", "") or ""),
+        series_description=str(ds.get("SeriesDescription", "") or ""),
+        modality=str(ds.get("Modality", "") or ""),
+    )
+
+
+class DamagedFile(Exception):
+    """A file that claims to be DICOM but whose header or pixel data is cut short or unreadable."""
+
+
+def _native_pixel_bytes(ds: pydicom.Dataset) -> int | None:
+    """Bytes of uncompressed pixel data the header promises, None for compressed syntaxes."""
+    meta = getattr(ds, "file_meta", None)
+    ts = UID(str(meta.get("TransferSyntaxUID", ""))) if meta is not None else None
+    if not ts or ts.is_compressed:
+        return None
+    rows, cols = _opt_int(ds.get("Rows")) or 0, _opt_int(ds.get("Columns")) or 0
+    bits = _opt_int(ds.get("BitsAllocated")) or 0
+    count = rows * cols * (_opt_int(ds.get("SamplesPerPixel")) or 1) * \
+        (_opt_int(ds.get("NumberOfFrames")) or 1)
+    return (count * bits + 7) // 8
+
+
+def read_header(path: Path) -> tuple[SliceHeader | None, PatientInfo | None]:
+    """Header of one file without its pixels; (None, None) when it is not a DICOM image file.
+
+    Raises DamagedFile (or a pydicom/OS error) for a file that cannot be read or is cut short.
+    """
+    with open(path, "rb") as fh:
+        preamble = fh.read(132)[128:132] == b"DICM"
+        fh.seek(0)
+        ds = pydicom.dcmread(fh, stop_before_pixels=True, defer_size="4 KB", force=not preamble)
+        remaining = path.stat().st_size - fh.tell()  # the pixel data element starts here
+    header = header_from_dataset(ds, path)
+    if header is None:
+        return None, None
+    if not header.is_image and "Image Storage" in UID(header.sop_class_uid).name:
+        raise DamagedFile(f"{path.name}: an image file without image attributes (cut short?)")
+    if header.is_image:
+        needed = _native_pixel_bytes(ds)
+        if remaining <= 8 or (needed is not None and remaining < needed):
+            raise DamagedFile(f"{path.name}: pixel data cut short ({max(0, remaining)} bytes)")
+    return header, patient_from_dataset(ds)
+
+
+def _has_preamble(path: Path) -> bool:
+    with open(path, "rb") as fh:
+        head = fh.read(132)
+    return head[128:132] == b"DICM"
+
+
+# ---------------------------------------------------------------------------------------------
+# discovery
+
+
+def _walk(folder: Path, recursive: bool) -> list[Path]:
+    if not recursive:
+        return sorted(p for p in folder.iterdir() if p.is_file())
+    files = []
+    for root, dirs, names in os.walk(folder):
+        dirs.sort()
+        files.extend(Path(root) / n for n in sorted(names))
+    return files
+
+
+def scan_folder(folder: str | os.PathLike[str], task: Task | None = None,
+                recursive: bool = True) -> DicomScan:
+    """Discover the DICOM series in `folder` (and its subfolders), reading headers only."""
+    task = task or Task()
+    folder = Path(folder)
+    paths = _walk(folder, recursive)
+    scan = DicomScan(series=[], files_seen=len(paths))
+    groups: dict[str, list[SliceHeader]] = {}
+    patients: dict[str, PatientInfo] = {}
+    for i, path in enumerate(paths):
+        if i % 16 == 0:
+            task.report("Searching DICOM files", i / max(1, len(paths)))
+        if path.name.upper() == "DICOMDIR":
+            scan.directory_files += 1
+            continue
+        if not _looks_like_dicom(path):
+            scan.non_dicom += 1
+            continue
+        try:
+            header, patient = read_header(path)
+        except Cancelled:
+            raise
+        except Exception:  # a damaged file must not stop the listing of the others
+            scan.unreadable.append(path)
+            continue
+        if header is None:
+            scan.directory_files += 1
+            continue
+        groups.setdefault(header.series_key, []).append(header)
+        patients.setdefault(header.series_key, patient)  # type: ignore[arg-type]
+    task.report("Searching DICOM files", 1.0)
+
+    for key, headers in groups.items():
+        scan.series.extend(_series_from_headers(headers, patients[key]))
+    scan.series.sort(key=lambda s: (s.series_number if s.series_number is not None else 1 << 30,
+                                    s.description, s.uid, s.part))
+    log.info("found %d series in %d files (%d not DICOM, %d unreadable)", len(scan.series),
+             len(paths), scan.non_dicom, len(scan.unreadable))
+    return scan
+
+
+def discover_series(folder: str | os.PathLike[str], task: Task | None = None) -> list[SeriesInfo]:
+    """The DICOM series under `folder`, searched recursively, in listing order."""
+    return scan_folder(folder, task).series
+
+
+def _dedupe(headers: list[SliceHeader]) -> list[SliceHeader]:
+    """Drop second copies of one SOP instance (a folder copied twice into the tree)."""
+    seen: set[str] = set()
+    kept = []
+    for h in headers:
+        if h.sop_instance_uid and h.sop_instance_uid in seen:
+            continue
+        seen.add(h.sop_instance_uid)
+        kept.append(h)
+    return kept
+
+
+def _whole_series_problem(headers: Sequence[SliceHeader]) -> str:
+    """Why no part of this series can be a CT volume, or ''."""
+    images = [h for h in headers if h.is_image]
+    if not images:
+        sop = UID(headers[0].sop_class_uid).name if headers[0].sop_class_uid else "no SOP class"
+        return f"no images in this series ({sop})"
+    if any(h.sop_class_uid.startswith(SECONDARY_CAPTURE_PREFIX) for h in images):
+        return ("these are secondary captures (screenshots, dose or summary pages), not a CT "
+                "volume")
+    if any("LOCALIZER" in h.image_type for h in images):
+        return "these are localizer (scout) images, not a CT volume"
+    if any(h.samples_per_pixel != 1 for h in images):
+        return "colour images, not a CT volume"
+    if any(h.frames > 1 for h in images):
+        return ("multi-frame (enhanced) images are not supported; export the series as classic "
+                "single-frame CT images")
+    return ""
+
+
+def _split(headers: list[SliceHeader]) -> list[tuple[list[SliceHeader], str]]:
+    """Split by image size and orientation; returns (headers, why split) per stack."""
+    stacks: list[list[SliceHeader]] = []
+    for h in headers:
+        for stack in stacks:
+            ref = stack[0]
+            if (ref.rows, ref.columns) != (h.rows, h.columns):
+                continue
+            if (ref.orientation is None) != (h.orientation is None):
+                continue
+            if ref.orientation is not None and h.orientation is not None:
+                try:
+                    if orientation_difference_deg(ref.orientation, h.orientation) > \
+                            SPLIT_ORIENTATION_DEG:
+                        continue
+                except StackRefusal:
+                    continue
+            stack.append(h)
+            break
+        else:
+            stacks.append([h])
+    if len(stacks) == 1:
+        return [(stacks[0], "")]
+    sizes = {(s[0].rows, s[0].columns) for s in stacks}
+    why = "size or orientation" if len(sizes) > 1 else "orientation"
+    stacks.sort(key=len, reverse=True)
+    return [(s, f"stack {i + 1} of {len(stacks)} ({s[0].columns}x{s[0].rows}; the series mixes "
+                f"image {why}s)") for i, s in enumerate(stacks)]
+
+
+def _series_info(headers: list[SliceHeader], patient: PatientInfo, part: str) -> SeriesInfo:
+    h0 = headers[0]
+    return SeriesInfo(
+        uid=h0.series_uid, modality=h0.modality, description=h0.description,
+        series_number=h0.series_number, files=[h.path for h in headers], headers=headers,
+        rows=h0.rows, columns=h0.columns, pixel_spacing=h0.pixel_spacing,
+        slice_thickness=h0.slice_thickness, image_type=h0.image_type,
+        sop_class_uid=h0.sop_class_uid, transfer_syntax=h0.transfer_syntax, part=part,
+        patient=patient,
+    )
+
+
+def _series_from_headers(headers: list[SliceHeader], patient: PatientInfo) -> list[SeriesInfo]:
+    headers = _dedupe(headers)
+    problem = _whole_series_problem(headers)
+    if problem:
+        info = _series_info(headers, patient, "")
+        info.reason = problem
+        return [info]
+    infos = []
+    for stack, part in _split([h for h in headers if h.is_image]):
+        info = _series_info(stack, patient, part)
+        try:
+            geom = _analyse(stack)
+        except StackRefusal as exc:
+            info.reason = str(exc)
+        else:
+            info.is_volume = True
+            info.files = [stack[i].path for i in geom.order]
+            info.headers = [stack[i] for i in geom.order]
+            info.slice_step = float(np.median(np.diff(geom.offsets_mm)))
+            info.warnings = list(geom.warnings)
+        infos.append(info)
+    return infos
+
+
+def _analyse(headers: Sequence[SliceHeader]) -> StackGeometry:
+    tilts = [h.gantry_tilt for h in headers if h.gantry_tilt]
+    return analyse_stack([h.placement() for h in headers], tilts[0] if tilts else None)
+
+
+# ---------------------------------------------------------------------------------------------
+# reading
+
+
+def _hu_slice(pixels: np.ndarray, header: SliceHeader) -> np.ndarray:
+    """Stored values to HU (float64 or int64), padding to air."""
+    if float(header.slope).is_integer() and float(header.intercept).is_integer():
+        hu = pixels.astype(np.int64) * int(header.slope) + int(header.intercept)
+    else:
+        hu = pixels.astype(np.float64) * header.slope + header.intercept
+    if header.padding is not None:
+        lo, hi = header.padding
+        hu[(pixels >= lo) & (pixels <= hi)] = AIR_HU
+    return hu
+
+
+def _read_pixels(header: SliceHeader, info: SeriesInfo) -> np.ndarray:
+    try:
+        ds = pydicom.dcmread(header.path, force=not _has_preamble(header.path))
+        pixels = ds.pixel_array
+    except Exception as exc:
+        name = header.path.name
+        ts = UID(header.transfer_syntax).name if header.transfer_syntax else "unknown"
+        raise LoadError(
+            f"Cannot read the pixels of {name} in {info.label()}: {type(exc).__name__}: {exc} "
+            f"(transfer syntax: {ts}). The file may be truncated or damaged, or its compression "
+            "needs a decoder that is not installed (pylibjpeg-openjpeg, pylibjpeg-libjpeg).") \
+            from exc
+    if pixels.shape != (header.rows, header.columns):
+        raise LoadError(f"{header.path.name} in {info.label()} holds pixels of shape "
+                        f"{pixels.shape}, not {header.rows}x{header.columns}: the file is damaged.")
+    return pixels
+
+
+def read_series(info: SeriesInfo, task: Task | None = None) -> Volume:
+    """Read a discovered series into a Volume in HU, sorted along the normal, on a regular grid."""
+    task = task or Task()
+    if not info.is_volume:
+        raise LoadError(info.refusal())
+    try:
+        geom = _analyse(info.headers)
+    except StackRefusal as exc:
+        raise LoadError(f"Cannot load {info.label()} as a CT volume: {exc}.") from exc
+    headers = [info.headers[i] for i in geom.order]
+    n = len(headers)
+    stack = np.empty((n, info.rows, info.columns), dtype=np.int16)
+    for s, header in enumerate(headers):
+        task.report("Reading slices", s / n)
+        hu = _hu_slice(_read_pixels(header, info), header)
+        if stack.dtype == np.int16 and (hu.dtype.kind == "f" or hu.min() < -32768
+                                        or hu.max() > 32767):
+            stack = stack.astype(np.float32)
+        stack[s] = hu
+    task.report("Reading slices", 1.0)
+
+    warnings = list(geom.warnings)
+    if info.modality != "CT":
+        warnings.append(f"modality is {info.modality or 'unknown'}, not CT: values are not HU")
+    if geom.regular:
+        array, origin = stack, tuple(float(v) for v in geom.first_position)
+        spacing = (*geom.pixel_spacing, geom.step_mm)
+    else:
+        array, origin, spacing = regular_grid(stack, geom, AIR_HU, task)
+    for text in warnings:
+        log.warning("%s: %s", info.label(), text)
+    patient = info.patient
+    return Volume(array, spacing, origin, geom.direction, patient=patient, warnings=warnings,
+                  source=f"DICOM {info.label()} in {headers[0].path.parent}")

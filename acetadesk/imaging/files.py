@@ -6,7 +6,12 @@ patient coordinates; a file's direction matrix is kept as it is, never reset to 
 
 from __future__ import annotations
 
+import gzip
+import logging
+import math
 import os
+import struct
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +19,8 @@ import SimpleITK as sitk
 
 from acetadesk.errors import ExportError, LoadError
 from acetadesk.imaging.volume import Volume
+
+log = logging.getLogger(__name__)
 
 VOLUME_SUFFIXES = (".nii", ".nii.gz", ".nrrd", ".nhdr", ".mha", ".mhd")
 
@@ -24,17 +31,79 @@ def volume_suffix(path: str | os.PathLike[str]) -> str:
     return next((s for s in VOLUME_SUFFIXES if name.endswith(s)), "")
 
 
+def _nifti_size(header: bytes) -> int | None:
+    """Bytes a single-file NIfTI-1/2 needs (header + voxels), or None if the header is unknown."""
+    for e in "<>":
+        size = struct.unpack(e + "i", header[:4])[0] if len(header) >= 4 else 0
+        if size == 348 and len(header) >= 348:
+            dims = struct.unpack(e + "8h", header[40:56])
+            bitpix = struct.unpack(e + "h", header[72:74])[0]
+            offset = max(352, int(struct.unpack(e + "f", header[108:112])[0]))
+            break
+        if size == 540 and len(header) >= 540:
+            dims = struct.unpack(e + "8q", header[16:80])
+            bitpix = struct.unpack(e + "h", header[14:16])[0]
+            offset = max(544, struct.unpack(e + "q", header[168:176])[0])
+            break
+    else:
+        return None
+    if not 1 <= dims[0] <= 7 or bitpix <= 0:
+        return None
+    return offset + math.prod(max(1, d) for d in dims[1:dims[0] + 1]) * bitpix // 8
+
+
+def _gzip_length(path: Path) -> int:
+    """Uncompressed length, decompressing as a stream; a cut-short stream ends early."""
+    inflater, total = zlib.decompressobj(zlib.MAX_WBITS | 16), 0
+    with open(path, "rb") as fh:
+        while chunk := fh.read(1 << 20):
+            total += len(inflater.decompress(chunk))
+            while inflater.eof and inflater.unused_data:  # further gzip members
+                rest = inflater.unused_data
+                inflater = zlib.decompressobj(zlib.MAX_WBITS | 16)
+                total += len(inflater.decompress(rest))
+    return total if inflater.eof else -1
+
+
+def _check_nifti_complete(path: Path) -> None:
+    """SimpleITK zero-fills a cut-short NIfTI without a word: refuse it instead."""
+    compressed = path.name.lower().endswith(".gz")
+    try:
+        with (gzip.open(path, "rb") if compressed else open(path, "rb")) as fh:
+            needed = _nifti_size(fh.read(540))
+    except (OSError, EOFError, zlib.error):
+        needed = None
+    if needed is None:
+        return  # no header we know: leave the verdict to SimpleITK
+    try:
+        if compressed:
+            with open(path, "rb") as fh:
+                fh.seek(-4, os.SEEK_END)
+                isize = struct.unpack("<I", fh.read(4))[0]  # length mod 2**32, O(1) to read
+            # A whole file's trailer states its length exactly; anything else gets the slow count.
+            have = needed if isize == needed % 2**32 else _gzip_length(path)
+        else:
+            have = path.stat().st_size
+    except (OSError, EOFError, zlib.error, struct.error):
+        have = -1
+    if have < needed:
+        raise LoadError(f"Cannot read {path.name}: the file is cut short or damaged (its header "
+                        "promises more voxels than it holds). Copy or export it again.")
+
+
 def read_volume_file(path: str | os.PathLike[str]) -> Volume:
     """Read a NIfTI, NRRD or MHA/MHD file into a Volume (pixel type kept as stored)."""
     path = Path(path)
     if not path.is_file():
         raise LoadError(f"No such file: {path}.")
+    if volume_suffix(path) in (".nii", ".nii.gz"):
+        _check_nifti_complete(path)
     try:
         img = sitk.ReadImage(str(path))
     except RuntimeError as exc:
-        first = str(exc).strip().splitlines()[-1] if str(exc).strip() else ""
-        raise LoadError(f"Cannot read {path.name}: the file is damaged or not a NIfTI/NRRD/MHA "
-                        f"volume ({first[:200]}).") from exc
+        log.debug("SimpleITK could not read %s: %s", path.name, exc)
+        raise LoadError(f"Cannot read {path.name}: the file is damaged, cut short, or not a "
+                        "NIfTI/NRRD/MHA volume.") from exc
     if img.GetNumberOfComponentsPerPixel() != 1:
         raise LoadError(f"{path.name} holds {img.GetNumberOfComponentsPerPixel()} values per voxel "
                         "(a colour or vector image), not a CT volume.")

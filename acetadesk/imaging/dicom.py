@@ -179,7 +179,7 @@ def _looks_like_dicom(path: Path) -> bool:
         return False
     if len(head) >= 132 and head[128:132] == b"DICM":
         return True
-    return len(head) >= 8 and head[:2] in (b"\x02\x00", b"\x08\x00") and head[2:4] < b"\x20\x00"
+    return len(head) >= 8 and head[:2] in (b"\x02\x00", b"\x08\x00")  # little endian group
 
 
 def header_from_dataset(ds: pydicom.Dataset, path: Path) -> SliceHeader | None:
@@ -342,7 +342,7 @@ def scan_folder(folder: str | os.PathLike[str], task: Task | None = None,
     for key, headers in groups.items():
         scan.series.extend(_series_from_headers(headers, patients[key]))
     scan.series.sort(key=lambda s: (s.series_number if s.series_number is not None else 1 << 30,
-                                    s.description, s.uid, s.part))
+                                    s.description, s.uid))  # stable: a series' parts in order
     log.info("found %d series in %d files (%d not DICOM, %d unreadable)", len(scan.series),
              len(paths), scan.non_dicom, len(scan.unreadable))
     return scan
@@ -365,20 +365,16 @@ def _dedupe(headers: list[SliceHeader]) -> list[SliceHeader]:
     return kept
 
 
-def _whole_series_problem(headers: Sequence[SliceHeader]) -> str:
-    """Why no part of this series can be a CT volume, or ''."""
-    images = [h for h in headers if h.is_image]
-    if not images:
-        sop = UID(headers[0].sop_class_uid).name if headers[0].sop_class_uid else "no SOP class"
-        return f"no images in this series ({sop})"
-    if any(h.sop_class_uid.startswith(SECONDARY_CAPTURE_PREFIX) for h in images):
+def _image_problem(h: SliceHeader) -> str:
+    """Why this image cannot be a slice of a CT volume, or ''."""
+    if h.sop_class_uid.startswith(SECONDARY_CAPTURE_PREFIX):
         return ("these are secondary captures (screenshots, dose or summary pages), not a CT "
                 "volume")
-    if any("LOCALIZER" in h.image_type for h in images):
+    if "LOCALIZER" in h.image_type:
         return "these are localizer (scout) images, not a CT volume"
-    if any(h.samples_per_pixel != 1 for h in images):
+    if h.samples_per_pixel != 1:
         return "colour images, not a CT volume"
-    if any(h.frames > 1 for h in images):
+    if h.frames > 1:
         return ("multi-frame (enhanced) images are not supported; export the series as classic "
                 "single-frame CT images")
     return ""
@@ -428,13 +424,24 @@ def _series_info(headers: list[SliceHeader], patient: PatientInfo, part: str) ->
 
 def _series_from_headers(headers: list[SliceHeader], patient: PatientInfo) -> list[SeriesInfo]:
     headers = _dedupe(headers)
-    problem = _whole_series_problem(headers)
-    if problem:
+    images = [h for h in headers if h.is_image]
+    if not images:
         info = _series_info(headers, patient, "")
-        info.reason = problem
+        sop = info.sop_class_name if info.sop_class_uid else "no SOP class"
+        info.reason = f"no images in this series ({sop})"
         return [info]
+    # Images that can never be slices (a scout or a screenshot inside a CT series) are listed
+    # apart, each kind as one refused entry, so that they do not spoil the slices beside them.
+    refused: dict[str, list[SliceHeader]] = {}
+    slices = []
+    for h in images:
+        problem = _image_problem(h)
+        if problem:
+            refused.setdefault(problem, []).append(h)
+        else:
+            slices.append(h)
     infos = []
-    for stack, part in _split([h for h in headers if h.is_image]):
+    for stack, part in (_split(slices) if slices else []):
         info = _series_info(stack, patient, part)
         try:
             geom = _analyse(stack)
@@ -446,6 +453,11 @@ def _series_from_headers(headers: list[SliceHeader], patient: PatientInfo) -> li
             info.headers = [stack[i] for i in geom.order]
             info.slice_step = float(np.median(np.diff(geom.offsets_mm)))
             info.warnings = list(geom.warnings)
+        infos.append(info)
+    for problem, group in refused.items():
+        part = f"{len(group)} of {len(images)} images" if len(group) < len(images) else ""
+        info = _series_info(group, patient, part)
+        info.reason = problem
         infos.append(info)
     return infos
 

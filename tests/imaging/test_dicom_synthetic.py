@@ -140,6 +140,20 @@ def test_distinct_orientations_split_into_stacks(write_series, tmp_path):
     assert back.same_grid(axial)
 
 
+def test_scout_inside_a_ct_series_is_listed_apart(write_series, tmp_path):
+    vol, files = write_series()
+    _, scout = write_series(make_volume(shape_kji=(1, 30, 30), direction=np.eye(3)),
+                            folder=tmp_path / "scout")
+    ds = pydicom.dcmread(scout[0])
+    ds.SeriesInstanceUID = pydicom.dcmread(files[0]).SeriesInstanceUID
+    ds.ImageType = ["ORIGINAL", "PRIMARY", "LOCALIZER"]
+    ds.save_as(files[0].parent / "scout.dcm")
+    main, extra = discover_series(files[0].parent)
+    assert main.is_volume and main.n_images == 12 and main.part == ""
+    assert not extra.is_volume and "localizer" in extra.reason and extra.part == "1 of 13 images"
+    assert load_ct(files[0].parent).same_grid(vol)
+
+
 def test_duplicate_positions_refused_but_copies_dropped(write_series):
     _, files = write_series()
     shutil.copy(files[4], files[0].parent / "copy_of_5.dcm")  # same SOPInstanceUID: a copy

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from acetadesk.errors import LoadError
-from acetadesk.imaging.dicom import DicomScan, SeriesInfo, read_header, read_series, scan_folder
+from acetadesk.imaging.dicom import DicomScan, SeriesInfo, read_series, scan_folder
+from acetadesk.imaging.dicom_header import read_header
 from acetadesk.imaging.files import read_volume_file, volume_suffix
 from acetadesk.imaging.volume import Volume
 from acetadesk.progress import Task

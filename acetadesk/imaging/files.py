@@ -91,8 +91,25 @@ def _check_nifti_complete(path: Path) -> None:
                         "promises more voxels than it holds). Copy or export it again.")
 
 
-def read_volume_file(path: str | os.PathLike[str]) -> Volume:
-    """Read a NIfTI, NRRD or MHA/MHD file into a Volume (pixel type kept as stored)."""
+def _as_hu_image(img: sitk.Image) -> sitk.Image:
+    """int16 when the values fit it exactly, else float32; cast in SimpleITK before any copy."""
+    if img.GetPixelID() in (sitk.sitkInt16, sitk.sitkFloat32):
+        return img
+    integer = img.GetPixelID() in (sitk.sitkInt8, sitk.sitkUInt8, sitk.sitkUInt16, sitk.sitkInt32,
+                                   sitk.sitkUInt32, sitk.sitkInt64, sitk.sitkUInt64)
+    if integer:
+        stats = sitk.MinimumMaximumImageFilter()
+        stats.Execute(img)
+        if stats.GetMinimum() >= -32768 and stats.GetMaximum() <= 32767:
+            return sitk.Cast(img, sitk.sitkInt16)
+    return sitk.Cast(img, sitk.sitkFloat32)
+
+
+def read_volume_file(path: str | os.PathLike[str], hu: bool = False) -> Volume:
+    """Read a NIfTI, NRRD or MHA/MHD file into a Volume.
+
+    The pixel type is kept as stored, unless `hu` asks for a CT's int16 (where exact) or float32.
+    """
     path = Path(path)
     if not path.is_file():
         raise LoadError(f"No such file: {path}.")
@@ -112,7 +129,7 @@ def read_volume_file(path: str | os.PathLike[str]) -> Volume:
     if img.GetDimension() != 3:
         raise LoadError(f"{path.name} is a {img.GetDimension()}D image of size {img.GetSize()}; "
                         "a CT volume is 3D.")
-    volume = Volume.from_sitk(img, source=str(path))
+    volume = Volume.from_sitk(_as_hu_image(img) if hu else img, source=str(path))
     if not np.allclose(volume.direction.T @ volume.direction, np.eye(3), atol=1e-4):
         raise LoadError(f"{path.name} has a non-orthonormal direction matrix (sheared grid).")
     return volume

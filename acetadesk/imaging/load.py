@@ -6,8 +6,6 @@ import logging
 import os
 from pathlib import Path
 
-import numpy as np
-
 from acetadesk.errors import LoadError
 from acetadesk.imaging.dicom import DicomScan, SeriesInfo, read_series, scan_folder
 from acetadesk.imaging.dicom_header import read_header
@@ -96,18 +94,6 @@ def load_dicom_folder(folder: Path, series_uid: str | None = None, task: Task | 
     return volume
 
 
-def as_hu(volume: Volume) -> Volume:
-    """A CT volume's voxels as int16 when that is exact, else float32."""
-    a = volume.array
-    if a.dtype in (np.int16, np.float32):
-        return volume
-    if a.dtype.kind in "iub" and (a.size == 0 or (a.min() >= -32768 and a.max() <= 32767)):
-        volume.array = a.astype(np.int16)
-    else:
-        volume.array = a.astype(np.float32)
-    return volume
-
-
 def _is_dicom_file(path: Path) -> bool:
     try:
         header, _ = read_header(path)
@@ -125,7 +111,7 @@ def load_ct(path: str | os.PathLike[str], series_uid: str | None = None,
     if path.is_dir():
         return load_dicom_folder(path, series_uid, task)
     if volume_suffix(path):
-        return as_hu(read_volume_file(path))
+        return read_volume_file(path, hu=True)
     if _is_dicom_file(path):  # one file of a series: load its series from its folder
         return load_dicom_folder(path.parent, series_uid, task, only_file=path)
     raise LoadError(f"{path.name} is neither a DICOM file nor a NIfTI/NRRD/MHA volume (.nii, "

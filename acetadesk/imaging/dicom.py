@@ -87,9 +87,8 @@ class SeriesInfo:
 
     def refusal(self) -> str:
         """The message for refusing this series: which, what is wrong, what to do."""
-        return (f"Cannot load {self.label()} as a CT volume: {self.reason}. Choose another series "
-                "(`acetadesk series FOLDER` lists them) or export this one again from the scanner "
-                "or PACS.")
+        return (f"Cannot load {self.label()} as a CT volume: {self.reason}. To load another "
+                "series, `acetadesk series FOLDER` lists them.")
 
 
 @dataclass

@@ -43,6 +43,8 @@ def choose_series(series: list[SeriesInfo], series_uid: str | None = None,
             raise LoadError(matches[0].refusal())
         return max(usable, key=lambda s: s.n_images)
     candidates = [s for s in series if s.is_volume and s.modality == "CT"]
+    if not candidates and len(series) == 1 and not series[0].is_volume:
+        raise LoadError(series[0].refusal())
     if not candidates:
         raise LoadError(f"No usable CT series in {where}. Found: {describe_series(series)}. "
                         "Choose a folder holding an axial CT series, or a NIfTI/NRRD/MHA file.")

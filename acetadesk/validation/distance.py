@@ -139,9 +139,10 @@ def deviation_regions(
         if not signed:
             kind = "deviation"
         elif mean_signed < 0:
-            kind = "excess material: the print reaches beyond the plan, e.g. a leftover support"
+            kind = "excess: printed material beyond the planned surface"
         else:
-            kind = "missing material: the printed surface lies inside the plan or is absent"
+            kind = ("missing: the planned surface lies outside the printed material (material "
+                    "missing, or the print's surface runs elsewhere, e.g. over a leftover support)")
         regions.append(DeviationRegion(
             n_vertices=len(members), area_mm2=float(comp_area[comp]),
             centroid_mm=[float(v) for v in centroid],

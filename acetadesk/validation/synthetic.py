@@ -73,6 +73,20 @@ def cup_shell(
     return mesh.oriented_outward()
 
 
+def bone_phantom(segments: int = 96) -> TriangleMesh:
+    """A solid, bone-like block with an acetabulum-like cavity and a ramus: input for the filter.
+
+    Its planned shell is what `SurfaceFilter` makes of it, as for a patient.
+    """
+    import manifold3d as m3
+
+    body = m3.Manifold.sphere(1.0, segments).scale((24.0, 19.0, 15.0))
+    ramus = m3.Manifold.cylinder(30.0, 6.0, 4.5, segments // 2).rotate((0.0, 70.0, 20.0))
+    cavity = m3.Manifold.sphere(11.0, segments).translate((3.0, 2.0, 17.0))
+    out = ((body + ramus.translate((8.0, -4.0, -6.0))) - cavity).to_mesh()
+    return TriangleMesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts))
+
+
 def icosphere(center: np.ndarray, radius_mm: float, subdivisions: int = 3) -> TriangleMesh:
     """A closed sphere mesh."""
     import trimesh

@@ -71,7 +71,7 @@ def test_regions_say_where_and_which_way(truth):
     assert regions, "the blob pushes the planned surface under it beyond 0.5 mm"
     top = regions[0]
     assert np.linalg.norm(np.array(top.centroid_mm) - truth.blob_centre) < 3.0
-    assert top.kind.startswith("excess material")
+    assert top.kind.startswith("excess")
     assert top.max_abs_mm == pytest.approx(np.abs(d).max())
     assert "left" in top.where  # the blob sits at +x (patient left in LPS)
     stats = distance_statistics(d, truth.planned.vertex_areas(), 0.5, True)

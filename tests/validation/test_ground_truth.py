@@ -12,9 +12,17 @@ import pyvista as pv
 
 from acetadesk.validation.geometry import TriangleMesh, apply_matrix
 from acetadesk.validation.pipeline import PLA_PRINT_BAND, ValidationSettings, validate
-from acetadesk.validation.synthetic import AIR_HU, printed_ct, voxel_occupancy
+from acetadesk.validation.synthetic import (
+    AIR_HU,
+    bone_phantom,
+    icosphere,
+    outer_point,
+    printed_ct,
+    union,
+    voxel_occupancy,
+)
 
-from .conftest import BLOB_RADIUS_MM, motion_error
+from .conftest import BLOB_RADIUS_MM, Truth, motion_error, vtk_distances
 
 CT_SPACING_MM = 0.4
 
@@ -92,10 +100,26 @@ def test_ct_path_without_refiltering(truth, scanner_pose, ct):
     _check(res, truth, scanner_pose)
 
 
+@pytest.fixture(scope="module")
+def filtered_truth():
+    """The paper's chain: planned shell = filter(bone); print = shell + blob; its CT re-filtered."""
+    from acetadesk.surface.pipeline import FilterParameters, SurfaceFilter
+
+    shell = TriangleMesh.from_polydata(
+        SurfaceFilter(FilterParameters()).run(bone_phantom().to_polydata()).shell)
+    p, n = outer_point(shell, [0.5, -0.6, -0.4])
+    blob_centre = p + 1.5 * n
+    printed = union(shell, icosphere(blob_centre, BLOB_RADIUS_MM))
+    return Truth(shell.oriented_outward(), printed, blob_centre,
+                 vtk_distances(shell.vertices, printed))
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(not all(_have(m) for m in [*CT_PATH, "acetadesk.surface.pipeline"]),
                     reason="the surface filter is not built yet")
-def test_ct_path_through_the_same_filter(truth, scanner_pose, ct):
-    res = validate(truth.planned, ct)
-    assert res.printed_source == "ct" and res.filter_parameters is not None
-    _check(res, truth, scanner_pose)
+def test_ct_path_through_the_same_filter(filtered_truth, scanner_pose):
+    ct = printed_ct(filtered_truth.scanned(scanner_pose), spacing_mm=CT_SPACING_MM, seed=3)
+    res = validate(filtered_truth.planned, ct)
+    assert res.printed_source == "ct" and res.filter_parameters["thickness_mm"] == 0.8
+    assert res.registration.method == "principal-axes+icp"
+    _check(res, filtered_truth, scanner_pose)

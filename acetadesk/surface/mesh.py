@@ -1,0 +1,159 @@
+"""Surface meshes: extraction from a label map, file formats, statistics.
+
+Meshes are `pyvista.PolyData` of triangles in patient coordinates (LPS, mm) throughout.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyvista as pv
+from scipy import ndimage
+
+from acetadesk.errors import MeshError, SegmentationError
+from acetadesk.imaging.volume import Volume
+
+MESH_SUFFIXES = (".stl", ".obj", ".ply", ".3mf", ".vtp", ".vtk")
+
+
+def faces_of(mesh: pv.PolyData) -> np.ndarray:
+    """The (F, 3) triangle index array of a triangle mesh."""
+    if mesh.n_cells == 0:
+        return np.zeros((0, 3), dtype=np.int64)
+    if not mesh.is_all_triangles:
+        mesh = mesh.triangulate()
+    return mesh.faces.reshape(-1, 4)[:, 1:].astype(np.int64, copy=False)
+
+
+def make_mesh(points: np.ndarray, faces: np.ndarray) -> pv.PolyData:
+    """A triangle PolyData from (N, 3) points and (F, 3) faces."""
+    faces = np.asarray(faces, dtype=np.int64)
+    cells = np.hstack([np.full((len(faces), 1), 3, dtype=np.int64), faces]).ravel()
+    return pv.PolyData(np.asarray(points, dtype=float), cells)
+
+
+def signed_volume(points: np.ndarray, faces: np.ndarray) -> float:
+    """Volume enclosed by a closed triangle mesh; positive when its normals face outward."""
+    a, b, c = (points[faces[:, i]] for i in range(3))
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def orient_outward(mesh: pv.PolyData) -> pv.PolyData:
+    """Flip the winding of a closed mesh if its signed volume is negative."""
+    f = faces_of(mesh)
+    if len(f) and signed_volume(np.asarray(mesh.points), f) < 0:
+        return make_mesh(np.asarray(mesh.points), f[:, ::-1])
+    return mesh
+
+
+def extract_surface(mask: np.ndarray, reference: Volume, smoothing_voxels: float = 0.6) -> pv.PolyData:
+    """Closed surface of a label map (flying edges on the lightly blurred mask), in LPS mm.
+
+    The blur (Gaussian, `smoothing_voxels` voxels) removes the staircase of a binary mask and puts
+    the surface at sub-voxel positions, as Slicer's closed-surface smoothing does.
+    """
+    if mask.shape != reference.array.shape:
+        raise SegmentationError("the label map does not lie on the CT grid")
+    kji = np.argwhere(mask)
+    if kji.size == 0:
+        raise SegmentationError("the segmentation is empty; threshold the CT first")
+    pad = 3
+    lo = np.maximum(kji.min(axis=0) - pad, 0)
+    hi = kji.max(axis=0) + pad + 1
+    sub = np.zeros(tuple(hi - lo), dtype=np.float32)
+    cropped = mask[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+    sub[: cropped.shape[0], : cropped.shape[1], : cropped.shape[2]] = cropped
+    if smoothing_voxels > 0:
+        sub = ndimage.gaussian_filter(sub, smoothing_voxels, mode="constant")
+    grid = pv.ImageData(dimensions=sub.shape[::-1], origin=tuple(float(v) for v in lo[::-1]))
+    grid.point_data["m"] = sub.ravel(order="C")
+    surf = grid.contour([0.5], scalars="m", method="flying_edges", compute_normals=False,
+                        compute_scalars=False)
+    if surf.n_points == 0:
+        raise SegmentationError("the segmentation is too thin to make a surface; check the threshold")
+    pts = reference.index_to_physical(np.asarray(surf.points))
+    return orient_outward(make_mesh(pts, faces_of(surf)))
+
+
+def mesh_stats(mesh: pv.PolyData) -> dict:
+    """Vertex and face counts, area, enclosed volume and bounds of a mesh."""
+    f = faces_of(mesh)
+    pts = np.asarray(mesh.points)
+    return {
+        "vertices": int(mesh.n_points),
+        "faces": len(f),
+        "area_mm2": float(mesh.area) if len(f) else 0.0,
+        "volume_mm3": abs(signed_volume(pts, f)) if len(f) else 0.0,
+        "bounds_mm": [float(b) for b in mesh.bounds],
+    }
+
+
+def write_mesh(mesh: pv.PolyData, path: str | Path) -> Path:
+    """Write STL (binary), OBJ, PLY, VTP or 3MF, chosen by the suffix; units are mm."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in MESH_SUFFIXES:
+        raise MeshError(f"cannot write {path.name}: use one of {', '.join(MESH_SUFFIXES)}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if suffix == ".3mf":
+        to_trimesh(mesh).export(path)
+    elif suffix == ".stl":
+        mesh.save(path, binary=True)
+    else:
+        mesh.save(path)
+    return path
+
+
+def read_mesh(path: str | Path) -> pv.PolyData:
+    """Read a triangle mesh (STL, OBJ, PLY, VTP, VTK or 3MF) in mm."""
+    path = Path(path)
+    if not path.is_file():
+        raise MeshError(f"no mesh file at {path}")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".3mf":
+            import trimesh
+
+            tm = trimesh.load(path, force="mesh")
+            mesh = make_mesh(np.asarray(tm.vertices), np.asarray(tm.faces))
+        else:
+            mesh = pv.read(path)
+            if not isinstance(mesh, pv.PolyData):
+                mesh = mesh.extract_surface()
+            mesh = mesh.triangulate()
+    except Exception as exc:  # a broken file: say which and what to do
+        raise MeshError(f"cannot read {path.name} as a mesh ({exc}); export it again as STL") from exc
+    if mesh.n_cells == 0:
+        raise MeshError(f"{path.name} holds no triangles")
+    return mesh.clean()
+
+
+def to_trimesh(mesh: pv.PolyData):
+    """The mesh as a `trimesh.Trimesh` (no processing, same vertex order)."""
+    import trimesh
+
+    return trimesh.Trimesh(np.asarray(mesh.points), faces_of(mesh), process=False)
+
+
+def drop_tiny_components(mesh: pv.PolyData, min_volume_mm3: float) -> tuple[pv.PolyData, int]:
+    """Remove closed pieces enclosing less than `min_volume_mm3` (marching-cubes specks)."""
+    from acetadesk.surface.checks import component_labels
+
+    pts = np.asarray(mesh.points, dtype=float)
+    f = faces_of(mesh)
+    labels = component_labels(f, len(pts))
+    face_label = labels[f[:, 0]]
+    a, b, c = (pts[f[:, i]] for i in range(3))
+    vol = np.bincount(face_label, weights=np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0,
+                      minlength=labels.max() + 1)
+    keep_label = np.abs(vol) >= min_volume_mm3
+    keep = keep_label[face_label]
+    dropped = int(np.count_nonzero(~keep_label[np.unique(face_label)]))
+    if dropped == 0:
+        return mesh, 0
+    f = f[keep]
+    used = np.unique(f)
+    remap = np.full(len(pts), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return make_mesh(pts[used], remap[f]), dropped

@@ -1,0 +1,249 @@
+"""The surface filter of Weidert, Andress et al. (IJCARS 2020): segmentation mesh in, printable shell out.
+
+Stages (`../shared/method.md`): start sphere, shrinkwrap with offset O, projection into cavities,
+shrinkwrap without offset, prune, solidify. Choices where the paper is open:
+- Iteration order: each iteration remeshes, then shrinks (the sphere is already even, so the first
+  one only shrinks). The offset loop thus ends on a shrink, which is what leaves the long faces over
+  the cup that the projection needs; after the last shrinkwrap one final remesh at `resolution_mm`
+  restores even vertices, including across the gaps, so that pruning can find them.
+- Remesh voxel sizes: the envelope at offset O is smooth, so the offset loop remeshes at
+  `envelope_resolution_mm` (2 mm); the shrinkwrap after projection at `working_resolution_mm`
+  (1 mm); the final remesh, which decides which gaps open, at `resolution_mm` (0.5 mm by default).
+  After pruning, the surviving vertices are snapped onto M, so the outer surface lies on the bone
+  whatever the remesh voxel size.
+- Projection and solidify: see `projection.py` and `solidify.py`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
+import pyvista as pv
+
+from acetadesk.errors import FilterError
+from acetadesk.progress import Task
+from acetadesk.surface.checks import ShellChecks, check_shell
+from acetadesk.surface.mesh import faces_of, mesh_stats
+from acetadesk.surface.projection import ProjectionStats, project_into_cavities
+from acetadesk.surface.prune import PruneStats, prune_and_snap
+from acetadesk.surface.queries import ClosestPoints, RayCaster
+from acetadesk.surface.remesh import remesh
+from acetadesk.surface.shrinkwrap import shrink
+from acetadesk.surface.solidify import solidify
+
+
+@dataclass
+class FilterParameters:
+    """Every parameter of the method, with the paper's defaults (units in the names)."""
+
+    offset_mm: float = 15.0
+    edge_threshold_mm: float = 20.0
+    subdivide_edge_mm: float = 5.0
+    projection_min_mm: float = 0.0
+    projection_max_mm: float = 100.0
+    neighbour_distance_mm: float = 2.0
+    gap_mm: float = 1.0
+    thickness_mm: float = 0.8
+    iterations_before: int = 3
+    iterations_after: int = 7
+    resolution_mm: float = 0.5
+    working_resolution_mm: float = 1.0
+    envelope_resolution_mm: float = 2.0
+    shell_voxel_mm: float = 0.4
+
+    def validate(self) -> None:
+        """Raise FilterError with a plain reason when a value cannot work."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name in ("projection_min_mm", "offset_mm"):
+                if value < 0:
+                    raise FilterError(f"{f.name} must not be negative (got {value})")
+            elif f.name.startswith("iterations"):
+                if int(value) != value or value < 0:
+                    raise FilterError(f"{f.name} must be a whole number >= 0 (got {value})")
+            elif not (value > 0 and math.isfinite(value)):
+                raise FilterError(f"{f.name} must be a positive number (got {value})")
+        if self.projection_max_mm <= self.projection_min_mm:
+            raise FilterError("the projection maximum must be larger than the minimum")
+        if self.subdivide_edge_mm >= self.edge_threshold_mm:
+            raise FilterError("the subdivision edge (E_S) must be shorter than the edge threshold (E_T)")
+        if self.iterations_after < 1:
+            raise FilterError("at least one shrinkwrap iteration after projection is needed")
+        if self.resolution_mm > self.gap_mm:
+            raise FilterError(
+                f"a remesh resolution of {self.resolution_mm:g} mm cannot resolve gaps of "
+                f"G = {self.gap_mm:g} mm; use a resolution of at most G (0.5 mm is the default)")
+
+    def as_dict(self) -> dict:
+        """Plain dict (for reports and saved cases)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> FilterParameters:
+        """Parameters from a dict, ignoring unknown keys."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in names})
+
+
+STAGES = ("prepare", "envelope", "projection", "shrinkwrap", "prune", "solidify", "checks")
+STAGE_WEIGHTS = {"prepare": 0.05, "envelope": 0.1, "projection": 0.05, "shrinkwrap": 0.3,
+                 "prune": 0.15, "solidify": 0.25, "checks": 0.1}
+
+
+@dataclass
+class FilterResult:
+    """The shell and everything known about how it was made."""
+
+    shell: pv.PolyData
+    surface: pv.PolyData
+    parameters: FilterParameters
+    intermediates: dict[str, pv.PolyData] = field(default_factory=dict)
+    timings_s: dict[str, float] = field(default_factory=dict)
+    projection: ProjectionStats = field(default_factory=ProjectionStats)
+    prune: PruneStats = field(default_factory=PruneStats)
+    checks: ShellChecks | None = None
+    peak_memory_mb: float = 0.0
+
+    def report(self) -> dict:
+        """A JSON-ready summary: parameters, stage timings, mesh statistics, checks."""
+        return {
+            "parameters": self.parameters.as_dict(),
+            "timings_s": {k: round(v, 3) for k, v in self.timings_s.items()},
+            "projection": asdict(self.projection),
+            "prune": asdict(self.prune),
+            "surface": mesh_stats(self.surface),
+            "shell": mesh_stats(self.shell),
+            "checks": self.checks.as_dict() if self.checks else None,
+            "peak_memory_mb": round(self.peak_memory_mb, 1),
+        }
+
+
+def peak_memory_mb() -> float:
+    """Peak resident memory of this process so far, in MiB."""
+    try:
+        import resource
+
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    except ImportError:  # Windows
+        import psutil
+
+        return psutil.Process().memory_info().peak_wset / 2**20
+
+
+def enclosing_sphere(mesh: pv.PolyData, clearance_mm: float, edge_mm: float) -> pv.PolyData:
+    """An icosphere around the mesh's bounding box, `clearance_mm` clear of it."""
+    b = np.asarray(mesh.bounds).reshape(3, 2)
+    centre = b.mean(axis=1)
+    radius = 0.5 * float(np.linalg.norm(b[:, 1] - b[:, 0])) + clearance_mm
+    nsub = int(np.clip(np.ceil(np.log2(1.1 * radius / max(edge_mm, 1e-3))), 2, 7))
+    return pv.Icosphere(radius=radius, center=centre, nsub=nsub)
+
+
+class SurfaceFilter:
+    """Runs the method's six steps on a segmented model M, with progress and cancellation."""
+
+    def __init__(self, parameters: FilterParameters | None = None, keep_intermediates: bool = True):
+        self.parameters = parameters or FilterParameters()
+        self.keep_intermediates = keep_intermediates
+
+    def run(self, segmented: pv.PolyData, task: Task | None = None, strict: bool = True) -> FilterResult:
+        """Filter the closed surface M of a segmentation (LPS mm) into a printable shell.
+
+        With `strict`, a shell that fails its checks raises FilterError; otherwise the result
+        carries the failed checks (for debugging).
+        """
+        p = self.parameters
+        p.validate()
+        task = task or Task()
+        _check_input(segmented, p)
+        timings: dict[str, float] = {}
+        inter: dict[str, pv.PolyData] = {}
+        done = 0.0
+
+        def stage(name: str):
+            nonlocal done
+            start = time.perf_counter()
+
+            def report(frac: float) -> None:
+                task.report(name, frac)
+
+            def finish() -> None:
+                nonlocal done
+                timings[name] = time.perf_counter() - start
+                done += STAGE_WEIGHTS[name]
+
+            return report, finish
+
+        if True:
+            report, finish = stage("prepare")
+            target = ClosestPoints(segmented)
+            rays = RayCaster(segmented)
+            report(1.0)
+            finish()
+
+            report, finish = stage("envelope")
+            s = enclosing_sphere(segmented, p.offset_mm + 5.0, p.envelope_resolution_mm)
+            for i in range(p.iterations_before):
+                if i > 0:
+                    s = remesh(s, p.envelope_resolution_mm)
+                s = shrink(s, target, p.offset_mm)
+                report((i + 1) / max(1, p.iterations_before))
+            inter["envelope"] = s
+            finish()
+
+            report, finish = stage("projection")
+            s, proj_stats = project_into_cavities(
+                s, rays, p.edge_threshold_mm, p.subdivide_edge_mm, p.projection_min_mm,
+                p.projection_max_mm, p.neighbour_distance_mm)
+            inter["projected"] = s
+            report(1.0)
+            finish()
+
+            report, finish = stage("shrinkwrap")
+            for i in range(p.iterations_after):
+                s = remesh(s, p.working_resolution_mm)
+                s = shrink(s, target, 0.0)
+                report((i + 1) / p.iterations_after)
+            inter["wrapped"] = s
+            finish()
+
+            report, finish = stage("prune")
+            s = remesh(s, p.resolution_mm)
+            report(0.5)
+            surface, prune_stats = prune_and_snap(s, target, p.gap_mm, p.resolution_mm)
+            inter["pruned"] = surface
+            finish()
+
+            report, finish = stage("solidify")
+            shell = solidify(surface, p.thickness_mm, min(p.shell_voxel_mm, p.resolution_mm),
+                             Task(lambda _s, f: report(f), task.cancel))
+            finish()
+
+            report, finish = stage("checks")
+            checks = check_shell(shell)
+            finish()
+            if strict and not checks.printable:
+                raise FilterError("the shell failed its checks (" + "; ".join(checks.failures())
+                                  + "); try a finer resolution, or report this case")
+        return FilterResult(shell=shell, surface=surface, parameters=p,
+                            intermediates=inter if self.keep_intermediates else {},
+                            timings_s=timings, projection=proj_stats, prune=prune_stats,
+                            checks=checks, peak_memory_mb=peak_memory_mb())
+
+
+def _check_input(segmented: pv.PolyData, p: FilterParameters) -> None:
+    if segmented is None or segmented.n_points == 0 or len(faces_of(segmented)) == 0:
+        raise FilterError("the segmentation is empty; threshold the CT and keep the bone first")
+    b = np.asarray(segmented.bounds).reshape(3, 2)
+    size = b[:, 1] - b[:, 0]
+    if np.min(size) < 2 * p.resolution_mm:
+        raise FilterError(
+            f"the segmentation is only {np.min(size):.1f} mm thick in one direction, too small for a "
+            f"{p.resolution_mm:g} mm resolution; check the threshold and the kept pieces")
+    if np.max(size) > 600:
+        raise FilterError(
+            f"the segmentation is {np.max(size):.0f} mm long: more than a pelvis; crop it to the "
+            "hemipelvis to print")

@@ -1,0 +1,65 @@
+"""Batched geometric queries against a triangle mesh: closest points (libigl AABB) and rays (Embree).
+
+Both take (N, 3) arrays and answer in compiled code: nothing here loops over points in Python.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyvista as pv
+
+from acetadesk.surface.mesh import faces_of
+
+
+class ClosestPoints:
+    """Closest points on a fixed mesh, for many query points at once (libigl's AABB tree)."""
+
+    def __init__(self, mesh: pv.PolyData) -> None:
+        import igl
+
+        self.vertices = np.ascontiguousarray(mesh.points, dtype=np.float64)
+        self.faces = np.ascontiguousarray(faces_of(mesh), dtype=np.int64)
+        self._tree = igl.AABB()
+        self._tree.init(self.vertices, self.faces)
+
+    def query(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(distance, closest point, face index) for every row of `points`."""
+        pts = np.ascontiguousarray(points, dtype=np.float64)
+        if len(pts) == 0:
+            return np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
+        sq, face, closest = self._tree.squared_distance(self.vertices, self.faces, pts)
+        return np.sqrt(np.maximum(sq, 0.0)).ravel(), np.asarray(closest), np.asarray(face).ravel()
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Unsigned distance from every row of `points` to the mesh."""
+        return self.query(points)[0]
+
+
+class RayCaster:
+    """First hits of many rays on a fixed mesh (Embree through embreex)."""
+
+    def __init__(self, mesh: pv.PolyData) -> None:
+        from embreex import rtcore_scene as rtcs
+        from embreex.mesh_construction import TriangleMesh
+
+        pts = np.asarray(mesh.points, dtype=np.float64)
+        self._scene = rtcs.EmbreeScene()
+        # Embree works in float32: shift to the mesh centre so large patient coordinates keep precision
+        self._shift = pts.mean(axis=0) if len(pts) else np.zeros(3)
+        TriangleMesh(self._scene, (pts - self._shift)[faces_of(mesh)].astype(np.float32))
+
+    def first_hit(self, origins: np.ndarray, directions: np.ndarray,
+                  max_distance: float | np.ndarray = np.inf) -> tuple[np.ndarray, np.ndarray]:
+        """(distance to the first hit or inf, triangle index or -1) along unit `directions`."""
+        n = len(origins)
+        if n == 0:
+            return np.zeros(0), np.zeros(0, dtype=np.int64)
+        o = (np.asarray(origins, dtype=np.float64) - self._shift).astype(np.float32)
+        d = np.asarray(directions, dtype=np.float32)
+        tfar = np.broadcast_to(np.asarray(max_distance, dtype=np.float64), (n,))
+        tfar = np.where(np.isfinite(tfar), tfar, 1e30).astype(np.float32)
+        out = self._scene.run(o, d, dists=tfar.copy(), query="INTERSECT", output=True)
+        prim = np.asarray(out["primID"]).astype(np.int64)
+        t = np.asarray(out["tfar"], dtype=np.float64)
+        dist = np.where(prim >= 0, t, np.inf)
+        return dist, prim

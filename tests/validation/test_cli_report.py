@@ -37,6 +37,13 @@ def case_files(tmp_path_factory, truth):
     return d
 
 
+def _have_ct_path() -> bool:
+    import importlib.util
+
+    names = ("acetadesk.imaging.load", "acetadesk.segmentation.threshold", "acetadesk.surface.mesh")
+    return all(importlib.util.find_spec(n) is not None for n in names)
+
+
 def _run(capsys, argv):
     code = main(argv)
     out = capsys.readouterr()
@@ -144,3 +151,21 @@ print("QT", qt)
     assert out.returncode == 0, out.stderr
     assert "QT []" in out.stdout
     assert (tmp_path / "r" / "distance_views.png").stat().st_size > 20_000
+
+
+@pytest.mark.skipif(not _have_ct_path(), reason="CT loading/extraction not built yet")
+def test_validate_a_printed_ct_file(truth, tmp_path, capsys):
+    import SimpleITK as sitk
+
+    from acetadesk.validation.synthetic import printed_ct
+
+    pose = motion((0.0, 1.0, 0.2), 25.0, (3.0, -4.0, 9.0))
+    sitk.WriteImage(printed_ct(truth.scanned(pose), 0.4, seed=1).to_sitk(),
+                    str(tmp_path / "print_ct.nii.gz"))
+    truth.planned.to_polydata().save(str(tmp_path / "planned.stl"))
+    code, out, _ = _run(capsys, ["validate", "--planned", str(tmp_path / "planned.stl"),
+                                 "--printed", str(tmp_path / "print_ct.nii.gz"), "--no-refilter",
+                                 "--json"])
+    doc = json.loads(out)
+    assert code == 0 and doc["printed_source"] == "ct" and doc["method"] == "principal-axes+icp"
+    assert abs(doc["mad_mm"] - float(np.abs(truth.distances).mean())) < 0.2

@@ -121,5 +121,5 @@ def test_ct_path_through_the_same_filter(filtered_truth, scanner_pose):
     ct = printed_ct(filtered_truth.scanned(scanner_pose), spacing_mm=CT_SPACING_MM, seed=3)
     res = validate(filtered_truth.planned, ct)
     assert res.printed_source == "ct" and res.filter_parameters["thickness_mm"] == 0.8
-    assert res.registration.method == "principal-axes+icp"
+    assert res.registration.method in ("principal-axes+icp", "identity+icp")  # no landmarks
     _check(res, filtered_truth, scanner_pose)

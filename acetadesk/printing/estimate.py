@@ -1,0 +1,107 @@
+"""Print time, filament and cost of a model, from a real slice; and the reduction between two models.
+
+The figures are CuraEngine's own (its verbose log after slicing, or the last ``;TIME_ELAPSED:``),
+never the placeholder header it writes first. Grams come from the filament length, the filament's
+cross-section and density; cost from a price per kilogram the user can set.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from acetadesk.printing.profiles import PrinterProfile, get_profile, load_preferences
+from acetadesk.printing.slicer import SliceResult, slice_model
+from acetadesk.progress import Task
+
+
+@dataclass
+class Estimate:
+    """What printing one model takes."""
+
+    model: str
+    print_time_s: float
+    filament_mm: float
+    filament_g: float
+    cost: float
+    currency: str
+    price_per_kg: float
+    profile: str
+    orientation: str
+    size_mm: tuple[float, float, float]
+    layer_count: int | None = None
+    support_filament_mm: float | None = None
+    settings: dict[str, Any] = field(default_factory=dict)
+    orientation_candidates: list[dict[str, Any]] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain data (the CLI's ``--json`` objects)."""
+        out = asdict(self)
+        out["size_mm"] = [round(v, 2) for v in self.size_mm]
+        out["print_time_s"] = round(self.print_time_s, 1)
+        out["filament_mm"] = round(self.filament_mm, 1)
+        out["filament_g"] = round(self.filament_g, 2)
+        out["cost"] = round(self.cost, 2)
+        return out
+
+
+def filament_grams(filament_mm: float, diameter_mm: float, density_g_cm3: float) -> float:
+    """Mass of a length of filament."""
+    volume_mm3 = filament_mm * math.pi * (diameter_mm / 2) ** 2
+    return volume_mm3 * density_g_cm3 / 1000.0
+
+
+def estimate_from_slice(result: SliceResult, profile: PrinterProfile,
+                        price_per_kg: float | None = None) -> Estimate:
+    """An estimate from a slice's figures and the profile's filament."""
+    material = profile.material
+    price = price_per_kg if price_per_kg is not None else material.price_per_kg
+    grams = filament_grams(result.filament_mm, material.diameter_mm, material.density_g_cm3)
+    return Estimate(
+        model=result.model,
+        print_time_s=result.print_time_s,
+        filament_mm=result.filament_mm,
+        filament_g=grams,
+        cost=grams / 1000.0 * price,
+        currency=material.currency,
+        price_per_kg=price,
+        profile=profile.name,
+        orientation=result.orientation,
+        size_mm=result.size_mm,
+        layer_count=result.layer_count,
+        support_filament_mm=result.support_filament_mm,
+        settings=result.settings,
+        orientation_candidates=result.orientation_candidates,
+    )
+
+
+def estimate_model(model: Any, profile: PrinterProfile | None = None,
+                   overrides: Mapping[str, Any] | None = None, *, price_per_kg: float | None = None,
+                   orientation: Any = "auto", task: Task | None = None, keep_gcode: Path | None = None,
+                   threads: int | None = None, top_k: int = 3, model_name: str | None = None) -> Estimate:
+    """Slice ``model`` (a file or mesh) and return its estimate; the G-code is kept only if asked."""
+    profile = profile or get_profile()
+    if price_per_kg is None:
+        price_per_kg = load_preferences().price_per_kg
+    with tempfile.TemporaryDirectory(prefix="acetadesk-estimate-") as tmp:
+        out = keep_gcode or Path(tmp) / "estimate.gcode"
+        result = slice_model(model, out, profile, overrides, orientation=orientation, task=task,
+                             threads=threads, top_k=top_k, model_name=model_name)
+        return estimate_from_slice(result, profile, price_per_kg)
+
+
+def reduction_percent(reference_s: float, other_s: float) -> float:
+    """How much less time (in %) ``other`` takes than ``reference`` (negative when it takes more)."""
+    if reference_s <= 0:
+        raise ValueError("the reference time must be positive")
+    return (1.0 - other_s / reference_s) * 100.0
+
+
+def format_duration(seconds: float) -> str:
+    """``8:40 h`` style (hours:minutes)."""
+    minutes = round(seconds / 60.0)
+    return f"{minutes // 60}:{minutes % 60:02d} h"

@@ -1,0 +1,295 @@
+"""Slicing a model with a printer profile: load, place, resolve settings, run CuraEngine.
+
+This is what the desktop app and the CLI call. `slice_model` runs in the caller's thread and
+reports progress and honours cancellation through a `Task`; the engine itself runs in a child
+process. `choose_orientation` tries the promising resting poses and keeps the fastest.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from acetadesk.errors import MeshError, PrintingError
+from acetadesk.printing import engine as engine_mod
+from acetadesk.printing.cura_settings import ResolvedSettings
+from acetadesk.printing.gcode import feature_extrusion_mm, summarize
+from acetadesk.printing.placement import (
+    BuildVolume,
+    ModelTooLarge,
+    Orientation,
+    PlacedModel,
+    candidate_orientations,
+    fit_by_turning,
+    place_on_plate,
+    score_geometry,
+)
+from acetadesk.printing.profiles import PrinterProfile, get_profile
+from acetadesk.progress import Task
+
+log = logging.getLogger(__name__)
+
+MODEL_SUFFIXES = (".stl", ".obj", ".ply", ".3mf", ".off", ".glb", ".gltf")
+"""Model files trimesh reads for us (CuraEngine 4.13 itself reads only STL)."""
+
+TIME_TIE_FRACTION = 0.02
+"""Orientations whose print times differ by less than this share tie; less support then wins."""
+
+
+@dataclass
+class SliceResult:
+    """One sliced model: where the G-code is and the engine's real figures."""
+
+    model: str
+    gcode_path: Path
+    print_time_s: float
+    filament_mm: float
+    filament_mm3: float
+    layer_count: int | None
+    flavor: str
+    orientation: str
+    size_mm: tuple[float, float, float]
+    engine_seconds: float
+    engine_version: str
+    settings: dict[str, Any] = field(default_factory=dict)
+    support_filament_mm: float | None = None
+    feature_filament_mm: dict[str, float] = field(default_factory=dict)
+    orientation_candidates: list[dict[str, Any]] = field(default_factory=list)
+
+
+def load_mesh(source: Path | str | trimesh.Trimesh | Any) -> trimesh.Trimesh:
+    """A triangle mesh from a file (STL/OBJ/PLY/3MF...), a trimesh or a pyvista surface, in mm."""
+    if isinstance(source, trimesh.Trimesh):
+        mesh = source
+    elif isinstance(source, str | os.PathLike):
+        path = Path(source)
+        if not path.is_file():
+            raise MeshError(f"model file {path} does not exist")
+        if path.suffix.lower() not in MODEL_SUFFIXES:
+            raise MeshError(f"{path.name}: cannot read {path.suffix} models; use STL, OBJ, PLY or 3MF")
+        try:
+            loaded = trimesh.load(path, force="mesh")
+        except Exception as exc:
+            raise MeshError(f"cannot read {path.name}: {exc}") from exc
+        mesh = loaded
+    elif hasattr(source, "faces") and hasattr(source, "points"):  # pyvista.PolyData
+        surface = source.triangulate() if hasattr(source, "triangulate") else source
+        faces = np.asarray(surface.faces).reshape(-1, 4)[:, 1:]
+        mesh = trimesh.Trimesh(np.asarray(surface.points, dtype=float), faces, process=False)
+    else:
+        raise MeshError(f"cannot slice a {type(source).__name__}; give a model file or a mesh")
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise MeshError("the model holds no triangles")
+    return mesh
+
+
+def build_volume(profile: PrinterProfile, resolved: ResolvedSettings) -> BuildVolume:
+    """The profile's build volume with the margin its adhesion (brim, skirt, raft) takes."""
+    adhesion = str(resolved.global_values.get("adhesion_type", "none"))
+    width = float(resolved.extruder_values.get("skirt_brim_line_width", 0.4))
+    if adhesion == "brim":
+        margin = int(resolved.extruder_values.get("brim_line_count", 0)) * width
+    elif adhesion == "skirt":
+        margin = float(resolved.extruder_values.get("skirt_gap", 0)) + \
+            int(resolved.extruder_values.get("skirt_line_count", 0)) * width
+    elif adhesion == "raft":
+        margin = float(resolved.extruder_values.get("raft_margin", 0))
+    else:
+        margin = 0.0
+    w, d, h = profile.build_volume_mm
+    return BuildVolume(w, d, h, margin, profile.name)
+
+
+def _scaled(task: Task, start: float, end: float, prefix: str = "") -> Task:
+    """A task whose progress maps into [start, end] of ``task`` and shares its cancel token."""
+    def progress(stage: str, fraction: float) -> None:
+        task.progress(f"{prefix}{stage}", start + (end - start) * max(0.0, min(1.0, fraction)))
+    return Task(progress=progress, cancel=task.cancel)
+
+
+def slice_placed(placed: PlacedModel, out: Path, resolved: ResolvedSettings, *, model_name: str,
+                 task: Task | None = None, engine: Path | None = None, threads: int | None = None,
+                 settings_record: Mapping[str, Any] | None = None,
+                 measure_features: bool = True) -> SliceResult:
+    """Slice a model already placed on the plate into ``out``."""
+    task = task or Task()
+    exe = engine or engine_mod.find_engine()
+    version = engine_mod.engine_version(exe)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="acetadesk-slice-") as tmp:
+        folder = Path(tmp)
+        stl = folder / "model.stl"
+        placed.mesh.export(stl, file_type="stl")
+        definition = engine_mod.write_engine_definitions(resolved, folder)
+        args = list(engine_mod.iter_engine_arguments(definition, [stl], out, threads))
+        run = engine_mod.run_engine(exe, args, env={"CURA_ENGINE_SEARCH_PATH": str(folder)},
+                                    task=task, output=out)
+    if run.return_code != 0 or not out.is_file() or out.stat().st_size == 0:
+        detail = "; ".join(run.errors[-3:]) or "; ".join(list(run.tail)[-3:])
+        out.unlink(missing_ok=True)
+        raise engine_mod.SlicingFailed(f"CuraEngine failed (exit {run.return_code}): {detail}")
+    elapsed = engine_mod.last_time_elapsed(out)
+    print_time = run.print_time_s if run.print_time_s is not None else elapsed
+    if print_time is None:
+        raise engine_mod.SlicingFailed("CuraEngine reported no print time; the G-code may be empty")
+    diameter = float(resolved.extruder_values.get("material_diameter", 2.85))
+    area = np.pi * (diameter / 2) ** 2
+    if run.filament_m is not None:
+        filament_mm = run.filament_m * 1000.0
+        filament_mm3 = filament_mm * area
+    elif run.filament_mm3 is not None:
+        filament_mm3 = run.filament_mm3
+        filament_mm = filament_mm3 / area
+    else:
+        raise engine_mod.SlicingFailed("CuraEngine reported no filament use")
+    engine_mod.fix_gcode_header(out, run)
+    summary = summarize(out)
+    features = feature_extrusion_mm(out) if measure_features else {}
+    support = sum(v for k, v in features.items() if k.startswith("SUPPORT")) if features else None
+    return SliceResult(
+        model=model_name,
+        gcode_path=out,
+        print_time_s=float(print_time),
+        filament_mm=float(filament_mm),
+        filament_mm3=float(filament_mm3),
+        layer_count=summary.layer_count,
+        flavor=str(resolved.global_values.get("machine_gcode_flavor")),
+        orientation=placed.orientation.label,
+        size_mm=placed.size_mm,
+        engine_seconds=run.seconds,
+        engine_version=version,
+        settings=dict(settings_record or {}),
+        support_filament_mm=support,
+        feature_filament_mm=features,
+    )
+
+
+@dataclass
+class OrientationReport:
+    """One tried orientation: the mesh's estimate of support, and the engine's figures if sliced."""
+
+    label: str
+    rotation: list[list[float]]
+    size_mm: tuple[float, float, float]
+    support_volume_mm3: float
+    print_time_s: float | None = None
+    support_filament_mm: float | None = None
+    filament_mm: float | None = None
+    chosen: bool = False
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data for JSON and the job record."""
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def choose_orientation(mesh: trimesh.Trimesh, profile: PrinterProfile, resolved: ResolvedSettings,
+                       *, top_k: int = 3, task: Task | None = None, engine: Path | None = None,
+                       threads: int | None = None) -> tuple[Orientation, list[OrientationReport]]:
+    """Try resting poses; slice the ``top_k`` needing least support; keep the fastest (ties: less support)."""
+    task = task or Task()
+    volume = build_volume(profile, resolved)
+    support_on = bool(resolved.global_values.get("support_enable"))
+    angle = float(resolved.extruder_values.get("support_angle", 90)) if support_on else 90.0
+    everywhere = str(resolved.global_values.get("support_type", "everywhere")) == "everywhere"
+    layer = float(resolved.global_values.get("layer_height", 0.2))
+    reports: list[tuple[Orientation, OrientationReport]] = []
+    smallest: tuple[float, float, float] | None = None
+    candidates = candidate_orientations(mesh)
+    for i, cand in enumerate(candidates):
+        task.report("placement: comparing orientations", 0.2 * i / max(1, len(candidates)))
+        fitted = fit_by_turning(mesh, cand, volume)
+        if fitted is None:
+            size = tuple(float(v) for v in _extents(mesh, cand.rotation))
+            if smallest is None or max(volume.overflow(size)) < max(volume.overflow(smallest)):
+                smallest = size  # type: ignore[assignment]
+            continue
+        score = score_geometry(mesh, fitted, volume, angle, everywhere, layer)
+        reports.append((fitted, OrientationReport(
+            fitted.label, fitted.rotation.round(6).tolist(), score.size_mm,
+            round(score.support_volume_mm3, 1))))
+    if not reports:
+        raise volume.refusal(smallest or tuple(mesh.extents))
+    reports.sort(key=lambda r: (r[1].support_volume_mm3, r[1].size_mm[2]))
+    trial = reports[:max(1, top_k)]
+    best: tuple[Orientation, OrientationReport] | None = None
+    with tempfile.TemporaryDirectory(prefix="acetadesk-orient-") as tmp:
+        for i, (orientation, report) in enumerate(trial):
+            sub = _scaled(task, 0.2 + 0.8 * i / len(trial), 0.2 + 0.8 * (i + 1) / len(trial),
+                          f"placement {i + 1}/{len(trial)}: ")
+            placed = place_on_plate(mesh, orientation, volume)
+            result = slice_placed(placed, Path(tmp) / f"o{i}.gcode", resolved, model_name="trial",
+                                  task=sub, engine=engine, threads=threads)
+            report.print_time_s = result.print_time_s
+            report.support_filament_mm = round(result.support_filament_mm or 0.0, 1)
+            report.filament_mm = round(result.filament_mm, 1)
+            if best is None or _better(report, best[1]):
+                best = (orientation, report)
+    assert best is not None
+    best[1].chosen = True
+    return best[0], [r for _, r in reports]
+
+
+def _better(a: OrientationReport, b: OrientationReport) -> bool:
+    ta, tb = a.print_time_s or float("inf"), b.print_time_s or float("inf")
+    if abs(ta - tb) <= TIME_TIE_FRACTION * min(ta, tb):
+        return (a.support_filament_mm or 0.0) < (b.support_filament_mm or 0.0)
+    return ta < tb
+
+
+def _extents(mesh: trimesh.Trimesh, rotation: np.ndarray) -> np.ndarray:
+    pts = (rotation @ mesh.vertices.T).T
+    return pts.max(axis=0) - pts.min(axis=0)
+
+
+def slice_model(model: Path | str | trimesh.Trimesh | Any, out: Path, profile: PrinterProfile | None = None,
+                overrides: Mapping[str, Any] | None = None, *, flavor: str | None = None,
+                orientation: Orientation | str | None = None, task: Task | None = None,
+                engine: Path | None = None, threads: int | None = None, top_k: int = 3,
+                model_name: str | None = None) -> SliceResult:
+    """Slice a model into ``out`` with a profile (default: Ultimaker 2+, paper settings).
+
+    ``orientation``: None or ``"asis"`` keeps the model as loaded (laid on the plate and centred),
+    ``"auto"`` tries resting poses and keeps the fastest, an `Orientation` is a manual choice.
+    Raises `ModelTooLarge` with the overflow when it does not fit, `Cancelled` when cancelled.
+    """
+    task = task or Task()
+    profile = profile or get_profile()
+    overrides = dict(overrides or {})
+    mesh = load_mesh(model)
+    name = model_name or (Path(model).name if isinstance(model, str | os.PathLike) else "model")
+    resolved = profile.resolve(overrides, flavor)
+    volume = build_volume(profile, resolved)
+    candidates: list[dict[str, Any]] = []
+    if orientation == "auto":
+        chosen, reports = choose_orientation(mesh, profile, resolved, top_k=top_k,
+                                             task=_scaled(task, 0.0, 0.7), engine=engine,
+                                             threads=threads)
+        candidates = [r.as_dict() for r in reports]
+        slice_task = _scaled(task, 0.7, 1.0)
+    elif orientation in (None, "asis"):
+        chosen = Orientation(np.eye(3), "as loaded")
+        slice_task = task
+    elif isinstance(orientation, Orientation):
+        chosen = orientation
+        slice_task = task
+    else:
+        raise PrintingError(f"orientation must be 'auto', 'asis' or an Orientation, not {orientation!r}")
+    try:
+        placed = place_on_plate(mesh, chosen, volume)
+    except ModelTooLarge:
+        raise
+    record = {**profile.settings, **overrides,
+              "machine_gcode_flavor": resolved.global_values.get("machine_gcode_flavor")}
+    result = slice_placed(placed, Path(out), resolved, model_name=name, task=slice_task,
+                          engine=engine, threads=threads, settings_record=record)
+    result.orientation_candidates = candidates
+    return result

@@ -73,11 +73,13 @@ def _locator(mesh: TriangleMesh) -> SurfaceLocator:
     return SurfaceLocator(mesh)
 
 
-def test_icp_refines_noisy_landmarks_despite_the_blob(truth, scanner_pose):
+@pytest.mark.parametrize("noise_mm", [1.0, 3.0])  # 3 mm: about the paper's worst landmark RMS
+def test_icp_refines_noisy_landmarks_despite_the_blob(truth, scanner_pose, noise_mm):
     scanned = truth.scanned(scanner_pose)
-    idx = RNG.choice(truth.planned.n_vertices, 10, replace=False)
+    rng = np.random.default_rng(int(noise_mm))
+    idx = rng.choice(truth.planned.n_vertices, 10, replace=False)
     lm_plan = truth.planned.vertices[idx]
-    lm_print = apply_matrix(scanner_pose, lm_plan) + RNG.normal(0, 1.0, (10, 3))
+    lm_print = apply_matrix(scanner_pose, lm_plan) + rng.normal(0, noise_mm, (10, 3))
     centre = truth.planned.area_centroid()
     coarse = register(truth.planned, _locator(scanned), (lm_plan, lm_print), refine=False)
     fine = register(truth.planned, _locator(scanned), (lm_plan, lm_print))

@@ -35,3 +35,7 @@ class ValidationError(AcetaDeskError):
 
 class Cancelled(AcetaDeskError):
     """The user cancelled a long task; nothing was changed."""
+
+
+class CaseError(AcetaDeskError):
+    """A saved case could not be written, read or matched to its CT."""

@@ -88,7 +88,8 @@ def test_paper_profile_leaf_values(paper_profile):
 
 @pytest.mark.parametrize(("user", "leaf", "expected"), [
     ({"infill_sparse_density": 20}, "infill_line_distance", 0.35 * 100 / 20 * 2),  # grid below 25%
-    ({"infill_sparse_density": 50, "infill_pattern": "triangles"}, "infill_line_distance", 0.35 * 100 / 50 * 3),
+    ({"infill_sparse_density": 50, "infill_pattern": "triangles"}, "infill_line_distance",
+     0.35 * 100 / 50 * 3),
     ({"infill_sparse_density": 0}, "infill_line_distance", 0),
     ({"support_infill_rate": 15}, "support_line_distance", 0.35 * 100 / 15),
     ({"support_infill_rate": 10, "support_pattern": "grid"}, "support_line_distance", 0.35 * 100 / 10 * 2),

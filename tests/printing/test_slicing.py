@@ -122,8 +122,8 @@ def test_real_time_replaces_the_placeholder_header(engine, paper_profile, tmp_pa
     folder = tmp_path / "defs"
     definition = engine_mod.write_engine_definitions(resolved, folder)
     out = tmp_path / "raw.gcode"
-    run = engine_mod.run_engine(engine, list(engine_mod.iter_engine_arguments(definition, [small_box_stl], out)),
-                                env={"CURA_ENGINE_SEARCH_PATH": str(folder)})
+    args = list(engine_mod.iter_engine_arguments(definition, [small_box_stl], out))
+    run = engine_mod.run_engine(engine, args, env={"CURA_ENGINE_SEARCH_PATH": str(folder)})
     head = out.read_text().splitlines()[:3]
     assert ";TIME:6666" in head  # the engine's placeholder
     last = engine_mod.last_time_elapsed(out)
@@ -203,7 +203,7 @@ def test_missing_engine_says_how_to_get_it(monkeypatch):
     monkeypatch.setenv(engine_mod.ENGINE_ENV, "/nonexistent/CuraEngine")
     with pytest.raises(engine_mod.EngineMissing, match="apt-get install cura-engine"):
         engine_mod.find_engine()
-    with pytest.raises(engine_mod.EngineMissing, match="Ultimaker Cura 4.13"):
+    with pytest.raises(engine_mod.EngineMissing, match=r"Ultimaker Cura 4\.13"):
         engine_mod.engine_version()
 
 

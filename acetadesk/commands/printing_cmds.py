@@ -1,0 +1,262 @@
+"""Printing commands: ``estimate``, ``slice``, ``print``, ``jobs`` (logic lives in acetadesk.printing)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+from acetadesk.errors import PrintingError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the printing commands to the CLI."""
+    est = subparsers.add_parser("estimate", help="print time, filament and cost of models (slices them)")
+    est.add_argument("models", nargs="+", type=Path, metavar="MODEL", help="STL, OBJ, PLY or 3MF")
+    est.add_argument("--json", action="store_true", help="a JSON list, one object per model")
+    _common(est)
+    est.add_argument("--price-per-kg", type=float, help="filament price per kg (default: the profile's)")
+    est.set_defaults(func=cmd_estimate)
+
+    sl = subparsers.add_parser("slice", help="slice a model into G-code with CuraEngine")
+    sl.add_argument("model", type=Path)
+    sl.add_argument("--out", type=Path, required=True, help="the G-code file to write")
+    sl.add_argument("--flavor", choices=("marlin", "ultigcode"),
+                    help="marlin for USB printing (heats itself), ultigcode for the UM2's SD card menu")
+    _common(sl)
+    sl.set_defaults(func=cmd_slice)
+
+    pr = subparsers.add_parser("print", help="stream G-code to the printer over USB")
+    pr.add_argument("gcode", type=Path, nargs="?")
+    pr.add_argument("--port", help="serial port (e.g. /dev/ttyACM0, COM3) or pyserial URL")
+    pr.add_argument("--baud", type=int, default=250000)
+    pr.add_argument("--list-ports", action="store_true", help="list USB serial ports and exit")
+    pr.add_argument("--case", default="unlabelled", help="de-identified case label for the job record")
+    pr.add_argument("--sd-upload", metavar="NAME",
+                    help="upload to the printer's SD card (8.3 name) and start it")
+    pr.add_argument("--sd-card", type=Path, metavar="DRIVE", help="write to a mounted SD card instead")
+    pr.set_defaults(func=cmd_print)
+
+    jb = subparsers.add_parser("jobs", help="list the slice and print jobs of the print room")
+    jb.add_argument("--json", action="store_true")
+    jb.add_argument("--limit", type=int, default=50)
+    jb.add_argument("--note", nargs=2, metavar=("ID", "TEXT"), help="add an operator's note to a job")
+    jb.set_defaults(func=cmd_jobs)
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
+                   help="a Cura setting on top of the profile, e.g. --set infill_sparse_density=20")
+    p.add_argument("--profile", help="printer profile id (default: ultimaker2_plus_paper)")
+    p.add_argument("--orient", default="auto",
+                   help="auto (fastest resting pose), asis, or RX,RY,RZ degrees")
+    p.add_argument("--case", default="unlabelled", help="de-identified case label for the job record")
+
+
+def _orientation(text: str):
+    from acetadesk.printing.placement import Orientation, rotation_from_euler_deg
+
+    if text in ("auto", "asis"):
+        return text
+    try:
+        rx, ry, rz = (float(v) for v in text.split(","))
+    except ValueError as exc:
+        raise PrintingError(f"--orient {text!r}: use auto, asis, or three angles like 90,0,45") from exc
+    return Orientation(rotation_from_euler_deg(rx, ry, rz), f"manual {rx:g},{ry:g},{rz:g} deg")
+
+
+def _progress_printer(enabled: bool):
+    last = [0.0, ""]
+
+    def show(stage: str, fraction: float) -> None:
+        now = time.monotonic()
+        if enabled and (now - last[0] > 0.5 or stage != last[1]):
+            last[0], last[1] = now, stage
+            print(f"\r{stage[:50]:<50} {fraction:6.1%}", end="", file=sys.stderr, flush=True)
+
+    return show
+
+
+def cmd_estimate(args: argparse.Namespace) -> int:
+    """``acetadesk estimate MODEL [MORE ...] [--json]``."""
+    from acetadesk.printing.estimate import estimate_model, format_duration, reduction_percent
+    from acetadesk.printing.jobs import JobRecord
+    from acetadesk.printing.profiles import get_profile, parse_assignments
+    from acetadesk.progress import Task
+
+    profile = get_profile(args.profile)
+    overrides = parse_assignments(args.set)
+    orientation = _orientation(args.orient)
+    results = []
+    with JobRecord() as record:
+        for model in args.models:
+            job = record.start("estimate", args.case, model=model, printer=profile.name,
+                               settings={**profile.settings, **overrides})
+            try:
+                task = Task(progress=_progress_printer(not args.json and sys.stderr.isatty()))
+                est = estimate_model(model, profile, overrides, price_per_kg=args.price_per_kg,
+                                     orientation=orientation, task=task)
+            except BaseException as exc:
+                record.finish(job, "cancelled" if isinstance(exc, KeyboardInterrupt) else "failed", str(exc))
+                raise
+            record.finish(job, "finished", "estimated", estimate=est.to_json())
+            results.append(est)
+            if sys.stderr.isatty() and not args.json:
+                print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
+    out = [e.to_json() for e in results]
+    for i, item in enumerate(out[1:], start=1):
+        item["reduction_vs_first_percent"] = round(reduction_percent(results[0].print_time_s,
+                                                                     results[i].print_time_s), 1)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    for e in results:
+        support = f", support {e.support_filament_mm / 1000:.2f} m" if e.support_filament_mm else ""
+        print(f"{e.model}: {format_duration(e.print_time_s)} ({e.print_time_s:.0f} s), "
+              f"{e.filament_mm / 1000:.2f} m = {e.filament_g:.0f} g, {e.cost:.2f} {e.currency} "
+              f"at {e.price_per_kg:g} {e.currency}/kg{support}; {e.orientation}")
+    if len(results) >= 2:
+        for e in results[1:]:
+            pct = reduction_percent(results[0].print_time_s, e.print_time_s)
+            word = "less" if pct >= 0 else "more"
+            print(f"{e.model} takes {abs(pct):.0f}% {word} time than {results[0].model}")
+    return 0
+
+
+def cmd_slice(args: argparse.Namespace) -> int:
+    """``acetadesk slice MODEL --out FILE.gcode [--flavor marlin|ultigcode] [--set KEY=VALUE ...]``."""
+    from acetadesk.printing.estimate import estimate_from_slice, format_duration
+    from acetadesk.printing.jobs import JobRecord
+    from acetadesk.printing.profiles import get_profile, parse_assignments
+    from acetadesk.printing.slicer import slice_model
+    from acetadesk.progress import Task
+
+    profile = get_profile(args.profile)
+    overrides = parse_assignments(args.set)
+    with JobRecord() as record:
+        job = record.start("slice", args.case, model=args.model, printer=profile.name,
+                           settings={**profile.settings, **overrides})
+        try:
+            result = slice_model(args.model, args.out, profile, overrides, flavor=args.flavor,
+                                 orientation=_orientation(args.orient),
+                                 task=Task(progress=_progress_printer(sys.stderr.isatty())))
+        except BaseException as exc:
+            record.finish(job, "cancelled" if isinstance(exc, KeyboardInterrupt) else "failed", str(exc))
+            raise
+        est = estimate_from_slice(result, profile)
+        record.finish(job, "finished", f"sliced to {args.out.name}", gcode=result.gcode_path,
+                      estimate=est.to_json())
+    if sys.stderr.isatty():
+        print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
+    print(f"{args.out}: {format_duration(result.print_time_s)}, {result.filament_mm / 1000:.2f} m "
+          f"({est.filament_g:.0f} g), {result.layer_count} layers, {result.flavor}, {result.orientation}")
+    return 0
+
+
+def cmd_print(args: argparse.Namespace) -> int:
+    """``acetadesk print FILE.gcode --port PORT [--baud 250000]``: 0 only when every line was acknowledged."""
+    from acetadesk.printing.connection import PrinterBusy, PrinterConnection, list_ports
+    from acetadesk.printing.estimate import format_duration
+    from acetadesk.printing.jobs import JobRecord, PrintJobRecorder
+    from acetadesk.printing.sdcard import write_to_card
+
+    if args.list_ports:
+        for p in list_ports():
+            mark = "*" if p.likely_printer else " "
+            print(f"{mark} {p.device}\t{p.description}\t{p.hwid}")
+        return 0
+    if args.gcode is None:
+        raise PrintingError("give the G-code file to print")
+    if not args.gcode.is_file():
+        raise PrintingError(f"{args.gcode} does not exist")
+    with JobRecord() as record:
+        if args.sd_card:
+            job = record.start("sd-card", args.case, gcode=args.gcode)
+            target = write_to_card(args.gcode, args.sd_card)
+            record.finish(job, "finished", f"written to the card as {target.name}")
+            print(f"written as {target}; print it from the printer's menu")
+            return 0
+        if not args.port:
+            raise PrintingError("give --port (see --list-ports)")
+        busy = record.sd_print_on(args.port)
+        if busy:
+            raise PrinterBusy(f"job {busy['id']} prints from the SD card on {args.port}; opening the port "
+                              "would reset the printer and stop it. Wait until it is done")
+        connection = PrinterConnection(args.port, args.baud)
+        firmware = connection.connect()
+        print(f"connected: {firmware.name}", file=sys.stderr)
+        kind = "sd-upload" if args.sd_upload else "print"
+        job = record.start(kind, args.case, gcode=args.gcode, printer=firmware.name, port=args.port)
+        connection.subscribe(PrintJobRecorder(record, job))
+        last = [0.0]
+
+        def show(event) -> None:
+            if event.kind == "progress" and time.monotonic() - last[0] > 1.0:
+                last[0] = time.monotonic()
+                p = event.data
+                eta = format_duration(p.eta_s) if p.eta_s is not None else "?"
+                layer = f" layer {p.layer}/{p.layer_count}" if p.layer is not None else ""
+                print(f"\r{p.lines_acked}/{p.lines_total} lines ({p.fraction:.1%}){layer}, ETA {eta}, "
+                      f"resends {p.resends_per_1000:.1f}/1000   ", end="", file=sys.stderr, flush=True)
+            elif event.kind in ("error", "state") and event.message:
+                print(f"\n{event.kind}: {event.message}", file=sys.stderr)
+
+        connection.subscribe(show)
+        interrupted = threading.Event()
+        previous = signal.getsignal(signal.SIGINT)
+
+        def on_sigint(signum, frame) -> None:
+            if interrupted.is_set():
+                print("\nemergency stop (M112)", file=sys.stderr)
+                connection.emergency_stop()
+                return
+            interrupted.set()
+            print("\ncancelling safely (Ctrl+C again: emergency stop)...", file=sys.stderr)
+            connection.cancel()
+
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, on_sigint)
+        try:
+            connection.start_job(args.gcode, upload_as=args.sd_upload)
+            outcome = None
+            while outcome is None:
+                outcome = connection.wait(0.5)
+        finally:
+            if threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGINT, previous)
+            if args.sd_upload and outcome is not None and outcome.outcome == "finished":
+                record.finish(job, "printing-from-sd",
+                              f"uploaded as {args.sd_upload}; printing from the card")
+            connection.close()
+    print(f"\n{outcome.outcome}: {outcome.message}", file=sys.stderr)
+    if interrupted.is_set():
+        return 130
+    return 0 if outcome.all_acknowledged else 1
+
+
+def cmd_jobs(args: argparse.Namespace) -> int:
+    """``acetadesk jobs [--json]``."""
+    from acetadesk.printing.jobs import JobRecord
+
+    with JobRecord() as record:
+        if args.note:
+            record.add_note(int(args.note[0]), args.note[1])
+        jobs = record.list(args.limit)
+    if args.json:
+        print(json.dumps(jobs, indent=2, default=str))
+        return 0
+    if not jobs:
+        print("no jobs recorded yet")
+        return 0
+    for j in jobs:
+        est = j.get("estimate") or {}
+        t = est.get("print_time_s")
+        duration = f" {t / 3600:.1f} h" if t else ""
+        print(f"{j['id']:>4} {j['started_at']} {j['kind']:<9} {j['case_label']:<14} {j['outcome']:<16}"
+              f"{duration} {j.get('model_file') or j.get('gcode_file') or ''}"
+              f"{'  resends ' + str(j['resends']) if j.get('resends') else ''}")
+    return 0

@@ -1,0 +1,113 @@
+"""Run a long core function in a child process, with progress and cancellation through a `Task`.
+
+Why a process and not a thread: the surface filter and the slicer's geometry spend seconds at a
+time inside C code that holds Python's GIL (VTK, libigl, qhull); in a thread that freezes the
+window for as long. A child process keeps the caller's event loop free, and a cancelled child that
+does not stop at its next progress check is killed after a grace period.
+
+The function is named as ``"package.module:function"``; it is called as ``fn(task=Task, **kwargs)``
+in the child and must return something small and picklable (paths, dicts, dataclasses).
+"""
+
+from __future__ import annotations
+
+import importlib
+import multiprocessing as mp
+import queue
+import time
+import traceback
+from typing import Any
+
+from acetadesk.errors import AcetaDeskError, Cancelled
+from acetadesk.progress import CancelToken, Task
+
+CANCEL_GRACE_S = 3.0
+"""After asking a child to cancel, wait this long for it to stop by itself before killing it."""
+
+PROGRESS_INTERVAL_S = 0.05
+"""The child sends at most one progress message per this interval (plus every stage change)."""
+
+
+class BackgroundCrash(AcetaDeskError):
+    """The child process failed with an unexpected error or died."""
+
+
+def _child(target: str, kwargs: dict, out: Any, cancel_event: Any) -> None:
+    last = [0.0, ""]
+
+    def progress(stage: str, fraction: float) -> None:
+        now = time.monotonic()
+        if stage != last[1] or now - last[0] >= PROGRESS_INTERVAL_S or fraction >= 1.0:
+            last[0], last[1] = now, stage
+            out.put(("progress", (stage, float(fraction))))
+
+    task = Task(progress, CancelToken(_event=cancel_event))
+    try:
+        module, name = target.split(":")
+        fn = getattr(importlib.import_module(module), name)
+        out.put(("result", fn(task=task, **kwargs)))
+    except AcetaDeskError as exc:
+        try:
+            out.put(("error", exc))
+        except Exception:  # an unpicklable exception: keep its message
+            out.put(("error", AcetaDeskError(str(exc))))
+    except BaseException as exc:
+        out.put(("crash", (f"{type(exc).__name__}: {exc}", traceback.format_exc())))
+
+
+def run_in_process(target: str, task: Task | None = None, grace_s: float = CANCEL_GRACE_S,
+                   **kwargs: Any) -> Any:
+    """Call ``target(task=..., **kwargs)`` in a fresh child process and return its result.
+
+    Progress from the child is passed to ``task.progress``; ``task.cancel`` is forwarded to the
+    child. Raises what the child raised (AcetaDeskError subclasses), `Cancelled`, or
+    `BackgroundCrash` when the child failed unexpectedly (its traceback goes to ``.details``).
+    """
+    task = task or Task()
+    ctx = mp.get_context("spawn")
+    messages = ctx.Queue()
+    cancel_event = ctx.Event()
+    proc = ctx.Process(target=_child, args=(target, kwargs, messages, cancel_event), daemon=True,
+                       name=f"acetadesk:{target.rsplit(':', 1)[-1]}")
+    proc.start()
+    cancel_at: float | None = None
+    try:
+        while True:
+            try:
+                kind, payload = messages.get(timeout=0.05)
+            except queue.Empty:
+                kind, payload = None, None
+            if kind == "progress":
+                task.progress(*payload)
+            elif kind == "result":
+                return payload
+            elif kind == "error":
+                raise payload
+            elif kind == "crash":
+                err = BackgroundCrash(f"an internal error stopped the task ({payload[0]}); "
+                                      "nothing was changed. Please report it with the log.")
+                err.details = payload[1]  # type: ignore[attr-defined]
+                raise err
+            if task.cancel.cancelled and cancel_at is None:
+                cancel_event.set()
+                cancel_at = time.monotonic()
+            if cancel_at is not None and time.monotonic() - cancel_at > grace_s:
+                raise Cancelled("Cancelled by the user; nothing was changed.")
+            if kind is None and not proc.is_alive():
+                try:  # the last message may still be in the pipe
+                    kind, payload = messages.get(timeout=0.5)
+                    messages.put((kind, payload))
+                    continue
+                except queue.Empty:
+                    pass
+                raise BackgroundCrash(f"the background task stopped unexpectedly (exit code "
+                                      f"{proc.exitcode}); nothing was changed. If memory is short, "
+                                      "close other programs and try again.")
+    finally:
+        if proc.is_alive():
+            proc.join(timeout=0.5 if cancel_at is None else 0.0)
+        if proc.is_alive():
+            proc.kill()
+            proc.join(timeout=2.0)
+        messages.close()
+        messages.cancel_join_thread()

@@ -1,0 +1,80 @@
+"""Fast previews of a segmentation for a viewer: one slice's threshold and outline, a coarse 3D surface.
+
+The threshold preview works on the displayed slices only, so it follows a slider on a
+512 x 512 x 400 CT without lag; applying the threshold to the volume is `threshold.apply_threshold`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from acetadesk.imaging.volume import Volume
+
+PREVIEW_MAX_VOXELS = 6_000_000
+"""A 3D preview surface is extracted from a mask of at most this many voxels (block-reduced)."""
+
+
+def threshold_slice(image: np.ndarray, lower_hu: float, upper_hu: float | None) -> np.ndarray:
+    """Pixels of a slice inside the threshold band (the same rule as `threshold_mask`)."""
+    out = image >= lower_hu
+    if upper_hu is not None:
+        out &= image <= upper_hu
+    return out
+
+
+def outline(mask2d: np.ndarray) -> np.ndarray:
+    """Pixels of a 2D mask that touch the outside (4-neighbourhood): its one-pixel outline."""
+    m = np.asarray(mask2d, dtype=bool)
+    inner = m.copy()
+    inner[1:, :] &= m[:-1, :]
+    inner[:-1, :] &= m[1:, :]
+    inner[:, 1:] &= m[:, :-1]
+    inner[:, :-1] &= m[:, 1:]
+    inner[0, :] = inner[-1, :] = False
+    inner[:, 0] = inner[:, -1] = False
+    return m & ~inner
+
+
+def rgba(mask2d: np.ndarray, color: tuple[int, int, int], alpha: int) -> np.ndarray:
+    """An RGBA image (h, w, 4) painting `color` at `alpha` where the mask is set, clear elsewhere."""
+    m = np.asarray(mask2d, dtype=bool)
+    out = np.zeros((*m.shape, 4), dtype=np.uint8)
+    out[m] = (*color, alpha)
+    return out
+
+
+def block_reduce_any(mask: np.ndarray, factor: int) -> np.ndarray:
+    """A mask `factor` times coarser per axis; a block is set when any voxel in it is."""
+    if factor <= 1:
+        return np.asarray(mask, dtype=bool)
+    k, j, i = (-(-n // factor) * factor for n in mask.shape)
+    padded = np.zeros((k, j, i), dtype=bool)
+    padded[: mask.shape[0], : mask.shape[1], : mask.shape[2]] = mask
+    return padded.reshape(k // factor, factor, j // factor, factor, i // factor, factor).any(axis=(1, 3, 5))
+
+
+def coarse_reference(reference: Volume, factor: int, shape: tuple[int, int, int]) -> Volume:
+    """The grid of a `block_reduce_any` mask: block centres, `factor` times the spacing (no voxels)."""
+    centre = reference.index_to_physical(np.full(3, (factor - 1) / 2.0))
+    empty = np.broadcast_to(np.int16(0), shape)
+    return Volume(empty, tuple(s * factor for s in reference.spacing), tuple(centre),
+                  reference.direction.copy())
+
+
+def preview_factor(shape: tuple[int, ...], max_voxels: int = PREVIEW_MAX_VOXELS) -> int:
+    """The smallest whole reduction that brings a grid of `shape` under `max_voxels`."""
+    n = float(np.prod(shape))
+    return max(1, int(np.ceil((n / max_voxels) ** (1 / 3) - 1e-9)))
+
+
+def preview_surface(mask: np.ndarray, reference: Volume, max_voxels: int = PREVIEW_MAX_VOXELS):
+    """A quick closed surface of the mask for the 3D view (coarser on big grids), LPS mm; None if empty."""
+    from acetadesk.surface.mesh import extract_surface
+
+    if not mask.any():
+        return None
+    factor = preview_factor(mask.shape, max_voxels)
+    if factor == 1:
+        return extract_surface(mask, reference)
+    small = block_reduce_any(mask, factor)
+    return extract_surface(small, coarse_reference(reference, factor, small.shape))

@@ -1,0 +1,73 @@
+"""The filter as one job on files: mask in, segmented model, shell and a light display copy out.
+
+The desktop app runs this in a child process (`acetadesk.processes.run_in_process`) so that the
+window stays responsive; the mask travels as a bit-packed file, the meshes come back as files.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from acetadesk.imaging.volume import Volume
+from acetadesk.progress import Task
+
+DISPLAY_MAX_FACES = 400_000
+"""The 3D view shows the shell decimated to at most this many triangles (slices use the full one)."""
+
+
+def write_mask(path: Path, mask: np.ndarray, reference: Volume) -> Path:
+    """Store a mask and its grid for `run_filter_job`."""
+    np.savez(path, shape=np.asarray(mask.shape), bits=np.packbits(mask, axis=None),
+             spacing=np.asarray(reference.spacing), origin=np.asarray(reference.origin),
+             direction=np.asarray(reference.direction))
+    return path
+
+
+def read_mask(path: Path) -> tuple[np.ndarray, Volume]:
+    """The mask and an (empty) reference grid written by `write_mask`."""
+    with np.load(path) as d:
+        shape = tuple(int(v) for v in d["shape"])
+        mask = np.unpackbits(d["bits"], count=int(np.prod(shape))).reshape(shape).astype(bool)
+        ref = Volume(np.broadcast_to(np.int16(0), shape), tuple(d["spacing"]), tuple(d["origin"]),
+                     d["direction"])
+    return mask, ref
+
+
+def display_copy(mesh, max_faces: int = DISPLAY_MAX_FACES):
+    """The mesh, decimated for display when it has more than `max_faces` triangles."""
+    n = mesh.n_cells
+    if n <= max_faces:
+        return mesh
+    return mesh.decimate(1.0 - max_faces / n)
+
+
+def run_filter_job(task: Task, mask_file: str, out_dir: str, parameters: dict) -> dict:
+    """Extract the segmented model, run the surface filter, write the results; returns their files."""
+    from acetadesk.surface.mesh import extract_surface, write_mesh
+    from acetadesk.surface.pipeline import FilterParameters, SurfaceFilter
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    task.report("segmented model", 0.0)
+    mask, ref = read_mask(Path(mask_file))
+    segmented = extract_surface(mask, ref)
+    write_mesh(segmented, out / "segmentation.stl")
+    task.report("segmented model", 1.0)
+    params = FilterParameters.from_dict(parameters)
+    result = SurfaceFilter(params, keep_intermediates=False).run(segmented, task)
+    task.report("saving", 0.0)
+    write_mesh(result.shell, out / "shell.stl")
+    write_mesh(result.surface, out / "surface.vtp")
+    write_mesh(display_copy(result.shell), out / "shell_display.vtp")
+    report = result.report()
+    report["total_s"] = round(time.perf_counter() - t0, 2)
+    (out / "report.json").write_text(json.dumps(report, indent=1))
+    task.report("saving", 1.0)
+    return {"segmentation": str(out / "segmentation.stl"), "shell": str(out / "shell.stl"),
+            "surface": str(out / "surface.vtp"), "display": str(out / "shell_display.vtp"),
+            "report": report}

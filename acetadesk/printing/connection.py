@@ -330,6 +330,8 @@ class PrinterConnection:
         self._layer0_wall: float | None = None
         self._layer0_slicer: float | None = None
         self._inhibitor: SleepInhibitor | None = None
+        self.sent_hook: Callable[[int, str, str], None] | None = None
+        """Called in the sender thread with (line number, origin, command) for every new line."""
 
     # ---------------------------------------------------------------------------------- events
     def subscribe(self, callback: Callable[[PrinterEvent], None]) -> Callable[[], None]:
@@ -470,6 +472,7 @@ class PrinterConnection:
                 if self.state not in ("ready",):
                     raise PrinterBusy(f"the printer is {self.state}; wait for it to be ready")
                 self._job = _job_source(path, upload_as, start_after_upload)
+                self._no_polls = upload_as is not None  # an M105 would be written into the file
                 self._job_path = path
                 self._job_done_reading = False
                 self._job_outcome = None
@@ -758,12 +761,15 @@ class PrinterConnection:
             if entry.origin == "sync":
                 self._sync_sent = entry
             self._next_number += 1
+            if self.sent_hook is not None:
+                self.sent_hook(entry.number, entry.origin, entry.command)
             self._transmit(entry, resend=False)
             if entry.job_line is not None:
                 self._track_modes(entry.command)
             self._maybe_drained()
 
     _pending_job: JobLine | None = None
+    _no_polls = False
 
     def _peek_job(self) -> JobLine | None:
         """The next job line, read from the file once and kept until it is sent."""
@@ -822,7 +828,7 @@ class PrinterConnection:
                 self._resend_not_before = now
                 self._after_timeout = True
         heating = any(e.command.startswith(("M109", "M190")) for e in self._inflight)
-        polling_ok = (self.state in ("ready", "printing", "paused") and not heating
+        polling_ok = (self.state in ("ready", "printing", "paused") and not heating and not self._no_polls
                       and not self._job_done_reading and self._resend_from is None
                       and not any(e.command.startswith("M105") for e in self._inflight)
                       and not any(c == "M105" for c, _ in self._control))
@@ -883,6 +889,7 @@ class PrinterConnection:
         self._pending_job = None
         self._sync_sent = None
         self._job_done_reading = False
+        self._no_polls = False
         if self._inhibitor is not None:
             self._inhibitor.stop()
             self._inhibitor = None

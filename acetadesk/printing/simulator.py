@@ -63,6 +63,8 @@ class SimulatorConfig:
     ambient_c: float = 21.0
     reset_time_s: float = 1.8
     checksum_errors: set[int] = field(default_factory=set)
+    corrupt_always: set[int] = field(default_factory=set)
+    """Lines whose checksum fails every time (a link that cannot carry them)."""
     lost_oks: set[int] = field(default_factory=set)
     disconnect_at: int | None = None
     firmware_error_at: int | None = None
@@ -332,6 +334,8 @@ class SimulatedUM2:
                 bad = digits is None or int(digits.group(0)) != value
                 if n in self.config.checksum_errors and n not in self._injected_checksum:
                     self._injected_checksum.add(n)
+                    bad = True
+                if n in self.config.corrupt_always:
                     bad = True
                 if bad:
                     self._reply(f"Error:checksum mismatch, Last Line: {self._last_n}")

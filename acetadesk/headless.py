@@ -1,0 +1,122 @@
+"""The whole pipeline without a window: CT in, segmentation and printable shell out.
+
+Used by `acetadesk filter`, `acetadesk demo`, the self-test and the benchmarks.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyvista as pv
+
+from acetadesk import __version__
+from acetadesk.errors import SegmentationError
+from acetadesk.imaging.volume import Volume
+from acetadesk.progress import Task
+from acetadesk.segmentation import crop, islands
+from acetadesk.segmentation.labelmap import LabelMap
+from acetadesk.segmentation.threshold import BONE_LOWER_HU, threshold_mask
+from acetadesk.surface.mesh import extract_surface, mesh_stats, write_mesh
+from acetadesk.surface.pipeline import FilterParameters, FilterResult, SurfaceFilter, peak_memory_mb
+
+
+@dataclass
+class SegmentationOptions:
+    """How the bone is separated from the CT before filtering."""
+
+    lower_hu: float = BONE_LOWER_HU
+    upper_hu: float | None = None
+    seed_mm: tuple[float, float, float] | None = None
+    crop_mm: tuple[float, float, float, float, float, float] | None = None
+    min_island_mm3: float = 500.0
+    mask: Volume | None = None
+    mask_label: int | None = None
+
+
+@dataclass
+class PipelineOutcome:
+    """Everything the headless pipeline produced."""
+
+    labelmap: LabelMap
+    segmented: pv.PolyData
+    result: FilterResult
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+
+def segment(volume: Volume, options: SegmentationOptions, task: Task | None = None) -> LabelMap:
+    """Threshold (or take a label volume), crop, then keep the seed's piece or all large pieces."""
+    task = task or Task()
+    labelmap = LabelMap(volume)
+    task.report("segment", 0.0)
+    if options.mask is not None:
+        if options.mask.array.shape != volume.array.shape:
+            raise SegmentationError(
+                f"the mask grid {options.mask.array.shape} differs from the CT {volume.array.shape}; "
+                "resample the mask onto the CT first")
+        arr = options.mask.array
+        mask = arr == options.mask_label if options.mask_label is not None else arr > 0
+        labelmap.set_mask(mask, "Mask" + (f" label {options.mask_label}" if options.mask_label else ""))
+    else:
+        labelmap.set_mask(threshold_mask(volume, options.lower_hu, options.upper_hu), "Threshold")
+    if labelmap.voxel_count == 0:
+        raise SegmentationError(
+            f"nothing in the CT lies above {options.lower_hu:g} HU; lower the threshold or check "
+            "that the image is in Hounsfield units")
+    task.report("segment", 0.3)
+    if options.crop_mm is not None:
+        crop.crop_to_box(labelmap, options.crop_mm)
+    task.report("segment", 0.5)
+    if options.seed_mm is not None:
+        islands.keep_island_at(labelmap, np.asarray(options.seed_mm, dtype=float))
+    if options.min_island_mm3 > 0:
+        islands.remove_small_islands(labelmap, options.min_island_mm3)
+    task.report("segment", 1.0)
+    return labelmap
+
+
+def run_pipeline(volume: Volume, options: SegmentationOptions, parameters: FilterParameters,
+                 task: Task | None = None) -> PipelineOutcome:
+    """Segment, extract the segmented model M, run the surface filter."""
+    task = task or Task()
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    labelmap = segment(volume, options, task)
+    timings["segmentation"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    segmented = extract_surface(labelmap.mask, volume)
+    timings["mesh_extraction"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    result = SurfaceFilter(parameters).run(segmented, task)
+    timings["filter"] = time.perf_counter() - t0
+    return PipelineOutcome(labelmap, segmented, result, timings)
+
+
+def write_outputs(outcome: PipelineOutcome, shell_path: Path, segmented_path: Path | None,
+                  report_path: Path | None, source: dict) -> dict:
+    """Write the shell, the segmented model and the JSON report; returns the report."""
+    write_mesh(outcome.result.shell, shell_path)
+    if segmented_path is not None:
+        write_mesh(outcome.segmented, segmented_path)
+    report = {
+        "acetadesk_version": __version__,
+        "source": source,
+        "segmentation": {
+            "voxels": outcome.labelmap.voxel_count,
+            "volume_mm3": round(outcome.labelmap.volume_mm3, 1),
+            "edits": outcome.labelmap.history(),
+        },
+        "segmented_model": mesh_stats(outcome.segmented),
+        "timings_s": {k: round(v, 3) for k, v in outcome.timings_s.items()},
+        "filter": outcome.result.report(),
+        "outputs": {"shell": str(shell_path),
+                    "segmented": str(segmented_path) if segmented_path else None},
+        "peak_memory_mb": round(peak_memory_mb(), 1),
+    }
+    if report_path is not None:
+        report_path.parent.mkdir(parents=True, exist_ok=True)
+        report_path.write_text(json.dumps(report, indent=2))
+    return report

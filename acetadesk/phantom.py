@@ -1,0 +1,269 @@
+"""A synthetic fractured right hemipelvis, written as a DICOM CT series, with analytic ground truth.
+
+It is the bundled sample case and the ground truth of the filter's tests. In LPS millimetres:
+- an acetabular body around a spherical cup (radius 28 mm) cut 8 mm above its centre, so the cup
+  is 36 mm deep behind an opening 54 mm wide with a rim about 10 mm wide: deeper than a
+  hemisphere, so neither the offset envelope nor a plain shrinkwrap can reach its floor;
+- an iliac wing, superior and inferior pubic rami, the ischium with its tuberosity (leaving an
+  obturator foramen), smoothly joined;
+- a femoral head of radius 25.5 mm seated in the cup across a 2.5 mm cartilage gap, with neck and
+  shaft; a piece of sacrum across a 3 mm sacroiliac joint;
+- fracture gaps of 1, 2, 3 and 4 mm (ischium, iliac wing, anterior and posterior cup wall), each a
+  slab of bounded extent cut through the bone, so the hemipelvis stays in one piece;
+- a cortical shell 1-3 mm thick (about 1350 HU) around cancellous bone of 150-350 HU, in soft
+  tissue (40 HU) under a fat layer, air outside the body; partial volume, blur and noise as a CT.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from acetadesk.imaging.volume import PatientInfo, Volume
+from acetadesk.paths import user_data_dir
+from acetadesk.progress import Task
+
+SAMPLE_LOWER_HU = 250.0
+PHANTOM_VERSION = "1"
+
+
+def _unit(v) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
+
+
+def sd_sphere(p: np.ndarray, c, r: float) -> np.ndarray:
+    """Signed distance to a sphere."""
+    return np.linalg.norm(p - np.asarray(c, dtype=float), axis=-1) - r
+
+
+def sd_capsule(p: np.ndarray, a, b, r: float) -> np.ndarray:
+    """Signed distance to a capsule (a segment a-b thickened by r)."""
+    a = np.asarray(a, dtype=float)
+    ab = np.asarray(b, dtype=float) - a
+    t = np.clip(((p - a) @ ab) / (ab @ ab), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1) - r
+
+
+def sd_box(p: np.ndarray, centre, axes: np.ndarray, half, rounding: float) -> np.ndarray:
+    """Signed distance to a rounded box with orthonormal `axes` (rows) and half sizes `half`."""
+    q = np.abs((p - np.asarray(centre, dtype=float)) @ axes.T) - (np.asarray(half) - rounding)
+    outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
+    inside = np.minimum(q.max(axis=-1), 0.0)
+    return outside + inside - rounding
+
+
+def smooth_union(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
+    """Polynomial smooth minimum: joins two solids with a fillet of about k mm."""
+    h = np.clip(0.5 + 0.5 * (b - a) / k, 0.0, 1.0)
+    return b + (a - b) * h - k * h * (1.0 - h)
+
+
+@dataclass(frozen=True)
+class FractureGap:
+    """A fracture gap: a slab of `width_mm` through the bone, limited to a disc of `radius_mm`."""
+
+    name: str
+    width_mm: float
+    centre: tuple[float, float, float]
+    normal: tuple[float, float, float]
+    radius_mm: float
+
+    def sdf(self, p: np.ndarray) -> np.ndarray:
+        """Signed distance to the gap's slab (negative inside the gap)."""
+        n = np.asarray(self.normal)
+        rel = p - np.asarray(self.centre)
+        along = rel @ n
+        radial = np.linalg.norm(rel - along[..., None] * n, axis=-1)
+        return np.maximum(np.abs(along) - self.width_mm / 2, radial - self.radius_mm)
+
+
+@dataclass
+class PhantomGeometry:
+    """The analytic anatomy of the phantom (all distances in mm, LPS)."""
+
+    cup_centre: np.ndarray = field(default_factory=lambda: np.array([-85.0, -5.0, 0.0]))
+    cup_axis: np.ndarray = field(default_factory=lambda: _unit([-0.75, -0.35, -0.55]))
+    cup_radius: float = 28.0
+    rim_height: float = 8.0
+    head_radius: float = 25.5
+    cortex_min_mm: float = 1.0
+    cortex_max_mm: float = 3.0
+
+    def __post_init__(self) -> None:
+        c, a = self.cup_centre, self.cup_axis
+        up = _unit([0.25, 0.0, 1.0])
+        ap = _unit(np.cross(up, [1.0, 0.0, 0.0]))
+        self.ilium_axes = np.stack([ap, up, np.cross(ap, up)])
+        self.ilium_centre = c + np.array([18.0, 12.0, 62.0])
+        post = _unit(np.array([0.0, 1.0, 0.0]) - a[1] * a)
+        tan = np.cross(a, post)
+        self.ischium = (c + np.array([0.0, 18.0, -22.0]), np.array([-78.0, 28.0, -70.0]), 12.0)
+        isch_axis = _unit(self.ischium[1] - self.ischium[0])
+        self.gaps = (
+            FractureGap("ischium 1 mm", 1.0, tuple(0.5 * (self.ischium[0] + self.ischium[1])),
+                        tuple(isch_axis), 10.0),
+            FractureGap("iliac wing 2 mm", 2.0, tuple(c + np.array([16.0, 12.0, 44.0])),
+                        tuple(up), 28.0),
+            FractureGap("anterior wall 3 mm", 3.0, tuple(c - 32.0 * post), tuple(tan), 20.0),
+            FractureGap("posterior wall 4 mm", 4.0, tuple(c + 32.0 * post), tuple(tan), 22.0),
+        )
+        self.neck_end = c + 48.0 * _unit(a + np.array([0.0, 0.0, -0.35]))
+
+    # --- the solids -------------------------------------------------------------------------
+    def hemipelvis_intact(self, p: np.ndarray) -> np.ndarray:
+        """The hemipelvis before fracture gaps are cut (cup included)."""
+        c, a = self.cup_centre, self.cup_axis
+        body = np.maximum(sd_sphere(p, c - 6.0 * a, 40.0), (p - c) @ a - self.rim_height)
+        ilium = sd_box(p, self.ilium_centre, self.ilium_axes, (55.0, 45.0, 4.5), 2.5)
+        sup_ramus = sd_capsule(p, c + np.array([15.0, -20.0, -12.0]), [-12.0, -55.0, -30.0], 9.0)
+        pubis = sd_box(p, [-10.0, -55.0, -40.0], np.eye(3), (8.0, 10.0, 16.0), 4.0)
+        ischium = sd_capsule(p, *self.ischium)
+        tuberosity = sd_sphere(p, [-78.0, 30.0, -76.0], 14.0)
+        inf_ramus = sd_capsule(p, [-70.0, 22.0, -82.0], [-12.0, -52.0, -52.0], 7.0)
+        bone = body
+        for part in (ilium, sup_ramus, pubis, ischium, tuberosity, inf_ramus):
+            bone = smooth_union(bone, part, 6.0)
+        return np.maximum(bone, -sd_sphere(p, c, self.cup_radius))
+
+    def hemipelvis(self, p: np.ndarray) -> np.ndarray:
+        """Signed distance-like field of the fractured hemipelvis (negative inside bone)."""
+        bone = self.hemipelvis_intact(p)
+        for gap in self.gaps:
+            bone = np.maximum(bone, -gap.sdf(p))
+        return bone
+
+    def femur(self, p: np.ndarray, hemipelvis: np.ndarray | None = None) -> np.ndarray:
+        """The femoral head, neck and upper shaft, kept at least the cartilage gap from the pelvis."""
+        c = self.cup_centre
+        head = sd_sphere(p, c, self.head_radius)
+        neck = sd_capsule(p, c, self.neck_end, 15.0)
+        shaft = sd_capsule(p, self.neck_end, self.neck_end + np.array([8.0, 0.0, -70.0]), 14.0)
+        femur = smooth_union(smooth_union(head, neck, 4.0), shaft, 8.0)
+        hp = self.hemipelvis_intact(p) if hemipelvis is None else hemipelvis
+        return np.maximum(femur, -(hp - (self.cup_radius - self.head_radius)))
+
+    def sacrum(self, p: np.ndarray, hemipelvis: np.ndarray | None = None) -> np.ndarray:
+        """A piece of sacrum beside the ilium, across a 3 mm sacroiliac joint."""
+        hp = self.hemipelvis_intact(p) if hemipelvis is None else hemipelvis
+        block = sd_box(p, [-14.0, 42.0, 58.0], np.eye(3), (17.0, 22.0, 34.0), 6.0)
+        return np.maximum(block, -(hp - 3.0))
+
+    def cortex_thickness(self, p: np.ndarray) -> np.ndarray:
+        """Cortical thickness, varying smoothly between 1 and 3 mm."""
+        w = np.sin(p[..., 0] / 17.0) * np.cos(p[..., 1] / 23.0) * np.sin(p[..., 2] / 19.0 + 0.7)
+        mid = 0.5 * (self.cortex_min_mm + self.cortex_max_mm)
+        return mid + 0.5 * (self.cortex_max_mm - self.cortex_min_mm) * w
+
+    # --- landmarks for tests -----------------------------------------------------------------
+    @property
+    def cup_floor(self) -> np.ndarray:
+        """The deepest point of the cup's floor."""
+        return self.cup_centre - self.cup_radius * self.cup_axis
+
+    @property
+    def seed(self) -> np.ndarray:
+        """A point inside the iliac wing (seed for keeping the hemipelvis)."""
+        return self.ilium_centre.copy()
+
+
+@dataclass
+class PhantomSpec:
+    """Grid and scanner model of the phantom CT."""
+
+    spacing: tuple[float, float, float] = (0.75, 0.75, 1.0)
+    x_range: tuple[float, float] = (-150.0, 30.0)
+    y_range: tuple[float, float] = (-90.0, 90.0)
+    z_range: tuple[float, float] = (-110.0, 118.0)
+    noise_hu: float = 15.0
+    blur_mm: float = 0.35
+    seed: int = 20201
+    geometry: PhantomGeometry = field(default_factory=PhantomGeometry)
+
+
+def _tissue_hu(p: np.ndarray, bone: np.ndarray, geo: PhantomGeometry, voxel: float,
+               rng_field: np.ndarray) -> np.ndarray:
+    """HU of every point, before blur and noise."""
+    r = np.sqrt((p[..., 0] / 140.0) ** 2 + (p[..., 1] / 105.0) ** 2)
+    hu = np.where(r <= 1.0, 40.0, -1000.0)
+    hu = np.where((r > 0.86) & (r <= 1.0), -95.0, hu)  # subcutaneous fat
+    occ = np.clip(0.5 - bone / voxel, 0.0, 1.0)  # partial volume across one voxel
+    t = geo.cortex_thickness(p)
+    cortex = np.clip(0.5 + (bone + t) / 0.6, 0.0, 1.0)
+    cancellous = 250.0 + 95.0 * rng_field
+    bone_hu = cortex * 1350.0 + (1.0 - cortex) * cancellous
+    return hu * (1.0 - occ) + bone_hu * occ
+
+
+def make_phantom(spec: PhantomSpec | None = None, task: Task | None = None) -> Volume:
+    """The phantom CT as a Volume (int16 HU, LPS, axis-aligned)."""
+    spec = spec or PhantomSpec()
+    task = task or Task()
+    geo = spec.geometry
+    sx, sy, sz = spec.spacing
+    xs = np.arange(spec.x_range[0], spec.x_range[1], sx)
+    ys = np.arange(spec.y_range[0], spec.y_range[1], sy)
+    zs = np.arange(spec.z_range[0], spec.z_range[1], sz)
+    rng = np.random.default_rng(spec.seed)
+    # smooth random field for cancellous density, in [-1, 1]
+    coarse = rng.standard_normal((len(zs) // 8 + 2, len(ys) // 8 + 2, len(xs) // 8 + 2))
+    smooth = ndimage.zoom(ndimage.gaussian_filter(coarse, 1.0), 8, order=1)[: len(zs), : len(ys), : len(xs)]
+    smooth = np.clip(smooth / (np.abs(smooth).max() + 1e-9), -1, 1).astype(np.float32)
+    out = np.empty((len(zs), len(ys), len(xs)), dtype=np.float32)
+    yy, xx = np.meshgrid(ys, xs, indexing="ij")
+    voxel = float(np.mean(spec.spacing))
+    chunk = 16
+    for k0 in range(0, len(zs), chunk):
+        z = zs[k0:k0 + chunk]
+        p = np.stack(np.broadcast_arrays(xx[None], yy[None], z[:, None, None]), axis=-1)
+        hp_intact = geo.hemipelvis_intact(p)
+        hp = hp_intact
+        for gap in geo.gaps:
+            hp = np.maximum(hp, -gap.sdf(p))
+        bone = np.minimum(np.minimum(hp, geo.femur(p, hp_intact)), geo.sacrum(p, hp_intact))
+        out[k0:k0 + chunk] = _tissue_hu(p, bone, geo, voxel, smooth[k0:k0 + chunk])
+        task.report("Building the phantom", (k0 + chunk) / len(zs))
+    if spec.blur_mm > 0:
+        out = ndimage.gaussian_filter(out, [spec.blur_mm / s for s in (sz, sy, sx)])
+    out += rng.normal(0.0, spec.noise_hu, out.shape).astype(np.float32)
+    vol = Volume(np.clip(np.rint(out), -1024, 3071).astype(np.int16), spacing=(sx, sy, sz),
+                 origin=(float(xs[0]), float(ys[0]), float(zs[0])), direction=np.eye(3),
+                 source="AcetaDesk phantom")
+    vol.patient = PatientInfo(name="PHANTOM^HEMIPELVIS", patient_id="ACETA-0001",
+                              birth_date="19700101", study_date="20261214",
+                              study_description="Synthetic fractured hemipelvis",
+                              series_description="Phantom CT 0.75 mm", modality="CT")
+    return vol
+
+
+def write_phantom_case(folder: str | Path, spec: PhantomSpec | None = None,
+                       task: Task | None = None) -> Path:
+    """Write the phantom as a DICOM CT series into `folder`; returns the folder."""
+    from acetadesk.imaging.dicom_write import write_dicom_series
+
+    folder = Path(folder)
+    vol = make_phantom(spec, task)
+    write_dicom_series(vol, folder, vol.patient, "Phantom CT 0.75 mm",
+                       study_description="Synthetic fractured hemipelvis", anonymize=False,
+                       overwrite=True, task=task)
+    (folder / "README.txt").write_text(
+        "AcetaDesk sample case: a synthetic fractured right hemipelvis (no real patient).\n"
+        f"Threshold {SAMPLE_LOWER_HU:g} HU; seed point (LPS mm) "
+        f"{tuple(round(float(v), 1) for v in PhantomGeometry().seed)}.\n")
+    (folder / ".complete").write_text(PHANTOM_VERSION)
+    return folder
+
+
+def sample_case_dir(task: Task | None = None) -> Path:
+    """The bundled sample case (DICOM folder), generated into the user data folder on first use."""
+    folder = user_data_dir() / "sample-case" / f"phantom-v{PHANTOM_VERSION}"
+    marker = folder / ".complete"
+    if not (marker.is_file() and marker.read_text() == PHANTOM_VERSION):
+        write_phantom_case(folder, task=task)
+    return folder
+
+
+SAMPLE_SEED_MM = tuple(float(v) for v in PhantomGeometry().seed)

@@ -53,7 +53,7 @@ def sanitize_text(text: str, limit: int = MAX_MESSAGE_CHARS) -> str:
     """Text safe inside a command: ASCII, no ``:`` (ends a command), no ``;`` (comment), no ``*``
     (checksum), no capital ``N`` (line number)."""
     ascii_text = unicodedata.normalize("NFKD", text).encode("ascii", "ignore").decode("ascii")
-    cleaned = (ascii_text.replace(":", " ").replace(";", ",").replace("*", "x").replace("N", "n")
+    cleaned = (ascii_text.replace(":", " ").replace(";", ",").replace("*", "").replace("N", "n")
                .replace("\r", " ").replace("\n", " "))
     cleaned = re.sub(r"\s+", " ", cleaned).strip()
     return cleaned[:limit]
@@ -223,7 +223,7 @@ def dos_name(name: str, taken: Iterable[str] = (), extension: str = "GCO") -> st
     """
     stem = Path(name).stem
     base = _DOS_OK.sub("", unicodedata.normalize("NFKD", stem).encode("ascii", "ignore")
-                       .decode("ascii").upper().replace(" ", "_")) or "MODEL"
+                       .decode("ascii").upper().replace(" ", "")) or "MODEL"
     ext = _DOS_OK.sub("", extension.upper())[:3] or "GCO"
     used = {t.upper() for t in taken}
     candidate = f"{base[:8]}.{ext}"

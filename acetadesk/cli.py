@@ -7,7 +7,6 @@ import importlib
 import logging
 import sys
 
-from acetadesk import __version__
 from acetadesk.errors import AcetaDeskError
 
 # Each module exposes `register(subparsers)`; adding a command group is one line here.

@@ -27,7 +27,7 @@ from acetadesk.paths import user_data_dir
 from acetadesk.progress import Task
 
 SAMPLE_LOWER_HU = 250.0
-PHANTOM_VERSION = "1"
+PHANTOM_VERSION = "2"
 
 
 def _unit(v) -> np.ndarray:
@@ -105,7 +105,7 @@ class PhantomGeometry:
         isch_axis = _unit(self.ischium[1] - self.ischium[0])
         self.gaps = (
             FractureGap("ischium 1 mm", 1.0, tuple(0.5 * (self.ischium[0] + self.ischium[1])),
-                        tuple(isch_axis), 10.0),
+                        tuple(isch_axis), 16.0),
             FractureGap("iliac wing 2 mm", 2.0, tuple(c + np.array([16.0, 12.0, 44.0])),
                         tuple(up), 28.0),
             FractureGap("anterior wall 3 mm", 3.0, tuple(c - 32.0 * post), tuple(tan), 20.0),

@@ -157,3 +157,13 @@ def drop_tiny_components(mesh: pv.PolyData, min_volume_mm3: float) -> tuple[pv.P
     remap = np.full(len(pts), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     return make_mesh(pts[used], remap[f]), dropped
+
+
+def points_inside(mesh: pv.PolyData, points: np.ndarray) -> np.ndarray:
+    """True for the points enclosed by a closed mesh (generalised winding number > 0.5, libigl)."""
+    import igl
+
+    v = np.ascontiguousarray(mesh.points, dtype=np.float64)
+    f = np.ascontiguousarray(faces_of(mesh), dtype=np.int64)
+    w = igl.fast_winding_number(v, f, np.ascontiguousarray(points, dtype=np.float64))
+    return np.asarray(w).ravel() > 0.5

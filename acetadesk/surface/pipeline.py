@@ -213,7 +213,7 @@ class SurfaceFilter:
             report, finish = stage("prune")
             s = remesh(s, p.resolution_mm)
             report(0.5)
-            surface, prune_stats = prune_and_snap(s, target, p.gap_mm, p.resolution_mm)
+            surface, prune_stats = prune_and_snap(s, target, rays, p.gap_mm, p.resolution_mm)
             inter["pruned"] = surface
             finish()
 

@@ -1,9 +1,16 @@
 """Prune: open the surface where it bridges gaps, so the fracture lines show.
 
 After the last remesh, every vertex of S whose distance to M is G or more is deleted (the method's
-step 5). The rest is then snapped onto M (its closest points), which puts the outer surface exactly on
-the bone; faces left spanning a gap after the snap (an edge whose midpoint is G or more from M) are
-deleted too, so a gap that is wider than 2 G opens along its whole width, not just along its middle.
+step 5). A vertex over a gap lies only half the gap's width from M, so that rule alone opens gaps
+wider than 2 G, and a threshold segmentation narrows every gap by up to a voxel (partial volume moves
+both walls outwards). The method's intent is that S must not bridge a gap of G or more, so a vertex
+is also deleted when it is at least G / 2 from M *and* the bone below it, along its inward normal, is
+at least G deep: the surface then spans a gap at least G wide and G deep. Pits narrower than G are
+never opened by this.
+
+The rest is snapped onto M (its closest points), which puts the outer surface exactly on the bone;
+faces left spanning a gap after the snap (an edge whose midpoint meets the same rule) are deleted
+too, so a gap opens across its whole width, not just along its middle.
 """
 
 from __future__ import annotations
@@ -18,7 +25,8 @@ from scipy.sparse.csgraph import connected_components
 from acetadesk.errors import FilterError
 from acetadesk.surface.checks import edge_counts
 from acetadesk.surface.mesh import faces_of, make_mesh
-from acetadesk.surface.queries import ClosestPoints
+from acetadesk.surface.queries import ClosestPoints, RayCaster
+from acetadesk.surface.remesh import vertex_normals
 
 MIN_PIECE_FACES = 30
 
@@ -60,15 +68,26 @@ def drop_small_pieces(faces: np.ndarray, n_points: int, min_faces: int) -> tuple
     return faces[keep], int(np.count_nonzero(sizes < min_faces))
 
 
-def prune_and_snap(surface: pv.PolyData, target: ClosestPoints, gap_mm: float,
+def spans_gap(points: np.ndarray, normals: np.ndarray, dist: np.ndarray, rays: RayCaster,
+              gap_mm: float) -> np.ndarray:
+    """The pruning rule: G or more from M, or G/2 from M over bone at least G deep along -normal."""
+    far = dist >= gap_mm
+    maybe = np.flatnonzero(~far & (dist >= 0.5 * gap_mm))
+    if maybe.size:
+        depth, _ = rays.first_hit(points[maybe], -normals[maybe], gap_mm)
+        far[maybe[~np.isfinite(depth)]] = True
+    return far
+
+
+def prune_and_snap(surface: pv.PolyData, target: ClosestPoints, rays: RayCaster, gap_mm: float,
                    resolution_mm: float) -> tuple[pv.PolyData, PruneStats]:
-    """Delete what lies G or more from M, snap the rest onto M, drop faces still spanning a gap."""
+    """Delete what spans a gap of G or more, snap the rest onto M, drop faces still spanning one."""
     pts = np.asarray(surface.points, dtype=float)
     faces = faces_of(surface)
     stats = PruneStats(vertices_in=len(pts))
     dist, closest, _ = target.query(pts)
     stats.mean_gap_before_snap_mm = float(dist.mean())
-    far = dist >= gap_mm
+    far = spans_gap(pts, vertex_normals(surface), dist, rays, gap_mm)
     stats.vertices_pruned = int(far.sum())
     faces = faces[~np.any(far[faces], axis=1)]
     snapped = closest
@@ -79,8 +98,10 @@ def prune_and_snap(surface: pv.PolyData, target: ClosestPoints, gap_mm: float,
         if len(suspect):
             fa, slot = suspect[:, 0], suspect[:, 1]
             mid = 0.5 * (p[fa, slot] + p[fa, (slot + 1) % 3])
+            fn = np.cross(p[fa, 1] - p[fa, 0], p[fa, 2] - p[fa, 0])
+            fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-12)
             bridging = np.zeros(len(faces), dtype=bool)
-            bridging[fa[target.distance(mid) >= gap_mm]] = True
+            bridging[fa[spans_gap(mid, fn, target.distance(mid), rays, gap_mm)]] = True
             stats.bridging_faces = int(bridging.sum())
             faces = faces[~bridging]
     faces, stats.small_pieces = drop_small_pieces(faces, len(pts), MIN_PIECE_FACES)

@@ -21,6 +21,7 @@ or TCP port: ``python -m acetadesk.printing.simulator --pty`` / ``--tcp 5555``.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import itertools
 import math
 import os
@@ -72,6 +73,8 @@ class SimulatorConfig:
                                              "Error:Printer halted. kill() called!")
     reset_at: int | None = None
     sd_files: dict[str, list[str]] = field(default_factory=dict)
+    record_executed: bool = True
+    """Keep every executed command in `executed` (off for million-line benches: count and digest only)."""
 
 
 @dataclass
@@ -108,6 +111,8 @@ class SimulatedUM2:
         self._wire_free_at = 0.0
         self._out: deque[tuple[float, bytes]] = deque()
         self.executed: list[tuple[int | None, str]] = []
+        self.executed_count = 0
+        self._digest = hashlib.sha256()
         """Every command the firmware carried out, in order: (line number or None, command)."""
         self.received_lines = 0
         self.dropped_bytes = 0
@@ -361,7 +366,7 @@ class SimulatedUM2:
         self._cmdbuf.append((n, line.strip()))
 
     def _kill(self) -> None:
-        self.executed.append((None, "M112"))
+        self._record((None, "M112"))
         self._hotend.target = self._bed.target = 0.0
         self.halted = True
         self._reply("Error:Printer halted. kill() called!")
@@ -410,11 +415,11 @@ class SimulatedUM2:
         args = self._args(cmd)
         record = (n, cmd)
         if head in ("G0", "G1", "G2", "G3"):
-            self.executed.append(record)
+            self._record(record)
             self._current = ("move", n, self._move_duration(args), from_sd)
             self._continue(self._now())
             return
-        self.executed.append(record)
+        self._record(record)
         if head in ("G28", "G4", "M400", "M84"):
             if head == "G28":
                 duration = cfg.home_time_s
@@ -569,6 +574,18 @@ class SimulatedUM2:
                 self._reply(f"T:{t:.1f} E:0 B:{b:.1f}")
             self._current = (kind, n, which, sim_now, from_sd)
         return max(0.0, (last_report + 1.0 - sim_now) * self.config.time_scale)
+
+    def _record(self, record: tuple[int | None, str]) -> None:
+        self.executed_count += 1
+        if record[0] is not None:
+            self._digest.update(record[1].encode() + b"\n")
+        if self.config.record_executed:
+            self.executed.append(record)
+
+    @property
+    def executed_digest(self) -> str:
+        """SHA-256 over the numbered commands executed, in order (one per line)."""
+        return self._digest.hexdigest()
 
     def job_commands(self) -> list[str]:
         """The commands executed that carried a line number (what the host sent and the printer ran)."""

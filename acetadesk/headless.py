@@ -96,11 +96,17 @@ def run_pipeline(volume: Volume, options: SegmentationOptions, parameters: Filte
 
 
 def write_outputs(outcome: PipelineOutcome, shell_path: Path, segmented_path: Path | None,
-                  report_path: Path | None, source: dict) -> dict:
-    """Write the shell, the segmented model and the JSON report; returns the report."""
+                  report_path: Path | None, source: dict,
+                  intermediates_dir: Path | None = None) -> dict:
+    """Write the shell, the segmented model, the JSON report and optionally the intermediate surfaces."""
     write_mesh(outcome.result.shell, shell_path)
     if segmented_path is not None:
         write_mesh(outcome.segmented, segmented_path)
+    if intermediates_dir is not None:
+        intermediates_dir.mkdir(parents=True, exist_ok=True)
+        for name, mesh in outcome.result.intermediates.items():
+            write_mesh(mesh, intermediates_dir / f"{name}.vtp")
+        write_mesh(outcome.result.surface, intermediates_dir / "surface.vtp")
     report = {
         "acetadesk_version": __version__,
         "source": source,

@@ -37,3 +37,21 @@ def artifacts_dir() -> Path:
     """A folder for screenshots and reports that tests write for people to look at."""
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     return ARTIFACTS
+
+
+@pytest.fixture(scope="session")
+def sample_case(_isolated_home: None) -> Path:
+    """The bundled sample case (phantom DICOM series), generated once per test session."""
+    from acetadesk.phantom import sample_case_dir
+
+    return sample_case_dir()
+
+
+@pytest.fixture(scope="session")
+def demo_output(sample_case: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`acetadesk demo` run once on the sample case; its output folder."""
+    from acetadesk.cli import main
+
+    out = tmp_path_factory.mktemp("demo")
+    assert main(["demo", "--out", str(out)]) == 0
+    return out

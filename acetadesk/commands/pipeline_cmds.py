@@ -122,7 +122,8 @@ def cmd_filter(args: argparse.Namespace) -> int:
     out = Path(args.out)
     report = write_outputs(outcome, out, Path(args.segmented_out) if args.segmented_out else None,
                            Path(args.report) if args.report else None,
-                           {"input": str(args.input), "lower_hu": args.lower, "upper_hu": args.upper})
+                           {"input": str(args.input), "lower_hu": args.lower, "upper_hu": args.upper},
+                           Path(args.intermediates) if args.intermediates else None)
     if not args.quiet:
         print(_summary(report))
         print(f"wrote {out}")
@@ -144,7 +145,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     outcome = run_pipeline(volume, options, FilterParameters(), Task(_progress_printer(True)))
     report = write_outputs(outcome, out / "shell.stl", out / "segmented.stl", out / "report.json",
                            {"input": "sample case (phantom)", "lower_hu": SAMPLE_LOWER_HU,
-                            "seed_mm": list(SAMPLE_SEED_MM)})
+                            "seed_mm": list(SAMPLE_SEED_MM)}, out / "intermediates")
     print(_summary(report))
     print(f"wrote {out / 'shell.stl'}, {out / 'segmented.stl'}, {out / 'report.json'}")
     return 0
@@ -170,6 +171,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="drop pieces smaller than this, mm3 (default 500)")
     p.add_argument("--mask", help="label volume on the CT grid to use instead of thresholding")
     p.add_argument("--label", type=int, help="label value in --mask (default: any non-zero)")
+    p.add_argument("--intermediates", metavar="DIR",
+                   help="also write the intermediate surfaces (envelope, projected, wrapped, pruned)")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     _add_filter_options(p)
     p.set_defaults(func=cmd_filter)

@@ -58,12 +58,12 @@ def extract_surface(mask: np.ndarray, reference: Volume, smoothing_voxels: float
     kji = np.argwhere(mask)
     if kji.size == 0:
         raise SegmentationError("the segmentation is empty; threshold the CT first")
-    pad = 3
-    lo = np.maximum(kji.min(axis=0) - pad, 0)
-    hi = kji.max(axis=0) + pad + 1
-    sub = np.zeros(tuple(hi - lo), dtype=np.float32)
-    cropped = mask[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
-    sub[: cropped.shape[0], : cropped.shape[1], : cropped.shape[2]] = cropped
+    pad = 3  # zeros all round, so a mask touching the CT's border still gives a closed surface
+    lo = kji.min(axis=0)
+    hi = kji.max(axis=0) + 1
+    sub = np.zeros(tuple(hi - lo + 2 * pad), dtype=np.float32)
+    sub[pad:-pad, pad:-pad, pad:-pad] = mask[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+    lo = lo - pad
     if smoothing_voxels > 0:
         sub = ndimage.gaussian_filter(sub, smoothing_voxels, mode="constant")
     grid = pv.ImageData(dimensions=sub.shape[::-1], origin=tuple(float(v) for v in lo[::-1]))

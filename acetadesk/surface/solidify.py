@@ -24,7 +24,7 @@ from acetadesk.surface.mesh import drop_tiny_components, faces_of
 from acetadesk.surface.remesh import MAX_REMESH_VOXELS, contour_grid, vertex_normals
 
 MIN_PIECE_MM3 = 0.5  # closed specks smaller than this are marching-cubes noise, not bone
-BLOCK = 4  # voxels per block edge when finding the narrow band around the surface
+BLOCK = 2  # voxels per block edge when finding the narrow band around the surface
 
 
 def rim_directions(points: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -66,7 +66,9 @@ def solidify(surface: pv.PolyData, thickness_mm: float, voxel_mm: float,
     is_rim[rim] = np.arange(len(rim))
 
     h = float(voxel_mm)
-    reach = thickness_mm + 2.5 * h
+    # the field must be exact at grid points next to either iso-level; deeper or farther ones only
+    # need the right sign, which the default (+1, outside) gives
+    reach = thickness_mm + 2.0 * h
     margin = reach + 2 * h
     lo = pts.min(axis=0) - margin
     dims = np.ceil((pts.max(axis=0) + margin - lo) / h).astype(int) + 1

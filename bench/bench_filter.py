@@ -1,0 +1,93 @@
+"""Benchmark the surface filter: time of every stage and peak memory.
+
+    .venv/bin/python bench/bench_filter.py            # real hemipelvis + phantom + 512x512x600 CT
+    .venv/bin/python bench/bench_filter.py real       # only one case (real | phantom | big)
+
+Targets (2-core machine): whole filter under 30 s for a hemipelvis at 0.5 mm; peak memory under
+3 GB for a 512 x 512 x 600 CT. Each case runs in its own process so that peaks do not mix.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REAL = HERE.parent.parent / "shared" / "data" / "pelvic-fracture-001" / "001_RI.nii.gz"
+
+
+def run_case(case: str) -> dict:
+    """Run one case in this process and return its measurements."""
+    import numpy as np
+
+    from acetadesk.headless import SegmentationOptions, run_pipeline
+    from acetadesk.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, PhantomSpec, make_phantom
+    from acetadesk.surface.pipeline import FilterParameters, peak_memory_mb
+
+    t0 = time.perf_counter()
+    if case == "real":
+        from acetadesk.imaging.files import read_volume_file
+
+        volume = read_volume_file(REAL)
+        options = SegmentationOptions(lower_hu=250.0)
+    elif case == "phantom":
+        volume = make_phantom()
+        options = SegmentationOptions(lower_hu=SAMPLE_LOWER_HU, seed_mm=SAMPLE_SEED_MM)
+    elif case == "big":
+        # the phantom on a 512 x 512 x 600 grid (0.5 x 0.5 x 0.5 mm, 256 x 256 x 300 mm)
+        spec = PhantomSpec(spacing=(0.5, 0.5, 0.5), x_range=(-200.0, 56.0), y_range=(-128.0, 128.0),
+                           z_range=(-150.0, 150.0))
+        volume = make_phantom(spec)
+        options = SegmentationOptions(lower_hu=SAMPLE_LOWER_HU, seed_mm=SAMPLE_SEED_MM)
+    else:
+        raise SystemExit(f"unknown case {case!r}")
+    load_s = time.perf_counter() - t0
+    memory_after_load = peak_memory_mb()
+    outcome = run_pipeline(volume, options, FilterParameters())
+    r = outcome.result
+    return {
+        "case": case,
+        "ct_shape_ijk": list(volume.array.shape[::-1]),
+        "ct_spacing_mm": list(volume.spacing),
+        "load_or_generate_s": round(load_s, 2),
+        "segmentation_s": round(outcome.timings_s["segmentation"], 2),
+        "mesh_extraction_s": round(outcome.timings_s["mesh_extraction"], 2),
+        "filter_stages_s": {k: round(v, 2) for k, v in r.timings_s.items()},
+        "filter_total_s": round(sum(r.timings_s.values()), 2),
+        "segmented_vertices": int(outcome.segmented.n_points),
+        "shell_vertices": int(r.shell.n_points),
+        "printable": bool(r.checks.printable),
+        "peak_memory_after_load_mb": round(memory_after_load, 0),
+        "peak_memory_mb": round(peak_memory_mb(), 0),
+        "voxels": int(np.prod(volume.array.shape)),
+    }
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) > 1 and argv[1] == "--one":
+        print(json.dumps(run_case(argv[2])))
+        return 0
+    cases = argv[1:] or ["real", "phantom", "big"]
+    for case in cases:
+        if case == "real" and not REAL.is_file():
+            print(f"{case}: skipped ({REAL} absent)")
+            continue
+        proc = subprocess.run([sys.executable, __file__, "--one", case], capture_output=True, text=True)
+        if proc.returncode != 0:
+            print(f"{case}: FAILED\n{proc.stderr[-2000:]}")
+            continue
+        m = json.loads(proc.stdout.strip().splitlines()[-1])
+        stages = ", ".join(f"{k} {v:.1f}" for k, v in m["filter_stages_s"].items())
+        print(f"{case}: CT {m['ct_shape_ijk']} at {m['ct_spacing_mm']} mm; "
+              f"filter {m['filter_total_s']:.1f} s ({stages}); "
+              f"segmentation {m['segmentation_s']:.1f} s, mesh {m['mesh_extraction_s']:.1f} s; "
+              f"shell {m['shell_vertices']:,} vertices, printable={m['printable']}; "
+              f"peak memory {m['peak_memory_mb']:.0f} MB")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv))

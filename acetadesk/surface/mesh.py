@@ -47,11 +47,17 @@ def orient_outward(mesh: pv.PolyData) -> pv.PolyData:
     return mesh
 
 
-def extract_surface(mask: np.ndarray, reference: Volume, smoothing_voxels: float = 0.6) -> pv.PolyData:
+SURFACE_SMOOTHING_PASSBAND = 0.05
+"""Windowed-sinc pass band for the segmented surface (smaller is smoother; 0 switches it off)."""
+
+
+def extract_surface(mask: np.ndarray, reference: Volume, smoothing_voxels: float = 0.6,
+                    passband: float = SURFACE_SMOOTHING_PASSBAND) -> pv.PolyData:
     """Closed surface of a label map (flying edges on the lightly blurred mask), in LPS mm.
 
-    The blur (Gaussian, `smoothing_voxels` voxels) removes the staircase of a binary mask and puts
-    the surface at sub-voxel positions, as Slicer's closed-surface smoothing does.
+    The blur (Gaussian, `smoothing_voxels` voxels) puts the surface at sub-voxel positions; a
+    windowed-sinc smoothing (VTK, no shrinking) then removes the terraces that thick slices leave,
+    as Slicer's closed-surface smoothing does.
     """
     if mask.shape != reference.array.shape:
         raise SegmentationError("the label map does not lie on the CT grid")
@@ -72,8 +78,26 @@ def extract_surface(mask: np.ndarray, reference: Volume, smoothing_voxels: float
                         compute_scalars=False)
     if surf.n_points == 0:
         raise SegmentationError("the segmentation is too thin to make a surface; check the threshold")
+    if passband > 0:
+        surf = smooth_windowed_sinc(surf, passband)
     pts = reference.index_to_physical(np.asarray(surf.points))
     return orient_outward(make_mesh(pts, faces_of(surf)))
+
+
+def smooth_windowed_sinc(mesh: pv.PolyData, passband: float, iterations: int = 20) -> pv.PolyData:
+    """Windowed-sinc smoothing (Taubin's non-shrinking low-pass filter, as VTK implements it)."""
+    import vtk
+
+    f = vtk.vtkWindowedSincPolyDataFilter()
+    f.SetInputData(mesh)
+    f.SetNumberOfIterations(iterations)
+    f.SetPassBand(passband)
+    f.BoundarySmoothingOff()
+    f.FeatureEdgeSmoothingOff()
+    f.NonManifoldSmoothingOn()
+    f.NormalizeCoordinatesOn()
+    f.Update()
+    return pv.wrap(f.GetOutput())
 
 
 def mesh_stats(mesh: pv.PolyData) -> dict:

@@ -223,7 +223,9 @@ class SurfaceFilter:
             finish()
 
             report, finish = stage("checks")
+            report(0.0)
             checks = check_shell(shell)
+            report(1.0)
             finish()
             if strict and not checks.printable:
                 raise FilterError("the shell failed its checks (" + "; ".join(checks.failures())

@@ -109,7 +109,9 @@ def solidify(surface: pv.PolyData, thickness_mm: float, voxel_mm: float,
     tiny = 0.02 * h
     close = np.abs(field) < tiny
     field[close] = np.where(field[close] < 0, -tiny, tiny)
-    shell = contour_grid(-field, lo, h, 0.0)
+    np.negative(field, out=field)  # inside positive, in place: the grid is the largest array here
+    shell = contour_grid(field, lo, h, 0.0)
+    del field
     if shell.n_points == 0:
         raise FilterError("solidify produced no shell; the surface may be smaller than the thickness")
     shell, _ = drop_tiny_components(shell, MIN_PIECE_MM3)

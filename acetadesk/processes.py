@@ -11,11 +11,15 @@ in the child and must return something small and picklable (paths, dicts, datacl
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import multiprocessing as mp
 import queue
+import sys
+import threading
 import time
 import traceback
+from collections.abc import Iterator
 from typing import Any
 
 from acetadesk.errors import AcetaDeskError, Cancelled
@@ -26,6 +30,30 @@ CANCEL_GRACE_S = 3.0
 
 PROGRESS_INTERVAL_S = 0.05
 """The child sends at most one progress message per this interval (plus every stage change)."""
+
+
+_START_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _main_not_reimported() -> Iterator[None]:
+    """Keep a spawned child from re-running the parent's main script.
+
+    Spawn re-imports a script's ``__main__`` in the child (to find pickled functions), which
+    re-runs a script without an ``if __name__ == "__main__"`` guard. Our targets are named by
+    module, so the child never needs the script: hide its path while the child starts.
+    """
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    hide = main is not None and path is not None and getattr(main, "__spec__", None) is None
+    with _START_LOCK:
+        if hide:
+            del main.__file__
+        try:
+            yield
+        finally:
+            if hide:
+                main.__file__ = path
 
 
 class BackgroundCrash(AcetaDeskError):
@@ -69,7 +97,8 @@ def run_in_process(target: str, task: Task | None = None, grace_s: float = CANCE
     cancel_event = ctx.Event()
     proc = ctx.Process(target=_child, args=(target, kwargs, messages, cancel_event), daemon=True,
                        name=f"acetadesk:{target.rsplit(':', 1)[-1]}")
-    proc.start()
+    with _main_not_reimported():
+        proc.start()
     cancel_at: float | None = None
     try:
         while True:

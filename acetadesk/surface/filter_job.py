@@ -15,8 +15,8 @@ import numpy as np
 from acetadesk.imaging.volume import Volume
 from acetadesk.progress import Task
 
-DISPLAY_MAX_FACES = 400_000
-"""The 3D view shows the shell decimated to at most this many triangles (slices use the full one)."""
+DISPLAY_MAX_FACES = 300_000
+"""The 3D view shows the shell reduced to about this many triangles (the slices use the full one)."""
 
 
 def write_mask(path: Path, mask: np.ndarray, reference: Volume) -> Path:
@@ -38,11 +38,25 @@ def read_mask(path: Path) -> tuple[np.ndarray, Volume]:
 
 
 def display_copy(mesh, max_faces: int = DISPLAY_MAX_FACES):
-    """The mesh, decimated for display when it has more than `max_faces` triangles."""
-    n = mesh.n_cells
-    if n <= max_faces:
+    """The mesh reduced for display to about `max_faces` triangles (unchanged when smaller).
+
+    Quadric clustering on a grid whose cells hold about two triangles of the target size: it takes
+    under a second where quadric decimation of a million-triangle shell takes twenty.
+    """
+    import pyvista as pv
+    import vtk
+
+    if mesh.n_cells <= max_faces:
         return mesh
-    return mesh.decimate(1.0 - max_faces / n)
+    cell = float(np.sqrt(2.0 * mesh.area / max_faces))
+    b = np.asarray(mesh.bounds, dtype=float).reshape(3, 2)
+    divisions = [max(2, int(np.ceil((hi - lo) / cell))) for lo, hi in b]
+    q = vtk.vtkQuadricClustering()
+    q.SetInputData(mesh)
+    q.AutoAdjustNumberOfDivisionsOff()
+    q.SetNumberOfDivisions(*divisions)
+    q.Update()
+    return pv.wrap(q.GetOutput())
 
 
 def run_filter_job(task: Task, mask_file: str, out_dir: str, parameters: dict) -> dict:

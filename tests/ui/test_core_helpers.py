@@ -175,3 +175,13 @@ def test_process_errors_come_back_readable():
     with pytest.raises(BackgroundCrash, match="ZeroDivisionError") as info:
         run_in_process(f"{TARGETS}:crash")
     assert "Traceback" in info.value.details
+
+
+def test_display_copy_reduces_a_large_mesh_in_place():
+    from acetadesk.surface.filter_job import display_copy
+
+    sphere = pv.Sphere(radius=20, theta_resolution=300, phi_resolution=300)
+    small = display_copy(sphere, max_faces=20_000)
+    assert small.n_cells < 30_000 and small.n_cells > 5_000
+    assert np.allclose(small.bounds, sphere.bounds, atol=1.5)
+    assert display_copy(small, max_faces=10**6) is small

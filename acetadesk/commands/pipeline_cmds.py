@@ -7,9 +7,10 @@ import sys
 import time
 from pathlib import Path
 
-from acetadesk.errors import AcetaDeskError, FilterError
+from acetadesk.errors import AcetaDeskError, FilterError, MeshError
 from acetadesk.headless import SegmentationOptions, run_pipeline, write_outputs
 from acetadesk.progress import Task
+from acetadesk.surface.mesh import MESH_SUFFIXES
 from acetadesk.surface.pipeline import FilterParameters
 
 # CLI option -> FilterParameters field
@@ -103,6 +104,21 @@ def _summary(report: dict) -> str:
     ])
 
 
+def _source_record(volume, args: argparse.Namespace) -> dict:
+    """What the report says about the input: geometry and settings, never paths or names."""
+    return {
+        "kind": "DICOM folder" if Path(args.input).is_dir() else Path(args.input).suffix.lower() or "file",
+        "ct_shape_ijk": list(volume.array.shape[::-1]),
+        "ct_spacing_mm": [round(s, 4) for s in volume.spacing],
+        "lower_hu": args.lower,
+        "upper_hu": args.upper,
+        "seed_mm": args.seed,
+        "crop_mm": args.crop,
+        "min_island_mm3": args.min_island,
+        "mask_label": args.label if args.mask else None,
+    }
+
+
 def cmd_filter(args: argparse.Namespace) -> int:
     """CT (or a label volume) in, shell STL and report out."""
     from acetadesk.imaging.files import read_volume_file
@@ -110,6 +126,9 @@ def cmd_filter(args: argparse.Namespace) -> int:
     from acetadesk.segmentation.crop import parse_box
 
     params = parameters_from_args(args)
+    for target in (args.out, args.segmented_out):
+        if target and Path(target).suffix.lower() not in MESH_SUFFIXES:
+            raise MeshError(f"cannot write {Path(target).name}: use one of {', '.join(MESH_SUFFIXES)}")
     volume = load_ct(args.input, series_uid=args.series)
     mask = read_volume_file(args.mask) if args.mask else None
     options = SegmentationOptions(
@@ -122,7 +141,7 @@ def cmd_filter(args: argparse.Namespace) -> int:
     out = Path(args.out)
     report = write_outputs(outcome, out, Path(args.segmented_out) if args.segmented_out else None,
                            Path(args.report) if args.report else None,
-                           {"input": str(args.input), "lower_hu": args.lower, "upper_hu": args.upper},
+                           _source_record(volume, args),
                            Path(args.intermediates) if args.intermediates else None)
     if not args.quiet:
         print(_summary(report))

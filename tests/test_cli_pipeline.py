@@ -1,0 +1,91 @@
+"""`acetadesk filter` and friends, as a user calls them: outputs, formats, and plain errors."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import SimpleITK as sitk
+
+from acetadesk.cli import main
+from acetadesk.imaging.volume import Volume
+from acetadesk.surface.mesh import read_mesh
+
+
+@pytest.fixture(scope="module")
+def small_ct(tmp_path_factory) -> tuple:
+    """A small CT: a bone ball with a cup and a separate bone speck, plus a label volume."""
+    d = tmp_path_factory.mktemp("ct")
+    n = 72
+    spacing = 0.8
+    idx = np.indices((n, n, n)).astype(float)
+    k, j, i = idx
+    origin = np.array([-20.0, 10.0, 100.0])
+    x, y, z = origin[0] + i * spacing, origin[1] + j * spacing, origin[2] + k * spacing
+    c = origin + spacing * (n - 1) / 2
+    r = np.sqrt((x - c[0]) ** 2 + (y - c[1]) ** 2 + (z - c[2]) ** 2)
+    cup = np.sqrt((x - c[0]) ** 2 + (y - c[1]) ** 2 + (z - c[2] - 14) ** 2)
+    bone = (r < 20) & (cup > 11)
+    ct = np.where(bone, 900, 40).astype(np.int16)
+    ct[2:5, 2:5, 2:5] = 900  # a speck: removed as an island
+    vol = Volume(ct, (spacing,) * 3, tuple(origin))
+    path = d / "ct.nii.gz"
+    sitk.WriteImage(vol.to_sitk(), str(path))
+    labels = vol.with_array((bone * 3).astype(np.uint8))
+    mask_path = d / "labels.nrrd"
+    sitk.WriteImage(labels.to_sitk(), str(mask_path))
+    return path, mask_path, c
+
+
+def test_filter_writes_shell_segmentation_and_report(small_ct, tmp_path):
+    ct, _, centre = small_ct
+    out = tmp_path / "shell.ply"
+    seed = centre + np.array([0.0, 0.0, -17.0])  # in the bone, below the cup
+    rc = main(["filter", str(ct), "--out", str(out), "--segmented-out", str(tmp_path / "seg.stl"),
+               "--report", str(tmp_path / "r.json"), "--seed", ",".join(str(v) for v in seed),
+               "--resolution", "0.8", "--thickness", "1.0", "--iterations", "2,4", "-q"])
+    assert rc == 0
+    shell = read_mesh(out)
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["filter"]["parameters"]["thickness_mm"] == 1.0
+    assert report["filter"]["parameters"]["iterations_after"] == 4
+    assert report["filter"]["checks"]["printable"]
+    assert shell.n_points == report["filter"]["shell"]["vertices"]
+    assert report["segmentation"]["edits"][0] == "Threshold"
+    assert str(ct) not in json.dumps(report)  # no paths (they may hold names) in exported files
+    seg = read_mesh(tmp_path / "seg.stl")
+    assert seg.bounds[0] > -20 + 5 * 0.8  # the speck at the corner was dropped
+
+
+def test_filter_with_a_label_volume_instead_of_a_threshold(small_ct, tmp_path):
+    ct, labels, _ = small_ct
+    rc = main(["filter", str(ct), "--mask", str(labels), "--label", "3", "--out",
+               str(tmp_path / "s.stl"), "--resolution", "1.0", "-q"])
+    assert rc == 0 and read_mesh(tmp_path / "s.stl").n_points > 0
+    rc = main(["filter", str(ct), "--mask", str(labels), "--label", "7", "--out", str(tmp_path / "x.stl")])
+    assert rc == 2  # no voxel carries label 7
+
+
+@pytest.mark.parametrize("args, message", [
+    (["filter", "/nonexistent/ct.nii.gz", "--out", "x.stl"], "does not exist|no such|not found"),
+    (["filter", "{ct}", "--out", "x.stl", "--lower", "5000"], "nothing in the CT"),
+    (["filter", "{ct}", "--out", "x.stl", "--crop", "1:2,3"], "X0:X1"),
+    (["filter", "{ct}", "--out", "x.stl", "--iterations", "three"], "whole numbers"),
+    (["filter", "{ct}", "--out", "x.stl", "--resolution", "2"], "resolution"),
+    (["filter", "{ct}", "--out", "x.xyz"], "cannot write"),
+])
+def test_user_mistakes_give_one_line_and_exit_2(small_ct, tmp_path, args, message):
+    ct = small_ct[0]
+    args = [a.replace("{ct}", str(ct)) for a in args]
+    args = [str(tmp_path / a) if a.endswith((".stl", ".xyz")) else a for a in args]
+    proc = subprocess.run([sys.executable, "-m", "acetadesk", *args], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("acetadesk:")]
+    assert len(lines) == 1
+    assert re.search(message, lines[0], re.IGNORECASE), lines[0]

@@ -70,9 +70,9 @@ def segment(volume: Volume, options: SegmentationOptions, task: Task | None = No
     if options.crop_mm is not None:
         crop.crop_to_box(labelmap, options.crop_mm)
     task.report("segment", 0.5)
-    if options.seed_mm is not None:
+    if options.seed_mm is not None:  # one piece is kept: no small islands are left to remove
         islands.keep_island_at(labelmap, np.asarray(options.seed_mm, dtype=float))
-    if options.min_island_mm3 > 0:
+    elif options.min_island_mm3 > 0:
         islands.remove_small_islands(labelmap, options.min_island_mm3)
     task.report("segment", 1.0)
     return labelmap

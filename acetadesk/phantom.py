@@ -27,7 +27,7 @@ from acetadesk.paths import user_data_dir
 from acetadesk.progress import Task
 
 SAMPLE_LOWER_HU = 250.0
-PHANTOM_VERSION = "2"
+PHANTOM_VERSION = "3"
 
 
 def _unit(v) -> np.ndarray:
@@ -209,27 +209,39 @@ def make_phantom(spec: PhantomSpec | None = None, task: Task | None = None) -> V
     zs = np.arange(spec.z_range[0], spec.z_range[1], sz)
     rng = np.random.default_rng(spec.seed)
     # smooth random field for cancellous density, in [-1, 1]
-    coarse = rng.standard_normal((len(zs) // 8 + 2, len(ys) // 8 + 2, len(xs) // 8 + 2))
-    smooth = ndimage.zoom(ndimage.gaussian_filter(coarse, 1.0), 8, order=1)[: len(zs), : len(ys), : len(xs)]
-    smooth = np.clip(smooth / (np.abs(smooth).max() + 1e-9), -1, 1).astype(np.float32)
-    out = np.empty((len(zs), len(ys), len(xs)), dtype=np.float32)
+    coarse = ndimage.gaussian_filter(
+        rng.standard_normal((len(zs) // 8 + 2, len(ys) // 8 + 2, len(xs) // 8 + 2)), 1.0)
+    coarse /= np.abs(coarse).max() + 1e-9
+    jj8, ii8 = np.meshgrid(np.arange(len(ys)) / 8.0, np.arange(len(xs)) / 8.0, indexing="ij")
+
+    def cancellous_field(a: int, b: int) -> np.ndarray:
+        kk8 = np.broadcast_to(np.arange(a, b)[:, None, None] / 8.0, (b - a, *jj8.shape))
+        coords = np.stack([kk8, np.broadcast_to(jj8, kk8.shape), np.broadcast_to(ii8, kk8.shape)])
+        return ndimage.map_coordinates(coarse, coords, order=1).astype(np.float32)
+    out = np.empty((len(zs), len(ys), len(xs)), dtype=np.int16)
     yy, xx = np.meshgrid(ys, xs, indexing="ij")
     voxel = float(np.mean(spec.spacing))
+    sigma = [spec.blur_mm / s for s in (sz, sy, sx)]
+    halo = int(np.ceil(4 * sigma[0])) if spec.blur_mm > 0 else 0
     chunk = 16
-    for k0 in range(0, len(zs), chunk):
-        z = zs[k0:k0 + chunk]
+    for k0 in range(0, len(zs), chunk):  # slabs with a halo for the blur: memory stays flat
+        k1 = min(len(zs), k0 + chunk)
+        a, b = max(0, k0 - halo), min(len(zs), k1 + halo)
+        z = zs[a:b]
         p = np.stack(np.broadcast_arrays(xx[None], yy[None], z[:, None, None]), axis=-1)
         hp_intact = geo.hemipelvis_intact(p)
         hp = hp_intact
         for gap in geo.gaps:
             hp = np.maximum(hp, -gap.sdf(p))
         bone = np.minimum(np.minimum(hp, geo.femur(p, hp_intact)), geo.sacrum(p, hp_intact))
-        out[k0:k0 + chunk] = _tissue_hu(p, bone, geo, voxel, smooth[k0:k0 + chunk])
-        task.report("Building the phantom", (k0 + chunk) / len(zs))
-    if spec.blur_mm > 0:
-        out = ndimage.gaussian_filter(out, [spec.blur_mm / s for s in (sz, sy, sx)])
-    out += rng.normal(0.0, spec.noise_hu, out.shape).astype(np.float32)
-    vol = Volume(np.clip(np.rint(out), -1024, 3071).astype(np.int16), spacing=(sx, sy, sz),
+        hu = _tissue_hu(p, bone, geo, voxel, cancellous_field(a, b)).astype(np.float32)
+        if spec.blur_mm > 0:
+            hu = ndimage.gaussian_filter(hu, sigma, mode="nearest")
+        hu = hu[k0 - a:k0 - a + (k1 - k0)]
+        hu += rng.normal(0.0, spec.noise_hu, hu.shape).astype(np.float32)
+        out[k0:k1] = np.clip(np.rint(hu), -1024, 3071)
+        task.report("Building the phantom", k1 / len(zs))
+    vol = Volume(out, spacing=(sx, sy, sz),
                  origin=(float(xs[0]), float(ys[0]), float(zs[0])), direction=np.eye(3),
                  source="AcetaDesk phantom")
     vol.patient = PatientInfo(name="PHANTOM^HEMIPELVIS", patient_id="ACETA-0001",

@@ -17,6 +17,47 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 REAL = HERE.parent.parent / "shared" / "data" / "pelvic-fracture-001" / "001_RI.nii.gz"
+BIG = HERE.parent / "out" / "bench" / "phantom_512x512x600.nii.gz"
+
+
+def make_big() -> None:
+    """The phantom on a 512 x 512 x 600 grid (0.5 mm, 256 x 256 x 300 mm), as a NIfTI file."""
+    from acetadesk.imaging.files import write_volume_file
+    from acetadesk.phantom import PhantomSpec, make_phantom
+
+    spec = PhantomSpec(spacing=(0.5, 0.5, 0.5), x_range=(-200.0, 56.0), y_range=(-128.0, 128.0),
+                       z_range=(-150.0, 150.0))
+    BIG.parent.mkdir(parents=True, exist_ok=True)
+    write_volume_file(make_phantom(spec), BIG)
+
+
+class StagePeaks:
+    """Samples the resident memory every 20 ms and keeps the peak of each stage."""
+
+    def __init__(self) -> None:
+        import threading
+
+        import psutil
+
+        self.stage = "segment"
+        self.peaks: dict[str, float] = {}
+        self._proc = psutil.Process()
+        self._run = True
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._thread.start()
+
+    def _sample(self) -> None:
+        while self._run:
+            rss = self._proc.memory_info().rss / 2**20
+            self.peaks[self.stage] = round(max(self.peaks.get(self.stage, 0.0), rss))
+            time.sleep(0.02)
+
+    def progress(self, stage: str, fraction: float) -> None:
+        self.stage = stage
+
+    def stop(self) -> None:
+        self._run = False
+        self._thread.join()
 
 
 def run_case(case: str) -> dict:
@@ -24,7 +65,8 @@ def run_case(case: str) -> dict:
     import numpy as np
 
     from acetadesk.headless import SegmentationOptions, run_pipeline
-    from acetadesk.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, PhantomSpec, make_phantom
+    from acetadesk.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, make_phantom
+    from acetadesk.progress import Task
     from acetadesk.surface.pipeline import FilterParameters, peak_memory_mb
 
     t0 = time.perf_counter()
@@ -37,16 +79,17 @@ def run_case(case: str) -> dict:
         volume = make_phantom()
         options = SegmentationOptions(lower_hu=SAMPLE_LOWER_HU, seed_mm=SAMPLE_SEED_MM)
     elif case == "big":
-        # the phantom on a 512 x 512 x 600 grid (0.5 x 0.5 x 0.5 mm, 256 x 256 x 300 mm)
-        spec = PhantomSpec(spacing=(0.5, 0.5, 0.5), x_range=(-200.0, 56.0), y_range=(-128.0, 128.0),
-                           z_range=(-150.0, 150.0))
-        volume = make_phantom(spec)
+        from acetadesk.imaging.files import read_volume_file
+
+        volume = read_volume_file(BIG)  # written beforehand by another process (see main)
         options = SegmentationOptions(lower_hu=SAMPLE_LOWER_HU, seed_mm=SAMPLE_SEED_MM)
     else:
         raise SystemExit(f"unknown case {case!r}")
     load_s = time.perf_counter() - t0
     memory_after_load = peak_memory_mb()
-    outcome = run_pipeline(volume, options, FilterParameters())
+    sampler = StagePeaks()
+    outcome = run_pipeline(volume, options, FilterParameters(), Task(sampler.progress))
+    sampler.stop()
     r = outcome.result
     return {
         "case": case,
@@ -62,6 +105,7 @@ def run_case(case: str) -> dict:
         "printable": bool(r.checks.printable),
         "peak_memory_after_load_mb": round(memory_after_load, 0),
         "peak_memory_mb": round(peak_memory_mb(), 0),
+        "peak_rss_by_stage_mb": sampler.peaks,
         "voxels": int(np.prod(volume.array.shape)),
     }
 
@@ -70,11 +114,16 @@ def main(argv: list[str]) -> int:
     if len(argv) > 1 and argv[1] == "--one":
         print(json.dumps(run_case(argv[2])))
         return 0
+    if len(argv) > 1 and argv[1] == "--make-big":
+        make_big()
+        return 0
     cases = argv[1:] or ["real", "phantom", "big"]
     for case in cases:
         if case == "real" and not REAL.is_file():
             print(f"{case}: skipped ({REAL} absent)")
             continue
+        if case == "big" and not BIG.is_file():
+            subprocess.run([sys.executable, __file__, "--make-big"], check=True)
         proc = subprocess.run([sys.executable, __file__, "--one", case], capture_output=True, text=True)
         if proc.returncode != 0:
             print(f"{case}: FAILED\n{proc.stderr[-2000:]}")
@@ -85,7 +134,10 @@ def main(argv: list[str]) -> int:
               f"filter {m['filter_total_s']:.1f} s ({stages}); "
               f"segmentation {m['segmentation_s']:.1f} s, mesh {m['mesh_extraction_s']:.1f} s; "
               f"shell {m['shell_vertices']:,} vertices, printable={m['printable']}; "
-              f"peak memory {m['peak_memory_mb']:.0f} MB")
+              f"peak memory {m['peak_memory_mb']:.0f} MB (after loading the CT: "
+              f"{m['peak_memory_after_load_mb']:.0f} MB)")
+        print("   peak resident memory by stage (MB): "
+              + ", ".join(f"{k} {v:.0f}" for k, v in m["peak_rss_by_stage_mb"].items()))
     return 0
 
 

@@ -23,6 +23,22 @@ def label_islands(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return labels.astype(np.int32, copy=False), sizes
 
 
+def _cropped(mask: np.ndarray) -> tuple[tuple[slice, slice, slice], np.ndarray]:
+    """The mask's bounding box and the mask inside it (labelling a crop saves memory)."""
+    from acetadesk.segmentation.labelmap import _bounding_box
+
+    box = _bounding_box(mask)
+    if box is None:
+        raise SegmentationError("the segmentation is empty; threshold the CT first")
+    return box, mask[box]
+
+
+def _expand(box: tuple[slice, slice, slice], inner: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    full = np.zeros(shape, dtype=bool)
+    full[box] = inner
+    return full
+
+
 def _index_of(labelmap: LabelMap, point_mm: np.ndarray) -> tuple[int, int, int]:
     ijk = np.rint(labelmap.reference.physical_to_index(np.asarray(point_mm, float))).astype(int)
     i, j, k = (int(v) for v in ijk)
@@ -44,11 +60,15 @@ def _nearest_label(labels: np.ndarray, kji: tuple[int, int, int], radius: int = 
 
 def keep_island_at(labelmap: LabelMap, point_mm: np.ndarray) -> int:
     """Keep only the piece containing (or next to) `point_mm`; returns its voxel count."""
-    labels, sizes = label_islands(labelmap.mask)
-    label = _nearest_label(labels, _index_of(labelmap, point_mm))
+    kji = _index_of(labelmap, point_mm)
+    box, inner = _cropped(labelmap.mask)
+    local = tuple(int(np.clip(c - b.start, 0, b.stop - b.start - 1)) for c, b in zip(kji, box, strict=True))
+    near = all(b.start - 3 <= c < b.stop + 3 for c, b in zip(kji, box, strict=True))
+    labels, sizes = label_islands(inner)
+    label = _nearest_label(labels, local) if near else 0  # type: ignore[arg-type]
     if label == 0:
         raise SegmentationError("no segmented piece at the seed point; click on the bone to keep")
-    labelmap.set_mask(labels == label, "Keep island")
+    labelmap.set_mask(_expand(box, labels == label, labelmap.mask.shape), "Keep island")
     return int(sizes[label])
 
 
@@ -64,7 +84,8 @@ def remove_island_at(labelmap: LabelMap, point_mm: np.ndarray) -> int:
 
 def remove_small_islands(labelmap: LabelMap, min_volume_mm3: float) -> int:
     """Drop every piece smaller than `min_volume_mm3`; returns how many pieces were dropped."""
-    labels, sizes = label_islands(labelmap.mask)
+    box, inner = _cropped(labelmap.mask)
+    labels, sizes = label_islands(inner)
     min_voxels = min_volume_mm3 / labelmap.reference.voxel_volume_mm3
     small = (sizes < min_voxels) & (sizes > 0)
     if not small.any():
@@ -75,7 +96,7 @@ def remove_small_islands(labelmap: LabelMap, min_volume_mm3: float) -> int:
     if not new.any():
         raise SegmentationError(
             f"every piece is smaller than {min_volume_mm3:g} mm^3; lower the minimum island size")
-    labelmap.set_mask(new, f"Remove islands < {min_volume_mm3:g} mm3")
+    labelmap.set_mask(_expand(box, new, labelmap.mask.shape), f"Remove islands < {min_volume_mm3:g} mm3")
     return int(small.sum())
 
 

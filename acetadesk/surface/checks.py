@@ -77,36 +77,8 @@ def boundary_edges(faces: np.ndarray) -> np.ndarray:
     return _face_edges(faces)[counts[inverse] == 1]
 
 
-def _nonmanifold_vertices(faces: np.ndarray, n_points: int) -> int:
-    """Vertices whose incident faces form more than one edge-connected fan."""
-    nf = len(faces)
-    corner = np.arange(3 * nf).reshape(nf, 3)  # corner id of (face, slot)
-    # for every face edge (slot s -> s+1), the two corners at its ends
-    ends = np.concatenate([corner[:, [0, 1]], corner[:, [1, 2]], corner[:, [2, 0]]])
-    e = _face_edges(faces)
-    key = np.sort(e, axis=1)
-    n = np.int64(n_points)
-    order = np.argsort(key[:, 0] * n + key[:, 1], kind="stable")
-    ks, es, en = key[order], e[order], ends[order]
-    same = np.all(ks[1:] == ks[:-1], axis=1)
-    a, b = np.flatnonzero(same), np.flatnonzero(same) + 1
-    # link the corners of the same vertex on the two faces sharing the edge
-    va_a = np.where(es[a, 0] == ks[a, 0], en[a, 0], en[a, 1])
-    va_b = np.where(es[b, 0] == ks[b, 0], en[b, 0], en[b, 1])
-    vb_a = np.where(es[a, 0] == ks[a, 1], en[a, 0], en[a, 1])
-    vb_b = np.where(es[b, 0] == ks[b, 1], en[b, 0], en[b, 1])
-    rows = np.concatenate([va_a, vb_a])
-    cols = np.concatenate([va_b, vb_b])
-    n = 3 * nf
-    graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n, n))
-    _, labels = connected_components(graph, directed=False)
-    vertex_of_corner = faces.ravel()
-    pairs = np.unique(vertex_of_corner.astype(np.int64) * (3 * nf) + labels)
-    fans = np.bincount(pairs // (3 * nf), minlength=n_points)
-    return int(np.count_nonzero(fans > 1))
-
-
-def count_self_intersections(points: np.ndarray, faces: np.ndarray) -> int:
+def count_self_intersections(points: np.ndarray, faces: np.ndarray,
+                             edges: np.ndarray | None = None) -> int:
     """Edges that pass through a triangle they do not belong to (any such edge means an intersection).
 
     Two non-coplanar triangles intersect only if an edge of one crosses the other, so casting every
@@ -117,7 +89,7 @@ def count_self_intersections(points: np.ndarray, faces: np.ndarray) -> int:
 
     if len(faces) == 0:
         return 0
-    uniq, _, _ = edge_counts(faces)
+    uniq = edge_counts(faces)[0] if edges is None else edges
     pts = points - points.mean(axis=0)  # centred, so float32 keeps ~1e-5 mm precision
     a = pts[uniq[:, 0]]
     b = pts[uniq[:, 1]]
@@ -128,14 +100,17 @@ def count_self_intersections(points: np.ndarray, faces: np.ndarray) -> int:
     ok = length > 3 * margin
     a, d, length, margin = a[ok], d[ok], length[ok], margin[ok]
     scene = rtcs.EmbreeScene()
-    TriangleMesh(scene, pts[faces].astype(np.float32))
+    TriangleMesh(scene, pts.astype(np.float32), faces.astype(np.uint32))
     fn = np.cross(pts[faces[:, 1]] - pts[faces[:, 0]], pts[faces[:, 2]] - pts[faces[:, 0]])
     fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
     edges = uniq[ok]
     dirs = d / length[:, None]
     start = a + margin[:, None] * dirs
     remaining = length - 2 * margin
-    live = np.arange(len(edges))
+    # a cheap any-hit pass first: most edges touch nothing and need no closer look
+    blocked = scene.run(start.astype(np.float32), dirs.astype(np.float32),
+                        dists=remaining.astype(np.float32), query="OCCLUDED")
+    live = np.flatnonzero(np.asarray(blocked) >= 0)
     crossings = 0
     for _ in range(4):  # a contact or grazing hit can hide a crossing behind it: look past it
         if live.size == 0:
@@ -163,21 +138,31 @@ def count_self_intersections(points: np.ndarray, faces: np.ndarray) -> int:
 
 
 def check_shell(mesh: pv.PolyData, self_intersections: bool = True) -> ShellChecks:
-    """Run every check on a closed shell mesh."""
+    """Run every check on a closed shell mesh (one sort of the edges serves all but the rays)."""
     f = faces_of(mesh)
     pts = np.asarray(mesh.points, dtype=float)
     if len(f) == 0:
         return ShellChecks(False, False, False, False, 0, 0, 0, 0, 0, 0.0)
-    _, counts, _ = edge_counts(f)
-    n_boundary = int(np.count_nonzero(counts == 1))
-    n_nonmanifold_e = int(np.count_nonzero(counts > 2))
-    directed = _face_edges(f)
-    _, dcounts = np.unique(directed[:, 0] * np.int64(len(pts)) + directed[:, 1], return_counts=True)
-    oriented = bool(np.all(dcounts == 1))
-    nm_vertices = _nonmanifold_vertices(f, len(pts))
-    n_comp = count_components(f, len(pts))
+    nf = len(f)
+    e = _face_edges(f)
+    n = np.int64(len(pts))
+    key = np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1])
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    run = np.diff(np.r_[starts, len(ks)])
+    n_boundary = int(np.count_nonzero(run == 1))
+    n_nonmanifold_e = int(np.count_nonzero(run > 2))
+    pair = starts[run == 2]
+    p, q = order[pair], order[pair + 1]  # the two face edges of every properly shared edge
+    oriented = bool(np.all(e[p, 0] != e[q, 0])) and n_nonmanifold_e == 0
+    nm_vertices = _nonmanifold_vertices_from_pairs(f, len(pts), p, q)
+    n_comp = _face_components(nf, p % nf, q % nf)
     vol = signed_volume(pts, f)
-    inter = count_self_intersections(pts, f) if self_intersections else 0
+    inter = 0
+    if self_intersections:
+        edges = e[order[starts]]
+        inter = count_self_intersections(pts, f, edges)
     return ShellChecks(
         watertight=n_boundary == 0 and n_nonmanifold_e == 0,
         manifold=n_nonmanifold_e == 0 and nm_vertices == 0,
@@ -190,6 +175,40 @@ def check_shell(mesh: pv.PolyData, self_intersections: bool = True) -> ShellChec
         components=n_comp,
         volume_mm3=abs(vol),
     )
+
+
+def _face_components(n_faces: int, fa: np.ndarray, fb: np.ndarray) -> int:
+    """Number of edge-connected pieces, from the face pairs that share an edge."""
+    graph = coo_matrix((np.ones(len(fa), dtype=np.int8), (fa, fb)), shape=(n_faces, n_faces))
+    count, _ = connected_components(graph, directed=False)
+    return int(count)
+
+
+def _nonmanifold_vertices_from_pairs(faces: np.ndarray, n_points: int, p: np.ndarray,
+                                     q: np.ndarray) -> int:
+    """Vertices whose corners form more than one fan, from the face-edge pairs sharing an edge.
+
+    Face edge i (of the 3F, slot block i // F) runs from corner 3 (i % F) + i // F to the next
+    corner of its face. Joining the corners of the same vertex across every shared edge and
+    counting the groups per vertex finds pinched vertices.
+    """
+    nf = len(faces)
+    slot_p, face_p = p // nf, p % nf
+    slot_q, face_q = q // nf, q % nf
+    start_p = 3 * face_p + slot_p
+    end_p = 3 * face_p + (slot_p + 1) % 3
+    start_q = 3 * face_q + slot_q
+    end_q = 3 * face_q + (slot_q + 1) % 3
+    flat = faces.ravel()
+    same_dir = flat[start_p] == flat[start_q]
+    rows = np.concatenate([start_p, end_p])
+    cols = np.concatenate([np.where(same_dir, start_q, end_q), np.where(same_dir, end_q, start_q)])
+    n = 3 * nf
+    graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    groups = np.unique(flat.astype(np.int64) * n + labels)
+    fans = np.bincount(groups // n, minlength=n_points)
+    return int(np.count_nonzero(fans > 1))
 
 
 def component_labels(faces: np.ndarray, n_points: int) -> np.ndarray:

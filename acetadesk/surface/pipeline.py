@@ -52,7 +52,7 @@ class FilterParameters:
     resolution_mm: float = 0.5
     working_resolution_mm: float = 1.0
     envelope_resolution_mm: float = 2.0
-    shell_voxel_mm: float = 0.4
+    shell_voxel_mm: float = 0.5
 
     def validate(self) -> None:
         """Raise FilterError with a plain reason when a value cannot work."""

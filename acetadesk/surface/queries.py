@@ -46,7 +46,8 @@ class RayCaster:
         self._scene = rtcs.EmbreeScene()
         # Embree works in float32: shift to the mesh centre so large patient coordinates keep precision
         self._shift = pts.mean(axis=0) if len(pts) else np.zeros(3)
-        TriangleMesh(self._scene, (pts - self._shift)[faces_of(mesh)].astype(np.float32))
+        TriangleMesh(self._scene, (pts - self._shift).astype(np.float32),
+                     faces_of(mesh).astype(np.uint32))
 
     def first_hit(self, origins: np.ndarray, directions: np.ndarray,
                   max_distance: float | np.ndarray = np.inf) -> tuple[np.ndarray, np.ndarray]:

@@ -20,30 +20,26 @@ def _home_override() -> Path | None:
     return Path(value) if value else None
 
 
-def user_data_dir() -> Path:
-    """The user's data folder (job record, Cura definitions, recent cases); `ACETADESK_HOME` overrides."""
+def _user_dir(kind: str, windows_env: str, windows_default: str, xdg_env: str, xdg_default: str) -> Path:
     override = _home_override()
     if override:
-        path = override / "data"
+        path = override / kind
     elif sys.platform == "win32":
-        path = Path(os.environ.get("LOCALAPPDATA", Path.home() / "AppData/Local")) / "AcetaDesk"
+        path = Path(os.environ.get(windows_env, Path.home() / windows_default)) / "AcetaDesk"
     else:
-        path = Path(os.environ.get("XDG_DATA_HOME", Path.home() / ".local/share")) / "acetadesk"
+        path = Path(os.environ.get(xdg_env, Path.home() / xdg_default)) / "acetadesk"
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+def user_data_dir() -> Path:
+    """The user's data folder (job record, Cura definitions, recent cases); `ACETADESK_HOME` overrides."""
+    return _user_dir("data", "LOCALAPPDATA", "AppData/Local", "XDG_DATA_HOME", ".local/share")
 
 
 def user_config_dir() -> Path:
     """The user's settings folder (editable printer profiles); `ACETADESK_HOME` overrides."""
-    override = _home_override()
-    if override:
-        path = override / "config"
-    elif sys.platform == "win32":
-        path = Path(os.environ.get("APPDATA", Path.home() / "AppData/Roaming")) / "AcetaDesk"
-    else:
-        path = Path(os.environ.get("XDG_CONFIG_HOME", Path.home() / ".config")) / "acetadesk"
-    path.mkdir(parents=True, exist_ok=True)
-    return path
+    return _user_dir("config", "APPDATA", "AppData/Roaming", "XDG_CONFIG_HOME", ".config")
 
 
 def shared_data_dir() -> Path:

@@ -87,6 +87,8 @@ def count_self_intersections(points: np.ndarray, faces: np.ndarray,
     from embreex import rtcore_scene as rtcs
     from embreex.mesh_construction import TriangleMesh
 
+    from acetadesk.surface.queries import run_rays
+
     if len(faces) == 0:
         return 0
     uniq = edge_counts(faces)[0] if edges is None else edges
@@ -108,15 +110,15 @@ def count_self_intersections(points: np.ndarray, faces: np.ndarray,
     start = a + margin[:, None] * dirs
     remaining = length - 2 * margin
     # a cheap any-hit pass first: most edges touch nothing and need no closer look
-    blocked = scene.run(start.astype(np.float32), dirs.astype(np.float32),
-                        dists=remaining.astype(np.float32), query="OCCLUDED")
+    blocked = run_rays(scene, start.astype(np.float32), dirs.astype(np.float32),
+                       remaining.astype(np.float32), "OCCLUDED")
     live = np.flatnonzero(np.asarray(blocked) >= 0)
     crossings = 0
     for _ in range(4):  # a contact or grazing hit can hide a crossing behind it: look past it
         if live.size == 0:
             break
-        out = scene.run(start[live].astype(np.float32), dirs[live].astype(np.float32),
-                        dists=remaining[live].astype(np.float32).copy(), query="INTERSECT", output=True)
+        out = run_rays(scene, start[live].astype(np.float32), dirs[live].astype(np.float32),
+                       remaining[live].astype(np.float32), "INTERSECT", output=True)
         tri = np.asarray(out["primID"]).astype(np.int64)
         t = np.asarray(out["tfar"], dtype=np.float64)
         hit = tri >= 0

@@ -133,6 +133,19 @@ def peak_memory_mb() -> float:
         return psutil.Process().memory_info().peak_wset / 2**20
 
 
+def cluster_decimate(mesh: pv.PolyData, spacing_mm: float) -> pv.PolyData:
+    """A coarse copy of a mesh by vertex clustering (VTK's quadric clustering), for rough queries."""
+    import vtk
+
+    q = vtk.vtkQuadricClustering()
+    q.SetInputData(mesh)
+    q.AutoAdjustNumberOfDivisionsOff()
+    q.SetDivisionSpacing(spacing_mm, spacing_mm, spacing_mm)
+    q.Update()
+    out = pv.wrap(q.GetOutput())
+    return out if out.n_cells else mesh
+
+
 def enclosing_sphere(mesh: pv.PolyData, clearance_mm: float, edge_mm: float) -> pv.PolyData:
     """An icosphere around the mesh's bounding box, `clearance_mm` clear of it."""
     b = np.asarray(mesh.bounds).reshape(3, 2)
@@ -185,11 +198,14 @@ class SurfaceFilter:
             finish()
 
             report, finish = stage("envelope")
-            s = enclosing_sphere(segmented, p.offset_mm + 5.0, p.envelope_resolution_mm)
+            # the envelope keeps O = 15 mm from M: a coarse copy of M answers its queries as well,
+            # and the start sphere needs only a few vertices (the first remesh evens them out)
+            coarse = ClosestPoints(cluster_decimate(segmented, p.envelope_resolution_mm / 2))
+            s = enclosing_sphere(segmented, p.offset_mm + 5.0, 4 * p.envelope_resolution_mm)
             for i in range(p.iterations_before):
                 if i > 0:
                     s = remesh(s, p.envelope_resolution_mm)
-                s = shrink(s, target, p.offset_mm)
+                s = shrink(s, coarse if p.offset_mm > 0 else target, p.offset_mm)
                 report((i + 1) / max(1, p.iterations_before))
             inter["envelope"] = s
             finish()

@@ -5,6 +5,9 @@ Both take (N, 3) arrays and answer in compiled code: nothing here loops over poi
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import pyvista as pv
 
@@ -35,6 +38,34 @@ class ClosestPoints:
         return self.query(points)[0]
 
 
+PARALLEL_RAYS = 200_000
+"""Batches at least this large are split over the cores (embreex releases the GIL)."""
+
+
+def run_rays(scene, origins: np.ndarray, directions: np.ndarray, tfar: np.ndarray, query: str,
+             output: bool = False):
+    """Cast a batch on an Embree scene, split over the cores when it is large.
+
+    Returns what `EmbreeScene.run` returns: an int array (hit primitive or -1) or, with
+    `output`, a dict of arrays.
+    """
+    n = len(origins)
+    workers = min(os.cpu_count() or 1, 8)
+    if n < PARALLEL_RAYS or workers == 1:
+        return scene.run(origins, directions, dists=tfar.copy(), query=query, output=output)
+    parts = np.array_split(np.arange(n), workers)
+
+    def one(idx: np.ndarray):
+        return scene.run(origins[idx], directions[idx], dists=tfar[idx].copy(), query=query,
+                         output=output)
+
+    with ThreadPoolExecutor(workers) as pool:
+        results = list(pool.map(one, parts))
+    if not output:
+        return np.concatenate([np.asarray(r) for r in results])
+    return {k: np.concatenate([np.asarray(r[k]) for r in results]) for k in results[0]}
+
+
 class RayCaster:
     """First hits of many rays on a fixed mesh (Embree through embreex)."""
 
@@ -59,7 +90,7 @@ class RayCaster:
         d = np.asarray(directions, dtype=np.float32)
         tfar = np.broadcast_to(np.asarray(max_distance, dtype=np.float64), (n,))
         tfar = np.where(np.isfinite(tfar), tfar, 1e30).astype(np.float32)
-        out = self._scene.run(o, d, dists=tfar.copy(), query="INTERSECT", output=True)
+        out = run_rays(self._scene, o, d, tfar, "INTERSECT", output=True)
         prim = np.asarray(out["primID"]).astype(np.int64)
         t = np.asarray(out["tfar"], dtype=np.float64)
         dist = np.where(prim >= 0, t, np.inf)

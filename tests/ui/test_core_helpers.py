@@ -42,14 +42,15 @@ def _voxel_at_extreme(vol: Volume, axis: int, sign: float) -> tuple[int, int, in
     return corners[int(np.argmax([sign * p[axis] for p in mm]))]
 
 
-@pytest.mark.parametrize("direction", [np.eye(3), np.diag([-1.0, -1.0, 1.0]),
-                                       np.array([[0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0]])])
+@pytest.mark.parametrize(
+    "direction", [np.eye(3), np.diag([-1.0, -1.0, 1.0]), np.array([[0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0]])]
+)
 def test_views_follow_the_radiological_convention(direction):
     vol = _marked_volume(direction)
     for view, (axis, sign, where) in {
-        "axial": (0, -1, "left"),      # patient's right (-x) on the screen's left
-        "coronal": (2, +1, "top"),     # superior (+z) at the top
-        "sagittal": (1, -1, "left"),   # anterior (-y) on the left
+        "axial": (0, -1, "left"),  # patient's right (-x) on the screen's left
+        "coronal": (2, +1, "top"),  # superior (+z) at the top
+        "sagittal": (1, -1, "left"),  # anterior (-y) on the left
     }.items():
         g = SliceGeometry.of(vol, view)
         kji = _voxel_at_extreme(vol, axis, sign)
@@ -97,8 +98,7 @@ def test_slice_threshold_matches_the_volume_threshold():
     full = threshold_mask(vol, 250, 1200)
     g = SliceGeometry.of(vol, "sagittal")
     for idx in range(g.n_slices):
-        assert np.array_equal(threshold_slice(g.extract(vol.array, idx), 250, 1200),
-                              g.extract(full, idx))
+        assert np.array_equal(threshold_slice(g.extract(vol.array, idx), 250, 1200), g.extract(full, idx))
     with pytest.raises(SegmentationError):
         threshold_mask(vol, 300, 200)
 

@@ -1,0 +1,188 @@
+"""Long printing tasks of the desktop app, run in a child process (`acetadesk.processes`), no Qt.
+
+They chain the printing package's own functions (estimate, placement, slicing) and return small,
+picklable results: JSON estimates and file paths. The placed model is written to a file so the
+window can show it on the bed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from acetadesk.errors import PrintingError
+from acetadesk.progress import Task
+
+
+def _scaled(task: Task, start: float, end: float, prefix: str) -> Task:
+    def progress(stage: str, fraction: float) -> None:
+        task.progress(f"{prefix}: {stage}", start + (end - start) * max(0.0, min(1.0, fraction)))
+
+    return Task(progress, task.cancel)
+
+
+def chosen_rotation(estimate_json: dict[str, Any]) -> np.ndarray | None:
+    """The rotation of the orientation an automatic estimate chose (None when it had no candidates)."""
+    for cand in estimate_json.get("orientation_candidates") or []:
+        if cand.get("chosen"):
+            return np.asarray(cand["rotation"], dtype=float)
+    return None
+
+
+def place_model(model: str, profile_id: str | None, rotation: list | None, out: str) -> dict[str, Any]:
+    """Place a model on the bed as it will print; writes the placed mesh to `out` (STL).
+
+    Returns the build volume, the model's size, whether it fits and, if not, the refusal text.
+    """
+    from acetadesk.printing.placement import ModelTooLarge, Orientation, place_on_plate
+    from acetadesk.printing.profiles import get_profile
+    from acetadesk.printing.slicer import build_volume, load_mesh
+
+    profile = get_profile(profile_id)
+    volume = build_volume(profile, profile.resolve())
+    mesh = load_mesh(model)
+    orientation = Orientation(np.asarray(rotation, float), "chosen") if rotation is not None else None
+    try:
+        placed = place_on_plate(mesh, orientation, volume)
+        fits, message, placed_mesh = True, "", placed.mesh
+        size = placed.size_mm
+    except ModelTooLarge as exc:  # show it anyway, centred, so the user sees by how much
+        fits, message = False, str(exc)
+        placed_mesh = mesh.copy()
+        if orientation is not None:
+            placed_mesh.apply_transform(orientation.matrix4())
+        lo, hi = placed_mesh.bounds
+        placed_mesh.apply_translation(
+            [volume.width_mm / 2 - (lo[0] + hi[0]) / 2, volume.depth_mm / 2 - (lo[1] + hi[1]) / 2, -lo[2]]
+        )
+        size = tuple(float(v) for v in hi - lo)
+    else:
+        # the placement centres the footprint on x = y = 0; the bed view's origin is the corner
+        placed_mesh.apply_translation([volume.width_mm / 2, volume.depth_mm / 2, 0.0])
+    placed_mesh.export(out, file_type="stl")
+    return {
+        "placed": out,
+        "fits": fits,
+        "message": message,
+        "size_mm": list(size),
+        "build_mm": list(profile.build_volume_mm),
+        "printer": profile.name,
+    }
+
+
+def estimate_case(
+    task: Task, models: dict[str, str], profile_id: str | None, out_dir: str, top_k: int = 3
+) -> dict[str, Any]:
+    """Estimate each model (automatic orientation) and place the shell on the bed as chosen."""
+    from acetadesk.printing.estimate import estimate_model
+    from acetadesk.printing.placement import ModelTooLarge
+    from acetadesk.printing.profiles import get_profile
+
+    profile = get_profile(profile_id)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    estimates: dict[str, Any] = {}
+    refusals: dict[str, str] = {}
+    names = list(models)
+    for i, name in enumerate(names):
+        sub = _scaled(task, i / len(names), (i + 1) / len(names), name)
+        try:
+            est = estimate_model(
+                models[name],
+                profile,
+                orientation="auto",
+                task=sub,
+                top_k=top_k,
+                keep_gcode=out / f"{name}.gcode",
+                model_name=f"{name}.stl",
+            )
+        except ModelTooLarge as exc:
+            refusals[name] = str(exc)
+            continue
+        estimates[name] = est.to_json()
+        estimates[name]["gcode"] = str(out / f"{name}.gcode")
+    shell = "shell" if "shell" in models else names[0]
+    rotation = chosen_rotation(estimates.get(shell, {}))
+    placement = place_model(
+        models[shell],
+        profile_id,
+        None if rotation is None else rotation.tolist(),
+        str(out / f"{shell}_placed.stl"),
+    )
+    task.report("done", 1.0)
+    return {"estimates": estimates, "refusals": refusals, "placement": placement}
+
+
+def slice_for_print(
+    task: Task, model: str, out: str, profile_id: str | None, flavor: str, rotation: list | None
+) -> dict[str, Any]:
+    """Slice the model for printing in the chosen orientation and flavour; returns the figures."""
+    from acetadesk.printing.placement import Orientation
+    from acetadesk.printing.profiles import get_profile
+    from acetadesk.printing.slicer import slice_model
+
+    if flavor not in ("marlin", "ultigcode"):
+        raise PrintingError(f"unknown G-code flavour {flavor!r}; use marlin (USB) or ultigcode (SD card)")
+    profile = get_profile(profile_id)
+    orientation = Orientation(np.asarray(rotation, float), "chosen") if rotation is not None else "auto"
+    result = slice_model(
+        model,
+        Path(out),
+        profile,
+        flavor=flavor,
+        orientation=orientation,
+        task=task,
+        model_name=Path(model).name,
+    )
+    return {
+        "gcode": str(result.gcode_path),
+        "print_time_s": result.print_time_s,
+        "filament_mm": result.filament_mm,
+        "layer_count": result.layer_count,
+        "flavor": result.flavor,
+        "orientation": result.orientation,
+        "size_mm": list(result.size_mm),
+        "engine_seconds": result.engine_seconds,
+        "printer": profile.name,
+        "settings": {k: v for k, v in result.settings.items() if isinstance(v, int | float | str | bool)},
+    }
+
+
+def validate_print(
+    task: Task,
+    planned: str,
+    printed: str,
+    tolerance_mm: float,
+    filter_parameters: dict | None,
+    report_dir: str,
+    case_label: str,
+) -> dict[str, Any]:
+    """Validate a printed model (its CT or a surface scan) against the planned shell, automatic alignment.
+
+    Writes the validation report into `report_dir`; returns the summary numbers, the report's and
+    the distance-coloured shell's files, and a histogram of the distances.
+    """
+    from acetadesk.surface.mesh import read_mesh
+    from acetadesk.validation import ValidationSettings, load_printed, validate
+    from acetadesk.validation.report import MESH_NAME, write_report
+
+    plan = read_mesh(planned)
+    printed_model = load_printed(printed, task)
+    result = validate(
+        plan,
+        printed_model,
+        settings=ValidationSettings(tolerance_mm=tolerance_mm),
+        filter_parameters=filter_parameters,
+        task=task,
+    )
+    html = write_report(result, report_dir, case=case_label, inputs={"printed": Path(printed).name})
+    d = np.asarray(result.distances_mm, dtype=float)
+    counts, edges = np.histogram(d, bins=40)
+    return {
+        "summary": result.summary(),
+        "report": str(html),
+        "mesh": str(Path(report_dir) / MESH_NAME),
+        "histogram": {"counts": counts.tolist(), "edges": edges.tolist()},
+    }

@@ -1,0 +1,104 @@
+"""Starting the desktop program: the Qt application, the log file, the crash hook, the windows."""
+
+from __future__ import annotations
+
+import logging
+import logging.handlers
+import sys
+import traceback
+from pathlib import Path
+
+from PySide6.QtCore import QTimer
+from PySide6.QtWidgets import QApplication
+
+from acetadesk.paths import user_data_dir
+
+_handler: logging.Handler | None = None
+
+
+def log_file() -> Path:
+    """The program's log (no patient data is ever logged)."""
+    folder = user_data_dir() / "logs"
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder / "acetadesk-ui.log"
+
+
+def setup_logging() -> None:
+    """Log warnings and errors of the session to `log_file()` (rotated at 2 MB)."""
+    global _handler
+    if _handler is not None:
+        return
+    _handler = logging.handlers.RotatingFileHandler(
+        log_file(), maxBytes=2_000_000, backupCount=3, encoding="utf-8"
+    )
+    _handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    _handler.setLevel(logging.INFO)
+    logging.getLogger("acetadesk").addHandler(_handler)
+    logging.getLogger("acetadesk").setLevel(logging.INFO)
+
+
+def _excepthook(kind, value, tb) -> None:
+    """An error nobody caught (a bug in a slot): log it, tell the user in a sentence, keep running."""
+    logging.getLogger("acetadesk.ui").error(
+        "uncaught error:\n%s", "".join(traceback.format_exception(kind, value, tb))
+    )
+    app = QApplication.instance()
+    for w in app.topLevelWidgets() if app else []:
+        if hasattr(w, "show_error") and w.isVisible():
+            w.show_error(
+                "Internal error",
+                f"Something went wrong ({kind.__name__}); your work was not "
+                "lost. Save the case and restart if the window misbehaves.",
+                "details",
+            )
+            return
+
+
+def make_app(argv: list[str] | None = None) -> QApplication:
+    """The Qt application (the existing one if there is one)."""
+    app = QApplication.instance()
+    if app is None:
+        app = QApplication(argv if argv is not None else sys.argv[:1])
+    app.setApplicationName("AcetaDesk")
+    app.setOrganizationName("AcetaDesk")
+    app.setStyle("Fusion")
+    setup_logging()
+    sys.excepthook = _excepthook
+    return app  # type: ignore[return-value]
+
+
+def open_main_window(sample: bool = False, path: str | None = None):
+    """Create and show the main window; open the sample or a path, or offer crash recovery."""
+    from acetadesk.ui.main_window import MainWindow
+
+    make_app()
+    window = MainWindow()
+    window.show()
+    if sample:
+        window.c.open_sample()
+    elif path:
+        window.c.open_path(path)
+    else:
+        QTimer.singleShot(200, window.offer_recovery)
+    return window
+
+
+def run(sample: bool = False, path: str | None = None) -> int:
+    """The program's event loop with the main window; returns the exit status."""
+    app = make_app()
+    window = open_main_window(sample, path)
+    code = app.exec()
+    del window
+    return int(code)
+
+
+def run_monitor() -> int:
+    """The print-room monitor window's event loop."""
+    from acetadesk.ui.monitor import MonitorWindow
+
+    app = make_app()
+    window = MonitorWindow()
+    window.show()
+    code = app.exec()
+    del window
+    return int(code)

@@ -1,0 +1,729 @@
+"""The main window: workflow steps on the left, slices and 3D in the middle, the step's panel on the right.
+
+Steps: Load, View, Segment, Filter, Print, Print room, Validate, with a "Next" path for the usual
+case. Errors from the core arrive as readable messages (never a traceback; details go to the log
+file); long work shows in the status bar with its stage and a Cancel button.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+from PySide6.QtCore import QCoreApplication, QDateTime, Qt
+from PySide6.QtGui import QAction, QKeySequence, QShortcut
+from PySide6.QtWidgets import (
+    QFileDialog,
+    QHBoxLayout,
+    QLabel,
+    QListWidget,
+    QListWidgetItem,
+    QMainWindow,
+    QMessageBox,
+    QProgressBar,
+    QPushButton,
+    QScrollArea,
+    QSplitter,
+    QStackedWidget,
+    QVBoxLayout,
+    QWidget,
+)
+
+from acetadesk import case as case_mod
+from acetadesk.ui.controller import Controller
+from acetadesk.ui.panels.filter_panel import FilterPanel
+from acetadesk.ui.panels.load_panel import LoadPanel
+from acetadesk.ui.panels.print_panel import PrintPanel
+from acetadesk.ui.panels.printroom_panel import PrintRoomPanel
+from acetadesk.ui.panels.segment_panel import SegmentPanel
+from acetadesk.ui.panels.validate_panel import ValidatePanel, validation_available
+from acetadesk.ui.panels.view_panel import ViewPanel
+from acetadesk.ui.print_controller import PrintController
+from acetadesk.ui.settings import Settings
+from acetadesk.ui.views.slice_view import SliceView
+from acetadesk.ui.views.view3d import View3D
+
+log = logging.getLogger(__name__)
+
+STEPS = (
+    ("load", "1  Load"),
+    ("view", "2  View"),
+    ("segment", "3  Segment"),
+    ("filter", "4  Filter"),
+    ("print", "5  Print"),
+    ("room", "6  Print room"),
+    ("validate", "7  Validate"),
+)
+NEXT = {"load": "view", "view": "segment", "segment": "filter", "filter": "print", "print": "room"}
+TOOL_KEYS = {
+    "N": "navigate",
+    "M": "measure",
+    "K": "keep",
+    "S": "scissors",
+    "P": "paint",
+    "E": "erase",
+    "C": "crop",
+}
+VOLUME_FILTER = "CT volumes (*.nii *.nii.gz *.nrrd *.nhdr *.mha *.mhd *.dcm);;All files (*)"
+
+
+class MainWindow(QMainWindow):
+    """AcetaDesk's window."""
+
+    def __init__(self, settings: Settings | None = None) -> None:
+        super().__init__()
+        self.setObjectName("main_window")
+        self.settings = settings or Settings()
+        self.c = Controller(self)
+        self.printing = PrintController(self.c, self)
+        self.c.ui_state_provider = self.ui_state
+        self.last_message: QMessageBox | None = None
+        self.messages: list[tuple[str, str]] = []  # (title, text) of every message shown
+        self._closing_ok = False
+        self.setAcceptDrops(True)
+        self.resize(1500, 940)
+
+        self._make_actions()
+        self._make_menus()
+        self._make_views()
+        self._make_panels()
+        self._make_status_bar()
+        self._connect()
+        self._restore_settings()
+        self.go_to("load")
+        self.update_title()
+
+    # --- construction ------------------------------------------------------------------------------
+    def _action(self, key: str, text: str, slot, shortcut=None, tip: str = "") -> QAction:
+        a = QAction(text, self)
+        a.setObjectName(f"action_{key}")
+        if shortcut:
+            a.setShortcuts(
+                [
+                    QKeySequence(s)
+                    for s in (
+                        [shortcut] if isinstance(shortcut, str | QKeySequence.StandardKey) else shortcut
+                    )
+                ]
+            )
+        a.setToolTip(tip or text)
+        a.setStatusTip(tip or text)
+        a.triggered.connect(slot)
+        self.addAction(a)
+        self.actions_[key] = a
+        return a
+
+    def _make_actions(self) -> None:
+        self.actions_: dict[str, QAction] = {}
+        c = self.c
+        self._action(
+            "open_folder",
+            "Open DICOM folder...",
+            self.open_folder_dialog,
+            "Ctrl+O",
+            "Open the CT's DICOM folder (all series are listed)",
+        )
+        self._action(
+            "open_file",
+            "Open CT file...",
+            self.open_file_dialog,
+            "Ctrl+Shift+O",
+            "Open a NIfTI, NRRD or MHA volume, or one DICOM file of a series",
+        )
+        self._action(
+            "open_case",
+            "Open case...",
+            self.open_case_dialog,
+            "Ctrl+Alt+O",
+            "Reopen a saved case (.acetacase folder) exactly as it was left",
+        )
+        self._action(
+            "open_sample",
+            "Open the sample case",
+            c.open_sample,
+            None,
+            "A synthetic fractured hemipelvis (no real patient), to try every step",
+        )
+        self._action(
+            "save", "Save case", self.save, "Ctrl+S", "Save the case (it is also autosaved after every step)"
+        )
+        self._action("save_as", "Save case as...", self.save_as_dialog, "Ctrl+Shift+S")
+        self._action(
+            "export_shell",
+            "Export shell (STL)...",
+            self.export_shell_dialog,
+            None,
+            "Write the shell as an STL file for another slicer",
+        )
+        self._action("quit", "Quit", self.close, "Ctrl+Q")
+        self._action("undo", "Undo", c.undo, ["Ctrl+Z"], "Undo the last segmentation edit")
+        self._action("redo", "Redo", c.redo, ["Ctrl+Y", "Ctrl+Shift+Z"], "Redo the last undone edit")
+        self._action("threshold", "Apply threshold", lambda: c.apply_threshold(), "Ctrl+T")
+        self._action("filter", "Make the shell", lambda: self.panels["filter"].run.click(), "Ctrl+R")
+        self._action("estimate", "Estimate", self.printing.estimate, "Ctrl+E")
+        self._action("cancel", "Cancel the running task", self.escape, "Esc")
+        self._action("next", "Next step", self.next_step, "Ctrl+Right")
+        self._action("back", "Previous step", self.previous_step, "Ctrl+Left")
+        self._action(
+            "monitor",
+            "Print-room monitor window",
+            self.open_monitor,
+            None,
+            "A window of its own for the print-room computer",
+        )
+        self._action("about", "About AcetaDesk", self.about, "F1")
+        for i, name in enumerate(("Bone", "Soft tissue", "Full range")):
+            self._action(
+                f"preset_{i}", f"Window: {name}", lambda _=False, n=name: c.set_preset(n), f"F{i + 5}"
+            )
+        for i, (key, _title) in enumerate(STEPS):
+            self._action(
+                f"step_{key}", f"Go to step {i + 1}", lambda _=False, k=key: self.go_to(k), f"Alt+{i + 1}"
+            )
+        self._tool_shortcuts = []
+        for key, tool in TOOL_KEYS.items():
+            sc = QShortcut(QKeySequence(key), self)
+            sc.activated.connect(lambda t=tool: c.set_tool(t))
+            self._tool_shortcuts.append(sc)
+
+    def _make_menus(self) -> None:
+        a = self.actions_
+        m = self.menuBar().addMenu("&File")
+        for key in ("open_folder", "open_file", "open_case", "open_sample"):
+            m.addAction(a[key])
+        self.recent_menu = m.addMenu("Recent")
+        m.addSeparator()
+        for key in ("save", "save_as", "export_shell"):
+            m.addAction(a[key])
+        m.addSeparator()
+        m.addAction(a["quit"])
+        m = self.menuBar().addMenu("&Edit")
+        for key in ("undo", "redo", "threshold"):
+            m.addAction(a[key])
+        m = self.menuBar().addMenu("&View")
+        for i in range(3):
+            m.addAction(a[f"preset_{i}"])
+        m.addSeparator()
+        m.addAction(a["monitor"])
+        m = self.menuBar().addMenu("&Steps")
+        for key, title in STEPS:
+            act = a[f"step_{key}"]
+            act.setText(title.split(maxsplit=1)[1])
+            m.addAction(act)
+        m.addSeparator()
+        m.addAction(a["next"])
+        m.addAction(a["back"])
+        m = self.menuBar().addMenu("&Help")
+        m.addAction(a["about"])
+
+    def _make_views(self) -> None:
+        self.slices = {v: SliceView(self.c, v) for v in ("axial", "coronal", "sagittal")}
+        self.view3d = View3D(self.c)
+        top = QSplitter(Qt.Orientation.Horizontal)
+        top.addWidget(self.slices["axial"])
+        top.addWidget(self.view3d)
+        bottom = QSplitter(Qt.Orientation.Horizontal)
+        bottom.addWidget(self.slices["coronal"])
+        bottom.addWidget(self.slices["sagittal"])
+        self.grid = QSplitter(Qt.Orientation.Vertical)
+        self.grid.setObjectName("view_grid")
+        self.grid.addWidget(top)
+        self.grid.addWidget(bottom)
+        self._inner = (top, bottom)
+        for s in (top, bottom, self.grid):
+            s.setChildrenCollapsible(False)
+        self.center = QStackedWidget()
+        self.center.addWidget(self.grid)
+        self.room = PrintRoomPanel(self.printing)
+        self.center.addWidget(self.room)
+
+    def _make_panels(self) -> None:
+        self.steps = QListWidget()
+        self.steps.setObjectName("step_list")
+        self.steps.setMaximumWidth(150)
+        self.steps.setStyleSheet("QListWidget { font-size: 13px; } QListWidget::item { padding: 8px; }")
+        for key, title in STEPS:
+            it = QListWidgetItem(title)
+            it.setData(Qt.ItemDataRole.UserRole, key)
+            self.steps.addItem(it)
+        self.steps.currentRowChanged.connect(lambda r: self.go_to(STEPS[r][0]) if r >= 0 else None)
+        validate = validation_available()
+        room_info = QWidget()
+        rl = QVBoxLayout(room_info)
+        note = QLabel(
+            "The print room lists every job of the job record, with the running job live.\n\n"
+            "On the print-room computer, `acetadesk monitor` opens this view as a window of "
+            "its own."
+        )
+        note.setWordWrap(True)
+        rl.addWidget(note)
+        open_mon = QPushButton("Open the monitor window")
+        open_mon.clicked.connect(self.open_monitor)
+        rl.addWidget(open_mon)
+        rl.addStretch(1)
+        self.panels = {
+            "load": LoadPanel(self.c, self.actions_),
+            "view": ViewPanel(self.c, self.slices),
+            "segment": SegmentPanel(self.c, self.start_3d_scissors),
+            "filter": FilterPanel(self.c, self.actions_),
+            "print": PrintPanel(self.printing, self.view3d.show_bed),
+            "room": room_info,
+            "validate": ValidatePanel(self.c, self.view3d.show_validation)
+            if validate
+            else QLabel("Validation of printed models comes with its own update."),
+        }
+        self.panel_stack = QStackedWidget()
+        for key, _ in STEPS:
+            scroll = QScrollArea()
+            scroll.setWidgetResizable(True)
+            scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
+            scroll.setWidget(self.panels[key])
+            self.panel_stack.addWidget(scroll)
+        self.back = QPushButton("‹ Back")
+        self.back.setObjectName("button_back")
+        self.next = QPushButton("Next ›")
+        self.next.setObjectName("button_next")
+        self.next.setDefault(True)
+        self.back.clicked.connect(self.previous_step)
+        self.next.clicked.connect(self.next_step)
+        right = QWidget()
+        right.setMinimumWidth(430)
+        right.setMaximumWidth(520)
+        rl = QVBoxLayout(right)
+        rl.setContentsMargins(0, 0, 0, 0)
+        self.step_title = QLabel("")
+        self.step_title.setStyleSheet("font-size: 16px; font-weight: bold; padding: 4px;")
+        rl.addWidget(self.step_title)
+        rl.addWidget(self.panel_stack, 1)
+        nav = QHBoxLayout()
+        nav.addWidget(self.back)
+        nav.addStretch(1)
+        nav.addWidget(self.next)
+        rl.addLayout(nav)
+        self.main_split = QSplitter(Qt.Orientation.Horizontal)
+        self.main_split.setObjectName("main_split")
+        self.main_split.addWidget(self.steps)
+        self.main_split.addWidget(self.center)
+        self.main_split.addWidget(right)
+        self.main_split.setStretchFactor(1, 1)
+        self.main_split.setSizes([140, 930, 440])
+        self.setCentralWidget(self.main_split)
+
+    def _make_status_bar(self) -> None:
+        sb = self.statusBar()
+        self.hover = QLabel("")
+        self.hover.setObjectName("hover_label")
+        self.job_label = QLabel("")
+        self.job_bar = QProgressBar()
+        self.job_bar.setObjectName("status_progress")
+        self.job_bar.setRange(0, 1000)
+        self.job_bar.setMaximumWidth(220)
+        self.job_cancel = QPushButton("Cancel")
+        self.job_cancel.setObjectName("status_cancel")
+        self.job_cancel.setToolTip("Stop the running task; nothing is changed (Esc)")
+        self.job_cancel.clicked.connect(self.escape)
+        for w in (self.job_label, self.job_bar, self.job_cancel):
+            w.setVisible(False)
+        sb.addPermanentWidget(self.hover, 1)
+        sb.addPermanentWidget(self.job_label)
+        sb.addPermanentWidget(self.job_bar)
+        sb.addPermanentWidget(self.job_cancel)
+
+    def _connect(self) -> None:
+        c, p = self.c, self.printing
+        for v in self.slices.values():
+            v.hovered.connect(self.hover.setText)
+        self.view3d.scissorsDrawn.connect(c.scissors)
+        for src in (c, p):
+            src.failed.connect(self.show_error)
+            src.status.connect(lambda text: self.statusBar().showMessage(text, 8000))
+            src.progress.connect(self._progress)
+            src.busyChanged.connect(self._busy)
+        c.info.connect(self.show_info)
+        c.volumeChanged.connect(self._enable_steps)
+        c.maskChanged.connect(self._enable_steps)
+        c.modelsChanged.connect(self._enable_steps)
+        c.caseChanged.connect(self.update_title)
+        c.saved.connect(self._saved)
+        c.stepDone.connect(self._step_done)
+        self.panels["load"].recentChosen.connect(c.open_path)
+        p.jobEnded.connect(
+            lambda outcome, msg: self.statusBar().showMessage(f"Print {outcome}: {msg}", 15000)
+        )
+
+    # --- settings --------------------------------------------------------------------------------
+    def _restore_settings(self) -> None:
+        s = self.settings
+        geo = s.get_bytes("window/geometry")
+        if geo is not None:
+            self.restoreGeometry(geo)
+        for key, split in (
+            ("window/main", self.main_split),
+            ("window/grid", self.grid),
+            ("window/top", self._inner[0]),
+            ("window/bottom", self._inner[1]),
+        ):
+            state = s.get_bytes(key)
+            if state is not None:
+                split.restoreState(state)
+        d = self.c.display
+        d.window = s.get("display/window", d.window)
+        d.level = s.get("display/level", d.level)
+        d.lower_hu = s.get("threshold/lower_hu", d.lower_hu)
+        d.upper_hu = s.get("threshold/upper_hu", d.upper_hu)
+        self.panels["segment"]._mirror_threshold()
+        self.panels["view"].refresh()
+        port = s.get("printer/port", "")
+        if port:
+            self.panels["print"].port.setEditText(port)
+        hh, mm = s.get("printer/target_hour", 7), s.get("printer/target_minute", 30)
+        from acetadesk.ui.print_controller import default_target
+
+        self.printing.target_time = default_target(hour=hh, minute=mm)
+        self.panels["print"].target.setDateTime(QDateTime(self.printing.target_time))
+        flavor = self.panels["print"].flavor
+        flavor.setCurrentIndex(max(0, flavor.findData(s.get("printer/flavor", "marlin"))))
+        self.panels["load"].set_recent(s.recent())
+        self._fill_recent_menu()
+
+    def save_settings(self) -> None:
+        """Window layout, display, thresholds, printer choices."""
+        s = self.settings
+        s.qs.setValue("window/geometry", self.saveGeometry())
+        for key, split in (
+            ("window/main", self.main_split),
+            ("window/grid", self.grid),
+            ("window/top", self._inner[0]),
+            ("window/bottom", self._inner[1]),
+        ):
+            s.qs.setValue(key, split.saveState())
+        d = self.c.display
+        s.set("display/window", d.window)
+        s.set("display/level", d.level)
+        s.set("threshold/lower_hu", d.lower_hu)
+        s.set("threshold/upper_hu", d.upper_hu)
+        s.set("printer/port", self.panels["print"].port.currentText())
+        s.set("printer/flavor", self.panels["print"].flavor.currentData())
+        t = self.printing.target_time
+        s.set("printer/target_hour", t.hour)
+        s.set("printer/target_minute", t.minute)
+        s.sync()
+
+    def _fill_recent_menu(self) -> None:
+        self.recent_menu.clear()
+        for path in self.settings.recent():
+            act = self.recent_menu.addAction(Path(path).name)
+            act.setToolTip(path)
+            act.triggered.connect(lambda _=False, p=path: self.c.open_path(p))
+        self.recent_menu.setEnabled(bool(self.settings.recent()))
+
+    def _add_recent(self, path: str) -> None:
+        items = self.settings.add_recent(path)
+        self.panels["load"].set_recent(items)
+        self._fill_recent_menu()
+
+    # --- steps -----------------------------------------------------------------------------------
+    @property
+    def step(self) -> str:
+        """The step shown."""
+        return STEPS[self.panel_stack.currentIndex()][0]
+
+    def step_enabled(self, key: str) -> bool:
+        """Whether a step can be entered now."""
+        c = self.c
+        if key in ("view", "segment"):
+            return c.volume is not None
+        if key == "filter":
+            return c.labelmap is not None and c.labelmap.voxel_count > 0
+        if key == "print":
+            return "shell" in c.models
+        if key == "validate":
+            return validation_available() and "shell" in c.models
+        return True
+
+    def _enable_steps(self) -> None:
+        for row, (key, _t) in enumerate(STEPS):
+            it = self.steps.item(row)
+            enabled = self.step_enabled(key)
+            flags = it.flags()
+            it.setFlags(flags | Qt.ItemFlag.ItemIsEnabled if enabled else flags & ~Qt.ItemFlag.ItemIsEnabled)
+            tips = {
+                "view": "Load a CT first",
+                "segment": "Load a CT first",
+                "filter": "Segment the bone first",
+                "print": "Make the shell first",
+                "validate": "Make the shell first"
+                if validation_available()
+                else "Validation of printed models is not installed in this version",
+            }
+            it.setToolTip("" if enabled else tips.get(key, ""))
+        self._update_nav()
+
+    def go_to(self, key: str) -> None:
+        """Show a step (if it can be entered now)."""
+        index = [k for k, _ in STEPS].index(key)
+        if not self.step_enabled(key):
+            self.steps.blockSignals(True)
+            self.steps.setCurrentRow(self.panel_stack.currentIndex())
+            self.steps.blockSignals(False)
+            return
+        previous = self.step
+        self.panel_stack.setCurrentIndex(index)
+        self.steps.blockSignals(True)
+        self.steps.setCurrentRow(index)
+        self.steps.blockSignals(False)
+        self.step_title.setText(STEPS[index][1].split(maxsplit=1)[1])
+        self.center.setCurrentIndex(1 if key == "room" else 0)
+        if key != "segment" and self.c.display.preview:
+            self.c.set_display(preview=False)
+        if key not in ("segment", "view") and self.c.tool != "navigate":
+            self.c.set_tool("navigate")
+        if key == "print" and self.printing.placed_mesh is not None:
+            self.panels["print"]._show_bed()
+        elif previous in ("print", "validate") and key not in ("print", "validate"):
+            self.view3d.show_case()
+        if key == "room":
+            self.room.refresh_jobs()
+        self._update_nav()
+
+    def _update_nav(self) -> None:
+        key = self.step
+        nxt = NEXT.get(key)
+        titles = dict(STEPS)
+        self.next.setVisible(nxt is not None)
+        if nxt:
+            self.next.setText(f"Next: {titles[nxt].split(maxsplit=1)[1]} ›")
+            self.next.setEnabled(self.step_enabled(nxt))
+        self.back.setEnabled(self.panel_stack.currentIndex() > 0)
+
+    def next_step(self) -> None:
+        """Follow the usual path."""
+        nxt = NEXT.get(self.step)
+        if nxt:
+            self.go_to(nxt)
+
+    def previous_step(self) -> None:
+        """One step back."""
+        i = self.panel_stack.currentIndex()
+        if i > 0:
+            self.go_to(STEPS[i - 1][0])
+
+    def _step_done(self, step: str) -> None:
+        self._enable_steps()
+        if step == "load" and self.step == "load":
+            self.go_to("view")
+        if step in ("load", "open") and self.c.ct_path is not None:
+            self.update_title()
+        if step == "open":
+            state = (self.c.case.ui_state if self.c.case else {}) or {}
+            self.go_to(state.get("step", "view") if self.step_enabled(state.get("step", "view")) else "view")
+
+    def ui_state(self) -> dict:
+        """What the case remembers of the window (step, zoom is not kept)."""
+        return {"step": self.step}
+
+    # --- intents from menus ------------------------------------------------------------------------
+    def _dir(self) -> str:
+        return self.settings.get("paths/last_dir", str(Path.home()))
+
+    def _remember_dir(self, path: str) -> None:
+        self.settings.set("paths/last_dir", str(Path(path).parent if Path(path).is_file() else path))
+
+    def open_folder_dialog(self) -> None:
+        """Choose a DICOM folder."""
+        folder = QFileDialog.getExistingDirectory(self, "Open the CT's DICOM folder", self._dir())
+        if folder:
+            self._remember_dir(folder)
+            self.c.open_path(folder)
+
+    def open_file_dialog(self) -> None:
+        """Choose a volume file."""
+        path, _ = QFileDialog.getOpenFileName(self, "Open a CT file", self._dir(), VOLUME_FILTER)
+        if path:
+            self._remember_dir(path)
+            self.c.open_path(path)
+
+    def open_case_dialog(self) -> None:
+        """Choose a case folder."""
+        folder = QFileDialog.getExistingDirectory(self, "Open a case (.acetacase folder)", self._dir())
+        if folder:
+            self._remember_dir(folder)
+            self.c.open_case(folder)
+
+    def save(self) -> None:
+        """Save into the case's folder; ask for one the first time."""
+        if self.c.case_folder is None:
+            self.save_as_dialog()
+        else:
+            self.c.save_case()
+
+    def save_as_dialog(self) -> None:
+        """Save the case in a new folder."""
+        if self.c.case is None:
+            return
+        start = str(Path(self._dir()) / case_mod.case_folder_name(self.c.case.label))
+        path, _ = QFileDialog.getSaveFileName(self, "Save the case as", start, "AcetaDesk case (*.acetacase)")
+        if path:
+            self.c.save_case(path)
+
+    def export_shell_dialog(self) -> None:
+        """Write the shell to an STL file."""
+        if "shell" not in self.c.models:
+            self.show_error("Export", "There is no shell yet: run the filter first.", "")
+            return
+        label = case_mod.case_folder_name(self.c.case.label if self.c.case else "shell")[: -len(".acetacase")]
+        path, _ = QFileDialog.getSaveFileName(
+            self,
+            "Export the shell",
+            str(Path(self._dir()) / f"{label}_shell.stl"),
+            "STL (*.stl);;3MF (*.3mf);;OBJ (*.obj);;PLY (*.ply)",
+        )
+        if path:
+            self.c.export_model("shell", path)
+
+    def start_3d_scissors(self) -> None:
+        """Draw a scissors outline in the 3D view."""
+        if self.c.labelmap is None or self.c.labelmap.voxel_count == 0:
+            self.show_error("Scissors", "The segmentation is empty: threshold the CT first.", "")
+            return
+        if self.view3d.scene != "case":
+            self.view3d.show_case()
+        self.view3d.start_scissors()
+        self.statusBar().showMessage("Draw a closed outline in the 3D view; Esc stops.", 10000)
+
+    def escape(self) -> None:
+        """Esc: stop drawing, cancel the running task, or go back to the crosshair tool."""
+        if self.view3d.drawing:
+            self.view3d.stop_scissors()
+        elif self.c.busy:
+            self.c.cancel()
+        elif self.printing.busy:
+            self.printing.cancel()
+        elif self.c.tool != "navigate":
+            self.c.set_tool("navigate")
+
+    def open_monitor(self) -> None:
+        """The print-room monitor as a separate window (sharing this window's printer)."""
+        from acetadesk.ui.monitor import MonitorWindow
+
+        self._monitor = MonitorWindow(self.printing)
+        self._monitor.show()
+
+    def about(self) -> None:
+        """Versions of the program and its libraries."""
+        from acetadesk.about import version_report
+
+        self.show_info(
+            "About AcetaDesk",
+            "CT of an acetabular fracture to a hollow, fracture-preserving "
+            "3D-printable shell, the same day (method of Weidert, Andress et al., IJCARS 2020).\n\n"
+            + version_report(),
+        )
+
+    # --- feedback --------------------------------------------------------------------------------
+    def _progress(self, job: str, stage: str, fraction: float) -> None:
+        self.job_label.setText(f"{job}: {stage}")
+        self.job_bar.setValue(int(1000 * fraction))
+
+    def _busy(self, _busy: bool) -> None:
+        working = self.c.working or self.printing.busy
+        for w in (self.job_label, self.job_bar, self.job_cancel):
+            w.setVisible(working)
+        if not working:
+            self.job_bar.setValue(0)
+            self.job_label.setText("")
+        for key in ("undo", "redo", "threshold", "filter", "estimate"):
+            self.actions_[key].setEnabled(not working)
+
+    def show_error(self, title: str, message: str, details: str = "") -> None:
+        """A readable message in the window; a bug's traceback goes to the log file, not the dialog."""
+        text = message
+        if details:
+            from acetadesk.ui.app import log_file
+
+            text += f"\n\nDetails for the developers are in {log_file()}."
+        self._message(QMessageBox.Icon.Warning, title, text)
+
+    def show_info(self, title: str, message: str) -> None:
+        """An information message that does not block the window."""
+        self._message(QMessageBox.Icon.Information, title, message)
+
+    def _message(self, icon, title: str, text: str) -> None:
+        self.messages.append((title, text))
+        box = QMessageBox(icon, title, text, QMessageBox.StandardButton.Ok, self)
+        box.setObjectName("message_box")
+        box.setWindowModality(Qt.WindowModality.WindowModal)
+        box.open()  # never blocks the event loop
+        self.last_message = box
+        self.statusBar().showMessage(f"{title}: {text.splitlines()[0]}", 10000)
+
+    def confirm(self, title: str, question: str) -> bool:
+        """Ask a yes/no question (tests replace this)."""
+        return QMessageBox.question(self, title, question) == QMessageBox.StandardButton.Yes
+
+    def update_title(self) -> None:
+        """Window title with the case label."""
+        case = self.c.case
+        self.setWindowTitle("AcetaDesk" + (f" — {case.label}" if case else ""))
+
+    def _saved(self, path: str) -> None:
+        self._add_recent(path)
+        self.update_title()
+
+    # --- recovery, drops, closing -------------------------------------------------------------------
+    def offer_recovery(self) -> bool:
+        """After a crash: offer to reopen the case the last session was working on."""
+        found = case_mod.recoverable_sessions()
+        reopened = False
+        for rec in found:
+            when = rec.modified.replace("T", " ")[:16]
+            where = "autosaved, never saved by you" if rec.autosaved else f"in {rec.folder}"
+            if not reopened and self.confirm(
+                "Recover the last case?",
+                f"AcetaDesk did not close properly last time.\n\nReopen "
+                f"'{rec.label}' (last saved {when}, {where})?",
+            ):
+                self.c.open_case(rec.folder)
+                reopened = True
+                case_mod.dismiss_recovery(rec)
+            else:
+                case_mod.dismiss_recovery(rec)
+        return reopened
+
+    def dragEnterEvent(self, e) -> None:
+        if e.mimeData().hasUrls():
+            e.acceptProposedAction()
+
+    def dropEvent(self, e) -> None:
+        urls = [u.toLocalFile() for u in e.mimeData().urls() if u.isLocalFile()]
+        if urls:
+            self.c.open_path(urls[0])
+            e.acceptProposedAction()
+
+    def closeEvent(self, e) -> None:
+        if self.printing.printing and not self._closing_ok:
+            if not self.confirm(
+                "A print is running",
+                "A print is running over USB from this computer. Closing stops sending: the "
+                "job is cancelled (heaters off, head parked).\n\nClose and cancel the print?",
+            ):
+                e.ignore()
+                return
+            self.printing.cancel_print()
+            deadline = time.monotonic() + 10
+            while self.printing.printing and time.monotonic() < deadline:
+                QCoreApplication.processEvents()
+                time.sleep(0.02)
+        self._closing_ok = True
+        self.save_settings()
+        try:
+            self.c.save_now()
+        except Exception as exc:  # closing must not fail; the autosave of the last step remains
+            log.warning("final save failed: %s", exc)
+        self.printing.shutdown()
+        self.c.shutdown()
+        if getattr(self, "_monitor", None) is not None:
+            self._monitor.close()
+        self.view3d.close_plotter()
+        super().closeEvent(e)

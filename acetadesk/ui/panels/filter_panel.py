@@ -1,0 +1,342 @@
+"""Step 4, Filter: one button with the paper's defaults; the parameters in a collapsed Advanced panel.
+
+The result shows in 3D over the semi-transparent segmentation and on the slices as the paper's
+verification view: the segmentation outlined in green, the shell's cross-section in red.
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields
+
+from PySide6.QtWidgets import (
+    QCheckBox,
+    QDoubleSpinBox,
+    QFormLayout,
+    QLabel,
+    QProgressBar,
+    QSpinBox,
+    QVBoxLayout,
+    QWidget,
+)
+
+from acetadesk.errors import AcetaDeskError
+from acetadesk.surface.pipeline import FilterParameters
+from acetadesk.ui.widgets import Collapsible, button, group, note, row
+
+# name -> (label, unit, minimum, maximum, step, tooltip); defaults come from FilterParameters
+PARAMETERS = {
+    "offset_mm": (
+        "O: offset of the envelope",
+        "mm",
+        0,
+        50,
+        1,
+        "How far the first shrinkwrap stops from the bone; the envelope spans cavities such as "
+        "the acetabular cup (paper: 15 mm)",
+    ),
+    "edge_threshold_mm": (
+        "E_T: edge to project",
+        "mm",
+        2,
+        100,
+        1,
+        "Faces with an edge longer than this span a cavity and are projected into it (paper: 20 mm)",
+    ),
+    "subdivide_edge_mm": (
+        "E_S: subdivision edge",
+        "mm",
+        0.5,
+        50,
+        0.5,
+        "The spanning faces are subdivided until no edge is longer (paper: 5 mm)",
+    ),
+    "projection_min_mm": (
+        "P_min: shortest projection",
+        "mm",
+        0,
+        100,
+        0.5,
+        "A ray must travel more than this to move its vertex (paper: 0 mm)",
+    ),
+    "projection_max_mm": (
+        "P_max: longest projection",
+        "mm",
+        1,
+        500,
+        5,
+        "Rays travelling further than this are ignored (paper: 100 mm)",
+    ),
+    "neighbour_distance_mm": (
+        "D: neighbour distance",
+        "mm",
+        0.1,
+        20,
+        0.1,
+        "A projected point is kept only if another lies this close: isolated hits "
+        "are rays that slipped into fissures (paper: 2 mm)",
+    ),
+    "gap_mm": (
+        "G: gap to open",
+        "mm",
+        0.1,
+        10,
+        0.1,
+        "Shell vertices this far or further from the bone are removed: the fracture lines open (paper: 1 mm)",
+    ),
+    "thickness_mm": (
+        "T: shell thickness",
+        "mm",
+        0.2,
+        5,
+        0.1,
+        "Wall thickness of the printed shell, grown towards the bone (paper: 0.8 mm)",
+    ),
+    "iterations_before": (
+        "Shrinkwraps before projection",
+        "",
+        0,
+        20,
+        1,
+        "Shrinkwrap iterations with the offset (paper: 3)",
+    ),
+    "iterations_after": (
+        "Shrinkwraps after projection",
+        "",
+        1,
+        30,
+        1,
+        "Shrinkwrap iterations without offset (paper: 7)",
+    ),
+    "resolution_mm": (
+        "Final remesh voxel",
+        "mm",
+        0.1,
+        5,
+        0.05,
+        "Sets the accuracy: at most G; 0.5 mm or finer keeps 1 mm fracture gaps",
+    ),
+    "working_resolution_mm": (
+        "Working remesh voxel",
+        "mm",
+        0.2,
+        5,
+        0.1,
+        "Remesh voxel of the shrinkwrap after projection",
+    ),
+    "envelope_resolution_mm": (
+        "Envelope remesh voxel",
+        "mm",
+        0.5,
+        10,
+        0.5,
+        "Remesh voxel of the smooth envelope at offset O",
+    ),
+    "shell_voxel_mm": (
+        "Shell voxel",
+        "mm",
+        0.1,
+        2,
+        0.05,
+        "Voxel of the distance field that gives the shell its thickness",
+    ),
+}
+
+
+class FilterPanel(QWidget):
+    """Run the surface filter and look at its result."""
+
+    def __init__(self, controller, actions: dict, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.c = controller
+        self.setObjectName("panel_filter")
+        lay = QVBoxLayout(self)
+
+        box, bl = group(
+            "Surface filter",
+            "Weidert, Andress et al. (IJCARS 2020): an even 0.8 mm shell of the "
+            "outer surface, open where the fracture gaps are",
+        )
+        self.run = button(
+            "Make the shell",
+            "Run the surface filter with the parameters below (Ctrl+R)",
+            name="button_run_filter",
+        )
+        self.run.setMinimumHeight(36)
+        self.run.clicked.connect(self._run)
+        bl.addWidget(self.run)
+        self.stage = QLabel("")
+        self.stage.setObjectName("filter_stage")
+        self.bar = QProgressBar()
+        self.bar.setObjectName("filter_progress")
+        self.bar.setRange(0, 1000)
+        self.bar.setVisible(False)
+        self.cancel = button(
+            "Cancel", "Stop the filter; nothing is changed (Esc)", name="button_cancel_filter"
+        )
+        self.cancel.clicked.connect(controller.cancel)
+        self.cancel.setVisible(False)
+        bl.addWidget(self.stage)
+        bl.addWidget(row(self.bar, self.cancel))
+        lay.addWidget(box)
+
+        form_widget = QWidget()
+        form = QFormLayout(form_widget)
+        self.spins: dict[str, QDoubleSpinBox | QSpinBox] = {}
+        defaults = FilterParameters()
+        for f in fields(FilterParameters):
+            label, unit, lo, hi, step, tip = PARAMETERS[f.name]
+            if f.type in (int, "int"):
+                spin: QDoubleSpinBox | QSpinBox = QSpinBox(minimum=int(lo), maximum=int(hi))
+            else:
+                spin = QDoubleSpinBox(decimals=2, minimum=lo, maximum=hi, singleStep=step)
+            if unit:
+                spin.setSuffix(f" {unit}")
+            spin.setValue(getattr(defaults, f.name))
+            spin.setToolTip(
+                f"{tip}. Range {lo:g}-{hi:g}{(' ' + unit) if unit else ''}; "
+                f"default {getattr(defaults, f.name):g}."
+            )
+            spin.setObjectName(f"param_{f.name}")
+            spin.valueChanged.connect(self._edited)
+            lab = QLabel(label)
+            lab.setToolTip(tip)
+            form.addRow(lab, spin)
+            self.spins[f.name] = spin
+        self.restore = button(
+            "Restore defaults", "Back to the paper's values", name="button_restore_defaults"
+        )
+        self.restore.clicked.connect(self.restore_defaults)
+        form.addRow(self.restore)
+        self.param_error = QLabel("")
+        self.param_error.setStyleSheet("color: #b00;")
+        self.param_error.setWordWrap(True)
+        form.addRow(self.param_error)
+        self.advanced = Collapsible("Advanced", form_widget, expanded=False)
+        lay.addWidget(self.advanced)
+
+        box, bl = group("Result")
+        self.result = QLabel("No shell yet.")
+        self.result.setObjectName("filter_result")
+        self.result.setWordWrap(True)
+        bl.addWidget(self.result)
+        self.verify = QCheckBox("Verification view on the slices")
+        self.verify.setToolTip(
+            "The paper's check: the segmentation outlined in green, the shell's cross-section in red"
+        )
+        self.verify.setObjectName("verification_view")
+        self.verify.toggled.connect(lambda on: controller.set_display(show_outline=on, show_section=on))
+        bl.addWidget(self.verify)
+        export = button("Export shell (STL)...", "Write the shell to an STL file", name="button_export_shell")
+        export.clicked.connect(actions["export_shell"].trigger)
+        bl.addWidget(export)
+        bl.addWidget(
+            note(
+                "Filter defaults served 11 of 12 patients in the paper; change them only for a "
+                "reason (e.g. a thinner shell)."
+            )
+        )
+        lay.addWidget(box)
+        lay.addStretch(1)
+
+        controller.progress.connect(self._progress)
+        controller.busyChanged.connect(self._busy)
+        controller.modelsChanged.connect(self.refresh)
+        controller.maskChanged.connect(self.refresh)
+        controller.displayChanged.connect(self._mirror_display)
+        controller.caseChanged.connect(self._mirror_parameters)
+
+    def parameters(self) -> FilterParameters:
+        """The parameters the spin boxes show."""
+        return FilterParameters(
+            **{
+                k: (int(s.value()) if isinstance(s, QSpinBox) else float(s.value()))
+                for k, s in self.spins.items()
+            }
+        )
+
+    def set_parameters(self, p: FilterParameters) -> None:
+        """Show `p` (without treating it as an edit)."""
+        for k, s in self.spins.items():
+            s.blockSignals(True)
+            s.setValue(getattr(p, k))
+            s.blockSignals(False)
+        self._edited()
+
+    def restore_defaults(self) -> None:
+        """The paper's parameters."""
+        self.set_parameters(FilterParameters())
+
+    def _edited(self, *_args) -> None:
+        p = self.parameters()
+        try:
+            self.c.set_filter_parameters(p)
+        except AcetaDeskError as exc:
+            self.param_error.setText(str(exc))
+            self.run.setEnabled(False)
+            return
+        self.param_error.setText("")
+        self.run.setEnabled(not self.c.working)
+        changed = [
+            PARAMETERS[k][0].split(":")[0]
+            for k, v in p.as_dict().items()
+            if v != getattr(FilterParameters(), k)
+        ]
+        self.advanced.toggle.setText("Advanced" + (f" ({len(changed)} changed)" if changed else ""))
+        self.advanced.toggle.setToolTip(
+            "Changed from the paper's defaults: " + ", ".join(changed) if changed else "The paper's defaults"
+        )
+
+    def _run(self) -> None:
+        self._edited()
+        if not self.param_error.text():
+            self.c.run_filter()
+
+    def _progress(self, job: str, stage: str, fraction: float) -> None:
+        if job != "Surface filter":
+            return
+        self.stage.setText(f"Filter: {stage} ({fraction:.0%})")
+        self.bar.setValue(int(fraction * 1000))
+
+    def _busy(self, busy: bool) -> None:
+        running = (
+            self.c.working and self.c.current_job is not None and self.c.current_job.name == "Surface filter"
+        )
+        self.bar.setVisible(running)
+        self.cancel.setVisible(running)
+        self.run.setEnabled(not self.c.working and not self.param_error.text())
+        if not running and self.stage.text().startswith("Filter:"):
+            self.stage.setText("")
+
+    def _mirror_display(self) -> None:
+        d = self.c.display
+        self.verify.blockSignals(True)
+        self.verify.setChecked(d.show_outline and d.show_section)
+        self.verify.blockSignals(False)
+
+    def _mirror_parameters(self) -> None:
+        self.set_parameters(self.c.filter_parameters)
+
+    def refresh(self) -> None:
+        """Describe the shell (or say it is stale)."""
+        case = self.c.case
+        if "shell" not in self.c.models or case is None:
+            self.result.setText("No shell yet.")
+            return
+        rep = case.filter_report or {}
+        s = rep.get("shell", {})
+        checks = rep.get("checks") or {}
+        total = sum((rep.get("timings_s") or {}).values())
+        text = (
+            f"Shell: {s.get('vertices', 0):,} vertices, {s.get('faces', 0):,} triangles, "
+            f"{s.get('volume_mm3', 0) / 1000:.1f} cm³; filter {total:.0f} s."
+        )
+        if checks:
+            ok = checks.get("printable", checks.get("watertight"))
+            text += (
+                " Closed and printable."
+                if ok
+                else " Checks: " + ", ".join(k for k, v in checks.items() if v is False)
+            )
+        if self.c.shell_stale:
+            text += "\nThe segmentation changed after this shell was made: make the shell again."
+        self.result.setText(text)

@@ -1,0 +1,231 @@
+"""Step 3, Segment: threshold with a live preview, islands, scissors, brushes, crop box, side, undo.
+
+Each tool forwards to the controller, which runs the core's edit off the UI thread as one undo
+step. The threshold sliders only move the preview on the shown slices; "Apply" thresholds the CT.
+"""
+
+from __future__ import annotations
+
+from PySide6.QtWidgets import (
+    QCheckBox,
+    QDoubleSpinBox,
+    QGridLayout,
+    QLabel,
+    QListWidget,
+    QRadioButton,
+    QVBoxLayout,
+    QWidget,
+)
+
+from acetadesk.segmentation.threshold import BONE_LOWER_HU, BONE_UPPER_HU
+from acetadesk.ui.widgets import HuSlider, button, group, note, row
+
+TOOL_BUTTONS = {  # tool -> (text, tooltip)
+    "keep": ("Keep piece", "Click a piece on a slice: keep only it (K)"),
+    "remove": ("Remove piece", "Click a piece on a slice: remove it"),
+    "scissors": ("Scissors", "Drag a closed outline on a slice: cut through the whole volume (S)"),
+    "paint": ("Paint", "Drag on a slice to add to the segmentation (P)"),
+    "erase": ("Erase", "Drag on a slice to remove from the segmentation (E)"),
+    "crop": ("Crop box", "Drag a rectangle on a slice to set the box in that plane (C)"),
+}
+
+
+class SegmentPanel(QWidget):
+    """Separate one hemipelvis from everything else."""
+
+    def __init__(self, controller, start_3d_scissors, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.c = controller
+        self.setObjectName("panel_segment")
+        lay = QVBoxLayout(self)
+        lay.setSpacing(6)
+        self.tool_buttons = {}
+
+        box, bl = group("Threshold", "The paper: lower cut-off 200-350 HU, per patient bone density")
+        self.lower = HuSlider(
+            "Lower",
+            -1024,
+            3071,
+            int(BONE_LOWER_HU),
+            "Voxels from this value up are bone (200-350 HU in the paper)",
+        )
+        self.upper = HuSlider("Upper", -1024, 3071, int(BONE_UPPER_HU), "Voxels above this are left out")
+        self.lower.setObjectName("threshold_lower")
+        self.upper.setObjectName("threshold_upper")
+        self.lower.valueChanged.connect(self._threshold_moved)
+        self.upper.valueChanged.connect(self._threshold_moved)
+        bl.addWidget(self.lower)
+        bl.addWidget(self.upper)
+        self.preview = QCheckBox("Preview on the slices (yellow)")
+        self.preview.setObjectName("threshold_preview")
+        self.preview.setToolTip("Shows the threshold on the slices as you move the sliders")
+        self.preview.toggled.connect(lambda on: controller.set_display(preview=on))
+        self.apply = button(
+            "Apply threshold",
+            "Threshold the whole CT into the segmentation (one undo step)",
+            name="button_apply_threshold",
+        )
+        self.apply.clicked.connect(lambda: controller.apply_threshold(self.lower.value(), self.upper.value()))
+        bl.addWidget(row(self.preview, self.apply))
+        lay.addWidget(box)
+
+        box, bl = group("Pieces (islands)", "Pieces touching only at an edge or corner stay apart")
+        bl.addWidget(row(self._tool("keep"), self._tool("remove")))
+        self.min_mm3 = QDoubleSpinBox(decimals=0, minimum=1, maximum=1e6, value=1000, suffix=" mm³")
+        self.min_mm3.setToolTip("Pieces smaller than this are removed")
+        small = button(
+            "Remove smaller", "Remove every piece smaller than the size given", name="button_remove_small"
+        )
+        small.clicked.connect(lambda: controller.remove_small_islands(self.min_mm3.value()))
+        largest = button("Keep largest", "Keep only the largest piece", name="button_keep_largest")
+        largest.clicked.connect(lambda: controller.keep_largest(1))
+        bl.addWidget(row(QLabel("Size"), self.min_mm3, small))
+        bl.addWidget(largest)
+        lay.addWidget(box)
+
+        box, bl = group("Scissors", "Cuts through the whole volume along the view direction")
+        cut3d = button(
+            "Draw in 3D",
+            "Draw a closed outline in the 3D view: cut along the line of sight",
+            name="button_scissors_3d",
+        )
+        cut3d.clicked.connect(start_3d_scissors)
+        bl.addWidget(row(self._tool("scissors"), cut3d))
+        self.erase_inside = QRadioButton("Erase inside")
+        self.keep_inside = QRadioButton("Keep inside")
+        self.erase_inside.setChecked(True)
+        self.erase_inside.toggled.connect(lambda on: setattr(controller, "scissors_erase_inside", on))
+        bl.addWidget(row(self.erase_inside, self.keep_inside, stretch=True))
+        lay.addWidget(box)
+
+        box, bl = group("Brush")
+        self.radius = QDoubleSpinBox(decimals=1, minimum=0.5, maximum=30, value=3.0, suffix=" mm")
+        self.radius.setToolTip("Radius of the ball the brush paints or erases")
+        self.radius.valueChanged.connect(lambda v: setattr(controller, "brush_radius_mm", float(v)))
+        bl.addWidget(row(self._tool("paint"), self._tool("erase"), QLabel("Radius"), self.radius))
+        lay.addWidget(box)
+
+        box, bl = group("Crop box", "Keep only what lies inside an axis-aligned box (patient mm)")
+        grid = QGridLayout()
+        self.box_spins = []
+        for r, axis in enumerate(("x (R→L)", "y (A→P)", "z (I→S)")):
+            grid.addWidget(QLabel(axis), r, 0)
+            for c in range(2):
+                s = QDoubleSpinBox(decimals=1, minimum=-2000, maximum=2000, suffix=" mm")
+                s.setKeyboardTracking(False)
+                s.valueChanged.connect(self._box_edited)
+                grid.addWidget(s, r, c + 1)
+                self.box_spins.append(s)
+        bl.addLayout(grid)
+        reset = button("Whole CT", "Reset the box to the whole CT")
+        reset.clicked.connect(self._reset_box)
+        crop = button("Apply crop", "Clear everything outside the box", name="button_apply_crop")
+        crop.clicked.connect(controller.crop)
+        bl.addWidget(row(self._tool("crop"), reset, crop))
+        lay.addWidget(box)
+
+        box, bl = group("Side", "Keep one hemipelvis: cut at the mid-sagittal plane")
+        self.at_cursor = QCheckBox("Cut at the crosshair")
+        self.at_cursor.setToolTip("Cut at the crosshair's x; otherwise at the estimated mid-sagittal plane")
+        left = button(
+            "Keep patient's left",
+            "Keep the half on the patient's left (right of the axial view)",
+            name="button_keep_left",
+        )
+        right = button(
+            "Keep patient's right", "Keep the half on the patient's right", name="button_keep_right"
+        )
+        left.clicked.connect(lambda: controller.keep_side("left", self.at_cursor.isChecked()))
+        right.clicked.connect(lambda: controller.keep_side("right", self.at_cursor.isChecked()))
+        bl.addWidget(row(right, left))
+        bl.addWidget(self.at_cursor)
+        lay.addWidget(box)
+
+        box, bl = group("History")
+        self.undo = button("Undo", "Undo the last edit (Ctrl+Z)", name="button_undo")
+        self.redo = button("Redo", "Redo (Ctrl+Y)", name="button_redo")
+        self.undo.clicked.connect(controller.undo)
+        self.redo.clicked.connect(controller.redo)
+        bl.addWidget(row(self.undo, self.redo))
+        self.history = QListWidget()
+        self.history.setObjectName("history_list")
+        self.history.setMaximumHeight(110)
+        bl.addWidget(self.history)
+        self.count = QLabel("Segmentation: empty")
+        self.count.setObjectName("segmentation_count")
+        bl.addWidget(self.count)
+        bl.addWidget(
+            note(
+                "The paper keeps one hemipelvis: threshold, then separate it from the femoral "
+                "head, the sacrum, the other side and artefacts."
+            )
+        )
+        lay.addWidget(box)
+        lay.addStretch(1)
+
+        controller.maskChanged.connect(self.refresh)
+        controller.volumeChanged.connect(self.refresh)
+        controller.displayChanged.connect(self.refresh_box)
+        controller.toolChanged.connect(self.refresh_tools)
+        controller.busyChanged.connect(self.refresh)
+        controller.caseChanged.connect(self._mirror_threshold)
+
+    def _tool(self, tool: str):
+        text, tip = TOOL_BUTTONS[tool]
+        b = button(text, tip, checkable=True, name=f"tool_{tool}")
+        b.clicked.connect(lambda on, t=tool: self.c.set_tool(t if on else "navigate"))
+        self.tool_buttons[tool] = b
+        return b
+
+    def _threshold_moved(self, _v: int) -> None:
+        lo, hi = self.lower.value(), self.upper.value()
+        if not self.preview.isChecked():
+            self.preview.setChecked(True)  # moving a slider means: show me
+        self.c.set_threshold(lo, hi)
+
+    def _mirror_threshold(self) -> None:
+        d = self.c.display
+        self.lower.set_value(int(d.lower_hu))
+        self.upper.set_value(int(d.upper_hu))
+
+    def _box_edited(self) -> None:
+        self.c.set_crop_box([s.value() for s in self.box_spins])
+
+    def _reset_box(self) -> None:
+        if self.c.volume is not None:
+            self.c.set_crop_box(self.c.volume.physical_bounds())
+
+    def refresh_box(self) -> None:
+        """Mirror the crop box and the preview flag."""
+        box = self.c.crop_box
+        if box is not None:
+            for s, v in zip(self.box_spins, box, strict=True):
+                s.blockSignals(True)
+                s.setValue(v)
+                s.blockSignals(False)
+        self.preview.blockSignals(True)
+        self.preview.setChecked(self.c.display.preview)
+        self.preview.blockSignals(False)
+
+    def refresh_tools(self, tool: str) -> None:
+        """Check the active tool's button only."""
+        for t, b in self.tool_buttons.items():
+            b.setChecked(t == tool)
+
+    def refresh(self, *_args) -> None:
+        """Mirror the label map: history, undo/redo state, size."""
+        lm = self.c.labelmap
+        busy = self.c.working
+        self.undo.setEnabled(bool(lm and lm.can_undo) and not busy)
+        self.redo.setEnabled(bool(lm and lm.can_redo) and not busy)
+        self.apply.setEnabled(lm is not None and not busy)
+        if lm is None:
+            return
+        self.history.clear()
+        self.history.addItems(lm.history())
+        self.history.scrollToBottom()
+        n = lm.voxel_count
+        self.count.setText(
+            f"Segmentation: {n:,} voxels, {lm.volume_mm3 / 1000:.1f} cm³" if n else "Segmentation: empty"
+        )
+        self._mirror_threshold()

@@ -1,0 +1,525 @@
+"""Printing state of the window: estimates, placement on the bed, slicing, the printer and its jobs.
+
+Slicing runs CuraEngine in a child process (`acetadesk.app_tasks`); the printer connection is the
+printing package's `PrinterConnection`, whose events arrive on its sender thread and are turned
+into Qt signals here (Qt queues them to the UI thread). The job record is the shared SQLite file,
+so the print-room monitor shows the same jobs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import re
+import shutil
+import tempfile
+import time
+from collections import deque
+from datetime import datetime, timedelta
+from pathlib import Path
+from typing import Any
+
+from PySide6.QtCore import QObject, QTimer, Signal
+
+from acetadesk.errors import AcetaDeskError
+from acetadesk.progress import Task
+from acetadesk.ui.workers import Job, JobRunner
+
+log = logging.getLogger(__name__)
+
+TEMPERATURE_HISTORY = 900  # samples kept for the plot (15 min at one per second)
+ACTIVE_STATES = ("printing", "pausing", "paused", "resuming", "cancelling")
+
+
+def record_label(label: str) -> str:
+    """A case label the job record accepts (letters, digits, _ . -; at most 40)."""
+    out = re.sub(r"[^A-Za-z0-9_.\-]+", "_", label.strip()).strip("_.-") or "case"
+    return out[:40]
+
+
+def ready_at(print_time_s: float, start: datetime | None = None) -> datetime:
+    """When a print started now (or at `start`) will be done."""
+    return (start or datetime.now()) + timedelta(seconds=float(print_time_s))
+
+
+def default_target(now: datetime | None = None, hour: int = 7, minute: int = 30) -> datetime:
+    """The next morning's surgery: the next 07:30 at least 8 hours away."""
+    now = now or datetime.now()
+    target = now.replace(hour=hour, minute=minute, second=0, microsecond=0)
+    return target if target - now > timedelta(hours=8) else target + timedelta(days=1)
+
+
+class PrintController(QObject):
+    """Estimates, bed, slicing, printer connection and job list for the window and the monitor."""
+
+    estimatesChanged = Signal()
+    placementChanged = Signal()
+    slicedChanged = Signal()
+    printerState = Signal(str, str)  # state, message
+    printerProgress = Signal(object)  # JobProgress
+    temperatures = Signal()
+    jobsChanged = Signal()
+    jobEnded = Signal(str, str)  # outcome, message
+    progress = Signal(str, str, float)
+    failed = Signal(str, str, str)
+    status = Signal(str)
+    busyChanged = Signal(bool)
+
+    def __init__(self, session=None, parent: QObject | None = None) -> None:
+        super().__init__(parent)
+        self.session = session  # the main Controller (None in the print-room monitor)
+        self.jobs = JobRunner(serial=True, parent=self)
+        self.jobs.changed.connect(lambda: self.busyChanged.emit(self.busy))
+        self.profile_id: str | None = None
+        self.estimates: dict[str, dict] = {}
+        self.refusals: dict[str, str] = {}
+        self.placement: dict | None = None
+        self.placed_mesh = None
+        self.sliced: dict | None = None
+        self.target_time: datetime = default_target()
+        self.connection = None
+        self.port = ""
+        self.printer_state = "disconnected"
+        self.firmware = ""
+        self.job_progress = None
+        self.temperature_log: deque[tuple[float, float | None, float | None]] = deque(
+            maxlen=TEMPERATURE_HISTORY
+        )
+        self.job_id: int | None = None
+        self.job_started: datetime | None = None
+        self._record = None
+        self._unsubscribe = None
+        self._work = Path(tempfile.mkdtemp(prefix="acetadesk-print-"))
+        self.current_job: Job | None = None
+        self._refresh = QTimer(self, interval=2000)
+        self._refresh.timeout.connect(self.jobsChanged.emit)
+        self._refresh.start()
+
+    # --- jobs --------------------------------------------------------------------------------------
+    @property
+    def busy(self) -> bool:
+        """True while estimating or slicing."""
+        return self.jobs.busy
+
+    def _run(self, name: str, fn, on_done) -> Job:
+        job = Job(name, fn)
+        self.current_job = job
+        job.signals.progress.connect(lambda st, f: self.progress.emit(name, st, f))
+        job.signals.done.connect(lambda r: self._guard(on_done, r, name))
+        job.signals.failed.connect(lambda m, d: self._failed(name, m, d))
+        job.signals.cancelled.connect(lambda: self.status.emit(f"{name}: cancelled"))
+        self.jobs.start(job)
+        return job
+
+    def _guard(self, fn, result, name: str) -> None:
+        try:
+            fn(result)
+        except AcetaDeskError as exc:
+            self.failed.emit(name, str(exc), "")
+
+    def _failed(self, name: str, message: str, details: str) -> None:
+        if details:
+            log.error("%s failed: %s\n%s", name, message, details)
+        self.failed.emit(name, message, details)
+
+    def cancel(self) -> None:
+        """Cancel the running estimate or slice."""
+        if self.current_job is not None and self.current_job.running:
+            self.current_job.cancel()
+
+    @property
+    def record(self):
+        """The job record (opened on first use)."""
+        if self._record is None:
+            from acetadesk.printing.jobs import JobRecord
+
+            self._record = JobRecord()
+        return self._record
+
+    def list_jobs(self, limit: int = 200) -> list[dict]:
+        """Jobs of the record, newest first ([] when it cannot be read)."""
+        try:
+            return self.record.list(limit)
+        except AcetaDeskError as exc:
+            self.status.emit(str(exc))
+            return []
+
+    def _label(self) -> str:
+        case = self.session.case if self.session is not None else None
+        return record_label(case.label if case is not None else "case")
+
+    def _model_files(self) -> dict[str, str]:
+        """The shell and the unfiltered segmentation as STL files."""
+        from acetadesk.surface.mesh import write_mesh
+
+        s = self.session
+        if s is None or "shell" not in s.models:
+            raise AcetaDeskError("There is no shell yet: run the filter first.")
+        out = {}
+        for name in ("shell", "segmentation"):
+            if name in s.models:
+                path = self._work / f"{name}.stl"
+                write_mesh(s.models[name], path)
+                out[name] = str(path)
+        return out
+
+    # --- estimate, placement, slice ---------------------------------------------------------------
+    def estimate(self) -> None:
+        """Estimate the shell and the unfiltered segmentation side by side (and place the shell)."""
+        from acetadesk.processes import run_in_process
+
+        try:
+            models = self._model_files()
+        except AcetaDeskError as exc:
+            self.failed.emit("Estimate", str(exc), "")
+            return
+        out = tempfile.mkdtemp(prefix="estimate-", dir=self._work)
+        profile_id = self.profile_id
+        started = time.time()
+
+        def job(task: Task) -> dict:
+            return run_in_process(
+                "acetadesk.app_tasks:estimate_case", task, models=models, profile_id=profile_id, out_dir=out
+            )
+
+        def done(res: dict) -> None:
+            self.estimates = res["estimates"]
+            self.refusals = res["refusals"]
+            self._set_placement(res["placement"])
+            self.sliced = None
+            if self.session is not None and self.session.case is not None:
+                case = self.session.case
+                case.estimates = {
+                    k: {kk: vv for kk, vv in v.items() if kk != "settings"} for k, v in self.estimates.items()
+                }
+                case.record_step(
+                    "estimate",
+                    started,
+                    {"profile": profile_id or "default"},
+                    {
+                        k: {"print_time_s": v["print_time_s"], "filament_g": v["filament_g"]}
+                        for k, v in self.estimates.items()
+                    },
+                )
+                self.session.schedule_autosave()
+            self.estimatesChanged.emit()
+            self.slicedChanged.emit()
+            if self.refusals:
+                self.failed.emit("Estimate", " ".join(self.refusals.values()), "")
+            else:
+                self.status.emit("Estimates ready")
+
+        self._run("Estimate", job, done)
+
+    def _set_placement(self, placement: dict) -> None:
+        from acetadesk.surface.mesh import read_mesh
+
+        self.placement = placement
+        self.placed_mesh = read_mesh(placement["placed"])
+        self.placementChanged.emit()
+
+    def reduction_percent(self) -> float | None:
+        """How much less time the shell takes than the unfiltered segmentation."""
+        from acetadesk.printing.estimate import reduction_percent
+
+        if "shell" in self.estimates and "segmentation" in self.estimates:
+            return reduction_percent(
+                self.estimates["segmentation"]["print_time_s"], self.estimates["shell"]["print_time_s"]
+            )
+        return None
+
+    def slice(self, flavor: str = "marlin") -> None:
+        """Slice the shell for printing (Marlin for USB, UltiGCode for the printer's own SD menu)."""
+        from acetadesk.app_tasks import chosen_rotation
+        from acetadesk.processes import run_in_process
+
+        try:
+            model = self._model_files()["shell"]
+        except AcetaDeskError as exc:
+            self.failed.emit("Slice", str(exc), "")
+            return
+        if self.placement is not None and not self.placement["fits"]:
+            self.failed.emit("Slice", self.placement["message"], "")
+            return
+        rot = chosen_rotation(self.estimates.get("shell", {}))
+        rotation = None if rot is None else rot.tolist()
+        label = self._label()
+        out = str(self._work / f"{label}_{flavor}.gcode")
+        profile_id = self.profile_id
+        started = time.time()
+
+        def job(task: Task) -> dict:
+            res = run_in_process(
+                "acetadesk.app_tasks:slice_for_print",
+                task,
+                model=model,
+                out=out,
+                profile_id=profile_id,
+                flavor=flavor,
+                rotation=rotation,
+            )
+            from acetadesk.printing.jobs import JobRecord
+
+            with JobRecord() as rec:  # this thread's own connection
+                jid = rec.start(
+                    "slice",
+                    label,
+                    model=Path(model),
+                    gcode=Path(res["gcode"]),
+                    printer=res["printer"],
+                    settings=res["settings"],
+                    estimate={"print_time_s": res["print_time_s"], "filament_mm": res["filament_mm"]},
+                )
+                rec.finish(jid, "finished", f"sliced ({res['flavor']})")
+            return res
+
+        def done(res: dict) -> None:
+            self.sliced = res
+            if self.session is not None and self.session.case is not None:
+                from acetadesk import case as case_mod
+
+                folder = self.session.case_folder or case_mod.autosave_folder(self.session.case)
+                with contextlib.suppress(OSError):  # the G-code stays usable where it is
+                    res["case_file"] = case_mod.copy_file_into(folder, res["gcode"], "gcode")
+                self.session.case.jobs.append(
+                    {
+                        "kind": "slice",
+                        "flavor": flavor,
+                        "gcode": res.get("case_file"),
+                        "print_time_s": res["print_time_s"],
+                    }
+                )
+                self.session.case.record_step(
+                    "slice",
+                    started,
+                    {"flavor": flavor},
+                    {"print_time_s": res["print_time_s"], "layers": res["layer_count"]},
+                )
+                self.session.schedule_autosave()
+            self.slicedChanged.emit()
+            self.jobsChanged.emit()
+            self.status.emit(
+                f"Sliced: {res['layer_count']} layers, ready at "
+                f"{ready_at(res['print_time_s']):%H:%M} if started now"
+            )
+
+        self._run("Slice", job, done)
+
+    def print_time_s(self) -> float | None:
+        """The shell's print time: from the slice, else the estimate."""
+        if self.sliced:
+            return float(self.sliced["print_time_s"])
+        if "shell" in self.estimates:
+            return float(self.estimates["shell"]["print_time_s"])
+        return None
+
+    def expected_ready(self) -> datetime | None:
+        """When the model will be ready: the running job's ETA, else if started now."""
+        if self.printing and self.job_progress is not None and self.job_progress.eta_s is not None:
+            return datetime.now() + timedelta(seconds=self.job_progress.eta_s)
+        t = self.print_time_s()
+        return ready_at(t) if t is not None else None
+
+    def save_to_card(self, drive: str | Path) -> None:
+        """Write the sliced G-code to an SD card (8.3 name)."""
+        from acetadesk.printing.sdcard import write_to_card
+
+        if not self.sliced:
+            self.failed.emit("SD card", "Slice the shell first.", "")
+            return
+        gcode = Path(self.sliced["gcode"])
+        label = self._label()
+
+        def job(task: Task) -> Path:
+            target = write_to_card(gcode, Path(drive))
+            from acetadesk.printing.jobs import JobRecord
+
+            with JobRecord() as rec:
+                jid = rec.start(
+                    "sd-card",
+                    label,
+                    gcode=gcode,
+                    printer=self.sliced.get("printer", ""),
+                    estimate={"print_time_s": self.sliced["print_time_s"]},
+                )
+                rec.finish(jid, "finished", f"written to {target.name}")
+            return target
+
+        self._run(
+            "Write to the SD card",
+            job,
+            lambda target: (
+                self.status.emit(
+                    f"Wrote {target}: put the card in the printer and choose it in its Print menu"
+                ),
+                self.jobsChanged.emit(),
+            ),
+        )
+
+    # --- printer ------------------------------------------------------------------------------------
+    @property
+    def printing(self) -> bool:
+        """True while a job runs on the connected printer (also paused)."""
+        return self.printer_state in ACTIVE_STATES
+
+    def ports(self) -> list[tuple[str, str]]:
+        """(device, description) of the serial ports, likely printers first."""
+        from acetadesk.printing.connection import list_ports
+
+        return [(p.device, p.description) for p in list_ports()]
+
+    def connect_printer(self, port: str, settings=None) -> None:
+        """Open the port (the board resets), handshake, and follow the printer's events."""
+        from acetadesk.printing.connection import PrinterConnection
+
+        if self.connection is not None:
+            self.disconnect_printer()
+        conn = PrinterConnection(port, settings=settings)
+        self._unsubscribe = conn.subscribe(self._event)
+        self.port = port
+
+        def job(task: Task):
+            return conn.connect()
+
+        def done(firmware) -> None:
+            self.connection = conn
+            self.firmware = firmware.name
+            self.printer_state = conn.state
+            self.printerState.emit(conn.state, f"connected: {firmware.name}")
+
+        def failed(*_a) -> None:
+            if self._unsubscribe:
+                self._unsubscribe()
+
+        j = self._run("Connecting to the printer", job, done)
+        j.signals.failed.connect(failed)
+
+    def disconnect_printer(self) -> None:
+        """Close the connection (an unfinished job is not cancelled: ask first)."""
+        if self.connection is not None:
+            self.connection.close()
+            if self._unsubscribe:
+                self._unsubscribe()
+            self.connection = None
+        self.printer_state = "disconnected"
+        self.printerState.emit("disconnected", "disconnected")
+
+    def send_to_printer(self) -> None:
+        """Start printing the sliced G-code on the connected printer."""
+        from acetadesk.printing.jobs import PrintJobRecorder
+
+        if self.connection is None:
+            self.failed.emit("Print", "Connect to the printer first (choose its port).", "")
+            return
+        if not self.sliced:
+            self.failed.emit("Print", "Slice the shell first.", "")
+            return
+        gcode = Path(self.sliced["gcode"])
+        try:
+            jid = self.record.start(
+                "print",
+                self._label(),
+                gcode=gcode,
+                printer=self.sliced.get("printer", ""),
+                port=self.port,
+                estimate={"print_time_s": self.sliced["print_time_s"]},
+            )
+            self.connection.subscribe(PrintJobRecorder(_own_record(), jid))
+            self.connection.start_job(gcode)
+        except AcetaDeskError as exc:
+            self.failed.emit("Print", str(exc), "")
+            return
+        self.job_id = jid
+        self.job_started = datetime.now()
+        self.temperature_log.clear()
+        if self.session is not None and self.session.case is not None:
+            self.session.case.jobs.append(
+                {
+                    "kind": "print",
+                    "job_id": jid,
+                    "port": self.port,
+                    "started": self.job_started.isoformat(timespec="seconds"),
+                }
+            )
+            self.session.schedule_autosave()
+        self.jobsChanged.emit()
+
+    def pause(self) -> None:
+        """Pause the print (head parked, heaters on)."""
+        self._control("pause")
+
+    def resume(self) -> None:
+        """Resume the paused print."""
+        self._control("resume")
+
+    def cancel_print(self) -> None:
+        """Stop the print safely (heaters and fan off, head parked, motors off)."""
+        self._control("cancel")
+
+    def emergency_stop(self) -> None:
+        """M112: the printer halts at once."""
+        self._control("emergency_stop")
+
+    def _control(self, what: str) -> None:
+        if self.connection is None:
+            self.failed.emit("Printer", "No printer is connected.", "")
+            return
+        try:
+            getattr(self.connection, what)()
+        except AcetaDeskError as exc:
+            self.failed.emit("Printer", str(exc), "")
+
+    def _event(self, event) -> None:
+        """Runs on the printer's sender thread: only emit signals."""
+        kind = event.kind
+        if kind == "state":
+            self.printer_state = event.data
+            self.printerState.emit(event.data, event.message)
+        elif kind == "progress":
+            self.job_progress = event.data
+            self.printerProgress.emit(event.data)
+        elif kind == "temperature":
+            t = event.data
+            self.temperature_log.append((time.time(), t.hotend, t.bed))
+            self.temperatures.emit()
+        elif kind == "job-ended":
+            out = event.data
+            self.job_progress = out.progress
+            self.jobEnded.emit(out.outcome, out.message)
+            self.jobsChanged.emit()
+        elif kind == "error":
+            self.status.emit(f"Printer: {event.message}")
+
+    def shutdown(self) -> None:
+        """Stop slicing and close the printer connection."""
+        self._refresh.stop()
+        self.jobs.cancel_all()
+        self.jobs.wait(20000)
+        if self.connection is not None:
+            self.connection.close()
+            self.connection = None
+        if self._record is not None:
+            self._record.close()
+            self._record = None
+        shutil.rmtree(self._work, ignore_errors=True)
+
+    def job_summary(self) -> dict[str, Any]:
+        """What the print-room view shows about the running job."""
+        p = self.job_progress
+        return {
+            "state": self.printer_state,
+            "port": self.port,
+            "firmware": self.firmware,
+            "fraction": p.fraction if p else 0.0,
+            "layer": p.layer if p else None,
+            "layers": p.layer_count if p else None,
+            "eta_s": p.eta_s if p else None,
+            "resends_per_1000": p.resends_per_1000 if p else 0.0,
+            "elapsed_s": p.elapsed_s if p else 0.0,
+        }
+
+
+def _own_record():
+    from acetadesk.printing.jobs import JobRecord
+
+    return JobRecord()

@@ -1,0 +1,293 @@
+"""The 3D view: the segmentation, the shell over it, the printer bed, and 3D scissors.
+
+One pyvistaqt `QtInteractor` for the whole window (each one is an OpenGL context; the Print step
+reuses it for the bed). It renders only when something changed (no auto-update timer), and
+`close()` must be called before the window goes (a leaked plotter crashes the next one).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyvista as pv
+from PySide6.QtCore import Signal
+from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
+
+BONE = (0.93, 0.89, 0.78)
+SHELL = (0.86, 0.36, 0.24)
+STALE = (0.55, 0.55, 0.55)
+BED = (0.35, 0.45, 0.6)
+
+
+class View3D(QWidget):
+    """Segmentation and shell in patient space (LPS mm), or the shell on the printer's bed."""
+
+    scissorsDrawn = Signal(object, object, object)  # polygon (N,3) mm, view direction, eye or None
+
+    def __init__(self, controller, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        from pyvistaqt import QtInteractor
+
+        self.c = controller
+        self.setObjectName("view3d")
+        layout = QVBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        self.plotter = QtInteractor(self, auto_update=False, multi_samples=0)
+        self.plotter.setAcceptDrops(False)  # drops go to the window (it opens CTs and cases)
+        self.plotter.set_background("#1b1f24")
+        layout.addWidget(self.plotter.interactor)
+        self.hint = QLabel("3D view: drag to rotate, wheel to zoom, Shift+drag to pan", self)
+        self.hint.setStyleSheet("color: #bbb; background: transparent; padding: 4px;")
+        self.hint.move(6, 4)
+        self.hint.adjustSize()
+        self.setToolTip("3D view. Left-drag: rotate · wheel: zoom · Shift+drag: pan · R: reset camera")
+        self.plotter.add_axes(xlabel="L", ylabel="P", zlabel="S", line_width=2)
+        self.scene = "case"
+        self._closed = False
+        self._draw: list[tuple[int, int]] | None = None
+        self._observers: list[int] = []
+        self._saved_style = None
+        self._actor2d = None
+        self._camera_set = False
+        controller.surfaceChanged.connect(self.refresh_case)
+        controller.modelsChanged.connect(self.refresh_case)
+        controller.volumeChanged.connect(self._new_volume)
+
+    # --- scenes --------------------------------------------------------------------------------
+    def _new_volume(self) -> None:
+        self._camera_set = False
+        self.refresh_case()
+
+    def refresh_case(self) -> None:
+        """Show the segmentation (semi-transparent once a shell exists) and the shell."""
+        if self._closed or self.scene != "case":
+            return
+        p = self.plotter
+        shell = self.c.models.get("display")
+        seg = self.c.surface_preview
+        p.remove_actor("segmentation", render=False)
+        p.remove_actor("shell", render=False)
+        for name in ("bed", "build", "placed", "validated"):
+            p.remove_actor(name, render=False)
+        if seg is not None and seg.n_points:
+            p.add_mesh(
+                seg,
+                color=BONE,
+                opacity=0.3 if shell is not None else 1.0,
+                name="segmentation",
+                smooth_shading=True,
+                reset_camera=False,
+                render=False,
+            )
+        if shell is not None and shell.n_points:
+            p.add_mesh(
+                shell,
+                color=STALE if self.c.shell_stale else SHELL,
+                name="shell",
+                smooth_shading=True,
+                reset_camera=False,
+                render=False,
+            )
+        shown = (id(seg), id(shell))
+        new_model = shell is not None and shown[1] != getattr(self, "_shown", (None, None))[1]
+        if (not self._camera_set and (seg is not None or shell is not None)) or new_model:
+            self.front_view()  # a new CT or a new shell: frame it
+            self._camera_set = True
+        self._shown = shown
+        p.render()
+
+    def front_view(self) -> None:
+        """Look at the patient from the front (anterior), head up."""
+        p = self.plotter
+        p.reset_camera(render=False)
+        cam = p.camera
+        fp = np.asarray(cam.focal_point)
+        dist = float(np.linalg.norm(np.asarray(cam.position) - fp))
+        cam.position = tuple(fp + np.array([0.0, -dist, 0.0]))  # anterior is -y in LPS
+        cam.up = (0.0, 0.0, 1.0)
+        p.reset_camera(render=False)
+        p.render()
+
+    def show_bed(self, placed_mesh, build_mm: tuple[float, float, float], fits: bool) -> None:
+        """The model as placed on the printer's bed, inside the build volume (red when it overflows)."""
+        if self._closed:
+            return
+        self.scene = "bed"
+        p = self.plotter
+        for name in ("segmentation", "shell", "validated", "placed", "bed", "build"):
+            p.remove_actor(name, render=False)
+        w, d, h = build_mm
+        p.add_mesh(
+            pv.Box((0, w, 0, d, 0, h)),
+            style="wireframe",
+            color=(0.7, 0.7, 0.7),
+            line_width=1,
+            name="build",
+            reset_camera=False,
+            render=False,
+        )
+        p.add_mesh(
+            pv.Plane(center=(w / 2, d / 2, -0.2), i_size=w, j_size=d),
+            color=BED,
+            opacity=0.8,
+            name="bed",
+            reset_camera=False,
+            render=False,
+        )
+        if placed_mesh is not None:
+            p.add_mesh(
+                placed_mesh,
+                color=SHELL if fits else (0.9, 0.1, 0.1),
+                name="placed",
+                smooth_shading=True,
+                reset_camera=False,
+                render=False,
+            )
+        p.reset_camera(render=False)
+        cam = p.camera
+        cam.focal_point = (w / 2, d / 2, h / 3)
+        cam.position = (w / 2 + 1.1 * w, d / 2 - 1.6 * d, h * 1.3)
+        cam.up = (0, 0, 1)
+        p.render()
+
+    def show_validation(self, planned_with_distance, clim: tuple[float, float]) -> None:
+        """The planned shell coloured by the distance to the print."""
+        if self._closed:
+            return
+        self.scene = "validate"
+        p = self.plotter
+        for name in ("segmentation", "shell", "placed", "bed", "build", "validated"):
+            p.remove_actor(name, render=False)
+        p.add_mesh(
+            planned_with_distance,
+            scalars="distance_mm",
+            cmap="coolwarm",
+            clim=clim,
+            name="validated",
+            scalar_bar_args={"title": "distance (mm)"},
+            reset_camera=True,
+            render=False,
+        )
+        p.render()
+
+    def show_case(self) -> None:
+        """Back to the segmentation and shell."""
+        self.scene = "case"
+        self.plotter.remove_scalar_bar() if self.plotter.scalar_bars else None
+        self._camera_set = False
+        self.refresh_case()
+
+    # --- 3D scissors ---------------------------------------------------------------------------
+    @property
+    def drawing(self) -> bool:
+        """True while the user draws a scissors outline in 3D."""
+        return self._draw is not None
+
+    def start_scissors(self) -> None:
+        """Draw a closed outline with the left button; on release it cuts along the view."""
+        import vtk
+
+        if self._closed or self._draw is not None:
+            return
+        iren = self.plotter.iren.interactor
+        self._saved_style = iren.GetInteractorStyle()
+        iren.SetInteractorStyle(vtk.vtkInteractorStyleUser())
+        self._draw = []
+        self._observers = [
+            iren.AddObserver(ev, cb, 10.0)
+            for ev, cb in (
+                ("LeftButtonPressEvent", self._press),
+                ("MouseMoveEvent", self._move),
+                ("LeftButtonReleaseEvent", self._release),
+            )
+        ]
+        self.hint.setText("Scissors: draw a closed outline with the left button (Esc to stop)")
+        self.hint.adjustSize()
+
+    def stop_scissors(self) -> None:
+        """Leave the drawing mode."""
+        if self._draw is None:
+            return
+        iren = self.plotter.iren.interactor
+        for obs in self._observers:
+            iren.RemoveObserver(obs)
+        self._observers = []
+        if self._saved_style is not None:
+            iren.SetInteractorStyle(self._saved_style)
+        self._draw = None
+        self._drawing_active = False
+        self._update_outline([])
+        self.hint.setText("3D view: drag to rotate, wheel to zoom, Shift+drag to pan")
+        self.hint.adjustSize()
+
+    def _press(self, iren, _event) -> None:
+        self._draw = [iren.GetEventPosition()]
+        self._drawing_active = True
+
+    def _move(self, iren, _event) -> None:
+        if self._draw is not None and getattr(self, "_drawing_active", False):
+            self._draw.append(iren.GetEventPosition())
+            self._update_outline(self._draw)
+
+    def _release(self, iren, _event) -> None:
+        pts = list(self._draw or [])
+        self._drawing_active = False
+        self.stop_scissors()
+        if len(pts) >= 3:
+            self.cut_with_outline(np.asarray(pts, dtype=float))
+
+    def cut_with_outline(self, display_xy: np.ndarray) -> None:
+        """Turn an outline in display pixels into a polygon on the focal plane and cut along the view."""
+        ren = self.plotter.renderer
+        cam = self.plotter.camera
+        fp = np.asarray(cam.focal_point, dtype=float)
+        ren.SetWorldPoint(*fp, 1.0)
+        ren.WorldToDisplay()
+        depth = ren.GetDisplayPoint()[2]
+        poly = []
+        for x, y in display_xy:
+            ren.SetDisplayPoint(float(x), float(y), depth)
+            ren.DisplayToWorld()
+            w = np.asarray(ren.GetWorldPoint(), dtype=float)
+            poly.append(w[:3] / w[3])
+        pos = np.asarray(cam.position, dtype=float)
+        direction = (fp - pos) / np.linalg.norm(fp - pos)
+        eye = None if cam.GetParallelProjection() else pos
+        self.scissorsDrawn.emit(np.asarray(poly), direction, eye)
+
+    def _update_outline(self, pts) -> None:
+        import vtk
+
+        if self._actor2d is None:
+            self._poly2d = vtk.vtkPolyData()
+            mapper = vtk.vtkPolyDataMapper2D()
+            mapper.SetInputData(self._poly2d)
+            self._actor2d = vtk.vtkActor2D()
+            self._actor2d.SetMapper(mapper)
+            self._actor2d.GetProperty().SetColor(1.0, 0.9, 0.35)
+            self._actor2d.GetProperty().SetLineWidth(2)
+            self.plotter.renderer.AddActor2D(self._actor2d)
+        points = vtk.vtkPoints()
+        lines = vtk.vtkCellArray()
+        for x, y in pts:
+            points.InsertNextPoint(float(x), float(y), 0.0)
+        if len(pts) >= 2:
+            lines.InsertNextCell(len(pts) + 1)
+            for i in range(len(pts)):
+                lines.InsertCellPoint(i)
+            lines.InsertCellPoint(0)
+        self._poly2d.SetPoints(points)
+        self._poly2d.SetLines(lines)
+        self._poly2d.Modified()
+        self.plotter.render()
+
+    # --- lifetime ------------------------------------------------------------------------------
+    def screenshot(self, path: str) -> None:
+        """Save what the 3D view shows."""
+        self.plotter.screenshot(path)
+
+    def close_plotter(self) -> None:
+        """Close the plotter (the window closes); safe to call twice."""
+        if not self._closed:
+            self._closed = True
+            self.stop_scissors()
+            self.plotter.close()

@@ -1,0 +1,137 @@
+"""Background work for the window: each long task runs off the UI thread with progress and cancel.
+
+A `Job` wraps a core function `fn(task) -> result`; it runs on a `QThreadPool` and reports
+through Qt signals, which Qt delivers on the UI thread. Progress is throttled so that a chatty
+core function cannot flood the event loop. Work that holds the GIL for long (the filter, slicing)
+goes through `acetadesk.processes.run_in_process` inside the job, so the UI thread is never
+starved. A job's `fn` must not touch widgets.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import traceback
+from collections.abc import Callable
+from typing import Any
+
+from PySide6.QtCore import QObject, QRunnable, QThreadPool, Signal
+
+from acetadesk.errors import AcetaDeskError, Cancelled
+from acetadesk.progress import Task
+
+log = logging.getLogger(__name__)
+
+PROGRESS_INTERVAL_S = 0.05
+
+
+class JobSignals(QObject):
+    """What a job tells the window (delivered on the UI thread)."""
+
+    progress = Signal(str, float)
+    done = Signal(object)
+    failed = Signal(str, str)  # message, details (a traceback for a bug, "" for a user error)
+    cancelled = Signal()
+    finished = Signal()  # after done/failed/cancelled
+
+
+class Job(QRunnable):
+    """One long task: `fn(task)` on a pool thread, its result or error as a signal."""
+
+    def __init__(self, name: str, fn: Callable[[Task], Any]) -> None:
+        super().__init__()
+        self.setAutoDelete(False)  # the window keeps a reference while it runs
+        self.name = name
+        self.fn = fn
+        self.signals = JobSignals()
+        self.task = Task(progress=self._progress)
+        self._last = (0.0, "")
+        self.started_at: float | None = None
+        self.running = False
+
+    def _progress(self, stage: str, fraction: float) -> None:
+        now = time.monotonic()
+        if stage != self._last[1] or now - self._last[0] >= PROGRESS_INTERVAL_S or fraction >= 1.0:
+            self._last = (now, stage)
+            self.signals.progress.emit(stage, float(fraction))
+
+    def cancel(self) -> None:
+        """Ask the task to stop at its next progress check."""
+        self.task.cancel.cancel()
+
+    @property
+    def cancelled(self) -> bool:
+        """True once cancel() was called."""
+        return self.task.cancel.cancelled
+
+    def run(self) -> None:
+        self.running = True
+        self.started_at = time.time()
+        try:
+            result = self.fn(self.task)
+        except Cancelled:
+            self.signals.cancelled.emit()
+        except AcetaDeskError as exc:
+            details = getattr(exc, "details", "")
+            self.signals.failed.emit(str(exc), details)
+        except MemoryError:
+            self.signals.failed.emit(
+                "Not enough memory for this step; close other programs, or crop the CT to the "
+                "pelvis, and try again. Nothing was changed.",
+                traceback.format_exc(),
+            )
+        except Exception as exc:  # a bug: a readable message for the user, the traceback for the log
+            log.exception("job %s failed", self.name)
+            self.signals.failed.emit(
+                f"An internal error stopped '{self.name}' ({type(exc).__name__}); nothing you made "
+                "was lost. Please report it with the log file.",
+                traceback.format_exc(),
+            )
+        else:
+            self.signals.done.emit(result)
+        finally:
+            self.running = False
+            self.signals.finished.emit()
+
+
+class JobRunner(QObject):
+    """A queue of jobs on one pool; `serial=True` runs them one after another (edits, saves).
+
+    `changed` is emitted after a job was queued and after one was forgotten, so that `busy` is
+    already up to date for its listeners (a job's own `finished` comes before it is forgotten).
+    """
+
+    changed = Signal()
+
+    def __init__(self, serial: bool, parent: QObject | None = None) -> None:
+        super().__init__(parent)
+        self.pool = QThreadPool(self)
+        self.pool.setMaxThreadCount(1 if serial else 2)
+        self.active: list[Job] = []
+
+    def start(self, job: Job) -> Job:
+        """Queue a job; it is forgotten when it finishes."""
+        self.active.append(job)
+        job.signals.finished.connect(lambda: self._forget(job))
+        self.pool.start(job)
+        self.changed.emit()
+        return job
+
+    def _forget(self, job: Job) -> None:
+        if job in self.active:
+            self.active.remove(job)
+        self.changed.emit()
+
+    @property
+    def busy(self) -> bool:
+        """True while any job is queued or running."""
+        return bool(self.active)
+
+    def cancel_all(self) -> None:
+        """Ask every queued or running job to stop."""
+        for job in list(self.active):
+            job.cancel()
+
+    def wait(self, timeout_ms: int = 30000) -> bool:
+        """Block until every job finished (shutdown and tests)."""
+        return self.pool.waitForDone(timeout_ms)

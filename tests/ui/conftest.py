@@ -1,0 +1,126 @@
+"""Fixtures of the GUI tests: a small phantom CT, the real window under Xvfb, waits and screenshots.
+
+The window is closed (and its 3D plotter with it) in teardown: a leaked plotter crashes the next
+test. Every GUI test carries a timeout so that a hung event loop fails instead of stalling CI.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+SCREENSHOTS = "screenshots"
+PHANTOM_SPACING_MM = (1.5, 1.5, 1.5)
+
+
+@pytest.fixture(scope="session")
+def phantom_dicom(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The project's synthetic fractured hemipelvis as a DICOM series, at 1.5 mm to keep tests fast."""
+    from acetadesk.phantom import PhantomSpec, write_phantom_case
+
+    folder = tmp_path_factory.mktemp("phantom_dicom")
+    return write_phantom_case(folder, PhantomSpec(spacing=PHANTOM_SPACING_MM))
+
+
+@pytest.fixture(scope="session")
+def screenshot_dir(artifacts_dir: Path) -> Path:
+    """tests/_artifacts/screenshots (the README's pictures come from here)."""
+    folder = artifacts_dir / SCREENSHOTS
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def fast_filter_parameters():
+    """Coarser than the paper (1.5 mm instead of 0.5 mm remesh): seconds instead of minutes."""
+    from acetadesk.surface.pipeline import FilterParameters
+
+    return FilterParameters(
+        resolution_mm=1.5,
+        gap_mm=1.5,
+        working_resolution_mm=2.0,
+        envelope_resolution_mm=4.0,
+        shell_voxel_mm=0.75,
+        iterations_before=2,
+        iterations_after=4,
+    )
+
+
+class WindowDriver:
+    """The real main window and helpers to wait for it and photograph it."""
+
+    def __init__(self, qtbot, window, screenshot_dir: Path) -> None:
+        self.qtbot = qtbot
+        self.w = window
+        self.c = window.c
+        self.shots = screenshot_dir
+        self.answers: list[bool] = []
+        self.questions: list[str] = []
+        window.confirm = self._confirm  # yes/no questions come from the test, never a blocking dialog
+
+    def _confirm(self, title: str, question: str) -> bool:
+        self.questions.append(f"{title}: {question}")
+        return self.answers.pop(0) if self.answers else False
+
+    def wait(self, condition: Callable[[], bool], timeout_s: float = 60.0, what: str = "") -> None:
+        """Process events until `condition()` holds (fails with the window's messages otherwise)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.qtbot.wait(20)
+            if condition():
+                return
+        raise AssertionError(f"timed out waiting for {what or condition}; messages: {self.w.messages}")
+
+    def idle(self, timeout_s: float = 120.0) -> None:
+        """Wait until no job of the session or the printing runs."""
+        self.wait(
+            lambda: not self.c.busy and not self.c.previews.busy and not self.w.printing.busy,
+            timeout_s,
+            "the window to be idle",
+        )
+
+    def shot(self, name: str) -> Path:
+        """Save what the screen shows of the window (3D view included) as NAME.png."""
+        from PySide6.QtWidgets import QApplication
+
+        self.w.raise_()
+        self.qtbot.wait(150)
+        self.w.view3d.plotter.render()
+        self.qtbot.wait(100)
+        image = QApplication.primaryScreen().grabWindow(self.w.winId())
+        path = self.shots / f"{name}.png"
+        assert image.save(str(path)), f"could not save {path}"
+        return path
+
+    def errors(self) -> list[tuple[str, str]]:
+        """Messages the window showed."""
+        return list(self.w.messages)
+
+
+@pytest.fixture
+def window(qtbot, screenshot_dir):
+    """The main window, shown at a fixed size; closed with its plotter afterwards."""
+    if not os.environ.get("DISPLAY"):
+        pytest.skip("the GUI tests need an X server (pytest-xvfb starts one)")
+    from acetadesk.ui.app import make_app
+    from acetadesk.ui.main_window import MainWindow
+
+    make_app()
+    w = MainWindow()
+    w.resize(1560, 960)
+    w.move(0, 0)
+    w.show()
+    qtbot.waitExposed(w)
+    w.activateWindow()
+    qtbot.waitUntil(lambda: w.isActiveWindow(), timeout=3000)  # keyboard shortcuts need it
+    driver = WindowDriver(qtbot, w, screenshot_dir)
+    yield driver
+    w._closing_ok = True
+    w.close()
+    w.view3d.close_plotter()
+    qtbot.wait(50)
+    w.deleteLater()
+    qtbot.wait(50)

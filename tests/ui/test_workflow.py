@@ -133,7 +133,7 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     assert kept < expected
     assert not _voxel(c, GEOMETRY.cup_centre)  # the femoral head (a separate piece) is gone
     assert _voxel(c, SAMPLE_SEED_MM) and _voxel(c, ILIAC_CREST_MM)
-    d.wait(lambda: c.surface_preview is not None and not c.previews.busy, 30, "the 3D preview")
+    d.wait_3d()
     d.shot("04_keep_island")
 
     # scissors on the coronal view around the top of the iliac wing: cut through every coronal slice
@@ -146,6 +146,7 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     assert not _voxel(c, ILIAC_CREST_MM) and _voxel(c, SAMPLE_SEED_MM)
     cut = c.labelmap.voxel_count
     assert cut < kept
+    d.wait_3d()
     d.shot("05_scissors")
 
     qtbot.keyClick(w, Qt.Key.Key_Z, Qt.KeyboardModifier.ControlModifier)

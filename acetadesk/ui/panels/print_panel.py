@@ -57,6 +57,7 @@ class PrintPanel(QWidget):
         self.table.setMaximumHeight(170)
         bl.addWidget(self.table)
         self.reduction = QLabel("")
+        self.reduction.setWordWrap(True)
         self.reduction.setObjectName("reduction_label")
         self.reduction.setStyleSheet("font-weight: bold;")
         bl.addWidget(self.reduction)
@@ -67,6 +68,7 @@ class PrintPanel(QWidget):
         self.chart.setMouseEnabled(False, False)
         self.chart.hideButtons()
         self.chart.getAxis("left").setLabel("hours")
+        self.chart.getAxis("left").enableAutoSIPrefix(False)
         self.chart.getAxis("bottom").setTicks([[(0, "Shell"), (1, "Unfiltered")]])
         bl.addWidget(self.chart)
         lay.addWidget(box)
@@ -103,6 +105,7 @@ class PrintPanel(QWidget):
         self.target.dateTimeChanged.connect(self._target_changed)
         bl.addWidget(row(QLabel("Needed by"), self.target))
         self.ready = QLabel("")
+        self.ready.setWordWrap(True)
         self.ready.setObjectName("ready_label")
         self.ready.setStyleSheet("font-size: 14px; font-weight: bold;")
         bl.addWidget(self.ready)
@@ -117,7 +120,8 @@ class PrintPanel(QWidget):
             "Connect", "Open the port (the printer resets) and read its firmware", name="button_connect"
         )
         self.connect.clicked.connect(lambda: printing.connect_printer(self.port.currentText().strip()))
-        bl.addWidget(row(self.port, refresh, self.connect))
+        bl.addWidget(self.port)
+        bl.addWidget(row(refresh, self.connect))
         self.send = button(
             "Send to printer", "Print over USB; the laptop must stay on and connected", name="button_send"
         )

@@ -120,7 +120,9 @@ class PrintRoomPanel(QWidget):
         self.plot.setMinimumHeight(160)
         self.plot.addLegend(offset=(10, 5))
         self.plot.getAxis("left").setLabel("°C")
-        self.plot.getAxis("bottom").setLabel("minutes ago")
+        self.plot.getAxis("bottom").setLabel("minutes (0 = now)")
+        for axis in ("left", "bottom"):
+            self.plot.getAxis(axis).enableAutoSIPrefix(False)
         self.plot.setMouseEnabled(False, False)
         self.hotend = self.plot.plot([], [], pen=pg.mkPen("#d62728", width=2), name="hotend")
         self.bedcurve = self.plot.plot([], [], pen=pg.mkPen("#1f77b4", width=2), name="bed")
@@ -154,9 +156,8 @@ class PrintRoomPanel(QWidget):
         """The running job's figures and which controls apply."""
         s = self.p.job_summary()
         state = s["state"]
-        self.labels["state"].setText(
-            f"{state}" + (f" ({s['firmware']})" if s["firmware"] and state != "disconnected" else "")
-        )
+        firmware = s["firmware"].split(";")[0] if s["firmware"] and state != "disconnected" else ""
+        self.labels["state"].setText(f"{state} ({firmware})" if firmware else state)
         self.labels["layer"].setText(f"{s['layer']} of {s['layers']}" if s["layer"] is not None else "–")
         self.labels["eta"].setText(_clock(s["eta_s"]))
         ready = self.p.expected_ready() if self.p.printing else None

@@ -145,8 +145,9 @@ class View3D(QWidget):
         p.reset_camera(render=False)
         cam = p.camera
         cam.focal_point = (w / 2, d / 2, h / 3)
-        cam.position = (w / 2 + 1.1 * w, d / 2 - 1.6 * d, h * 1.3)
+        cam.position = (w / 2 + 1.1 * w, d / 2 - 1.6 * d, h * 1.3)  # from the front right, above
         cam.up = (0, 0, 1)
+        p.reset_camera(render=False)  # keep that direction, fit the whole build volume
         p.render()
 
     def show_validation(self, planned_with_distance, clim: tuple[float, float]) -> None:

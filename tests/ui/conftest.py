@@ -106,9 +106,8 @@ class WindowDriver:
         return list(self.w.messages)
 
 
-@pytest.fixture
-def window(qtbot, screenshot_dir):
-    """The main window, shown at a fixed size; closed with its plotter afterwards."""
+def open_window(qtbot, screenshot_dir: Path) -> WindowDriver:
+    """A new main window, shown at a fixed size and active (keyboard shortcuts need that)."""
     if not os.environ.get("DISPLAY"):
         pytest.skip("the GUI tests need an X server (pytest-xvfb starts one)")
     from acetadesk.ui.app import make_app
@@ -121,12 +120,42 @@ def window(qtbot, screenshot_dir):
     w.show()
     qtbot.waitExposed(w)
     w.activateWindow()
-    qtbot.waitUntil(lambda: w.isActiveWindow(), timeout=3000)  # keyboard shortcuts need it
-    driver = WindowDriver(qtbot, w, screenshot_dir)
-    yield driver
+    qtbot.waitUntil(lambda: w.isActiveWindow(), timeout=3000)
+    return WindowDriver(qtbot, w, screenshot_dir)
+
+
+def close_window(driver: WindowDriver) -> None:
+    """Close a window for good: its jobs, its printer connection and its 3D plotter (once)."""
+    if getattr(driver, "closed", False):
+        return
+    driver.closed = True
+    w = driver.w
     w._closing_ok = True
-    w.close()
+    if w.isVisible():
+        w.close()
+    w.printing.shutdown()
     w.view3d.close_plotter()
-    qtbot.wait(50)
+    driver.qtbot.wait(50)
     w.deleteLater()
-    qtbot.wait(50)
+    driver.qtbot.wait(50)
+
+
+@pytest.fixture
+def window(qtbot, screenshot_dir):
+    """The main window; closed with its plotter afterwards."""
+    driver = open_window(qtbot, screenshot_dir)
+    yield driver
+    close_window(driver)
+
+
+@pytest.fixture
+def loaded(window, phantom_dicom):
+    """The main window with the phantom loaded and thresholded at the sample's 250 HU."""
+    from acetadesk.phantom import SAMPLE_LOWER_HU
+
+    c = window.c
+    c.open_path(phantom_dicom)
+    window.wait(lambda: c.volume is not None and not c.busy, 60, "the CT to load")
+    c.apply_threshold(SAMPLE_LOWER_HU, 3071)
+    window.wait(lambda: not c.busy and c.labelmap.voxel_count > 0, 30, "the threshold")
+    return window

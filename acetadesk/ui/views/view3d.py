@@ -201,7 +201,7 @@ class View3D(QWidget):
                 ("LeftButtonReleaseEvent", self._release),
             )
         ]
-        self.hint.setText("Scissors: draw a closed outline with the left button (Esc to stop)")
+        self.hint.setText("Scissors: draw a closed outline (Esc: stop)")
         self.hint.adjustSize()
 
     def stop_scissors(self) -> None:
@@ -266,7 +266,7 @@ class View3D(QWidget):
             self._actor2d.SetMapper(mapper)
             self._actor2d.GetProperty().SetColor(1.0, 0.9, 0.35)
             self._actor2d.GetProperty().SetLineWidth(2)
-            self.plotter.renderer.AddActor2D(self._actor2d)
+            self.plotter.renderer.AddViewProp(self._actor2d)
         points = vtk.vtkPoints()
         lines = vtk.vtkCellArray()
         for x, y in pts:

@@ -1,6 +1,9 @@
 """Slicing time of a shell with the paper's settings (CuraEngine through AcetaDesk's settings).
 
-    .venv/bin/python bench/bench_slicing.py [SHELL.stl] [--orient asis|auto] [--threads N]
+    .venv/bin/python bench/bench_slicing.py [SHELL.stl] [--orient asis|auto|paper] [--threads N]
+
+``asis`` times one slice; ``auto`` what the app does by default (rank the poses, slice the best
+two with CuraEngine, keep the winner's G-code).
 
 Default model: out/demo/shell.stl if present, else out/bench_print/shell.stl (made by
 bench_print_estimate.py), else a generated 0.8 mm open box shell.
@@ -10,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -41,7 +45,8 @@ def default_model(folder: Path) -> Path:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("model", nargs="?", type=Path)
-    parser.add_argument("--orient", default="asis")
+    parser.add_argument("--orient", default="asis", choices=("asis", "auto", "paper"))
+    parser.add_argument("--top-k", type=int, default=2)
     parser.add_argument("--threads", type=int)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -55,12 +60,16 @@ def main() -> int:
 
         result = slice_model(mesh, Path(tmp) / "out.gcode", get_profile("ultimaker2_plus_paper"),
                              orientation=args.orient, threads=args.threads, task=Task(progress=progress),
-                             model_name=model.name)
+                             model_name=model.name, top_k=args.top_k)
         wall = time.monotonic() - t0
         print(json.dumps({
             "model": str(model), "triangles": len(mesh.faces), "wall_s": round(wall, 1),
             "engine_s": round(result.engine_seconds, 1), "print_time_h": round(result.print_time_s / 3600, 2),
             "layers": result.layer_count, "gcode_mb": round(result.gcode_path.stat().st_size / 1e6, 1),
+            "orientation": result.orientation,
+            "support_m": round((result.support_filament_mm or 0) / 1000, 2),
+            "poses_sliced": sum(1 for c in result.orientation_candidates if c.get("print_time_s")) or 1,
+            "load_average_1min": round(os.getloadavg()[0], 1),
             "stage_started_at_s": stages}, indent=2))
     return 0
 

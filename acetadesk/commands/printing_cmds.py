@@ -53,19 +53,20 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="a Cura setting on top of the profile, e.g. --set infill_sparse_density=20")
     p.add_argument("--profile", help="printer profile id (default: ultimaker2_plus_paper)")
     p.add_argument("--orient", default="auto",
-                   help="auto (fastest resting pose), asis, or RX,RY,RZ degrees")
+                   help="auto (the fastest resting pose that keeps the acetabular cup free of support), "
+                        "paper (the paper's pose: iliac wing down, cup up), asis, or RX,RY,RZ degrees")
     p.add_argument("--case", default="unlabelled", help="de-identified case label for the job record")
 
 
 def _orientation(text: str):
     from acetadesk.printing.placement import Orientation, rotation_from_euler_deg
 
-    if text in ("auto", "asis"):
+    if text in ("auto", "asis", "paper"):
         return text
     try:
         rx, ry, rz = (float(v) for v in text.split(","))
     except ValueError as exc:
-        raise PrintingError(f"--orient {text!r}: use auto, asis, or three angles like 90,0,45") from exc
+        raise PrintingError(f"--orient {text!r}: use auto, paper, asis or three angles like 90,0,45") from exc
     return Orientation(rotation_from_euler_deg(rx, ry, rz), f"manual {rx:g},{ry:g},{rz:g} deg")
 
 

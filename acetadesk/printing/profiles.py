@@ -8,7 +8,9 @@ setting CuraEngine reads. Profiles and the printing preferences are loaded and v
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import shutil
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, replace
@@ -168,12 +170,46 @@ def user_profiles_dir() -> Path:
     return path
 
 
+EARLIER_SHIPPED_SHA256 = {
+    "ultimaker2_plus_paper.json": {
+        # d8539fb: support everywhere (before the bench chose support from the build plate only)
+        "cd186711ede5916aba01285e9f265c3d4be5ce5aa29ad2979d451bb288d3c192",
+    },
+}
+"""Shipped versions of the profiles from before the copies recorded what they were copied from."""
+
+_SHIPPED_SUFFIX = ".shipped-sha256"
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def _ensure_user_copies() -> None:
+    """Copy shipped profiles the user has none of; refresh copies the user never changed.
+
+    Each copy records the SHA-256 of the shipped file it came from (``NAME.json.shipped-sha256``):
+    while the copy still has that hash the user has not edited it, so a newer shipped profile
+    replaces it. A copy the user edited is never touched.
+    """
     target = user_profiles_dir()
     for src in sorted(bundled_profiles_dir().glob("*.json")):
         dst = target / src.name
-        if not dst.exists():
-            shutil.copyfile(src, dst)
+        stamp = target / (src.name + _SHIPPED_SUFFIX)
+        shipped = _sha256(src)
+        if dst.exists():
+            current = _sha256(dst)
+            recorded = stamp.read_text().strip() if stamp.is_file() else None
+            untouched = current == recorded or (
+                recorded is None and current in EARLIER_SHIPPED_SHA256.get(src.name, ()))
+            if current == shipped or not untouched:
+                if current == shipped and recorded != shipped:
+                    stamp.write_text(shipped + "\n")
+                continue
+        tmp = dst.with_suffix(".json.tmp")
+        shutil.copyfile(src, tmp)
+        os.replace(tmp, dst)
+        stamp.write_text(shipped + "\n")
 
 
 def read_profile(path: Path) -> PrinterProfile:

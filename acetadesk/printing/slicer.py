@@ -23,12 +23,16 @@ from acetadesk.printing import engine as engine_mod
 from acetadesk.printing.cura_settings import ResolvedSettings
 from acetadesk.printing.gcode import feature_extrusion_mm, summarize
 from acetadesk.printing.placement import (
+    CUP_CLEAN_MM2,
     BuildVolume,
+    Cup,
     ModelTooLarge,
     Orientation,
     PlacedModel,
     candidate_orientations,
+    find_cup,
     fit_by_turning,
+    paper_orientation,
     place_on_plate,
     score_geometry,
 )
@@ -185,64 +189,110 @@ class OrientationReport:
     support_filament_mm: float | None = None
     filament_mm: float | None = None
     chosen: bool = False
+    cup_overhang_mm2: float | None = None
+    """Area of the acetabular cup that overhangs in this pose (None: the model has no cup)."""
+
+    @property
+    def cup_clean(self) -> bool:
+        """No support (and no sagging) inside the cup: the surgeon's working surface stays clean."""
+        return self.cup_overhang_mm2 is None or self.cup_overhang_mm2 <= CUP_CLEAN_MM2
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data for JSON and the job record."""
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        out["cup_clean"] = self.cup_clean
+        return out
 
 
-def choose_orientation(mesh: trimesh.Trimesh, profile: PrinterProfile, resolved: ResolvedSettings,
-                       *, top_k: int = 3, task: Task | None = None, engine: Path | None = None,
-                       threads: int | None = None) -> tuple[Orientation, list[OrientationReport]]:
-    """Try resting poses; slice the ``top_k`` needing least support; keep the fastest (ties: less support)."""
-    task = task or Task()
-    volume = build_volume(profile, resolved)
+def _support_geometry(resolved: ResolvedSettings) -> tuple[float, bool, float]:
     support_on = bool(resolved.global_values.get("support_enable"))
     angle = float(resolved.extruder_values.get("support_angle", 90)) if support_on else 90.0
     everywhere = str(resolved.global_values.get("support_type", "everywhere")) == "everywhere"
-    layer = float(resolved.global_values.get("layer_height", 0.2))
+    return angle, everywhere, float(resolved.global_values.get("layer_height", 0.2))
+
+
+def rank_orientations(mesh: trimesh.Trimesh, profile: PrinterProfile, resolved: ResolvedSettings,
+                      *, task: Task | None = None, cup: Cup | str | None = "find"
+                      ) -> list[tuple[Orientation, OrientationReport]]:
+    """Every candidate pose that fits, best first by the mesh alone: a clean cup first, then the
+    least support volume, then the lowest. Raises `ModelTooLarge` when none fits."""
+    task = task or Task()
+    volume = build_volume(profile, resolved)
+    angle, everywhere, layer = _support_geometry(resolved)
+    found = find_cup(mesh) if cup == "find" else cup
     reports: list[tuple[Orientation, OrientationReport]] = []
     smallest: tuple[float, float, float] | None = None
-    candidates = candidate_orientations(mesh)
+    candidates = candidate_orientations(mesh, cup=found)  # type: ignore[arg-type]
     for i, cand in enumerate(candidates):
-        task.report("placement: comparing orientations", 0.2 * i / max(1, len(candidates)))
+        task.report("placement: comparing orientations", i / max(1, len(candidates)))
         fitted = fit_by_turning(mesh, cand, volume)
         if fitted is None:
             size = tuple(float(v) for v in _extents(mesh, cand.rotation))
             if smallest is None or max(volume.overflow(size)) < max(volume.overflow(smallest)):
                 smallest = size  # type: ignore[assignment]
             continue
-        score = score_geometry(mesh, fitted, volume, angle, everywhere, layer)
+        score = score_geometry(mesh, fitted, volume, angle, everywhere, layer, cup=found)  # type: ignore[arg-type]
         reports.append((fitted, OrientationReport(
             fitted.label, fitted.rotation.round(6).tolist(), score.size_mm,
-            round(score.support_volume_mm3, 1))))
+            round(score.support_volume_mm3, 1),
+            cup_overhang_mm2=None if score.cup_overhang_mm2 is None else round(score.cup_overhang_mm2, 1))))
     if not reports:
         raise volume.refusal(smallest or tuple(mesh.extents))
-    reports.sort(key=lambda r: (r[1].support_volume_mm3, r[1].size_mm[2]))
-    trial = reports[:max(1, top_k)]
-    best: tuple[Orientation, OrientationReport] | None = None
-    with tempfile.TemporaryDirectory(prefix="acetadesk-orient-") as tmp:
-        for i, (orientation, report) in enumerate(trial):
-            sub = _scaled(task, 0.2 + 0.8 * i / len(trial), 0.2 + 0.8 * (i + 1) / len(trial),
-                          f"placement {i + 1}/{len(trial)}: ")
-            placed = place_on_plate(mesh, orientation, volume)
-            result = slice_placed(placed, Path(tmp) / f"o{i}.gcode", resolved, model_name="trial",
-                                  task=sub, engine=engine, threads=threads)
-            report.print_time_s = result.print_time_s
-            report.support_filament_mm = round(result.support_filament_mm or 0.0, 1)
-            report.filament_mm = round(result.filament_mm, 1)
-            if best is None or _better(report, best[1]):
-                best = (orientation, report)
-    assert best is not None
-    best[1].chosen = True
-    return best[0], [r for _, r in reports]
+    reports.sort(key=lambda r: (not r[1].cup_clean, r[1].support_volume_mm3, r[1].size_mm[2]))
+    return reports
 
 
-def _better(a: OrientationReport, b: OrientationReport) -> bool:
+def poses_to_slice(ranked: list[tuple[Orientation, OrientationReport]], top_k: int
+                   ) -> list[tuple[Orientation, OrientationReport]]:
+    """The ``top_k`` best-ranked poses; only poses with a clean cup when there are any."""
+    clean = [r for r in ranked if r[1].cup_clean]
+    return (clean or ranked)[:max(1, top_k)]
+
+
+def better_pose(a: OrientationReport, b: OrientationReport) -> bool:
+    """Whether sliced pose ``a`` beats ``b``: a clean cup first, then the faster (within
+    `TIME_TIE_FRACTION` they tie), then less support filament."""
+    if a.cup_clean != b.cup_clean:
+        return a.cup_clean
     ta, tb = a.print_time_s or float("inf"), b.print_time_s or float("inf")
     if abs(ta - tb) <= TIME_TIE_FRACTION * min(ta, tb):
         return (a.support_filament_mm or 0.0) < (b.support_filament_mm or 0.0)
     return ta < tb
+
+
+def choose_orientation(mesh: trimesh.Trimesh, profile: PrinterProfile, resolved: ResolvedSettings,
+                       *, top_k: int = 3, task: Task | None = None, engine: Path | None = None,
+                       threads: int | None = None, workdir: Path | None = None
+                       ) -> tuple[Orientation, list[OrientationReport], SliceResult | None]:
+    """Try resting poses (`rank_orientations`); slice the ``top_k`` best with a clean cup; keep the
+    fastest (ties: less support). With ``workdir`` the winner's slice is kept there and returned
+    (so it need not be sliced again), else the third item is None."""
+    task = task or Task()
+    ranked = rank_orientations(mesh, profile, resolved, task=_scaled(task, 0.0, 0.2))
+    volume = build_volume(profile, resolved)
+    trial = poses_to_slice(ranked, top_k)
+    best: tuple[Orientation, OrientationReport, SliceResult] | None = None
+    with tempfile.TemporaryDirectory(prefix="acetadesk-orient-") as tmp:
+        folder = Path(workdir) if workdir is not None else Path(tmp)
+        for i, (orientation, report) in enumerate(trial):
+            sub = _scaled(task, 0.2 + 0.8 * i / len(trial), 0.2 + 0.8 * (i + 1) / len(trial),
+                          f"placement {i + 1}/{len(trial)}: ")
+            placed = place_on_plate(mesh, orientation, volume)
+            result = slice_placed(placed, folder / f"orientation-{i}.gcode", resolved, model_name="trial",
+                                  task=sub, engine=engine, threads=threads)
+            report.print_time_s = result.print_time_s
+            report.support_filament_mm = round(result.support_filament_mm or 0.0, 1)
+            report.filament_mm = round(result.filament_mm, 1)
+            if best is None or better_pose(report, best[1]):
+                if best is not None:
+                    best[2].gcode_path.unlink(missing_ok=True)
+                best = (orientation, report, result)
+            else:
+                result.gcode_path.unlink(missing_ok=True)
+        assert best is not None
+        best[1].chosen = True
+        kept = best[2] if workdir is not None else None
+    return best[0], [r for _, r in ranked], kept
 
 
 def _extents(mesh: trimesh.Trimesh, rotation: np.ndarray) -> np.ndarray:
@@ -258,7 +308,8 @@ def slice_model(model: Path | str | trimesh.Trimesh | Any, out: Path, profile: P
     """Slice a model into ``out`` with a profile (default: Ultimaker 2+, paper settings).
 
     ``orientation``: None or ``"asis"`` keeps the model as loaded (laid on the plate and centred),
-    ``"auto"`` tries resting poses and keeps the fastest, an `Orientation` is a manual choice.
+    ``"auto"`` tries resting poses and keeps the fastest with a clean cup (`choose_orientation`),
+    ``"paper"`` is the paper's pose (`placement.paper_orientation`), an `Orientation` is a manual choice.
     Raises `ModelTooLarge` with the overflow when it does not fit, `Cancelled` when cancelled.
     """
     task = task or Task()
@@ -268,13 +319,24 @@ def slice_model(model: Path | str | trimesh.Trimesh | Any, out: Path, profile: P
     name = model_name or (Path(model).name if isinstance(model, str | os.PathLike) else "model")
     resolved = profile.resolve(overrides, flavor)
     volume = build_volume(profile, resolved)
-    candidates: list[dict[str, Any]] = []
     if orientation == "auto":
-        chosen, reports = choose_orientation(mesh, profile, resolved, top_k=top_k,
-                                             task=_scaled(task, 0.0, 0.7), engine=engine,
-                                             threads=threads)
-        candidates = [r.as_dict() for r in reports]
-        slice_task = _scaled(task, 0.7, 1.0)
+        out = Path(out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(prefix="acetadesk-orient-", dir=out.parent) as work:
+            _, reports, kept = choose_orientation(mesh, profile, resolved, top_k=top_k, task=task,
+                                                  engine=engine, threads=threads, workdir=Path(work))
+            assert kept is not None
+            os.replace(kept.gcode_path, out)  # the winner's slice is the result: no second slice
+        kept.gcode_path = out
+        kept.model = name
+        kept.settings = {**profile.settings, **overrides,
+                         "machine_gcode_flavor": resolved.global_values.get("machine_gcode_flavor")}
+        kept.orientation_candidates = [r.as_dict() for r in reports]
+        return kept
+    if orientation == "paper":
+        chosen = paper_orientation(mesh) or Orientation(np.eye(3), "as loaded (no cup: no paper pose)")
+        chosen = fit_by_turning(mesh, chosen, volume) or chosen
+        slice_task = task
     elif orientation in (None, "asis"):
         chosen = Orientation(np.eye(3), "as loaded")
         slice_task = task
@@ -282,7 +344,8 @@ def slice_model(model: Path | str | trimesh.Trimesh | Any, out: Path, profile: P
         chosen = orientation
         slice_task = task
     else:
-        raise PrintingError(f"orientation must be 'auto', 'asis' or an Orientation, not {orientation!r}")
+        raise PrintingError(f"orientation must be 'auto', 'paper', 'asis' or an Orientation, "
+                            f"not {orientation!r}")
     try:
         placed = place_on_plate(mesh, chosen, volume)
     except ModelTooLarge:
@@ -291,5 +354,4 @@ def slice_model(model: Path | str | trimesh.Trimesh | Any, out: Path, profile: P
               "machine_gcode_flavor": resolved.global_values.get("machine_gcode_flavor")}
     result = slice_placed(placed, Path(out), resolved, model_name=name, task=slice_task,
                           engine=engine, threads=threads, settings_record=record)
-    result.orientation_candidates = candidates
     return result

@@ -306,7 +306,8 @@ def test_pause_parks_and_resume_restores(run_factory):
 
 
 def test_cancel_switches_off_and_parks(run_factory):
-    run = run_factory(sim_config=SimulatorConfig(time_scale=0.01, move_time_s=0.2, reset_time_s=0.05),
+    # moves of 10 ms: the job lasts 3 s, so a loaded machine still cancels it midway
+    run = run_factory(sim_config=SimulatorConfig(time_scale=0.01, move_time_s=1.0, reset_time_s=0.05),
                       moves=300).start()
     while run.conn.progress.lines_acked < 40:
         time.sleep(0.01)

@@ -29,7 +29,7 @@ def register(subparsers) -> None:
 
 def _qt_missing(exc: ImportError) -> AcetaDeskError:
     return AcetaDeskError(
-        f"the desktop window needs Qt (PySide6), pyvistaqt and pyqtgraph ({exc.name} is "
+        f"the desktop window needs Qt (PySide6), pyvistaqt and pyqtgraph ({exc.name or exc} is "
         "missing); install them with `pip install acetadesk` or use the command line"
     )
 

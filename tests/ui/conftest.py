@@ -85,8 +85,16 @@ class WindowDriver:
     def wait_3d(self, timeout_s: float = 30.0) -> None:
         """Wait until the 3D segmentation preview shows the current label map."""
         lm = self.c.labelmap
-        self.wait(lambda: not self.c.busy and lm is not None and self.c._surface_revision == lm.revision
-                  and not self.c.previews.busy, timeout_s, "the 3D preview to catch up")
+        self.wait(
+            lambda: (
+                not self.c.busy
+                and lm is not None
+                and self.c._surface_revision == lm.revision
+                and not self.c.previews.busy
+            ),
+            timeout_s,
+            "the 3D preview to catch up",
+        )
 
     def shot(self, name: str) -> Path:
         """Save what the screen shows of the window (3D view included) as NAME.png."""

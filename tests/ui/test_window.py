@@ -303,3 +303,17 @@ def test_steps_follow_what_exists_and_the_cli_knows_the_windows(window):
     assert args.sample and args.path is None and callable(args.func)
     assert callable(parser.parse_args(["monitor"]).func)
     assert json.loads(json.dumps(w.ui_state())) == {"step": "load"}
+
+
+def test_every_filter_parameter_is_described_with_a_range_holding_its_default():
+    from dataclasses import fields
+
+    from acetadesk.surface.pipeline import FilterParameters
+    from acetadesk.ui.panels.filter_panel import PARAMETERS
+
+    defaults = FilterParameters()
+    for f in fields(FilterParameters):
+        assert f.name in PARAMETERS, f"describe {f.name} in the filter panel"
+        _label, unit, lo, hi, _step, tip = PARAMETERS[f.name]
+        assert lo <= getattr(defaults, f.name) <= hi and len(tip) > 20
+        assert unit == ("mm" if f.name.endswith("_mm") else "")

@@ -139,7 +139,30 @@ PARAMETERS = {
         0.05,
         "Voxel of the distance field that gives the shell its thickness",
     ),
+    "min_opening_mm": (
+        "Smallest opening kept",
+        "mm",
+        0,
+        50,
+        0.5,
+        "Pruned holes narrower than this are closed again: pores and noise pits, not fracture lines",
+    ),
 }
+
+
+def parameter_info(name: str) -> tuple[str, str, float, float, float, str]:
+    """Label, unit, range, step and tooltip of a parameter (a generic entry for one added later)."""
+    if name in PARAMETERS:
+        return PARAMETERS[name]
+    unit = "mm" if name.endswith("_mm") else ""
+    return (
+        name.removesuffix("_mm").replace("_", " ").capitalize(),
+        unit,
+        0,
+        1000,
+        0.1,
+        f"{name} (see the filter's documentation)",
+    )
 
 
 class FilterPanel(QWidget):
@@ -184,7 +207,7 @@ class FilterPanel(QWidget):
         self.spins: dict[str, QDoubleSpinBox | QSpinBox] = {}
         defaults = FilterParameters()
         for f in fields(FilterParameters):
-            label, unit, lo, hi, step, tip = PARAMETERS[f.name]
+            label, unit, lo, hi, step, tip = parameter_info(f.name)
             if f.type in (int, "int"):
                 spin: QDoubleSpinBox | QSpinBox = QSpinBox(minimum=int(lo), maximum=int(hi))
             else:
@@ -277,7 +300,7 @@ class FilterPanel(QWidget):
         self.param_error.setText("")
         self.run.setEnabled(not self.c.working)
         changed = [
-            PARAMETERS[k][0].split(":")[0]
+            parameter_info(k)[0].split(":")[0]
             for k, v in p.as_dict().items()
             if v != getattr(FilterParameters(), k)
         ]

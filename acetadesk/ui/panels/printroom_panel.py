@@ -158,7 +158,10 @@ class PrintRoomPanel(QWidget):
         state = s["state"]
         firmware = s["firmware"].split(";")[0] if s["firmware"] and state != "disconnected" else ""
         self.labels["state"].setText(f"{state} ({firmware})" if firmware else state)
-        self.labels["layer"].setText(f"{s['layer']} of {s['layers']}" if s["layer"] is not None else "–")
+        layer = "–" if s["layer"] is None else str(s["layer"])
+        self.labels["layer"].setText(
+            f"{layer} of {s['layers']}" if s["layers"] and s["layer"] is not None else layer
+        )
         self.labels["eta"].setText(_clock(s["eta_s"]))
         ready = self.p.expected_ready() if self.p.printing else None
         self.labels["ready"].setText(f"{ready:%H:%M}" if ready else "–")

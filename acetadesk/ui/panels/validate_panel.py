@@ -92,6 +92,8 @@ class ValidatePanel(QWidget):
         self.hist.setMinimumHeight(130)
         self.hist.setMaximumHeight(170)
         self.hist.getAxis("bottom").setLabel("distance (mm)")
+        for axis in ("left", "bottom"):
+            self.hist.getAxis(axis).enableAutoSIPrefix(False)
         self.hist.setMouseEnabled(False, False)
         bl.addWidget(self.hist)
         self.open_report = button("Open the report", "The HTML report with the Table 2 row and pictures")
@@ -162,7 +164,7 @@ class ValidatePanel(QWidget):
             c.schedule_autosave()
             self.show_result(res)
             mesh = pv.read(res["mesh"])  # keeps its point data 'distance_mm'
-            lim = max(3 * tol, 0.1)
+            lim = tol  # the colour runs out where the tolerance does
             self.show_validation(mesh, (-lim, lim) if s.get("signed") else (0.0, lim))
 
         c.run_job("Validation", job, done)

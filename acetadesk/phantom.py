@@ -4,11 +4,12 @@ It is the bundled sample case and the ground truth of the filter's tests. In LPS
 - an acetabular body around a spherical cup (radius 28 mm) cut 8 mm above its centre, so the cup
   is 36 mm deep behind an opening 54 mm wide with a rim about 10 mm wide: deeper than a
   hemisphere, so neither the offset envelope nor a plain shrinkwrap can reach its floor;
-- an iliac wing, superior and inferior pubic rami, the ischium with its tuberosity (leaving an
-  obturator foramen), smoothly joined;
+- a curved iliac wing, thin in its fossa (2.6 mm) and thick at its crest (8 mm), superior and
+  inferior pubic rami, the ischium with its tuberosity (leaving an obturator foramen), smoothly
+  joined;
 - a femoral head of radius 25.5 mm seated in the cup across a 2.5 mm cartilage gap, with neck and
   shaft; a piece of sacrum across a 3 mm sacroiliac joint;
-- fracture gaps of 1, 2, 3 and 4 mm (ischium, iliac wing, anterior and posterior cup wall), each a
+- fracture gaps of 1, 2, 3 and 4 mm (ischium, acetabular roof, anterior and posterior wall), each a
   slab of bounded extent cut through the bone, so the hemipelvis stays in one piece;
 - a cortical shell 1-3 mm thick (about 1350 HU) around cancellous bone of 150-350 HU, in soft
   tissue (40 HU) under a fat layer, air outside the body; partial volume, blur and noise as a CT.
@@ -27,7 +28,7 @@ from acetadesk.paths import user_data_dir
 from acetadesk.progress import Task
 
 SAMPLE_LOWER_HU = 250.0
-PHANTOM_VERSION = "3"
+PHANTOM_VERSION = "5"
 
 
 def _unit(v) -> np.ndarray:
@@ -54,6 +55,27 @@ def sd_box(p: np.ndarray, centre, axes: np.ndarray, half, rounding: float) -> np
     outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
     inside = np.minimum(q.max(axis=-1), 0.0)
     return outside + inside - rounding
+
+
+def sd_wing(p: np.ndarray, centre, axes: np.ndarray, half_u: float, half_v: float,
+            bend: float, fossa_mm: float, crest_mm: float, rounding: float) -> np.ndarray:
+    """Distance-like field of a curved wing: thin in the middle (fossa), thick at the rim (crest).
+
+    `axes` rows are (u: along the wing, v: up the wing, w: through it); the mid-surface bows by
+    `bend` per mm^2 and the outline is a superellipse of half sizes `half_u`, `half_v`.
+    """
+    q = (p - np.asarray(centre, dtype=float)) @ axes.T
+    u, v, w = q[..., 0], q[..., 1], q[..., 2]
+    mid = -bend * (u * u + 0.5 * v * v)
+    slope = np.sqrt(1.0 + (2 * bend * u) ** 2 + (bend * v) ** 2)
+    r = (np.abs(u / half_u) ** 2.5 + np.abs(v / half_v) ** 2.5) ** (1 / 2.5)
+    rim = np.clip((r - 0.7) / 0.3, 0.0, 1.0)
+    low = np.clip((-v - 20.0) / 25.0, 0.0, 1.0)  # thickening down towards the acetabulum
+    thickness = fossa_mm + (crest_mm - fossa_mm) * rim * rim * (3 - 2 * rim) + 6.0 * low
+    a = (np.abs(w - mid) - 0.5 * thickness) / slope + rounding
+    b = (r - 1.0) * min(half_u, half_v) + rounding
+    outside = np.sqrt(np.maximum(a, 0.0) ** 2 + np.maximum(b, 0.0) ** 2)
+    return outside + np.minimum(np.maximum(a, b), 0.0) - rounding
 
 
 def smooth_union(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
@@ -101,13 +123,13 @@ class PhantomGeometry:
         self.ilium_centre = c + np.array([18.0, 12.0, 62.0])
         post = _unit(np.array([0.0, 1.0, 0.0]) - a[1] * a)
         tan = np.cross(a, post)
+        sup = _unit(np.array([0.0, 0.0, 1.0]) - a[2] * a)
         self.ischium = (c + np.array([0.0, 18.0, -22.0]), np.array([-78.0, 28.0, -70.0]), 12.0)
         isch_axis = _unit(self.ischium[1] - self.ischium[0])
         self.gaps = (
             FractureGap("ischium 1 mm", 1.0, tuple(0.5 * (self.ischium[0] + self.ischium[1])),
                         tuple(isch_axis), 16.0),
-            FractureGap("iliac wing 2 mm", 2.0, tuple(c + np.array([16.0, 12.0, 44.0])),
-                        tuple(up), 28.0),
+            FractureGap("acetabular roof 2 mm", 2.0, tuple(c + 32.0 * sup), tuple(np.cross(a, sup)), 20.0),
             FractureGap("anterior wall 3 mm", 3.0, tuple(c - 32.0 * post), tuple(tan), 20.0),
             FractureGap("posterior wall 4 mm", 4.0, tuple(c + 32.0 * post), tuple(tan), 22.0),
         )
@@ -118,7 +140,7 @@ class PhantomGeometry:
         """The hemipelvis before fracture gaps are cut (cup included)."""
         c, a = self.cup_centre, self.cup_axis
         body = np.maximum(sd_sphere(p, c - 6.0 * a, 40.0), (p - c) @ a - self.rim_height)
-        ilium = sd_box(p, self.ilium_centre, self.ilium_axes, (55.0, 45.0, 4.5), 2.5)
+        ilium = sd_wing(p, self.ilium_centre, self.ilium_axes, 58.0, 50.0, 0.003, 2.6, 8.0, 2.0)
         sup_ramus = sd_capsule(p, c + np.array([15.0, -20.0, -12.0]), [-12.0, -55.0, -30.0], 9.0)
         pubis = sd_box(p, [-10.0, -55.0, -40.0], np.eye(3), (8.0, 10.0, 16.0), 4.0)
         ischium = sd_capsule(p, *self.ischium)

@@ -53,12 +53,13 @@ class FilterParameters:
     working_resolution_mm: float = 1.0
     envelope_resolution_mm: float = 2.0
     shell_voxel_mm: float = 0.5
+    min_opening_mm: float = 3.0
 
     def validate(self) -> None:
         """Raise FilterError with a plain reason when a value cannot work."""
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name in ("projection_min_mm", "offset_mm"):
+            if f.name in ("projection_min_mm", "offset_mm", "min_opening_mm"):
                 if value < 0:
                     raise FilterError(f"{f.name} must not be negative (got {value})")
             elif f.name.startswith("iterations"):
@@ -229,7 +230,8 @@ class SurfaceFilter:
             report, finish = stage("prune")
             s = remesh(s, p.resolution_mm)
             report(0.5)
-            surface, prune_stats = prune_and_snap(s, target, rays, p.gap_mm, p.resolution_mm)
+            surface, prune_stats = prune_and_snap(s, target, rays, p.gap_mm, p.resolution_mm,
+                                                 p.min_opening_mm)
             inter["pruned"] = surface
             finish()
 

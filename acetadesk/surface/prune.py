@@ -39,6 +39,7 @@ class PruneStats:
     vertices_pruned: int = 0
     bridging_faces: int = 0
     small_pieces: int = 0
+    pits_closed: int = 0
     faces_out: int = 0
     mean_gap_before_snap_mm: float = 0.0
 
@@ -55,14 +56,7 @@ def drop_small_pieces(faces: np.ndarray, n_points: int, min_faces: int) -> tuple
     """Remove edge-connected pieces of fewer than `min_faces` faces."""
     if len(faces) == 0:
         return faces, 0
-    _, _, inverse = edge_counts(faces)
-    nf = len(faces)
-    face_of_edge = np.tile(np.arange(nf), 3)
-    # faces sharing an edge: join them through the edge id
-    graph = coo_matrix((np.ones(3 * nf, dtype=np.int8), (face_of_edge, inverse)),
-                       shape=(nf, int(inverse.max()) + 1))
-    adjacency = graph @ graph.T
-    _, labels = connected_components(adjacency, directed=False)
+    labels = _face_pieces(faces)
     sizes = np.bincount(labels)
     keep = sizes[labels] >= min_faces
     return faces[keep], int(np.count_nonzero(sizes < min_faces))
@@ -79,31 +73,66 @@ def spans_gap(points: np.ndarray, normals: np.ndarray, dist: np.ndarray, rays: R
     return far
 
 
+def _face_pieces(faces: np.ndarray) -> np.ndarray:
+    """Edge-connected piece label of every face."""
+    nf = len(faces)
+    _, _, inverse = edge_counts(faces)
+    graph = coo_matrix((np.ones(3 * nf, dtype=np.int8), (np.tile(np.arange(nf), 3), inverse)),
+                       shape=(nf, int(inverse.max()) + 1))
+    _, labels = connected_components(graph @ graph.T, directed=False)
+    return labels
+
+
+def _small_openings(points: np.ndarray, faces: np.ndarray, removed: np.ndarray,
+                    max_extent_mm: float) -> np.ndarray:
+    """Removed faces whose removed piece spans less than `max_extent_mm`: pits, not fracture lines."""
+    idx = np.flatnonzero(removed)
+    if idx.size == 0 or max_extent_mm <= 0:
+        return np.zeros(len(faces), dtype=bool)
+    labels = _face_pieces(faces[idx])
+    centres = points[faces[idx]].mean(axis=1)
+    n = labels.max() + 1
+    lo = np.full((n, 3), np.inf)
+    hi = np.full((n, 3), -np.inf)
+    np.minimum.at(lo, labels, centres)
+    np.maximum.at(hi, labels, centres)
+    small = np.linalg.norm(hi - lo, axis=1) < max_extent_mm
+    out = np.zeros(len(faces), dtype=bool)
+    out[idx[small[labels]]] = True
+    return out
+
+
 def prune_and_snap(surface: pv.PolyData, target: ClosestPoints, rays: RayCaster, gap_mm: float,
-                   resolution_mm: float) -> tuple[pv.PolyData, PruneStats]:
-    """Delete what spans a gap of G or more, snap the rest onto M, drop faces still spanning one."""
+                   resolution_mm: float, min_opening_mm: float = 3.0) -> tuple[pv.PolyData, PruneStats]:
+    """Delete what spans a gap of G or more, snap the rest onto M, drop faces still spanning one.
+
+    Openings smaller than `min_opening_mm` across are closed again: a pore or a noise pit in the
+    cortex, not a fracture line (which runs for centimetres).
+    """
     pts = np.asarray(surface.points, dtype=float)
-    faces = faces_of(surface)
+    all_faces = faces_of(surface)
     stats = PruneStats(vertices_in=len(pts))
     dist, closest, _ = target.query(pts)
     stats.mean_gap_before_snap_mm = float(dist.mean())
     far = spans_gap(pts, vertex_normals(surface), dist, rays, gap_mm)
     stats.vertices_pruned = int(far.sum())
-    faces = faces[~np.any(far[faces], axis=1)]
+    removed = np.any(far[all_faces], axis=1)
     snapped = closest
-    if len(faces):
-        p = snapped[faces]
-        lengths = np.linalg.norm(p - np.roll(p, -1, axis=1), axis=2)
-        suspect = np.argwhere(lengths > 2 * resolution_mm)
-        if len(suspect):
-            fa, slot = suspect[:, 0], suspect[:, 1]
-            mid = 0.5 * (p[fa, slot] + p[fa, (slot + 1) % 3])
-            fn = np.cross(p[fa, 1] - p[fa, 0], p[fa, 2] - p[fa, 0])
-            fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-12)
-            bridging = np.zeros(len(faces), dtype=bool)
-            bridging[fa[spans_gap(mid, fn, target.distance(mid), rays, gap_mm)]] = True
-            stats.bridging_faces = int(bridging.sum())
-            faces = faces[~bridging]
+    p = snapped[all_faces]
+    lengths = np.linalg.norm(p - np.roll(p, -1, axis=1), axis=2)
+    suspect = np.argwhere((lengths > 2 * resolution_mm) & ~removed[:, None])
+    if len(suspect):
+        fa, slot = suspect[:, 0], suspect[:, 1]
+        mid = 0.5 * (p[fa, slot] + p[fa, (slot + 1) % 3])
+        fn = np.cross(p[fa, 1] - p[fa, 0], p[fa, 2] - p[fa, 0])
+        fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-12)
+        bridging = np.zeros(len(all_faces), dtype=bool)
+        bridging[fa[spans_gap(mid, fn, target.distance(mid), rays, gap_mm)]] = True
+        stats.bridging_faces = int(np.count_nonzero(bridging & ~removed))
+        removed |= bridging
+    restored = _small_openings(pts, all_faces, removed, min_opening_mm)
+    stats.pits_closed = int(np.count_nonzero(restored))
+    faces = all_faces[~removed | restored]
     faces, stats.small_pieces = drop_small_pieces(faces, len(pts), MIN_PIECE_FACES)
     if len(faces) == 0:
         raise FilterError(

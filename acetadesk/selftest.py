@@ -3,6 +3,10 @@
 It loads the sample case, runs the surface filter (at a 1 mm working resolution, to be quick),
 slices the shell with CuraEngine, prints the versions and the engine it found, and exits 0 only when
 every step worked. It is what the bundle's smoke test runs.
+
+``ACETADESK_SELF_TEST=quick`` runs the same steps (DICOM load, segmentation, every filter stage and
+check, CuraEngine with the paper's settings) on a 50 mm cube of the sample case around the cup floor
+instead of the whole hemipelvis: about a minute instead of a few, for CI.
 """
 
 from __future__ import annotations
@@ -18,15 +22,41 @@ def _step(name: str):
     return time.perf_counter()
 
 
-def run_self_test() -> int:
+QUICK_ENV = "ACETADESK_SELF_TEST"
+"""Set to ``quick`` for the self-test on the cup region of the sample case only."""
+
+QUICK_HALF_SIZE_MM = 25.0
+
+
+def quick_region() -> tuple[tuple[float, ...], tuple[float, float, float]]:
+    """Crop box and seed of the quick self-test: a 50 mm cube around the cup floor, seeded in its cortex."""
+    from acetadesk.phantom import PhantomGeometry
+
+    g = PhantomGeometry()
+    centre = g.cup_centre - 10.0 * g.cup_axis
+    box = tuple(float(v) for i in range(3)
+                for v in (centre[i] - QUICK_HALF_SIZE_MM, centre[i] + QUICK_HALF_SIZE_MM))
+    seed = g.cup_centre - (g.cup_radius + 1.5) * g.cup_axis
+    return box, (float(seed[0]), float(seed[1]), float(seed[2]))
+
+
+def run_self_test(quick: bool | None = None) -> int:
     """Run every step; print what happened; return the exit status."""
+    import os
+
     from acetadesk.about import version_report
 
+    if quick is None:
+        quick = os.environ.get(QUICK_ENV, "").strip().lower() == "quick"
     print(version_report())
+    if quick:
+        print(f"[self-test] quick mode ({QUICK_ENV}=quick): a {2 * QUICK_HALF_SIZE_MM:g} mm cube of the "
+              "sample case around the cup floor", flush=True)
     try:
         from acetadesk.headless import SegmentationOptions, run_pipeline
         from acetadesk.imaging.load import load_ct
         from acetadesk.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, sample_case_dir
+        from acetadesk.printing.cura_resources import find_cura_resources
         from acetadesk.printing.engine import find_engine
         from acetadesk.printing.slicer import slice_model
         from acetadesk.surface.mesh import write_mesh
@@ -37,7 +67,8 @@ def run_self_test() -> int:
         print(f"  CT {volume.array.shape[::-1]} voxels, {time.perf_counter() - t:.1f} s")
         t = _step("surface filter (1 mm working resolution)")
         params = FilterParameters(resolution_mm=1.0, working_resolution_mm=1.5, shell_voxel_mm=0.5)
-        outcome = run_pipeline(volume, SegmentationOptions(SAMPLE_LOWER_HU, seed_mm=SAMPLE_SEED_MM),
+        crop, seed = quick_region() if quick else (None, SAMPLE_SEED_MM)
+        outcome = run_pipeline(volume, SegmentationOptions(SAMPLE_LOWER_HU, seed_mm=seed, crop_mm=crop),
                                params)
         checks = outcome.result.checks
         print(f"  shell {outcome.result.shell.n_points:,} vertices, printable={checks.printable}, "
@@ -47,6 +78,7 @@ def run_self_test() -> int:
             return 1
         engine = find_engine()
         print(f"  slicing engine: {engine}")
+        print(f"  Cura definitions: {find_cura_resources()}")
         t = _step("slicing with CuraEngine (Ultimaker 2+, paper settings)")
         with tempfile.TemporaryDirectory() as tmp:
             stl = write_mesh(outcome.result.shell, Path(tmp) / "shell.stl")

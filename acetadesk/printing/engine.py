@@ -68,8 +68,25 @@ class SlicingFailed(PrintingError):
     """CuraEngine ran but produced no usable G-code."""
 
 
+BUNDLE_ENGINE_DIR = "engine"
+"""Inside a PyInstaller bundle, the engine that travels with it: ``<sys._MEIPASS>/engine/CuraEngine``."""
+
+
+def bundled_engine() -> Path | None:
+    """The CuraEngine shipped inside this bundle (it matches the bundle's Cura definitions), or None."""
+    bundle = getattr(sys, "_MEIPASS", None)
+    if not bundle:
+        return None
+    for name in ENGINE_NAMES:
+        path = Path(bundle) / BUNDLE_ENGINE_DIR / name
+        if path.is_file() and os.access(path, os.X_OK):
+            return path
+    return None
+
+
 def find_engine(explicit: str | os.PathLike[str] | None = None) -> Path:
-    """CuraEngine: ``explicit``, ``ACETADESK_CURAENGINE``, the preference, PATH, the usual places."""
+    """CuraEngine: ``explicit``, ``ACETADESK_CURAENGINE``, the preference, the bundle's own, PATH, the
+    usual places."""
     if explicit:
         path = Path(explicit).expanduser()
         if path.is_file() and os.access(path, os.X_OK):
@@ -93,6 +110,9 @@ def find_engine(explicit: str | os.PathLike[str] | None = None) -> Path:
             return path
         raise EngineMissing(f"the printing preferences point to {path}, which is not CuraEngine. "
                             f"{HOW_TO_GET}")
+    bundled = bundled_engine()
+    if bundled is not None:
+        return bundled
     for name in ENGINE_NAMES:
         found = shutil.which(name)
         if found:

@@ -158,7 +158,10 @@ def check_shell(mesh: pv.PolyData, self_intersections: bool = True) -> ShellChec
     pair = starts[run == 2]
     p, q = order[pair], order[pair + 1]  # the two face edges of every properly shared edge
     oriented = bool(np.all(e[p, 0] != e[q, 0])) and n_nonmanifold_e == 0
-    nm_vertices = _nonmanifold_vertices_from_pairs(f, len(pts), p, q)
+    if n_boundary == 0 and oriented:
+        nm_vertices = _pinched_vertices_oriented(f, len(pts), p, q)
+    else:
+        nm_vertices = _nonmanifold_vertices_from_pairs(f, len(pts), p, q)
     n_comp = _face_components(nf, p % nf, q % nf)
     vol = signed_volume(pts, f)
     inter = 0
@@ -184,6 +187,34 @@ def _face_components(n_faces: int, fa: np.ndarray, fb: np.ndarray) -> int:
     graph = coo_matrix((np.ones(len(fa), dtype=np.int8), (fa, fb)), shape=(n_faces, n_faces))
     count, _ = connected_components(graph, directed=False)
     return int(count)
+
+
+def _pinched_vertices_oriented(faces: np.ndarray, n_points: int, p: np.ndarray, q: np.ndarray) -> int:
+    """Pinched vertices of a closed, consistently oriented mesh, by counting fans around each vertex.
+
+    Around a vertex, "next corner" (across the twin of the edge leaving the vertex) is a permutation
+    of its corners; each cycle is one fan. Cycles are found by pointer jumping (a few vectorised
+    passes), so this is much cheaper than a graph search over all corners.
+    """
+    nf = len(faces)
+    twin = np.empty(3 * nf, dtype=np.int64)
+    twin[p] = q
+    twin[q] = p
+    i = np.arange(3 * nf)  # face-edge index: slot block i // nf, face i % nf
+    corner_of = 3 * (i % nf) + i // nf
+    j = twin
+    nxt = np.empty(3 * nf, dtype=np.int64)
+    nxt[corner_of] = 3 * (j % nf) + (j // nf + 1) % 3
+    rep = np.arange(3 * nf)
+    for _ in range(64):
+        new = np.minimum(rep, rep[nxt])
+        nxt = nxt[nxt]
+        if np.array_equal(new, rep) and np.array_equal(new, new[nxt]):
+            break
+        rep = new
+    heads = np.flatnonzero(rep == np.arange(3 * nf))
+    fans = np.bincount(faces.ravel()[heads], minlength=n_points)
+    return int(np.count_nonzero(fans > 1))
 
 
 def _nonmanifold_vertices_from_pairs(faces: np.ndarray, n_points: int, p: np.ndarray,

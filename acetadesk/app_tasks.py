@@ -32,7 +32,7 @@ def chosen_rotation(estimate_json: dict[str, Any]) -> np.ndarray | None:
 
 
 def place_model(model: str, profile_id: str | None, rotation: list | None, out: str) -> dict[str, Any]:
-    """Place a model on the bed as it will print; writes the placed mesh to `out` (STL).
+    """Place a model on the bed as it will print; writes a display copy of the placed mesh to `out` (VTP).
 
     Returns the build volume, the model's size, whether it fits and, if not, the refusal text.
     """
@@ -61,7 +61,11 @@ def place_model(model: str, profile_id: str | None, rotation: list | None, out: 
     else:
         # the placement centres the footprint on x = y = 0; the bed view's origin is the corner
         placed_mesh.apply_translation([volume.width_mm / 2, volume.depth_mm / 2, 0.0])
-    placed_mesh.export(out, file_type="stl")
+    from acetadesk.surface.filter_job import display_copy, with_normals
+    from acetadesk.surface.mesh import make_mesh, write_mesh
+
+    shown = make_mesh(np.asarray(placed_mesh.vertices), np.asarray(placed_mesh.faces))
+    write_mesh(with_normals(display_copy(shown)), out)  # for the bed view only: light, shaded
     return {
         "placed": out,
         "fits": fits,

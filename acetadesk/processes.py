@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import importlib
 import multiprocessing as mp
+import os
 import queue
 import sys
 import threading
@@ -56,11 +57,29 @@ def _main_not_reimported() -> Iterator[None]:
                 main.__file__ = path
 
 
+CHILD_NICENESS = 10
+"""How much lower the child's scheduling priority is (POSIX nice increment)."""
+
+
 class BackgroundCrash(AcetaDeskError):
     """The child process failed with an unexpected error or died."""
 
 
+def _lower_priority() -> None:
+    """Background work yields the processor to the window (2 cores shared on a ward laptop)."""
+    try:
+        if sys.platform == "win32":
+            import psutil
+
+            psutil.Process().nice(psutil.BELOW_NORMAL_PRIORITY_CLASS)
+        else:
+            os.nice(CHILD_NICENESS)  # an increment: a child of a niced program is niced further
+    except Exception:  # priority is a courtesy; never fail the task for it
+        pass
+
+
 def _child(target: str, kwargs: dict, out: Any, cancel_event: Any) -> None:
+    _lower_priority()
     last = [0.0, ""]
 
     def progress(stage: str, fraction: float) -> None:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -37,6 +38,9 @@ class StallMeter:
         self.phase = "idle"
         self.worst: dict[str, float] = {}
         self.ticks: dict[str, int] = {}
+        self.when: dict[str, float] = {}  # seconds into the phase of its worst gap
+        self.gaps: dict[str, list[float]] = {}
+        self.started: dict[str, float] = {}
         self._last = time.perf_counter()
         self.timer = QTimer(interval=10)
         self.timer.timeout.connect(self._tick)
@@ -46,13 +50,23 @@ class StallMeter:
         now = time.perf_counter()
         gap = (now - self._last) * 1000.0
         self._last = now
-        self.worst[self.phase] = max(self.worst.get(self.phase, 0.0), gap)
+        self.gaps.setdefault(self.phase, []).append(gap)
+        if gap > self.worst.get(self.phase, 0.0):
+            self.worst[self.phase] = gap
+            self.when[self.phase] = now - self.started.get(self.phase, now)
         self.ticks[self.phase] = self.ticks.get(self.phase, 0) + 1
+
+    def summary(self) -> dict[str, dict[str, float]]:
+        """Per phase: the worst gap, the 99th percentile and how many gaps exceeded the target."""
+        return {k: {"worst_ms": round(max(v), 1), "p99_ms": round(float(np.percentile(v, 99)), 1),
+                    "over_target": int(sum(g > TARGET_STALL_MS for g in v)), "ticks": len(v),
+                    "worst_at_s": round(self.when.get(k, 0.0), 2)} for k, v in self.gaps.items()}
 
     def enter(self, phase: str) -> None:
         """Start a new phase (the next gap is measured from here)."""
         self._tick()
         self.phase = phase
+        self.started.setdefault(phase, time.perf_counter())
 
 
 def pump_until(app, condition, timeout_s: float) -> float:
@@ -94,8 +108,8 @@ def bench_filter_stall(ct: Path, lower_hu: float) -> dict:
         c.apply_threshold(lower_hu, 3071)
         out["threshold_s"] = pump_until(app, lambda: not c.busy and c.labelmap.voxel_count > 0, 120)
         pump_until(app, lambda: not c.previews.busy and c.surface_preview is not None, 120)
-        meter.enter("idle")
-        settle(app, 1.0)
+        meter.enter("idle before the filter")  # the machine's own jitter, for comparison
+        settle(app, 10.0)
         done = {"shell": False}
         c.modelsChanged.connect(lambda: done.update(shell="shell" in c.models))
         stages: list[tuple[float, str]] = []
@@ -111,12 +125,12 @@ def bench_filter_stall(ct: Path, lower_hu: float) -> dict:
         w.view3d.plotter.render()
         app.processEvents()
         out["filter_total_s"] = time.perf_counter() - t0
-        meter.enter("idle")
+        meter.enter("idle after")
         out["stages"] = [f"{t:.1f}s {s}" for t, s in stages]
         out["shell"] = (c.case.filter_report or {}).get("shell")
         out["messages"] = [m[1] for m in w.messages]
-        out["stall_ms"] = {k: round(v, 1) for k, v in meter.worst.items()}
-        out["ticks"] = dict(meter.ticks)
+        out["event_loop"] = meter.summary()
+        out["load_average"] = os.getloadavg() if hasattr(os, "getloadavg") else None
     finally:
         meter.timer.stop()
         w._closing_ok = True
@@ -149,14 +163,16 @@ def bench_preview_latency(moves: int = 40) -> dict:
         seg = w.panels["segment"]
         views = list(w.slices.values())
         app.processEvents()
+        assert all(v.isVisible() and v.width() > 100 for v in views), "the slice views are not shown"
         times = []
         for n in range(moves):
             value = 150 + (n * 37) % 700
             t0 = time.perf_counter()
             seg.lower.slider.setValue(value)  # what dragging the slider does
             for v in views:
-                v.repaint()  # synchronous: the paint with the new preview is done on return
+                v.grab()  # paints the view now, with the new preview (repaint() may be deferred)
             times.append((time.perf_counter() - t0) * 1000.0)
+            assert all(v._overlay[0][2] == "preview" and v._overlay[0][4] == value for v in views), n
             app.processEvents()
         return {"shape_kji": list(arr.shape), "moves": moves,
                 "median_ms": round(statistics.median(times), 1), "worst_ms": round(max(times), 1),
@@ -177,6 +193,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lower-hu", type=float, default=250.0)
     ap.add_argument("--skip-filter", action="store_true", help="only the preview latency")
     args = ap.parse_args(argv)
+    import tempfile
+
+    os.environ.setdefault("ACETADESK_HOME", tempfile.mkdtemp(prefix="acetadesk-bench-"))  # own settings
     result = {"preview": bench_preview_latency()}
     print(json.dumps(result, indent=1), flush=True)
     if not args.skip_filter:
@@ -184,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"no CT at {args.ct}; pass --ct", file=sys.stderr)
             return 2
         result["filter"] = bench_filter_stall(args.ct, args.lower_hu)
-        stall = result["filter"]["stall_ms"].get("filter", 0.0)
+        stall = result["filter"]["event_loop"]["filter"]["worst_ms"]
         result["filter"]["target_ms"] = TARGET_STALL_MS
         result["filter"]["meets_target"] = stall < TARGET_STALL_MS
         print(json.dumps(result, indent=1))

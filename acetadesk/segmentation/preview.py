@@ -68,13 +68,17 @@ def preview_factor(shape: tuple[int, ...], max_voxels: int = PREVIEW_MAX_VOXELS)
 
 
 def preview_surface(mask: np.ndarray, reference: Volume, max_voxels: int = PREVIEW_MAX_VOXELS):
-    """A quick closed surface of the mask for the 3D view (coarser on big grids), LPS mm; None if empty."""
+    """A quick closed surface of the mask for the 3D view (coarser on big grids), LPS mm; None if empty.
+
+    It carries point normals, so the view shades it smoothly without computing them on the UI thread.
+    """
+    from acetadesk.surface.filter_job import with_normals
     from acetadesk.surface.mesh import extract_surface
 
     if not mask.any():
         return None
     factor = preview_factor(mask.shape, max_voxels)
     if factor == 1:
-        return extract_surface(mask, reference)
+        return with_normals(extract_surface(mask, reference))
     small = block_reduce_any(mask, factor)
-    return extract_surface(small, coarse_reference(reference, factor, small.shape))
+    return with_normals(extract_surface(small, coarse_reference(reference, factor, small.shape)))

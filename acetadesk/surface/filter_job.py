@@ -15,7 +15,7 @@ import numpy as np
 from acetadesk.imaging.volume import Volume
 from acetadesk.progress import Task
 
-DISPLAY_MAX_FACES = 300_000
+DISPLAY_MAX_FACES = 250_000
 """The 3D view shows the shell reduced to about this many triangles (the slices use the full one)."""
 
 
@@ -35,6 +35,14 @@ def read_mask(path: Path) -> tuple[np.ndarray, Volume]:
         ref = Volume(np.broadcast_to(np.int16(0), shape), tuple(d["spacing"]), tuple(d["origin"]),
                      d["direction"])
     return mask, ref
+
+
+def with_normals(mesh):
+    """The mesh with point normals, so that the 3D view shades it smoothly without computing them."""
+    if "Normals" in mesh.point_data:
+        return mesh
+    return mesh.compute_normals(cell_normals=False, split_vertices=False, consistent_normals=False,
+                                auto_orient_normals=False)
 
 
 def display_copy(mesh, max_faces: int = DISPLAY_MAX_FACES):
@@ -77,7 +85,7 @@ def run_filter_job(task: Task, mask_file: str, out_dir: str, parameters: dict) -
     task.report("saving", 0.0)
     write_mesh(result.shell, out / "shell.stl")
     write_mesh(result.surface, out / "surface.vtp")
-    write_mesh(display_copy(result.shell), out / "shell_display.vtp")
+    write_mesh(with_normals(display_copy(result.shell)), out / "shell_display.vtp")
     report = result.report()
     report["total_s"] = round(time.perf_counter() - t0, 2)
     (out / "report.json").write_text(json.dumps(report, indent=1))

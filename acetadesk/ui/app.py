@@ -39,9 +39,9 @@ def setup_logging() -> None:
 
 def _excepthook(kind, value, tb) -> None:
     """An error nobody caught (a bug in a slot): log it, tell the user in a sentence, keep running."""
-    logging.getLogger("acetadesk.ui").error(
-        "uncaught error:\n%s", "".join(traceback.format_exception(kind, value, tb))
-    )
+    text = "".join(traceback.format_exception(kind, value, tb))
+    logging.getLogger("acetadesk.ui").error("uncaught error:\n%s", text)
+    sys.__excepthook__(kind, value, tb)  # the console (if any) sees it too
     app = QApplication.instance()
     for w in app.topLevelWidgets() if app else []:
         if hasattr(w, "show_error") and w.isVisible():

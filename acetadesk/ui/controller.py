@@ -312,9 +312,6 @@ class Controller(QObject):
         self._saved_revision = lm.revision
         self.models = {k: v for k, v in models.items() if v is not None}
         if "shell" in self.models:
-            from acetadesk.surface.filter_job import display_copy
-
-            self.models["display"] = display_copy(self.models["shell"])
             self.filter_revision = lm.revision if not c.ui_state.get("shell_stale") else -1
         self.sections = sections
         self.surface_preview = surface

@@ -212,10 +212,10 @@ class PrintController(QObject):
         self._run("Estimate", job, done)
 
     def _set_placement(self, placement: dict) -> None:
-        from acetadesk.surface.mesh import read_mesh
+        import pyvista as pv
 
         self.placement = placement
-        self.placed_mesh = read_mesh(placement["placed"])
+        self.placed_mesh = pv.read(placement["placed"])  # keeps the normals the child computed
         self.placementChanged.emit()
 
     def reduction_percent(self) -> float | None:
@@ -473,6 +473,8 @@ class PrintController(QObject):
         """Runs on the printer's sender thread: only emit signals."""
         kind = event.kind
         if kind == "state":
+            if event.data == "ready" and self.connection is None:
+                return  # the handshake is done; done() below announces "ready" once it is usable
             self.printer_state = event.data
             self.printerState.emit(event.data, event.message)
         elif kind == "progress":

@@ -257,6 +257,8 @@ def test_scissors_in_the_3d_view_cut_along_the_line_of_sight(loaded):
         w.panels["segment"].findChild(QPushButton, "button_scissors_3d"), Qt.MouseButton.LeftButton
     )
     assert w.view3d.drawing
+    drawn = []
+    w.view3d.scissorsDrawn.connect(lambda poly, direction, eye: drawn.append((poly, direction, eye)))
     iren = w.view3d.plotter.iren.interactor
     wx, wy = w.view3d.plotter.render_window.GetSize()
     square = [
@@ -276,11 +278,17 @@ def test_scissors_in_the_3d_view_cut_along_the_line_of_sight(loaded):
     d.wait(lambda: not c.busy and c.labelmap.history()[-1] == "Scissors", 30, "the 3D cut")
     after = c.labelmap.voxel_count
     assert 0 < after < before
-    # the cut runs along the view (front to back): a narrow tunnel through the bone's whole depth
-    removed = np.argwhere(mask_before & ~c.labelmap.mask)  # (k, j, i)
-    depth_mm = np.ptp(removed[:, 1]) * c.volume.spacing[1]
-    width_mm = np.ptp(removed[:, 2]) * c.volume.spacing[0]
-    assert depth_mm > 40 and width_mm < 0.5 * c.volume.array.shape[2] * c.volume.spacing[0]
+    # the cut runs along the view (front to back): a tunnel through the bone's whole depth, inside
+    # the outline drawn (projected along y, the front view's line of sight)
+    (poly, direction, _eye), = drawn
+    assert abs(direction[1]) > 0.99
+    removed = np.argwhere(mask_before & ~c.labelmap.mask)[:, ::-1].astype(float)  # (i, j, k)
+    pts = c.volume.index_to_physical(removed)
+    assert np.ptp(pts[:, 1]) > 40
+    lo, hi = poly.min(axis=0), poly.max(axis=0)
+    margin = 4.0  # perspective: the prism widens a little away from the focal plane
+    for axis in (0, 2):
+        assert lo[axis] - margin <= pts[:, axis].min() and pts[:, axis].max() <= hi[axis] + margin
     d.wait_3d()
     d.shot("14_scissors_3d_cut")
 

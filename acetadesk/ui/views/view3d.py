@@ -18,6 +18,13 @@ STALE = (0.55, 0.55, 0.55)
 BED = (0.35, 0.45, 0.6)
 
 
+def _shading(mesh) -> dict:
+    """Smooth shading from the normals the core computed (computing them here would stall the window)."""
+    if "Normals" in mesh.point_data:
+        return {"smooth_shading": False, "interpolation": "gouraud"}
+    return {"smooth_shading": True}
+
+
 class View3D(QWidget):
     """Segmentation and shell in patient space (LPS mm), or the shell on the printer's bed."""
 
@@ -90,22 +97,34 @@ class View3D(QWidget):
         shown = (id(seg), id(shell))
         new_model = shell is not None and shown[1] != getattr(self, "_shown", (None, None))[1]
         if (not self._camera_set and (seg is not None or shell is not None)) or new_model:
-            self.front_view()  # a new CT or a new shell: frame it
+            self._place_camera(None, (0.0, -1.0, 0.0), (0.0, 0.0, 1.0))  # a new CT or shell: frame it
             self._camera_set = True
         self._shown = shown
         p.render()
 
     def front_view(self) -> None:
         """Look at the patient from the front (anterior), head up."""
-        p = self.plotter
-        p.reset_camera(render=False)
-        cam = p.camera
-        fp = np.asarray(cam.focal_point)
-        dist = float(np.linalg.norm(np.asarray(cam.position) - fp))
-        cam.position = tuple(fp + np.array([0.0, -dist, 0.0]))  # anterior is -y in LPS
-        cam.up = (0.0, 0.0, 1.0)
-        p.reset_camera(render=False)
-        p.render()
+        self._place_camera(None, (0.0, -1.0, 0.0), (0.0, 0.0, 1.0))  # anterior is -y in LPS
+        self.plotter.render()
+
+    def _place_camera(self, focal, direction, up) -> None:
+        """Aim the camera from `direction` (towards the viewer) and fit the scene, without rendering.
+
+        The raw VTK camera and renderer calls are used: pyvista's camera properties render on every
+        change, a few hundred milliseconds each with software OpenGL.
+        """
+        ren = self.plotter.renderer
+        ren.ResetCamera()
+        cam = ren.GetActiveCamera()
+        fp = np.asarray(focal if focal is not None else cam.GetFocalPoint(), dtype=float)
+        dist = float(np.linalg.norm(np.asarray(cam.GetPosition()) - np.asarray(cam.GetFocalPoint())))
+        d = np.asarray(direction, dtype=float)
+        cam.SetFocalPoint(*fp)
+        cam.SetPosition(*(fp + dist * d / np.linalg.norm(d)))
+        cam.SetViewUp(*up)
+        ren.ResetCamera()
+        ren.ResetCameraClippingRange()
+        ren.camera_set = True  # or pyvista resets it to its isometric view at the next render
 
     def show_bed(self, placed_mesh, build_mm: tuple[float, float, float], fits: bool) -> None:
         """The model as placed on the printer's bed, inside the build volume (red when it overflows)."""
@@ -138,16 +157,11 @@ class View3D(QWidget):
                 placed_mesh,
                 color=SHELL if fits else (0.9, 0.1, 0.1),
                 name="placed",
-                smooth_shading=True,
+                **_shading(placed_mesh),
                 reset_camera=False,
                 render=False,
             )
-        p.reset_camera(render=False)
-        cam = p.camera
-        cam.focal_point = (w / 2, d / 2, h / 3)
-        cam.position = (w / 2 + 1.1 * w, d / 2 - 1.6 * d, h * 1.3)  # from the front right, above
-        cam.up = (0, 0, 1)
-        p.reset_camera(render=False)  # keep that direction, fit the whole build volume
+        self._place_camera((w / 2, d / 2, h / 3), (1.1, -1.6, 1.1), (0.0, 0.0, 1.0))  # front right, above
         p.render()
 
     def show_validation(self, planned_with_distance, clim: tuple[float, float]) -> None:

@@ -194,7 +194,7 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     assert c.display.show_outline and c.display.show_section and fp.verify.isChecked()
     red = axial.section_lines(c.slice_index("axial"))
     assert len(red) > 50  # the shell's cross-section on the shown slice
-    assert w.view3d.plotter.actors.get("shell") is not None
+    d.wait(lambda: w.view3d.plotter.actors.get("shell") is not None, 10, "the shell in 3D")
     assert w.view3d.plotter.actors.get("segmentation") is not None
     assert not c.shell_stale
     d.shot("07_filter_verification")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pyvista as pv
-from PySide6.QtCore import Signal
+from PySide6.QtCore import QTimer, Signal
 from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
 
 BONE = (0.93, 0.89, 0.78)
@@ -55,8 +55,12 @@ class View3D(QWidget):
         self._saved_style = None
         self._actor2d = None
         self._camera_set = False
-        controller.surfaceChanged.connect(self.refresh_case)
-        controller.modelsChanged.connect(self.refresh_case)
+        # one deferred refresh for a burst of changes, in an event-loop turn of its own: the slice
+        # views repaint first, and the render (the costly part) does not add to their stall
+        self._refresh_timer = QTimer(self, singleShot=True, interval=0)
+        self._refresh_timer.timeout.connect(self.refresh_case)
+        controller.surfaceChanged.connect(self._refresh_timer.start)
+        controller.modelsChanged.connect(self._refresh_timer.start)
         controller.volumeChanged.connect(self._new_volume)
 
     # --- scenes --------------------------------------------------------------------------------

@@ -292,9 +292,9 @@ def save_case(folder: str | os.PathLike[str], case: Case, labelmap: LabelMap | N
               include_patient: bool = False) -> Path:
     """Write the case into `folder` (created if needed); returns the folder.
 
-    Only what is passed is (re)written: `labelmap` the segmentation, `meshes` (name -> PolyData)
-    the models; files saved before stay. Give `ct_volume` so that a CT whose path reveals the
-    patient's identity is embedded de-identified instead of referenced by path.
+    Only what is passed is (re)written: `labelmap` the segmentation, `meshes` (name -> PolyData, or
+    the path of a mesh file to copy) the models; files saved before stay. Give `ct_volume` so that
+    a CT whose path reveals the patient's identity is embedded de-identified instead of referenced by path.
     """
     folder = Path(folder)
     try:
@@ -341,10 +341,18 @@ MODEL_FILES = {"shell": "models/shell.stl", "segmentation": "models/segmentation
 
 
 def _save_model(folder: Path, case: Case, name: str, mesh: Any) -> None:
-    from acetadesk.surface.mesh import mesh_stats, write_mesh
-
+    """Write a model: a PolyData, or a mesh file written already (copied: no mesh work here)."""
     rel = MODEL_FILES.get(name, f"models/{name}.stl")
     target = folder / rel
+    if isinstance(mesh, str | os.PathLike):
+        source = Path(mesh)
+        if source.suffix.lower() != target.suffix.lower():
+            raise CaseError(f"the {name} model must be a {target.suffix} file, not {source.name}")
+        _atomic_write_with(target, lambda tmp: shutil.copyfile(source, tmp))
+        case.models[name] = {"file": rel, "saved": now_iso()}
+        return
+    from acetadesk.surface.mesh import mesh_stats, write_mesh
+
     _atomic_write_with(target, lambda tmp: write_mesh(mesh, tmp))
     stats = mesh_stats(mesh)
     case.models[name] = {"file": rel, "vertices": stats["vertices"], "faces": stats["faces"],

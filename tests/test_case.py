@@ -158,3 +158,15 @@ def test_an_interrupted_save_keeps_the_previous_manifest(tmp_path, monkeypatch):
     monkeypatch.undo()
     assert open_case(folder).case.label == "Case G"
     assert not [p for p in folder.iterdir() if p.name.startswith(".tmp-")]
+
+
+def test_a_model_written_already_is_copied_into_the_case(tmp_path):
+    vol = _volume("Anon")
+    written = tmp_path / "shell_from_the_filter.stl"
+    pv.Sphere(radius=4.0).save(written)
+    case = Case(label="Case H", ct=CtReference.of(vol, None, None))
+    folder = save_case(tmp_path / "h.acetacase", case, meshes={"shell": written})
+    assert (folder / "models" / "shell.stl").read_bytes() == written.read_bytes()
+    assert open_case(folder).read_model("shell").n_points > 50
+    with pytest.raises(CaseError, match=r"must be a \.vtp file"):
+        save_case(folder, case, meshes={"surface": written})

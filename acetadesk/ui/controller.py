@@ -350,7 +350,15 @@ class Controller(QObject):
             old = self.case_folder or case_mod.autosave_folder(self.case)
             if old.is_dir() and old.resolve() != target.resolve():
                 self._saved_revision = None  # write everything into the new place
-                self._unsaved_models.update({k: v for k, v in self.models.items() if k != "display"})
+                for name in ("shell", "segmentation", "surface"):
+                    info = self.case.models.get(name)
+                    saved = old / info["file"] if info else None
+                    if name in self._unsaved_models:
+                        continue
+                    if saved is not None and saved.is_file():
+                        self._unsaved_models[name] = saved  # copied, not re-meshed
+                    elif name in self.models:
+                        self._unsaved_models[name] = self.models[name]
             self.case_folder = target
         self._save(include_patient=include_patient, explicit=True)
 
@@ -727,16 +735,17 @@ class Controller(QObject):
                 "surface": read_mesh(res["surface"]),
                 "display": read_mesh(res["display"]),
             }
+            files = {k: Path(res[k]) for k in ("shell", "segmentation", "surface")}
             task.report("loading the shell", 0.6)
             sections = _sections_for(models["shell"], vol)
-            return models, sections, res["report"]
+            return models, sections, res["report"], files
 
         def done(bundle) -> None:
-            models, sections, report = bundle
+            models, sections, report, files = bundle
             self.models = models
             self.sections = sections
             self.filter_revision = revision
-            self._unsaved_models.update({k: v for k, v in models.items() if k != "display"})
+            self._unsaved_models.update(files)  # the child wrote them: saving only copies files
             if self.case is not None:
                 self.case.filter_report = report
                 self.case.estimates = {}

@@ -69,6 +69,11 @@ def test_validate_tab_measures_a_scan_of_the_print(loaded, tmp_path):
     c.set_filter_parameters(fast_filter_parameters())
     c.run_filter()
     d.wait(lambda: not c.busy and "shell" in c.models, 120, "the filter")
+    from acetadesk import case as case_mod
+
+    saved = case_mod.autosave_folder(c.case) / "models" / "shell.stl"
+    d.wait(lambda: saved.is_file() and not c.busy, 30, "the autosave of the shell")
+    assert saved.stat().st_size > 10_000
     # a "surface scan" of the print: the shell, moved 2 mm and turned 3 degrees, with 0.1 mm noise
     scan = c.models["shell"].copy()
     rng = np.random.default_rng(4)

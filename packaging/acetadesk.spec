@@ -64,26 +64,36 @@ a.binaries, a.datas = bundle_extras.prune_toc(a.binaries, a.datas)
 bundle_extras.remember(a.pure, a.binaries)
 
 pyz = PYZ(a.pure)  # noqa: F821
-exe = EXE(  # noqa: F821
-    pyz,
-    a.scripts,
-    [],
-    exclude_binaries=True,
-    name=cfg.EXE_NAME,
-    debug=False,
-    bootloader_ignore_signals=False,
-    strip=not IS_WIN,  # symbol tables only (.symtab); the dynamic symbols stay: -150 MB on Linux
-    upx=False,
-    console=True,  # the command line (--version, --self-test, filter, ...) needs a console
-    icon=None,
-    version=bundle_extras.windows_version_file(VERSION, PACKAGING / "windows") if IS_WIN else None,
-    contents_directory=cfg.CONTENTS_DIRNAME,
-)
+
+
+def executable(name, console):
+    return EXE(  # noqa: F821
+        pyz,
+        a.scripts,
+        [],
+        exclude_binaries=True,
+        name=name,
+        debug=False,
+        bootloader_ignore_signals=False,
+        strip=False,  # PyInstaller would strip every library, and that breaks patchelf-ed wheel libraries
+        upx=False,
+        console=console,
+        icon=None,
+        version=bundle_extras.windows_version_file(VERSION, PACKAGING / "windows") if IS_WIN else None,
+        contents_directory=cfg.CONTENTS_DIRNAME,
+    )
+
+
+if IS_WIN:  # a windowed program for the Start menu and the case folders, a console one for the CLI
+    executables = [executable(cfg.WINDOWS_GUI_EXE, False), executable(cfg.WINDOWS_CLI_EXE, True)]
+else:  # one program: the command line, and the window when started without arguments
+    executables = [executable(cfg.EXE_NAME, True)]
+
 coll = COLLECT(  # noqa: F821
-    exe,
+    *executables,
     a.binaries,
     a.datas,
-    strip=not IS_WIN,
+    strip=False,
     upx=False,
     name=cfg.BUNDLE_DIRNAME,
 )
@@ -91,7 +101,11 @@ coll = COLLECT(  # noqa: F821
 # ---- what PyInstaller does not handle --------------------------------------------------------
 bundle = Path(DISTPATH) / cfg.BUNDLE_DIRNAME  # noqa: F821
 contents = bundle / cfg.CONTENTS_DIRNAME
+if not IS_WIN:
+    bundle_extras.strip_symbols(contents)
 bundle_extras.add_cura_resources(contents / cfg.CURA_RESOURCES_REL)
 engine_libs = bundle_extras.add_engine(contents / cfg.ENGINE_DIRNAME)
+if IS_WIN:
+    engine_libs += bundle_extras.add_mesa(contents / cfg.MESA_DIRNAME)
 bundle_extras.write_licenses(contents, engine_libs)
 bundle_extras.write_manifest(contents, VERSION, vtk_modules, engine_libs)

@@ -4,13 +4,14 @@
 Layout of the one-folder bundle (PyInstaller 6; `_internal/` is `sys._MEIPASS`):
 
     AcetaDesk/
-      acetadesk                  the program (AcetaDesk.exe on Windows)
+      acetadesk                  the program (Windows: AcetaDesk.exe windowed, acetadesk-cli.exe console)
       NOTICE.md                  licences of everything bundled (also in _internal/)
       _internal/
         resources/printers/      AcetaDesk's printer profiles
         resources/cura/          Cura 4.13 definitions, extruders, variants, qualities, materials
         engine/CuraEngine        the slicer (a separate process; RPATH $ORIGIN/lib)
         engine/lib/              its shared libraries (libArcus, libprotobuf, libpolyclipping, ...)
+        mesa/                    Windows only: Mesa's software opengl32.dll (llvmpipe)
         licenses/                licence texts (per Python distribution, CuraEngine and its libraries)
         bundle-manifest.json     version, distributions, VTK modules, engine libraries (written by the build)
         ...                      Python, Qt, VTK and the other libraries
@@ -27,7 +28,13 @@ ROOT = PACKAGING.parent
 
 APP_NAME = "AcetaDesk"
 EXE_NAME = "acetadesk"
-"""The executable's name inside the folder (``acetadesk.exe`` on Windows)."""
+"""The program on Linux: the command line, and the window when started without arguments."""
+WINDOWS_GUI_EXE = "AcetaDesk"
+"""Windows: the windowed executable (no console): Start menu, opening a case; ``acetadesk gui [PATH]``."""
+WINDOWS_CLI_EXE = "acetadesk-cli"
+"""Windows: the console executable, the full command line (``acetadesk-cli --self-test``)."""
+MESA_DIRNAME = "mesa"
+"""Windows: `_internal/mesa/opengl32.dll` (Mesa llvmpipe), the software OpenGL (packaging/entry.py)."""
 
 BUNDLE_DIRNAME = APP_NAME
 CONTENTS_DIRNAME = "_internal"
@@ -75,6 +82,8 @@ HIDDEN_IMPORTS = [
     "pydicom.pixels.decoders.pylibjpeg",
     "pydicom.pixels.decoders.pillow",
     "pydicom.pixels.decoders.rle",
+    # Cython modules that import each other from C (invisible to the import scan)
+    "embreex.rtcore", "embreex.rtcore_scene", "embreex.mesh_construction",
     # pyvistaqt picks its Qt binding at run time
     "qtpy",
     "PySide6.QtOpenGL",
@@ -93,6 +102,9 @@ METADATA_DISTRIBUTIONS = [
 QT_MODULES = ["QtCore", "QtGui", "QtWidgets", "QtOpenGL", "QtOpenGLWidgets", "QtSvg"]
 """PySide6 modules the program uses (QtSvg: pyqtgraph's icons and exporters)."""
 
+# `vtk` itself is not excluded: the spec puts packaging/shims/ first on the search path, so the
+# analysis takes packaging/shims/vtk.py (the stock names from the bundled VTK modules only) for it.
+
 EXCLUDED_MODULES = [
     # Qt we do not use (PySide6-Essentials still ships QML/Quick, designer, help, test, ...)
     "PySide6.QtQml", "PySide6.QtQuick", "PySide6.QtQuickWidgets", "PySide6.QtQuickControls2",
@@ -101,23 +113,30 @@ EXCLUDED_MODULES = [
     "PySide6.QtPrintSupport", "PySide6.QtSvgWidgets", "PySide6.QtWebEngineCore", "PySide6.QtWebEngineWidgets",
     "PySide6.Qt3DCore", "PySide6.QtMultimedia", "PySide6.QtCharts", "PySide6.QtDataVisualization",
     "PyQt5", "PyQt6", "PySide2", "shiboken2",
-    # the full `vtk` module: replaced by packaging/shims/vtk.py (same names, bundled modules only)
-    "vtk",
     # optional imports of our dependencies that the program never reaches
     "tkinter", "_tkinter", "matplotlib.backends._backend_tk", "matplotlib.backends.backend_tkagg",
     "matplotlib.backends.backend_qtagg", "matplotlib.backends.backend_qt",
-    "IPython", "jupyter_client", "ipywidgets", "trame", "trame_vtk", "pyvista.trame", "pyvista.jupyter",
-    "pyvista.demos", "pyvista.examples", "pooch", "imageio", "imageio_ffmpeg", "meshio",
+    "IPython", "jupyter_client", "ipywidgets", "trame", "trame_vtk", "pyvista.trame",
+    "pyvista.demos", "pyvista.examples", "imageio", "imageio_ffmpeg", "meshio",
     "skimage", "sklearn", "pandas", "sympy", "numba", "cupy", "torch", "dask", "h5py", "netCDF4",
     "pyglet", "shapely", "mapbox_earcut", "xxhash", "jsonschema", "svg.path", "pycollada", "cascadio",
     "vhacdx", "openctm", "requests", "httpx", "cyclopts", "rich", "pygments", "docutils",
     "pytest", "_pytest", "setuptools", "pip", "wheel", "distutils", "lib2to3", "pydoc_data",
     "test", "idlelib", "ensurepip", "venv",
+    # libigl's optional parts: AcetaDesk calls only igl.AABB, igl.signed_distance and
+    # igl.fast_winding_number (pyigl_core). igl.copyleft carries CGAL (GPL) and TetGen (AGPL),
+    # igl.triangle Shewchuk's Triangle (no commercial use): they must never ride along
+    "igl.copyleft", "igl.triangle", "igl.embree", "igl.cycodebase", "igl.spectra",
     # GPL-licensed parts of the standard library a GUI program does not use
     "readline", "dbm.gnu", "_gdbm",
 ]
 """Never bundled. Each is either replaced, an alternative binding, or unreachable from AcetaDesk's
 code paths (the packaging tests keep the list honest: no acetadesk module imports any of them)."""
+
+STRIP_SYMBOLS = ["vtkmodules/*.so", "libpython3*.so*", "python3*/lib-dynload/*.so"]
+"""Libraries whose symbol tables (.symtab, not the dynamic symbols) are stripped on Linux: VTK's and the
+Python build's own, which are not stripped upstream (-90 MB). Wheel libraries repaired by auditwheel
+(numpy.libs, scipy.libs, ...) are left alone: stripping a patchelf-ed library breaks its loading."""
 
 # Directories and files dropped from the collected data (tests, examples, type stubs, headers).
 DATA_EXCLUDE_PATTERNS = [

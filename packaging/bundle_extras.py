@@ -78,6 +78,22 @@ def prune_toc(binaries, datas):
     return out[0], out[1]
 
 
+def strip_symbols(contents: Path) -> int:
+    """`strip --strip-unneeded` the libraries `cfg.STRIP_SYMBOLS` names; return the bytes saved."""
+    strip = shutil.which("strip")
+    if not strip:
+        print("bundle: no strip (binutils): libraries keep their symbol tables")
+        return 0
+    files = sorted({p for pattern in cfg.STRIP_SYMBOLS for p in contents.glob(pattern)
+                    if p.is_file() and not p.is_symlink()})
+    before = sum(p.stat().st_size for p in files)
+    for i in range(0, len(files), 50):
+        subprocess.run([strip, "--strip-unneeded", *map(str, files[i:i + 50])], check=True)
+    saved = before - sum(p.stat().st_size for p in files)
+    print(f"bundle: stripped {len(files)} libraries, {saved / 1e6:.0f} MB saved")
+    return saved
+
+
 # ---------------------------------------------------------------------------------------------
 # Cura's definitions
 
@@ -194,6 +210,22 @@ def add_engine(dest: Path) -> list[dict]:
     if "version" not in (proc.stdout + proc.stderr).lower():
         raise SystemExit(f"bundle: the bundled CuraEngine does not run: {proc.stderr[:400]}")
     print(f"bundle: CuraEngine from {engine} with {len(copied) - 1} libraries")
+    return copied
+
+
+def add_mesa(dest: Path) -> list[dict]:
+    """Windows: Mesa's software OpenGL (llvmpipe) from ``ACETADESK_MESA_DIR`` (mesa-dist-win's x64
+    folder: opengl32.dll and the DLLs it loads) into ``dest``; see packaging/README.md."""
+    source = Path(os.environ.get("ACETADESK_MESA_DIR", ""))
+    if not (source / "opengl32.dll").is_file():
+        print("bundle: no ACETADESK_MESA_DIR with opengl32.dll: no software OpenGL fallback in this bundle")
+        return []
+    dest.mkdir(parents=True, exist_ok=True)
+    copied = []
+    for dll in sorted(source.glob("*.dll")):
+        shutil.copy2(dll, dest / dll.name)
+        copied.append({"file": f"../{dest.name}/{dll.name}", "from": str(dll),
+                       "package": "Mesa (mesa-dist-win)"})
     return copied
 
 

@@ -15,7 +15,7 @@ import numpy as np
 from acetadesk.imaging.volume import Volume
 from acetadesk.progress import Task
 
-DISPLAY_MAX_FACES = 250_000
+DISPLAY_MAX_FACES = 150_000
 """The 3D view shows the shell reduced to about this many triangles (the slices use the full one)."""
 
 

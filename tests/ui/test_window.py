@@ -325,3 +325,34 @@ def test_every_filter_parameter_is_described_with_a_range_holding_its_default():
         _label, unit, lo, hi, _step, tip = PARAMETERS[f.name]
         assert lo <= getattr(defaults, f.name) <= hi and len(tip) > 20
         assert unit == ("mm" if f.name.endswith("_mm") else "")
+
+
+@pytest.mark.timeout(90)
+def test_dropping_a_dicom_folder_opens_it(window, phantom_dicom):
+    from PySide6.QtCore import QMimeData, QUrl
+    from PySide6.QtGui import QDropEvent
+
+    d, w, c = window, window.w, window.c
+    mime = QMimeData()
+    mime.setUrls([QUrl.fromLocalFile(str(phantom_dicom))])
+    event = QDropEvent(QPointF(400, 300), Qt.DropAction.CopyAction, mime, Qt.MouseButton.LeftButton,
+                       Qt.KeyboardModifier.NoModifier)
+    w.dropEvent(event)
+    d.wait(lambda: c.volume is not None and not c.busy, 60, "the dropped CT")
+    assert c.volume.array.shape == (152, 120, 120) and w.step == "view"
+
+
+@pytest.mark.timeout(90)
+def test_gui_sample_opens_the_window_on_the_sample_case(qtbot, phantom_dicom, monkeypatch):
+    import acetadesk.phantom as phantom
+    from acetadesk.ui.app import open_main_window
+
+    monkeypatch.setattr(phantom, "sample_case_dir", lambda task=None: phantom_dicom)
+    w = open_main_window(sample=True)  # what `acetadesk gui --sample` shows before its event loop
+    try:
+        qtbot.waitUntil(lambda: w.c.volume is not None and not w.c.busy, timeout=60000)
+        assert w.isVisible() and w.step == "view" and w.c.display.lower_hu == SAMPLE_LOWER_HU
+    finally:
+        w._closing_ok = True
+        w.close()
+        w.view3d.close_plotter()

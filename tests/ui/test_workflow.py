@@ -263,7 +263,7 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     assert job["case_label"] == c.case.label.replace(" ", "_")
     assert len(pr.temperature_log) > 0
     room.refresh_jobs()
-    outcomes = [room.table.item(r, 7).text() for r in range(room.table.rowCount())]
+    outcomes = [room.table.item(r, 3).text() for r in range(room.table.rowCount())]
     assert "finished" in outcomes and room.table.rowCount() >= 2
     d.shot("11_print_room_finished")
 

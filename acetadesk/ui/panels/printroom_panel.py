@@ -28,13 +28,13 @@ COLUMNS = (
     ("id", "Job"),
     ("kind", "Kind"),
     ("case_label", "Case"),
-    ("gcode_file", "G-code"),
-    ("printer", "Printer"),
+    ("outcome", "Outcome"),
     ("started_at", "Started"),
     ("ended_at", "Ended"),
-    ("outcome", "Outcome"),
     ("lines", "Lines"),
     ("resends", "Resends"),
+    ("gcode_file", "G-code"),
+    ("printer", "Printer"),
 )
 OUTCOME_COLOURS = {
     "finished": "#1a7f37",

@@ -222,7 +222,9 @@ class SurfaceFilter:
             report, finish = stage("shrinkwrap")
             for i in range(p.iterations_after):
                 s = remesh(s, p.working_resolution_mm)
-                s = shrink(s, target, 0.0)
+                moved: list[np.ndarray] = []
+                s = shrink(s, target, 0.0, moved)
+                _check_settling(moved[0], i, p)
                 report((i + 1) / p.iterations_after)
             inter["wrapped"] = s
             finish()
@@ -252,6 +254,19 @@ class SurfaceFilter:
                             intermediates=inter if self.keep_intermediates else {},
                             timings_s=timings, projection=proj_stats, prune=prune_stats,
                             checks=checks, peak_memory_mb=peak_memory_mb())
+
+
+def _check_settling(distances: np.ndarray, iteration: int, p: FilterParameters) -> None:
+    """Refuse early when the wrap does not settle onto M (several bones, big enclosed cavities)."""
+    if iteration < 2 or distances.size == 0:
+        return
+    median = float(np.median(distances))
+    if median > max(2.0 * p.gap_mm, 4.0 * p.working_resolution_mm):
+        raise FilterError(
+            f"the surface did not settle on the segmentation (half of it is still {median:.1f} mm "
+            "away after several shrinkwraps). This happens when the segmentation holds more than one "
+            "bone or large enclosed cavities (a whole pelvis, the spine, ribs): separate the "
+            "hemipelvis first (side, scissors, crop, keep island), or raise the edge threshold E_T")
 
 
 def _check_input(segmented: pv.PolyData, p: FilterParameters) -> None:

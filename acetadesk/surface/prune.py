@@ -114,6 +114,13 @@ def prune_and_snap(surface: pv.PolyData, target: ClosestPoints, rays: RayCaster,
     stats = PruneStats(vertices_in=len(pts))
     dist, closest, _ = target.query(pts)
     stats.mean_gap_before_snap_mm = float(dist.mean())
+    settled = float(np.median(dist))
+    if settled > max(2.0 * gap_mm, 4.0 * resolution_mm):
+        raise FilterError(
+            f"the surface did not settle on the segmentation (half of it is still {settled:.1f} mm away). "
+            "This happens when the segmentation holds more than one bone or large enclosed cavities "
+            "(a whole pelvis, the spine, ribs): separate the hemipelvis first (side, scissors, crop, "
+            "keep island), or raise the edge threshold E_T")
     far = spans_gap(pts, vertex_normals(surface), dist, rays, gap_mm)
     stats.vertices_pruned = int(far.sum())
     removed = np.any(far[all_faces], axis=1)

@@ -9,7 +9,8 @@ from acetadesk.surface.mesh import faces_of, make_mesh
 from acetadesk.surface.queries import ClosestPoints
 
 
-def shrink(surface: pv.PolyData, target: ClosestPoints, offset_mm: float) -> pv.PolyData:
+def shrink(surface: pv.PolyData, target: ClosestPoints, offset_mm: float,
+           distances: list[np.ndarray] | None = None) -> pv.PolyData:
     """Move each vertex s to m - O * dir (m its closest point on M, dir the unit vector s -> m).
 
     That is s + (lambda - O) dir: the vertex stops at distance O from M. Vertices already on M
@@ -17,6 +18,8 @@ def shrink(surface: pv.PolyData, target: ClosestPoints, offset_mm: float) -> pv.
     """
     pts = np.asarray(surface.points, dtype=float)
     dist, closest, _ = target.query(pts)
+    if distances is not None:  # the caller follows convergence
+        distances.append(dist)
     if offset_mm == 0:
         return make_mesh(closest, faces_of(surface))
     safe = np.where(dist > 1e-9, dist, 1.0)

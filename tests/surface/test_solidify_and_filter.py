@@ -96,3 +96,13 @@ def test_filter_on_a_sphere_gives_a_closed_shell_of_its_surface():
     assert abs(radius.mean() - 25.0) < 0.1  # snapped onto M
     vol = mesh_stats(r.shell)["volume_mm3"]
     assert vol == pytest.approx(4 / 3 * np.pi * (25.0**3 - 24.2**3), rel=0.05)
+
+
+def test_a_wrap_that_does_not_settle_is_refused_with_what_to_do():
+    from acetadesk.surface.pipeline import _check_settling
+
+    p = FilterParameters()
+    _check_settling(np.full(1000, 9.7), 1, p)       # too early to judge
+    _check_settling(np.full(1000, 0.3), 4, p)       # settled: a hemipelvis
+    with pytest.raises(FilterError, match="separate the hemipelvis"):
+        _check_settling(np.r_[np.zeros(400), np.full(600, 9.7)], 2, p)  # the whole torso CT

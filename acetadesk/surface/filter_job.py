@@ -21,7 +21,9 @@ DISPLAY_MAX_FACES = 150_000
 
 def write_mask(path: Path, mask: np.ndarray, reference: Volume) -> Path:
     """Store a mask and its grid for `run_filter_job`."""
-    np.savez(path, shape=np.asarray(mask.shape), bits=np.packbits(mask, axis=None),
+    from acetadesk.case import pack_mask
+
+    np.savez(path, shape=np.asarray(mask.shape), bits=pack_mask(mask),
              spacing=np.asarray(reference.spacing), origin=np.asarray(reference.origin),
              direction=np.asarray(reference.direction))
     return path

@@ -6,6 +6,7 @@ bit-packed XOR inside it), never a copy of the volume: undo and redo flip the sa
 
 from __future__ import annotations
 
+import time
 import zlib
 from collections import deque
 from collections.abc import Iterator
@@ -54,15 +55,42 @@ def _bounding_box(mask: np.ndarray) -> tuple[slice, slice, slice] | None:
     return tuple(box)  # type: ignore[return-value]
 
 
+SLAB_VOXELS = 4_000_000
+"""Large masks are compared and packed in slabs of about this many voxels, yielding the GIL between
+slabs, so that a window waiting on another thread never stalls for long."""
+
+
+def _slabs(n_slices: int, per_slice: int, multiple: int = 1):
+    """Slice ranges of about SLAB_VOXELS voxels, each a multiple of `multiple` slices."""
+    step = max(multiple, (SLAB_VOXELS // max(per_slice, 1)) // multiple * multiple)
+    for k in range(0, n_slices, step):
+        yield slice(k, min(n_slices, k + step))
+
+
+def packed_bits(mask: np.ndarray) -> bytes:
+    """zlib-compressed `np.packbits(mask, axis=None)`, computed slab by slab (8 slices at a time)."""
+    mask = np.ascontiguousarray(mask, dtype=bool)
+    comp = zlib.compressobj(1)
+    out = []
+    for sl in _slabs(mask.shape[0], int(np.prod(mask.shape[1:])), 8):
+        out.append(comp.compress(np.packbits(mask[sl], axis=None).tobytes()))
+        time.sleep(0)  # let a waiting thread (the window) take the GIL
+    out.append(comp.flush())
+    return b"".join(out)
+
+
 def make_change(description: str, old: np.ndarray, new: np.ndarray,
                 offset: tuple[int, int, int] = (0, 0, 0)) -> Change | None:
     """The change that turns `old` into `new` (same shape), placed at `offset`; None if equal."""
-    xor = np.not_equal(old, new)
+    xor = np.empty(old.shape, dtype=bool)
+    for sl in _slabs(old.shape[0], int(np.prod(old.shape[1:]))):
+        np.not_equal(old[sl], new[sl], out=xor[sl])
+        time.sleep(0)
     box = _bounding_box(xor)
     if box is None:
         return None
     patch = xor[box]
-    packed = zlib.compress(np.packbits(patch, axis=None).tobytes(), level=1)
+    packed = packed_bits(patch)
     placed = tuple(slice(b.start + o, b.stop + o) for b, o in zip(box, offset, strict=True))
     return Change(description, placed, patch.shape, packed, int(patch.sum()))  # type: ignore[arg-type]
 

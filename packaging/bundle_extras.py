@@ -49,6 +49,10 @@ def _drop(dest: str) -> str | None:
             return f"Qt plugin folder {folder} unused"
         if folder == "platforms" and not QT_PLATFORM_KEEP.search(name):
             return "Qt platform plugin unused"
+        if folder == "platformthemes" and "gtk3" in name:
+            # loads the system's GTK 3, which must not meet the bundle's copies of cairo/pango/glib;
+            # file dialogs then come from the desktop portal (xdgdesktopportal) or Qt's own
+            return "GTK 3 theme plugin (would mix the system's GTK with bundled cairo/pango)"
     m = re.search(r"PySide6/Qt/translations/([^/]+)$", dest)
     if m and not QT_TRANSLATION_KEEP.match(m.group(1)):
         return "Qt translation of an unused module"
@@ -63,19 +67,59 @@ def _drop(dest: str) -> str | None:
 DROPPED: list[tuple[str, str]] = []
 
 
+def _needed(src: str, cache: dict[str, set[str]]) -> set[str]:
+    """Base names of the shared libraries a binary links against (DT_NEEDED)."""
+    if src not in cache:
+        from PyInstaller.depend import bindepend
+
+        try:
+            cache[src] = {Path(name).name for name, _ in bindepend.get_imports(src)}
+        except Exception:  # not an ELF/PE file
+            cache[src] = set()
+    return cache[src]
+
+
+def _closure(entries, by_name: dict[str, tuple], cache: dict[str, set[str]]) -> set[str]:
+    seen: set[str] = set()
+    todo = list(entries)
+    while todo:
+        entry = todo.pop()
+        for name in _needed(str(entry[1]), cache):
+            if name not in seen and name in by_name:
+                seen.add(name)
+                todo.append(by_name[name])
+    return seen
+
+
 def prune_toc(binaries, datas):
-    """Remove the collected files `_drop` rejects; remembers them for the manifest."""
-    out = []
-    for toc in (binaries, datas):
-        kept = []
-        for entry in toc:
-            why = _drop(_dest(entry))
-            if why:
-                DROPPED.append((_dest(entry), why))
-            else:
-                kept.append(entry)
-        out.append(type(toc)(kept) if not isinstance(toc, list) else kept)
-    return out[0], out[1]
+    """Remove the collected files `_drop` rejects, and the libraries only they needed (the GTK theme
+    plugin alone brings cairo, pango, gdk-pixbuf, ...); remember both for the manifest."""
+    kept_bin, dropped_bin = [], []
+    for entry in binaries:
+        (dropped_bin if _drop(_dest(entry)) else kept_bin).append(entry)
+    # a library that only dropped binaries need goes too (linked names resolved within the bundle)
+    by_name = {Path(_dest(e)).name: e for e in binaries}
+    cache: dict[str, set[str]] = {}
+    only_dropped = _closure(dropped_bin, by_name, cache)
+    roots = [e for e in kept_bin if Path(_dest(e)).name not in only_dropped]
+    needed = _closure(roots, by_name, cache)
+    orphans = only_dropped - needed
+    for entry in dropped_bin:
+        DROPPED.append((_dest(entry), _drop(_dest(entry))))
+    final_bin = []
+    for entry in kept_bin:
+        if Path(_dest(entry)).name in orphans:
+            DROPPED.append((_dest(entry), "needed only by files left out"))
+        else:
+            final_bin.append(entry)
+    final_data = []
+    for entry in datas:
+        why = _drop(_dest(entry))
+        if why:
+            DROPPED.append((_dest(entry), why))
+        else:
+            final_data.append(entry)
+    return final_bin, final_data
 
 
 def strip_symbols(contents: Path) -> int:

@@ -45,7 +45,7 @@ def _load_software_opengl() -> None:  # pragma: no cover - Windows only
 
 def gui_arguments(executable: str, argv: list[str]) -> list[str]:
     """The command line for `acetadesk.cli.main`: the windowed executable always opens the window."""
-    stem = os.path.splitext(os.path.basename(executable))[0]
+    stem = os.path.splitext(executable.replace("\\", "/").rsplit("/", 1)[-1])[0]
     if stem == GUI_EXECUTABLE and (not argv or argv[0] != "gui"):
         return ["gui", *argv]
     return argv
@@ -83,6 +83,28 @@ def import_check() -> int:
     return 1 if failed else 0
 
 
+LOAD_CHECK_ENV = "ACETADESK_BUNDLE_LOAD_CHECK"
+"""Set to a DICOM folder or volume file: load it as a CT inside the bundle (decoders: JPEG 2000,
+JPEG, JPEG-LS, RLE) and print its size, spacing and HU range; exit 0 when it loads."""
+
+
+def load_check(path: str) -> int:
+    """Load one CT with the bundle's readers and decoders; print what was read."""
+    from acetadesk.errors import AcetaDeskError
+    from acetadesk.imaging.load import load_ct
+
+    try:
+        volume = load_ct(path)
+    except AcetaDeskError as exc:
+        print(f"load-check: FAILED: {exc}", flush=True)
+        return 1
+    arr = volume.array
+    spacing = " x ".join(f"{float(s):.3f}" for s in volume.spacing)
+    print(f"load-check: {path}: {arr.shape[::-1]} voxels, spacing {spacing} mm, "
+          f"HU {float(arr.min()):.0f}..{float(arr.max()):.0f}", flush=True)
+    return 0 if arr.size and float(arr.max()) > float(arr.min()) else 1
+
+
 if __name__ == "__main__":
     multiprocessing.freeze_support()
     os.environ.setdefault("QT_API", "pyside6")
@@ -93,6 +115,8 @@ if __name__ == "__main__":
         _load_software_opengl()
     if os.environ.get(IMPORT_CHECK_ENV) == "1":
         sys.exit(import_check())
+    if os.environ.get(LOAD_CHECK_ENV):
+        sys.exit(load_check(os.environ[LOAD_CHECK_ENV]))
     from acetadesk.cli import main
 
     sys.exit(main(gui_arguments(sys.executable, sys.argv[1:])))

@@ -332,15 +332,20 @@ def _pure_modules() -> list[str]:
     return list(_PURE)
 
 
-def _license_files(dist: metadata.Distribution) -> list[Path]:
+def _license_files(dist: metadata.Distribution) -> list[tuple[Path, Path]]:
+    """(file, path to keep it under) for the licence files in a distribution's .dist-info."""
     out = []
     for f in dist.files or []:
-        p = str(f)
-        name = Path(p).name.upper()
-        if ".dist-info" in p and (name.startswith(("LICEN", "COPYING", "NOTICE", "AUTHORS"))
-                                  or "/licenses/" in p.replace("\\", "/")):
-            out.append(Path(dist.locate_file(f)))
-    return [p for p in out if p.is_file()]
+        parts = Path(str(f)).parts
+        if not parts or not parts[0].endswith(".dist-info"):
+            continue
+        rel = Path(*parts[1:])
+        name = rel.name.upper()
+        if rel.parts[0] == "licenses" or name.startswith(("LICEN", "COPYING", "NOTICE", "AUTHORS")):
+            source = Path(dist.locate_file(f))
+            if source.is_file():
+                out.append((source, Path(*rel.parts[1:]) if rel.parts[0] == "licenses" else rel))
+    return out
 
 
 def system_libraries(contents: Path) -> list[dict]:
@@ -367,8 +372,9 @@ def write_licenses(contents: Path, engine_libs: list[dict]) -> None:
         folder = lic / "python" / f"{dist.metadata['Name']}-{dist.version}"
         folder.mkdir(parents=True, exist_ok=True)
         files = _license_files(dist)
-        for f in files:
-            shutil.copy2(f, folder / f.name)
+        for source, rel in files:
+            (folder / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(source, folder / rel)
         if not files:  # no licence file in the wheel: its metadata says which
             text = dist.metadata.get("License-Expression") or dist.metadata.get("License") or ""
             classifiers = [c for c in dist.metadata.get_all("Classifier") or [] if c.startswith("License")]
@@ -381,6 +387,10 @@ def write_licenses(contents: Path, engine_libs: list[dict]) -> None:
         if copyright_file.is_file():
             (lic / "debian").mkdir(exist_ok=True)
             shutil.copy2(copyright_file, lic / "debian" / f"{pkg.split(':')[0]}.copyright")
+    for copyright_file in sorted((cfg.PACKAGING / "licenses").glob("*.copyright")):
+        # Cura's definitions and materials: their Debian copyright files, kept in the repository
+        (lic / "debian").mkdir(exist_ok=True)
+        shutil.copy2(copyright_file, lic / "debian" / copyright_file.name)
     common = Path("/usr/share/common-licenses")
     for name in ("GPL-3", "LGPL-3", "LGPL-2.1", "Apache-2.0", "MPL-2.0"):
         if (common / name).is_file():

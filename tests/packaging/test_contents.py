@@ -167,7 +167,7 @@ def test_notice_names_the_debian_packages_of_copied_libraries(manifest) -> None:
     packages = {e["package"].split(":")[0] for e in manifest["engine"] + manifest["system_libraries"]
                 if e.get("package") and e["package"] != "python"}
     missing = {p for p in packages if f"`{p}`" not in text}
-    assert not missing, f"Debian packages whose libraries are in the bundle, not named in NOTICE.md: {missing}"
+    assert not missing, f"Debian packages with libraries in the bundle, not named in NOTICE.md: {missing}"
 
 
 def test_notice_states_the_licences_the_issue_names() -> None:

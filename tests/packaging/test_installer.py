@@ -65,7 +65,8 @@ def test_iss_takes_the_programs_engine_definitions_and_notice() -> None:
 def test_iss_sources_exist_in_the_built_bundle(bundle) -> None:
     for rel, wildcard in iss_sources():
         path = bundle / rel
-        assert (path.is_dir() if wildcard else path.is_file()), f"the installer takes {rel}; the bundle has none"
+        found = path.is_dir() if wildcard else path.is_file()
+        assert found, f"the installer takes {rel}; the bundle has none"
 
 
 def test_iss_sources_come_from_files_the_build_copies(cfg) -> None:

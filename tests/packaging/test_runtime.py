@@ -64,7 +64,8 @@ def test_bundle_cura_resources_are_searched(fake_bundle: Path, monkeypatch: pyte
 def test_windowed_executable_opens_the_window() -> None:
     entry = load_packaging_module("entry")
     assert entry.gui_arguments(r"C:\x\AcetaDesk.exe", []) == ["gui"]
-    assert entry.gui_arguments(r"C:\x\AcetaDesk.exe", [r"D:\cases\a.acetacase"]) == ["gui", r"D:\cases\a.acetacase"]
+    case = r"D:\cases\a.acetacase"
+    assert entry.gui_arguments(r"C:\x\AcetaDesk.exe", [case]) == ["gui", case]
     assert entry.gui_arguments(r"C:\x\AcetaDesk.exe", ["gui", "--sample"]) == ["gui", "--sample"]
     assert entry.gui_arguments(r"C:\x\acetadesk-cli.exe", ["--self-test"]) == ["--self-test"]
     assert entry.gui_arguments("/opt/AcetaDesk/acetadesk", ["--version"]) == ["--version"]
@@ -153,4 +154,4 @@ def test_bundled_engine_runs_on_its_own_libraries(bundle: Path, cfg) -> None:
     out = subprocess.run(["ldd", str(engine)], capture_output=True, text=True, env=dict(os.environ)).stdout
     for line in out.splitlines():
         if "=>" in line and not cfg.ENGINE_SYSTEM_LIBS.match(line.strip()):
-            assert str(engine.parent / "lib") in line, f"the bundled engine takes {line.strip()} from the system"
+            assert str(engine.parent / "lib") in line, f"the engine takes {line.strip()} from the system"

@@ -125,13 +125,26 @@ class SliceCache:
         self.profile_settings = profile_settings
 
     def key(self, model_sha: str, rotation: np.ndarray, overrides: dict) -> str:
-        doc = {"model": model_sha, "rotation": np.round(rotation, 5).tolist(), "overrides": overrides,
-               "profile": self.profile_settings, "engine": self.engine_version}
+        doc = {"model": model_sha, "rotation": np.round(rotation, 5).tolist(),
+               "settings": {**self.profile_settings, **overrides}, "engine": self.engine_version}
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:20]
 
-    def get(self, key: str) -> dict | None:
-        path = self.folder / f"{key}.json"
-        return json.loads(path.read_text()) if path.is_file() else None
+    def legacy_key(self, model_sha: str, rotation: np.ndarray, overrides: dict) -> str:
+        """The key of the first runs, made while the profile shipped support everywhere."""
+        doc = {"model": model_sha, "rotation": np.round(rotation, 5).tolist(), "overrides": overrides,
+               "profile": {**self.profile_settings, "support_type": "everywhere"},
+               "engine": self.engine_version}
+        return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:20]
+
+    def get(self, key: str, legacy: str | None = None) -> dict | None:
+        for k in (key, legacy):
+            path = self.folder / f"{k}.json"
+            if k and path.is_file():
+                row = json.loads(path.read_text())
+                if k != key:
+                    self.put(key, row)
+                return row
+        return None
 
     def put(self, key: str, row: dict) -> None:
         path = self.folder / f"{key}.json"
@@ -218,7 +231,7 @@ def run_slice(model: Model, orientation: Orientation, support: str, profile, cac
     """Slice one model in one pose with one support type (or take the cached figures)."""
     overrides = {"support_type": support}
     key = cache.key(model.sha, orientation.rotation, overrides)
-    row = cache.get(key)
+    row = cache.get(key, cache.legacy_key(model.sha, orientation.rotation, overrides))
     if row is not None:
         return row
     resolved = profile.resolve(overrides)

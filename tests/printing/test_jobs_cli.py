@@ -113,6 +113,12 @@ def test_cli_print_exits_zero_when_every_line_is_acknowledged(tmp_path, capsys):
                            name="cli-fail")
     assert main(["print", str(job), "--port", failing.url]) == 1
     capsys.readouterr()
+    # a user's mistake is a one-line message and exit 2, before any port is opened
+    assert main(["print", str(tmp_path / "missing.gcode"), "--port", sim.url]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["print", str(job)]) == 2
+    assert "--port" in capsys.readouterr().err
+    capsys.readouterr()
     assert main(["jobs", "--json"]) == 0
     jobs = json.loads(capsys.readouterr().out)
     outcomes = {j["outcome"] for j in jobs if j["kind"] == "print"}

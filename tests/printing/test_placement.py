@@ -152,3 +152,11 @@ def test_untouched_user_copies_follow_the_shipped_profile(tmp_path, monkeypatch)
     (user / "ultimaker2_plus_paper.json").write_text(json.dumps(edited))
     shipped.write_text(json.dumps(_profile_doc("v3")))
     assert profiles_mod.get_profile("ultimaker2_plus_paper").description == "mine"  # edited: kept
+
+
+def test_shipped_profile_prints_support_from_the_plate_only(paper_profile):
+    """What the bench chose (docs/printing.md): no support in the shell's cavity or on its outer surface."""
+    assert paper_profile.settings["support_type"] == "buildplate"
+    resolved = paper_profile.resolve()
+    assert resolved.global_values["support_type"] == "buildplate"
+    assert resolved.global_values["support_enable"] is True and resolved["support_angle"] == 70

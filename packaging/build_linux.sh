@@ -34,6 +34,7 @@ built=$(date +%s)
 
 size=$(du -sm dist/AcetaDesk | cut -f1)
 echo "bundle: dist/AcetaDesk ($size MB) in $((built - started)) s"
+"$PY" packaging/size_report.py dist/AcetaDesk
 if [ -z "${BUNDLE_NO_ARCHIVE:-}" ]; then
   name="AcetaDesk-$version-linux-$(uname -m)"
   if command -v zstd >/dev/null; then

@@ -229,11 +229,19 @@ def add_engine(dest: Path) -> list[dict]:
             raise SystemExit(f"bundle: no CuraEngine.exe in {cura}; set ACETADESK_CURA_WINDOWS_DIR")
         shutil.copy2(engine, dest / engine.name)
         copied.append({"file": engine.name, "from": str(engine), "package": "Ultimaker Cura 4.13"})
-        for dll in ("libArcus.dll", "libprotobuf.dll", "libgcc_s_seh-1.dll", "libstdc++-6.dll",
-                    "libwinpthread-1.dll", "libgomp-1.dll", "zlib1.dll", "polyclipping.dll"):
-            if (cura / dll).is_file():
-                shutil.copy2(cura / dll, dest / dll)
-                copied.append({"file": dll, "from": str(cura / dll), "package": "Ultimaker Cura 4.13"})
+        # the DLLs it imports that Cura installed beside it (not Windows' own), transitively;
+        # Windows finds them in the executable's folder
+        from PyInstaller.depend import bindepend
+
+        todo, seen = [engine], set()
+        while todo:
+            for name, _ in bindepend.get_imports(str(todo.pop())):
+                local = cura / Path(name).name
+                if local.is_file() and local.name.lower() not in seen:
+                    seen.add(local.name.lower())
+                    shutil.copy2(local, dest / local.name)
+                    copied.append({"file": local.name, "from": str(local), "package": "Ultimaker Cura 4.13"})
+                    todo.append(local)
         return copied
     engine = Path(os.environ.get("ACETADESK_BUNDLE_CURAENGINE", cfg.ENGINE_SOURCE))
     if not engine.is_file():
@@ -391,11 +399,9 @@ def write_licenses(contents: Path, engine_libs: list[dict]) -> None:
         # Cura's definitions and materials: their Debian copyright files, kept in the repository
         (lic / "debian").mkdir(exist_ok=True)
         shutil.copy2(copyright_file, lic / "debian" / copyright_file.name)
-    common = Path("/usr/share/common-licenses")
-    for name in ("GPL-3", "LGPL-3", "LGPL-2.1", "Apache-2.0", "MPL-2.0"):
-        if (common / name).is_file():
-            (lic / "common").mkdir(exist_ok=True)
-            shutil.copy2(common / name, lic / "common" / name)
+    # the full texts the short licence names refer to (from Debian's common-licenses, kept in the
+    # repository so a Windows build ships them too)
+    shutil.copytree(cfg.PACKAGING / "licenses" / "common", lic / "common")
     stdlib = f"python{sys.version_info.major}.{sys.version_info.minor}"
     python_license = Path(sys.base_prefix) / "lib" / stdlib / "LICENSE.txt"
     if python_license.is_file():

@@ -9,13 +9,15 @@
 #   2. every acetadesk module imports      (nothing the program imports was left out)
 #   3. a JPEG 2000 DICOM series decodes    (../shared/data/totalseg-example, when present)
 #   4. acetadesk --self-test (quick mode)   (sample case, filter, slice with the bundled engine and definitions)
-#   5. acetadesk gui --sample under Xvfb    (screenshot; time to first paint and to a settled window)
+#   5. acetadesk gui --sample under Xvfb    (screenshot; time to first paint and to a settled window,
+#                                             for the first and a second start)
 # Logs and the screenshot go to tests/_artifacts/bundle/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
 OUT=$ROOT/tests/_artifacts/bundle
 mkdir -p "$OUT"
+rm -f "$OUT/window.txt"
 PY=$ROOT/.venv/bin/python
 t0=$(date +%s)
 step() { echo "== smoke: $*"; }
@@ -88,15 +90,23 @@ exec 3>&-
 for _ in $(seq 50); do [ -s "$work/display" ] && break; sleep 0.1; done
 display=":$(head -1 "$work/display")"
 [ "$display" != ":" ] || fail "Xvfb did not start (see $OUT/xvfb.log)"
-"$PY" packaging/xvfb_screen.py "$work/fb/Xvfb_screen0" --out "$OUT/window.png" --timeout 120 --settle 3 \
-  --ready-file "$work/ready" --since-file "$work/launched" > "$work/watch.json" &
-watch_pid=$!
-for _ in $(seq 100); do [ -e "$work/ready" ] && break; sleep 0.1; done
-date +%s.%N > "$work/launched"
-"${clean_env[@]}" DISPLAY="$display" "$exe" gui --sample >"$OUT/gui.log" 2>&1 &
-app_pid=$!
-wait "$watch_pid" || fail "the window never painted (see $OUT/gui.log)"
-kill -0 "$app_pid" 2>/dev/null || fail "the program exited while its window was up (see $OUT/gui.log)"
-kill "$app_pid"; wait "$app_pid" 2>/dev/null || true; app_pid=""
-cat "$work/watch.json" | tee "$OUT/window.json"
+# twice: the first start in this user folder (font and Qt caches cold), then a second one
+for run in 1 2; do
+  rm -f "$work/ready" "$work/launched"
+  "$PY" packaging/xvfb_screen.py "$work/fb/Xvfb_screen0" --out "$OUT/window.png" --timeout 120 --settle 3 \
+    --ready-file "$work/ready" --since-file "$work/launched" > "$work/watch.json" &
+  watch_pid=$!
+  for _ in $(seq 100); do [ -e "$work/ready" ] && break; sleep 0.1; done
+  date +%s.%N > "$work/launched"
+  "${clean_env[@]}" DISPLAY="$display" "$exe" gui --sample >"$OUT/gui-$run.log" 2>&1 &
+  app_pid=$!
+  wait "$watch_pid" || fail "the window never painted (see $OUT/gui-$run.log)"
+  kill -0 "$app_pid" 2>/dev/null || fail "the program exited while its window was up (see $OUT/gui-$run.log)"
+  # CPU seconds the program used until then (user + system): the start-up time on an idle machine
+  cpu=$(awk -v hz="$(getconf CLK_TCK)" '{printf "%.2f", ($14 + $15) / hz}' "/proc/$app_pid/stat")
+  kill "$app_pid"; wait "$app_pid" 2>/dev/null || true; app_pid=""
+  echo "start $run: $(cat "$work/watch.json") cpu_s=$cpu load=$(cut -d' ' -f1 /proc/loadavg)" \
+    | tee -a "$OUT/window.txt"
+  sleep 1  # the screen is black again before the next start
+done
 echo "== smoke: passed in $(($(date +%s) - t0)) s (self-test ${self_test_s} s); screenshot $OUT/window.png"

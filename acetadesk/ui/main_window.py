@@ -273,6 +273,8 @@ class MainWindow(QMainWindow):
             if validate
             else QLabel("Validation of printed models comes with its own update."),
         }
+        if validate:  # its two 3D views replace the slices and 3D view during the step
+            self.center.addWidget(self.panels["validate"].views)
         self.panel_stack = QStackedWidget()
         for key, _ in STEPS:
             scroll = QScrollArea()
@@ -474,7 +476,8 @@ class MainWindow(QMainWindow):
         self.steps.setCurrentRow(index)
         self.steps.blockSignals(False)
         self.step_title.setText(STEPS[index][1].split(maxsplit=1)[1])
-        self.center.setCurrentIndex(1 if key == "room" else 0)
+        has_views = self.center.count() > 2  # the Validate step's own 3D views
+        self.center.setCurrentIndex(1 if key == "room" else 2 if key == "validate" and has_views else 0)
         if key != "segment" and self.c.display.preview:
             self.c.set_display(preview=False)
         if key not in ("segment", "view") and self.c.tool != "navigate":
@@ -725,5 +728,7 @@ class MainWindow(QMainWindow):
         self.c.shutdown()
         if getattr(self, "_monitor", None) is not None:
             self._monitor.close()
+        if hasattr(self.panels["validate"], "close_plotter"):
+            self.panels["validate"].close_plotter()
         self.view3d.close_plotter()
         super().closeEvent(e)

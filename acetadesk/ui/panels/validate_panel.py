@@ -1,20 +1,40 @@
 """Step 7, Validate: compare the CT (or a surface scan) of the printed model with the planned shell.
 
-First version on `acetadesk.validation.validate`: automatic alignment (principal axes, then ICP),
-the numbers of the paper's Table 2, pass/fail against a tolerance, the histogram, the planned
-shell coloured by distance in the 3D view, and the HTML report. Picking landmark pairs by clicking
-is not here yet (the core accepts landmark files; `acetadesk validate --landmarks-...`).
+Load the printed model (a CT is thresholded with the PLA band and filtered with this case's
+parameters, as the paper did; a surface scan is used as it is), then either place landmark pairs
+by clicking on the two models side by side (`ui.views.validate_view`) and "Register with
+landmarks" (optionally refined by ICP), or "Align automatically" (principal axes, then ICP). The
+result: the paper's Table 2 numbers, pass/fail against a tolerance, the histogram, per-pair
+landmark residuals, the planned shell coloured by distance (with a colour bar) and the registered
+models overlaid, and the HTML report. Landmarks import from and export to JSON, Slicer .fcsv and
+.mrk.json. All work runs in a child process (`ui.validate_tasks`) with progress and cancel; the
+landmark pairs are `acetadesk.validation.landmark_set.LandmarkSet` (Qt-free).
 """
 
 from __future__ import annotations
 
+import shutil
 import time
 from pathlib import Path
 
+import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import QUrl
-from PySide6.QtGui import QDesktopServices
-from PySide6.QtWidgets import QDoubleSpinBox, QFileDialog, QLabel, QLineEdit, QVBoxLayout, QWidget
+from PySide6.QtCore import Qt, QUrl
+from PySide6.QtGui import QBrush, QColor, QDesktopServices, QKeySequence, QShortcut
+from PySide6.QtWidgets import (
+    QAbstractItemView,
+    QCheckBox,
+    QDoubleSpinBox,
+    QFileDialog,
+    QGridLayout,
+    QHeaderView,
+    QLabel,
+    QLineEdit,
+    QTableWidget,
+    QTableWidgetItem,
+    QVBoxLayout,
+    QWidget,
+)
 
 from acetadesk.ui.widgets import button, group, note, row
 
@@ -27,6 +47,10 @@ SUMMARY = (
     ("p95_mm", "95th percentile", "mm"),
     ("within_tolerance", "Within tolerance", "%"),
 )
+LANDMARK_FILTER = "Landmarks (*.json *.mrk.json *.fcsv);;All files (*)"
+EXPORT_FILTER = "Slicer markups (*.mrk.json);;Slicer fiducials (*.fcsv);;JSON points (*.json)"
+TASKS = "acetadesk.ui.validate_tasks"
+COLUMNS = ("#", "Planned shell (mm)", "Printed model (mm)", "Residual")
 
 
 def validation_available() -> bool:
@@ -38,15 +62,32 @@ def validation_available() -> bool:
     return True
 
 
+def _xyz(p) -> str:
+    return "" if p is None else ", ".join(f"{v:.1f}" for v in p)
+
+
 class ValidatePanel(QWidget):
     """Measure how far the print is from the plan."""
 
     def __init__(self, controller, show_validation, parent: QWidget | None = None) -> None:
         super().__init__(parent)
+        from acetadesk.ui.views.validate_view import ValidateViews
+        from acetadesk.validation.landmark_set import LandmarkSet
+
         self.c = controller
-        self.show_validation = show_validation
+        self.show_validation = show_validation  # the main 3D view's distance colouring
         self.setObjectName("panel_validate")
         self.result: dict | None = None
+        self.landmarks = LandmarkSet()
+        self.views = ValidateViews()  # the window shows it in the centre during this step
+        self.printed_surface: dict | None = None  # what load_printed_surface returned
+        self.printed_path: str | None = None  # the path that surface came from
+        self._planned_file: tuple[int, Path] | None = None  # (id of the shell, its STL)
+        self._planned_shown: int | None = None
+        self._residuals: list | None = None
+        self._residual_revision: int | None = None
+        self._running = False
+
         lay = QVBoxLayout(self)
         box, bl = group(
             "Printed model",
@@ -60,24 +101,102 @@ class ValidatePanel(QWidget):
         pick_dir = button("Folder...", "Choose a DICOM folder")
         pick_file.clicked.connect(self._pick_file)
         pick_dir.clicked.connect(self._pick_dir)
+        self.load = button(
+            "Load", "Show the printed model beside the plan to place landmarks (a CT is segmented "
+            "and filtered first)", name="button_validate_load",
+        )
+        self.load.clicked.connect(self.load_printed)
         bl.addWidget(self.path)
-        bl.addWidget(row(pick_file, pick_dir, stretch=True))
+        bl.addWidget(row(pick_file, pick_dir, self.load, stretch=True))
+        self.printed_info = QLabel("Not loaded.")
+        self.printed_info.setObjectName("validate_printed_info")
+        self.printed_info.setWordWrap(True)
+        bl.addWidget(self.printed_info)
         self.tolerance = QDoubleSpinBox(decimals=2, minimum=0.05, maximum=10, value=1.0, suffix=" mm")
         self.tolerance.setToolTip("The print passes when enough of the surface lies within this distance")
         bl.addWidget(row(QLabel("Tolerance"), self.tolerance, stretch=True))
+        lay.addWidget(box)
+
+        box, bl = group("Landmarks", "Pairs of points, one on each model (the paper used 10)")
+        bl.addWidget(
+            note(
+                "Click a point on the planned shell, then the same point on the print (views on "
+                "the left); pair N has one colour on both. Drag to move, Del to delete."
+            )
+        )
+        self.table = QTableWidget(0, len(COLUMNS))
+        self.table.setObjectName("validate_landmarks")
+        self.table.setHorizontalHeaderLabels(list(COLUMNS))
+        self.table.verticalHeader().setVisible(False)
+        self.table.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
+        self.table.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
+        self.table.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectItems)
+        head = self.table.horizontalHeader()
+        head.setSectionResizeMode(QHeaderView.ResizeMode.Stretch)
+        head.setSectionResizeMode(0, QHeaderView.ResizeMode.ResizeToContents)
+        head.setSectionResizeMode(3, QHeaderView.ResizeMode.ResizeToContents)
+        self.table.setMinimumHeight(200)
+        self.table.setMaximumHeight(260)
+        self.table.cellClicked.connect(self._table_clicked)
+        sc = QShortcut(QKeySequence(QKeySequence.StandardKey.Delete), self.table)
+        sc.setContext(Qt.ShortcutContext.WidgetShortcut)
+        sc.activated.connect(self.delete_selected)
+        bl.addWidget(self.table)
+        self.counts = QLabel("")
+        self.counts.setObjectName("validate_landmark_counts")
+        bl.addWidget(self.counts)
+        self.delete = button("Delete", "Delete the selected landmark (Del)", name="button_landmark_delete")
+        self.delete.clicked.connect(self.delete_selected)
+        self.delete_pair = button("Delete pair", "Delete both points of the selected pair")
+        self.delete_pair.clicked.connect(self._delete_pair)
+        self.clear = button("Clear all", "Delete every landmark")
+        self.clear.clicked.connect(self._clear_all)
+        bl.addWidget(row(self.delete, self.delete_pair, self.clear, stretch=True))
+        files = QWidget()
+        grid = QGridLayout(files)
+        grid.setContentsMargins(0, 0, 0, 0)
+        grid.setHorizontalSpacing(4)
+        self.file_buttons: dict[tuple[str, str], object] = {}
+        for r, (side, title) in enumerate((("planned", "Planned shell"), ("printed", "Printed model"))):
+            grid.addWidget(QLabel(title), r, 0)
+            for col, (what, tip) in enumerate(
+                (("Import...", "Read this model's landmarks: JSON, Slicer .fcsv or .mrk.json"),
+                 ("Export...", "Write this model's landmarks: Slicer .mrk.json, .fcsv or JSON"))
+            ):
+                b = button(what, tip, name=f"button_landmarks_{what[:6].lower()}_{side}")
+                b.clicked.connect(
+                    (lambda _=False, s=side: self._import(s)) if col == 0
+                    else (lambda _=False, s=side: self._export(s))
+                )
+                grid.addWidget(b, r, col + 1)
+                self.file_buttons[(side, what[:6].lower())] = b
+        grid.setColumnStretch(3, 1)
+        bl.addWidget(files)
+        lay.addWidget(box)
+
+        box, bl = group("Register and measure")
+        self.refine = QCheckBox("Refine with ICP")
+        self.refine.setObjectName("validate_refine")
+        self.refine.setChecked(True)
+        self.refine.setToolTip(
+            "After the landmark transform, fit the surfaces (robust to a leftover support and to "
+            "parts missing from the print). Off: the landmark transform alone, as in the paper."
+        )
+        bl.addWidget(self.refine)
+        self.register = button(
+            "Register with landmarks",
+            "Rigid landmark transform from the pairs (3 or more), then the distances",
+            name="button_validate_landmarks",
+        )
+        self.register.clicked.connect(self.register_with_landmarks)
         self.run = button(
-            "Align automatically and measure",
-            "Principal axes and ICP, then the distance of every planned vertex to the print",
+            "Align automatically",
+            "Principal axes and ICP, no landmarks needed, then the distance of every planned "
+            "vertex to the print",
             name="button_validate",
         )
         self.run.clicked.connect(self._run)
-        bl.addWidget(self.run)
-        bl.addWidget(
-            note(
-                "Landmark picking on the two models is not in this version; use landmark files "
-                "with `acetadesk validate` for a landmark registration."
-            )
-        )
+        bl.addWidget(row(self.register, self.run, stretch=True))
         lay.addWidget(box)
 
         box, bl = group("Result")
@@ -87,6 +206,7 @@ class ValidatePanel(QWidget):
         bl.addWidget(self.verdict)
         self.numbers = QLabel("")
         self.numbers.setObjectName("validate_numbers")
+        self.numbers.setWordWrap(True)
         bl.addWidget(self.numbers)
         self.hist = pg.PlotWidget(background="w")
         self.hist.setMinimumHeight(130)
@@ -99,9 +219,39 @@ class ValidatePanel(QWidget):
         self.open_report = button("Open the report", "The HTML report with the Table 2 row and pictures")
         self.open_report.setEnabled(False)
         self.open_report.clicked.connect(self._open_report)
-        bl.addWidget(self.open_report)
+        self.save_report = button("Save the report...", "Copy the report folder (HTML, CSV, JSON, "
+                                  "pictures, coloured shell) into a folder you choose")
+        self.save_report.setEnabled(False)
+        self.save_report.clicked.connect(self._save_report)
+        bl.addWidget(row(self.open_report, self.save_report, stretch=True))
         lay.addWidget(box)
         lay.addStretch(1)
+
+        v = self.views
+        v.picked.connect(self.place_landmark)
+        v.grabbed.connect(self.select_landmark)
+        v.dragged.connect(self.move_landmark)
+        v.deleteRequested.connect(self.delete_selected)
+        controller.modelsChanged.connect(self._models_changed)
+        self._refresh_landmarks()
+
+    # --- the models -------------------------------------------------------------------------------
+    def showEvent(self, e) -> None:
+        super().showEvent(e)
+        self._show_planned()
+
+    def _models_changed(self) -> None:
+        if self.isVisible():
+            self._show_planned()
+
+    def _show_planned(self) -> None:
+        shell = self.c.models.get("shell")
+        shown = self.c.models.get("display", shell)
+        if shown is None or id(shown) == self._planned_shown:
+            return
+        self._planned_shown = id(shown)
+        self.views.set_model("planned", shown)
+        self._set_stale()
 
     def _pick_file(self) -> None:
         path, _ = QFileDialog.getOpenFileName(
@@ -118,56 +268,274 @@ class ValidatePanel(QWidget):
         if path:
             self.path.setText(path)
 
-    def _run(self) -> None:
+    def _printed_path(self, what: str) -> str | None:
+        printed = self.path.text().strip()
+        if not printed or not Path(printed).exists():
+            self.c.failed.emit(what, "Choose the printed model's CT or surface scan first.", "")
+            return None
+        return printed
+
+    def _set_busy(self, busy: bool) -> None:
+        self._running = busy
+        for b in (self.load, self.register, self.run):
+            b.setEnabled(not busy)
+
+    def load_printed(self) -> None:
+        """Load the printed model (off the UI thread) and show it beside the plan for picking."""
+        printed = self._printed_path("Load the printed model")
+        if printed is None or self._running:
+            return
         from acetadesk.processes import run_in_process
-        from acetadesk.surface.mesh import write_mesh
 
         c = self.c
-        printed = self.path.text().strip()
+        out = str(c._work / f"printed-{int(time.time() * 1000)}.vtp")
+        params = c.filter_parameters.as_dict()
+
+        def job(task):
+            return run_in_process(f"{TASKS}:load_printed_surface", task, printed=printed,
+                                  filter_parameters=params, out=out)
+
+        self._set_busy(True)
+        c.run_job("Loading the printed model", job,
+                  lambda info: (self._set_busy(False), self._printed_loaded(printed, info)),
+                  on_fail=lambda: self._set_busy(False))
+
+    def _printed_loaded(self, printed: str, info: dict) -> None:
+        import pyvista as pv
+
+        new = self.printed_path is not None and printed != self.printed_path
+        self.printed_surface, self.printed_path = info, printed
+        if new and self.landmarks.counts()["printed"]:
+            self.landmarks.clear("printed")
+            self.c.status.emit("Another printed model: its landmarks were cleared")
+        kind = "CT, segmented and filtered" if info["source"] == "ct" else "surface scan"
+        self.printed_info.setText(f"{info['name']}: {info['vertices']:,} vertices ({kind}).")
+        self.views.clear_result()
+        self.views.set_model("printed", pv.read(info["surface"]))
+        self._refresh_landmarks()
+
+    # --- landmarks ----------------------------------------------------------------------------------
+    def place_landmark(self, side: str, point) -> int:
+        """A click on a model's surface (the views' picker calls this): a new landmark, selected."""
+        i = self.landmarks.add(side, point)
+        self._refresh_landmarks()
+        return i
+
+    def select_landmark(self, side: str | None, index: int | None = None) -> None:
+        """Select a landmark (a press on it in the views, or a click in the table)."""
+        self.landmarks.select(side, index)
+        self._refresh_landmarks()
+
+    def move_landmark(self, side: str, index: int, point) -> None:
+        """Move a landmark (dragged over its model's surface)."""
+        self.landmarks.move(side, index, point)
+        self.landmarks.select(side, index)
+        self._refresh_landmarks()
+
+    def delete_selected(self) -> None:
+        """Delete the selected landmark (Del key, or the Delete button)."""
+        if not self.landmarks.remove_selected():
+            self.c.status.emit("Select a landmark first (click it in a view or in the table)")
+        self._refresh_landmarks()
+
+    def _delete_pair(self) -> None:
+        sel = self.landmarks.selected
+        if sel is None:
+            r = self.table.currentRow()
+            sel = (None, r) if r >= 0 else None
+        if sel is not None:
+            self.landmarks.remove_pair(sel[1])
+        self._refresh_landmarks()
+
+    def _clear_all(self) -> None:
+        self.landmarks.clear()
+        self._refresh_landmarks()
+
+    def _table_clicked(self, r: int, col: int) -> None:
+        side = {1: "planned", 2: "printed"}.get(col)
+        if side is None or self.landmarks.point(side, r) is None:
+            side = "planned" if self.landmarks.point("planned", r) is not None else "printed"
+        self.select_landmark(side, r)
+
+    def _import(self, side: str) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, f"Landmarks of the {side} model", "", LANDMARK_FILTER)
+        if path:
+            self.import_landmarks(side, path)
+
+    def import_landmarks(self, side: str, path: str | Path) -> None:
+        """Read one model's landmarks from a file (JSON, .fcsv, .mrk.json)."""
+        from acetadesk.errors import AcetaDeskError
+
+        try:
+            n = self.landmarks.import_file(side, path)
+        except AcetaDeskError as exc:
+            self.c.failed.emit("Import landmarks", str(exc), "")
+            return
+        self.c.status.emit(f"{n} landmarks of the {side} model read from {Path(path).name}")
+        self._refresh_landmarks()
+
+    def _export(self, side: str) -> None:
+        path, _ = QFileDialog.getSaveFileName(
+            self, f"Landmarks of the {side} model", f"landmarks_{side}.mrk.json", EXPORT_FILTER
+        )
+        if path:
+            self.export_landmarks(side, path)
+
+    def export_landmarks(self, side: str, path: str | Path) -> None:
+        """Write one model's landmarks; the name's ending chooses .mrk.json, .fcsv or JSON."""
+        from acetadesk.errors import AcetaDeskError
+
+        try:
+            skipped = self.landmarks.export_file(side, path)
+        except AcetaDeskError as exc:
+            self.c.failed.emit("Export landmarks", str(exc), "")
+            return
+        text = f"Wrote the {side} model's landmarks to {Path(path).name}"
+        if skipped:
+            text += f" (pairs {', '.join(str(i + 1) for i in skipped)} have no point there)"
+        self.c.status.emit(text)
+
+    def _set_stale(self) -> None:
+        self.views.clear_result()
+
+    def _refresh_landmarks(self) -> None:
+        """The table, the counts and the markers in the views, from the landmark set."""
+        from acetadesk.validation.landmark_set import SIDES, pair_colour, pair_colour_hex
+
+        ls = self.landmarks
+        current = self._residual_revision == ls.revision
+        res = self._residuals if current else None
+        self.table.setRowCount(len(ls))
+        for r, pr in enumerate(ls.pairs):
+            num = QTableWidgetItem(str(r + 1))
+            num.setTextAlignment(Qt.AlignmentFlag.AlignCenter)
+            num.setBackground(QBrush(QColor(pair_colour_hex(r))))
+            num.setForeground(QBrush(QColor("white")))
+            items = [num, QTableWidgetItem(_xyz(pr.planned) or "click on the plan"),
+                     QTableWidgetItem(_xyz(pr.printed) or "click on the print")]
+            for k, side in ((1, "planned"), (2, "printed")):
+                if pr.get(side) is None:
+                    items[k].setForeground(QBrush(QColor("#999")))
+            val = res[r] if res is not None and r < len(res) else None
+            items.append(QTableWidgetItem("" if val is None else f"{val:.2f} mm"))
+            for c, it in enumerate(items):
+                self.table.setItem(r, c, it)
+        if ls.selected is not None:
+            side, i = ls.selected
+            self.table.setCurrentCell(i, 1 + SIDES.index(side))
+        else:
+            self.table.clearSelection()
+        n = ls.counts()
+        text = f"{n['complete']} complete pair(s); {n['planned']} on the plan, {n['printed']} on the print"
+        if self._residuals is not None and not current:
+            text += " · changed since the registration"
+        self.counts.setText(text)
+        self.delete.setEnabled(ls.selected is not None)
+        self.views.show_landmarks(
+            {s: [(i, p, pair_colour(i)) for i, p in ls.placed(s)] for s in SIDES}, ls.selected
+        )
+
+    # --- registration -------------------------------------------------------------------------------
+    def register_with_landmarks(self) -> None:
+        """Register with the landmark pairs (refined by ICP when ticked) and measure."""
+        from acetadesk.errors import AcetaDeskError
+
+        title = "Register with landmarks"
+        try:
+            pairs = self.landmarks.check()
+        except AcetaDeskError as exc:
+            self.c.failed.emit(title, str(exc), "")
+            return
+        if self.printed_path is not None and self.path.text().strip() != self.printed_path:
+            self.c.failed.emit(
+                title,
+                f"The landmarks were placed on {Path(self.printed_path).name}, not on the model "
+                "named now; press Load to show that one (its landmarks start afresh).",
+                "",
+            )
+            return
+        self._run(pairs)
+
+    def _planned_stl(self) -> Path:
+        shell = self.c.models["shell"]
+        cached = self._planned_file
+        if cached is None or cached[0] != id(shell) or not cached[1].is_file():
+            from acetadesk.surface.mesh import write_mesh
+
+            path = self.c._work / f"planned_shell-{int(time.time() * 1000)}.stl"
+            write_mesh(shell, path)
+            self._planned_file = (id(shell), path)
+        return self._planned_file[1]
+
+    def _run(self, pairs: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """Register (landmark pairs, or automatically when None) and measure, off the UI thread."""
+        from acetadesk.processes import run_in_process
+
+        c = self.c
+        if pairs is not None and not isinstance(pairs, tuple):
+            pairs = None  # called from a button's clicked(bool)
         if "shell" not in c.models or c.case is None:
             c.failed.emit("Validate", "There is no planned shell: make the shell first.", "")
             return
-        if not printed or not Path(printed).exists():
-            c.failed.emit("Validate", "Choose the printed model's CT or surface scan first.", "")
+        if self._running:
             return
-        planned = c._work / "planned_shell.stl"
-        write_mesh(c.models["shell"], planned)
-        report_dir = str(c._work / f"validation-{int(time.time())}")
+        printed = self.path.text().strip()
+        surface = self.printed_surface if printed == self.printed_path else None
+        if surface is None and self._printed_path("Validate") is None:
+            return
+        planned = str(self._planned_stl())
+        stamp = int(time.time() * 1000)
+        report_dir = str(c._work / f"validation-{stamp}")
+        surface_out = str(c._work / f"printed-{stamp}.vtp")
         tol = float(self.tolerance.value())
+        refine = self.refine.isChecked()
         params = c.filter_parameters.as_dict()
         label = c.case.label
+        revision = self.landmarks.revision
         started = time.time()
+        lm_a = pairs[0].tolist() if pairs is not None else None
+        lm_b = pairs[1].tolist() if pairs is not None else None
 
         def job(task):
             return run_in_process(
-                "acetadesk.app_tasks:validate_print",
-                task,
-                planned=str(planned),
-                printed=printed,
-                tolerance_mm=tol,
-                filter_parameters=params,
-                report_dir=report_dir,
-                case_label=label,
+                f"{TASKS}:validate_in_tab", task, planned=planned, printed=printed, surface=surface,
+                landmarks_planned=lm_a, landmarks_printed=lm_b, refine=refine, tolerance_mm=tol,
+                filter_parameters=params, report_dir=report_dir, case_label=label,
+                surface_out=surface_out,
             )
 
         def done(res: dict) -> None:
             import pyvista as pv
 
+            self._set_busy(False)
+            if printed != self.printed_path:
+                self._printed_loaded(printed, res["surface"])
             self.result = res
             s = res["summary"]
             c.case.record_step(
                 "validate",
                 started,
-                {"tolerance_mm": tol, "printed": Path(printed).name},
+                {"tolerance_mm": tol, "printed": Path(printed).name, "method": s.get("method"),
+                 "landmark_pairs": 0 if pairs is None else len(pairs[0]), "refine": refine},
                 {k: s.get(k) for k in ("mad_mm", "max_mm", "registration_rms_mm", "passed")},
             )
             c.schedule_autosave()
+            matrix = np.asarray(res["matrix"], dtype=float)
+            if pairs is not None and revision == self.landmarks.revision:
+                self._residuals = self.landmarks.residuals(matrix)
+                self._residual_revision = revision
+            else:
+                self._residuals, self._residual_revision = None, None
             self.show_result(res)
             mesh = pv.read(res["mesh"])  # keeps its point data 'distance_mm'
             lim = tol  # the colour runs out where the tolerance does
-            self.show_validation(mesh, (-lim, lim) if s.get("signed") else (0.0, lim))
+            clim = (-lim, lim) if s.get("signed") else (0.0, lim)
+            self.views.show_result(mesh, clim, matrix)
+            self.show_validation(mesh, clim)
+            self._refresh_landmarks()
 
-        c.run_job("Validation", job, done)
+        self._set_busy(True)
+        c.run_job("Validation", job, done, on_fail=lambda: self._set_busy(False))
 
     def show_result(self, res: dict) -> None:
         """Show the numbers, the verdict and the histogram."""
@@ -187,6 +555,18 @@ class ValidatePanel(QWidget):
             else:
                 lines.append(f"{title}: {float(v):.2f} {unit}")
         lines.append(f"Method: {s.get('method', '')}")
+        reg = res.get("registration") or {}
+        if reg.get("n_landmarks"):
+            text = f"Landmarks: {reg['n_landmarks']} pairs, RMS {float(reg['landmark_rms_mm']):.2f} mm"
+            if reg.get("landmark_rms_final_mm") is not None:
+                text += f" ({float(reg['landmark_rms_final_mm']):.2f} mm after ICP)"
+            lines.append(text)
+        if "rotation_deg" in res:
+            t = np.asarray(res["matrix"], dtype=float)[:3, 3]
+            lines.append(
+                f"Print moved onto the plan: {float(res['rotation_deg']):.1f}° and "
+                f"({t[0]:.1f}, {t[1]:.1f}, {t[2]:.1f}) mm"
+            )
         self.numbers.setText("\n".join(lines))
         h = res["histogram"]
         self.hist.clear()
@@ -195,7 +575,32 @@ class ValidatePanel(QWidget):
             pg.BarGraphItem(x0=edges[:-1], x1=edges[1:], height=h["counts"], brush=pg.mkBrush("#5b8bd6"))
         )
         self.open_report.setEnabled(True)
+        self.save_report.setEnabled(True)
 
     def _open_report(self) -> None:
         if self.result:
             QDesktopServices.openUrl(QUrl.fromLocalFile(self.result["report"]))
+
+    def _save_report(self) -> None:
+        folder = QFileDialog.getExistingDirectory(self, "Save the validation report into")
+        if folder:
+            self.save_report_to(folder)
+
+    def save_report_to(self, folder: str | Path) -> Path | None:
+        """Copy the report folder of the last validation into `folder`; returns the copy."""
+        if not self.result:
+            return None
+        src = Path(self.result.get("report_dir") or Path(self.result["report"]).parent)
+        label = self.c.case.label if self.c.case is not None else "case"
+        dest = Path(folder) / f"validation-{label}-{time.strftime('%Y%m%d-%H%M%S')}"
+        try:
+            shutil.copytree(src, dest)
+        except OSError as exc:
+            self.c.failed.emit("Save the report", f"Could not copy the report to {folder}: {exc}.", "")
+            return None
+        self.c.status.emit(f"Report saved in {dest}")
+        return dest
+
+    def close_plotter(self) -> None:
+        """Close the views' plotter (the window closes)."""
+        self.views.close_plotter()

@@ -17,6 +17,12 @@ import numpy as np
 from acetadesk.progress import Task
 
 
+def _with_normals(pd):
+    """Point normals for smooth shading, computed here so that the window need not."""
+    return pd.compute_normals(cell_normals=False, point_normals=True, split_vertices=False,
+                              consistent_normals=False, auto_orient_normals=False)
+
+
 def load_printed_surface(
     task: Task, printed: str, filter_parameters: dict | None, out: str
 ) -> dict[str, Any]:
@@ -34,12 +40,8 @@ def load_printed_surface(
     else:
         mesh, source = model.oriented_outward(), "mesh"
     task.report("Writing the printed surface", 0.5)
-    pd = mesh.to_polydata().compute_normals(
-        cell_normals=False, point_normals=True, split_vertices=False, consistent_normals=False,
-        auto_orient_normals=False,
-    )
     Path(out).parent.mkdir(parents=True, exist_ok=True)
-    pd.save(out)
+    _with_normals(mesh.to_polydata()).save(out)
     task.report("Writing the printed surface", 1.0)
     return {
         "surface": str(out),
@@ -93,6 +95,8 @@ def validate_in_tab(
         inputs["landmarks_printed_mm"] = pairs[1].tolist()
     task.report("Writing the report", 0.0)
     html = write_report(result, report_dir, case=case_label, inputs=inputs)
+    display = str(Path(report_dir).with_suffix(".display.vtp"))  # beside the report, not in it
+    _with_normals(result.planned_polydata()).save(display)
     d = np.asarray(result.distances_mm, dtype=float)
     counts, edges = np.histogram(d, bins=40)
     reg = result.registration
@@ -104,6 +108,7 @@ def validate_in_tab(
         "report": str(html),
         "report_dir": str(report_dir),
         "mesh": str(Path(report_dir) / MESH_NAME),
+        "display_mesh": display,  # the same with normals, for the views
         "histogram": {"counts": counts.tolist(), "edges": edges.tolist()},
         "surface": surface,
         "timings_s": result.timings_s,

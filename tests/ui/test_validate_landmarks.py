@@ -110,10 +110,13 @@ def test_landmarks_by_clicking_register_the_print(case, tmp_path):
     panel._clear_all()
     assert panel.table.rowCount() == 0
 
+    stages: list[tuple[str, str]] = []  # the status bar's progress (job, stage)
+    c.progress.connect(lambda job, stage, _f: stages.append((job, stage)))
     panel.path.setText(str(case.scan_path))
     d.qtbot.mouseClick(panel.load, Qt.MouseButton.LeftButton)
     d.wait(lambda: panel.printed_surface is not None and not c.busy, 60, "the printed model to load")
     assert "12,802 vertices (surface scan)" in panel.printed_info.text()
+    assert ("Loading the printed model", "Loading the printed model") in stages
     assert views.models["printed"] is not None
 
     plan = case.plan
@@ -179,6 +182,7 @@ def test_landmarks_by_clicking_register_the_print(case, tmp_path):
     d.wait(lambda: not c.busy and panel.result is not None, 60, "the landmark registration")
     res = panel.result
     assert res["summary"]["method"] == "landmarks"
+    assert {("Validation", "Registering landmarks"), ("Validation", "Measuring distances")} <= set(stages)
     centre = plan.vertices.mean(axis=0)
     rot_lm, shift_lm = motion_error(np.asarray(res["matrix"]), MOTION, centre)
     # hand-picked points are off by a pixel's worth of surface (0.05-0.5 mm here): looser than ICP
@@ -190,6 +194,11 @@ def test_landmarks_by_clicking_register_the_print(case, tmp_path):
     assert shown and abs(float(shown.group(1)) - 35.0) < 1.5
     print(f"\nlandmarks only: rotation error {rot_lm:.3f} deg, translation error {shift_lm:.3f} mm, "
           f"landmark RMS {res['summary']['landmark_rms_mm']:.3f} mm")
+
+    panel.path.setText(str(tmp_path / "another_print.stl"))  # not the model the landmarks are on
+    d.qtbot.mouseClick(panel.register, Qt.MouseButton.LeftButton)
+    assert "press Load" in d.errors()[-1][1] and not c.busy
+    panel.path.setText(str(case.scan_path))
 
     panel.refine.setChecked(True)
     panel.result = None

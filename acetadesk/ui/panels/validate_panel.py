@@ -292,17 +292,18 @@ class ValidatePanel(QWidget):
         params = c.filter_parameters.as_dict()
 
         def job(task):
-            return run_in_process(f"{TASKS}:load_printed_surface", task, printed=printed,
+            import pyvista as pv
+
+            info = run_in_process(f"{TASKS}:load_printed_surface", task, printed=printed,
                                   filter_parameters=params, out=out)
+            return info, pv.read(info["surface"])  # read here, not on the UI thread
 
         self._set_busy(True)
         c.run_job("Loading the printed model", job,
-                  lambda info: (self._set_busy(False), self._printed_loaded(printed, info)),
+                  lambda r: (self._set_busy(False), self._printed_loaded(printed, *r)),
                   on_fail=lambda: self._set_busy(False))
 
-    def _printed_loaded(self, printed: str, info: dict) -> None:
-        import pyvista as pv
-
+    def _printed_loaded(self, printed: str, info: dict, mesh) -> None:
         new = self.printed_path is not None and printed != self.printed_path
         self.printed_surface, self.printed_path = info, printed
         if new and self.landmarks.counts()["printed"]:
@@ -311,7 +312,7 @@ class ValidatePanel(QWidget):
         kind = "CT, segmented and filtered" if info["source"] == "ct" else "surface scan"
         self.printed_info.setText(f"{info['name']}: {info['vertices']:,} vertices ({kind}).")
         self.views.clear_result()
-        self.views.set_model("printed", pv.read(info["surface"]))
+        self.views.set_model("printed", mesh)
         self._refresh_landmarks()
 
     # --- landmarks ----------------------------------------------------------------------------------
@@ -456,16 +457,22 @@ class ValidatePanel(QWidget):
             return
         self._run(pairs)
 
-    def _planned_stl(self) -> Path:
+    def _planned_stl(self):
+        """The planned shell's STL for the child, and a writer to call off the UI thread if it is new."""
         shell = self.c.models["shell"]
         cached = self._planned_file
-        if cached is None or cached[0] != id(shell) or not cached[1].is_file():
+        if cached is not None and cached[0] == id(shell) and cached[1].is_file():
+            return cached[1], lambda: None
+        path = self.c._work / f"planned_shell-{int(time.time() * 1000)}.stl"
+        self._planned_file = (id(shell), path)
+
+        def write() -> None:
             from acetadesk.surface.mesh import write_mesh
 
-            path = self.c._work / f"planned_shell-{int(time.time() * 1000)}.stl"
-            write_mesh(shell, path)
-            self._planned_file = (id(shell), path)
-        return self._planned_file[1]
+            if not path.is_file():
+                write_mesh(shell, path)
+
+        return path, write
 
     def _run(self, pairs: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Register (landmark pairs, or automatically when None) and measure, off the UI thread."""
@@ -483,7 +490,8 @@ class ValidatePanel(QWidget):
         surface = self.printed_surface if printed == self.printed_path else None
         if surface is None and self._printed_path("Validate") is None:
             return
-        planned = str(self._planned_stl())
+        planned, write_planned = self._planned_stl()
+        planned = str(planned)
         stamp = int(time.time() * 1000)
         report_dir = str(c._work / f"validation-{stamp}")
         surface_out = str(c._work / f"printed-{stamp}.vtp")
@@ -497,19 +505,28 @@ class ValidatePanel(QWidget):
         lm_b = pairs[1].tolist() if pairs is not None else None
 
         def job(task):
-            return run_in_process(
+            import pyvista as pv
+
+            write_planned()  # a big shell's STL takes a moment: not on the UI thread
+            res = run_in_process(
                 f"{TASKS}:validate_in_tab", task, planned=planned, printed=printed, surface=surface,
                 landmarks_planned=lm_a, landmarks_printed=lm_b, refine=refine, tolerance_mm=tol,
                 filter_parameters=params, report_dir=report_dir, case_label=label,
                 surface_out=surface_out,
             )
+            # meshes are read here, off the UI thread: the distance-coloured shell (point data
+            # 'distance_mm', normals) and, when the job loaded the print, its surface
+            res["distance_polydata"] = pv.read(res["display_mesh"])
+            if surface is None:
+                res["printed_polydata"] = pv.read(res["surface"]["surface"])
+            return res
 
         def done(res: dict) -> None:
-            import pyvista as pv
-
             self._set_busy(False)
-            if printed != self.printed_path:
-                self._printed_loaded(printed, res["surface"])
+            mesh = res.pop("distance_polydata")
+            printed_mesh = res.pop("printed_polydata", None)
+            if printed_mesh is not None:
+                self._printed_loaded(printed, res["surface"], printed_mesh)
             self.result = res
             s = res["summary"]
             c.case.record_step(
@@ -527,7 +544,6 @@ class ValidatePanel(QWidget):
             else:
                 self._residuals, self._residual_revision = None, None
             self.show_result(res)
-            mesh = pv.read(res["mesh"])  # keeps its point data 'distance_mm'
             lim = tol  # the colour runs out where the tolerance does
             clim = (-lim, lim) if s.get("signed") else (0.0, lim)
             self.views.show_result(mesh, clim, matrix)

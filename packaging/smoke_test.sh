@@ -11,7 +11,8 @@
 #   4. acetadesk --self-test (quick mode)   (sample case, filter, slice with the bundled engine and definitions)
 #   5. acetadesk gui --sample under Xvfb    (screenshot; time to first paint and to a settled window,
 #                                             for the first and a second start)
-# Logs and the screenshot go to tests/_artifacts/bundle/.
+# Logs and the screenshot go to tests/_artifacts/bundle/. SMOKE_STEPS="1 5" runs only those steps
+# (step 5 needs the sample case that step 4 generates; it then generates it itself, ~30 s).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -20,6 +21,8 @@ mkdir -p "$OUT"
 rm -f "$OUT/window.txt"
 PY=$ROOT/.venv/bin/python
 t0=$(date +%s)
+steps=" ${SMOKE_STEPS:-1 2 3 4 5} "
+want() { [[ "$steps" == *" $1 "* ]]; }
 step() { echo "== smoke: $*"; }
 fail() { echo "== smoke: FAILED: $*" >&2; exit 1; }
 
@@ -55,22 +58,30 @@ mkdir -p "$work/home" "$work/emptybin" "$work/tmp"
 clean_env=(env -i HOME="$work/home" ACETADESK_HOME="$work/home/acetadesk" PATH="$work/emptybin"
            LANG=C.UTF-8 TMPDIR="$work/tmp")
 
+if want 1; then
 step "1. --version"
 "${clean_env[@]}" "$exe" --version | tee "$OUT/version.txt"
 grep -q "^CuraEngine: 4\.13" "$OUT/version.txt" || fail "CuraEngine 4.13 not found by the bundle"
+fi
 
+if want 2; then
 step "2. import check"
 "${clean_env[@]}" QT_QPA_PLATFORM=offscreen ACETADESK_BUNDLE_IMPORT_CHECK=1 "$exe" | tee "$OUT/imports.txt" | tail -1
 if grep -q "FAILED" "$OUT/imports.txt"; then fail "modules do not import in the bundle (see $OUT/imports.txt)"; fi
+fi
 
 j2k=$ROOT/../shared/data/totalseg-example/example_ct_dicom
+if want 3; then
 step "3. JPEG 2000 DICOM"
 if [ -d "$j2k" ]; then
   "${clean_env[@]}" ACETADESK_BUNDLE_LOAD_CHECK="$j2k" "$exe" | tee "$OUT/jpeg2000.txt"
 else
   echo "skipped: $j2k is absent"
 fi
+fi
 
+self_test_s=-
+if want 4; then
 step "4. --self-test (ACETADESK_SELF_TEST=quick)"
 ts=$(date +%s)
 "${clean_env[@]}" ACETADESK_SELF_TEST=quick "$exe" --self-test 2>&1 | tee "$OUT/self-test.txt"
@@ -80,7 +91,9 @@ grep -q "slicing engine: $bundle/_internal/engine/CuraEngine" "$OUT/self-test.tx
 grep -q "Cura definitions: $bundle/_internal/resources/cura" "$OUT/self-test.txt" \
   || fail "the self-test did not use the bundled Cura definitions"
 self_test_s=$(($(date +%s) - ts))
+fi
 
+if want 5; then
 step "5. window under Xvfb"
 mkdir -p "$work/fb"
 exec 3>"$work/display"
@@ -109,4 +122,5 @@ for run in 1 2; do
     | tee -a "$OUT/window.txt"
   sleep 1  # the screen is black again before the next start
 done
+fi
 echo "== smoke: passed in $(($(date +%s) - t0)) s (self-test ${self_test_s} s); screenshot $OUT/window.png"

@@ -76,10 +76,12 @@ HIDDEN_IMPORTS = [
     "acetadesk.commands.validation_cmds",
     "acetadesk.commands.app_cmds",
     "acetadesk.ui.app",
-    # pydicom's decoders find the pylibjpeg plugins through entry points
+    # pydicom's decoders find the pylibjpeg plugin (JPEG 2000) through entry points, and GDCM
+    # (JPEG, JPEG lossless, JPEG-LS) by import
     "openjpeg",
-    "libjpeg",
+    "gdcm",
     "pydicom.pixels.decoders.pylibjpeg",
+    "pydicom.pixels.decoders.gdcm",
     "pydicom.pixels.decoders.pillow",
     "pydicom.pixels.decoders.rle",
     # Cython modules that import each other from C (invisible to the import scan)
@@ -94,7 +96,7 @@ HIDDEN_IMPORTS = [
 METADATA_DISTRIBUTIONS = [
     # importlib.metadata is asked at run time: entry points (pylibjpeg's plugins) or versions
     # (acetadesk.about, qtpy, pyvista, trimesh, scooby)
-    "acetadesk", "pylibjpeg", "pylibjpeg-openjpeg", "pylibjpeg-libjpeg", "pydicom", "numpy",
+    "acetadesk", "pylibjpeg", "pylibjpeg-openjpeg", "python-gdcm", "pydicom", "numpy",
     "pyvista", "trimesh", "PySide6-Essentials", "shiboken6", "vtk", "SimpleITK", "QtPy", "scooby",
     "matplotlib", "scipy",
 ]

@@ -21,7 +21,7 @@ COMPONENTS = [
     ("Embree 4 + TBB (embreex)", r"^embreex(\.libs)?/"),
     ("matplotlib (Agg, fonts)", r"^(matplotlib|mpl_toolkits)(\.libs)?/|^contourpy|^kiwisolver|^fontTools"),
     ("Pillow", r"^(PIL|pillow\.libs)/"),
-    ("DICOM decoders (OpenJPEG, libjpeg)", r"^(_openjpeg|_libjpeg)|^(openjpeg|libjpeg|pylibjpeg)/"),
+    ("DICOM decoders (OpenJPEG, GDCM)", r"^(_openjpeg|_gdcm)|^(openjpeg|pylibjpeg|gdcm)/|^gdcm"),
     ("libigl, manifold3d, rtree, lxml, fast_simplification",
      r"^(igl|manifold3d|rtree|rtree\.libs|lxml|fast_simplification)"),
     ("CuraEngine 4.13 + its libraries", r"^engine/"),

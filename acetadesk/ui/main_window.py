@@ -233,6 +233,10 @@ class MainWindow(QMainWindow):
         self._inner = (top, bottom)
         for s in (top, bottom, self.grid):
             s.setChildrenCollapsible(False)
+        # four equal panes (axial | 3D over coronal | sagittal), as in Slicer's four-up layout;
+        # a layout the user dragged is restored from the settings later
+        for s in (top, bottom, self.grid):
+            s.setSizes([1000, 1000])
         self.center = QStackedWidget()
         self.center.addWidget(self.grid)
         self.room = PrintRoomPanel(self.printing)

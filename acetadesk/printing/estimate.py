@@ -37,7 +37,7 @@ class Estimate:
     support_filament_mm: float | None = None
     settings: dict[str, Any] = field(default_factory=dict)
     orientation_candidates: list[dict[str, Any]] = field(default_factory=list)
-    triangles_sliced: int | None = None
+    triangles: int | None = None
 
     def to_json(self) -> dict[str, Any]:
         """Plain data (the CLI's ``--json`` objects)."""
@@ -77,24 +77,22 @@ def estimate_from_slice(result: SliceResult, profile: PrinterProfile,
         support_filament_mm=result.support_filament_mm,
         settings=result.settings,
         orientation_candidates=result.orientation_candidates,
-        triangles_sliced=result.triangles,
+        triangles=result.triangles,
     )
 
 
 def estimate_model(model: Any, profile: PrinterProfile | None = None,
                    overrides: Mapping[str, Any] | None = None, *, price_per_kg: float | None = None,
                    orientation: Any = "auto", task: Task | None = None, keep_gcode: Path | None = None,
-                   threads: int | None = None, top_k: int = 3, model_name: str | None = None) -> Estimate:
-    """Slice ``model`` (a file or mesh) and return its estimate; the G-code is kept only if asked (then
-    the full mesh is sliced; otherwise a big mesh is sliced as a decimated copy with the same figures)."""
+                   threads: int | None = None, top_k: int = 2, model_name: str | None = None) -> Estimate:
+    """Slice ``model`` (a file or mesh) and return its estimate; the G-code is kept only if asked."""
     profile = profile or get_profile()
     if price_per_kg is None:
         price_per_kg = load_preferences().price_per_kg
     with tempfile.TemporaryDirectory(prefix="acetadesk-estimate-") as tmp:
         out = keep_gcode or Path(tmp) / "estimate.gcode"
         result = slice_model(model, out, profile, overrides, orientation=orientation, task=task,
-                             threads=threads, top_k=top_k, model_name=model_name,
-                             estimate_only=keep_gcode is None)
+                             threads=threads, top_k=top_k, model_name=model_name)
         return estimate_from_slice(result, profile, price_per_kg)
 
 

@@ -47,15 +47,6 @@ MODEL_SUFFIXES = (".stl", ".obj", ".ply", ".3mf", ".off", ".glb", ".gltf")
 TIME_TIE_FRACTION = 0.02
 """Orientations whose print times differ by less than this share tie; less support then wins."""
 
-ESTIMATE_MAX_TRIANGLES = 600_000
-"""Above this many triangles, estimates and the trial slices of the automatic placement slice a
-decimated copy (`estimation_mesh`): CuraEngine's time grows with the triangle count, the print does
-not (the filter's 2.1 M-triangle hemipelvis shell: 397 s to slice, 80 s at 200,000 triangles, same
-print time to the second, filament -0.4%; bench/bench_print_estimate.py --decimate)."""
-
-ESTIMATE_TRIANGLES = 300_000
-"""The triangle count of the decimated copy."""
-
 
 @dataclass
 class SliceResult:
@@ -77,9 +68,7 @@ class SliceResult:
     feature_filament_mm: dict[str, float] = field(default_factory=dict)
     orientation_candidates: list[dict[str, Any]] = field(default_factory=list)
     triangles: int | None = None
-    """Triangles of the mesh sliced (fewer than the model's when an estimate sliced a decimated copy)."""
-    estimate_only: bool = False
-    """True when the G-code came from a decimated copy: for the figures, not for printing."""
+    """Triangles of the mesh sliced."""
 
 
 def load_mesh(source: Path | str | trimesh.Trimesh | Any) -> trimesh.Trimesh:
@@ -106,30 +95,6 @@ def load_mesh(source: Path | str | trimesh.Trimesh | Any) -> trimesh.Trimesh:
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise MeshError("the model holds no triangles")
     return mesh
-
-
-def estimation_mesh(mesh: trimesh.Trimesh, max_triangles: int | None = None,
-                    target: int | None = None) -> trimesh.Trimesh:
-    """The mesh itself, or above ``max_triangles`` (`ESTIMATE_MAX_TRIANGLES`) a quadric-decimated copy
-    of ``target`` (`ESTIMATE_TRIANGLES`) triangles for estimates only (never for printed G-code)."""
-    max_triangles = ESTIMATE_MAX_TRIANGLES if max_triangles is None else max_triangles
-    target = ESTIMATE_TRIANGLES if target is None else target
-    n = len(mesh.faces)
-    if n <= max_triangles or target >= n:
-        return mesh
-    reduction = 1.0 - target / n
-    try:
-        import fast_simplification
-
-        points, faces = fast_simplification.simplify(np.asarray(mesh.vertices, dtype=np.float32),
-                                                     np.asarray(mesh.faces), target_reduction=reduction)
-    except ImportError:  # VTK's quadric decimation (slower, same idea)
-        import pyvista as pv
-
-        light = pv.wrap(mesh).decimate(reduction)
-        points, faces = np.asarray(light.points), np.asarray(light.faces).reshape(-1, 4)[:, 1:]
-    log.info("estimating on %d of %d triangles", len(faces), n)
-    return trimesh.Trimesh(np.asarray(points, dtype=float), np.asarray(faces), process=False)
 
 
 def build_volume(profile: PrinterProfile, resolved: ResolvedSettings) -> BuildVolume:
@@ -299,28 +264,25 @@ def better_pose(a: OrientationReport, b: OrientationReport) -> bool:
 
 
 def choose_orientation(mesh: trimesh.Trimesh, profile: PrinterProfile, resolved: ResolvedSettings,
-                       *, top_k: int = 3, task: Task | None = None, engine: Path | None = None,
+                       *, top_k: int = 2, task: Task | None = None, engine: Path | None = None,
                        threads: int | None = None, workdir: Path | None = None
                        ) -> tuple[Orientation, list[OrientationReport], SliceResult | None]:
-    """Try resting poses (`rank_orientations`); slice the ``top_k`` best with a clean cup (a decimated
-    copy of a big mesh: `estimation_mesh`); keep the fastest (ties: less support). With ``workdir``
-    the winner's slice is kept there and returned, else the third item is None; it is from the
-    decimated copy when ``estimate_only`` is set on it."""
+    """Try resting poses (`rank_orientations`); slice the ``top_k`` best with a clean cup; keep the
+    fastest (ties: less support). With ``workdir`` the winner's slice is kept there and returned
+    (so it need not be sliced again), else the third item is None."""
     task = task or Task()
     ranked = rank_orientations(mesh, profile, resolved, task=_scaled(task, 0.0, 0.2))
     volume = build_volume(profile, resolved)
     trial = poses_to_slice(ranked, top_k)
-    light = estimation_mesh(mesh)
     best: tuple[Orientation, OrientationReport, SliceResult] | None = None
     with tempfile.TemporaryDirectory(prefix="acetadesk-orient-") as tmp:
         folder = Path(workdir) if workdir is not None else Path(tmp)
         for i, (orientation, report) in enumerate(trial):
             sub = _scaled(task, 0.2 + 0.8 * i / len(trial), 0.2 + 0.8 * (i + 1) / len(trial),
                           f"placement {i + 1}/{len(trial)}: ")
-            placed = place_on_plate(light, orientation, volume)
+            placed = place_on_plate(mesh, orientation, volume)
             result = slice_placed(placed, folder / f"orientation-{i}.gcode", resolved, model_name="trial",
                                   task=sub, engine=engine, threads=threads)
-            result.estimate_only = light is not mesh
             report.print_time_s = result.print_time_s
             report.support_filament_mm = round(result.support_filament_mm or 0.0, 1)
             report.filament_mm = round(result.filament_mm, 1)
@@ -344,12 +306,9 @@ def _extents(mesh: trimesh.Trimesh, rotation: np.ndarray) -> np.ndarray:
 def slice_model(model: Path | str | trimesh.Trimesh | Any, out: Path, profile: PrinterProfile | None = None,
                 overrides: Mapping[str, Any] | None = None, *, flavor: str | None = None,
                 orientation: Orientation | str | None = None, task: Task | None = None,
-                engine: Path | None = None, threads: int | None = None, top_k: int = 3,
-                model_name: str | None = None, estimate_only: bool = False) -> SliceResult:
+                engine: Path | None = None, threads: int | None = None, top_k: int = 2,
+                model_name: str | None = None) -> SliceResult:
     """Slice a model into ``out`` with a profile (default: Ultimaker 2+, paper settings).
-
-    ``estimate_only``: the figures are wanted, not the G-code; a big mesh is then sliced as a
-    decimated copy (`estimation_mesh`, same print time) and the result is marked ``estimate_only``.
 
     ``orientation``: None or ``"asis"`` keeps the model as loaded (laid on the plate and centred),
     ``"auto"`` tries resting poses and keeps the fastest with a clean cup (`choose_orientation`),
@@ -366,20 +325,11 @@ def slice_model(model: Path | str | trimesh.Trimesh | Any, out: Path, profile: P
     if orientation == "auto":
         out = Path(out)
         out.parent.mkdir(parents=True, exist_ok=True)
-        full_slice_needed = not estimate_only and len(mesh.faces) > ESTIMATE_MAX_TRIANGLES
         with tempfile.TemporaryDirectory(prefix="acetadesk-orient-", dir=out.parent) as work:
-            chosen, reports, kept = choose_orientation(
-                mesh, profile, resolved, top_k=top_k, engine=engine, threads=threads, workdir=Path(work),
-                task=_scaled(task, 0.0, 0.6) if full_slice_needed else task)
+            _, reports, kept = choose_orientation(mesh, profile, resolved, top_k=top_k, task=task,
+                                                  engine=engine, threads=threads, workdir=Path(work))
             assert kept is not None
-            if full_slice_needed:  # the trials sliced a decimated copy: the printed G-code needs the model
-                trial = kept
-                kept = slice_placed(place_on_plate(mesh, chosen, volume), out, resolved, model_name=name,
-                                    task=_scaled(task, 0.6, 1.0), engine=engine, threads=threads)
-                log.info("auto placement: trial %.0f s, full model %.0f s", trial.print_time_s,
-                         kept.print_time_s)
-            else:
-                os.replace(kept.gcode_path, out)  # the winner's slice is the result: no second slice
+            os.replace(kept.gcode_path, out)  # the winner's slice is the result: no second slice
         kept.gcode_path = out
         kept.model = name
         kept.settings = {**profile.settings, **overrides,
@@ -399,11 +349,9 @@ def slice_model(model: Path | str | trimesh.Trimesh | Any, out: Path, profile: P
     else:
         raise PrintingError(f"orientation must be 'auto', 'paper', 'asis' or an Orientation, "
                             f"not {orientation!r}")
-    sliced = estimation_mesh(mesh) if estimate_only else mesh
-    placed = place_on_plate(sliced, chosen, volume)
+    placed = place_on_plate(mesh, chosen, volume)
     record = {**profile.settings, **overrides,
               "machine_gcode_flavor": resolved.global_values.get("machine_gcode_flavor")}
     result = slice_placed(placed, Path(out), resolved, model_name=name, task=slice_task,
                           engine=engine, threads=threads, settings_record=record)
-    result.estimate_only = sliced is not mesh
     return result

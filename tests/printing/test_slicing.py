@@ -234,23 +234,3 @@ def test_auto_orientation_keeps_the_faster_pose_and_reports_both(engine, paper_p
     tried = [c for c in auto.orientation_candidates if c["print_time_s"] is not None]
     assert len(tried) == 2
 
-
-def test_estimates_of_big_meshes_slice_a_decimated_copy(engine, paper_profile, tmp_path, monkeypatch):
-    """CuraEngine's time grows with the triangle count: above a limit, estimates (and the trial
-    slices of auto placement) slice a decimated copy; the printed G-code always comes from the model."""
-    from acetadesk.printing import slicer as slicer_mod
-    from acetadesk.printing.estimate import estimate_model
-
-    outer = trimesh.creation.icosphere(subdivisions=5, radius=15.0)
-    inner = trimesh.creation.icosphere(subdivisions=5, radius=14.2)
-    inner.invert()
-    hollow = trimesh.util.concatenate([outer, inner])  # a closed 0.8 mm spherical shell, 40,960 triangles
-    hollow.apply_translation((0, 0, 15))
-    monkeypatch.setattr(slicer_mod, "ESTIMATE_MAX_TRIANGLES", 20_000)
-    monkeypatch.setattr(slicer_mod, "ESTIMATE_TRIANGLES", 8_000)
-    plate = {"support_type": "buildplate"}
-    light = estimate_model(hollow, paper_profile, plate, orientation="asis", threads=1)
-    full = slice_model(hollow, tmp_path / "full.gcode", paper_profile, plate, threads=1)
-    assert light.triangles_sliced <= 8_000 and full.triangles == len(hollow.faces) and not full.estimate_only
-    assert light.print_time_s == pytest.approx(full.print_time_s, rel=0.03)
-    assert light.filament_mm == pytest.approx(full.filament_mm, rel=0.03)

@@ -346,7 +346,9 @@ def main() -> int:
             if best is None or (report is not None and best[1] is not None and better_pose(report, best[1])):
                 best = (orientation, report, row)
         orientation, report, row = best  # type: ignore[misc]
-        rows.append({**row, "orient": orient, "tried": [e[0].label for e in entries],
+        tried = [{"pose": e[0].label, "print_time_s": result_of(name, support, e[0])["print_time_s"]}
+                 for e in entries]
+        rows.append({**row, "orient": orient, "tried": tried,
                      "cup_overhang_mm2": report.cup_overhang_mm2 if report else None,
                      "geometric_support_cm3": round(report.support_volume_mm3 / 1000, 1) if report else None,
                      **(surfaces.report(orientation, support) if surfaces and name == "shell" else {})})
@@ -359,6 +361,10 @@ def main() -> int:
         say(f"| {r['model']} | {r['orient']} | {r['support_type']} | {r['pose']} | {r['size_mm'][2]:.0f} | "
             f"{format_duration(r['print_time_s'])} | {r['filament_mm'] / 1000:.1f} ({r['filament_g']:.0f}) | "
             f"{r['support_filament_mm'] / 1000:.2f} | {r['cost']:.2f} | {cup} | {r['engine_s']:.0f} |")
+    for r in rows:
+        if r["orient"] == "auto":
+            say(f"auto tried for {r['model']}/{r['support_type']}: " + ", ".join(
+                f"{t['pose']} {format_duration(t['print_time_s'])}" for t in r["tried"]))
     if surfaces:
         say("\nshell surface (projected overhang area in cm2; outer = on the bone, where the surgeon works):")
         say("| orient | support | pose | outer supported | outer unsupported | inner (cavity) supported "
@@ -385,6 +391,14 @@ def main() -> int:
                 f"{format_duration(u['print_time_s'])} ({u['pose']}): {ratio:.0%} of the time "
                 f"({1 - ratio:.0%} less) [{'PASS' if ratio <= SHELL_LIMIT else 'FAIL'}, "
                 f"limit {SHELL_LIMIT:.0%}]")
+    shipped = by.get(("shell", "auto", default_support))
+    reference = by.get(("unfiltered", "paper", "everywhere"))
+    if shipped and reference:  # for the record only: two different ways of printing, not the verdict
+        ratio = shipped["print_time_s"] / reference["print_time_s"]
+        say(f"for comparison only (not like for like): the shell as shipped "
+            f"({format_duration(shipped['print_time_s'])}) "
+            f"against the unfiltered model printed the paper's way (its pose, support everywhere: "
+            f"{format_duration(reference['print_time_s'])}): {ratio:.0%} of the time")
     (args.out / "estimates.json").write_text(json.dumps(rows, indent=2))
 
     if args.decimate and "shell" in models:

@@ -243,6 +243,16 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     assert room.resume.isEnabled() and not room.pause.isEnabled()
     w.go_to("room")
     assert w.center.currentWidget() is room
+    # The plot shows the heating up to the latest reading, not just the first one.
+    hot = [x[1] for x in pr.temperature_log if x[1] is not None]
+    assert max(hot) > 150 and min(hot) < 50  # heated from room temperature during the job
+
+    def plotted_latest() -> bool:
+        ys = room.hotend.getData()[1]
+        latest = [x[1] for x in pr.temperature_log if x[1] is not None][-1]
+        return ys is not None and len(ys) >= 2 and abs(ys[-1] - latest) < 1.0
+
+    d.wait(plotted_latest, 5, "the plot to catch up")
     d.shot("10_print_room_paused")
     at_pause = pr.job_progress.lines_acked
     qtbot.wait(300)

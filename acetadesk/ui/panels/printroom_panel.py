@@ -8,7 +8,7 @@ from __future__ import annotations
 import time
 
 import pyqtgraph as pg
-from PySide6.QtCore import Qt
+from PySide6.QtCore import Qt, QTimer
 from PySide6.QtWidgets import (
     QAbstractItemView,
     QComboBox,
@@ -23,6 +23,8 @@ from PySide6.QtWidgets import (
 )
 
 from acetadesk.ui.widgets import button, group, row
+
+PLOT_INTERVAL_S = 0.5
 
 COLUMNS = (
     ("id", "Job"),
@@ -149,6 +151,11 @@ class PrintRoomPanel(QWidget):
         printing.jobsChanged.connect(self.refresh_jobs)
         printing.jobEnded.connect(lambda *_: (self.refresh_job(), self.refresh_jobs()))
         self._last_plot = 0.0
+        # Readings arrive about once a second, bursts faster: redraw at most twice a second, but
+        # always draw the last reading (a trailing redraw), or the plot lags the label beside it.
+        self._plot_timer = QTimer(self)
+        self._plot_timer.setSingleShot(True)
+        self._plot_timer.timeout.connect(self.refresh_temperatures)
         self.refresh_job()
         self.refresh_jobs()
 
@@ -178,7 +185,7 @@ class PrintRoomPanel(QWidget):
         self.stop.setEnabled(self.p.connection is not None and state not in ("disconnected",))
 
     def refresh_temperatures(self) -> None:
-        """Update the plot (at most twice a second)."""
+        """Update the label at once and the plot at most twice a second (the last reading always)."""
         now = time.time()
         log = list(self.p.temperature_log)
         if log:
@@ -186,18 +193,24 @@ class PrintRoomPanel(QWidget):
             self.temps.setText(
                 f"Hotend {h if h is not None else '–'} °C · Bed {b if b is not None else '–'} °C"
             )
-        if now - self._last_plot < 0.5 or not log:
+        if not log:
+            return
+        wait = PLOT_INTERVAL_S - (now - self._last_plot)
+        if wait > 0:
+            if not self._plot_timer.isActive():
+                self._plot_timer.start(int(wait * 1000) + 1)
             return
         self._last_plot = now
         t = [(x[0] - now) / 60.0 for x in log]
-        self.hotend.setData(
-            [ti for ti, x in zip(t, log, strict=True) if x[1] is not None],
-            [x[1] for x in log if x[1] is not None],
-        )
-        self.bedcurve.setData(
-            [ti for ti, x in zip(t, log, strict=True) if x[2] is not None],
-            [x[2] for x in log if x[2] is not None],
-        )
+        hot = [(ti, x[1]) for ti, x in zip(t, log, strict=True) if x[1] is not None]
+        bed = [(ti, x[2]) for ti, x in zip(t, log, strict=True) if x[2] is not None]
+        for curve, points in ((self.hotend, hot), (self.bedcurve, bed)):
+            curve.setData([p[0] for p in points], [p[1] for p in points])
+        # The last minutes up to now (at least one), from room temperature to above the hottest value.
+        self.plot.setXRange(min(-1.0, t[0]), 0.0, padding=0.02)
+        values = [p[1] for p in hot + bed]
+        if values:
+            self.plot.setYRange(min(0.0, min(values)), max(50.0, max(values)) * 1.1, padding=0)
 
     def refresh_jobs(self) -> None:
         """Reload the job list from the record."""

@@ -42,7 +42,7 @@ from acetadesk.printing.placement import (
     place_on_plate,
     score_geometry,
 )
-from acetadesk.printing.profiles import get_profile
+from acetadesk.printing.profiles import get_profile, parse_assignments
 from acetadesk.printing.slicer import (
     OrientationReport,
     _support_geometry,
@@ -270,6 +270,8 @@ def main() -> int:
     parser.add_argument("--support", default="everywhere,buildplate")
     parser.add_argument("--orient", default="asis,paper,auto")
     parser.add_argument("--models", default="unfiltered,shell")
+    parser.add_argument("--set", action="append", metavar="KEY=VALUE",
+                        help="a Cura setting on top of the shipped profile, for both models (repeatable)")
     parser.add_argument("--top-k", type=int, default=2, help="poses sliced per model in auto")
     parser.add_argument("--jobs", type=int, default=2, help="slices at a time")
     parser.add_argument("--threads", type=int, default=1, help="engine threads per slice")
@@ -279,6 +281,9 @@ def main() -> int:
     segmented, shell, info = build_meshes(args.ct, args.lower_hu, args.out)
     say("meshes:", json.dumps(info))
     profile = get_profile("ultimaker2_plus_paper")
+    if args.set:
+        profile = profile.with_settings(parse_assignments(args.set))
+        say(f"on top of the profile: {', '.join(args.set)}")
     default_support = str(profile.settings.get("support_type", "everywhere"))
     say(f"profile: {profile.name} ({profile.source}); shipped support_type = {default_support}")
     cache = SliceCache(args.out, engine_mod.engine_version(), dict(profile.settings))

@@ -82,3 +82,27 @@ def preview_surface(mask: np.ndarray, reference: Volume, max_voxels: int = PREVI
         return with_normals(extract_surface(mask, reference))
     small = block_reduce_any(mask, factor)
     return with_normals(extract_surface(small, coarse_reference(reference, factor, small.shape)))
+
+
+def ct_bone_preview(volume: Volume, lower_hu: float, max_voxels: int = PREVIEW_MAX_VOXELS):
+    """A coarse surface of everything in the CT at or above `lower_hu`, for the 3D view before any
+    segmentation exists (the fracture seen in 3D right after loading); LPS mm; None if nothing is.
+
+    The CT is thresholded on the coarse grid a block at a time (a block is bone when any of its
+    voxels is), so no full-size mask is made.
+    """
+    arr = volume.array
+    factor = preview_factor(arr.shape, max_voxels)
+    if factor == 1:
+        return preview_surface(arr >= lower_hu, volume, max_voxels)
+    nk = -(-arr.shape[0] // factor)
+    small = np.zeros((nk, -(-arr.shape[1] // factor), -(-arr.shape[2] // factor)), bool)
+    for k in range(nk):
+        slab = arr[k * factor:(k + 1) * factor] >= lower_hu
+        small[k] = block_reduce_any(slab, factor)[0]
+    if not small.any():
+        return None
+    from acetadesk.surface.filter_job import with_normals
+    from acetadesk.surface.mesh import extract_surface
+
+    return with_normals(extract_surface(small, coarse_reference(volume, factor, small.shape)))

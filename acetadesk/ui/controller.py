@@ -86,6 +86,8 @@ class Controller(QObject):
         self.series_uid: str | None = None
         self.labelmap: LabelMap | None = None
         self.surface_preview = None  # coarse PolyData of the segmentation for the 3D view
+        self.ct_preview = None  # coarse surface of the CT's bone, shown in 3D until a segmentation exists
+        self.ct_preview_hu: float | None = None
         self.models: dict[str, Any] = {}  # shell, segmentation, surface, display (PolyData)
         self.sections = None  # MeshSections of the shell
         self.filter_revision: int | None = None  # label map revision the shell was made from
@@ -243,6 +245,8 @@ class Controller(QObject):
         self.models = {}
         self.sections = None
         self.surface_preview = None
+        self.ct_preview = None
+        self.ct_preview_hu = None
         self.filter_revision = None
         self._unsaved_models = {}
         self.crop_box = tuple(float(v) for v in volume.physical_bounds())  # type: ignore[assignment]
@@ -278,6 +282,7 @@ class Controller(QObject):
         )
         self.stepDone.emit("load")
         self.schedule_autosave()
+        self._update_ct_preview()
 
     # --- cases ----------------------------------------------------------------------------------
     def open_case(self, folder: str | Path) -> None:
@@ -338,6 +343,8 @@ class Controller(QObject):
             sig.emit()
         self.status.emit(f"Opened {c.label}")
         self.stepDone.emit("open")
+        if surface is None:
+            self._update_ct_preview()
 
     def save_case(self, folder: str | Path | None = None, include_patient: bool = False) -> None:
         """Save the case (into `folder` when given: "Save as")."""
@@ -652,7 +659,23 @@ class Controller(QObject):
         if self.labelmap is not None and self.labelmap.can_redo and not self.working:
             self._edit("Redo", lambda lm: lm.redo(), message=lambda d: f"Redid: {d}", record=False)
 
-    # --- 3D preview of the segmentation ------------------------------------------------------------
+    # --- 3D preview of the CT and of the segmentation ----------------------------------------------
+    def _update_ct_preview(self) -> None:
+        """Compute the CT's bone surface (at the lower threshold) for the 3D view, off the UI thread."""
+        from acetadesk.segmentation.preview import ct_bone_preview
+
+        vol, lower = self.volume, self.display.lower_hu
+        if vol is None:
+            return
+
+        def done(mesh) -> None:
+            if self.volume is vol:  # not a CT that was replaced meanwhile
+                self.ct_preview, self.ct_preview_hu = mesh, lower
+                self.surfaceChanged.emit()
+
+        self.run_job("3D view of the CT", lambda task: ct_bone_preview(vol, lower), done,
+                     runner=self.previews, quiet=True)
+
     def schedule_surface_preview(self) -> None:
         """Recompute the 3D segmentation surface soon."""
         self._surface_timer.start()

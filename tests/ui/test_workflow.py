@@ -81,6 +81,15 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     assert load.patient["name"].text() == "PHANTOM^HEMIPELVIS"  # on screen only
     assert w.step == "view" and w.step_enabled("segment") and not w.step_enabled("filter")
     assert c.case is not None and "PHANTOM" not in c.case.label
+    # the 3D view shows the CT's bone at once, named as not yet segmented: all of it (femur, sacrum)
+    d.wait(lambda: w.view3d.plotter.actors.get("ct_preview") is not None, 30, "the CT in 3D")
+    assert "not yet segmented" in w.view3d.hint.text()
+    k, j, i = np.nonzero(threshold_mask(c.volume, c.ct_preview_hu))
+    extent = np.array([[i.min(), j.min(), k.min()], [i.max(), j.max(), k.max()]], float)
+    corners = c.volume.index_to_physical(extent)
+    bone_lo, bone_hi = corners.min(axis=0), corners.max(axis=0)
+    b = np.asarray(c.ct_preview.bounds).reshape(3, 2)
+    assert np.all(np.abs(b[:, 0] - bone_lo) < 3.0) and np.all(np.abs(b[:, 1] - bone_hi) < 3.0)
     d.shot("01_load")
 
     # --- 2 View: linked crosshair, window/level presets, measuring, HU under the cursor
@@ -123,6 +132,9 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     expected = int(threshold_mask(c.volume, SAMPLE_LOWER_HU, 3071).sum())
     assert c.labelmap.voxel_count == expected and not c.display.preview
     assert _voxel(c, GEOMETRY.cup_centre)  # the femoral head is bone too, for now
+    d.wait(lambda: w.view3d.plotter.actors.get("segmentation") is not None, 30, "the segmentation in 3D")
+    assert w.view3d.plotter.actors.get("ct_preview") is None  # the segmentation replaces the CT
+    assert "not yet segmented" not in w.view3d.hint.text()
 
     c.set_cursor(SAMPLE_SEED_MM)
     qtbot.mouseClick(seg.tool_buttons["keep"], Qt.MouseButton.LeftButton)

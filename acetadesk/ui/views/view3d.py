@@ -15,6 +15,7 @@ from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
 BONE = (0.93, 0.89, 0.78)
 SHELL = (0.86, 0.36, 0.24)
 STALE = (0.55, 0.55, 0.55)
+CT_BONE = (0.74, 0.72, 0.67)  # the unsegmented CT: greyer than the segmentation
 BED = (0.35, 0.45, 0.6)
 
 
@@ -77,6 +78,7 @@ class View3D(QWidget):
         seg = self.c.surface_preview
         p.remove_actor("segmentation", render=False)
         p.remove_actor("shell", render=False)
+        p.remove_actor("ct_preview", render=False)
         for name in ("bed", "build", "placed", "validated"):
             p.remove_actor(name, render=False)
         if seg is not None and seg.n_points:
@@ -89,6 +91,15 @@ class View3D(QWidget):
                 reset_camera=False,
                 render=False,
             )
+        ct = self.c.ct_preview
+        showing_ct = (seg is None or not seg.n_points) and shell is None and ct is not None
+        if showing_ct:
+            # Before any segmentation: the CT's bone as it is (femoral head, sacrum and all), greyer
+            # than the segmentation, so that it is not taken for it.
+            p.add_mesh(ct, color=CT_BONE, name="ct_preview", smooth_shading=True, reset_camera=False,
+                       render=False)
+        self._set_hint(f"3D view: the CT at {self.c.ct_preview_hu:g} HU and above (not yet segmented)"
+                       if showing_ct else "")
         if shell is not None and shell.n_points:
             p.add_mesh(
                 shell,
@@ -100,11 +111,17 @@ class View3D(QWidget):
             )
         shown = (id(seg), id(shell))
         new_model = shell is not None and shown[1] != getattr(self, "_shown", (None, None))[1]
-        if (not self._camera_set and (seg is not None or shell is not None)) or new_model:
+        if (not self._camera_set and (seg is not None or shell is not None or showing_ct)) or new_model:
             self._place_camera(None, (0.0, -1.0, 0.0), (0.0, 0.0, 1.0))  # a new CT or shell: frame it
             self._camera_set = True
         self._shown = shown
         p.render()
+
+    def _set_hint(self, what: str) -> None:
+        """The line at the top left: what the view shows (when it needs saying) and how to move it."""
+        how = "drag to rotate, wheel to zoom, Shift+drag to pan"
+        self.hint.setText(f"{what}\n{how}" if what else f"3D view: {how}")
+        self.hint.adjustSize()
 
     def front_view(self) -> None:
         """Look at the patient from the front (anterior), head up."""

@@ -116,6 +116,9 @@ class Case:
     record: list[StepRecord] = field(default_factory=list)
     history: list[str] = field(default_factory=list)
     ui_state: dict[str, Any] = field(default_factory=dict)
+    # the Validate step: landmark pairs, the printed model (path only when it names no patient),
+    # tolerance, ICP refinement, the last result's numbers
+    validation: dict[str, Any] = field(default_factory=dict)
     target_time: str | None = None  # when the model is needed (ISO), e.g. the next morning's surgery
     notes: str = ""
     patient: dict[str, str] | None = None  # only when the user asked to keep identity in the case

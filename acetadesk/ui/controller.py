@@ -100,6 +100,7 @@ class Controller(QObject):
         self.case: case_mod.Case | None = None
         self.case_folder: Path | None = None  # the user's folder, or None (autosave area)
         self.ui_state_provider: Callable[[], dict] | None = None
+        self.validation_state_provider: Callable[[], dict] | None = None  # the Validate step's work
         self.sample_seed_mm: np.ndarray | None = None
         self.lock = case_mod.SessionLock()
         self._saved_revision: int | None = None
@@ -390,6 +391,8 @@ class Controller(QObject):
         meshes = dict(self._unsaved_models)
         if self.ui_state_provider is not None:
             case.ui_state.update(self.ui_state_provider())
+        if self.validation_state_provider is not None:
+            case.validation = self.validation_state_provider()
         case.ui_state.update(
             {
                 "window": self.display.window,

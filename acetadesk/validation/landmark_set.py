@@ -109,6 +109,36 @@ class LandmarkSet:
         ):
             self.selected = None
 
+    # --- saving with the case ------------------------------------------------------------------------
+    def to_json(self) -> list[dict]:
+        """The pairs as plain JSON (points in mm, None where not placed), in order."""
+        def pt(p: np.ndarray | None) -> list[float] | None:
+            return None if p is None else [float(v) for v in p]
+
+        return [{"planned": pt(pr.planned), "printed": pt(pr.printed), "label": pr.label}
+                for pr in self.pairs]
+
+    @classmethod
+    def from_json(cls, data: list[dict] | None) -> LandmarkSet:
+        """The pairs `to_json` wrote; malformed entries are an error, not silently dropped."""
+        out = cls()
+        for n, item in enumerate(data or [], start=1):
+            try:
+                pair = LandmarkPair(label=str(item.get("label", "")))
+                for side in SIDES:
+                    value = item.get(side)
+                    if value is not None:
+                        point = _point(value)
+                        if point is None:
+                            raise ValueError("not finite")
+                        pair.set(side, point)
+            except (AttributeError, TypeError, ValueError) as exc:
+                raise ValidationError(f"landmark pair {n} in the case is not readable ({exc}); "
+                                      "its landmarks were not restored") from exc
+            if not pair.empty:
+                out.pairs.append(pair)
+        return out
+
     # --- editing ---------------------------------------------------------------------------------
     def add(self, side: str, point) -> int:
         """Place a point on `side`: it fills the first pair without one there, else starts a new pair.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import textwrap
@@ -145,3 +146,20 @@ def test_tab_tasks_import_without_qt():
     """)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and "OK" in out.stdout, out.stderr[-2000:]
+
+
+def test_pairs_round_trip_through_json_and_bad_entries_are_refused():
+    ls = LandmarkSet()
+    ls.add("planned", (1.0, 2.0, 3.0))
+    ls.add("printed", (4.0, 5.0, 6.5))
+    ls.add("planned", (7.0, 8.0, 9.0))  # a pair left half done
+    ls.pairs[0].label = "ASIS"
+    back = LandmarkSet.from_json(json.loads(json.dumps(ls.to_json())))
+    assert back.to_json() == ls.to_json()
+    assert back.counts() == {"planned": 2, "printed": 1, "complete": 1}
+    assert back.pairs[0].label == "ASIS" and back.pairs[1].printed is None
+    assert len(LandmarkSet.from_json(None)) == 0
+    with pytest.raises(ValidationError, match="pair 2"):
+        LandmarkSet.from_json([{"planned": [1, 2, 3]}, {"planned": [1, "x", 3]}])
+    with pytest.raises(ValidationError, match="pair 1"):
+        LandmarkSet.from_json([{"printed": [1, 2, float("nan")]}])

@@ -242,3 +242,59 @@ def test_landmarks_by_clicking_register_the_print(case, tmp_path):
     assert d.errors()[-1][0] == "Import landmarks" and "No landmark file" in d.errors()[-1][1]
     w.go_to("load")
     assert w.center.currentIndex() == 0  # the slices and the 3D view are back
+
+
+@pytest.mark.timeout(180)
+def test_landmarks_and_the_printed_model_are_saved_with_the_case(loaded, qtbot, screenshot_dir, tmp_path):
+    """Landmark pairs are the user's work: saved with the case, back (on their print) when reopened."""
+    import json
+
+    from acetadesk.validation.geometry import apply_matrix
+    from acetadesk.validation.synthetic import cup_shell
+
+    from .conftest import close_window, open_window
+
+    d, w, c = loaded, loaded.w, loaded.c
+    plan = cup_shell()
+    scan = plan.to_polydata()
+    scan.points = apply_matrix(MOTION, plan.vertices)
+    scan_path = tmp_path / "scan_of_print.stl"
+    scan.save(scan_path)
+    c.models = {**c.models, "shell": plan.to_polydata()}
+    c._unsaved_models["shell"] = c.models["shell"]  # as a filter run registers its shell
+    c.modelsChanged.emit()
+    w.go_to("validate")
+    panel = w.panels["validate"]
+    panel.path.setText(str(scan_path))
+    panel.tolerance.setValue(0.75)
+    picks = [0, len(plan.vertices) // 3, 2 * len(plan.vertices) // 3]
+    for k in picks:
+        panel.place_landmark("planned", plan.vertices[k])
+    for k in picks[:2]:  # the third pair is left half done, as a user may leave it
+        panel.place_landmark("printed", apply_matrix(MOTION, plan.vertices[k : k + 1])[0])
+    saved_pairs = panel.landmarks.to_json()
+    c.save_case(tmp_path / "validated")
+    folder = tmp_path / "validated.acetacase"
+    d.wait(lambda: not c.busy and (folder / "case.json").is_file(), 30, "the save")
+    stored = json.loads((folder / "case.json").read_text())["validation"]
+    assert stored["landmarks"] == saved_pairs and len(stored["landmarks"]) == 3
+    assert stored["landmarks"][2]["printed"] is None
+    assert stored["printed_path"] == str(scan_path) and stored["tolerance_mm"] == 0.75
+    close_window(d)
+
+    again = open_window(qtbot, screenshot_dir)
+    try:
+        c2 = again.c
+        c2.open_path(folder)
+        again.wait(lambda: c2.labelmap is not None and not c2.busy, 60, "the case to open")
+        p2 = again.w.panels["validate"]
+        assert p2.landmarks.to_json() == saved_pairs
+        assert p2.table.rowCount() == 3 and p2.path.text() == str(scan_path)
+        assert p2.tolerance.value() == 0.75
+        again.w.go_to("validate")  # the print is loaded again, and its landmarks stay on it
+        assert again.w.step == "validate"
+        again.wait(lambda: p2.views.models.get("printed") is not None and not c2.busy, 60, "the print")
+        assert p2.landmarks.counts() == {"planned": 3, "printed": 2, "complete": 2}
+        again.shot("19_validate_reopened")
+    finally:
+        close_window(again)

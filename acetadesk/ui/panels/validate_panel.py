@@ -87,6 +87,8 @@ class ValidatePanel(QWidget):
         self._residuals: list | None = None
         self._residual_revision: int | None = None
         self._running = False
+        self._restored_case: str | None = None  # the case whose saved landmarks are shown
+        self._autosaved_revision = 0
 
         lay = QVBoxLayout(self)
         box, bl = group(
@@ -233,12 +235,69 @@ class ValidatePanel(QWidget):
         v.dragged.connect(self.move_landmark)
         v.deleteRequested.connect(self.delete_selected)
         controller.modelsChanged.connect(self._models_changed)
+        controller.validation_state_provider = self.validation_state
+        controller.caseChanged.connect(self._restore_from_case)
+        self._refresh_landmarks()
+
+    # --- saved with the case ---------------------------------------------------------------------
+    def validation_state(self) -> dict:
+        """What the case keeps of this step: landmarks, the printed model, tolerance, the last result."""
+        from acetadesk.case import path_reveals_identity
+
+        c = self.c
+        path = self.path.text().strip() or None
+        patient = getattr(c.volume, "patient", None)
+        if path and patient is not None and path_reveals_identity(path, patient):
+            path = None  # a path naming the patient stays out of the case (the user picks it again)
+        last = self.result["summary"] if self.result else (c.case.validation.get("last_result")
+                                                           if c.case is not None else None)
+        return {"landmarks": self.landmarks.to_json(), "printed_path": path,
+                "tolerance_mm": float(self.tolerance.value()), "refine": self.refine.isChecked(),
+                "last_result": last}
+
+    def _restore_from_case(self) -> None:
+        """On opening a case: its landmarks, printed model and settings, as they were left."""
+        from acetadesk.errors import AcetaDeskError
+        from acetadesk.validation.landmark_set import LandmarkSet
+
+        case = self.c.case
+        if case is None or case.case_id == self._restored_case:
+            return
+        self._restored_case = case.case_id
+        saved = case.validation or {}
+        try:
+            self.landmarks = LandmarkSet.from_json(saved.get("landmarks"))
+        except AcetaDeskError as exc:
+            self.landmarks = LandmarkSet()
+            self.c.failed.emit("Opening the case", str(exc), "")
+        self._autosaved_revision = self.landmarks.revision
+        self.result, self._residuals, self._residual_revision = None, None, None
+        self.printed_surface = None
+        path = saved.get("printed_path") or ""
+        self.path.setText(path)
+        self.printed_path = path or None  # loading it again keeps its landmarks
+        self.tolerance.setValue(float(saved.get("tolerance_mm", 1.0)))
+        self.refine.setChecked(bool(saved.get("refine", True)))
+        last = saved.get("last_result")
+        if last:
+            ok = bool(last.get("passed"))
+            self.verdict.setText(f"Last result (saved with the case): {'PASS' if ok else 'FAIL'}: "
+                                 f"{last.get('verdict', '')}")
+            self.verdict.setStyleSheet(f"font-weight: bold; color: {'#1a7f37' if ok else '#c00'};")
+        else:
+            self.verdict.setText("Not validated yet.")
+            self.verdict.setStyleSheet("")
+        self.views.clear_result()
         self._refresh_landmarks()
 
     # --- the models -------------------------------------------------------------------------------
     def showEvent(self, e) -> None:
         super().showEvent(e)
         self._show_planned()
+        # a reopened case: show its printed model again, so that its saved landmarks sit on it
+        if (self.printed_path and self.printed_surface is None and not self._running
+                and Path(self.printed_path).exists()):
+            self.load_printed()
 
     def _models_changed(self) -> None:
         if self.isVisible():
@@ -404,6 +463,9 @@ class ValidatePanel(QWidget):
         from acetadesk.validation.landmark_set import SIDES, pair_colour, pair_colour_hex
 
         ls = self.landmarks
+        if ls.revision != self._autosaved_revision:  # the pairs are the user's work: keep them
+            self._autosaved_revision = ls.revision
+            self.c.schedule_autosave()
         current = self._residual_revision == ls.revision
         res = self._residuals if current else None
         self.table.setRowCount(len(ls))

@@ -9,6 +9,8 @@ import pytest
 from acetadesk.printing.cura_settings import DefinitionTree, Formula, SettingsError
 from acetadesk.printing.profiles import parse_assignments
 
+LW = 0.4  # the shipped profile's line width (the nozzle's); Cura's UM2+ quality would give 0.35
+
 
 def ev(source: str, **values):
     return Formula(source).evaluate(lambda name: values[name], {})
@@ -52,12 +54,12 @@ def test_inheritance_is_flattened_with_overrides(cura_resources):
 
 def test_paper_profile_leaf_values(paper_profile):
     r = paper_profile.resolve()
-    # infill 100% as lines of 0.35 mm: lines 0.35 mm apart (the engine reads only this)
+    # infill 100% as lines of 0.4 mm: lines 0.4 mm apart (the engine reads only this)
     assert r["infill_sparse_density"] == 100
     assert r["infill_pattern"] == "lines"
-    assert r["infill_line_distance"] == pytest.approx(0.35)
-    # support lines at 5%: 0.35 * 100 / 5
-    assert r["support_line_distance"] == pytest.approx(7.0)
+    assert r["infill_line_distance"] == pytest.approx(LW)
+    # support lines at 5%: 0.4 * 100 / 5
+    assert r["support_line_distance"] == pytest.approx(8.0)
     assert r["support_pattern"] == "lines"
     assert r["support_angle"] == 70
     assert r.global_values["support_enable"] is True
@@ -73,8 +75,11 @@ def test_paper_profile_leaf_values(paper_profile):
     assert r["speed_travel"] == 150
     assert r.global_values["layer_height"] == 0.2
     assert r["layer_height_0"] == pytest.approx(0.27)  # round(0.4 / 1.5, 2), UM2+ definition
-    assert r["line_width"] == pytest.approx(0.35)
-    assert r["wall_line_count"] == 2
+    # the profile's 0.4 mm lines reach every line width (Cura's UM2+ default: 0.35)
+    for key in ("line_width", "wall_line_width_0", "wall_line_width_x", "skin_line_width",
+                "infill_line_width", "support_line_width", "skirt_brim_line_width"):
+        assert r[key] == pytest.approx(LW), key
+    assert r["wall_line_count"] == 2  # two walls fill the 0.8 mm shell
     assert r["material_print_temperature"] == 200  # generic PLA for the UM2+
     assert r.global_values["material_bed_temperature"] == 60
     assert r["material_diameter"] == pytest.approx(2.85)
@@ -86,22 +91,34 @@ def test_paper_profile_leaf_values(paper_profile):
     assert r.global_values["machine_gcode_flavor"] == "RepRap (Marlin/Sprinter)"
 
 
+def test_without_the_profiles_line_width_cura_derives_the_um2_default(paper_profile):
+    from dataclasses import replace
+
+    bare = replace(paper_profile, settings={k: v for k, v in paper_profile.settings.items()
+                                            if k not in ("line_width", "wall_thickness")})
+    r = bare.resolve()
+    # machine_nozzle_size * 0.875 (the UM2+ 0.4 mm variant), then through every child line width
+    assert r["line_width"] == pytest.approx(0.35) and r["wall_line_width_0"] == pytest.approx(0.35)
+    assert r["infill_line_distance"] == pytest.approx(0.35)
+    assert r["wall_line_count"] == 2  # wall_thickness 0.7 from the quality profile
+
+
 @pytest.mark.parametrize(("user", "leaf", "expected"), [
-    ({"infill_sparse_density": 20}, "infill_line_distance", 0.35 * 100 / 20 * 2),  # grid below 25%
+    ({"infill_sparse_density": 20}, "infill_line_distance", LW * 100 / 20 * 2),  # grid below 25%
     ({"infill_sparse_density": 50, "infill_pattern": "triangles"}, "infill_line_distance",
-     0.35 * 100 / 50 * 3),
+     LW * 100 / 50 * 3),
     ({"infill_sparse_density": 0}, "infill_line_distance", 0),
-    ({"support_infill_rate": 15}, "support_line_distance", 0.35 * 100 / 15),
-    ({"support_infill_rate": 10, "support_pattern": "grid"}, "support_line_distance", 0.35 * 100 / 10 * 2),
+    ({"support_infill_rate": 15}, "support_line_distance", LW * 100 / 15),
+    ({"support_infill_rate": 10, "support_pattern": "grid"}, "support_line_distance", LW * 100 / 10 * 2),
     ({"speed_print": 40}, "speed_wall_0", math.ceil(40 * 50 / 60) - 10),
     ({"speed_print": 40}, "speed_topbottom", math.ceil(40 * 30 / 60)),
     ({"speed_print": 40}, "speed_infill", 40),
     ({"speed_print": 40}, "speed_support_infill", math.ceil(40 * 50 / 60) - 10),
     ({"speed_travel": 100}, "speed_travel_layer_0", 50),
-    ({"wall_thickness": 1.4}, "wall_line_count", 4),
+    ({"wall_thickness": 1.6}, "wall_line_count", 4),
     ({"wall_line_count": 3}, "wall_line_count", 3),
     ({"layer_height": 0.1}, "top_layers", 8),       # ceil(0.75 / 0.1)
-    ({"adhesion_type": "brim", "brim_width": 4}, "brim_line_count", math.ceil(4 / 0.35)),
+    ({"adhesion_type": "brim", "brim_width": 4}, "brim_line_count", math.ceil(4 / LW)),
     ({"support_angle": 45}, "support_angle", 45),
     ({"material_print_temperature": 210}, "material_print_temperature_layer_0", 210),
 ])

@@ -188,7 +188,7 @@ def test_too_large_is_refused_with_the_overflow(engine, paper_profile, tmp_path)
         slice_(tmp_path, paper_profile, box(230, 100, 50), "big")
     message = str(info.value)
     assert "223 x 223 x 205" in message and "230.0 x 100.0 x 50.0" in message
-    assert re.search(r"(\d+\.\d) mm too wide", message).group(1) == f"{230 - (223 - 2 * 23 * 0.35):.1f}"
+    assert re.search(r"(\d+\.\d) mm too wide", message).group(1) == f"{230 - (223 - 2 * 20 * 0.4):.1f}"
     with pytest.raises(ModelTooLarge, match="too tall"):
         slice_(tmp_path, paper_profile, box(50, 50, 210), "tall")
     # a manual turn that lays the tall box down makes it fit

@@ -108,6 +108,8 @@ def cmd_estimate(args: argparse.Namespace) -> int:
             results.append(est)
             if sys.stderr.isatty() and not args.json:
                 print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
+            for warning in est.warnings:
+                print(f"acetadesk: warning: {Path(model).name}: {warning}", file=sys.stderr)
     out = [e.to_json() for e in results]
     for i, item in enumerate(out[1:], start=1):
         item["reduction_vs_first_percent"] = round(reduction_percent(results[0].print_time_s,
@@ -153,6 +155,8 @@ def cmd_slice(args: argparse.Namespace) -> int:
                       estimate=est.to_json())
     if sys.stderr.isatty():
         print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
+    for warning in result.warnings:
+        print(f"acetadesk: warning: {Path(args.model).name}: {warning}", file=sys.stderr)
     print(f"{args.out}: {format_duration(result.print_time_s)}, {result.filament_mm / 1000:.2f} m "
           f"({est.filament_g:.0f} g), {result.layer_count} layers, {result.flavor}, {result.orientation}")
     return 0

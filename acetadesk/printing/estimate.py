@@ -38,6 +38,7 @@ class Estimate:
     settings: dict[str, Any] = field(default_factory=dict)
     orientation_candidates: list[dict[str, Any]] = field(default_factory=list)
     triangles: int | None = None
+    warnings: list[str] = field(default_factory=list)  # what is wrong with the model (open edges...)
 
     def to_json(self) -> dict[str, Any]:
         """Plain data (the CLI's ``--json`` objects)."""
@@ -78,6 +79,7 @@ def estimate_from_slice(result: SliceResult, profile: PrinterProfile,
         settings=result.settings,
         orientation_candidates=result.orientation_candidates,
         triangles=result.triangles,
+        warnings=list(result.warnings),
     )
 
 

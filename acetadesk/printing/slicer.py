@@ -69,6 +69,8 @@ class SliceResult:
     orientation_candidates: list[dict[str, Any]] = field(default_factory=list)
     triangles: int | None = None
     """Triangles of the mesh sliced."""
+    warnings: list[str] = field(default_factory=list)
+    """What is wrong with the model that the engine prints around (open or non-manifold edges)."""
 
 
 def load_mesh(source: Path | str | trimesh.Trimesh | Any) -> trimesh.Trimesh:
@@ -93,8 +95,34 @@ def load_mesh(source: Path | str | trimesh.Trimesh | Any) -> trimesh.Trimesh:
     else:
         raise MeshError(f"cannot slice a {type(source).__name__}; give a model file or a mesh")
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise MeshError("the model holds no triangles")
+        what = Path(source).name if isinstance(source, str | os.PathLike) else "the model"
+        raise MeshError(f"{what} holds no triangles: it is not a model file, or it was cut short; "
+                        "export the model again")
     return mesh
+
+
+def model_warnings(mesh: trimesh.Trimesh) -> list[str]:
+    """What the slicer will have to guess at: open edges (holes) and edges shared by > 2 triangles.
+
+    CuraEngine closes small holes and drops what it cannot close, so such a model prints, but parts
+    of it may be missing or filled; the surface filter's shells never have either.
+    """
+    edges = np.asarray(mesh.edges_sorted, dtype=np.int64)
+    if len(edges) == 0:
+        return []
+    keys = edges[:, 0] * (int(edges.max()) + 1) + edges[:, 1]  # one integer per undirected edge
+    _, counts = np.unique(keys, return_counts=True)
+    open_edges = int(np.count_nonzero(counts == 1))
+    shared = int(np.count_nonzero(counts > 2))
+    out = []
+    if open_edges:
+        out.append(f"the model is not closed ({open_edges:,} open edges): the slicer fills or drops "
+                   "what it cannot close, so the print may lack parts or fill holes; make the model "
+                   "with AcetaDesk's filter, or repair it (e.g. close the holes) first")
+    if shared:
+        out.append(f"{shared:,} edges are shared by more than two triangles (a non-manifold model): "
+                   "the slicer may print walls inside it; repair the model first")
+    return out
 
 
 def build_volume(profile: PrinterProfile, resolved: ResolvedSettings) -> BuildVolume:
@@ -319,6 +347,7 @@ def slice_model(model: Path | str | trimesh.Trimesh | Any, out: Path, profile: P
     profile = profile or get_profile()
     overrides = dict(overrides or {})
     mesh = load_mesh(model)
+    warnings = model_warnings(mesh)
     name = model_name or (Path(model).name if isinstance(model, str | os.PathLike) else "model")
     resolved = profile.resolve(overrides, flavor)
     volume = build_volume(profile, resolved)
@@ -335,6 +364,7 @@ def slice_model(model: Path | str | trimesh.Trimesh | Any, out: Path, profile: P
         kept.settings = {**profile.settings, **overrides,
                          "machine_gcode_flavor": resolved.global_values.get("machine_gcode_flavor")}
         kept.orientation_candidates = [r.as_dict() for r in reports]
+        kept.warnings = warnings
         return kept
     if orientation == "paper":
         chosen = paper_orientation(mesh) or Orientation(np.eye(3), "as loaded (no cup: no paper pose)")
@@ -354,4 +384,5 @@ def slice_model(model: Path | str | trimesh.Trimesh | Any, out: Path, profile: P
               "machine_gcode_flavor": resolved.global_values.get("machine_gcode_flavor")}
     result = slice_placed(placed, Path(out), resolved, model_name=name, task=slice_task,
                           engine=engine, threads=threads, settings_record=record)
+    result.warnings = warnings
     return result

@@ -11,6 +11,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from acetadesk.cli import main
@@ -200,3 +201,24 @@ def test_printing_never_imports_qt():
             "print(bad); sys.exit(1 if bad else 0)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_cli_warns_about_an_open_model_and_names_a_broken_file(engine, tmp_path, capsys):
+    closed, holed = tmp_path / "closed.stl", tmp_path / "holed.stl"
+    box(20, 20, 6).export(closed)
+    mesh = box(20, 20, 6)
+    mesh.update_faces(np.arange(len(mesh.faces)) != 0)  # one triangle gone: three open edges
+    mesh.export(holed)
+    assert main(["estimate", str(closed), str(holed), "--json", "--orient", "asis"]) == 0
+    captured = capsys.readouterr()
+    data = json.loads(captured.out)
+    assert data[0]["warnings"] == []
+    assert len(data[1]["warnings"]) == 1 and "3 open edges" in data[1]["warnings"][0]
+    assert "warning: holed.stl: the model is not closed (3 open edges)" in captured.err
+    assert "closed.stl" not in captured.err
+    garbage = tmp_path / "garbage.stl"
+    garbage.write_text("this is not a model\n")
+    assert main(["estimate", str(garbage)]) == 2
+    err = capsys.readouterr().err
+    assert "garbage.stl holds no triangles" in err and "export the model again" in err
+    assert "Traceback" not in err

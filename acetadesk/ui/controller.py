@@ -33,6 +33,7 @@ from acetadesk.ui.workers import Job, JobRunner
 log = logging.getLogger(__name__)
 
 AUTOSAVE_DELAY_MS = 800
+WARM_UP_DELAY_MS = 1500  # after the first paint (the bundle shows its window in about 3 s)
 SURFACE_PREVIEW_DELAY_MS = 300
 TOOLS = ("navigate", "measure", "keep", "remove", "scissors", "paint", "erase", "crop")
 
@@ -113,6 +114,9 @@ class Controller(QObject):
         self._surface_timer.timeout.connect(self._update_surface_preview)
         self.current_job: Job | None = None
         self._loud: set[Job] = set()
+        # The CT readers (pydicom, SimpleITK) take ~0.3 s to import: do it in the background soon
+        # after start-up, so the first "open" neither waits for it nor stalls the window.
+        QTimer.singleShot(WARM_UP_DELAY_MS, _warm_up_imports)
 
     # --- jobs -----------------------------------------------------------------------------------
     @property
@@ -214,15 +218,15 @@ class Controller(QObject):
 
     def load_ct(self, path: str | Path, series_uid: str | None = None) -> None:
         """Load a CT (a DICOM folder with a series, or a volume file) as a new case."""
-        from acetadesk.imaging.load import load_ct
-
         path = Path(path)
         started = time.time()
-        self.run_job(
-            "Loading the CT",
-            lambda task: load_ct(path, series_uid, task),
-            lambda vol: self._volume_loaded(vol, path, series_uid, started),
-        )
+
+        def read(task: Task) -> Volume:
+            from acetadesk.imaging.load import load_ct  # first import (pydicom): not on the UI thread
+
+            return load_ct(path, series_uid, task)
+
+        self.run_job("Loading the CT", read, lambda vol: self._volume_loaded(vol, path, series_uid, started))
 
     def open_sample(self) -> None:
         """Open the bundled sample case (generated on first use)."""
@@ -813,6 +817,19 @@ class Controller(QObject):
             lambda task: write_mesh(mesh, path),
             lambda p: self.status.emit(f"Wrote {p}"),
         )
+
+
+def _warm_up_imports() -> None:
+    """Import the CT readers in a daemon thread (imports are thread-safe; a failure is only logged)."""
+    import threading
+
+    def run() -> None:
+        try:
+            import acetadesk.imaging.load  # noqa: F401
+        except Exception:  # the real import, when it is needed, reports the problem
+            log.exception("warming up the CT readers failed")
+
+    threading.Thread(target=run, name="acetadesk-warm-up", daemon=True).start()
 
 
 def _discover(folder: Path, task: Task) -> list:

@@ -13,6 +13,7 @@ import logging
 import shutil
 import tempfile
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -108,6 +109,9 @@ class Controller(QObject):
         self._unsaved_models: dict[str, Any] = {}
         self._surface_revision: int | None = None
         self._work = Path(tempfile.mkdtemp(prefix="acetadesk-session-"))
+        # removed at shutdown, and in any case when this object goes or the program exits (the folder
+        # holds meshes made from the patient's CT)
+        self._work_cleanup = weakref.finalize(self, shutil.rmtree, str(self._work), True)
         self._autosave_timer = QTimer(self, singleShot=True, interval=AUTOSAVE_DELAY_MS)
         self._autosave_timer.timeout.connect(self.autosave)
         self._surface_timer = QTimer(self, singleShot=True, interval=SURFACE_PREVIEW_DELAY_MS)
@@ -187,7 +191,7 @@ class Controller(QObject):
         self.jobs.wait(30000)
         self.previews.wait(10000)
         self.lock.release()
-        shutil.rmtree(self._work, ignore_errors=True)
+        self._work_cleanup()  # once: the finalizer then has nothing left to do
 
     # --- loading --------------------------------------------------------------------------------
     def open_path(self, path: str | Path) -> None:

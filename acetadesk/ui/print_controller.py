@@ -14,6 +14,7 @@ import re
 import shutil
 import tempfile
 import time
+import weakref
 from collections import deque
 from datetime import datetime, timedelta
 from pathlib import Path
@@ -90,6 +91,9 @@ class PrintController(QObject):
         self._record = None
         self._unsubscribe = None
         self._work = Path(tempfile.mkdtemp(prefix="acetadesk-print-"))
+        # removed at shutdown, and in any case when this object goes or the program exits (the folder
+        # holds meshes made from the patient's CT)
+        self._work_cleanup = weakref.finalize(self, shutil.rmtree, str(self._work), True)
         self.current_job: Job | None = None
         self._refresh = QTimer(self, interval=2000)
         self._refresh.timeout.connect(self.jobsChanged.emit)
@@ -503,7 +507,7 @@ class PrintController(QObject):
         if self._record is not None:
             self._record.close()
             self._record = None
-        shutil.rmtree(self._work, ignore_errors=True)
+        self._work_cleanup()  # once: the finalizer then has nothing left to do
 
     def job_summary(self) -> dict[str, Any]:
         """What the print-room view shows about the running job."""

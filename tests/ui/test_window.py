@@ -356,3 +356,26 @@ def test_gui_sample_opens_the_window_on_the_sample_case(qtbot, phantom_dicom, mo
         w._closing_ok = True
         w.close()
         w.view3d.close_plotter()
+
+
+def test_session_folders_go_even_without_a_shutdown(tmp_path):
+    """The controllers' work folders (meshes made from the CT) never outlive the program."""
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "from acetadesk.ui.app import make_app\n"
+        "from acetadesk.ui.controller import Controller\n"
+        "from acetadesk.ui.print_controller import PrintController\n"
+        "make_app(); c = Controller(); p = PrintController(c)\n"
+        "for f in (c._work, p._work):\n"
+        "    (f / 'shell.stl').write_text('solid x')\n"
+        "    print(f)\n"
+        # no shutdown(): the program just ends, as after an unhandled error
+    )
+    env = {**os.environ, "QT_QPA_PLATFORM": "offscreen", "ACETADESK_HOME": str(tmp_path / "home")}
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env,
+                         timeout=120, check=True).stdout.split()
+    assert len(out) == 2 and all("acetadesk-" in f for f in out)
+    assert not any(os.path.exists(f) for f in out)

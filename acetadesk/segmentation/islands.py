@@ -120,3 +120,28 @@ def island_summary(mask: np.ndarray, voxel_volume_mm3: float) -> list[tuple[int,
     _, sizes = label_islands(mask)
     order = np.argsort(sizes)[::-1]
     return [(int(i), float(sizes[i] * voxel_volume_mm3)) for i in order if sizes[i] > 0]
+
+
+def first_segmented_along(labelmap: LabelMap, start_mm, direction, max_mm: float = 10.0) -> np.ndarray | None:
+    """The first segmented point on the line from `start_mm` along `direction`, within `max_mm`.
+
+    A click in the 3D view lands on the coarse preview surface, which lies up to a few millimetres
+    outside the bone; looking on along the line of sight finds the piece the user clicked. None when
+    the line meets no segmented voxel that close.
+    """
+    start = np.asarray(start_mm, dtype=float).reshape(3)
+    d = np.asarray(direction, dtype=float).reshape(3)
+    norm = float(np.linalg.norm(d))
+    if not np.isfinite(norm) or norm == 0 or not np.all(np.isfinite(start)):
+        return None
+    ref = labelmap.reference
+    step = 0.5 * float(min(ref.spacing))
+    pts = start + np.outer(np.arange(int(max_mm / step) + 1) * step, d / norm)
+    ijk = np.rint(ref.physical_to_index(pts)).astype(int)
+    ni, nj, nk = ref.shape_ijk
+    inside = (ijk >= 0).all(axis=1) & (ijk < np.array([ni, nj, nk])).all(axis=1)
+    hits = np.zeros(len(pts), dtype=bool)
+    i, j, k = ijk[inside].T
+    hits[inside] = labelmap.mask[k, j, i]
+    first = np.flatnonzero(hits)
+    return pts[first[0]] if first.size else None

@@ -586,6 +586,18 @@ class Controller(QObject):
             lambda n: f"Removed a piece of {n:,} voxels",
         )
 
+    def pick_piece_3d(self, point_mm, view_direction) -> None:
+        """A click on the segmentation in the 3D view with the keep or remove tool: that piece."""
+        from acetadesk.segmentation.islands import first_segmented_along
+
+        if self.labelmap is None or self.tool not in ("keep", "remove"):
+            return
+        hit = first_segmented_along(self.labelmap, point_mm, view_direction)
+        if hit is None:
+            self.status.emit("No segmented piece under the click in 3D; click on the bone")
+            return
+        (self.keep_island if self.tool == "keep" else self.remove_island)(hit)
+
     def remove_small_islands(self, min_mm3: float) -> None:
         """Drop every piece smaller than `min_mm3`."""
         from acetadesk.segmentation.islands import remove_small_islands

@@ -341,6 +341,7 @@ class MainWindow(QMainWindow):
         for v in self.slices.values():
             v.hovered.connect(self.hover.setText)
         self.view3d.scissorsDrawn.connect(c.scissors)
+        self.view3d.piecePicked.connect(c.pick_piece_3d)
         for src in (c, p):
             src.failed.connect(self.show_error)
             src.status.connect(lambda text: self.statusBar().showMessage(text, 8000))

@@ -293,6 +293,63 @@ def test_scissors_in_the_3d_view_cut_along_the_line_of_sight(loaded):
     d.shot("14_scissors_3d_cut")
 
 
+@pytest.mark.timeout(120)
+def test_a_click_on_a_piece_in_3d_removes_it(loaded):
+    """With the remove tool, a click (not a drag) on a piece in the 3D view removes that piece."""
+    from acetadesk.segmentation.islands import first_segmented_along, label_islands
+
+    d, w, c = loaded, loaded.w, loaded.c
+    d.wait_3d()
+    labels, sizes = label_islands(c.labelmap.mask)
+    big = [int(n) for n in np.argsort(sizes)[::-1][:3] if n > 0 and sizes[n] > 1000]
+    assert len(big) >= 2  # hemipelvis, femoral head, sacrum: separate pieces at 250 HU
+    view = w.view3d
+    ren, iren = view.plotter.renderer, view.plotter.iren.interactor
+    cam = view.plotter.camera
+    target = None
+    for label in big[1:]:  # not the hemipelvis: a smaller piece that is seen from here
+        kji = np.argwhere(labels == label)
+        centre = c.volume.index_to_physical(kji[:, ::-1].mean(axis=0))
+        ren.SetWorldPoint(*centre, 1.0)
+        ren.WorldToDisplay()
+        x, y, _ = ren.GetDisplayPoint()
+        picker = __import__("vtk").vtkCellPicker()
+        picker.SetTolerance(0.0005)
+        if picker.Pick(round(x), round(y), 0, ren):
+            hit = np.asarray(picker.GetPickPosition())
+            inside = first_segmented_along(c.labelmap, hit, hit - np.asarray(cam.position))
+            if inside is not None:
+                i, j, k = np.rint(c.volume.physical_to_index(inside)).astype(int)
+                if labels[k, j, i] == label:
+                    target = (label, round(x), round(y))
+                    break
+    assert target is not None, "no smaller piece is visible in the 3D view"
+    label, x, y = target
+    c.set_tool("navigate")  # with another tool a click only turns the view
+    for event in ("LeftButtonPressEvent", "LeftButtonReleaseEvent"):
+        iren.SetEventInformation(x, y, 0, 0)
+        iren.InvokeEvent(event)
+    d.qtbot.wait(200)
+    assert c.labelmap.history()[-1] != "Remove island"
+    c.set_tool("remove")
+    iren.SetEventInformation(x, y, 0, 0)
+    iren.InvokeEvent("LeftButtonPressEvent")
+    iren.SetEventInformation(x + 30, y, 0, 0)  # a drag turns the view and removes nothing
+    iren.InvokeEvent("LeftButtonReleaseEvent")
+    d.qtbot.wait(200)
+    assert c.labelmap.history()[-1] != "Remove island"
+    before = c.labelmap.voxel_count
+    for event in ("LeftButtonPressEvent", "LeftButtonReleaseEvent"):
+        iren.SetEventInformation(x, y, 0, 0)
+        iren.InvokeEvent(event)
+    d.wait(lambda: not c.busy and c.labelmap.history()[-1] == "Remove island", 30, "the removal")
+    assert c.labelmap.voxel_count == before - int(sizes[label])
+    assert not c.labelmap.mask[labels == label].any()
+    for other in big:
+        if other != label:
+            assert c.labelmap.mask[labels == other].all()
+
+
 @pytest.mark.timeout(60)
 def test_steps_follow_what_exists_and_the_cli_knows_the_windows(window):
     w = window.w

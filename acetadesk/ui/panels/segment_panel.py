@@ -21,8 +21,8 @@ from acetadesk.segmentation.threshold import BONE_LOWER_HU, BONE_UPPER_HU
 from acetadesk.ui.widgets import HuSlider, button, group, note, row
 
 TOOL_BUTTONS = {  # tool -> (text, tooltip)
-    "keep": ("Keep piece", "Click a piece on a slice: keep only it (K)"),
-    "remove": ("Remove piece", "Click a piece on a slice: remove it"),
+    "keep": ("Keep piece", "Click a piece on a slice or in the 3D view: keep only it (K)"),
+    "remove": ("Remove piece", "Click a piece on a slice or in the 3D view: remove it"),
     "scissors": ("Scissors", "Drag a closed outline on a slice: cut through the whole volume (S)"),
     "paint": ("Paint", "Drag on a slice to add to the segmentation (P)"),
     "erase": ("Erase", "Drag on a slice to remove from the segmentation (E)"),

@@ -15,6 +15,7 @@ from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
 BONE = (0.93, 0.89, 0.78)
 SHELL = (0.86, 0.36, 0.24)
 STALE = (0.55, 0.55, 0.55)
+CLICK_SLOP_PX = 4  # a press and release closer than this is a click, not a drag
 CT_BONE = (0.74, 0.72, 0.67)  # the unsegmented CT: greyer than the segmentation
 BED = (0.35, 0.45, 0.6)
 
@@ -30,6 +31,7 @@ class View3D(QWidget):
     """Segmentation and shell in patient space (LPS mm), or the shell on the printer's bed."""
 
     scissorsDrawn = Signal(object, object, object)  # polygon (N,3) mm, view direction, eye or None
+    piecePicked = Signal(object, object)  # a click on the segmentation: point (mm), line of sight
 
     def __init__(self, controller, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -63,6 +65,14 @@ class View3D(QWidget):
         controller.surfaceChanged.connect(self._refresh_timer.start)
         controller.modelsChanged.connect(self._refresh_timer.start)
         controller.volumeChanged.connect(self._new_volume)
+        # keep/remove a piece by clicking it here too: a click (not a drag, which turns the view)
+        # with the keep or remove tool; the observers do not stop the camera's own handling
+        self._pressed_at: tuple[int, int] | None = None
+        iren = self.plotter.iren.interactor
+        iren.AddObserver("LeftButtonPressEvent", self._pick_press, 1.0)
+        # the rotating style grabs the focus on a press: only a passive observer hears the release
+        release = iren.AddObserver("LeftButtonReleaseEvent", self._pick_release, 1.0)
+        iren.GetCommand(release).PassiveObserverOn()
 
     # --- scenes --------------------------------------------------------------------------------
     def _new_volume(self) -> None:
@@ -254,6 +264,36 @@ class View3D(QWidget):
         self._update_outline([])
         self.hint.setText("3D view: drag to rotate, wheel to zoom, Shift+drag to pan")
         self.hint.adjustSize()
+
+    def _pick_press(self, iren, _event) -> None:
+        self._pressed_at = tuple(iren.GetEventPosition())
+
+    def _pick_release(self, iren, _event) -> None:
+        import vtk
+
+        start, self._pressed_at = self._pressed_at, None
+        if start is None or self._draw is not None or self.scene != "case":
+            return
+        if self.c.tool not in ("keep", "remove"):
+            return
+        x, y = iren.GetEventPosition()
+        if abs(x - start[0]) + abs(y - start[1]) > CLICK_SLOP_PX:
+            return  # a drag: the view was turned
+        actor = self.plotter.actors.get("segmentation")
+        if actor is None:
+            return
+        picker = vtk.vtkCellPicker()
+        picker.SetTolerance(0.0005)
+        picker.PickFromListOn()
+        picker.AddPickList(actor)
+        if not picker.Pick(x, y, 0, self.plotter.renderer):
+            return
+        point = np.asarray(picker.GetPickPosition(), dtype=float)
+        cam = self.plotter.camera
+        pos, fp = np.asarray(cam.position, dtype=float), np.asarray(cam.focal_point, dtype=float)
+        direction = fp - pos if cam.GetParallelProjection() else point - pos
+        # after VTK's event dispatch: the edit re-renders, which must not happen inside an observer
+        QTimer.singleShot(0, lambda: self.piecePicked.emit(point, direction))
 
     def _press(self, iren, _event) -> None:
         self._draw = [iren.GetEventPosition()]

@@ -122,3 +122,22 @@ def test_keep_side_at_the_midsagittal_plane():
     assert lm.mask[:, :, 15:18].all() and not lm.mask[:, :, :10].any()
     with pytest.raises(SegmentationError):
         sides.keep_side(lm, "up")
+
+
+def test_first_segmented_point_along_a_line_of_sight():
+    from acetadesk.segmentation.islands import first_segmented_along
+
+    ct = np.full((40, 40, 40), -1000, np.int16)
+    ct[10:30, 10:30, 20:30] = 400  # a block: i (x) from 20 to 29 voxels
+    v = Volume(ct, (1.0, 1.0, 1.0))
+    lm = LabelMap(v)
+    threshold.apply_threshold(lm, 250)
+    start = v.index_to_physical(np.array([15.0, 20.0, 20.0]))  # 5 voxels before the block along +i
+    along_i = v.index_to_physical(np.array([1.0, 0, 0])) - v.index_to_physical(np.zeros(3))
+    hit = first_segmented_along(lm, start, along_i)
+    assert hit is not None
+    assert np.rint(v.physical_to_index(hit))[0] == 20  # the block's first voxel on the line
+    away = -along_i
+    assert first_segmented_along(lm, start, away) is None  # nothing behind the start
+    assert first_segmented_along(lm, start, away * 0) is None  # no direction: no answer
+    assert first_segmented_along(lm, start, -away, max_mm=3.0) is None  # too far for a click

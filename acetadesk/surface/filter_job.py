@@ -50,23 +50,21 @@ def with_normals(mesh):
 def display_copy(mesh, max_faces: int = DISPLAY_MAX_FACES):
     """The mesh reduced for display to about `max_faces` triangles (unchanged when smaller).
 
-    Quadric clustering on a grid whose cells hold about two triangles of the target size: it takes
-    under a second where quadric decimation of a million-triangle shell takes twenty.
+    Quadric edge collapse (fast-simplification): it only merges vertices along existing edges, so the
+    two sides of the 0.8 mm shell never fuse, as they did under grid clustering with cells wider
+    than the wall (a pitted, hatched shell on screen); about 2.4 s for 1.36 M triangles.
     """
+    import fast_simplification
     import pyvista as pv
-    import vtk
 
     if mesh.n_cells <= max_faces:
         return mesh
-    cell = float(np.sqrt(2.0 * mesh.area / max_faces))
-    b = np.asarray(mesh.bounds, dtype=float).reshape(3, 2)
-    divisions = [max(2, int(np.ceil((hi - lo) / cell))) for lo, hi in b]
-    q = vtk.vtkQuadricClustering()
-    q.SetInputData(mesh)
-    q.AutoAdjustNumberOfDivisionsOff()
-    q.SetNumberOfDivisions(*divisions)
-    q.Update()
-    return pv.wrap(q.GetOutput())
+    tri = mesh if mesh.is_all_triangles else mesh.triangulate()
+    faces = np.asarray(tri.faces).reshape(-1, 4)[:, 1:]
+    points, kept = fast_simplification.simplify(
+        np.asarray(tri.points, dtype=np.float32), faces, target_reduction=1.0 - max_faces / tri.n_cells)
+    cells = np.hstack([np.full((len(kept), 1), 3, dtype=kept.dtype), kept]).ravel()
+    return pv.PolyData(np.asarray(points, dtype=float), cells)
 
 
 def run_filter_job(task: Task, mask_file: str, out_dir: str, parameters: dict) -> dict:

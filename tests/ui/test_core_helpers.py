@@ -185,3 +185,17 @@ def test_display_copy_reduces_a_large_mesh_in_place():
     assert small.n_cells < 30_000 and small.n_cells > 5_000
     assert np.allclose(small.bounds, sphere.bounds, atol=1.5)
     assert display_copy(small, max_faces=10**6) is small
+
+
+def test_display_copy_keeps_the_two_sides_of_a_thin_shell_apart():
+    """Reducing a 0.8 mm shell for display must not fuse its outer and inner side (a pitted look)."""
+    from acetadesk.surface.filter_job import display_copy
+
+    outer = pv.Sphere(radius=20.0, theta_resolution=200, phi_resolution=200)
+    inner = pv.Sphere(radius=19.2, theta_resolution=200, phi_resolution=200).flip_faces()
+    shell = (outer + inner).extract_surface().triangulate()
+    small = display_copy(shell, max_faces=8_000)  # a grid cell of this budget is twice the wall
+    assert small.n_cells <= 8_500
+    r = np.linalg.norm(np.asarray(small.points), axis=1)
+    assert np.all((np.abs(r - 20.0) < 0.25) | (np.abs(r - 19.2) < 0.25)), np.sort(r)[[0, -1]]
+    assert np.count_nonzero(np.abs(r - 19.2) < 0.25) > 1000  # the inner side is still there

@@ -48,3 +48,25 @@ class Task:
         """Report progress, then honour a pending cancellation."""
         self.progress(stage, max(0.0, min(1.0, fraction)))
         self.cancel.check()
+
+
+def staged(task: Task, weights: dict[str, float]) -> Task:
+    """A Task for work made of named stages: its reports of (stage, fraction of that stage) reach
+    `task` as (stage, fraction of the whole), weighted by `weights` (in order; the whole is their
+    sum), and never going back. A stage not in `weights` keeps the fraction reached so far.
+    """
+    total = float(sum(weights.values())) or 1.0
+    starts: dict[str, float] = {}
+    acc = 0.0
+    for name, w in weights.items():
+        starts[name] = acc
+        acc += w
+    reached = [0.0]
+
+    def progress(stage: str, fraction: float) -> None:
+        if stage in weights:
+            whole = (starts[stage] + weights[stage] * max(0.0, min(1.0, fraction))) / total
+            reached[0] = max(reached[0], whole)
+        task.report(stage, reached[0])
+
+    return Task(progress, task.cancel)

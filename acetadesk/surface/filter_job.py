@@ -14,8 +14,15 @@ import numpy as np
 
 from acetadesk.imaging.volume import Volume
 from acetadesk.progress import Task
+from acetadesk.surface.pipeline import STAGE_WEIGHTS
 
 DISPLAY_MAX_FACES = 150_000
+
+# The whole job as the window runs it (writing the mask, the child's stages, reading the results),
+# each stage's usual share of the time: a progress bar over the whole (`progress.staged`).
+JOB_STAGE_WEIGHTS = {"preparing": 0.03, "segmented model": 0.05,
+                     **{k: 0.74 * w for k, w in STAGE_WEIGHTS.items()},
+                     "saving": 0.12, "loading the shell": 0.06}
 """The 3D view shows the shell reduced to about this many triangles (the slices use the full one)."""
 
 

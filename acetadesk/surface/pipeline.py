@@ -90,8 +90,9 @@ class FilterParameters:
 
 
 STAGES = ("prepare", "envelope", "projection", "shrinkwrap", "prune", "solidify", "checks")
-STAGE_WEIGHTS = {"prepare": 0.05, "envelope": 0.1, "projection": 0.05, "shrinkwrap": 0.3,
-                 "prune": 0.15, "solidify": 0.25, "checks": 0.1}
+# each stage's share of the filter's time (001_RI at 250 HU, bench/bench_filter.py, 2026-12-14)
+STAGE_WEIGHTS = {"prepare": 0.03, "envelope": 0.07, "projection": 0.02, "shrinkwrap": 0.22,
+                 "prune": 0.17, "solidify": 0.24, "checks": 0.25}
 
 
 @dataclass

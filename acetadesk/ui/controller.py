@@ -744,7 +744,8 @@ class Controller(QObject):
     def run_filter(self) -> None:
         """Run the surface filter on the segmentation in a child process; the window stays live."""
         from acetadesk.processes import run_in_process
-        from acetadesk.surface.filter_job import write_mask
+        from acetadesk.progress import staged
+        from acetadesk.surface.filter_job import JOB_STAGE_WEIGHTS, write_mask
 
         lm, vol = self.labelmap, self.volume
         if lm is None or vol is None or lm.voxel_count == 0:
@@ -763,6 +764,7 @@ class Controller(QObject):
         out = Path(tempfile.mkdtemp(prefix="filter-", dir=self._work))
 
         def job(task: Task):
+            task = staged(task, JOB_STAGE_WEIGHTS)  # one bar over the whole job, never going back
             task.report("preparing", 0.0)
             mask_file = write_mask(out / "mask.npz", np.asarray(lm.mask), vol)
             res = run_in_process(
@@ -784,6 +786,7 @@ class Controller(QObject):
             files = {k: Path(res[k]) for k in ("shell", "segmentation", "surface")}
             task.report("loading the shell", 0.6)
             sections = _sections_for(models["shell"], vol)
+            task.report("loading the shell", 1.0)
             return models, sections, res["report"], files
 
         def done(bundle) -> None:

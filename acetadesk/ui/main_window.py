@@ -320,6 +320,9 @@ class MainWindow(QMainWindow):
         sb = self.statusBar()
         self.hover = QLabel("")
         self.hover.setObjectName("hover_label")
+        # HU and position under the mouse, at the right; the left part of the bar is for messages
+        self.hover.setMinimumWidth(self.fontMetrics().horizontalAdvance("0" * 62))
+        self.hover.setAlignment(Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter)
         self.job_label = QLabel("")
         self.job_bar = QProgressBar()
         self.job_bar.setObjectName("status_progress")
@@ -331,7 +334,7 @@ class MainWindow(QMainWindow):
         self.job_cancel.clicked.connect(self.escape)
         for w in (self.job_label, self.job_bar, self.job_cancel):
             w.setVisible(False)
-        sb.addPermanentWidget(self.hover, 1)
+        sb.addPermanentWidget(self.hover)
         sb.addPermanentWidget(self.job_label)
         sb.addPermanentWidget(self.job_bar)
         sb.addPermanentWidget(self.job_cancel)

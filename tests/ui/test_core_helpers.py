@@ -199,3 +199,18 @@ def test_display_copy_keeps_the_two_sides_of_a_thin_shell_apart():
     r = np.linalg.norm(np.asarray(small.points), axis=1)
     assert np.all((np.abs(r - 20.0) < 0.25) | (np.abs(r - 19.2) < 0.25)), np.sort(r)[[0, -1]]
     assert np.count_nonzero(np.abs(r - 19.2) < 0.25) > 1000  # the inner side is still there
+
+
+def test_staged_progress_is_a_fraction_of_the_whole_that_never_goes_back():
+    from acetadesk.progress import staged
+
+    seen = []
+    task = staged(Task(lambda stage, f: seen.append((stage, round(f, 3)))), {"a": 1.0, "b": 3.0})
+    task.report("a", 0.0)
+    task.report("a", 1.0)  # the first quarter of the work done: 25%, not 100%
+    task.report("b", 0.5)
+    task.report("elsewhere", 0.9)  # a stage the weights do not know keeps the fraction reached
+    task.report("a", 0.5)  # a late report of an earlier stage does not move the bar back
+    task.report("b", 1.0)
+    assert seen == [("a", 0.0), ("a", 0.25), ("b", 0.625), ("elsewhere", 0.625), ("a", 0.625),
+                    ("b", 1.0)]

@@ -81,6 +81,10 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     assert load.patient["name"].text() == "PHANTOM^HEMIPELVIS"  # on screen only
     assert w.step == "view" and w.step_enabled("segment") and not w.step_enabled("filter")
     assert c.case is not None and "PHANTOM" not in c.case.label
+    # the status bar's message is shown, beside (not under) the HU/position read-out
+    sb = w.statusBar()
+    assert sb.currentMessage().startswith("CT loaded")
+    assert w.hover.width() < sb.width() * 0.6
     # the 3D view shows the CT's bone at once, named as not yet segmented: all of it (femur, sacrum)
     d.wait(lambda: w.view3d.plotter.actors.get("ct_preview") is not None, 30, "the CT in 3D")
     assert "not yet segmented" in w.view3d.hint.text()
@@ -194,13 +198,18 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     fp.set_parameters(fast_filter_parameters())
     assert "changed" in fp.advanced.toggle.text()
     stages: list[str] = []
-    c.progress.connect(lambda job, stage, f: stages.append(stage) if job == "Surface filter" else None)
+    fractions: list[float] = []
+    c.progress.connect(lambda job, stage, f: (stages.append(stage), fractions.append(f))
+                       if job == "Surface filter" else None)
     qtbot.mouseClick(fp.run, Qt.MouseButton.LeftButton)
     d.wait(lambda: fp.bar.isVisible(), 10, "the filter's progress bar")
     d.wait(lambda: "shrinkwrap" in stages, 60, "the shrinkwrap stage")
     assert fp.stage.text().startswith("Filter: ")
     d.wait(lambda: not c.busy and "shell" in c.models, 120, "the filter")
     assert {"envelope", "shrinkwrap", "prune", "solidify"} <= set(stages)
+    # the bar shows the whole job: it only grows, and is far from full when the shrinkwrap starts
+    assert fractions == sorted(fractions) and fractions[-1] == pytest.approx(1.0)
+    assert fractions[stages.index("shrinkwrap")] < 0.5
     report = c.case.filter_report
     assert report["checks"]["printable"] and report["shell"]["faces"] > 1000
     assert c.display.show_outline and c.display.show_section and fp.verify.isChecked()

@@ -54,10 +54,27 @@ def _excepthook(kind, value, tb) -> None:
             return
 
 
+def _check_display() -> None:
+    """On Linux without a display, Qt aborts with lines of xcb errors: say what to do instead."""
+    import os
+
+    if not sys.platform.startswith("linux") or os.environ.get("QT_QPA_PLATFORM"):
+        return
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        return
+    from acetadesk.errors import AcetaDeskError
+
+    raise AcetaDeskError(
+        "no display to open the window on (DISPLAY is not set): run AcetaDesk on the desktop, or "
+        "under xvfb-run; the command-line tools (acetadesk --help) need no display"
+    )
+
+
 def make_app(argv: list[str] | None = None) -> QApplication:
     """The Qt application (the existing one if there is one)."""
     app = QApplication.instance()
     if app is None:
+        _check_display()
         app = QApplication(argv if argv is not None else sys.argv[:1])
     app.setApplicationName("AcetaDesk")
     app.setOrganizationName("AcetaDesk")

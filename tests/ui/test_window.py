@@ -436,3 +436,17 @@ def test_session_folders_go_even_without_a_shutdown(tmp_path):
                          timeout=120, check=True).stdout.split()
     assert len(out) == 2 and all("acetadesk-" in f for f in out)
     assert not any(os.path.exists(f) for f in out)
+
+
+def test_without_a_display_the_window_says_what_to_do(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "QT_QPA_PLATFORM")}
+    env["ACETADESK_HOME"] = str(tmp_path / "home")
+    run = subprocess.run([sys.executable, "-m", "acetadesk", "gui"], capture_output=True, text=True,
+                         env=env, timeout=120)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines() == [run.stderr.strip()]  # one line
+    assert "no display" in run.stderr and "xvfb-run" in run.stderr

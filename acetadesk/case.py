@@ -453,6 +453,16 @@ class OpenedCase:
         return volume
 
 
+def case_label_of(path: str | os.PathLike[str]) -> str | None:
+    """The label of the case saved in `path` (for lists of recent cases); None if it is no case."""
+    manifest = Path(path) / MANIFEST
+    try:
+        label = json.loads(manifest.read_text(encoding="utf-8")).get("label")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return str(label) if label else None
+
+
 def open_case(folder: str | os.PathLike[str]) -> OpenedCase:
     """Read a case's manifest."""
     folder = Path(folder)

@@ -111,7 +111,8 @@ def keep_largest_islands(labelmap: LabelMap, count: int = 1) -> int:
         raise SegmentationError("the segmentation is empty; threshold the CT first")
     keep = np.zeros(sizes.shape, dtype=bool)
     keep[order] = True
-    labelmap.set_mask(keep[labels], f"Keep {count} largest islands")
+    what = "Keep the largest piece" if count == 1 else f"Keep the {count} largest pieces"
+    labelmap.set_mask(keep[labels], what)
     return int(order.size)
 
 

@@ -606,7 +606,7 @@ class Controller(QObject):
             "Remove small islands",
             lambda lm: remove_small_islands(lm, min_mm3),
             {"min_mm3": min_mm3},
-            lambda n: f"Removed {n} pieces under {min_mm3:g} mm³",
+            lambda n: f"Removed {n} piece{'' if n == 1 else 's'} under {min_mm3:g} mm³",
         )
 
     def keep_largest(self, count: int = 1) -> None:
@@ -617,7 +617,7 @@ class Controller(QObject):
             "Keep largest islands",
             lambda lm: keep_largest_islands(lm, count),
             {"count": count},
-            lambda n: f"Kept the {n} largest pieces",
+            lambda n: "Kept the largest piece" if n == 1 else f"Kept the {n} largest pieces",
         )
 
     def scissors(self, polygon_mm, view_direction, eye_mm=None) -> None:

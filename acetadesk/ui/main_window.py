@@ -90,6 +90,7 @@ class MainWindow(QMainWindow):
         self._make_panels()
         self._make_status_bar()
         self._connect()
+        self._enable_steps()  # greyed until what they need exists, from the first paint on
         self._restore_settings()
         self.go_to("load")
         self.update_title()

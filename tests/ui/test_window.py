@@ -82,6 +82,10 @@ def test_a_saved_case_reopens_exactly_as_left(loaded, qtbot, screenshot_dir, tmp
     d.wait(lambda: not c.busy and (tmp_path / "reopen.acetacase" / "case.json").is_file(), 30, "the save")
     folder = tmp_path / "reopen.acetacase"
     assert str(folder) in d.w.settings.recent()
+    recent = d.w.panels["load"].recent
+    items = [recent.item(i) for i in range(recent.count())]
+    shown = {it.data(Qt.ItemDataRole.UserRole): it.text() for it in items}
+    assert shown[str(folder)] == c.case.label  # a case is listed by its label, not its folder's name
     blob = b"".join(p.read_bytes() for p in folder.rglob("*") if p.is_file())
     assert b"PHANTOM" not in blob.upper() and b"ACETA-0001" not in blob  # de-identified
     close_window(d)
@@ -354,8 +358,12 @@ def test_a_click_on_a_piece_in_3d_removes_it(loaded):
 def test_steps_follow_what_exists_and_the_cli_knows_the_windows(window):
     w = window.w
     assert w.step == "load"
+    from acetadesk.ui.main_window import STEPS
+
+    rows = {key: row for row, (key, _title) in enumerate(STEPS)}
     for key in ("view", "segment", "filter", "print", "validate"):
         assert not w.step_enabled(key)
+        assert not w.steps.item(rows[key]).flags() & Qt.ItemFlag.ItemIsEnabled  # greyed from the start
     w.go_to("filter")  # refused: nothing to filter
     assert w.step == "load"
     assert w.next.text() == "Next: View ›" and not w.next.isEnabled()

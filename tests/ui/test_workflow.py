@@ -77,7 +77,7 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     d.wait(lambda: c.volume is not None and not c.busy, 60, "the CT to load")
     assert c.volume.array.shape == (152, 120, 120)
     load = w.panels["load"]
-    assert load.series.rowCount() == 1 and load.series.item(0, 4).text() == "usable"
+    assert load.series.rowCount() == 1 and load.series.item(0, 1).text() == "usable"
     assert load.patient["name"].text() == "PHANTOM^HEMIPELVIS"  # on screen only
     assert w.step == "view" and w.step_enabled("segment") and not w.step_enabled("filter")
     assert c.case is not None and "PHANTOM" not in c.case.label
@@ -124,6 +124,9 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     # --- 3 Segment: live threshold preview, apply, keep the hemipelvis, scissors, undo/redo, crop
     w.go_to("segment")
     seg = w.panels["segment"]
+    # the crop box shows the whole CT from the start (not zeros until the first edit)
+    assert [sp.value() for sp in seg.box_spins] == pytest.approx(list(c.crop_box), abs=0.06)
+    assert seg.box_spins[1].value() - seg.box_spins[0].value() > 50
     seg.lower.slider.setValue(400)  # dragging the slider: the preview follows on the shown slices
     assert c.display.preview and c.display.lower_hu == 400 and seg.lower.spin.value() == 400
     shown = axial._overlay_image(c.slice_index("axial"))

@@ -49,8 +49,13 @@ class LoadPanel(QWidget):
         box, bl = group("Series in the folder", "Every series found; only CT volumes can be loaded")
         self.series = QTableWidget(0, 5)
         self.series.setObjectName("series_table")
-        self.series.setHorizontalHeaderLabels(["Modality", "Description", "Images", "Spacing (mm)", "State"])
-        self.series.horizontalHeader().setSectionResizeMode(1, QHeaderView.ResizeMode.Stretch)
+        # what decides the choice first (usable or why not), the free-text description last, stretched
+        self.series.setHorizontalHeaderLabels(["Modality", "State", "Images", "Spacing (mm)", "Description"])
+        header = self.series.horizontalHeader()
+        for col in range(4):
+            header.setSectionResizeMode(col, QHeaderView.ResizeMode.ResizeToContents)
+        header.setSectionResizeMode(4, QHeaderView.ResizeMode.Stretch)
+        self.series.verticalHeader().setVisible(False)
         self.series.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
         self.series.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
         self.series.setMaximumHeight(150)
@@ -114,9 +119,12 @@ class LoadPanel(QWidget):
         """The recent cases and CTs, newest first."""
         from pathlib import Path
 
+        from acetadesk.case import case_label_of
+
         self.recent.clear()
         for path in items:
-            self.recent.addItem(Path(path).name)
+            label = case_label_of(path)  # a case by its label, a CT by its file or folder name
+            self.recent.addItem(label or f"{Path(path).name}  ({Path(path).parent.name})")
             it = self.recent.item(self.recent.count() - 1)
             it.setData(Qt.ItemDataRole.UserRole, path)
             it.setToolTip(path)
@@ -131,11 +139,11 @@ class LoadPanel(QWidget):
                 step = f" x {s.slice_step:.2f}" if s.slice_step else ""
                 spacing = f"{s.pixel_spacing[0]:.2f} x {s.pixel_spacing[1]:.2f}{step}"
             state = "usable" if s.is_volume else f"refused: {s.reason}"
-            for col, text in enumerate(
-                (s.modality or "?", s.description or "", str(s.n_images), spacing, state)
-            ):
+            description = s.description or "(no description)"
+            summary = f"{s.modality or '?'}, {description}, {s.n_images} images, {spacing or '?'} mm: {state}"
+            for col, text in enumerate((s.modality or "?", state, str(s.n_images), spacing, description)):
                 item = QTableWidgetItem(text)
-                item.setToolTip(text)
+                item.setToolTip(summary)
                 self.series.setItem(r, col, item)
         usable = [i for i, s in enumerate(series) if s.is_volume]
         if usable:

@@ -35,6 +35,7 @@ COLUMNS = (
     ("ended_at", "Ended"),
     ("lines", "Lines"),
     ("resends", "Resends"),
+    ("model_file", "Model"),
     ("gcode_file", "G-code"),
     ("printer", "Printer"),
 )
@@ -120,6 +121,9 @@ class PrintRoomPanel(QWidget):
         self.plot = pg.PlotWidget(background="w")
         self.plot.setObjectName("temperature_plot")
         self.plot.setMinimumHeight(160)
+        self.plot.setMaximumHeight(300)  # the job list below gets the rest of the window
+        self.plot.setXRange(-10.0, 0.0, padding=0.02)  # until readings come: ten minutes, 0-250 °C
+        self.plot.setYRange(0.0, 250.0, padding=0)
         self.plot.addLegend(offset=(10, 5))
         self.plot.getAxis("left").setLabel("°C")
         self.plot.getAxis("bottom").setLabel("minutes (0 = now)")
@@ -132,7 +136,7 @@ class PrintRoomPanel(QWidget):
         self.temps.setObjectName("room_temps")
         bl.addWidget(self.plot)
         bl.addWidget(self.temps)
-        lay.addWidget(box)
+        lay.addWidget(box, 0)
 
         box, bl = group("Jobs (the job record)")
         self.table = QTableWidget(0, len(COLUMNS))
@@ -142,6 +146,8 @@ class PrintRoomPanel(QWidget):
         self.table.horizontalHeader().setStretchLastSection(True)
         self.table.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
         self.table.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
+        self.table.verticalHeader().setVisible(False)  # the Job column numbers them
+        self.table.setMinimumHeight(150)
         bl.addWidget(self.table)
         lay.addWidget(box, 1)
 
@@ -175,6 +181,7 @@ class PrintRoomPanel(QWidget):
         self.labels["elapsed"].setText(_clock(s["elapsed_s"]) if self.p.job_progress else "–")
         health = s["resends_per_1000"]
         self.labels["health"].setText(
+            "–" if state == "disconnected" else
             f"{health:.1f} resends / 1000 lines" + (" (unreliable link)" if health > 100 else "")
         )
         self.bar.setValue(int(s["fraction"] * 1000))

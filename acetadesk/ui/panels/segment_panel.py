@@ -165,6 +165,7 @@ class SegmentPanel(QWidget):
 
         controller.maskChanged.connect(self.refresh)
         controller.volumeChanged.connect(self.refresh)
+        controller.volumeChanged.connect(self.refresh_box)  # the whole CT until a box is drawn
         controller.displayChanged.connect(self.refresh_box)
         controller.toolChanged.connect(self.refresh_tools)
         controller.busyChanged.connect(self.refresh)

@@ -108,7 +108,10 @@ class View3D(QWidget):
             # than the segmentation, so that it is not taken for it.
             p.add_mesh(ct, color=CT_BONE, name="ct_preview", smooth_shading=True, reset_camera=False,
                        render=False)
-        self._set_hint(f"3D view: the CT at {self.c.ct_preview_hu:g} HU and above (not yet segmented)"
+        lm = self.c.labelmap
+        pending = lm is not None and lm.voxel_count > 0  # segmented; its 3D view is being made
+        self._set_hint((f"3D view: the CT at {self.c.ct_preview_hu:g} HU and above "
+                        + ("(the segmentation follows)" if pending else "(not yet segmented)"))
                        if showing_ct else "")
         if shell is not None and shell.n_points:
             p.add_mesh(

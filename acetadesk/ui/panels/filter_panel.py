@@ -348,10 +348,14 @@ class FilterPanel(QWidget):
         rep = case.filter_report or {}
         s = rep.get("shell", {})
         checks = rep.get("checks") or {}
-        total = sum((rep.get("timings_s") or {}).values())
+        stages = sum((rep.get("timings_s") or {}).values())
+        whole = rep.get("total_s")  # with the segmented model's extraction and writing the files
+        took = (f"made in {whole:.0f}\u00a0s (the filter {stages:.0f}\u00a0s)" if whole
+                else f"filter {stages:.0f}\u00a0s")
+        nb = "\u00a0"
         text = (
             f"Shell: {s.get('vertices', 0):,} vertices, {s.get('faces', 0):,} triangles, "
-            f"{s.get('volume_mm3', 0) / 1000:.1f} cm³; filter {total:.0f} s."
+            f"{s.get('volume_mm3', 0) / 1000:.1f}{nb}cm³; {took}."
         )
         if checks:
             ok = checks.get("printable", checks.get("watertight"))

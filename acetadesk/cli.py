@@ -5,9 +5,14 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 
 from acetadesk.errors import AcetaDeskError
+
+SIGPIPE_STATUS = 141
+"""Exit status when stdout's reader closed early: 128 + SIGPIPE (13), what a shell reports for
+`cat` or `yes` in the same place."""
 
 # Each module exposes `register(subparsers)`; adding a command group is one line here.
 COMMAND_MODULES = (
@@ -50,26 +55,69 @@ def main(argv: list[str] | None = None) -> int:
         format="%(levelname)s %(name)s: %(message)s",
     )
     try:
-        if args.version:
-            from acetadesk.about import version_report
-
-            print(version_report())
-            return 0
-        if args.self_test:
-            from acetadesk.selftest import run_self_test
-
-            return run_self_test()
-        if args.command is None:
-            from acetadesk.commands.app_cmds import open_window
-
-            return open_window(sample=False)
-        return int(args.func(args) or 0)
+        status = _run(args)
+    except BrokenPipeError:
+        if not _stdout_gone():
+            raise  # some other pipe (a child process, a socket): a real error
+        return _stdout_closed()
     except AcetaDeskError as exc:
         print(f"acetadesk: {exc}", file=sys.stderr)
-        return 2
+        status = 2
     except KeyboardInterrupt:
         print("acetadesk: interrupted", file=sys.stderr)
-        return 130
+        status = 130
+    try:
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's flush at exit
+    except BrokenPipeError:
+        _stdout_closed()
+        return status or SIGPIPE_STATUS
+    return status
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The command the arguments name; its exit status."""
+    if args.version:
+        from acetadesk.about import version_report
+
+        print(version_report())
+        return 0
+    if args.self_test:
+        from acetadesk.selftest import run_self_test
+
+        return run_self_test()
+    if args.command is None:
+        from acetadesk.commands.app_cmds import open_window
+
+        return open_window(sample=False)
+    return int(args.func(args) or 0)
+
+
+def _stdout_gone() -> bool:
+    """Whether stdout is a pipe or socket whose reader has gone (where poll() can tell)."""
+    try:
+        import select
+
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(event & (select.POLLERR | select.POLLHUP) for _, event in poller.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll() (Windows), or stdout is no file
+        return True
+
+
+def _stdout_closed() -> int:
+    """The reader of our output went away (``acetadesk jobs --json | head -1``): stop quietly.
+
+    What is still buffered cannot be written; stdout is pointed at the null device so that the
+    interpreter's flush at exit does not raise again. The status is the shell's for a process
+    ended by SIGPIPE (128 + 13), as for other Unix tools.
+    """
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (AttributeError, OSError, ValueError):  # stdout is not a file (tests, embedding)
+        pass
+    return SIGPIPE_STATUS
 
 
 if __name__ == "__main__":

@@ -47,12 +47,15 @@ def test_filter_writes_shell_segmentation_and_report(small_ct, tmp_path):
     seed = centre + np.array([0.0, 0.0, -17.0])  # in the bone, below the cup
     rc = main(["filter", str(ct), "--out", str(out), "--segmented-out", str(tmp_path / "seg.stl"),
                "--report", str(tmp_path / "r.json"), "--seed", ",".join(str(v) for v in seed),
-               "--resolution", "0.8", "--thickness", "1.0", "--iterations", "2,4", "-q"])
+               "--resolution", "0.8", "--thickness", "1.0", "--iterations", "2,4",
+               "--min-opening", "2.5", "-q"])
     assert rc == 0
     shell = read_mesh(out)
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["filter"]["parameters"]["thickness_mm"] == 1.0
     assert report["filter"]["parameters"]["iterations_after"] == 4
+    assert report["filter"]["parameters"]["min_opening_mm"] == 2.5
+    assert report["source"]["kind"] == ".nii.gz"  # the whole suffix, not ".gz"
     assert report["filter"]["checks"]["printable"]
     assert shell.n_points == report["filter"]["shell"]["vertices"]
     assert report["segmentation"]["edits"][0] == "Threshold"
@@ -89,3 +92,54 @@ def test_user_mistakes_give_one_line_and_exit_2(small_ct, tmp_path, args, messag
     lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("acetadesk:")]
     assert len(lines) == 1
     assert re.search(message, lines[0], re.IGNORECASE), lines[0]
+
+
+@pytest.mark.parametrize("extra, line", [
+    (["--min-island", "-5"], "--min-island must not be negative (got -5)"),
+    (["--series", "5"], "--series picks one series of a DICOM folder, but ct.nii.gz is a file "
+                        "holding one volume: leave --series out"),
+    (["--lower", "nan"], "--lower must be a finite number (got nan)"),
+    (["--upper", "inf"], "--upper must be a finite number (got inf)"),
+    (["--lower", "300", "--upper", "200"], "--upper must be above --lower (got --lower 300 --upper 200)"),
+    (["--seed", "1,nan,2"], "--seed '1,nan,2': give three finite numbers in mm, e.g. -67,7,62"),
+    (["--crop", "1:2,3:4,5:inf"], "--crop '1:2,3:4,5:inf': give finite numbers, X0:X1,Y0:Y1,Z0:Z1 (mm)"),
+    # the filter's own checks, named by the option typed, not the parameter's field
+    (["--thickness", "-1"], "--thickness must be a positive number (got -1)"),
+    (["--gap", "0"], "--gap must be a positive number (got 0)"),
+    (["--resolution", "-0.5"], "--resolution must be a positive number (got -0.5)"),
+    (["--offset", "nan"], "--offset must be a finite number (got nan)"),
+    (["--offset", "-2"], "--offset must not be negative (got -2)"),
+    (["--min-opening", "-1"], "--min-opening must not be negative (got -1)"),
+    (["--iterations=-1,3"], "the first number of --iterations must be a whole number >= 0 (got -1)"),
+    (["--projection-max", "0"], "--projection-max must be a positive number (got 0)"),
+])
+def test_nonsense_values_are_refused_before_any_work(small_ct, tmp_path, capsys, monkeypatch, extra, line):
+    import acetadesk.imaging.load
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the CT was read before the options were checked")
+
+    monkeypatch.setattr(acetadesk.imaging.load, "load_ct", no_work)
+    out = tmp_path / "s.stl"
+    assert main(["filter", str(small_ct[0]), "--out", str(out), *extra]) == 2
+    captured = capsys.readouterr()
+    assert captured.err == f"acetadesk: {line}\n"
+    assert "_mm" not in captured.err and not out.exists()
+
+
+def test_min_opening_option_reaches_the_parameters_and_help_matches_the_checks():
+    from acetadesk.cli import build_parser
+    from acetadesk.commands.pipeline_cmds import parameters_from_args
+    from acetadesk.surface.mesh import MESH_SUFFIXES
+    from acetadesk.surface.pipeline import FilterParameters
+
+    parser = build_parser()
+    args = parser.parse_args(["filter", "ct.nii.gz", "--out", "s.stl", "--min-opening", "4.5"])
+    assert parameters_from_args(args).min_opening_mm == 4.5
+    args = parser.parse_args(["filter", "ct.nii.gz", "--out", "s.stl"])
+    assert parameters_from_args(args) == FilterParameters()  # not given: the default
+    filter_parser = parser._subparsers._group_actions[0].choices["filter"]
+    helps = {a.dest: " ".join(a.help.split()) for a in filter_parser._actions if a.help}
+    assert all(suffix in helps["out"] for suffix in MESH_SUFFIXES)  # the formats the check accepts
+    assert "removed" in helps["gap"] and "2 G stay open" in helps["gap"]
+    assert "smallest opening kept" in helps["min_opening"]

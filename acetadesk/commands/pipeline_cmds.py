@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import math
+import re
 import sys
 import time
 from pathlib import Path
 
-from acetadesk.errors import AcetaDeskError, FilterError, MeshError
+from acetadesk.commands.checks import finite, not_negative, shown
+from acetadesk.errors import AcetaDeskError, FilterError, LoadError, MeshError
 from acetadesk.headless import SegmentationOptions, run_pipeline, write_outputs
 from acetadesk.progress import Task
 from acetadesk.surface.mesh import MESH_SUFFIXES
@@ -24,7 +27,24 @@ PARAMETER_OPTIONS = {
     "gap": "gap_mm",
     "thickness": "thickness_mm",
     "resolution": "resolution_mm",
+    "min_opening": "min_opening_mm",
 }
+
+# FilterParameters field -> what the user typed, for the core's messages
+FIELD_OPTIONS = {name: "--" + opt.replace("_", "-") for opt, name in PARAMETER_OPTIONS.items()}
+FIELD_OPTIONS["iterations_before"] = "the first number of --iterations"
+FIELD_OPTIONS["iterations_after"] = "the second number of --iterations"
+
+# the core's checks between two parameters -> the options they concern
+PAIR_CHECK_OPTIONS = (
+    ("projection maximum", "--projection-max, --projection-min"),
+    ("subdivision edge", "--subdivide-edge, --edge-threshold"),
+    ("remesh resolution", "--resolution, --gap"),
+    ("iteration after projection", "--iterations"),
+)
+
+MESH_FORMATS = ", ".join(MESH_SUFFIXES)
+"""The shell formats, for the help of --out and the error of a wrong suffix alike."""
 
 
 def _add_filter_options(p: argparse.ArgumentParser) -> None:
@@ -39,21 +59,39 @@ def _add_filter_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--projection-max", type=float, help=f"P_max, mm ({d.projection_max_mm})")
     g.add_argument("--neighbour-distance", type=float,
                    help=f"D, mm ({d.neighbour_distance_mm})")
-    g.add_argument("--gap", type=float, help=f"G, largest gap bridged by the shell, mm ({d.gap_mm})")
+    g.add_argument("--gap", type=float,
+                   help="G, the prune distance: shell vertices G or more from the segmented surface are "
+                        "removed (the paper's step 5), so gaps wider than about 2 G stay open; vertices "
+                        f"G/2 away over bone at least G deep go too, mm ({d.gap_mm})")
     g.add_argument("--thickness", type=float, help=f"shell thickness T, mm ({d.thickness_mm})")
     g.add_argument("--iterations", metavar="N,M",
                    help=f"shrinkwrap iterations before,after projection ({d.iterations_before},"
                         f"{d.iterations_after})")
     g.add_argument("--resolution", type=float,
                    help=f"final remesh voxel size, mm ({d.resolution_mm}); sets which gaps stay open")
+    g.add_argument("--min-opening", type=float, metavar="MM",
+                   help="smallest opening kept: pruned holes narrower than this are closed again "
+                        f"(pores and noise pits, not fracture lines), mm ({d.min_opening_mm})")
+
+
+def cli_message(message: str, params: FilterParameters) -> str:
+    """The core's message about a parameter, with the option the user typed instead of the field."""
+    m = re.fullmatch(r"(\w+) (must .*) \(got .*\)", message)
+    if m and m.group(1) in FIELD_OPTIONS:
+        return f"{FIELD_OPTIONS[m.group(1)]} {m.group(2)} (got {shown(getattr(params, m.group(1)))})"
+    for words, options in PAIR_CHECK_OPTIONS:
+        if words in message:
+            return f"{message} ({options})"
+    return re.sub(r"\b\w+_mm\b", lambda w: FIELD_OPTIONS.get(w.group(0), w.group(0)), message)
 
 
 def parameters_from_args(args: argparse.Namespace) -> FilterParameters:
-    """FilterParameters with the options the user gave."""
+    """FilterParameters with the options the user gave; a bad value names its option."""
     params = FilterParameters()
     for opt, name in PARAMETER_OPTIONS.items():
         value = getattr(args, opt, None)
         if value is not None:
+            finite(FIELD_OPTIONS[name], value)
             setattr(params, name, value)
     if getattr(args, "iterations", None):
         try:
@@ -61,7 +99,10 @@ def parameters_from_args(args: argparse.Namespace) -> FilterParameters:
         except ValueError as exc:
             raise FilterError(f"--iterations {args.iterations!r}: give two whole numbers, e.g. 3,7") from exc
         params.iterations_before, params.iterations_after = before, after
-    params.validate()
+    try:
+        params.validate()
+    except FilterError as exc:
+        raise FilterError(cli_message(str(exc), params)) from exc
     return params
 
 
@@ -70,7 +111,23 @@ def _parse_point(text: str) -> tuple[float, float, float]:
         x, y, z = (float(v) for v in text.split(","))
     except ValueError as exc:
         raise AcetaDeskError(f"--seed {text!r}: give three numbers in mm, e.g. -67,7,62") from exc
+    if not all(map(math.isfinite, (x, y, z))):
+        raise AcetaDeskError(f"--seed {text!r}: give three finite numbers in mm, e.g. -67,7,62")
     return (x, y, z)
+
+
+def _check_segmentation_options(args: argparse.Namespace) -> None:
+    """Refuse values that cannot make sense, before the CT is read."""
+    finite("--lower", args.lower)
+    finite("--upper", args.upper)
+    if args.upper is not None and args.upper <= args.lower:
+        raise AcetaDeskError(f"--upper must be above --lower (got --lower {shown(args.lower)} "
+                             f"--upper {shown(args.upper)})")
+    not_negative("--min-island", args.min_island)
+    source = Path(args.input)
+    if args.series is not None and source.exists() and not source.is_dir():
+        raise LoadError(f"--series picks one series of a DICOM folder, but {source.name} is a file "
+                        "holding one volume: leave --series out")
 
 
 def _progress_printer(enabled: bool):
@@ -104,10 +161,19 @@ def _summary(report: dict) -> str:
     ])
 
 
+def _source_kind(path: Path) -> str:
+    """'DICOM folder', the volume file's whole suffix ('.nii.gz', '.nrrd', ...), or 'file'."""
+    from acetadesk.imaging.files import volume_suffix
+
+    if path.is_dir():
+        return "DICOM folder"
+    return volume_suffix(path) or path.suffix.lower() or "file"
+
+
 def _source_record(volume, args: argparse.Namespace) -> dict:
     """What the report says about the input: geometry and settings, never paths or names."""
     return {
-        "kind": "DICOM folder" if Path(args.input).is_dir() else Path(args.input).suffix.lower() or "file",
+        "kind": _source_kind(Path(args.input)),
         "ct_shape_ijk": list(volume.array.shape[::-1]),
         "ct_spacing_mm": [round(s, 4) for s in volume.spacing],
         "lower_hu": args.lower,
@@ -126,15 +192,19 @@ def cmd_filter(args: argparse.Namespace) -> int:
     from acetadesk.segmentation.crop import parse_box
 
     params = parameters_from_args(args)
+    _check_segmentation_options(args)
     for target in (args.out, args.segmented_out):
         if target and Path(target).suffix.lower() not in MESH_SUFFIXES:
-            raise MeshError(f"cannot write {Path(target).name}: use one of {', '.join(MESH_SUFFIXES)}")
+            raise MeshError(f"cannot write {Path(target).name}: use one of {MESH_FORMATS}")
+    seed = _parse_point(args.seed) if args.seed else None
+    crop = parse_box(args.crop) if args.crop else None
+    if crop is not None and not all(math.isfinite(float(v)) for part in args.crop.split(",")
+                                    for v in part.split(":")):
+        raise AcetaDeskError(f"--crop {args.crop!r}: give finite numbers, X0:X1,Y0:Y1,Z0:Z1 (mm)")
     volume = load_ct(args.input, series_uid=args.series)
     mask = read_volume_file(args.mask) if args.mask else None
     options = SegmentationOptions(
-        lower_hu=args.lower, upper_hu=args.upper,
-        seed_mm=_parse_point(args.seed) if args.seed else None,
-        crop_mm=parse_box(args.crop) if args.crop else None,
+        lower_hu=args.lower, upper_hu=args.upper, seed_mm=seed, crop_mm=crop,
         min_island_mm3=args.min_island, mask=mask, mask_label=args.label)
     task = Task(_progress_printer(not args.quiet))
     outcome = run_pipeline(volume, options, params, task)
@@ -178,8 +248,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("filter", help="CT to printable, fracture-preserving shell")
     p.add_argument("input", help="DICOM folder, or NIfTI/NRRD/MHA file")
-    p.add_argument("--out", required=True, help="shell file (.stl, .3mf, .obj or .ply)")
-    p.add_argument("--segmented-out", help="also write the unfiltered segmentation's surface")
+    p.add_argument("--out", required=True, help=f"shell file ({MESH_FORMATS})")
+    p.add_argument("--segmented-out", help="also write the unfiltered segmentation's surface (same formats)")
     p.add_argument("--report", help="JSON report (parameters, stage timings, mesh statistics, checks)")
     p.add_argument("--series", help="series UID or index (see `acetadesk series`)")
     p.add_argument("--lower", type=float, default=250.0, help="lower threshold, HU (default 250)")

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import threading
 import time
 from pathlib import Path
 
+from acetadesk.commands.checks import not_negative, positive
 from acetadesk.errors import PrintingError
 
 
@@ -33,7 +35,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     pr = subparsers.add_parser("print", help="stream G-code to the printer over USB")
     pr.add_argument("gcode", type=Path, nargs="?")
     pr.add_argument("--port", help="serial port (e.g. /dev/ttyACM0, COM3) or pyserial URL")
-    pr.add_argument("--baud", type=int, default=250000)
+    pr.add_argument("--baud", type=int, default=250000, help="serial speed (default 250000, the UM2's)")
     pr.add_argument("--list-ports", action="store_true", help="list USB serial ports and exit")
     pr.add_argument("--case", default="unlabelled", help="de-identified case label for the job record")
     pr.add_argument("--sd-upload", metavar="NAME",
@@ -43,7 +45,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     jb = subparsers.add_parser("jobs", help="list the slice and print jobs of the print room")
     jb.add_argument("--json", action="store_true")
-    jb.add_argument("--limit", type=int, default=50)
+    jb.add_argument("--limit", type=int, default=50, help="the newest N jobs (default 50; 0: all)")
     jb.add_argument("--note", nargs=2, metavar=("ID", "TEXT"), help="add an operator's note to a job")
     jb.set_defaults(func=cmd_jobs)
 
@@ -67,6 +69,8 @@ def _orientation(text: str):
         rx, ry, rz = (float(v) for v in text.split(","))
     except ValueError as exc:
         raise PrintingError(f"--orient {text!r}: use auto, paper, asis or three angles like 90,0,45") from exc
+    if not all(math.isfinite(v) for v in (rx, ry, rz)):
+        raise PrintingError(f"--orient {text!r}: the three angles must be finite numbers, like 90,0,45")
     return Orientation(rotation_from_euler_deg(rx, ry, rz), f"manual {rx:g},{ry:g},{rz:g} deg")
 
 
@@ -82,6 +86,20 @@ def _progress_printer(enabled: bool):
     return show
 
 
+def _check_inputs(models: list[Path], profile, overrides: dict, flavor: str | None = None) -> list:
+    """Read every model and resolve the settings before any job is recorded.
+
+    A user's mistake (a typo in a path, a folder, a file that is not a model or holds no triangles,
+    an unknown --set key) is then refused with exit status 2 and leaves no failed job in the print
+    room; the meshes read are what gets sliced.
+    """
+    from acetadesk.printing.slicer import load_mesh
+
+    meshes = [load_mesh(m) for m in models]
+    profile.resolve(overrides, flavor)
+    return meshes
+
+
 def cmd_estimate(args: argparse.Namespace) -> int:
     """``acetadesk estimate MODEL [MORE ...] [--json]``."""
     from acetadesk.printing.estimate import estimate_model, format_duration, reduction_percent
@@ -89,18 +107,20 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     from acetadesk.printing.profiles import get_profile, parse_assignments
     from acetadesk.progress import Task
 
+    not_negative("--price-per-kg", args.price_per_kg)
     profile = get_profile(args.profile)
     overrides = parse_assignments(args.set)
     orientation = _orientation(args.orient)
+    meshes = _check_inputs(args.models, profile, overrides)
     results = []
     with JobRecord() as record:
-        for model in args.models:
+        for model, mesh in zip(args.models, meshes, strict=True):
             job = record.start("estimate", args.case, model=model, printer=profile.name,
                                settings={**profile.settings, **overrides})
             try:
                 task = Task(progress=_progress_printer(not args.json and sys.stderr.isatty()))
-                est = estimate_model(model, profile, overrides, price_per_kg=args.price_per_kg,
-                                     orientation=orientation, task=task)
+                est = estimate_model(mesh, profile, overrides, price_per_kg=args.price_per_kg,
+                                     orientation=orientation, task=task, model_name=Path(model).name)
             except BaseException as exc:
                 record.finish(job, "cancelled" if isinstance(exc, KeyboardInterrupt) else "failed", str(exc))
                 raise
@@ -140,12 +160,16 @@ def cmd_slice(args: argparse.Namespace) -> int:
 
     profile = get_profile(args.profile)
     overrides = parse_assignments(args.set)
+    orientation = _orientation(args.orient)
+    if args.out.is_dir():
+        raise PrintingError(f"--out {args.out} is a folder; give the G-code file to write")
+    (mesh,) = _check_inputs([args.model], profile, overrides, args.flavor)
     with JobRecord() as record:
         job = record.start("slice", args.case, model=args.model, printer=profile.name,
                            settings={**profile.settings, **overrides})
         try:
-            result = slice_model(args.model, args.out, profile, overrides, flavor=args.flavor,
-                                 orientation=_orientation(args.orient),
+            result = slice_model(mesh, args.out, profile, overrides, flavor=args.flavor,
+                                 orientation=orientation, model_name=Path(args.model).name,
                                  task=Task(progress=_progress_printer(sys.stderr.isatty())))
         except BaseException as exc:
             record.finish(job, "cancelled" if isinstance(exc, KeyboardInterrupt) else "failed", str(exc))
@@ -169,6 +193,7 @@ def cmd_print(args: argparse.Namespace) -> int:
     from acetadesk.printing.jobs import JobRecord, PrintJobRecorder
     from acetadesk.printing.sdcard import write_to_card
 
+    positive("--baud", args.baud)
     if args.list_ports:
         for p in list_ports():
             mark = "*" if p.likely_printer else " "
@@ -247,6 +272,9 @@ def cmd_jobs(args: argparse.Namespace) -> int:
     """``acetadesk jobs [--json]``."""
     from acetadesk.printing.jobs import JobRecord
 
+    not_negative("--limit", args.limit)
+    if args.note and not args.note[0].isdigit():
+        raise PrintingError(f"--note {args.note[0]!r}: give the job's number first (see acetadesk jobs)")
     with JobRecord() as record:
         if args.note:
             record.add_note(int(args.note[0]), args.note[1])

@@ -15,7 +15,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                               description="List the DICOM series under PATH (searched "
                               "recursively): index, modality, description, images, spacing, "
                               "and whether each is a usable CT volume.")
-    p.add_argument("path", metavar="PATH", help="a DICOM folder")
+    p.add_argument("path", metavar="PATH", help="a DICOM folder (a volume file needs no listing)")
     p.add_argument("--show-patient", action="store_true",
                    help="also print the patient's name and ID (on the screen only)")
     p.set_defaults(func=run)
@@ -77,7 +77,14 @@ def run(args: argparse.Namespace) -> int:
     if not folder.exists():
         raise LoadError(f"No such folder: {folder}. Check the path.")
     if not folder.is_dir():
-        folder = folder.parent
+        from acetadesk.imaging.files import volume_suffix
+
+        if volume_suffix(folder):
+            raise LoadError(f"{folder.name} is a volume file, not a DICOM folder: it holds one volume "
+                            f"and no series to list. Open it directly with `acetadesk filter {folder}` "
+                            "or in the window.")
+        raise LoadError(f"{folder.name} is a file: give the folder that holds the DICOM series "
+                        f"(e.g. {folder.resolve().parent}).")
     scan = scan_folder(folder)
     if not scan.series:
         raise LoadError(f"No DICOM series under {folder} ({scan.files_seen} files, "

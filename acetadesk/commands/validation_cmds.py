@@ -5,9 +5,11 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 from pathlib import Path
 
+from acetadesk.commands.checks import finite, positive, shown
 from acetadesk.errors import ValidationError
 from acetadesk.progress import Task
 
@@ -83,6 +85,35 @@ def _filter_parameters(path: str | None) -> dict | None:
     return doc
 
 
+def _check_numbers(args: argparse.Namespace) -> None:
+    """Refuse values that cannot make sense before anything is read."""
+    positive("--tolerance", args.tolerance)
+    finite("--min-within", args.min_within)
+    if not 0 < args.min_within <= 1:
+        raise ValidationError(f"--min-within is a share of the surface: give a number above 0 and at "
+                              f"most 1 (got {shown(args.min_within)})")
+    finite("--pla-lower-hu", args.pla_lower_hu)
+    finite("--pla-upper-hu", args.pla_upper_hu)
+    if args.pla_upper_hu <= args.pla_lower_hu:
+        raise ValidationError(f"--pla-upper-hu must be above --pla-lower-hu (got {shown(args.pla_lower_hu)} "
+                              f"and {shown(args.pla_upper_hu)})")
+
+
+MM_DECIMALS = 4
+FRACTION_DECIMALS = 6
+
+
+def rounded_summary(summary: dict) -> dict:
+    """The numbers as --json prints them: mm to 4 decimals (0.1 um), fractions to 6; the result
+    itself (and the report's validation.json) keeps full precision."""
+    out = {}
+    for key, value in summary.items():
+        if isinstance(value, float) and math.isfinite(value):
+            value = round(value, MM_DECIMALS if key.endswith("_mm") else FRACTION_DECIMALS)
+        out[key] = value
+    return out
+
+
 def run_validate(args: argparse.Namespace) -> int:
     """Validate one printed model; print the numbers; write the report if asked."""
     from acetadesk.validation.geometry import load_mesh
@@ -98,8 +129,7 @@ def run_validate(args: argparse.Namespace) -> int:
     if (args.landmarks_planned is None) != (args.landmarks_printed is None):
         raise ValidationError("Give both --landmarks-planned and --landmarks-printed, or neither "
                               "(automatic alignment).")
-    if args.tolerance <= 0 or not 0 < args.min_within <= 1:
-        raise ValidationError("--tolerance must be positive and --min-within in (0, 1].")
+    _check_numbers(args)
     task = Task(progress=_progress_logger())
     planned = load_mesh(args.planned)
     printed = load_printed(args.printed, task=task)
@@ -120,7 +150,7 @@ def run_validate(args: argparse.Namespace) -> int:
                                                 "landmarks_printed", "filter_parameters")}
         report = write_report(result, args.report, args.case, inputs)
     if args.json:
-        out = result.summary()
+        out = rounded_summary(result.summary())
         if report is not None:
             out["report"] = str(report)
         print(json.dumps(out))

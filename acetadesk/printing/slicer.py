@@ -79,6 +79,9 @@ def load_mesh(source: Path | str | trimesh.Trimesh | Any) -> trimesh.Trimesh:
         mesh = source
     elif isinstance(source, str | os.PathLike):
         path = Path(source)
+        if path.is_dir():
+            raise MeshError(f"{path} is a folder, not a model file; give the model file "
+                            "(STL, OBJ, PLY or 3MF) itself")
         if not path.is_file():
             raise MeshError(f"model file {path} does not exist")
         if path.suffix.lower() not in MODEL_SUFFIXES:

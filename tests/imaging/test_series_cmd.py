@@ -38,3 +38,23 @@ def test_bad_folder_is_one_line_error(tmp_path, capsys, make):
     assert main(["series", str(target)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("acetadesk: ") and err.count("\n") == 1 and "Traceback" not in err
+
+
+@pytest.mark.parametrize("name", ["ct.nii.gz", "ct.nii", "ct.nrrd", "ct.mha"])
+def test_a_volume_file_is_sent_to_filter(tmp_path, capsys, name):
+    volume = tmp_path / name
+    volume.write_bytes(b"not read: the name says what it is")
+    assert main(["series", str(volume)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith(f"acetadesk: {name} is a volume file, not a DICOM folder")
+    assert f"acetadesk filter {volume}" in err and "window" in err
+
+
+def test_another_file_asks_for_its_folder(write_series, tmp_path, capsys):
+    _, files = write_series(folder=tmp_path / "ct")  # a real DICOM file: its folder is not scanned
+    assert main(["series", str(files[0])]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err == (f"acetadesk: {files[0].name} is a file: give the folder that holds the "
+                            f"DICOM series (e.g. {files[0].resolve().parent}).\n")

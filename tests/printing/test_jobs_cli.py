@@ -222,3 +222,83 @@ def test_cli_warns_about_an_open_model_and_names_a_broken_file(engine, tmp_path,
     err = capsys.readouterr().err
     assert "garbage.stl holds no triangles" in err and "export the model again" in err
     assert "Traceback" not in err
+
+
+def _job_ids(capsys) -> set[int]:
+    capsys.readouterr()
+    assert main(["jobs", "--json", "--limit", "0"]) == 0
+    return {j["id"] for j in json.loads(capsys.readouterr().out)}
+
+
+def test_input_mistakes_are_refused_before_a_job_is_recorded(cura_resources, tmp_path, capsys):
+    good = tmp_path / "box.stl"
+    box(20, 20, 6).export(good)
+    garbage = tmp_path / "garbage.stl"
+    garbage.write_text("this is not a model\n")
+    notes = tmp_path / "notes.txt"
+    notes.write_text("a text file\n")
+    folder = tmp_path / "models"
+    folder.mkdir()
+    cases = [
+        (["estimate", str(tmp_path / "missing.stl")], "model file " + str(tmp_path / "missing.stl")
+         + " does not exist"),
+        (["estimate", str(folder)], f"{folder} is a folder, not a model file"),
+        (["estimate", str(notes)], "cannot read .txt models"),
+        (["estimate", str(garbage)], "garbage.stl holds no triangles"),
+        (["estimate", str(good), str(tmp_path / "typo.stl")], "typo.stl does not exist"),
+        (["estimate", str(good), "--price-per-kg", "-3"], "--price-per-kg must not be negative (got -3)"),
+        (["estimate", str(good), "--price-per-kg", "nan"], "--price-per-kg must be a finite number"),
+        (["estimate", str(good), "--orient", "90,nan,0"], "the three angles must be finite numbers"),
+        (["slice", str(garbage), "--out", str(tmp_path / "g.gcode")], "garbage.stl holds no triangles"),
+        (["slice", str(folder), "--out", str(tmp_path / "g.gcode")], "is a folder, not a model file"),
+        (["slice", str(good), "--out", str(folder)], "is a folder; give the G-code file"),
+        (["slice", str(good), "--out", str(tmp_path / "g.gcode"), "--set", "infil=20"],
+         "not a Cura setting"),
+        (["print", str(tmp_path / "j.gcode"), "--port", "loop://", "--baud", "0"],
+         "--baud must be a positive number (got 0)"),
+        (["jobs", "--limit", "-1"], "--limit must not be negative (got -1)"),
+        (["jobs", "--note", "x", "text"], "give the job's number first"),
+    ]
+    before = _job_ids(capsys)
+    for argv, message in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.startswith("acetadesk: ") and err.count("\n") == 1, (argv, err)
+        assert message in err, (argv, err)
+    assert _job_ids(capsys) == before  # the print room shows none of these
+
+    # a model that reads but cannot be sliced (too large for the printer) is a failed job
+    huge = tmp_path / "huge.stl"
+    box(400, 400, 400).export(huge)
+    assert main(["estimate", str(huge), "--orient", "asis", "--case", "T-big"]) == 2
+    assert "huge.stl" not in capsys.readouterr().out
+    new = _job_ids(capsys) - before
+    assert len(new) == 1
+    with JobRecord() as record:
+        row = record.get(new.pop())
+    assert row["outcome"] == "failed" and row["case_label"] == "T-big" and row["model_file"] == "huge.stl"
+
+
+def _run_into_closed_reader(argv: list[str], env: dict, read_first_line: bool) -> subprocess.CompletedProcess:
+    """Run the CLI with stdout into a pipe whose reader closes early (like `| head -1`)."""
+    proc = subprocess.Popen([sys.executable, "-m", "acetadesk", *argv], cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    if read_first_line:
+        assert proc.stdout.readline()
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    proc.wait(timeout=120)
+    return subprocess.CompletedProcess(argv, proc.returncode, "", err)
+
+
+def test_a_closed_stdout_ends_quietly(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(REPO), "ACETADESK_HOME": str(tmp_path / "home")}
+    empty = _run_into_closed_reader(["jobs", "--json"], env, read_first_line=False)  # fails at the flush
+    with JobRecord(tmp_path / "home" / "data" / "jobs.sqlite") as record:
+        for i in range(400):  # far more JSON than a pipe holds: the write itself fails
+            record.finish(record.start("estimate", f"T-{i}"), "finished", "estimated " * 20)
+    full = _run_into_closed_reader(["jobs", "--json", "--limit", "0"], env, read_first_line=True)
+    version = _run_into_closed_reader(["--version"], env, read_first_line=False)
+    for proc in (empty, full, version):
+        assert proc.stderr == "", proc.stderr  # no BrokenPipeError traceback, no "Exception ignored"
+        assert proc.returncode == 141, proc.args  # 128 + SIGPIPE, as a shell reports for `cat`

@@ -14,6 +14,7 @@ import pytest
 from matplotlib.image import imread
 
 from acetadesk.cli import main
+from acetadesk.errors import MeshError
 from acetadesk.validation.geometry import apply_matrix
 from acetadesk.validation.landmarks import Landmarks, write_landmarks_json
 
@@ -69,11 +70,15 @@ def test_validate_json_and_report(case_files, capsys, artifacts_dir):
     page = (report / "report.html").read_text()
     assert f"{doc['mad_mm']:.2f}" in page and "RMS error registration" in page
     assert "data:image/png;base64," in page
+    # printed rounded (mm to 4 decimals, shares to 6: no 0.9999999999999999), stored in full
+    for key, value in doc.items():
+        if isinstance(value, float):
+            assert value == round(value, 4 if key.endswith("_mm") else 6), (key, value)
     stored = json.loads((report / "validation.json").read_text())
-    assert stored["summary"]["mad_mm"] == pytest.approx(doc["mad_mm"])
+    assert stored["summary"]["mad_mm"] == pytest.approx(doc["mad_mm"], abs=5e-5)
     with (report / "validation.csv").open() as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 1 and float(rows[0]["max_mm"]) == pytest.approx(doc["max_mm"])
+    assert len(rows) == 1 and float(rows[0]["max_mm"]) == pytest.approx(doc["max_mm"], abs=5e-5)
     img = imread(report / "distance_views.png")
     assert img.shape[1] > 1000 and img[..., :3].std() > 0.05  # a picture, not a blank canvas
     assert (report / "planned_distance.vtp").stat().st_size > 10_000
@@ -112,7 +117,13 @@ def test_cohort_table(case_files, capsys, tmp_path):
     [(["--landmarks-planned", "X"], "both --landmarks-planned"),
      (["--landmarks-planned", "{d}/two.json", "--landmarks-printed", "{d}/two.json"], "at least 3"),
      (["--landmarks-planned", "{d}/line.json", "--landmarks-printed", "{d}/line.json"], "one line"),
-     (["--no-refine"], "give landmark files")],
+     (["--no-refine"], "give landmark files"),
+     (["--tolerance", "-1"], "--tolerance must be a positive number (got -1)"),
+     (["--tolerance", "nan"], "--tolerance must be a finite number (got nan)"),
+     (["--min-within", "1.5"], "--min-within is a share of the surface"),
+     (["--min-within", "nan"], "--min-within must be a finite number (got nan)"),
+     (["--pla-lower-hu=-inf"], "--pla-lower-hu must be a finite number (got -inf)"),
+     (["--pla-lower-hu", "-200", "--pla-upper-hu", "-900"], "--pla-upper-hu must be above --pla-lower-hu")],
 )
 def test_user_mistakes_are_one_line_errors(case_files, capsys, extra, match):
     (case_files / "two.json").write_text(json.dumps([[0, 0, 0], [10, 0, 0]]))
@@ -122,6 +133,30 @@ def test_user_mistakes_are_one_line_errors(case_files, capsys, extra, match):
     code, _, err = _run(capsys, argv + [a.format(d=case_files) for a in extra])
     assert code == 2
     assert match in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_text_file_named_stl_is_one_line_without_vtk_noise(case_files, tmp_path):
+    fake = tmp_path / "fake.stl"
+    fake.write_text("this is not a mesh\n")
+    proc = subprocess.run([sys.executable, "-m", "acetadesk", "validate", "--planned", str(fake),
+                           "--printed", str(case_files / "printed.stl")], capture_output=True,
+                          text=True, timeout=300, cwd=Path(__file__).resolve().parents[2])
+    assert proc.returncode == 2
+    assert proc.stderr == ("acetadesk: fake.stl holds no faces; export the model again as a surface "
+                           "mesh.\n")  # no vtkSTLReader lines, no UserWarning
+    assert proc.stdout == ""
+
+
+def test_quiet_vtk_restores_vtk_output(tmp_path):
+    from vtkmodules.vtkCommonCore import vtkObject, vtkOutputWindow
+
+    from acetadesk.validation.geometry import load_mesh
+
+    window, display = vtkOutputWindow.GetInstance(), vtkObject.GetGlobalWarningDisplay()
+    (tmp_path / "empty.ply").write_bytes(b"")
+    with pytest.raises(MeshError, match=r"empty\.ply (holds no faces|could not be read)"):
+        load_mesh(tmp_path / "empty.ply")
+    assert vtkOutputWindow.GetInstance() is window and vtkObject.GetGlobalWarningDisplay() == display
 
 
 def test_missing_printed_file(case_files, capsys):

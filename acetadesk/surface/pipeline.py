@@ -62,6 +62,8 @@ class FilterParameters:
             if f.name in ("projection_min_mm", "offset_mm", "min_opening_mm"):
                 if value < 0:
                     raise FilterError(f"{f.name} must not be negative (got {value})")
+                if not math.isfinite(value):  # nan and inf pass the comparison above
+                    raise FilterError(f"{f.name} must be a finite number (got {value})")
             elif f.name.startswith("iterations"):
                 if int(value) != value or value < 0:
                     raise FilterError(f"{f.name} must be a whole number >= 0 (got {value})")

@@ -66,6 +66,10 @@ def test_filter_refuses_empty_and_bad_parameters():
         SurfaceFilter(FilterParameters(resolution_mm=2.0)).run(pv.Icosphere(radius=30))
     with pytest.raises(FilterError, match="E_S"):
         FilterParameters(subdivide_edge_mm=30.0).validate()
+    for name in ("offset_mm", "projection_min_mm", "min_opening_mm", "thickness_mm", "gap_mm"):
+        for bad in (float("nan"), float("inf")):
+            with pytest.raises(FilterError, match=name):  # the window calls validate() directly
+                FilterParameters(**{name: bad}).validate()
     with pytest.raises(FilterError, match=r"too small|thick"):
         SurfaceFilter().run(pv.Icosphere(radius=0.3))
 

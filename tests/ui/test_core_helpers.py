@@ -193,7 +193,7 @@ def test_display_copy_keeps_the_two_sides_of_a_thin_shell_apart():
 
     outer = pv.Sphere(radius=20.0, theta_resolution=200, phi_resolution=200)
     inner = pv.Sphere(radius=19.2, theta_resolution=200, phi_resolution=200).flip_faces()
-    shell = (outer + inner).extract_surface().triangulate()
+    shell = outer.append_polydata(inner).triangulate()
     small = display_copy(shell, max_faces=8_000)  # a grid cell of this budget is twice the wall
     assert small.n_cells <= 8_500
     r = np.linalg.norm(np.asarray(small.points), axis=1)

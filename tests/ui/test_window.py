@@ -354,6 +354,34 @@ def test_a_click_on_a_piece_in_3d_removes_it(loaded):
             assert c.labelmap.mask[labels == other].all()
 
 
+@pytest.mark.timeout(120)
+def test_the_crop_box_can_be_dragged_in_3d(loaded):
+    """With the crop tool, the crop box is a box in the 3D view, the same as on the slices."""
+    d, w, c = loaded, loaded.w, loaded.c
+    d.wait_3d()
+    view = w.view3d
+    assert view.crop_box_widget_bounds() is None  # only with the crop tool
+    c.set_tool("crop")
+    assert view.crop_box_widget_bounds() == pytest.approx(c.crop_box, abs=1e-3)
+    # dragging the box's faces in 3D (what the widget does at the end of a drag) sets the crop box
+    x0, x1, y0, y1, z0, z1 = c.crop_box
+    inner = (x0 + 10, x1 - 15, y0 + 5, y1 - 5, z0 + 20, z1 - 10)
+    view._box_widget.PlaceWidget(inner)
+    view._box_widget.InvokeEvent("EndInteractionEvent")
+    d.wait(lambda: c.crop_box == pytest.approx(inner, abs=1e-3), 5, "the crop box from 3D")
+    # typed or drawn on a slice: the 3D box follows
+    other = (x0 + 5, x1 - 5, y0 + 5, y1 - 5, z0 + 5, z1 - 5)
+    c.set_crop_box(other)
+    assert view.crop_box_widget_bounds() == pytest.approx(other, abs=1e-3)
+    w.go_to("segment")
+    d.shot("20_crop_box_3d")
+    before = c.labelmap.voxel_count
+    c.crop()
+    d.wait(lambda: not c.busy and c.labelmap.voxel_count < before, 30, "the crop")
+    c.set_tool("navigate")
+    assert view.crop_box_widget_bounds() is None
+
+
 @pytest.mark.timeout(60)
 def test_steps_follow_what_exists_and_the_cli_knows_the_windows(window):
     w = window.w

@@ -65,6 +65,11 @@ class View3D(QWidget):
         controller.surfaceChanged.connect(self._refresh_timer.start)
         controller.modelsChanged.connect(self._refresh_timer.start)
         controller.volumeChanged.connect(self._new_volume)
+        # the crop box as a box to drag in 3D while the crop tool is on, the same box as on the slices
+        self._box_widget = None
+        self._box_shown: tuple[float, ...] | None = None
+        controller.toolChanged.connect(lambda _tool: self.refresh_crop_box())
+        controller.displayChanged.connect(self.refresh_crop_box)
         # keep/remove a piece by clicking it here too: a click (not a drag, which turns the view)
         # with the keep or remove tool; the observers do not stop the camera's own handling
         self._pressed_at: tuple[int, int] | None = None
@@ -165,6 +170,7 @@ class View3D(QWidget):
         if self._closed:
             return
         self.scene = "bed"
+        self.refresh_crop_box()  # the crop box belongs to the case scene only
         p = self.plotter
         for name in ("segmentation", "shell", "validated", "placed", "bed", "build"):
             p.remove_actor(name, render=False)
@@ -203,6 +209,7 @@ class View3D(QWidget):
         if self._closed:
             return
         self.scene = "validate"
+        self.refresh_crop_box()  # the crop box belongs to the case scene only
         p = self.plotter
         for name in ("segmentation", "shell", "placed", "bed", "build", "validated"):
             p.remove_actor(name, render=False)
@@ -221,6 +228,7 @@ class View3D(QWidget):
     def show_case(self) -> None:
         """Back to the segmentation and shell."""
         self.scene = "case"
+        self.refresh_crop_box()  # the crop box belongs to the case scene only
         self.plotter.remove_scalar_bar() if self.plotter.scalar_bars else None
         self._camera_set = False
         self.refresh_case()
@@ -267,6 +275,46 @@ class View3D(QWidget):
         self._update_outline([])
         self.hint.setText("3D view: drag to rotate, wheel to zoom, Shift+drag to pan")
         self.hint.adjustSize()
+
+    # --- the crop box in 3D -------------------------------------------------------------------------
+    def refresh_crop_box(self) -> None:
+        """Show the crop box as a draggable box while the crop tool is on; follow edits elsewhere."""
+        if self._closed:
+            return
+        c = self.c
+        want = c.tool == "crop" and c.crop_box is not None and self.scene == "case"
+        if not want:
+            if self._box_widget is not None:
+                self.plotter.clear_box_widgets()
+                self._box_widget, self._box_shown = None, None
+                self.plotter.render()
+            return
+        box = tuple(float(v) for v in c.crop_box)
+        if self._box_widget is None:
+            self._box_widget = self.plotter.add_box_widget(
+                self._box_moved, bounds=box, factor=1.0, rotation_enabled=False,
+                color="#ffcc33", pass_widget=True, interaction_event="end")
+        elif box != self._box_shown:
+            self._box_widget.PlaceWidget(box)
+        self._box_shown = box
+        self.plotter.render()
+
+    def crop_box_widget_bounds(self) -> tuple[float, ...] | None:
+        """The 3D box's bounds in LPS mm (None when it is not shown)."""
+        if self._box_widget is None:
+            return None
+        import vtk
+
+        poly = vtk.vtkPolyData()
+        self._box_widget.GetPolyData(poly)
+        return tuple(float(v) for v in poly.GetBounds())
+
+    def _box_moved(self, _box, _widget) -> None:
+        bounds = self.crop_box_widget_bounds()
+        if bounds is not None:
+            self._box_shown = bounds
+            # after VTK's event dispatch: the slices repaint, the 3D view renders
+            QTimer.singleShot(0, lambda: self.c.set_crop_box(bounds))
 
     def _pick_press(self, iren, _event) -> None:
         self._pressed_at = tuple(iren.GetEventPosition())
@@ -369,4 +417,7 @@ class View3D(QWidget):
         if not self._closed:
             self._closed = True
             self.stop_scissors()
+            if self._box_widget is not None:
+                self.plotter.clear_box_widgets()
+                self._box_widget = None
             self.plotter.close()

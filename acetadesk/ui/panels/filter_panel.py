@@ -317,7 +317,7 @@ class FilterPanel(QWidget):
     def _progress(self, job: str, stage: str, fraction: float) -> None:
         if job != "Surface filter":
             return
-        self.stage.setText(f"Filter: {stage} ({fraction:.0%})")
+        self.stage.setText(f"Filter: {stage}")  # the bar beside it shows how far the whole job is
         self.bar.setValue(int(fraction * 1000))
 
     def _busy(self, busy: bool) -> None:
@@ -349,7 +349,9 @@ class FilterPanel(QWidget):
         s = rep.get("shell", {})
         checks = rep.get("checks") or {}
         stages = sum((rep.get("timings_s") or {}).values())
-        whole = rep.get("total_s")  # with the segmented model's extraction and writing the files
+        runs = [r for r in case.record if r.step == "filter"]
+        # from the click to the shell on screen, as the status bar says; else the child's own total
+        whole = runs[-1].duration_s if runs else rep.get("total_s")
         took = (f"made in {whole:.0f}\u00a0s (the filter {stages:.0f}\u00a0s)" if whole
                 else f"filter {stages:.0f}\u00a0s")
         nb = "\u00a0"

@@ -79,6 +79,7 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     load = w.panels["load"]
     assert load.series.rowCount() == 1 and load.series.item(0, 1).text() == "usable"
     assert load.patient["name"].text() == "PHANTOM^HEMIPELVIS"  # on screen only
+    assert load.ct_info.text().startswith(f"{phantom_dicom.name}: 120 x 120 x 152 voxels")
     assert w.step == "view" and w.step_enabled("segment") and not w.step_enabled("filter")
     assert c.case is not None and "PHANTOM" not in c.case.label
     # the status bar's message is shown, beside (not under) the HU/position read-out

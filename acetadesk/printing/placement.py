@@ -286,6 +286,15 @@ def paper_orientation(mesh: trimesh.Trimesh, cup: Cup | None = None,
     return _turned_to_rest(mesh, down, PAPER_POSE_LABEL, direction_xy)
 
 
+# the side of the model (patient coordinates, LPS) that faces the bed in an axis pose
+AXIS_SIDES = {"+X": "patient's left side", "-X": "patient's right side", "+Y": "back (posterior)",
+              "-Y": "front (anterior)", "+Z": "upper end (superior)", "-Z": "lower end (inferior)"}
+
+
+def _ordinal(n: int) -> str:
+    return f"{n}{'th' if 10 <= n % 100 <= 20 else {1: 'st', 2: 'nd', 3: 'rd'}.get(n % 10, 'th')}"
+
+
 def candidate_orientations(mesh: trimesh.Trimesh, max_facets: int = 8,
                            direction_xy: Sequence[float] = SUPPORT_LINE_DIRECTION_XY,
                            cup: Cup | None = None) -> list[Orientation]:
@@ -300,7 +309,8 @@ def candidate_orientations(mesh: trimesh.Trimesh, max_facets: int = 8,
         for sign in (1.0, -1.0):
             d = np.zeros(3)
             d[axis] = sign
-            downs.append((d, f"{'+' if sign > 0 else '-'}{name} down"))
+            key = f"{'+' if sign > 0 else '-'}{name}"
+            downs.append((d, f"{AXIS_SIDES[key]} down ({key})"))
     try:
         hull = mesh.convex_hull
         areas = np.asarray(hull.facets_area)
@@ -311,7 +321,8 @@ def candidate_orientations(mesh: trimesh.Trimesh, max_facets: int = 8,
             for rank, idx in enumerate(order[:max_facets]):
                 if areas[idx] < MIN_FACET_AREA_FRACTION * total:
                     break
-                downs.append((normals[idx], f"hull face {rank + 1} down"))
+                which = "largest" if rank == 0 else f"{_ordinal(rank + 1)} largest"
+                downs.append((normals[idx], f"on its {which} flat side (hull face {rank + 1})"))
     except Exception:  # a degenerate hull (flat model): the axis poses remain
         pass
     chosen: list[Orientation] = []

@@ -2,7 +2,7 @@
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test lint bench bundle gui clean
+.PHONY: setup demo test lint bench bundle deb gui clean
 
 setup:
 	./scripts/setup.sh
@@ -25,6 +25,10 @@ gui: setup
 
 bundle: setup
 	./packaging/build_linux.sh
+
+deb: bundle
+	./packaging/build_deb.sh
+	./packaging/check_deb.sh
 
 clean:
 	rm -rf out build dist .pytest_cache tests/_artifacts

@@ -34,7 +34,8 @@ from acetadesk.ui.workers import Job, JobRunner
 log = logging.getLogger(__name__)
 
 AUTOSAVE_DELAY_MS = 800
-WARM_UP_DELAY_MS = 1500  # after the first paint (the bundle shows its window in about 3 s)
+WARM_UP_DELAY_MS = 4000  # after the first paint (the bundle shows its window in about 3 s); a load
+# that is already running imports them itself
 SURFACE_PREVIEW_DELAY_MS = 300
 TOOLS = ("navigate", "measure", "keep", "remove", "scissors", "paint", "erase", "crop")
 
@@ -120,7 +121,11 @@ class Controller(QObject):
         self._loud: set[Job] = set()
         # The CT readers (pydicom, SimpleITK) take ~0.3 s to import: do it in the background soon
         # after start-up, so the first "open" neither waits for it nor stalls the window.
-        QTimer.singleShot(WARM_UP_DELAY_MS, _warm_up_imports)
+        QTimer.singleShot(WARM_UP_DELAY_MS, self, self._warm_up)  # not after this object is gone
+
+    def _warm_up(self) -> None:
+        if not self.jobs.busy:  # a running load imports the readers itself
+            _warm_up_imports()
 
     # --- jobs -----------------------------------------------------------------------------------
     @property

@@ -11,11 +11,13 @@ demo: setup
 	$(BIN)/acetadesk demo --out out/demo
 
 test: setup
-	$(BIN)/ruff check acetadesk tests bench
+	$(BIN)/ruff check acetadesk tests bench scripts packaging
+	$(BIN)/ruff format --check acetadesk tests bench scripts packaging
 	$(BIN)/python -m pytest -q
 
 lint: setup
-	$(BIN)/ruff check acetadesk tests bench
+	$(BIN)/ruff check acetadesk tests bench scripts packaging
+	$(BIN)/ruff format --check acetadesk tests bench scripts packaging
 
 bench: setup
 	$(BIN)/python bench/run_all.py

@@ -81,10 +81,12 @@ class CtReference:
 
     def matches(self, volume: Volume) -> bool:
         """True when `volume` lies on this reference's grid."""
-        return (tuple(volume.array.shape) == tuple(self.shape_kji)
-                and np.allclose(volume.spacing, self.spacing, atol=GEOMETRY_TOL_MM)
-                and np.allclose(volume.origin, self.origin, atol=GEOMETRY_TOL_MM)
-                and np.allclose(np.ravel(volume.direction), self.direction, atol=1e-5))
+        return (
+            tuple(volume.array.shape) == tuple(self.shape_kji)
+            and np.allclose(volume.spacing, self.spacing, atol=GEOMETRY_TOL_MM)
+            and np.allclose(volume.origin, self.origin, atol=GEOMETRY_TOL_MM)
+            and np.allclose(np.ravel(volume.direction), self.direction, atol=1e-5)
+        )
 
 
 @dataclass
@@ -123,12 +125,17 @@ class Case:
     notes: str = ""
     patient: dict[str, str] | None = None  # only when the user asked to keep identity in the case
 
-    def record_step(self, step: str, started: float, parameters: dict | None = None,
-                    result: dict | None = None) -> StepRecord:
+    def record_step(
+        self, step: str, started: float, parameters: dict | None = None, result: dict | None = None
+    ) -> StepRecord:
         """Append what was done; `started` is a `time.time()` taken when the step began."""
-        rec = StepRecord(step, datetime.fromtimestamp(started).astimezone().isoformat(timespec="seconds"),
-                         round(time.time() - started, 3), _jsonable(parameters or {}),
-                         _jsonable(result or {}))
+        rec = StepRecord(
+            step,
+            datetime.fromtimestamp(started).astimezone().isoformat(timespec="seconds"),
+            round(time.time() - started, 3),
+            _jsonable(parameters or {}),
+            _jsonable(result or {}),
+        )
         self.record.append(rec)
         return rec
 
@@ -150,9 +157,18 @@ class Case:
             raise CaseError("this case was saved by a newer AcetaDesk; update the program to open it")
         ct = data.get("ct")
         known = {k: v for k, v in data.items() if k in cls.__dataclass_fields__}
-        known["ct"] = CtReference(**{**ct, "shape_kji": tuple(ct["shape_kji"]),
-                                     "spacing": tuple(ct["spacing"]), "origin": tuple(ct["origin"])}) \
-            if ct else None
+        known["ct"] = (
+            CtReference(
+                **{
+                    **ct,
+                    "shape_kji": tuple(ct["shape_kji"]),
+                    "spacing": tuple(ct["spacing"]),
+                    "origin": tuple(ct["origin"]),
+                }
+            )
+            if ct
+            else None
+        )
         known["record"] = [StepRecord(**r) for r in data.get("record", [])]
         return cls(**known)
 
@@ -201,6 +217,7 @@ def path_reveals_identity(path: str | os.PathLike[str] | None, patient: PatientI
 
 # --- writing --------------------------------------------------------------------------------------
 
+
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=path.parent)
@@ -244,7 +261,7 @@ def pack_mask(mask: np.ndarray) -> np.ndarray:
         return np.packbits(mask, axis=None)
     parts = []
     for k in range(0, mask.shape[0], step):
-        parts.append(np.packbits(mask[k:k + step], axis=None))
+        parts.append(np.packbits(mask[k : k + step], axis=None))
         time.sleep(0)  # let a waiting thread (the UI) take the GIL
     return np.concatenate(parts)
 
@@ -265,6 +282,7 @@ def write_segmentation(path: Path, labelmap: LabelMap) -> None:
     def writer(tmp: Path) -> None:
         with open(tmp, "wb") as fh:
             np.savez(fh, **arrays)  # the payloads are compressed already
+
     _atomic_write_with(path, writer)
 
 
@@ -278,8 +296,10 @@ class SavedSegmentation:
     def labelmap(self, reference: Volume) -> LabelMap:
         """A label map on `reference` holding the mask, whose undo history replays the saved edits."""
         if tuple(reference.array.shape) != tuple(self.mask.shape):
-            raise CaseError(f"the saved segmentation ({self.mask.shape}) does not fit the CT "
-                            f"({reference.array.shape}); open the case with its own CT")
+            raise CaseError(
+                f"the saved segmentation ({self.mask.shape}) does not fit the CT "
+                f"({reference.array.shape}); open the case with its own CT"
+            )
         base = self.mask.copy()
         for ch in reversed(self.changes):
             base[ch.box] ^= ch.xor_patch()
@@ -294,8 +314,9 @@ def read_segmentation(path: Path) -> SavedSegmentation:
     try:
         with np.load(path, allow_pickle=False) as data:
             shape = tuple(int(v) for v in data["shape"])
-            bits = np.unpackbits(np.frombuffer(zlib.decompress(data["mask"].tobytes()), np.uint8),
-                                 count=int(np.prod(shape)))
+            bits = np.unpackbits(
+                np.frombuffer(zlib.decompress(data["mask"].tobytes()), np.uint8), count=int(np.prod(shape))
+            )
             mask = bits.reshape(shape).astype(bool)
             descriptions = json.loads(str(data["descriptions"]))
             changes = []
@@ -303,18 +324,29 @@ def read_segmentation(path: Path) -> SavedSegmentation:
                 box = tuple(slice(int(a), int(b)) for a, b in data[f"c{n}_box"])
                 shp = tuple(int(v) for v in data[f"c{n}_shape"])
                 packed = data[f"c{n}_packed"].tobytes()
-                flipped = int(np.unpackbits(np.frombuffer(zlib.decompress(packed), np.uint8),
-                                            count=int(np.prod(shp))).sum())
+                flipped = int(
+                    np.unpackbits(
+                        np.frombuffer(zlib.decompress(packed), np.uint8), count=int(np.prod(shp))
+                    ).sum()
+                )
                 changes.append(Change(desc, box, shp, packed, flipped))  # type: ignore[arg-type]
     except (OSError, KeyError, ValueError, zlib.error) as exc:
-        raise CaseError(f"the segmentation in {path.parent.name} is damaged ({exc}); "
-                        "recover the autosave or segment again") from exc
+        raise CaseError(
+            f"the segmentation in {path.parent.name} is damaged ({exc}); "
+            "recover the autosave or segment again"
+        ) from exc
     return SavedSegmentation(mask, changes)
 
 
-def save_case(folder: str | os.PathLike[str], case: Case, labelmap: LabelMap | None = None,
-              meshes: dict[str, Any] | None = None, *, ct_volume: Volume | None = None,
-              include_patient: bool = False) -> Path:
+def save_case(
+    folder: str | os.PathLike[str],
+    case: Case,
+    labelmap: LabelMap | None = None,
+    meshes: dict[str, Any] | None = None,
+    *,
+    ct_volume: Volume | None = None,
+    include_patient: bool = False,
+) -> Path:
     """Write the case into `folder` (created if needed); returns the folder.
 
     Only what is passed is (re)written: `labelmap` the segmentation, `meshes` (name -> PolyData, or
@@ -324,8 +356,12 @@ def save_case(folder: str | os.PathLike[str], case: Case, labelmap: LabelMap | N
     folder = Path(folder)
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        if ct_volume is not None and case.ct is not None and not include_patient \
-                and path_reveals_identity(case.ct.path, ct_volume.patient):
+        if (
+            ct_volume is not None
+            and case.ct is not None
+            and not include_patient
+            and path_reveals_identity(case.ct.path, ct_volume.patient)
+        ):
             if not (folder / EMBEDDED_CT).is_file():
                 _write_embedded_ct(folder / EMBEDDED_CT, ct_volume)
             case.ct.embedded = EMBEDDED_CT
@@ -335,20 +371,29 @@ def save_case(folder: str | os.PathLike[str], case: Case, labelmap: LabelMap | N
             case.history = labelmap.history()
         for name, mesh in (meshes or {}).items():
             _save_model(folder, case, name, mesh)
-        case.patient = _patient_fields(ct_volume.patient) if include_patient and ct_volume is not None \
+        case.patient = (
+            _patient_fields(ct_volume.patient)
+            if include_patient and ct_volume is not None
             else (case.patient if include_patient else None)
+        )
         case.modified = now_iso()
         text = json.dumps(_jsonable(case.to_json()), indent=1)
         _atomic_write_bytes(folder / MANIFEST, text.encode("utf-8"))
     except OSError as exc:
-        raise CaseError(f"cannot save the case in {folder}: {exc.strerror or exc}; choose a folder "
-                        "you can write to, with free space") from exc
+        raise CaseError(
+            f"cannot save the case in {folder}: {exc.strerror or exc}; choose a folder "
+            "you can write to, with free space"
+        ) from exc
     return folder
 
 
 def _patient_fields(p: PatientInfo) -> dict[str, str]:
-    return {"name": p.name, "patient_id": p.patient_id, "birth_date": p.birth_date,
-            "study_date": p.study_date}
+    return {
+        "name": p.name,
+        "patient_id": p.patient_id,
+        "birth_date": p.birth_date,
+        "study_date": p.study_date,
+    }
 
 
 def _write_embedded_ct(path: Path, volume: Volume) -> None:
@@ -358,11 +403,15 @@ def _write_embedded_ct(path: Path, volume: Volume) -> None:
 
     def writer(tmp: Path) -> None:
         sitk.WriteImage(img, str(tmp), useCompression=True)
+
     _atomic_write_with(path, writer)
 
 
-MODEL_FILES = {"shell": "models/shell.stl", "segmentation": "models/segmentation.stl",
-               "surface": "models/surface.vtp"}
+MODEL_FILES = {
+    "shell": "models/shell.stl",
+    "segmentation": "models/segmentation.stl",
+    "surface": "models/surface.vtp",
+}
 
 
 def _save_model(folder: Path, case: Case, name: str, mesh: Any) -> None:
@@ -380,8 +429,12 @@ def _save_model(folder: Path, case: Case, name: str, mesh: Any) -> None:
 
     _atomic_write_with(target, lambda tmp: write_mesh(mesh, tmp))
     stats = mesh_stats(mesh)
-    case.models[name] = {"file": rel, "vertices": stats["vertices"], "faces": stats["faces"],
-                         "saved": now_iso()}
+    case.models[name] = {
+        "file": rel,
+        "vertices": stats["vertices"],
+        "faces": stats["faces"],
+        "saved": now_iso(),
+    }
 
 
 def copy_file_into(folder: str | os.PathLike[str], source: str | os.PathLike[str], sub: str) -> str:
@@ -396,6 +449,7 @@ def copy_file_into(folder: str | os.PathLike[str], source: str | os.PathLike[str
 
 
 # --- reading --------------------------------------------------------------------------------------
+
 
 @dataclass
 class OpenedCase:
@@ -437,8 +491,10 @@ class OpenedCase:
             return self.folder / ct.embedded, None
         if ct.path and Path(ct.path).exists():
             return Path(ct.path), ct.series_uid
-        raise CaseError(f"the case's CT is no longer at {ct.path or 'its saved place'}; put it back, "
-                        "or load the CT again and re-segment")
+        raise CaseError(
+            f"the case's CT is no longer at {ct.path or 'its saved place'}; put it back, "
+            "or load the CT again and re-segment"
+        )
 
     def load_ct(self, task=None) -> Volume:
         """Load the case's CT and check it is the grid the segmentation was made on."""
@@ -448,8 +504,10 @@ class OpenedCase:
         volume = load_ct(path, uid, task)
         assert self.case.ct is not None
         if not self.case.ct.matches(volume):
-            raise CaseError(f"the CT at {path} is not the one this case was made on (its grid "
-                            "differs); choose the original series")
+            raise CaseError(
+                f"the CT at {path} is not the one this case was made on (its grid "
+                "differs); choose the original series"
+            )
         return volume
 
 
@@ -468,8 +526,7 @@ def open_case(folder: str | os.PathLike[str]) -> OpenedCase:
     folder = Path(folder)
     manifest = folder / MANIFEST
     if not manifest.is_file():
-        raise CaseError(f"{folder} is not an AcetaDesk case (no {MANIFEST}); choose a "
-                        f"{CASE_SUFFIX} folder")
+        raise CaseError(f"{folder} is not an AcetaDesk case (no {MANIFEST}); choose a {CASE_SUFFIX} folder")
     try:
         data = json.loads(manifest.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
@@ -482,6 +539,7 @@ def open_case(folder: str | os.PathLike[str]) -> OpenedCase:
 
 
 # --- autosave and recovery ------------------------------------------------------------------------
+
 
 def autosave_root() -> Path:
     """Where unsaved cases are autosaved."""
@@ -564,8 +622,11 @@ def recoverable_sessions() -> list[Recovery]:
         except CaseError:
             lock.unlink(missing_ok=True)
             continue
-        out.append(Recovery(lock, folder, case.label, case.modified,
-                            folder.parent.resolve() == autosave_root().resolve()))
+        out.append(
+            Recovery(
+                lock, folder, case.label, case.modified, folder.parent.resolve() == autosave_root().resolve()
+            )
+        )
     return out
 
 

@@ -31,8 +31,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="CT of an acetabular fracture to a hollow, fracture-preserving 3D-printable shell.",
     )
     parser.add_argument("--version", action="store_true", help="print versions and exit")
-    parser.add_argument("--self-test", action="store_true",
-                        help="headless check: sample case, filter, slice; exit 0 when all work")
+    parser.add_argument(
+        "--self-test",
+        action="store_true",
+        help="headless check: sample case, filter, slice; exit 0 when all work",
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:

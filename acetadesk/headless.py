@@ -56,7 +56,8 @@ def segment(volume: Volume, options: SegmentationOptions, task: Task | None = No
         if options.mask.array.shape != volume.array.shape:
             raise SegmentationError(
                 f"the mask grid {options.mask.array.shape} differs from the CT {volume.array.shape}; "
-                "resample the mask onto the CT first")
+                "resample the mask onto the CT first"
+            )
         arr = options.mask.array
         mask = arr == options.mask_label if options.mask_label is not None else arr > 0
         labelmap.set_mask(mask, "Mask" + (f" label {options.mask_label}" if options.mask_label else ""))
@@ -65,7 +66,8 @@ def segment(volume: Volume, options: SegmentationOptions, task: Task | None = No
     if labelmap.voxel_count == 0:
         raise SegmentationError(
             f"nothing in the CT lies above {options.lower_hu:g} HU; lower the threshold or check "
-            "that the image is in Hounsfield units")
+            "that the image is in Hounsfield units"
+        )
     task.report("segment", 0.3)
     if options.crop_mm is not None:
         crop.crop_to_box(labelmap, options.crop_mm)
@@ -78,8 +80,9 @@ def segment(volume: Volume, options: SegmentationOptions, task: Task | None = No
     return labelmap
 
 
-def run_pipeline(volume: Volume, options: SegmentationOptions, parameters: FilterParameters,
-                 task: Task | None = None) -> PipelineOutcome:
+def run_pipeline(
+    volume: Volume, options: SegmentationOptions, parameters: FilterParameters, task: Task | None = None
+) -> PipelineOutcome:
     """Segment, extract the segmented model M, run the surface filter."""
     task = task or Task()
     timings: dict[str, float] = {}
@@ -95,9 +98,14 @@ def run_pipeline(volume: Volume, options: SegmentationOptions, parameters: Filte
     return PipelineOutcome(labelmap, segmented, result, timings)
 
 
-def write_outputs(outcome: PipelineOutcome, shell_path: Path, segmented_path: Path | None,
-                  report_path: Path | None, source: dict,
-                  intermediates_dir: Path | None = None) -> dict:
+def write_outputs(
+    outcome: PipelineOutcome,
+    shell_path: Path,
+    segmented_path: Path | None,
+    report_path: Path | None,
+    source: dict,
+    intermediates_dir: Path | None = None,
+) -> dict:
     """Write the shell, the segmented model, the JSON report and optionally the intermediate surfaces."""
     write_mesh(outcome.result.shell, shell_path)
     if segmented_path is not None:
@@ -118,8 +126,7 @@ def write_outputs(outcome: PipelineOutcome, shell_path: Path, segmented_path: Pa
         "segmented_model": mesh_stats(outcome.segmented),
         "timings_s": {k: round(v, 3) for k, v in outcome.timings_s.items()},
         "filter": outcome.result.report(),
-        "outputs": {"shell": str(shell_path),
-                    "segmented": str(segmented_path) if segmented_path else None},
+        "outputs": {"shell": str(shell_path), "segmented": str(segmented_path) if segmented_path else None},
         "peak_memory_mb": round(peak_memory_mb(), 1),
     }
     if report_path is not None:

@@ -57,8 +57,17 @@ def sd_box(p: np.ndarray, centre, axes: np.ndarray, half, rounding: float) -> np
     return outside + inside - rounding
 
 
-def sd_wing(p: np.ndarray, centre, axes: np.ndarray, half_u: float, half_v: float,
-            bend: float, fossa_mm: float, crest_mm: float, rounding: float) -> np.ndarray:
+def sd_wing(
+    p: np.ndarray,
+    centre,
+    axes: np.ndarray,
+    half_u: float,
+    half_v: float,
+    bend: float,
+    fossa_mm: float,
+    crest_mm: float,
+    rounding: float,
+) -> np.ndarray:
     """Distance-like field of a curved wing: thin in the middle (fossa), thick at the rim (crest).
 
     `axes` rows are (u: along the wing, v: up the wing, w: through it); the mid-surface bows by
@@ -127,8 +136,9 @@ class PhantomGeometry:
         self.ischium = (c + np.array([0.0, 18.0, -22.0]), np.array([-78.0, 28.0, -70.0]), 12.0)
         isch_axis = _unit(self.ischium[1] - self.ischium[0])
         self.gaps = (
-            FractureGap("ischium 1 mm", 1.0, tuple(0.5 * (self.ischium[0] + self.ischium[1])),
-                        tuple(isch_axis), 16.0),
+            FractureGap(
+                "ischium 1 mm", 1.0, tuple(0.5 * (self.ischium[0] + self.ischium[1])), tuple(isch_axis), 16.0
+            ),
             FractureGap("acetabular roof 2 mm", 2.0, tuple(c + 32.0 * sup), tuple(np.cross(a, sup)), 20.0),
             FractureGap("anterior wall 3 mm", 3.0, tuple(c - 32.0 * post), tuple(tan), 20.0),
             FractureGap("posterior wall 4 mm", 4.0, tuple(c + 32.0 * post), tuple(tan), 22.0),
@@ -206,8 +216,9 @@ class PhantomSpec:
     geometry: PhantomGeometry = field(default_factory=PhantomGeometry)
 
 
-def _tissue_hu(p: np.ndarray, bone: np.ndarray, geo: PhantomGeometry, voxel: float,
-               rng_field: np.ndarray) -> np.ndarray:
+def _tissue_hu(
+    p: np.ndarray, bone: np.ndarray, geo: PhantomGeometry, voxel: float, rng_field: np.ndarray
+) -> np.ndarray:
     """HU of every point, before blur and noise."""
     r = np.sqrt((p[..., 0] / 140.0) ** 2 + (p[..., 1] / 105.0) ** 2)
     hu = np.where(r <= 1.0, 40.0, -1000.0)
@@ -232,7 +243,8 @@ def make_phantom(spec: PhantomSpec | None = None, task: Task | None = None) -> V
     rng = np.random.default_rng(spec.seed)
     # smooth random field for cancellous density, in [-1, 1]
     coarse = ndimage.gaussian_filter(
-        rng.standard_normal((len(zs) // 8 + 2, len(ys) // 8 + 2, len(xs) // 8 + 2)), 1.0)
+        rng.standard_normal((len(zs) // 8 + 2, len(ys) // 8 + 2, len(xs) // 8 + 2)), 1.0
+    )
     coarse /= np.abs(coarse).max() + 1e-9
     jj8, ii8 = np.meshgrid(np.arange(len(ys)) / 8.0, np.arange(len(xs)) / 8.0, indexing="ij")
 
@@ -240,6 +252,7 @@ def make_phantom(spec: PhantomSpec | None = None, task: Task | None = None) -> V
         kk8 = np.broadcast_to(np.arange(a, b)[:, None, None] / 8.0, (b - a, *jj8.shape))
         coords = np.stack([kk8, np.broadcast_to(jj8, kk8.shape), np.broadcast_to(ii8, kk8.shape)])
         return ndimage.map_coordinates(coarse, coords, order=1).astype(np.float32)
+
     out = np.empty((len(zs), len(ys), len(xs)), dtype=np.int16)
     yy, xx = np.meshgrid(ys, xs, indexing="ij")
     voxel = float(np.mean(spec.spacing))
@@ -259,34 +272,50 @@ def make_phantom(spec: PhantomSpec | None = None, task: Task | None = None) -> V
         hu = _tissue_hu(p, bone, geo, voxel, cancellous_field(a, b)).astype(np.float32)
         if spec.blur_mm > 0:
             hu = ndimage.gaussian_filter(hu, sigma, mode="nearest")
-        hu = hu[k0 - a:k0 - a + (k1 - k0)]
+        hu = hu[k0 - a : k0 - a + (k1 - k0)]
         hu += rng.normal(0.0, spec.noise_hu, hu.shape).astype(np.float32)
         out[k0:k1] = np.clip(np.rint(hu), -1024, 3071)
         task.report("Building the phantom", k1 / len(zs))
-    vol = Volume(out, spacing=(sx, sy, sz),
-                 origin=(float(xs[0]), float(ys[0]), float(zs[0])), direction=np.eye(3),
-                 source="AcetaDesk phantom")
-    vol.patient = PatientInfo(name="PHANTOM^HEMIPELVIS", patient_id="ACETA-0001",
-                              birth_date="19700101", study_date="20261214",
-                              study_description="Synthetic fractured hemipelvis",
-                              series_description="Phantom CT 0.75 mm", modality="CT")
+    vol = Volume(
+        out,
+        spacing=(sx, sy, sz),
+        origin=(float(xs[0]), float(ys[0]), float(zs[0])),
+        direction=np.eye(3),
+        source="AcetaDesk phantom",
+    )
+    vol.patient = PatientInfo(
+        name="PHANTOM^HEMIPELVIS",
+        patient_id="ACETA-0001",
+        birth_date="19700101",
+        study_date="20261214",
+        study_description="Synthetic fractured hemipelvis",
+        series_description="Phantom CT 0.75 mm",
+        modality="CT",
+    )
     return vol
 
 
-def write_phantom_case(folder: str | Path, spec: PhantomSpec | None = None,
-                       task: Task | None = None) -> Path:
+def write_phantom_case(folder: str | Path, spec: PhantomSpec | None = None, task: Task | None = None) -> Path:
     """Write the phantom as a DICOM CT series into `folder`; returns the folder."""
     from acetadesk.imaging.dicom_write import write_dicom_series
 
     folder = Path(folder)
     vol = make_phantom(spec, task)
-    write_dicom_series(vol, folder, vol.patient, "Phantom CT 0.75 mm",
-                       study_description="Synthetic fractured hemipelvis", anonymize=False,
-                       overwrite=True, task=task)
+    write_dicom_series(
+        vol,
+        folder,
+        vol.patient,
+        "Phantom CT 0.75 mm",
+        study_description="Synthetic fractured hemipelvis",
+        anonymize=False,
+        overwrite=True,
+        task=task,
+    )
     (folder / "README.txt").write_text(
         "AcetaDesk sample case: a synthetic fractured right hemipelvis (no real patient).\n"
         f"Threshold {SAMPLE_LOWER_HU:g} HU; seed point (LPS mm) "
-        f"{tuple(round(float(v), 1) for v in PhantomGeometry().seed)}.\n")
+        f"{tuple(round(float(v), 1) for v in PhantomGeometry().seed)}.\n"
+    )
     (folder / ".complete").write_text(PHANTOM_VERSION)
     return folder
 

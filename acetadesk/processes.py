@@ -102,8 +102,9 @@ def _child(target: str, kwargs: dict, out: Any, cancel_event: Any) -> None:
         out.put(("crash", (f"{type(exc).__name__}: {exc}", traceback.format_exc())))
 
 
-def run_in_process(target: str, task: Task | None = None, grace_s: float = CANCEL_GRACE_S,
-                   **kwargs: Any) -> Any:
+def run_in_process(
+    target: str, task: Task | None = None, grace_s: float = CANCEL_GRACE_S, **kwargs: Any
+) -> Any:
     """Call ``target(task=..., **kwargs)`` in a fresh child process and return its result.
 
     Progress from the child is passed to ``task.progress``; ``task.cancel`` is forwarded to the
@@ -114,8 +115,12 @@ def run_in_process(target: str, task: Task | None = None, grace_s: float = CANCE
     ctx = mp.get_context("spawn")
     messages = ctx.Queue()
     cancel_event = ctx.Event()
-    proc = ctx.Process(target=_child, args=(target, kwargs, messages, cancel_event), daemon=True,
-                       name=f"acetadesk:{target.rsplit(':', 1)[-1]}")
+    proc = ctx.Process(
+        target=_child,
+        args=(target, kwargs, messages, cancel_event),
+        daemon=True,
+        name=f"acetadesk:{target.rsplit(':', 1)[-1]}",
+    )
     with _main_not_reimported():
         proc.start()
     cancel_at: float | None = None
@@ -132,8 +137,10 @@ def run_in_process(target: str, task: Task | None = None, grace_s: float = CANCE
             elif kind == "error":
                 raise payload
             elif kind == "crash":
-                err = BackgroundCrash(f"an internal error stopped the task ({payload[0]}); "
-                                      "nothing was changed. Please report it with the log.")
+                err = BackgroundCrash(
+                    f"an internal error stopped the task ({payload[0]}); "
+                    "nothing was changed. Please report it with the log."
+                )
                 err.details = payload[1]  # type: ignore[attr-defined]
                 raise err
             if task.cancel.cancelled and cancel_at is None:
@@ -148,9 +155,11 @@ def run_in_process(target: str, task: Task | None = None, grace_s: float = CANCE
                     continue
                 except queue.Empty:
                     pass
-                raise BackgroundCrash(f"the background task stopped unexpectedly (exit code "
-                                      f"{proc.exitcode}); nothing was changed. If memory is short, "
-                                      "close other programs and try again.")
+                raise BackgroundCrash(
+                    f"the background task stopped unexpectedly (exit code "
+                    f"{proc.exitcode}); nothing was changed. If memory is short, "
+                    "close other programs and try again."
+                )
     finally:
         if proc.is_alive():
             proc.join(timeout=0.5 if cancel_at is None else 0.0)

@@ -34,8 +34,9 @@ def quick_region() -> tuple[tuple[float, ...], tuple[float, float, float]]:
 
     g = PhantomGeometry()
     centre = g.cup_centre - 10.0 * g.cup_axis
-    box = tuple(float(v) for i in range(3)
-                for v in (centre[i] - QUICK_HALF_SIZE_MM, centre[i] + QUICK_HALF_SIZE_MM))
+    box = tuple(
+        float(v) for i in range(3) for v in (centre[i] - QUICK_HALF_SIZE_MM, centre[i] + QUICK_HALF_SIZE_MM)
+    )
     seed = g.cup_centre - (g.cup_radius + 1.5) * g.cup_axis
     return box, (float(seed[0]), float(seed[1]), float(seed[2]))
 
@@ -50,8 +51,11 @@ def run_self_test(quick: bool | None = None) -> int:
         quick = os.environ.get(QUICK_ENV, "").strip().lower() == "quick"
     print(version_report())
     if quick:
-        print(f"[self-test] quick mode ({QUICK_ENV}=quick): a {2 * QUICK_HALF_SIZE_MM:g} mm cube of the "
-              "sample case around the cup floor", flush=True)
+        print(
+            f"[self-test] quick mode ({QUICK_ENV}=quick): a {2 * QUICK_HALF_SIZE_MM:g} mm cube of the "
+            "sample case around the cup floor",
+            flush=True,
+        )
     try:
         from acetadesk.headless import SegmentationOptions, run_pipeline
         from acetadesk.imaging.load import load_ct
@@ -68,11 +72,14 @@ def run_self_test(quick: bool | None = None) -> int:
         t = _step("surface filter (1 mm working resolution)")
         params = FilterParameters(resolution_mm=1.0, working_resolution_mm=1.5, shell_voxel_mm=0.5)
         crop, seed = quick_region() if quick else (None, SAMPLE_SEED_MM)
-        outcome = run_pipeline(volume, SegmentationOptions(SAMPLE_LOWER_HU, seed_mm=seed, crop_mm=crop),
-                               params)
+        outcome = run_pipeline(
+            volume, SegmentationOptions(SAMPLE_LOWER_HU, seed_mm=seed, crop_mm=crop), params
+        )
         checks = outcome.result.checks
-        print(f"  shell {outcome.result.shell.n_points:,} vertices, printable={checks.printable}, "
-              f"{time.perf_counter() - t:.1f} s")
+        print(
+            f"  shell {outcome.result.shell.n_points:,} vertices, printable={checks.printable}, "
+            f"{time.perf_counter() - t:.1f} s"
+        )
         if not checks.printable:
             print("[self-test] FAILED: the shell failed its checks: " + "; ".join(checks.failures()))
             return 1
@@ -85,8 +92,10 @@ def run_self_test(quick: bool | None = None) -> int:
             result = slice_model(stl, Path(tmp) / "shell.gcode")
             size = result.gcode_path.stat().st_size
         hours = result.print_time_s / 3600
-        print(f"  print time {hours:.1f} h, filament {result.filament_mm / 1000:.1f} m, "
-              f"G-code {size / 1e6:.1f} MB, {time.perf_counter() - t:.1f} s")
+        print(
+            f"  print time {hours:.1f} h, filament {result.filament_mm / 1000:.1f} m, "
+            f"G-code {size / 1e6:.1f} MB, {time.perf_counter() - t:.1f} s"
+        )
     except Exception as exc:  # report any failure as a line, with its type, and fail
         print(f"[self-test] FAILED: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1

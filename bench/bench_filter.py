@@ -25,8 +25,9 @@ def make_big() -> None:
     from acetadesk.imaging.files import write_volume_file
     from acetadesk.phantom import PhantomSpec, make_phantom
 
-    spec = PhantomSpec(spacing=(0.5, 0.5, 0.5), x_range=(-200.0, 56.0), y_range=(-128.0, 128.0),
-                       z_range=(-150.0, 150.0))
+    spec = PhantomSpec(
+        spacing=(0.5, 0.5, 0.5), x_range=(-200.0, 56.0), y_range=(-128.0, 128.0), z_range=(-150.0, 150.0)
+    )
     BIG.parent.mkdir(parents=True, exist_ok=True)
     write_volume_file(make_phantom(spec), BIG)
 
@@ -130,14 +131,18 @@ def main(argv: list[str]) -> int:
             continue
         m = json.loads(proc.stdout.strip().splitlines()[-1])
         stages = ", ".join(f"{k} {v:.1f}" for k, v in m["filter_stages_s"].items())
-        print(f"{case}: CT {m['ct_shape_ijk']} at {m['ct_spacing_mm']} mm; "
-              f"filter {m['filter_total_s']:.1f} s ({stages}); "
-              f"segmentation {m['segmentation_s']:.1f} s, mesh {m['mesh_extraction_s']:.1f} s; "
-              f"shell {m['shell_vertices']:,} vertices, printable={m['printable']}; "
-              f"peak memory {m['peak_memory_mb']:.0f} MB (after loading the CT: "
-              f"{m['peak_memory_after_load_mb']:.0f} MB)")
-        print("   peak resident memory by stage (MB): "
-              + ", ".join(f"{k} {v:.0f}" for k, v in m["peak_rss_by_stage_mb"].items()))
+        print(
+            f"{case}: CT {m['ct_shape_ijk']} at {m['ct_spacing_mm']} mm; "
+            f"filter {m['filter_total_s']:.1f} s ({stages}); "
+            f"segmentation {m['segmentation_s']:.1f} s, mesh {m['mesh_extraction_s']:.1f} s; "
+            f"shell {m['shell_vertices']:,} vertices, printable={m['printable']}; "
+            f"peak memory {m['peak_memory_mb']:.0f} MB (after loading the CT: "
+            f"{m['peak_memory_after_load_mb']:.0f} MB)"
+        )
+        print(
+            "   peak resident memory by stage (MB): "
+            + ", ".join(f"{k} {v:.0f}" for k, v in m["peak_rss_by_stage_mb"].items())
+        )
     return 0
 
 

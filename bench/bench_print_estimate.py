@@ -125,15 +125,23 @@ class SliceCache:
         self.profile_settings = profile_settings
 
     def key(self, model_sha: str, rotation: np.ndarray, overrides: dict) -> str:
-        doc = {"model": model_sha, "rotation": np.round(rotation, 5).tolist(),
-               "settings": {**self.profile_settings, **overrides}, "engine": self.engine_version}
+        doc = {
+            "model": model_sha,
+            "rotation": np.round(rotation, 5).tolist(),
+            "settings": {**self.profile_settings, **overrides},
+            "engine": self.engine_version,
+        }
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:20]
 
     def legacy_key(self, model_sha: str, rotation: np.ndarray, overrides: dict) -> str:
         """The key of the first runs, made while the profile shipped support everywhere."""
-        doc = {"model": model_sha, "rotation": np.round(rotation, 5).tolist(), "overrides": overrides,
-               "profile": {**self.profile_settings, "support_type": "everywhere"},
-               "engine": self.engine_version}
+        doc = {
+            "model": model_sha,
+            "rotation": np.round(rotation, 5).tolist(),
+            "overrides": overrides,
+            "profile": {**self.profile_settings, "support_type": "everywhere"},
+            "engine": self.engine_version,
+        }
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:20]
 
     def get(self, key: str, legacy: str | None = None) -> dict | None:
@@ -159,8 +167,11 @@ class Model:
     def __init__(self, name: str, path: Path, mesh=None) -> None:
         self.name, self.path = name, path
         self.mesh = mesh if mesh is not None else load_mesh(path)
-        self.sha = sha256_file(path) if mesh is None else hashlib.sha256(
-            self.mesh.vertices.tobytes() + self.mesh.faces.tobytes()).hexdigest()
+        self.sha = (
+            sha256_file(path)
+            if mesh is None
+            else hashlib.sha256(self.mesh.vertices.tobytes() + self.mesh.faces.tobytes()).hexdigest()
+        )
         t0 = time.monotonic()
         self.cup = find_cup(self.mesh)
         self.cup_s = time.monotonic() - t0
@@ -171,8 +182,13 @@ def report_for(model: Model, orientation: Orientation, profile, resolved) -> Ori
     volume = build_volume(profile, resolved)
     angle, everywhere, layer = _support_geometry(resolved)
     score = score_geometry(model.mesh, orientation, volume, angle, everywhere, layer, cup=model.cup)
-    return OrientationReport(orientation.label, orientation.rotation.round(6).tolist(), score.size_mm,
-                             round(score.support_volume_mm3, 1), cup_overhang_mm2=score.cup_overhang_mm2)
+    return OrientationReport(
+        orientation.label,
+        orientation.rotation.round(6).tolist(),
+        score.size_mm,
+        round(score.support_volume_mm3, 1),
+        cup_overhang_mm2=score.cup_overhang_mm2,
+    )
 
 
 class OuterSurface:
@@ -206,8 +222,9 @@ class OuterSurface:
         needs = np.nonzero((np.degrees(np.arcsin(np.clip(-nz, -1, 1))) > angle_deg) & (z - lo > 0.2))[0]
         down = rot.T @ np.array([0.0, 0.0, -1.0])
         origins = np.asarray(mesh.triangles_center)[needs] + 1e-3 * down
-        hit_tri, ray_idx = mesh.ray.intersects_id(origins, np.tile(down, (len(needs), 1)),
-                                                  multiple_hits=False, return_locations=False)
+        hit_tri, ray_idx = mesh.ray.intersects_id(
+            origins, np.tile(down, (len(needs), 1)), multiple_hits=False, return_locations=False
+        )
         blocked = np.zeros(len(needs), dtype=bool)
         blocked[ray_idx] = True
         area = np.asarray(mesh.area_faces)[needs] * -nz[needs] / 100.0
@@ -226,8 +243,15 @@ class OuterSurface:
         }
 
 
-def run_slice(model: Model, orientation: Orientation, support: str, profile, cache: SliceCache,
-              workdir: Path, threads: int | None) -> dict:
+def run_slice(
+    model: Model,
+    orientation: Orientation,
+    support: str,
+    profile,
+    cache: SliceCache,
+    workdir: Path,
+    threads: int | None,
+) -> dict:
     """Slice one model in one pose with one support type (or take the cached figures)."""
     overrides = {"support_type": support}
     key = cache.key(model.sha, orientation.rotation, overrides)
@@ -244,39 +268,58 @@ def run_slice(model: Model, orientation: Orientation, support: str, profile, cac
     wall = time.monotonic() - t0
     grams = filament_grams(result.filament_mm, profile.material.diameter_mm, profile.material.density_g_cm3)
     row = {
-        "model": model.name, "triangles": len(model.mesh.faces), "support_type": support,
-        "pose": orientation.label, "rotation": np.round(orientation.rotation, 6).tolist(),
+        "model": model.name,
+        "triangles": len(model.mesh.faces),
+        "support_type": support,
+        "pose": orientation.label,
+        "rotation": np.round(orientation.rotation, 6).tolist(),
         "size_mm": [round(v, 1) for v in placed.size_mm],
-        "print_time_s": round(result.print_time_s, 1), "filament_mm": round(result.filament_mm, 1),
-        "filament_g": round(grams, 1), "cost": round(grams / 1000 * profile.material.price_per_kg, 2),
+        "print_time_s": round(result.print_time_s, 1),
+        "filament_mm": round(result.filament_mm, 1),
+        "filament_g": round(grams, 1),
+        "cost": round(grams / 1000 * profile.material.price_per_kg, 2),
         "support_filament_mm": round(result.support_filament_mm or 0.0, 1),
         "features_mm": {k: round(v, 1) for k, v in sorted(result.feature_filament_mm.items())},
-        "layers": result.layer_count, "engine_s": round(result.engine_seconds, 1), "wall_s": round(wall, 1),
-        "gcode_mb": round(out.stat().st_size / 1e6, 1), "engine": result.engine_version,
+        "layers": result.layer_count,
+        "engine_s": round(result.engine_seconds, 1),
+        "wall_s": round(wall, 1),
+        "gcode_mb": round(out.stat().st_size / 1e6, 1),
+        "engine": result.engine_version,
     }
     out.unlink(missing_ok=True)
     cache.put(key, row)
-    say(f"  done {model.name} / {orientation.label} / {support}: {format_duration(row['print_time_s'])}, "
-        f"engine {row['engine_s']} s")
+    say(
+        f"  done {model.name} / {orientation.label} / {support}: {format_duration(row['print_time_s'])}, "
+        f"engine {row['engine_s']} s"
+    )
     return row
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--ct", type=Path,
-                        default=shared_data_dir() / "pelvic-fracture-001" / "001_RI.nii.gz")
+    parser.add_argument(
+        "--ct", type=Path, default=shared_data_dir() / "pelvic-fracture-001" / "001_RI.nii.gz"
+    )
     parser.add_argument("--lower-hu", type=float, default=250.0)
     parser.add_argument("--out", type=Path, default=Path("out/bench_print"))
     parser.add_argument("--support", default="everywhere,buildplate")
     parser.add_argument("--orient", default="asis,paper,auto")
     parser.add_argument("--models", default="unfiltered,shell")
-    parser.add_argument("--set", action="append", metavar="KEY=VALUE",
-                        help="a Cura setting on top of the shipped profile, for both models (repeatable)")
+    parser.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="a Cura setting on top of the shipped profile, for both models (repeatable)",
+    )
     parser.add_argument("--top-k", type=int, default=2, help="poses sliced per model in auto")
     parser.add_argument("--jobs", type=int, default=2, help="slices at a time")
     parser.add_argument("--threads", type=int, default=1, help="engine threads per slice")
-    parser.add_argument("--decimate", type=int, default=0,
-                        help="also slice the shell decimated to this many triangles (default pose/support)")
+    parser.add_argument(
+        "--decimate",
+        type=int,
+        default=0,
+        help="also slice the shell decimated to this many triangles (default pose/support)",
+    )
     args = parser.parse_args()
     segmented, shell, info = build_meshes(args.ct, args.lower_hu, args.out)
     say("meshes:", json.dumps(info))
@@ -293,10 +336,16 @@ def main() -> int:
     models = {name: Model(name, paths[name]) for name in args.models.split(",")}
     for m in models.values():
         cup = m.cup
-        say(f"{m.name}: {len(m.mesh.faces):,} triangles; cup " + (
-            f"r {cup.radius_mm:.0f} mm at {np.round(cup.center, 1).tolist()} opening "
-            f"{np.round(cup.opening, 2).tolist()} ({cup.area_mm2 / 100:.0f} cm2), found in {m.cup_s:.1f} s"
-            if cup else "not found"))
+        say(
+            f"{m.name}: {len(m.mesh.faces):,} triangles; cup "
+            + (
+                f"r {cup.radius_mm:.0f} mm at {np.round(cup.center, 1).tolist()} opening "
+                f"{np.round(cup.opening, 2).tolist()} ({cup.area_mm2 / 100:.0f} cm2), "
+                f"found in {m.cup_s:.1f} s"
+                if cup
+                else "not found"
+            )
+        )
     supports = args.support.split(",")
     orients = args.orient.split(",")
 
@@ -318,8 +367,9 @@ def main() -> int:
                 elif orient == "paper":
                     pose = paper_orientation(m.mesh, m.cup)
                     pose = fit_by_turning(m.mesh, pose, volume) if pose is not None else None
-                    plan[(m.name, orient, support)] = [(pose, report_for(m, pose, profile, resolved))] \
-                        if pose is not None else []
+                    plan[(m.name, orient, support)] = (
+                        [(pose, report_for(m, pose, profile, resolved))] if pose is not None else []
+                    )
                 elif orient == "auto":
                     plan[(m.name, orient, support)] = poses_to_slice(ranked, args.top_k)
     jobs = {}
@@ -328,15 +378,19 @@ def main() -> int:
             for orientation, _ in entries:
                 key = (name, support, np.round(orientation.rotation, 5).tobytes())
                 if key not in jobs:
-                    jobs[key] = pool.submit(run_slice, models[name], orientation, support, profile, cache,
-                                            workdir, args.threads)
+                    jobs[key] = pool.submit(
+                        run_slice, models[name], orientation, support, profile, cache, workdir, args.threads
+                    )
         results = {k: f.result() for k, f in jobs.items()}
 
     def result_of(name: str, support: str, orientation: Orientation) -> dict:
         return results[(name, support, np.round(orientation.rotation, 5).tobytes())]
 
-    surfaces = OuterSurface(models["shell"], models["unfiltered"]) if {"shell", "unfiltered"} <= set(models) \
+    surfaces = (
+        OuterSurface(models["shell"], models["unfiltered"])
+        if {"shell", "unfiltered"} <= set(models)
         else None
+    )
     rows = []
     for (name, orient, support), entries in plan.items():
         if not entries:
@@ -351,35 +405,53 @@ def main() -> int:
             if best is None or (report is not None and best[1] is not None and better_pose(report, best[1])):
                 best = (orientation, report, row)
         orientation, report, row = best  # type: ignore[misc]
-        tried = [{"pose": e[0].label, "print_time_s": result_of(name, support, e[0])["print_time_s"]}
-                 for e in entries]
-        rows.append({**row, "orient": orient, "tried": tried,
-                     "cup_overhang_mm2": report.cup_overhang_mm2 if report else None,
-                     "geometric_support_cm3": round(report.support_volume_mm3 / 1000, 1) if report else None,
-                     **(surfaces.report(orientation, support) if surfaces and name == "shell" else {})})
+        tried = [
+            {"pose": e[0].label, "print_time_s": result_of(name, support, e[0])["print_time_s"]}
+            for e in entries
+        ]
+        rows.append(
+            {
+                **row,
+                "orient": orient,
+                "tried": tried,
+                "cup_overhang_mm2": report.cup_overhang_mm2 if report else None,
+                "geometric_support_cm3": round(report.support_volume_mm3 / 1000, 1) if report else None,
+                **(surfaces.report(orientation, support) if surfaces and name == "shell" else {}),
+            }
+        )
 
-    say("\n| model | orient | support | pose | height mm | time | filament m (g) | support m | cost EUR "
-        "| cup overhang cm2 | engine s |")
+    say(
+        "\n| model | orient | support | pose | height mm | time | filament m (g) | support m | cost EUR "
+        "| cup overhang cm2 | engine s |"
+    )
     say("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         cup = "-" if r["cup_overhang_mm2"] is None else f"{r['cup_overhang_mm2'] / 100:.1f}"
-        say(f"| {r['model']} | {r['orient']} | {r['support_type']} | {r['pose']} | {r['size_mm'][2]:.0f} | "
+        say(
+            f"| {r['model']} | {r['orient']} | {r['support_type']} | {r['pose']} | {r['size_mm'][2]:.0f} | "
             f"{format_duration(r['print_time_s'])} | {r['filament_mm'] / 1000:.1f} ({r['filament_g']:.0f}) | "
-            f"{r['support_filament_mm'] / 1000:.2f} | {r['cost']:.2f} | {cup} | {r['engine_s']:.0f} |")
+            f"{r['support_filament_mm'] / 1000:.2f} | {r['cost']:.2f} | {cup} | {r['engine_s']:.0f} |"
+        )
     for r in rows:
         if r["orient"] == "auto":
-            say(f"auto tried for {r['model']}/{r['support_type']}: " + ", ".join(
-                f"{t['pose']} {format_duration(t['print_time_s'])}" for t in r["tried"]))
+            say(
+                f"auto tried for {r['model']}/{r['support_type']}: "
+                + ", ".join(f"{t['pose']} {format_duration(t['print_time_s'])}" for t in r["tried"])
+            )
     if surfaces:
         say("\nshell surface (projected overhang area in cm2; outer = on the bone, where the surgeon works):")
-        say("| orient | support | pose | outer supported | outer unsupported | inner (cavity) supported "
-            "| inner unsupported | support standing on outer |")
+        say(
+            "| orient | support | pose | outer supported | outer unsupported | inner (cavity) supported "
+            "| inner unsupported | support standing on outer |"
+        )
         say("|---|---|---|---|---|---|---|---|")
         for r in rows:
             if r["model"] == "shell":
-                say(f"| {r['orient']} | {r['support_type']} | {r['pose']} | {r['outer_supported_cm2']} | "
+                say(
+                    f"| {r['orient']} | {r['support_type']} | {r['pose']} | {r['outer_supported_cm2']} | "
                     f"{r['outer_unsupported_cm2']} | {r['inner_supported_cm2']} | "
-                    f"{r['inner_unsupported_cm2']} | {r['support_stands_on_outer_cm2']} |")
+                    f"{r['inner_unsupported_cm2']} | {r['support_stands_on_outer_cm2']} |"
+                )
     say("")
     by = {(r["model"], r["orient"], r["support_type"]): r for r in rows}
     verdicts = []
@@ -391,19 +463,23 @@ def main() -> int:
             ratio = s["print_time_s"] / u["print_time_s"]
             default = orient == "auto" and support == default_support
             verdicts.append((default, ratio))
-            say(f"{orient}/{support}{' (shipped defaults)' if default else ''}: shell "
+            say(
+                f"{orient}/{support}{' (shipped defaults)' if default else ''}: shell "
                 f"{format_duration(s['print_time_s'])} ({s['pose']}) vs unfiltered "
                 f"{format_duration(u['print_time_s'])} ({u['pose']}): {ratio:.0%} of the time "
                 f"({1 - ratio:.0%} less) [{'PASS' if ratio <= SHELL_LIMIT else 'FAIL'}, "
-                f"limit {SHELL_LIMIT:.0%}]")
+                f"limit {SHELL_LIMIT:.0%}]"
+            )
     shipped = by.get(("shell", "auto", default_support))
     reference = by.get(("unfiltered", "paper", "everywhere"))
     if shipped and reference:  # for the record only: two different ways of printing, not the verdict
         ratio = shipped["print_time_s"] / reference["print_time_s"]
-        say(f"for comparison only (not like for like): the shell as shipped "
+        say(
+            f"for comparison only (not like for like): the shell as shipped "
             f"({format_duration(shipped['print_time_s'])}) "
             f"against the unfiltered model printed the paper's way (its pose, support everywhere: "
-            f"{format_duration(reference['print_time_s'])}): {ratio:.0%} of the time")
+            f"{format_duration(reference['print_time_s'])}): {ratio:.0%} of the time"
+        )
     (args.out / "estimates.json").write_text(json.dumps(rows, indent=2))
 
     if args.decimate and "shell" in models:
@@ -413,23 +489,33 @@ def main() -> int:
         full = models["shell"]
         t0 = time.monotonic()
         ratio = 1.0 - args.decimate / len(full.mesh.faces)
-        points, faces = fast_simplification.simplify(np.asarray(full.mesh.vertices, dtype=np.float32),
-                                                     np.asarray(full.mesh.faces), target_reduction=ratio)
-        small = Model(f"shell decimated to {len(faces):,}", full.path,
-                      trimesh.Trimesh(points, faces, process=False))
-        say(f"\ndecimated the shell {len(full.mesh.faces):,} -> {len(faces):,} triangles in "
-            f"{time.monotonic() - t0:.1f} s (watertight: {small.mesh.is_watertight})")
+        points, faces = fast_simplification.simplify(
+            np.asarray(full.mesh.vertices, dtype=np.float32),
+            np.asarray(full.mesh.faces),
+            target_reduction=ratio,
+        )
+        small = Model(
+            f"shell decimated to {len(faces):,}", full.path, trimesh.Trimesh(points, faces, process=False)
+        )
+        say(
+            f"\ndecimated the shell {len(full.mesh.faces):,} -> {len(faces):,} triangles in "
+            f"{time.monotonic() - t0:.1f} s (watertight: {small.mesh.is_watertight})"
+        )
         resolved = profile.resolve({"support_type": default_support})
         pose = poses_to_slice(rank_orientations(full.mesh, profile, resolved, cup=full.cup), 1)[0][0]
         ref = run_slice(full, pose, default_support, profile, cache, workdir, args.threads)
         dec = run_slice(small, pose, default_support, profile, cache, workdir, args.threads)
         for r in (ref, dec):
-            say(f"  {r['model']}: {r['triangles']:,} triangles, engine {r['engine_s']} s, "
+            say(
+                f"  {r['model']}: {r['triangles']:,} triangles, engine {r['engine_s']} s, "
                 f"{format_duration(r['print_time_s'])} ({r['print_time_s']:.0f} s), "
-                f"{r['filament_mm'] / 1000:.2f} m, support {r['support_filament_mm'] / 1000:.2f} m")
-        say(f"  decimation: engine time x{dec['engine_s'] / ref['engine_s']:.2f}, print time "
+                f"{r['filament_mm'] / 1000:.2f} m, support {r['support_filament_mm'] / 1000:.2f} m"
+            )
+        say(
+            f"  decimation: engine time x{dec['engine_s'] / ref['engine_s']:.2f}, print time "
             f"{(dec['print_time_s'] / ref['print_time_s'] - 1) * 100:+.1f}%, filament "
-            f"{(dec['filament_mm'] / ref['filament_mm'] - 1) * 100:+.1f}%")
+            f"{(dec['filament_mm'] / ref['filament_mm'] - 1) * 100:+.1f}%"
+        )
     defaults = [ratio for default, ratio in verdicts if default]
     return 0 if not defaults or all(r <= SHELL_LIMIT for r in defaults) else 1
 

@@ -46,9 +46,17 @@ def generate(path: Path, lines: int) -> Path:
 
 def run(job: Path, latency_s: float, baudrate: int, record: bool, sample_memory: bool = False) -> dict:
     """Stream ``job`` to a fresh simulated printer; return lines/s and what was executed."""
-    sim = SimulatedUM2(SimulatorConfig(time_scale=1.0, move_time_s=0.0, reset_time_s=0.05, home_time_s=0.0,
-                                       reply_latency_s=latency_s, baudrate=baudrate,
-                                       record_executed=record))
+    sim = SimulatedUM2(
+        SimulatorConfig(
+            time_scale=1.0,
+            move_time_s=0.0,
+            reset_time_s=0.05,
+            home_time_s=0.0,
+            reply_latency_s=latency_s,
+            baudrate=baudrate,
+            record_executed=record,
+        )
+    )
     conn = PrinterConnection(sim.url, settings=SenderSettings(keep_awake=False, reset_wait_s=2.0))
     numbers: set[int] = set()
     conn.sent_hook = (lambda n, o, c: numbers.add(n) if o == "job" else None) if record else None
@@ -92,11 +100,14 @@ def run(job: Path, latency_s: float, baudrate: int, record: bool, sample_memory:
         rss = [m for _, m in samples]
         n = len(rss)
         half = max(1, n // 2)
-        result["rss_mb"] = {"start": round(rss[0], 1), "peak": round(max(rss), 1),
-                            "end": round(rss[-1], 1),
-                            "first_half_mean": round(sum(rss[:half]) / half, 1),
-                            "second_half_mean": round(sum(rss[half:]) / max(1, n - half), 1),
-                            "samples": n}
+        result["rss_mb"] = {
+            "start": round(rss[0], 1),
+            "peak": round(max(rss), 1),
+            "end": round(rss[-1], 1),
+            "first_half_mean": round(sum(rss[:half]) / half, 1),
+            "second_half_mean": round(sum(rss[half:]) / max(1, n - half), 1),
+            "samples": n,
+        }
     return result
 
 

@@ -58,19 +58,37 @@ def main() -> int:
         def progress(stage: str, fraction: float) -> None:
             stages.setdefault(stage, round(time.monotonic() - t0, 2))
 
-        result = slice_model(mesh, Path(tmp) / "out.gcode", get_profile("ultimaker2_plus_paper"),
-                             orientation=args.orient, threads=args.threads, task=Task(progress=progress),
-                             model_name=model.name, top_k=args.top_k)
+        result = slice_model(
+            mesh,
+            Path(tmp) / "out.gcode",
+            get_profile("ultimaker2_plus_paper"),
+            orientation=args.orient,
+            threads=args.threads,
+            task=Task(progress=progress),
+            model_name=model.name,
+            top_k=args.top_k,
+        )
         wall = time.monotonic() - t0
-        print(json.dumps({
-            "model": str(model), "triangles": len(mesh.faces), "wall_s": round(wall, 1),
-            "engine_s": round(result.engine_seconds, 1), "print_time_h": round(result.print_time_s / 3600, 2),
-            "layers": result.layer_count, "gcode_mb": round(result.gcode_path.stat().st_size / 1e6, 1),
-            "orientation": result.orientation,
-            "support_m": round((result.support_filament_mm or 0) / 1000, 2),
-            "poses_sliced": sum(1 for c in result.orientation_candidates if c.get("print_time_s")) or 1,
-            "load_average_1min": round(os.getloadavg()[0], 1),
-            "stage_started_at_s": stages}, indent=2))
+        print(
+            json.dumps(
+                {
+                    "model": str(model),
+                    "triangles": len(mesh.faces),
+                    "wall_s": round(wall, 1),
+                    "engine_s": round(result.engine_seconds, 1),
+                    "print_time_h": round(result.print_time_s / 3600, 2),
+                    "layers": result.layer_count,
+                    "gcode_mb": round(result.gcode_path.stat().st_size / 1e6, 1),
+                    "orientation": result.orientation,
+                    "support_m": round((result.support_filament_mm or 0) / 1000, 2),
+                    "poses_sliced": sum(1 for c in result.orientation_candidates if c.get("print_time_s"))
+                    or 1,
+                    "load_average_1min": round(os.getloadavg()[0], 1),
+                    "stage_started_at_s": stages,
+                },
+                indent=2,
+            )
+        )
     return 0
 
 

@@ -58,9 +58,16 @@ class StallMeter:
 
     def summary(self) -> dict[str, dict[str, float]]:
         """Per phase: the worst gap, the 99th percentile and how many gaps exceeded the target."""
-        return {k: {"worst_ms": round(max(v), 1), "p99_ms": round(float(np.percentile(v, 99)), 1),
-                    "over_target": int(sum(g > TARGET_STALL_MS for g in v)), "ticks": len(v),
-                    "worst_at_s": round(self.when.get(k, 0.0), 2)} for k, v in self.gaps.items()}
+        return {
+            k: {
+                "worst_ms": round(max(v), 1),
+                "p99_ms": round(float(np.percentile(v, 99)), 1),
+                "over_target": int(sum(g > TARGET_STALL_MS for g in v)),
+                "ticks": len(v),
+                "worst_at_s": round(self.when.get(k, 0.0), 2),
+            }
+            for k, v in self.gaps.items()
+        }
 
     def enter(self, phase: str) -> None:
         """Start a new phase (the next gap is measured from here)."""
@@ -114,8 +121,13 @@ def bench_filter_stall(ct: Path, lower_hu: float) -> dict:
         c.modelsChanged.connect(lambda: done.update(shell="shell" in c.models))
         stages: list[tuple[float, str]] = []
         t0 = time.perf_counter()
-        c.progress.connect(lambda job, stage, f: stages.append((time.perf_counter() - t0, stage))
-                           if job == "Surface filter" and (not stages or stages[-1][1] != stage) else None)
+        c.progress.connect(
+            lambda job, stage, f: (
+                stages.append((time.perf_counter() - t0, stage))
+                if job == "Surface filter" and (not stages or stages[-1][1] != stage)
+                else None
+            )
+        )
         meter.enter("filter")
         c.run_filter()
         pump_until(app, lambda: any(s == "loading the shell" for _, s in stages) or done["shell"], 3600)
@@ -174,10 +186,15 @@ def bench_preview_latency(moves: int = 40) -> dict:
             times.append((time.perf_counter() - t0) * 1000.0)
             assert all(v._overlay[0][2] == "preview" and v._overlay[0][4] == value for v in views), n
             app.processEvents()
-        return {"shape_kji": list(arr.shape), "moves": moves,
-                "median_ms": round(statistics.median(times), 1), "worst_ms": round(max(times), 1),
-                "first_ms": round(times[0], 1), "worst_after_first_ms": round(max(times[1:]), 1),
-                "per_view_median_ms": round(statistics.median(times) / len(views), 1)}
+        return {
+            "shape_kji": list(arr.shape),
+            "moves": moves,
+            "median_ms": round(statistics.median(times), 1),
+            "worst_ms": round(max(times), 1),
+            "first_ms": round(times[0], 1),
+            "worst_after_first_ms": round(max(times[1:]), 1),
+            "per_view_median_ms": round(statistics.median(times) / len(views), 1),
+        }
     finally:
         w._closing_ok = True
         w.close()

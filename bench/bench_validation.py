@@ -64,8 +64,7 @@ def main() -> int:
     t_lm = time.perf_counter() - t0
     t0 = time.perf_counter()
     signed = scanned.is_closed()
-    d = printed_distances(apply_matrix(np.linalg.inv(reg_auto.matrix), planned.vertices),
-                          locator, signed)
+    d = printed_distances(apply_matrix(np.linalg.inv(reg_auto.matrix), planned.vertices), locator, signed)
     t_dist = time.perf_counter() - t0
     t0 = time.perf_counter()
     res = validate(planned, scanned)
@@ -90,14 +89,18 @@ def main() -> int:
     if "--json" in sys.argv:
         print(json.dumps(out))
     else:
-        print(f"planned shell: {out['planned_vertices']} vertices; printed: "
-              f"{out['printed_vertices']} vertices (surface scan with a support blob)")
+        print(
+            f"planned shell: {out['planned_vertices']} vertices; printed: "
+            f"{out['printed_vertices']} vertices (surface scan with a support blob)"
+        )
         print(f"locator (AABB) build            {t_locator:6.2f} s")
         print(f"registration, automatic         {t_auto:6.2f} s  (rotation error {rot:.3f} deg)")
         print(f"registration, landmarks + ICP   {t_lm:6.2f} s")
         print(f"distances for every vertex      {t_dist:6.2f} s  (signed: {signed})")
-        print(f"validate() total, automatic     {t_total:6.2f} s  (target {TARGET_S:g} s: "
-              f"{'met' if out['within_target'] else 'MISSED'})")
+        print(
+            f"validate() total, automatic     {t_total:6.2f} s  (target {TARGET_S:g} s: "
+            f"{'met' if out['within_target'] else 'MISSED'})"
+        )
     return 0 if out["within_target"] else 1
 
 

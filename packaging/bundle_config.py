@@ -85,7 +85,9 @@ HIDDEN_IMPORTS = [
     "pydicom.pixels.decoders.pillow",
     "pydicom.pixels.decoders.rle",
     # Cython modules that import each other from C (invisible to the import scan)
-    "embreex.rtcore", "embreex.rtcore_scene", "embreex.mesh_construction",
+    "embreex.rtcore",
+    "embreex.rtcore_scene",
+    "embreex.mesh_construction",
     # pyvistaqt picks its Qt binding at run time
     "qtpy",
     "PySide6.QtOpenGL",
@@ -96,9 +98,22 @@ HIDDEN_IMPORTS = [
 METADATA_DISTRIBUTIONS = [
     # importlib.metadata is asked at run time: entry points (pylibjpeg's plugins) or versions
     # (acetadesk.about, qtpy, pyvista, trimesh, scooby)
-    "acetadesk", "pylibjpeg", "pylibjpeg-openjpeg", "python-gdcm", "pydicom", "numpy",
-    "pyvista", "trimesh", "PySide6-Essentials", "shiboken6", "vtk", "SimpleITK", "QtPy", "scooby",
-    "matplotlib", "scipy",
+    "acetadesk",
+    "pylibjpeg",
+    "pylibjpeg-openjpeg",
+    "python-gdcm",
+    "pydicom",
+    "numpy",
+    "pyvista",
+    "trimesh",
+    "PySide6-Essentials",
+    "shiboken6",
+    "vtk",
+    "SimpleITK",
+    "QtPy",
+    "scooby",
+    "matplotlib",
+    "scipy",
 ]
 
 QT_MODULES = ["QtCore", "QtGui", "QtWidgets", "QtOpenGL", "QtOpenGLWidgets", "QtSvg"]
@@ -109,28 +124,100 @@ QT_MODULES = ["QtCore", "QtGui", "QtWidgets", "QtOpenGL", "QtOpenGLWidgets", "Qt
 
 EXCLUDED_MODULES = [
     # Qt we do not use (PySide6-Essentials still ships QML/Quick, designer, help, test, ...)
-    "PySide6.QtQml", "PySide6.QtQuick", "PySide6.QtQuickWidgets", "PySide6.QtQuickControls2",
-    "PySide6.QtQuickTest", "PySide6.QtNetwork", "PySide6.QtTest", "PySide6.QtSql", "PySide6.QtDBus",
-    "PySide6.QtDesigner", "PySide6.QtHelp", "PySide6.QtUiTools", "PySide6.QtXml", "PySide6.QtConcurrent",
-    "PySide6.QtPrintSupport", "PySide6.QtSvgWidgets", "PySide6.QtWebEngineCore", "PySide6.QtWebEngineWidgets",
-    "PySide6.Qt3DCore", "PySide6.QtMultimedia", "PySide6.QtCharts", "PySide6.QtDataVisualization",
-    "PyQt5", "PyQt6", "PySide2", "shiboken2",
+    "PySide6.QtQml",
+    "PySide6.QtQuick",
+    "PySide6.QtQuickWidgets",
+    "PySide6.QtQuickControls2",
+    "PySide6.QtQuickTest",
+    "PySide6.QtNetwork",
+    "PySide6.QtTest",
+    "PySide6.QtSql",
+    "PySide6.QtDBus",
+    "PySide6.QtDesigner",
+    "PySide6.QtHelp",
+    "PySide6.QtUiTools",
+    "PySide6.QtXml",
+    "PySide6.QtConcurrent",
+    "PySide6.QtPrintSupport",
+    "PySide6.QtSvgWidgets",
+    "PySide6.QtWebEngineCore",
+    "PySide6.QtWebEngineWidgets",
+    "PySide6.Qt3DCore",
+    "PySide6.QtMultimedia",
+    "PySide6.QtCharts",
+    "PySide6.QtDataVisualization",
+    "PyQt5",
+    "PyQt6",
+    "PySide2",
+    "shiboken2",
     # optional imports of our dependencies that the program never reaches
-    "tkinter", "_tkinter", "matplotlib.backends._backend_tk", "matplotlib.backends.backend_tkagg",
-    "matplotlib.backends.backend_qtagg", "matplotlib.backends.backend_qt",
-    "IPython", "jupyter_client", "ipywidgets", "trame", "trame_vtk", "pyvista.trame",
-    "pyvista.demos", "pyvista.examples", "imageio", "imageio_ffmpeg", "meshio",
-    "skimage", "sklearn", "pandas", "sympy", "numba", "cupy", "torch", "dask", "h5py", "netCDF4",
-    "pyglet", "shapely", "mapbox_earcut", "xxhash", "jsonschema", "svg.path", "pycollada", "cascadio",
-    "vhacdx", "openctm", "requests", "httpx", "cyclopts", "rich", "pygments", "docutils",
-    "pytest", "_pytest", "setuptools", "pip", "wheel", "distutils", "lib2to3", "pydoc_data",
-    "test", "idlelib", "ensurepip", "venv",
+    "tkinter",
+    "_tkinter",
+    "matplotlib.backends._backend_tk",
+    "matplotlib.backends.backend_tkagg",
+    "matplotlib.backends.backend_qtagg",
+    "matplotlib.backends.backend_qt",
+    "IPython",
+    "jupyter_client",
+    "ipywidgets",
+    "trame",
+    "trame_vtk",
+    "pyvista.trame",
+    "pyvista.demos",
+    "pyvista.examples",
+    "imageio",
+    "imageio_ffmpeg",
+    "meshio",
+    "skimage",
+    "sklearn",
+    "pandas",
+    "sympy",
+    "numba",
+    "cupy",
+    "torch",
+    "dask",
+    "h5py",
+    "netCDF4",
+    "pyglet",
+    "shapely",
+    "mapbox_earcut",
+    "xxhash",
+    "jsonschema",
+    "svg.path",
+    "pycollada",
+    "cascadio",
+    "vhacdx",
+    "openctm",
+    "requests",
+    "httpx",
+    "cyclopts",
+    "rich",
+    "pygments",
+    "docutils",
+    "pytest",
+    "_pytest",
+    "setuptools",
+    "pip",
+    "wheel",
+    "distutils",
+    "lib2to3",
+    "pydoc_data",
+    "test",
+    "idlelib",
+    "ensurepip",
+    "venv",
     # libigl's optional parts: AcetaDesk calls only igl.AABB, igl.signed_distance and
     # igl.fast_winding_number (pyigl_core). igl.copyleft carries CGAL (GPL) and TetGen (AGPL),
     # igl.triangle Shewchuk's Triangle (no commercial use): they must never ride along
-    "igl.copyleft", "igl.triangle", "igl.embree", "igl.cycodebase", "igl.spectra",
+    "igl.copyleft",
+    "igl.triangle",
+    "igl.embree",
+    "igl.cycodebase",
+    "igl.spectra",
     # GPL-licensed parts of the standard library a GUI program does not use
-    "readline", "dbm.gnu", "_gdbm",
+    "readline",
+    "dbm.gnu",
+    "_gdbm",
 ]
 """Never bundled. Each is either replaced, an alternative binding, or unreachable from AcetaDesk's
 code paths (the packaging tests keep the list honest: no acetadesk module imports any of them)."""
@@ -142,8 +229,17 @@ Python build's own, which are not stripped upstream (-90 MB). Wheel libraries re
 
 # Directories and files dropped from the collected data (tests, examples, type stubs, headers).
 DATA_EXCLUDE_PATTERNS = [
-    "**/tests/**", "**/test/**", "**/testing/**", "**/examples/**", "**/*.pyi", "**/include/**",
-    "**/*.h", "**/*.hpp", "**/*.pxd", "**/*.a", "**/*.cmake",
+    "**/tests/**",
+    "**/test/**",
+    "**/testing/**",
+    "**/examples/**",
+    "**/*.pyi",
+    "**/include/**",
+    "**/*.h",
+    "**/*.hpp",
+    "**/*.pxd",
+    "**/*.a",
+    "**/*.cmake",
 ]
 
 # --------------------------------------------------------------------------------------------------
@@ -153,27 +249,56 @@ DATA_EXCLUDE_PATTERNS = [
 # `vtk` loads exactly those, in the stock order.
 
 VTK_SIDE_EFFECT_MODULES = [
-    "vtkRenderingOpenGL2", "vtkRenderingContextOpenGL2", "vtkRenderingVolumeOpenGL2",
-    "vtkRenderingFreeType", "vtkRenderingMatplotlib", "vtkInteractionStyle", "vtkRenderingUI",
+    "vtkRenderingOpenGL2",
+    "vtkRenderingContextOpenGL2",
+    "vtkRenderingVolumeOpenGL2",
+    "vtkRenderingFreeType",
+    "vtkRenderingMatplotlib",
+    "vtkInteractionStyle",
+    "vtkRenderingUI",
     "vtkPythonContext2D",
 ]
 
 VTK_ACETADESK_MODULES = [
     # every `vtk.<name>` in acetadesk/ is defined in one of these (tests/packaging checks it) ...
-    "vtkCommonCore", "vtkCommonDataModel", "vtkFiltersCore", "vtkFiltersModeling", "vtkImagingStencil",
-    "vtkInteractionStyle", "vtkRenderingCore",
+    "vtkCommonCore",
+    "vtkCommonDataModel",
+    "vtkFiltersCore",
+    "vtkFiltersModeling",
+    "vtkImagingStencil",
+    "vtkInteractionStyle",
+    "vtkRenderingCore",
     # ... and pv.read/save of the mesh formats AcetaDesk opens (STL, OBJ, PLY, VTP, VTK)
-    "vtkIOGeometry", "vtkIOPLY", "vtkIOXML", "vtkIOLegacy",
+    "vtkIOGeometry",
+    "vtkIOPLY",
+    "vtkIOXML",
+    "vtkIOLegacy",
 ]
 
 VTK_DROPPED_MODULES = [
     # in PyVista's class map, but only for readers/writers of formats AcetaDesk never opens (it reads
     # and writes STL, OBJ, PLY, VTP, VTK, 3MF: acetadesk.surface.mesh.MESH_SUFFIXES) and for
     # chemistry, parallel and exporter features it never calls
-    "vtkIOCGNSReader", "vtkIOEnSight", "vtkIOExodus", "vtkIOParallelExodus", "vtkIOFLUENTCFF",
-    "vtkIOHDF", "vtkIOXdmf2", "vtkIOMINC", "vtkIOSegY", "vtkIOChemistry", "vtkDomainsChemistry",
-    "vtkIOInfovis", "vtkIOExportGL2PS", "vtkIOImport", "vtkIOExport", "vtkIOParallel",
-    "vtkIOParallelXML", "vtkFiltersParallelDIY2", "vtkParallelCore", "vtkFiltersParallel",
+    "vtkIOCGNSReader",
+    "vtkIOEnSight",
+    "vtkIOExodus",
+    "vtkIOParallelExodus",
+    "vtkIOFLUENTCFF",
+    "vtkIOHDF",
+    "vtkIOXdmf2",
+    "vtkIOMINC",
+    "vtkIOSegY",
+    "vtkIOChemistry",
+    "vtkDomainsChemistry",
+    "vtkIOInfovis",
+    "vtkIOExportGL2PS",
+    "vtkIOImport",
+    "vtkIOExport",
+    "vtkIOParallel",
+    "vtkIOParallelXML",
+    "vtkFiltersParallelDIY2",
+    "vtkParallelCore",
+    "vtkFiltersParallel",
 ]
 
 
@@ -196,8 +321,9 @@ def pyvista_vtk_modules() -> list[str]:
             continue
         is_map = isinstance(target, ast.Name) and target.id.endswith("_MODULES")
         if is_map and isinstance(node.value, ast.Dict):
-            modules += [k.value for k in node.value.keys if isinstance(k, ast.Constant)
-                        and k.value.startswith("vtk")]
+            modules += [
+                k.value for k in node.value.keys if isinstance(k, ast.Constant) and k.value.startswith("vtk")
+            ]
     for call in ast.walk(tree):  # _import_from('vtkPythonContext2D', ...) in the special loaders
         if isinstance(call, ast.Call) and getattr(call.func, "id", None) == "_import_from" and call.args:
             first = call.args[0]
@@ -232,10 +358,20 @@ def vtk_modules() -> list[str]:
 # are not part of the C library (which every Linux has and which must match the kernel's loader).
 
 ENGINE_SOURCE = "/usr/bin/CuraEngine"
-ENGINE_SYSTEM_LIBS = re.compile(r"^(linux-vdso|ld-linux|libc\.so|libm\.so|libdl\.so|libpthread\.so|"
-                                r"librt\.so|libresolv\.so)")
+ENGINE_SYSTEM_LIBS = re.compile(
+    r"^(linux-vdso|ld-linux|libc\.so|libm\.so|libdl\.so|libpthread\.so|"
+    r"librt\.so|libresolv\.so)"
+)
 """Libraries left to the system (glibc). Everything else `ldd` lists is copied into engine/lib."""
 
-ENGINE_DEBIAN_PACKAGES = ["cura-engine", "libarcus3", "libprotobuf32", "libpolyclipping22", "libgomp1",
-                          "libstdc++6", "libgcc-s1", "zlib1g"]
+ENGINE_DEBIAN_PACKAGES = [
+    "cura-engine",
+    "libarcus3",
+    "libprotobuf32",
+    "libpolyclipping22",
+    "libgomp1",
+    "libstdc++6",
+    "libgcc-s1",
+    "zlib1g",
+]
 """The Debian packages the engine and its libraries come from (their copyright files go to licenses/)."""

@@ -24,9 +24,17 @@ import bundle_config as cfg
 
 QT_PLUGIN_KEEP = {
     # Qt plugin folders the program uses; within them every plugin is kept
-    "platforms", "platformthemes", "platforminputcontexts", "xcbglintegrations", "imageformats",
-    "iconengines", "styles", "egldeviceintegrations", "wayland-shell-integration",
-    "wayland-decoration-client", "wayland-graphics-integration-client",
+    "platforms",
+    "platformthemes",
+    "platforminputcontexts",
+    "xcbglintegrations",
+    "imageformats",
+    "iconengines",
+    "styles",
+    "egldeviceintegrations",
+    "wayland-shell-integration",
+    "wayland-decoration-client",
+    "wayland-graphics-integration-client",
 }
 QT_PLATFORM_KEEP = re.compile(r"(libqxcb|libqwayland|libqoffscreen|libqminimal|qwindows|qoffscreen|qminimal)")
 QT_TRANSLATION_KEEP = re.compile(r"^qtbase_[\w]+\.qm$")
@@ -58,8 +66,11 @@ def _drop(dest: str) -> str | None:
         return "Qt translation of an unused module"
     if re.search(r"PySide6/(Qt/)?(qml|resources|metatypes|typesystems|glue|support/deprecated)/", dest):
         return "QML / WebEngine / binding-generator data"
-    if re.search(r"PySide6/(designer|assistant|linguist|lupdate|lrelease|uic|rcc|qmlformat|qmllint|"
-                 r"qmlls|qmlcachegen|qsb|balsam|balsamui|svgtoqml|androiddeploy|qtpy2cpp)", dest):
+    if re.search(
+        r"PySide6/(designer|assistant|linguist|lupdate|lrelease|uic|rcc|qmlformat|qmllint|"
+        r"qmlls|qmlcachegen|qsb|balsam|balsamui|svgtoqml|androiddeploy|qtpy2cpp)",
+        dest,
+    ):
         return "Qt developer tool"
     return None
 
@@ -128,11 +139,17 @@ def strip_symbols(contents: Path) -> int:
     if not strip:
         print("bundle: no strip (binutils): libraries keep their symbol tables")
         return 0
-    files = sorted({p for pattern in cfg.STRIP_SYMBOLS for p in contents.glob(pattern)
-                    if p.is_file() and not p.is_symlink()})
+    files = sorted(
+        {
+            p
+            for pattern in cfg.STRIP_SYMBOLS
+            for p in contents.glob(pattern)
+            if p.is_file() and not p.is_symlink()
+        }
+    )
     before = sum(p.stat().st_size for p in files)
     for i in range(0, len(files), 50):
-        subprocess.run([strip, "--strip-unneeded", *map(str, files[i:i + 50])], check=True)
+        subprocess.run([strip, "--strip-unneeded", *map(str, files[i : i + 50])], check=True)
     saved = before - sum(p.stat().st_size for p in files)
     print(f"bundle: stripped {len(files)} libraries, {saved / 1e6:.0f} MB saved")
     return saved
@@ -257,8 +274,12 @@ def add_engine(dest: Path) -> list[dict]:
     for lib in (dest / "lib").iterdir():
         subprocess.run([pe, "--force-rpath", "--set-rpath", "$ORIGIN", str(lib)], check=True)
     # the copy must run on its own: with an empty library path and nothing else on PATH
-    proc = subprocess.run([str(target), "help"], capture_output=True, text=True,
-                          env={"PATH": "/nonexistent", "LD_LIBRARY_PATH": ""})
+    proc = subprocess.run(
+        [str(target), "help"],
+        capture_output=True,
+        text=True,
+        env={"PATH": "/nonexistent", "LD_LIBRARY_PATH": ""},
+    )
     if "version" not in (proc.stdout + proc.stderr).lower():
         raise SystemExit(f"bundle: the bundled CuraEngine does not run: {proc.stderr[:400]}")
     print(f"bundle: CuraEngine from {engine} with {len(copied) - 1} libraries")
@@ -276,8 +297,9 @@ def add_mesa(dest: Path) -> list[dict]:
     copied = []
     for dll in sorted(source.glob("*.dll")):
         shutil.copy2(dll, dest / dll.name)
-        copied.append({"file": f"../{dest.name}/{dll.name}", "from": str(dll),
-                       "package": "Mesa (mesa-dist-win)"})
+        copied.append(
+            {"file": f"../{dest.name}/{dll.name}", "from": str(dll), "package": "Mesa (mesa-dist-win)"}
+        )
     return copied
 
 
@@ -388,7 +410,8 @@ def write_licenses(contents: Path, engine_libs: list[dict]) -> None:
             classifiers = [c for c in dist.metadata.get_all("Classifier") or [] if c.startswith("License")]
             (folder / "LICENSE-METADATA.txt").write_text(
                 f"{dist.metadata['Name']} {dist.version}\nLicense: {text}\n" + "\n".join(classifiers) + "\n",
-                encoding="utf-8")
+                encoding="utf-8",
+            )
     packages = {e.get("package") for e in engine_libs + system_libraries(contents)} - {None, "python"}
     for pkg in sorted(packages):
         copyright_file = Path("/usr/share/doc") / pkg.split(":")[0] / "copyright"
@@ -414,8 +437,9 @@ def write_licenses(contents: Path, engine_libs: list[dict]) -> None:
 
 def write_manifest(contents: Path, version: str, vtk_modules: list[str], engine_libs: list[dict]) -> Path:
     """`bundle-manifest.json`: what is in this bundle (read by tests/packaging and docs)."""
-    present_vtk = sorted(p.name.split(".")[0] for p in (contents / "vtkmodules").glob("vtk*.*")
-                         if p.suffix in (".so", ".pyd"))
+    present_vtk = sorted(
+        p.name.split(".")[0] for p in (contents / "vtkmodules").glob("vtk*.*") if p.suffix in (".so", ".pyd")
+    )
     doc = {
         "version": version,
         "platform": sys.platform,

@@ -78,8 +78,11 @@ def import_check() -> int:
             print(f"import-check: FAILED {name}:\n{traceback.format_exc()}", flush=True)
     import vtk  # the bundle's vtk (packaging/shims/vtk.py) with the VTK modules it carries
 
-    print(f"import-check: {len(names) - failed} of {len(names)} acetadesk modules import; "
-          f"vtk exposes {len(getattr(vtk, 'MODULES', ()))} VTK modules", flush=True)
+    print(
+        f"import-check: {len(names) - failed} of {len(names)} acetadesk modules import; "
+        f"vtk exposes {len(getattr(vtk, 'MODULES', ()))} VTK modules",
+        flush=True,
+    )
     return 1 if failed else 0
 
 
@@ -100,8 +103,11 @@ def load_check(path: str) -> int:
         return 1
     arr = volume.array
     spacing = " x ".join(f"{float(s):.3f}" for s in volume.spacing)
-    print(f"load-check: {path}: {arr.shape[::-1]} voxels, spacing {spacing} mm, "
-          f"HU {float(arr.min()):.0f}..{float(arr.max()):.0f}", flush=True)
+    print(
+        f"load-check: {path}: {arr.shape[::-1]} voxels, spacing {spacing} mm, "
+        f"HU {float(arr.min()):.0f}..{float(arr.max()):.0f}",
+        flush=True,
+    )
     return 0 if arr.size and float(arr.max()) > float(arr.min()) else 1
 
 

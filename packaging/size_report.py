@@ -1,6 +1,6 @@
 """Size of a built bundle by component, as a Markdown table (docs/packaging.md holds the last one).
 
-    .venv/bin/python packaging/size_report.py [dist/AcetaDesk]
+.venv/bin/python packaging/size_report.py [dist/AcetaDesk]
 """
 
 from __future__ import annotations
@@ -22,14 +22,18 @@ COMPONENTS = [
     ("matplotlib (Agg, fonts)", r"^(matplotlib|mpl_toolkits)(\.libs)?/|^contourpy|^kiwisolver|^fontTools"),
     ("Pillow", r"^(PIL|pillow\.libs)/"),
     ("DICOM decoders (OpenJPEG, GDCM)", r"^(_openjpeg|_gdcm)|^(openjpeg|pylibjpeg|gdcm)/|^gdcm"),
-    ("libigl, manifold3d, rtree, lxml, fast_simplification",
-     r"^(igl|manifold3d|rtree|rtree\.libs|lxml|fast_simplification)"),
+    (
+        "libigl, manifold3d, rtree, lxml, fast_simplification",
+        r"^(igl|manifold3d|rtree|rtree\.libs|lxml|fast_simplification)",
+    ),
     ("CuraEngine 4.13 + its libraries", r"^engine/"),
     ("Cura 4.13 definitions and materials", r"^resources/cura/"),
     ("AcetaDesk resources (printer profile)", r"^resources/"),
     ("Licence texts", r"^licenses/|NOTICE"),
-    ("Python 3.11 (libpython, extension modules, base library)",
-     r"^(libpython|python3\.\d+/|base_library\.zip)"),
+    (
+        "Python 3.11 (libpython, extension modules, base library)",
+        r"^(libpython|python3\.\d+/|base_library\.zip)",
+    ),
 ]
 
 

@@ -22,9 +22,26 @@ from pathlib import Path
 import numpy as np
 
 _FIELDS = (
-    "header_size", "file_version", "pixmap_format", "pixmap_depth", "width", "height", "xoffset",
-    "byte_order", "bitmap_unit", "bitmap_bit_order", "bitmap_pad", "bits_per_pixel", "bytes_per_line",
-    "visual_class", "red_mask", "green_mask", "blue_mask", "bits_per_rgb", "colormap_entries", "ncolors",
+    "header_size",
+    "file_version",
+    "pixmap_format",
+    "pixmap_depth",
+    "width",
+    "height",
+    "xoffset",
+    "byte_order",
+    "bitmap_unit",
+    "bitmap_bit_order",
+    "bitmap_pad",
+    "bits_per_pixel",
+    "bytes_per_line",
+    "visual_class",
+    "red_mask",
+    "green_mask",
+    "blue_mask",
+    "bits_per_rgb",
+    "colormap_entries",
+    "ncolors",
 )
 
 
@@ -44,8 +61,9 @@ def read_xwd(path: Path) -> np.ndarray:
     return px[:, :, 1:4].copy() if bpp == 4 else px[:, :, :3].copy()
 
 
-def watch(fb: Path, timeout_s: float, settle_s: float, ready: Path | None = None,
-          poll_s: float = 0.05) -> dict:
+def watch(
+    fb: Path, timeout_s: float, settle_s: float, ready: Path | None = None, poll_s: float = 0.05
+) -> dict:
     """Wait for the first change of the screen, then for `settle_s` without change (times: epoch s)."""
     start = time.monotonic()
     while not fb.exists():
@@ -66,8 +84,12 @@ def watch(fb: Path, timeout_s: float, settle_s: float, ready: Path | None = None
             previous = frame
         elif last_change is not None and now - last_change >= settle_s:
             break
-    return {"first_paint": first_change, "settled": last_change, "frame": previous,
-            "blank": bool(np.array_equal(previous, first))}
+    return {
+        "first_paint": first_change,
+        "settled": last_change,
+        "frame": previous,
+        "blank": bool(np.array_equal(previous, first)),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -15,15 +15,23 @@ from PIL import Image
 ROOT = Path(__file__).resolve().parents[1]
 SOURCE = ROOT / "tests" / "_artifacts" / "screenshots"
 TARGET = ROOT / "docs" / "screenshots"
-SHOWN = ("01_load", "03_threshold_preview", "07_filter_verification", "08_estimate_bed",
-         "10_print_room_paused", "18_validate_registered")
+SHOWN = (
+    "01_load",
+    "03_threshold_preview",
+    "07_filter_verification",
+    "08_estimate_bed",
+    "10_print_room_paused",
+    "18_validate_registered",
+)
 
 
 def main() -> int:
     missing = [n for n in SHOWN if not (SOURCE / f"{n}.png").is_file()]
     if missing:
-        print(f"not in {SOURCE}: {', '.join(missing)}; run the GUI tests first (pytest tests/ui)",
-              file=sys.stderr)
+        print(
+            f"not in {SOURCE}: {', '.join(missing)}; run the GUI tests first (pytest tests/ui)",
+            file=sys.stderr,
+        )
         return 1
     TARGET.mkdir(parents=True, exist_ok=True)
     for name in SHOWN:

@@ -46,9 +46,13 @@ def test_saved_case_reopens_with_mask_and_undo_history(tmp_path):
     ct.parent.mkdir()
     write_volume_file(vol, ct)
     lm = _edited(vol)
-    case = Case(label="Case A", ct=CtReference.of(vol, ct, None),
-                threshold={"lower_hu": 250, "upper_hu": None},
-                filter_parameters={"gap_mm": 1.0}, ui_state={"step": "segment", "window": 1800})
+    case = Case(
+        label="Case A",
+        ct=CtReference.of(vol, ct, None),
+        threshold={"lower_hu": 250, "upper_hu": None},
+        filter_parameters={"gap_mm": 1.0},
+        ui_state={"step": "segment", "window": 1800},
+    )
     t0 = time.time() - 2.0
     case.record_step("threshold", t0, {"lower_hu": 250}, {"voxels": lm.voxel_count})
     shell = pv.Sphere(radius=5.0)
@@ -93,8 +97,13 @@ def test_case_is_deidentified_unless_asked(tmp_path):
     opened = open_case(folder)
     assert np.array_equal(opened.load_ct().array, vol.array)
 
-    kept = save_case(tmp_path / "c.acetacase", Case(label="Case C", ct=CtReference.of(vol, None, None)),
-                     lm, ct_volume=vol, include_patient=True)
+    kept = save_case(
+        tmp_path / "c.acetacase",
+        Case(label="Case C", ct=CtReference.of(vol, None, None)),
+        lm,
+        ct_volume=vol,
+        include_patient=True,
+    )
     assert json.loads((kept / "case.json").read_text())["patient"]["name"] == "Mustermann^Erika"
 
 
@@ -117,8 +126,9 @@ def test_case_refuses_a_different_ct_and_a_missing_one(tmp_path):
 
 def test_a_damaged_segmentation_gives_a_case_error(tmp_path):
     vol = _volume("Anon")
-    folder = save_case(tmp_path / "e.acetacase", Case(label="E", ct=CtReference.of(vol, None, None)),
-                       _edited(vol))
+    folder = save_case(
+        tmp_path / "e.acetacase", Case(label="E", ct=CtReference.of(vol, None, None)), _edited(vol)
+    )
     (folder / "segmentation.npz").write_bytes(b"garbage")
     with pytest.raises(CaseError, match="damaged"):
         open_case(folder).segmentation()
@@ -129,8 +139,10 @@ def test_a_crashed_session_is_offered_for_recovery(tmp_path):
     case = Case(label="Case F", ct=CtReference.of(vol, None, None))
     folder = save_case(case_mod.autosave_folder(case), case, _edited(vol))
     # a child process takes a lock on that case and dies without releasing it
-    code = ("import os; from pathlib import Path; from acetadesk.case import SessionLock; "
-            f"SessionLock().update(Path({str(folder)!r})); os._exit(1)")
+    code = (
+        "import os; from pathlib import Path; from acetadesk.case import SessionLock; "
+        f"SessionLock().update(Path({str(folder)!r})); os._exit(1)"
+    )
     subprocess.run([sys.executable, "-c", code], check=False, env=dict(os.environ))
     found = [r for r in recoverable_sessions() if r.folder == folder]
     assert len(found) == 1 and found[0].label == "Case F" and found[0].autosaved
@@ -151,6 +163,7 @@ def test_an_interrupted_save_keeps_the_previous_manifest(tmp_path, monkeypatch):
 
     def boom(*_a, **_k):
         raise OSError(28, "No space left on device")
+
     case.label = "Case G renamed"
     monkeypatch.setattr(case_mod.os, "replace", boom)
     with pytest.raises(CaseError, match="No space left"):

@@ -45,10 +45,29 @@ def test_filter_writes_shell_segmentation_and_report(small_ct, tmp_path):
     ct, _, centre = small_ct
     out = tmp_path / "shell.ply"
     seed = centre + np.array([0.0, 0.0, -17.0])  # in the bone, below the cup
-    rc = main(["filter", str(ct), "--out", str(out), "--segmented-out", str(tmp_path / "seg.stl"),
-               "--report", str(tmp_path / "r.json"), "--seed", ",".join(str(v) for v in seed),
-               "--resolution", "0.8", "--thickness", "1.0", "--iterations", "2,4",
-               "--min-opening", "2.5", "-q"])
+    rc = main(
+        [
+            "filter",
+            str(ct),
+            "--out",
+            str(out),
+            "--segmented-out",
+            str(tmp_path / "seg.stl"),
+            "--report",
+            str(tmp_path / "r.json"),
+            "--seed",
+            ",".join(str(v) for v in seed),
+            "--resolution",
+            "0.8",
+            "--thickness",
+            "1.0",
+            "--iterations",
+            "2,4",
+            "--min-opening",
+            "2.5",
+            "-q",
+        ]
+    )
     assert rc == 0
     shell = read_mesh(out)
     report = json.loads((tmp_path / "r.json").read_text())
@@ -66,27 +85,44 @@ def test_filter_writes_shell_segmentation_and_report(small_ct, tmp_path):
 
 def test_filter_with_a_label_volume_instead_of_a_threshold(small_ct, tmp_path):
     ct, labels, _ = small_ct
-    rc = main(["filter", str(ct), "--mask", str(labels), "--label", "3", "--out",
-               str(tmp_path / "s.stl"), "--resolution", "1.0", "-q"])
+    rc = main(
+        [
+            "filter",
+            str(ct),
+            "--mask",
+            str(labels),
+            "--label",
+            "3",
+            "--out",
+            str(tmp_path / "s.stl"),
+            "--resolution",
+            "1.0",
+            "-q",
+        ]
+    )
     assert rc == 0 and read_mesh(tmp_path / "s.stl").n_points > 0
     rc = main(["filter", str(ct), "--mask", str(labels), "--label", "7", "--out", str(tmp_path / "x.stl")])
     assert rc == 2  # no voxel carries label 7
 
 
-@pytest.mark.parametrize("args, message", [
-    (["filter", "/nonexistent/ct.nii.gz", "--out", "x.stl"], "does not exist|no such|not found"),
-    (["filter", "{ct}", "--out", "x.stl", "--lower", "5000"], "nothing in the CT"),
-    (["filter", "{ct}", "--out", "x.stl", "--crop", "1:2,3"], "X0:X1"),
-    (["filter", "{ct}", "--out", "x.stl", "--iterations", "three"], "whole numbers"),
-    (["filter", "{ct}", "--out", "x.stl", "--resolution", "2"], "resolution"),
-    (["filter", "{ct}", "--out", "x.xyz"], "cannot write"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["filter", "/nonexistent/ct.nii.gz", "--out", "x.stl"], "does not exist|no such|not found"),
+        (["filter", "{ct}", "--out", "x.stl", "--lower", "5000"], "nothing in the CT"),
+        (["filter", "{ct}", "--out", "x.stl", "--crop", "1:2,3"], "X0:X1"),
+        (["filter", "{ct}", "--out", "x.stl", "--iterations", "three"], "whole numbers"),
+        (["filter", "{ct}", "--out", "x.stl", "--resolution", "2"], "resolution"),
+        (["filter", "{ct}", "--out", "x.xyz"], "cannot write"),
+    ],
+)
 def test_user_mistakes_give_one_line_and_exit_2(small_ct, tmp_path, args, message):
     ct = small_ct[0]
     args = [a.replace("{ct}", str(ct)) for a in args]
     args = [str(tmp_path / a) if a.endswith((".stl", ".xyz")) else a for a in args]
-    proc = subprocess.run([sys.executable, "-m", "acetadesk", *args], capture_output=True, text=True,
-                          timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-m", "acetadesk", *args], capture_output=True, text=True, timeout=300
+    )
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("acetadesk:")]
@@ -94,25 +130,31 @@ def test_user_mistakes_give_one_line_and_exit_2(small_ct, tmp_path, args, messag
     assert re.search(message, lines[0], re.IGNORECASE), lines[0]
 
 
-@pytest.mark.parametrize("extra, line", [
-    (["--min-island", "-5"], "--min-island must not be negative (got -5)"),
-    (["--series", "5"], "--series picks one series of a DICOM folder, but ct.nii.gz is a file "
-                        "holding one volume: leave --series out"),
-    (["--lower", "nan"], "--lower must be a finite number (got nan)"),
-    (["--upper", "inf"], "--upper must be a finite number (got inf)"),
-    (["--lower", "300", "--upper", "200"], "--upper must be above --lower (got --lower 300 --upper 200)"),
-    (["--seed", "1,nan,2"], "--seed '1,nan,2': give three finite numbers in mm, e.g. -67,7,62"),
-    (["--crop", "1:2,3:4,5:inf"], "--crop '1:2,3:4,5:inf': give finite numbers, X0:X1,Y0:Y1,Z0:Z1 (mm)"),
-    # the filter's own checks, named by the option typed, not the parameter's field
-    (["--thickness", "-1"], "--thickness must be a positive number (got -1)"),
-    (["--gap", "0"], "--gap must be a positive number (got 0)"),
-    (["--resolution", "-0.5"], "--resolution must be a positive number (got -0.5)"),
-    (["--offset", "nan"], "--offset must be a finite number (got nan)"),
-    (["--offset", "-2"], "--offset must not be negative (got -2)"),
-    (["--min-opening", "-1"], "--min-opening must not be negative (got -1)"),
-    (["--iterations=-1,3"], "the first number of --iterations must be a whole number >= 0 (got -1)"),
-    (["--projection-max", "0"], "--projection-max must be a positive number (got 0)"),
-])
+@pytest.mark.parametrize(
+    "extra, line",
+    [
+        (["--min-island", "-5"], "--min-island must not be negative (got -5)"),
+        (
+            ["--series", "5"],
+            "--series picks one series of a DICOM folder, but ct.nii.gz is a file "
+            "holding one volume: leave --series out",
+        ),
+        (["--lower", "nan"], "--lower must be a finite number (got nan)"),
+        (["--upper", "inf"], "--upper must be a finite number (got inf)"),
+        (["--lower", "300", "--upper", "200"], "--upper must be above --lower (got --lower 300 --upper 200)"),
+        (["--seed", "1,nan,2"], "--seed '1,nan,2': give three finite numbers in mm, e.g. -67,7,62"),
+        (["--crop", "1:2,3:4,5:inf"], "--crop '1:2,3:4,5:inf': give finite numbers, X0:X1,Y0:Y1,Z0:Z1 (mm)"),
+        # the filter's own checks, named by the option typed, not the parameter's field
+        (["--thickness", "-1"], "--thickness must be a positive number (got -1)"),
+        (["--gap", "0"], "--gap must be a positive number (got 0)"),
+        (["--resolution", "-0.5"], "--resolution must be a positive number (got -0.5)"),
+        (["--offset", "nan"], "--offset must be a finite number (got nan)"),
+        (["--offset", "-2"], "--offset must not be negative (got -2)"),
+        (["--min-opening", "-1"], "--min-opening must not be negative (got -1)"),
+        (["--iterations=-1,3"], "the first number of --iterations must be a whole number >= 0 (got -1)"),
+        (["--projection-max", "0"], "--projection-max must be a positive number (got 0)"),
+    ],
+)
 def test_nonsense_values_are_refused_before_any_work(small_ct, tmp_path, capsys, monkeypatch, extra, line):
     import acetadesk.imaging.load
 

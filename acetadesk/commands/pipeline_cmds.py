@@ -51,27 +51,42 @@ def _add_filter_options(p: argparse.ArgumentParser) -> None:
     d = FilterParameters()
     g = p.add_argument_group("surface filter (defaults: the paper's)")
     g.add_argument("--offset", type=float, help=f"offset O kept by the first shrinkwrap, mm ({d.offset_mm})")
-    g.add_argument("--edge-threshold", type=float,
-                   help=f"edge length E_T above which faces are projected, mm ({d.edge_threshold_mm})")
-    g.add_argument("--subdivide-edge", type=float,
-                   help=f"maximal edge E_S after subdivision, mm ({d.subdivide_edge_mm})")
+    g.add_argument(
+        "--edge-threshold",
+        type=float,
+        help=f"edge length E_T above which faces are projected, mm ({d.edge_threshold_mm})",
+    )
+    g.add_argument(
+        "--subdivide-edge", type=float, help=f"maximal edge E_S after subdivision, mm ({d.subdivide_edge_mm})"
+    )
     g.add_argument("--projection-min", type=float, help=f"P_min, mm ({d.projection_min_mm})")
     g.add_argument("--projection-max", type=float, help=f"P_max, mm ({d.projection_max_mm})")
-    g.add_argument("--neighbour-distance", type=float,
-                   help=f"D, mm ({d.neighbour_distance_mm})")
-    g.add_argument("--gap", type=float,
-                   help="G, the prune distance: shell vertices G or more from the segmented surface are "
-                        "removed (the paper's step 5), so gaps wider than about 2 G stay open; vertices "
-                        f"G/2 away over bone at least G deep go too, mm ({d.gap_mm})")
+    g.add_argument("--neighbour-distance", type=float, help=f"D, mm ({d.neighbour_distance_mm})")
+    g.add_argument(
+        "--gap",
+        type=float,
+        help="G, the prune distance: shell vertices G or more from the segmented surface are "
+        "removed (the paper's step 5), so gaps wider than about 2 G stay open; vertices "
+        f"G/2 away over bone at least G deep go too, mm ({d.gap_mm})",
+    )
     g.add_argument("--thickness", type=float, help=f"shell thickness T, mm ({d.thickness_mm})")
-    g.add_argument("--iterations", metavar="N,M",
-                   help=f"shrinkwrap iterations before,after projection ({d.iterations_before},"
-                        f"{d.iterations_after})")
-    g.add_argument("--resolution", type=float,
-                   help=f"final remesh voxel size, mm ({d.resolution_mm}); sets which gaps stay open")
-    g.add_argument("--min-opening", type=float, metavar="MM",
-                   help="smallest opening kept: pruned holes narrower than this are closed again "
-                        f"(pores and noise pits, not fracture lines), mm ({d.min_opening_mm})")
+    g.add_argument(
+        "--iterations",
+        metavar="N,M",
+        help=f"shrinkwrap iterations before,after projection ({d.iterations_before},{d.iterations_after})",
+    )
+    g.add_argument(
+        "--resolution",
+        type=float,
+        help=f"final remesh voxel size, mm ({d.resolution_mm}); sets which gaps stay open",
+    )
+    g.add_argument(
+        "--min-opening",
+        type=float,
+        metavar="MM",
+        help="smallest opening kept: pruned holes narrower than this are closed again "
+        f"(pores and noise pits, not fracture lines), mm ({d.min_opening_mm})",
+    )
 
 
 def cli_message(message: str, params: FilterParameters) -> str:
@@ -121,13 +136,16 @@ def _check_segmentation_options(args: argparse.Namespace) -> None:
     finite("--lower", args.lower)
     finite("--upper", args.upper)
     if args.upper is not None and args.upper <= args.lower:
-        raise AcetaDeskError(f"--upper must be above --lower (got --lower {shown(args.lower)} "
-                             f"--upper {shown(args.upper)})")
+        raise AcetaDeskError(
+            f"--upper must be above --lower (got --lower {shown(args.lower)} --upper {shown(args.upper)})"
+        )
     not_negative("--min-island", args.min_island)
     source = Path(args.input)
     if args.series is not None and source.exists() and not source.is_dir():
-        raise LoadError(f"--series picks one series of a DICOM folder, but {source.name} is a file "
-                        "holding one volume: leave --series out")
+        raise LoadError(
+            f"--series picks one series of a DICOM folder, but {source.name} is a file "
+            "holding one volume: leave --series out"
+        )
 
 
 def _progress_printer(enabled: bool):
@@ -139,6 +157,7 @@ def _progress_printer(enabled: bool):
         if stage != last["stage"]:
             print(f"  {stage} ...", file=sys.stderr, flush=True)
             last["stage"] = stage
+
     return show
 
 
@@ -148,17 +167,18 @@ def _summary(report: dict) -> str:
     shell = f["shell"]
     checks = f["checks"] or {}
     t = f["timings_s"]
-    return "\n".join([
-        f"segmented model: {seg['vertices']:,} vertices, {seg['volume_mm3'] / 1000:.1f} cm3",
-        f"shell: {shell['vertices']:,} vertices, {shell['volume_mm3'] / 1000:.1f} cm3 "
-        f"({100 * shell['volume_mm3'] / max(seg['volume_mm3'], 1e-9):.0f}% of the segmentation), "
-        f"T = {f['parameters']['thickness_mm']} mm",
-        f"checks: {'printable' if checks.get('printable') else 'FAILED'} (watertight, manifold, "
-        f"oriented, {checks.get('self_intersections', '?')} self-intersections)",
-        f"filter time: {sum(t.values()):.1f} s ("
-        + ", ".join(f"{k} {v:.1f}" for k, v in t.items()) + ")",
-        f"peak memory: {report['peak_memory_mb']:.0f} MB",
-    ])
+    return "\n".join(
+        [
+            f"segmented model: {seg['vertices']:,} vertices, {seg['volume_mm3'] / 1000:.1f} cm3",
+            f"shell: {shell['vertices']:,} vertices, {shell['volume_mm3'] / 1000:.1f} cm3 "
+            f"({100 * shell['volume_mm3'] / max(seg['volume_mm3'], 1e-9):.0f}% of the segmentation), "
+            f"T = {f['parameters']['thickness_mm']} mm",
+            f"checks: {'printable' if checks.get('printable') else 'FAILED'} (watertight, manifold, "
+            f"oriented, {checks.get('self_intersections', '?')} self-intersections)",
+            f"filter time: {sum(t.values()):.1f} s (" + ", ".join(f"{k} {v:.1f}" for k, v in t.items()) + ")",
+            f"peak memory: {report['peak_memory_mb']:.0f} MB",
+        ]
+    )
 
 
 def _source_kind(path: Path) -> str:
@@ -198,21 +218,32 @@ def cmd_filter(args: argparse.Namespace) -> int:
             raise MeshError(f"cannot write {Path(target).name}: use one of {MESH_FORMATS}")
     seed = _parse_point(args.seed) if args.seed else None
     crop = parse_box(args.crop) if args.crop else None
-    if crop is not None and not all(math.isfinite(float(v)) for part in args.crop.split(",")
-                                    for v in part.split(":")):
+    if crop is not None and not all(
+        math.isfinite(float(v)) for part in args.crop.split(",") for v in part.split(":")
+    ):
         raise AcetaDeskError(f"--crop {args.crop!r}: give finite numbers, X0:X1,Y0:Y1,Z0:Z1 (mm)")
     volume = load_ct(args.input, series_uid=args.series)
     mask = read_volume_file(args.mask) if args.mask else None
     options = SegmentationOptions(
-        lower_hu=args.lower, upper_hu=args.upper, seed_mm=seed, crop_mm=crop,
-        min_island_mm3=args.min_island, mask=mask, mask_label=args.label)
+        lower_hu=args.lower,
+        upper_hu=args.upper,
+        seed_mm=seed,
+        crop_mm=crop,
+        min_island_mm3=args.min_island,
+        mask=mask,
+        mask_label=args.label,
+    )
     task = Task(_progress_printer(not args.quiet))
     outcome = run_pipeline(volume, options, params, task)
     out = Path(args.out)
-    report = write_outputs(outcome, out, Path(args.segmented_out) if args.segmented_out else None,
-                           Path(args.report) if args.report else None,
-                           _source_record(volume, args),
-                           Path(args.intermediates) if args.intermediates else None)
+    report = write_outputs(
+        outcome,
+        out,
+        Path(args.segmented_out) if args.segmented_out else None,
+        Path(args.report) if args.report else None,
+        _source_record(volume, args),
+        Path(args.intermediates) if args.intermediates else None,
+    )
     if not args.quiet:
         print(_summary(report))
         print(f"wrote {out}")
@@ -232,9 +263,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"loaded {volume.array.shape[::-1]} voxels at {volume.spacing} mm from {folder}")
     options = SegmentationOptions(lower_hu=SAMPLE_LOWER_HU, seed_mm=SAMPLE_SEED_MM)
     outcome = run_pipeline(volume, options, FilterParameters(), Task(_progress_printer(True)))
-    report = write_outputs(outcome, out / "shell.stl", out / "segmented.stl", out / "report.json",
-                           {"input": "sample case (phantom)", "lower_hu": SAMPLE_LOWER_HU,
-                            "seed_mm": list(SAMPLE_SEED_MM)}, out / "intermediates")
+    report = write_outputs(
+        outcome,
+        out / "shell.stl",
+        out / "segmented.stl",
+        out / "report.json",
+        {"input": "sample case (phantom)", "lower_hu": SAMPLE_LOWER_HU, "seed_mm": list(SAMPLE_SEED_MM)},
+        out / "intermediates",
+    )
     print(_summary(report))
     print(f"wrote {out / 'shell.stl'}, {out / 'segmented.stl'}, {out / 'report.json'}")
     return 0
@@ -256,12 +292,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--upper", type=float, default=None, help="upper threshold, HU (default none)")
     p.add_argument("--seed", help="keep only the piece at X,Y,Z (patient LPS mm)")
     p.add_argument("--crop", help="keep only X0:X1,Y0:Y1,Z0:Z1 (patient LPS mm)")
-    p.add_argument("--min-island", type=float, default=500.0,
-                   help="drop pieces smaller than this, mm3 (default 500)")
+    p.add_argument(
+        "--min-island", type=float, default=500.0, help="drop pieces smaller than this, mm3 (default 500)"
+    )
     p.add_argument("--mask", help="label volume on the CT grid to use instead of thresholding")
     p.add_argument("--label", type=int, help="label value in --mask (default: any non-zero)")
-    p.add_argument("--intermediates", metavar="DIR",
-                   help="also write the intermediate surfaces (envelope, projected, wrapped, pruned)")
+    p.add_argument(
+        "--intermediates",
+        metavar="DIR",
+        help="also write the intermediate surfaces (envelope, projected, wrapped, pruned)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     _add_filter_options(p)
     p.set_defaults(func=cmd_filter)

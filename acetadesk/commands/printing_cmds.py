@@ -27,8 +27,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sl = subparsers.add_parser("slice", help="slice a model into G-code with CuraEngine")
     sl.add_argument("model", type=Path)
     sl.add_argument("--out", type=Path, required=True, help="the G-code file to write")
-    sl.add_argument("--flavor", choices=("marlin", "ultigcode"),
-                    help="marlin for USB printing (heats itself), ultigcode for the UM2's SD card menu")
+    sl.add_argument(
+        "--flavor",
+        choices=("marlin", "ultigcode"),
+        help="marlin for USB printing (heats itself), ultigcode for the UM2's SD card menu",
+    )
     _common(sl)
     sl.set_defaults(func=cmd_slice)
 
@@ -38,8 +41,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     pr.add_argument("--baud", type=int, default=250000, help="serial speed (default 250000, the UM2's)")
     pr.add_argument("--list-ports", action="store_true", help="list USB serial ports and exit")
     pr.add_argument("--case", default="unlabelled", help="de-identified case label for the job record")
-    pr.add_argument("--sd-upload", metavar="NAME",
-                    help="upload to the printer's SD card (8.3 name) and start it")
+    pr.add_argument(
+        "--sd-upload", metavar="NAME", help="upload to the printer's SD card (8.3 name) and start it"
+    )
     pr.add_argument("--sd-card", type=Path, metavar="DRIVE", help="write to a mounted SD card instead")
     pr.set_defaults(func=cmd_print)
 
@@ -51,12 +55,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
-                   help="a Cura setting on top of the profile, e.g. --set infill_sparse_density=20")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        default=[],
+        help="a Cura setting on top of the profile, e.g. --set infill_sparse_density=20",
+    )
     p.add_argument("--profile", help="printer profile id (default: ultimaker2_plus_paper)")
-    p.add_argument("--orient", default="auto",
-                   help="auto (the fastest resting pose that keeps the acetabular cup free of support), "
-                        "paper (the paper's pose: iliac wing down, cup up), asis, or RX,RY,RZ degrees")
+    p.add_argument(
+        "--orient",
+        default="auto",
+        help="auto (the fastest resting pose that keeps the acetabular cup free of support), "
+        "paper (the paper's pose: iliac wing down, cup up), asis, or RX,RY,RZ degrees",
+    )
     p.add_argument("--case", default="unlabelled", help="de-identified case label for the job record")
 
 
@@ -115,12 +127,24 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     results = []
     with JobRecord() as record:
         for model, mesh in zip(args.models, meshes, strict=True):
-            job = record.start("estimate", args.case, model=model, printer=profile.name,
-                               settings={**profile.settings, **overrides})
+            job = record.start(
+                "estimate",
+                args.case,
+                model=model,
+                printer=profile.name,
+                settings={**profile.settings, **overrides},
+            )
             try:
                 task = Task(progress=_progress_printer(not args.json and sys.stderr.isatty()))
-                est = estimate_model(mesh, profile, overrides, price_per_kg=args.price_per_kg,
-                                     orientation=orientation, task=task, model_name=Path(model).name)
+                est = estimate_model(
+                    mesh,
+                    profile,
+                    overrides,
+                    price_per_kg=args.price_per_kg,
+                    orientation=orientation,
+                    task=task,
+                    model_name=Path(model).name,
+                )
             except BaseException as exc:
                 record.finish(job, "cancelled" if isinstance(exc, KeyboardInterrupt) else "failed", str(exc))
                 raise
@@ -132,16 +156,19 @@ def cmd_estimate(args: argparse.Namespace) -> int:
                 print(f"acetadesk: warning: {Path(model).name}: {warning}", file=sys.stderr)
     out = [e.to_json() for e in results]
     for i, item in enumerate(out[1:], start=1):
-        item["reduction_vs_first_percent"] = round(reduction_percent(results[0].print_time_s,
-                                                                     results[i].print_time_s), 1)
+        item["reduction_vs_first_percent"] = round(
+            reduction_percent(results[0].print_time_s, results[i].print_time_s), 1
+        )
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
     for e in results:
         support = f", support {e.support_filament_mm / 1000:.2f} m" if e.support_filament_mm else ""
-        print(f"{e.model}: {format_duration(e.print_time_s)} ({e.print_time_s:.0f} s), "
-              f"{e.filament_mm / 1000:.2f} m = {e.filament_g:.0f} g, {e.cost:.2f} {e.currency} "
-              f"at {e.price_per_kg:g} {e.currency}/kg{support}; {e.orientation}")
+        print(
+            f"{e.model}: {format_duration(e.print_time_s)} ({e.print_time_s:.0f} s), "
+            f"{e.filament_mm / 1000:.2f} m = {e.filament_g:.0f} g, {e.cost:.2f} {e.currency} "
+            f"at {e.price_per_kg:g} {e.currency}/kg{support}; {e.orientation}"
+        )
     if len(results) >= 2:
         for e in results[1:]:
             pct = reduction_percent(results[0].print_time_s, e.print_time_s)
@@ -165,24 +192,39 @@ def cmd_slice(args: argparse.Namespace) -> int:
         raise PrintingError(f"--out {args.out} is a folder; give the G-code file to write")
     (mesh,) = _check_inputs([args.model], profile, overrides, args.flavor)
     with JobRecord() as record:
-        job = record.start("slice", args.case, model=args.model, printer=profile.name,
-                           settings={**profile.settings, **overrides})
+        job = record.start(
+            "slice",
+            args.case,
+            model=args.model,
+            printer=profile.name,
+            settings={**profile.settings, **overrides},
+        )
         try:
-            result = slice_model(mesh, args.out, profile, overrides, flavor=args.flavor,
-                                 orientation=orientation, model_name=Path(args.model).name,
-                                 task=Task(progress=_progress_printer(sys.stderr.isatty())))
+            result = slice_model(
+                mesh,
+                args.out,
+                profile,
+                overrides,
+                flavor=args.flavor,
+                orientation=orientation,
+                model_name=Path(args.model).name,
+                task=Task(progress=_progress_printer(sys.stderr.isatty())),
+            )
         except BaseException as exc:
             record.finish(job, "cancelled" if isinstance(exc, KeyboardInterrupt) else "failed", str(exc))
             raise
         est = estimate_from_slice(result, profile)
-        record.finish(job, "finished", f"sliced to {args.out.name}", gcode=result.gcode_path,
-                      estimate=est.to_json())
+        record.finish(
+            job, "finished", f"sliced to {args.out.name}", gcode=result.gcode_path, estimate=est.to_json()
+        )
     if sys.stderr.isatty():
         print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
     for warning in result.warnings:
         print(f"acetadesk: warning: {Path(args.model).name}: {warning}", file=sys.stderr)
-    print(f"{args.out}: {format_duration(result.print_time_s)}, {result.filament_mm / 1000:.2f} m "
-          f"({est.filament_g:.0f} g), {result.layer_count} layers, {result.flavor}, {result.orientation}")
+    print(
+        f"{args.out}: {format_duration(result.print_time_s)}, {result.filament_mm / 1000:.2f} m "
+        f"({est.filament_g:.0f} g), {result.layer_count} layers, {result.flavor}, {result.orientation}"
+    )
     return 0
 
 
@@ -214,8 +256,10 @@ def cmd_print(args: argparse.Namespace) -> int:
             raise PrintingError("give --port (see --list-ports)")
         busy = record.sd_print_on(args.port)
         if busy:
-            raise PrinterBusy(f"job {busy['id']} prints from the SD card on {args.port}; opening the port "
-                              "would reset the printer and stop it. Wait until it is done")
+            raise PrinterBusy(
+                f"job {busy['id']} prints from the SD card on {args.port}; opening the port "
+                "would reset the printer and stop it. Wait until it is done"
+            )
         connection = PrinterConnection(args.port, args.baud)
         firmware = connection.connect()
         print(f"connected: {firmware.name}", file=sys.stderr)
@@ -230,8 +274,13 @@ def cmd_print(args: argparse.Namespace) -> int:
                 p = event.data
                 eta = format_duration(p.eta_s) if p.eta_s is not None else "?"
                 layer = f" layer {p.layer}/{p.layer_count}" if p.layer is not None else ""
-                print(f"\r{p.lines_acked}/{p.lines_total} lines ({p.fraction:.1%}){layer}, ETA {eta}, "
-                      f"resends {p.resends_per_1000:.1f}/1000   ", end="", file=sys.stderr, flush=True)
+                print(
+                    f"\r{p.lines_acked}/{p.lines_total} lines ({p.fraction:.1%}){layer}, ETA {eta}, "
+                    f"resends {p.resends_per_1000:.1f}/1000   ",
+                    end="",
+                    file=sys.stderr,
+                    flush=True,
+                )
             elif event.kind in ("error", "state") and event.message:
                 print(f"\n{event.kind}: {event.message}", file=sys.stderr)
 
@@ -259,8 +308,9 @@ def cmd_print(args: argparse.Namespace) -> int:
             if threading.current_thread() is threading.main_thread():
                 signal.signal(signal.SIGINT, previous)
             if args.sd_upload and outcome is not None and outcome.outcome == "finished":
-                record.finish(job, "printing-from-sd",
-                              f"uploaded as {args.sd_upload}; printing from the card")
+                record.finish(
+                    job, "printing-from-sd", f"uploaded as {args.sd_upload}; printing from the card"
+                )
             connection.close()
     print(f"\n{outcome.outcome}: {outcome.message}", file=sys.stderr)
     if interrupted.is_set():
@@ -289,7 +339,9 @@ def cmd_jobs(args: argparse.Namespace) -> int:
         est = j.get("estimate") or {}
         t = est.get("print_time_s")
         duration = f" {t / 3600:.1f} h" if t else ""
-        print(f"{j['id']:>4} {j['started_at']} {j['kind']:<9} {j['case_label']:<14} {j['outcome']:<16}"
-              f"{duration} {j.get('model_file') or j.get('gcode_file') or ''}"
-              f"{'  resends ' + str(j['resends']) if j.get('resends') else ''}")
+        print(
+            f"{j['id']:>4} {j['started_at']} {j['kind']:<9} {j['case_label']:<14} {j['outcome']:<16}"
+            f"{duration} {j.get('model_file') or j.get('gcode_file') or ''}"
+            f"{'  resends ' + str(j['resends']) if j.get('resends') else ''}"
+        )
     return 0

@@ -87,8 +87,10 @@ class SeriesInfo:
 
     def refusal(self) -> str:
         """The message for refusing this series: which, what is wrong, what to do."""
-        return (f"Cannot load {self.label()} as a CT volume: {self.reason}. To load another "
-                "series, `acetadesk series FOLDER` lists them.")
+        return (
+            f"Cannot load {self.label()} as a CT volume: {self.reason}. To load another "
+            "series, `acetadesk series FOLDER` lists them."
+        )
 
 
 @dataclass
@@ -116,8 +118,9 @@ def _walk(folder: Path, recursive: bool) -> list[Path]:
     return files
 
 
-def scan_folder(folder: str | os.PathLike[str], task: Task | None = None,
-                recursive: bool = True) -> DicomScan:
+def scan_folder(
+    folder: str | os.PathLike[str], task: Task | None = None, recursive: bool = True
+) -> DicomScan:
     """Discover the DICOM series in `folder` (and its subfolders), reading headers only."""
     task = task or Task()
     folder = Path(folder)
@@ -150,10 +153,16 @@ def scan_folder(folder: str | os.PathLike[str], task: Task | None = None,
 
     for key, headers in groups.items():
         scan.series.extend(_series_from_headers(headers, patients[key]))
-    scan.series.sort(key=lambda s: (s.series_number if s.series_number is not None else 1 << 30,
-                                    s.description, s.uid))  # stable: a series' parts in order
-    log.info("found %d series in %d files (%d not DICOM, %d unreadable)", len(scan.series),
-             len(paths), scan.non_dicom, len(scan.unreadable))
+    scan.series.sort(
+        key=lambda s: (s.series_number if s.series_number is not None else 1 << 30, s.description, s.uid)
+    )  # stable: a series' parts in order
+    log.info(
+        "found %d series in %d files (%d not DICOM, %d unreadable)",
+        len(scan.series),
+        len(paths),
+        scan.non_dicom,
+        len(scan.unreadable),
+    )
     return scan
 
 
@@ -177,15 +186,16 @@ def _dedupe(headers: list[SliceHeader]) -> list[SliceHeader]:
 def _image_problem(h: SliceHeader) -> str:
     """Why this image cannot be a slice of a CT volume, or ''."""
     if h.sop_class_uid.startswith(SECONDARY_CAPTURE_PREFIX):
-        return ("these are secondary captures (screenshots, dose or summary pages), not a CT "
-                "volume")
+        return "these are secondary captures (screenshots, dose or summary pages), not a CT volume"
     if "LOCALIZER" in h.image_type:
         return "these are localizer (scout) images, not a CT volume"
     if h.samples_per_pixel != 1:
         return "colour images, not a CT volume"
     if h.frames > 1:
-        return ("multi-frame (enhanced) images are not supported; export the series as classic "
-                "single-frame CT images")
+        return (
+            "multi-frame (enhanced) images are not supported; export the series as classic "
+            "single-frame CT images"
+        )
     return ""
 
 
@@ -201,8 +211,7 @@ def _split(headers: list[SliceHeader]) -> list[tuple[list[SliceHeader], str]]:
                 continue
             if ref.orientation is not None and h.orientation is not None:
                 try:
-                    if orientation_difference_deg(ref.orientation, h.orientation) > \
-                            SPLIT_ORIENTATION_DEG:
+                    if orientation_difference_deg(ref.orientation, h.orientation) > SPLIT_ORIENTATION_DEG:
                         continue
                 except StackRefusal:
                     continue
@@ -215,18 +224,29 @@ def _split(headers: list[SliceHeader]) -> list[tuple[list[SliceHeader], str]]:
     sizes = {(s[0].rows, s[0].columns) for s in stacks}
     why = "size or orientation" if len(sizes) > 1 else "orientation"
     stacks.sort(key=len, reverse=True)
-    return [(s, f"stack {i + 1} of {len(stacks)} ({s[0].columns}x{s[0].rows}; the series mixes "
-                f"image {why}s)") for i, s in enumerate(stacks)]
+    return [
+        (s, f"stack {i + 1} of {len(stacks)} ({s[0].columns}x{s[0].rows}; the series mixes image {why}s)")
+        for i, s in enumerate(stacks)
+    ]
 
 
 def _series_info(headers: list[SliceHeader], patient: PatientInfo, part: str) -> SeriesInfo:
     h0 = headers[0]
     return SeriesInfo(
-        uid=h0.series_uid, modality=h0.modality, description=h0.description,
-        series_number=h0.series_number, files=[h.path for h in headers], headers=headers,
-        rows=h0.rows, columns=h0.columns, pixel_spacing=h0.pixel_spacing,
-        slice_thickness=h0.slice_thickness, image_type=h0.image_type,
-        sop_class_uid=h0.sop_class_uid, transfer_syntax=h0.transfer_syntax, part=part,
+        uid=h0.series_uid,
+        modality=h0.modality,
+        description=h0.description,
+        series_number=h0.series_number,
+        files=[h.path for h in headers],
+        headers=headers,
+        rows=h0.rows,
+        columns=h0.columns,
+        pixel_spacing=h0.pixel_spacing,
+        slice_thickness=h0.slice_thickness,
+        image_type=h0.image_type,
+        sop_class_uid=h0.sop_class_uid,
+        transfer_syntax=h0.transfer_syntax,
+        part=part,
         patient=patient,
     )
 
@@ -250,7 +270,7 @@ def _series_from_headers(headers: list[SliceHeader], patient: PatientInfo) -> li
         else:
             slices.append(h)
     infos = []
-    for stack, part in (_split(slices) if slices else []):
+    for stack, part in _split(slices) if slices else []:
         info = _series_info(stack, patient, part)
         try:
             geom = _analyse(stack)
@@ -302,11 +322,13 @@ def _read_pixels(header: SliceHeader, info: SeriesInfo) -> np.ndarray:
         raise LoadError(
             f"Cannot read the pixels of {name} in {info.label()}: {type(exc).__name__}: {exc} "
             f"(transfer syntax: {ts}). The file may be truncated or damaged, or its compression "
-            "needs a decoder that is not installed (pylibjpeg-openjpeg, pylibjpeg-libjpeg).") \
-            from exc
+            "needs a decoder that is not installed (pylibjpeg-openjpeg, pylibjpeg-libjpeg)."
+        ) from exc
     if pixels.shape != (header.rows, header.columns):
-        raise LoadError(f"{header.path.name} in {info.label()} holds pixels of shape "
-                        f"{pixels.shape}, not {header.rows}x{header.columns}: the file is damaged.")
+        raise LoadError(
+            f"{header.path.name} in {info.label()} holds pixels of shape "
+            f"{pixels.shape}, not {header.rows}x{header.columns}: the file is damaged."
+        )
     return pixels
 
 
@@ -325,8 +347,7 @@ def read_series(info: SeriesInfo, task: Task | None = None) -> Volume:
     for s, header in enumerate(headers):
         task.report("Reading slices", s / n)
         hu = _hu_slice(_read_pixels(header, info), header)
-        if stack.dtype == np.int16 and (hu.dtype.kind == "f" or hu.min() < -32768
-                                        or hu.max() > 32767):
+        if stack.dtype == np.int16 and (hu.dtype.kind == "f" or hu.min() < -32768 or hu.max() > 32767):
             stack = stack.astype(np.float32)
         stack[s] = hu
     task.report("Reading slices", 1.0)
@@ -342,5 +363,12 @@ def read_series(info: SeriesInfo, task: Task | None = None) -> Volume:
     for text in warnings:
         log.warning("%s: %s", info.label(), text)
     patient = info.patient
-    return Volume(array, spacing, origin, geom.direction, patient=patient, warnings=warnings,
-                  source=f"DICOM {info.label()} in {headers[0].path.parent}")
+    return Volume(
+        array,
+        spacing,
+        origin,
+        geom.direction,
+        patient=patient,
+        warnings=warnings,
+        source=f"DICOM {info.label()} in {headers[0].path.parent}",
+    )

@@ -50,10 +50,9 @@ class SliceHeader:
 
     def placement(self) -> SlicePlacement:
         """The slice geometry for `analyse_stack`."""
-        return SlicePlacement(self.position, self.orientation, self.pixel_spacing, self.rows,
-                              self.columns, self.instance_number)
-
-
+        return SlicePlacement(
+            self.position, self.orientation, self.pixel_spacing, self.rows, self.columns, self.instance_number
+        )
 
 
 def _float_list(value: object, n: int) -> np.ndarray | None:
@@ -106,8 +105,15 @@ def header_from_dataset(ds: pydicom.Dataset, path: Path) -> SliceHeader | None:
     if series_uid:
         key = series_uid
     else:  # some exports blank the UIDs: fall back on what else names a series
-        key = "|".join(["no-uid", str(path.parent), str(series_number), description,
-                        str(ds.get("FrameOfReferenceUID", ""))])
+        key = "|".join(
+            [
+                "no-uid",
+                str(path.parent),
+                str(series_number),
+                description,
+                str(ds.get("FrameOfReferenceUID", "")),
+            ]
+        )
     ps = _float_list(ds.get("PixelSpacing"), 2)
     padding = None
     if "PixelPaddingValue" in ds and ds.PixelPaddingValue is not None:
@@ -168,8 +174,9 @@ def _native_pixel_bytes(ds: pydicom.Dataset) -> int | None:
         return None
     rows, cols = _opt_int(ds.get("Rows")) or 0, _opt_int(ds.get("Columns")) or 0
     bits = _opt_int(ds.get("BitsAllocated")) or 0
-    count = rows * cols * (_opt_int(ds.get("SamplesPerPixel")) or 1) * \
-        (_opt_int(ds.get("NumberOfFrames")) or 1)
+    count = (
+        rows * cols * (_opt_int(ds.get("SamplesPerPixel")) or 1) * (_opt_int(ds.get("NumberOfFrames")) or 1)
+    )
     return (count * bits + 7) // 8
 
 

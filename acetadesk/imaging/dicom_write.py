@@ -32,22 +32,61 @@ ANONYMOUS = "ANONYMOUS"
 
 # Attributes that identify the patient, the staff or the site (a subset of PS3.15 E.1-1, Basic
 # Profile). Dates are retained: surgical planning needs the scan date.
-_EMPTIED = ("PatientName", "PatientID", "PatientBirthDate", "PatientSex", "ReferringPhysicianName",
-            "AccessionNumber", "StudyID")  # type 2 in the CT IOD: kept, emptied or replaced
+_EMPTIED = (
+    "PatientName",
+    "PatientID",
+    "PatientBirthDate",
+    "PatientSex",
+    "ReferringPhysicianName",
+    "AccessionNumber",
+    "StudyID",
+)  # type 2 in the CT IOD: kept, emptied or replaced
 _REMOVED = (
-    "PatientBirthTime", "PatientAge", "PatientAddress", "PatientTelephoneNumbers",
-    "OtherPatientIDs", "OtherPatientNames", "OtherPatientIDsSequence", "PatientBirthName",
-    "PatientMotherBirthName", "MedicalRecordLocator", "MilitaryRank", "BranchOfService",
-    "EthnicGroup", "Occupation", "AdditionalPatientHistory", "PatientComments",
+    "PatientBirthTime",
+    "PatientAge",
+    "PatientAddress",
+    "PatientTelephoneNumbers",
+    "OtherPatientIDs",
+    "OtherPatientNames",
+    "OtherPatientIDsSequence",
+    "PatientBirthName",
+    "PatientMotherBirthName",
+    "MedicalRecordLocator",
+    "MilitaryRank",
+    "BranchOfService",
+    "EthnicGroup",
+    "Occupation",
+    "AdditionalPatientHistory",
+    "PatientComments",
     "PatientReligiousPreference",
-    "CountryOfResidence", "RegionOfResidence", "ResponsiblePerson", "IssuerOfPatientID",
-    "PatientInsurancePlanCodeSequence", "ReferencedPatientSequence", "PatientSize", "PatientWeight",
-    "PerformingPhysicianName", "NameOfPhysiciansReadingStudy", "OperatorsName",
-    "PhysiciansOfRecord", "RequestingPhysician", "ReferringPhysicianAddress",
-    "ReferringPhysicianTelephoneNumbers", "InstitutionName", "InstitutionAddress",
-    "InstitutionalDepartmentName", "StationName", "DeviceSerialNumber", "RequestAttributesSequence",
-    "ImageComments", "PerformedProcedureStepID", "ScheduledProcedureStepID", "RequestedProcedureID",
-    "AdmissionID", "ContentCreatorName", "OriginalAttributesSequence",
+    "CountryOfResidence",
+    "RegionOfResidence",
+    "ResponsiblePerson",
+    "IssuerOfPatientID",
+    "PatientInsurancePlanCodeSequence",
+    "ReferencedPatientSequence",
+    "PatientSize",
+    "PatientWeight",
+    "PerformingPhysicianName",
+    "NameOfPhysiciansReadingStudy",
+    "OperatorsName",
+    "PhysiciansOfRecord",
+    "RequestingPhysician",
+    "ReferringPhysicianAddress",
+    "ReferringPhysicianTelephoneNumbers",
+    "InstitutionName",
+    "InstitutionAddress",
+    "InstitutionalDepartmentName",
+    "StationName",
+    "DeviceSerialNumber",
+    "RequestAttributesSequence",
+    "ImageComments",
+    "PerformedProcedureStepID",
+    "ScheduledProcedureStepID",
+    "RequestedProcedureID",
+    "AdmissionID",
+    "ContentCreatorName",
+    "OriginalAttributesSequence",
 )
 
 
@@ -85,9 +124,18 @@ def _rescale(array: np.ndarray) -> tuple[float, float]:
     return (hi - lo) / 65535.0, (lo + hi) / 2
 
 
-def _base_dataset(volume: Volume, patient: PatientInfo, series_description: str, *,
-                  study_description: str, series_number: int, kvp: float,
-                  slice_thickness_mm: float, slope: float, intercept: float) -> Dataset:
+def _base_dataset(
+    volume: Volume,
+    patient: PatientInfo,
+    series_description: str,
+    *,
+    study_description: str,
+    series_number: int,
+    kvp: float,
+    slice_thickness_mm: float,
+    slope: float,
+    intercept: float,
+) -> Dataset:
     now = dt.datetime.now()
     date, time = now.strftime("%Y%m%d"), now.strftime("%H%M%S")
     ds = Dataset()
@@ -125,8 +173,7 @@ def _base_dataset(volume: Volume, patient: PatientInfo, series_description: str,
     ds.SeriesNumber = series_number
     ds.AcquisitionNumber = 1
     ds.PositionReferenceIndicator = ""
-    ds.ImageOrientationPatient = [_ds(v) for v in (*volume.direction[:, 0],
-                                                   *volume.direction[:, 1])]
+    ds.ImageOrientationPatient = [_ds(v) for v in (*volume.direction[:, 0], *volume.direction[:, 1])]
     ds.SamplesPerPixel = 1
     ds.PhotometricInterpretation = "MONOCHROME2"
     _, rows, cols = volume.array.shape
@@ -139,11 +186,20 @@ def _base_dataset(volume: Volume, patient: PatientInfo, series_description: str,
     return ds
 
 
-def write_dicom_series(volume: Volume, folder: str | os.PathLike[str],
-                       patient: PatientInfo | None = None, series_description: str = "AcetaDesk CT",
-                       *, study_description: str = "", series_number: int = 1, kvp: float = 120.0,
-                       slice_thickness_mm: float | None = None, anonymize: bool = True,
-                       overwrite: bool = False, task: Task | None = None) -> list[Path]:
+def write_dicom_series(
+    volume: Volume,
+    folder: str | os.PathLike[str],
+    patient: PatientInfo | None = None,
+    series_description: str = "AcetaDesk CT",
+    *,
+    study_description: str = "",
+    series_number: int = 1,
+    kvp: float = 120.0,
+    slice_thickness_mm: float | None = None,
+    anonymize: bool = True,
+    overwrite: bool = False,
+    task: Task | None = None,
+) -> list[Path]:
     """Write `volume` (HU) as a CT Image Storage series, one file per slice; return the files.
 
     With `anonymize` (the default) the files are de-identified: the patient's name and ID are
@@ -161,16 +217,25 @@ def write_dicom_series(volume: Volume, folder: str | os.PathLike[str],
         raise ExportError(f"Cannot create the folder {folder}: {exc.strerror}.") from exc
     old = sorted(folder.glob("CT[0-9][0-9][0-9][0-9][0-9].dcm"))
     if old and not overwrite:
-        raise ExportError(f"{folder} already holds a series written by AcetaDesk ({len(old)} "
-                          "files); choose an empty folder or allow overwriting.")
+        raise ExportError(
+            f"{folder} already holds a series written by AcetaDesk ({len(old)} "
+            "files); choose an empty folder or allow overwriting."
+        )
     for path in old:
         path.unlink()
 
     slope, intercept = _rescale(volume.array)
-    ds = _base_dataset(volume, patient or PatientInfo(), series_description,
-                       study_description=study_description, series_number=series_number, kvp=kvp,
-                       slice_thickness_mm=slice_thickness_mm or volume.spacing[2], slope=slope,
-                       intercept=intercept)
+    ds = _base_dataset(
+        volume,
+        patient or PatientInfo(),
+        series_description,
+        study_description=study_description,
+        series_number=series_number,
+        kvp=kvp,
+        slice_thickness_mm=slice_thickness_mm or volume.spacing[2],
+        slope=slope,
+        intercept=intercept,
+    )
     if anonymize:
         deidentify(ds)
     normal = np.cross(d[:, 0], d[:, 1])

@@ -49,7 +49,7 @@ def _nifti_size(header: bytes) -> int | None:
         return None
     if not 1 <= dims[0] <= 7 or bitpix <= 0:
         return None
-    return offset + math.prod(max(1, d) for d in dims[1:dims[0] + 1]) * bitpix // 8
+    return offset + math.prod(max(1, d) for d in dims[1 : dims[0] + 1]) * bitpix // 8
 
 
 def _gzip_length(path: Path) -> int:
@@ -69,7 +69,7 @@ def _check_nifti_complete(path: Path) -> None:
     """SimpleITK zero-fills a cut-short NIfTI without a word: refuse it instead."""
     compressed = path.name.lower().endswith(".gz")
     try:
-        with (gzip.open(path, "rb") if compressed else open(path, "rb")) as fh:
+        with gzip.open(path, "rb") if compressed else open(path, "rb") as fh:
             needed = _nifti_size(fh.read(540))
     except (OSError, EOFError, zlib.error):
         needed = None
@@ -87,16 +87,25 @@ def _check_nifti_complete(path: Path) -> None:
     except (OSError, EOFError, zlib.error, struct.error):
         have = -1
     if have < needed:
-        raise LoadError(f"Cannot read {path.name}: the file is cut short or damaged (its header "
-                        "promises more voxels than it holds). Copy or export it again.")
+        raise LoadError(
+            f"Cannot read {path.name}: the file is cut short or damaged (its header "
+            "promises more voxels than it holds). Copy or export it again."
+        )
 
 
 def _as_hu_image(img: sitk.Image) -> sitk.Image:
     """int16 when the values fit it exactly, else float32; cast in SimpleITK before any copy."""
     if img.GetPixelID() in (sitk.sitkInt16, sitk.sitkFloat32):
         return img
-    integer = img.GetPixelID() in (sitk.sitkInt8, sitk.sitkUInt8, sitk.sitkUInt16, sitk.sitkInt32,
-                                   sitk.sitkUInt32, sitk.sitkInt64, sitk.sitkUInt64)
+    integer = img.GetPixelID() in (
+        sitk.sitkInt8,
+        sitk.sitkUInt8,
+        sitk.sitkUInt16,
+        sitk.sitkInt32,
+        sitk.sitkUInt32,
+        sitk.sitkInt64,
+        sitk.sitkUInt64,
+    )
     if integer:
         stats = sitk.MinimumMaximumImageFilter()
         stats.Execute(img)
@@ -119,16 +128,20 @@ def read_volume_file(path: str | os.PathLike[str], hu: bool = False) -> Volume:
         img = sitk.ReadImage(str(path))
     except RuntimeError as exc:
         log.debug("SimpleITK could not read %s: %s", path.name, exc)
-        raise LoadError(f"Cannot read {path.name}: the file is damaged, cut short, or not a "
-                        "NIfTI/NRRD/MHA volume.") from exc
+        raise LoadError(
+            f"Cannot read {path.name}: the file is damaged, cut short, or not a NIfTI/NRRD/MHA volume."
+        ) from exc
     if img.GetNumberOfComponentsPerPixel() != 1:
-        raise LoadError(f"{path.name} holds {img.GetNumberOfComponentsPerPixel()} values per voxel "
-                        "(a colour or vector image), not a CT volume.")
+        raise LoadError(
+            f"{path.name} holds {img.GetNumberOfComponentsPerPixel()} values per voxel "
+            "(a colour or vector image), not a CT volume."
+        )
     if img.GetDimension() == 4 and img.GetSize()[3] == 1:
         img = img[:, :, :, 0]
     if img.GetDimension() != 3:
-        raise LoadError(f"{path.name} is a {img.GetDimension()}D image of size {img.GetSize()}; "
-                        "a CT volume is 3D.")
+        raise LoadError(
+            f"{path.name} is a {img.GetDimension()}D image of size {img.GetSize()}; a CT volume is 3D."
+        )
     volume = Volume.from_sitk(_as_hu_image(img) if hu else img, source=str(path))
     if not np.allclose(volume.direction.T @ volume.direction, np.eye(3), atol=1e-4):
         raise LoadError(f"{path.name} has a non-orthonormal direction matrix (sheared grid).")
@@ -147,6 +160,5 @@ def write_volume_file(volume: Volume, path: str | os.PathLike[str]) -> Path:
     try:
         sitk.WriteImage(volume.to_sitk(), str(path), useCompression=compress)
     except RuntimeError as exc:
-        raise ExportError(f"Cannot write {path}: {str(exc).strip().splitlines()[-1][:200]}") \
-            from exc
+        raise ExportError(f"Cannot write {path}: {str(exc).strip().splitlines()[-1][:200]}") from exc
     return path

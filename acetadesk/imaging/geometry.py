@@ -94,8 +94,10 @@ def unit_orientation(iop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         raise StackRefusal("ImageOrientationPatient has a zero vector")
     r, c = r / nr, c / nc
     if abs(np.dot(r, c)) > 1e-3:
-        raise StackRefusal("ImageOrientationPatient is not orthogonal (row and column directions "
-                           f"at {_angle_deg(r, c):.2f}°)")
+        raise StackRefusal(
+            "ImageOrientationPatient is not orthogonal (row and column directions "
+            f"at {_angle_deg(r, c):.2f}°)"
+        )
     return r, c
 
 
@@ -113,20 +115,22 @@ def _slice_label(sorted_index: int, n: int, instance: int | None) -> str:
 
 def _local_median(steps: np.ndarray, idx: int) -> float:
     lo, hi = max(0, idx - LOCAL_WINDOW), min(len(steps), idx + LOCAL_WINDOW + 1)
-    neighbours = np.concatenate([steps[lo:idx], steps[idx + 1:hi]])
+    neighbours = np.concatenate([steps[lo:idx], steps[idx + 1 : hi]])
     return float(np.median(neighbours)) if len(neighbours) else float(steps[idx])
 
 
-def analyse_stack(slices: Sequence[SlicePlacement], tilt_tag_deg: float | None = None
-                  ) -> StackGeometry:
+def analyse_stack(slices: Sequence[SlicePlacement], tilt_tag_deg: float | None = None) -> StackGeometry:
     """Sort slices along their normal and check that they form a volume; StackRefusal if not."""
     n = len(slices)
     if n < MIN_SLICES:
-        raise StackRefusal(f"only {n} image{'s' if n != 1 else ''}; a volume needs at least "
-                           f"{MIN_SLICES} slices")
+        raise StackRefusal(
+            f"only {n} image{'s' if n != 1 else ''}; a volume needs at least {MIN_SLICES} slices"
+        )
     if any(s.position is None or s.orientation is None for s in slices):
-        raise StackRefusal("images without ImagePositionPatient/ImageOrientationPatient: "
-                           "the slices cannot be placed in space")
+        raise StackRefusal(
+            "images without ImagePositionPatient/ImageOrientationPatient: "
+            "the slices cannot be placed in space"
+        )
     if any(s.pixel_spacing is None for s in slices):
         raise StackRefusal("images without PixelSpacing: their size in mm is unknown")
     if len({(s.rows, s.columns) for s in slices}) > 1:
@@ -140,8 +144,10 @@ def analyse_stack(slices: Sequence[SlicePlacement], tilt_tag_deg: float | None =
     ref = slices[0].orientation
     worst = max(orientation_difference_deg(ref, s.orientation) for s in slices)  # type: ignore[arg-type]
     if worst > SAME_ORIENTATION_DEG:
-        raise StackRefusal(f"mixed orientations: slice planes differ by up to {worst:.2f}°, so "
-                           "they do not stack into one volume")
+        raise StackRefusal(
+            f"mixed orientations: slice planes differ by up to {worst:.2f}°, so "
+            "they do not stack into one volume"
+        )
     r, c = unit_orientation(ref)  # type: ignore[arg-type]
     normal = np.cross(r, c)
     normal /= np.linalg.norm(normal)
@@ -167,7 +173,8 @@ def analyse_stack(slices: Sequence[SlicePlacement], tilt_tag_deg: float | None =
             f"(first: {_slice_label(a, n, instances[a])} and "
             f"{_slice_label(a + 1, n, instances[a + 1])} at {offsets[a]:.2f} mm along the normal): "
             "several acquisitions or duplicated files in one series; export each acquisition "
-            "as its own series")
+            "as its own series"
+        )
 
     median = float(np.median(steps))
     for idx in np.flatnonzero(steps > GAP_FACTOR * median):
@@ -180,14 +187,24 @@ def analyse_stack(slices: Sequence[SlicePlacement], tilt_tag_deg: float | None =
                 f"(from {_fmt(pos[a])} to {_fmt(pos[b])} mm, {offsets[a]:.2f} to "
                 f"{offsets[b]:.2f} mm from the first slice) where slices are {median:.2f} mm "
                 f"apart; about {missing} slice{'s' if missing > 1 else ''} missing. "
-                "Copy or export the complete series again")
+                "Copy or export the complete series again"
+            )
 
     spacing = (float(spacings[0, 0]), float(spacings[0, 1]))
     tolerance = max(UNEVEN_MIN_MM, UNEVEN_FRACTION * median)
     uneven = bool(np.abs(steps - median).max() > tolerance)
-    geom = StackGeometry(order=order, row_dir=r, col_dir=c, normal=normal, first_position=first,
-                         offsets_mm=offsets, inplane_mm=inplane, pixel_spacing=spacing,
-                         step_mm=median if uneven else float(offsets[-1] / (n - 1)), uneven=uneven)
+    geom = StackGeometry(
+        order=order,
+        row_dir=r,
+        col_dir=c,
+        normal=normal,
+        first_position=first,
+        offsets_mm=offsets,
+        inplane_mm=inplane,
+        pixel_spacing=spacing,
+        step_mm=median if uneven else float(offsets[-1] / (n - 1)),
+        uneven=uneven,
+    )
     if geom.sheared:
         # Fit drift = offset * g: |g| is tan(tilt) for a gantry-tilted acquisition.
         g = np.linalg.lstsq(offsets[:, None], inplane, rcond=None)[0][0]
@@ -195,11 +212,13 @@ def analyse_stack(slices: Sequence[SlicePlacement], tilt_tag_deg: float | None =
         tag = f"; the GantryDetectorTilt tag says {tilt_tag_deg:g}°" if tilt_tag_deg else ""
         geom.warnings.append(
             f"gantry tilt: the slices are shifted in-plane along the stack by {geom.tilt_deg:.1f}°"
-            f"{tag}; resampled onto a regular grid at the true slice positions (not sheared)")
+            f"{tag}; resampled onto a regular grid at the true slice positions (not sheared)"
+        )
     if uneven:
         geom.warnings.append(
             f"uneven slice spacing: steps from {steps.min():.2f} to {steps.max():.2f} mm "
-            f"(median {median:.2f} mm); resampled onto a regular {median:.2f} mm grid")
+            f"(median {median:.2f} mm); resampled onto a regular {median:.2f} mm grid"
+        )
     return geom
 
 

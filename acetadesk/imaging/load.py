@@ -26,8 +26,9 @@ def describe_series(series: list[SeriesInfo]) -> str:
     return "; ".join(lines)
 
 
-def choose_series(series: list[SeriesInfo], series_uid: str | None = None,
-                  where: str = "the folder") -> SeriesInfo:
+def choose_series(
+    series: list[SeriesInfo], series_uid: str | None = None, where: str = "the folder"
+) -> SeriesInfo:
     """The series to load: the one named by UID or listing index, else the CT volume with most
     slices. Raises LoadError naming what was found when none fits."""
     if series_uid is not None:
@@ -36,8 +37,9 @@ def choose_series(series: list[SeriesInfo], series_uid: str | None = None,
         if not matches and wanted.isdigit() and int(wanted) < len(series):
             matches = [series[int(wanted)]]
         if not matches:
-            raise LoadError(f"No series {wanted!r} (UID or index) in {where}. Found: "
-                            f"{describe_series(series)}.")
+            raise LoadError(
+                f"No series {wanted!r} (UID or index) in {where}. Found: {describe_series(series)}."
+            )
         usable = [s for s in matches if s.is_volume]
         if not usable:
             raise LoadError(matches[0].refusal())
@@ -46,24 +48,34 @@ def choose_series(series: list[SeriesInfo], series_uid: str | None = None,
     if not candidates and len(series) == 1 and not series[0].is_volume:
         raise LoadError(series[0].refusal())
     if not candidates:
-        raise LoadError(f"No usable CT series in {where}. Found: {describe_series(series)}. "
-                        "Choose a folder holding an axial CT series, or a NIfTI/NRRD/MHA file.")
+        raise LoadError(
+            f"No usable CT series in {where}. Found: {describe_series(series)}. "
+            "Choose a folder holding an axial CT series, or a NIfTI/NRRD/MHA file."
+        )
     return max(candidates, key=lambda s: s.n_images)  # first of the largest on a tie
 
 
 def _no_dicom_message(folder: Path, scan: DicomScan) -> str:
     if scan.files_seen == 0:
-        return (f"The folder {folder} is empty. Choose the folder holding the CT's DICOM files, "
-                "or a NIfTI/NRRD/MHA file.")
-    broken = (f", {len(scan.unreadable)} damaged DICOM files (e.g. {scan.unreadable[0].name})"
-              if scan.unreadable else "")
-    return (f"No DICOM images in {folder} ({scan.files_seen} files: {scan.non_dicom} not DICOM, "
-            f"{scan.directory_files} directory files{broken}). Choose the folder holding the CT's "
-            "DICOM files, or a NIfTI/NRRD/MHA file.")
+        return (
+            f"The folder {folder} is empty. Choose the folder holding the CT's DICOM files, "
+            "or a NIfTI/NRRD/MHA file."
+        )
+    broken = (
+        f", {len(scan.unreadable)} damaged DICOM files (e.g. {scan.unreadable[0].name})"
+        if scan.unreadable
+        else ""
+    )
+    return (
+        f"No DICOM images in {folder} ({scan.files_seen} files: {scan.non_dicom} not DICOM, "
+        f"{scan.directory_files} directory files{broken}). Choose the folder holding the CT's "
+        "DICOM files, or a NIfTI/NRRD/MHA file."
+    )
 
 
-def load_dicom_folder(folder: Path, series_uid: str | None = None, task: Task | None = None,
-                      only_file: Path | None = None) -> Volume:
+def load_dicom_folder(
+    folder: Path, series_uid: str | None = None, task: Task | None = None, only_file: Path | None = None
+) -> Volume:
     """Discover the series in `folder` and read the chosen one."""
     scan = scan_folder(folder, task, recursive=only_file is None)
     if not scan.series:
@@ -89,9 +101,11 @@ def load_dicom_folder(folder: Path, series_uid: str | None = None, task: Task | 
     if damaged:
         volume.warnings.append(damaged)
     if others and series_uid is None and not mine:
-        volume.warnings.append(f"{len(others) + 1} usable CT series in the folder; loaded "
-                               f"{info.label()}, the one with most slices. Name another series "
-                               "to load it instead.")
+        volume.warnings.append(
+            f"{len(others) + 1} usable CT series in the folder; loaded "
+            f"{info.label()}, the one with most slices. Name another series "
+            "to load it instead."
+        )
     log.info("loaded %s: %s voxels", info.label(), "x".join(map(str, volume.shape_ijk)))
     return volume
 
@@ -104,8 +118,7 @@ def _is_dicom_file(path: Path) -> bool:
     return header is not None
 
 
-def load_ct(path: str | os.PathLike[str], series_uid: str | None = None,
-            task: Task | None = None) -> Volume:
+def load_ct(path: str | os.PathLike[str], series_uid: str | None = None, task: Task | None = None) -> Volume:
     """Open a CT from a DICOM folder (searched recursively), a DICOM file or a volume file."""
     path = Path(path).expanduser()
     if not path.exists():
@@ -116,6 +129,8 @@ def load_ct(path: str | os.PathLike[str], series_uid: str | None = None,
         return read_volume_file(path, hu=True)
     if _is_dicom_file(path):  # one file of a series: load its series from its folder
         return load_dicom_folder(path.parent, series_uid, task, only_file=path)
-    raise LoadError(f"{path.name} is neither a DICOM file nor a NIfTI/NRRD/MHA volume (.nii, "
-                    ".nii.gz, .nrrd, .nhdr, .mha, .mhd); choose a DICOM folder or one of those "
-                    "files.")
+    raise LoadError(
+        f"{path.name} is neither a DICOM file nor a NIfTI/NRRD/MHA volume (.nii, "
+        ".nii.gz, .nrrd, .nhdr, .mha, .mhd); choose a DICOM folder or one of those "
+        "files."
+    )

@@ -21,8 +21,9 @@ from acetadesk.progress import Task
 STAGE = "Resampling slices"
 
 
-def regular_grid(stack: np.ndarray, geom: StackGeometry, fill: float, task: Task | None = None
-                 ) -> tuple[np.ndarray, tuple[float, float, float], tuple[float, float, float]]:
+def regular_grid(
+    stack: np.ndarray, geom: StackGeometry, fill: float, task: Task | None = None
+) -> tuple[np.ndarray, tuple[float, float, float], tuple[float, float, float]]:
     """Resample `stack` [slice, row, col] (sorted as in `geom`) to a regular grid.
 
     Returns (array [k, j, i], origin, spacing); the direction is `geom.direction`.
@@ -48,9 +49,15 @@ def regular_grid(stack: np.ndarray, geom: StackGeometry, fill: float, task: Task
         if s not in cache:
             shift = ((v0 - v[s]) / dy, (u0 - u[s]) / dx)
             cache[s] = ndimage.affine_transform(
-                stack[s].astype(np.float32), np.ones(2), offset=shift,
-                output_shape=(rows_out, cols_out), order=1, mode="constant", cval=fill,
-                prefilter=False)
+                stack[s].astype(np.float32),
+                np.ones(2),
+                offset=shift,
+                output_shape=(rows_out, cols_out),
+                order=1,
+                mode="constant",
+                cval=fill,
+                prefilter=False,
+            )
         return cache[s]
 
     for k in range(k_out):

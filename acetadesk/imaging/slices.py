@@ -79,9 +79,17 @@ class SliceGeometry:
             return float(np.sign(volume.direction[patient, 2 - axis]) or 1.0)
 
         spacing_of = {0: volume.spacing[2], 1: volume.spacing[1], 2: volume.spacing[0]}
-        return cls(view, tuple(volume.array.shape), col_axis, sign(col_axis, rp) != rs,  # type: ignore[arg-type]
-                   row_axis, sign(row_axis, dp) != ds, slice_axis,
-                   (spacing_of[col_axis], spacing_of[row_axis]), spacing_of[slice_axis])
+        return cls(
+            view,
+            tuple(volume.array.shape),
+            col_axis,
+            sign(col_axis, rp) != rs,  # type: ignore[arg-type]
+            row_axis,
+            sign(row_axis, dp) != ds,
+            slice_axis,
+            (spacing_of[col_axis], spacing_of[row_axis]),
+            spacing_of[slice_axis],
+        )
 
     @property
     def n_slices(self) -> int:

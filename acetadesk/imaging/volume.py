@@ -67,9 +67,7 @@ class Volume:
     def physical_to_index(self, xyz: np.ndarray) -> np.ndarray:
         """LPS mm, shape (..., 3), to continuous (i, j, k) indices."""
         xyz = np.asarray(xyz, dtype=float)
-        return ((xyz - np.asarray(self.origin)) @ np.linalg.inv(self.direction).T) / np.asarray(
-            self.spacing
-        )
+        return ((xyz - np.asarray(self.origin)) @ np.linalg.inv(self.direction).T) / np.asarray(self.spacing)
 
     def index_to_physical_matrix(self) -> np.ndarray:
         """4x4 matrix taking homogeneous (i, j, k, 1) to LPS mm."""
@@ -85,8 +83,9 @@ class Volume:
             [[a, b, c] for a in (0, i - 1) for b in (0, j - 1) for c in (0, k - 1)], dtype=float
         )
         p = self.index_to_physical(corners)
-        return np.array([p[:, 0].min(), p[:, 0].max(), p[:, 1].min(), p[:, 1].max(),
-                         p[:, 2].min(), p[:, 2].max()])
+        return np.array(
+            [p[:, 0].min(), p[:, 0].max(), p[:, 1].min(), p[:, 1].max(), p[:, 2].min(), p[:, 2].max()]
+        )
 
     def same_grid(self, other: Volume, tol: float = 1e-4) -> bool:
         """True when both volumes share shape, spacing, origin and direction."""

@@ -166,10 +166,25 @@ def parse_temperatures(line: str) -> Temperatures | None:
     return t
 
 
-_RECOVERABLE = ("checksum mismatch", "line number is not last line number", "no checksum with line number",
-                "no line number with checksum", "format error", "expected line", "line number out of")
-_FATAL_WORDS = ("mintemp", "maxtemp", "printer stopped", "kill() called", "printer halted", "thermal runaway",
-                "heating failed", "stopped due to errors")
+_RECOVERABLE = (
+    "checksum mismatch",
+    "line number is not last line number",
+    "no checksum with line number",
+    "no line number with checksum",
+    "format error",
+    "expected line",
+    "line number out of",
+)
+_FATAL_WORDS = (
+    "mintemp",
+    "maxtemp",
+    "printer stopped",
+    "kill() called",
+    "printer halted",
+    "thermal runaway",
+    "heating failed",
+    "stopped due to errors",
+)
 
 
 def classify_line(line: str) -> str:
@@ -214,7 +229,7 @@ def parse_firmware(line: str) -> FirmwareInfo:
     fields = {}
     for i, m in enumerate(keys):
         end = keys[i + 1].start() if i + 1 < len(keys) else len(line)
-        fields[m.group(1)] = line[m.end():end].strip()
+        fields[m.group(1)] = line[m.end() : end].strip()
     return FirmwareInfo(line, fields)
 
 
@@ -281,8 +296,13 @@ class PrinterConnection:
     its `JobOutcome`; ``subscribe(callback)`` delivers `PrinterEvent` objects.
     """
 
-    def __init__(self, port: str, baudrate: int | None = None, settings: SenderSettings | None = None,
-                 serial_factory: Callable[..., Any] | None = None) -> None:
+    def __init__(
+        self,
+        port: str,
+        baudrate: int | None = None,
+        settings: SenderSettings | None = None,
+        serial_factory: Callable[..., Any] | None = None,
+    ) -> None:
         self.port = port
         self.settings = settings or SenderSettings()
         if baudrate:
@@ -360,13 +380,15 @@ class PrinterConnection:
         self._set_state("connecting", f"connecting to {self.port}")
         s = self.settings
         try:
-            self._ser = self._factory(self.port, baudrate=s.baudrate, timeout=s.read_timeout_s,
-                                      write_timeout=s.write_timeout_s)
+            self._ser = self._factory(
+                self.port, baudrate=s.baudrate, timeout=s.read_timeout_s, write_timeout=s.write_timeout_s
+            )
         except (serial.SerialException, OSError, ValueError) as exc:
             self._set_state("disconnected")
             raise PrinterConnectionError(
                 f"cannot open {self.port}: {exc}. Check the cable and that no other program "
-                "(Cura, OctoPrint) holds the port") from exc
+                "(Cura, OctoPrint) holds the port"
+            ) from exc
         try:
             self._wait_for_start()
             self._handshake()
@@ -384,7 +406,7 @@ class PrinterConnection:
             nl = self._rxbuf.find(b"\n")
             if nl >= 0:
                 line = self._rxbuf[:nl].decode("ascii", "replace").strip()
-                del self._rxbuf[:nl + 1]
+                del self._rxbuf[: nl + 1]
                 return line
             data = self._ser.read(self._ser.in_waiting or 1)
             if data:
@@ -413,7 +435,8 @@ class PrinterConnection:
             if line is None:
                 raise PrinterConnectionError(
                     f"no answer from {self.port} at {self.settings.baudrate} baud; is it the printer, "
-                    "switched on, and is the baud rate right (the UM2+ uses 250000)?")
+                    "switched on, and is the baud rate right (the UM2+ uses 250000)?"
+                )
             self._emit("message", line)
             if classify_line(line) == "ok":
                 break
@@ -460,8 +483,10 @@ class PrinterConnection:
         path = Path(path)
         summary = summarize(path)
         if upload_as is None and summary.flavor and summary.flavor.lower().startswith("ultigcode"):
-            raise PrinterBusy(f"{path.name} is UltiGCode, which has no temperatures and would print "
-                              "cold over USB: slice with --flavor marlin, or print it from the SD card")
+            raise PrinterBusy(
+                f"{path.name} is UltiGCode, which has no temperatures and would print "
+                "cold over USB: slice with --flavor marlin, or print it from the SD card"
+            )
         if summary.commands == 0:
             raise PrintingError(f"{path.name} holds no G-code commands")
         done = threading.Event()
@@ -479,9 +504,11 @@ class PrinterConnection:
                 self._job_event.clear()
                 self._sync_sent = None
                 extra = 0 if upload_as is None else (4 if start_after_upload else 2)
-                self.progress = JobProgress(lines_total=summary.commands + extra,
-                                            layer_count=summary.layer_count,
-                                            slicer_total_s=summary.total_time_s)
+                self.progress = JobProgress(
+                    lines_total=summary.commands + extra,
+                    layer_count=summary.layer_count,
+                    slicer_total_s=summary.total_time_s,
+                )
                 self._lines_resent = 0
                 self._resend_log.clear()
                 self._job_started = time.monotonic()
@@ -537,6 +564,7 @@ class PrinterConnection:
                 self._emit("error", "a job is running; pause it before sending commands")
                 return
             self._control.append((cmd, "control"))
+
         self._call(do)
 
     def wait(self, timeout: float | None = None) -> JobOutcome | None:
@@ -559,7 +587,7 @@ class PrinterConnection:
                     self._rxbuf += data
                     while (nl := self._rxbuf.find(b"\n")) >= 0:
                         line = self._rxbuf[:nl].decode("ascii", "replace").strip()
-                        del self._rxbuf[:nl + 1]
+                        del self._rxbuf[: nl + 1]
                         if line:
                             self._handle_line(line)
                 while not self._requests.empty():
@@ -579,8 +607,11 @@ class PrinterConnection:
         where = f" at line {self.progress.lines_acked} of {self.progress.lines_total}" if self._job else ""
         self._close_port()
         if self._job is not None or self.state in ("printing", "pausing", "paused", "resuming", "cancelling"):
-            self._end_job("failed", f"the printer was disconnected{where} ({exc}); it may still be hot "
-                                    "and moving: check it, the job cannot be resumed")
+            self._end_job(
+                "failed",
+                f"the printer was disconnected{where} ({exc}); it may still be hot "
+                "and moving: check it, the job cannot be resumed",
+            )
         self._set_state("disconnected", f"disconnected: {exc}")
 
     def _handle_line(self, line: str) -> None:
@@ -653,8 +684,12 @@ class PrinterConnection:
         self._maybe_drained()
 
     def _maybe_drained(self) -> None:
-        if self._after_drain is not None and not self._inflight and not self._control \
-                and self._resend_from is None:
+        if (
+            self._after_drain is not None
+            and not self._inflight
+            and not self._control
+            and self._resend_from is None
+        ):
             action, self._after_drain = self._after_drain, None
             action()
 
@@ -686,8 +721,10 @@ class PrinterConnection:
         entry = self._history[number - oldest]
         entry.resends += 1
         if entry.resends > self.settings.max_resends_per_line:
-            self._on_fatal(f"unreliable link: line {number} was resent {entry.resends - 1} times; check the "
-                           "USB cable, use a shorter one, and keep it away from the motor cables")
+            self._on_fatal(
+                f"unreliable link: line {number} was resent {entry.resends - 1} times; check the "
+                "USB cable, use a shorter one, and keep it away from the motor cables"
+            )
             return
         while self._inflight and self._inflight[-1].number >= number:
             lost = self._inflight.pop()
@@ -704,7 +741,7 @@ class PrinterConnection:
 
     def _window_has_room(self, size: int) -> bool:
         s = self.settings
-        return (self._inflight_bytes + size <= s.window_bytes and len(self._inflight) < s.max_lines_in_flight)
+        return self._inflight_bytes + size <= s.window_bytes and len(self._inflight) < s.max_lines_in_flight
 
     def _transmit(self, entry: _Sent, resend: bool) -> None:
         self._ser.write(entry.data)
@@ -816,8 +853,10 @@ class PrinterConnection:
                 self._last_rx = now
                 oldest = self._inflight[0]
                 if self._timeouts > s.max_timeouts:
-                    self._on_fatal(f"the printer stopped answering: no reply for {limit:.0f} s, "
-                                   f"{s.max_timeouts} times, while it had '{oldest.command}' to do")
+                    self._on_fatal(
+                        f"the printer stopped answering: no reply for {limit:.0f} s, "
+                        f"{s.max_timeouts} times, while it had '{oldest.command}' to do"
+                    )
                     return
                 log.warning("no reply for %.0f s; resending line %d", limit, oldest.number)
                 self._emit("resend", f"timeout: resending line {oldest.number}", oldest.number)
@@ -828,10 +867,15 @@ class PrinterConnection:
                 self._resend_not_before = now
                 self._after_timeout = True
         heating = any(e.command.startswith(("M109", "M190")) for e in self._inflight)
-        polling_ok = (self.state in ("ready", "printing", "paused") and not heating and not self._no_polls
-                      and not self._job_done_reading and self._resend_from is None
-                      and not any(e.command.startswith("M105") for e in self._inflight)
-                      and not any(c == "M105" for c, _ in self._control))
+        polling_ok = (
+            self.state in ("ready", "printing", "paused")
+            and not heating
+            and not self._no_polls
+            and not self._job_done_reading
+            and self._resend_from is None
+            and not any(e.command.startswith("M105") for e in self._inflight)
+            and not any(c == "M105" for c, _ in self._control)
+        )
         if polling_ok and now - self._last_poll >= s.temperature_interval_s:
             self._last_poll = now
             self._control.append(("M105", "poll"))
@@ -843,8 +887,10 @@ class PrinterConnection:
             ratio = sum(self._resend_log) / len(self._resend_log)
             if ratio > s.max_resend_ratio:
                 self._resend_log.clear()
-                self._on_fatal(f"unreliable link: {ratio:.0%} of the last lines had to be resent; check the "
-                               "USB cable and keep it away from the motor cables")
+                self._on_fatal(
+                    f"unreliable link: {ratio:.0%} of the last lines had to be resent; check the "
+                    "USB cable and keep it away from the motor cables"
+                )
 
     def _job_line_done(self, line: JobLine) -> None:
         p = self.progress
@@ -924,8 +970,13 @@ class PrinterConnection:
         def got_position(pos: dict[str, float]) -> None:
             self._saved = {"pos": pos, **self._modes}
             s = self.settings
-            for cmd in ("G91", f"G1 E-{s.park_retract_mm:g} F{s.retract_feed_mm_min:g}",
-                        f"G1 Z{s.park_lift_mm:g} F{s.z_feed_mm_min:g}", "G90", "G28 X0 Y0"):
+            for cmd in (
+                "G91",
+                f"G1 E-{s.park_retract_mm:g} F{s.retract_feed_mm_min:g}",
+                f"G1 Z{s.park_lift_mm:g} F{s.z_feed_mm_min:g}",
+                "G90",
+                "G28 X0 Y0",
+            ):
                 self._control.append((cmd, "control"))
             self._after_drain = lambda: self._set_state("paused", "paused: head parked, heaters on")
 
@@ -972,6 +1023,7 @@ class PrinterConnection:
                 self._paused_total += time.monotonic() - self._paused_at
                 self._paused_at = None
             self._set_state("printing", "resumed")
+
         self._after_drain = resumed
 
     def _do_cancel(self) -> None:
@@ -983,13 +1035,23 @@ class PrinterConnection:
         self._control.clear()
         self._position_waiter = None
         s = self.settings
-        for cmd in ("M104 S0", "M140 S0", "M107", "G91", f"G1 E-2 F{s.retract_feed_mm_min:g}",
-                    f"G1 Z{s.park_lift_mm:g} F{s.z_feed_mm_min:g}", "G90", "G28 X0 Y0", "M84"):
+        for cmd in (
+            "M104 S0",
+            "M140 S0",
+            "M107",
+            "G91",
+            f"G1 E-2 F{s.retract_feed_mm_min:g}",
+            f"G1 Z{s.park_lift_mm:g} F{s.z_feed_mm_min:g}",
+            "G90",
+            "G28 X0 Y0",
+            "M84",
+        ):
             self._control.append((cmd, "control"))
 
         def cancelled() -> None:
             self._end_job("cancelled", "cancelled: heaters and fan off, head parked, motors off")
             self._set_state("ready", "job cancelled")
+
         self._after_drain = cancelled
 
     def _do_emergency(self) -> None:
@@ -1002,8 +1064,10 @@ class PrinterConnection:
         self._inflight.clear()
         self._inflight_bytes = 0
         self._resend_from = None
-        self._end_job("emergency-stop", "emergency stop (M112): the printer halted; switch it off and "
-                                        "on before using it again")
+        self._end_job(
+            "emergency-stop",
+            "emergency stop (M112): the printer halted; switch it off and on before using it again",
+        )
         self._set_state("error", "emergency stop")
 
 

@@ -63,11 +63,18 @@ class DebianPackage:
 # Debian bookworm ships CuraEngine 4.13; the definitions must come from the same Cura release,
 # otherwise the engine meets settings it does not know (or misses ones it needs).
 PACKAGES = (
-    DebianPackage("cura", "4.13.0-1", "pool/main/c/cura/cura_4.13.0-1_all.deb",
-                  "c6e638533a9f86d0781a82a1eeff14f6bddcca2e2bd25922b2be6da2199fb102"),
-    DebianPackage("fdm-materials", "4.13.0-1",
-                  "pool/main/f/fdm-materials/fdm-materials_4.13.0-1_all.deb",
-                  "70262a6419d6527c5cfdcc18b77b43631152d2d1a475dfbbacc1eb8006f88212"),
+    DebianPackage(
+        "cura",
+        "4.13.0-1",
+        "pool/main/c/cura/cura_4.13.0-1_all.deb",
+        "c6e638533a9f86d0781a82a1eeff14f6bddcca2e2bd25922b2be6da2199fb102",
+    ),
+    DebianPackage(
+        "fdm-materials",
+        "4.13.0-1",
+        "pool/main/f/fdm-materials/fdm-materials_4.13.0-1_all.deb",
+        "70262a6419d6527c5cfdcc18b77b43631152d2d1a475dfbbacc1eb8006f88212",
+    ),
 )
 DEBIAN_MIRROR = os.environ.get("ACETADESK_DEBIAN_MIRROR", "https://deb.debian.org/debian")
 """Mirror used when apt-get is not available (Windows, macOS, other Linux distributions)."""
@@ -120,11 +127,11 @@ def _ar_members(data: bytes) -> Iterator[tuple[str, bytes]]:
         raise PrintingError("not a Debian package (.deb): the ar header is missing")
     pos = 8
     while pos + 60 <= len(data):
-        header = data[pos:pos + 60]
+        header = data[pos : pos + 60]
         name = header[:16].decode("ascii", "replace").strip().rstrip("/")
         size = int(header[48:58].decode("ascii").strip())
         pos += 60
-        yield name, data[pos:pos + size]
+        yield name, data[pos : pos + size]
         pos += size + (size % 2)  # members are 2-byte aligned
 
 
@@ -277,11 +284,17 @@ def install(target: Path | None = None, sources: list[Path] | None = None) -> Pa
 
 def main(argv: list[str] | None = None) -> int:
     """Command line: ``--install [--from FILE ...] [--target DIR]`` or ``--where``."""
-    parser = argparse.ArgumentParser(prog="python -m acetadesk.printing.cura_resources",
-                                     description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m acetadesk.printing.cura_resources", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--install", action="store_true", help="install Cura's definitions")
-    parser.add_argument("--from", dest="sources", type=Path, nargs="+",
-                        help="offline install from these .deb files or resources folders")
+    parser.add_argument(
+        "--from",
+        dest="sources",
+        type=Path,
+        nargs="+",
+        help="offline install from these .deb files or resources folders",
+    )
     parser.add_argument("--target", type=Path, help="install here instead of the user's data folder")
     parser.add_argument("--force", action="store_true", help="reinstall even if present")
     args = parser.parse_args(argv)

@@ -43,29 +43,95 @@ class SettingsError(PrintingError):
 
 
 _MATH_NAMES = {
-    "sqrt", "ceil", "floor", "log", "log10", "log2", "exp", "tan", "sin", "cos", "atan", "atan2",
-    "asin", "acos", "radians", "degrees", "fabs", "pi", "e", "inf", "isnan", "isinf", "hypot",
+    "sqrt",
+    "ceil",
+    "floor",
+    "log",
+    "log10",
+    "log2",
+    "exp",
+    "tan",
+    "sin",
+    "cos",
+    "atan",
+    "atan2",
+    "asin",
+    "acos",
+    "radians",
+    "degrees",
+    "fabs",
+    "pi",
+    "e",
+    "inf",
+    "isnan",
+    "isinf",
+    "hypot",
 }
 _BUILTINS: dict[str, Callable[..., Any]] = {
-    "min": min, "max": max, "round": round, "int": int, "float": float, "str": str, "bool": bool,
-    "len": len, "sum": sum, "any": any, "all": all, "abs": abs, "list": list, "sorted": sorted,
+    "min": min,
+    "max": max,
+    "round": round,
+    "int": int,
+    "float": float,
+    "str": str,
+    "bool": bool,
+    "len": len,
+    "sum": sum,
+    "any": any,
+    "all": all,
+    "abs": abs,
+    "list": list,
+    "sorted": sorted,
     "map": lambda f, *its: list(map(f, *its)),
 }
 _BINOPS: dict[type, Callable[[Any, Any], Any]] = {
-    ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
-    ast.Div: operator.truediv, ast.FloorDiv: operator.floordiv, ast.Mod: operator.mod,
+    ast.Add: operator.add,
+    ast.Sub: operator.sub,
+    ast.Mult: operator.mul,
+    ast.Div: operator.truediv,
+    ast.FloorDiv: operator.floordiv,
+    ast.Mod: operator.mod,
     ast.Pow: operator.pow,
 }
 _CMPOPS: dict[type, Callable[[Any, Any], bool]] = {
-    ast.Eq: operator.eq, ast.NotEq: operator.ne, ast.Lt: operator.lt, ast.LtE: operator.le,
-    ast.Gt: operator.gt, ast.GtE: operator.ge, ast.In: lambda a, b: a in b,
-    ast.NotIn: lambda a, b: a not in b, ast.Is: operator.is_, ast.IsNot: operator.is_not,
+    ast.Eq: operator.eq,
+    ast.NotEq: operator.ne,
+    ast.Lt: operator.lt,
+    ast.LtE: operator.le,
+    ast.Gt: operator.gt,
+    ast.GtE: operator.ge,
+    ast.In: lambda a, b: a in b,
+    ast.NotIn: lambda a, b: a not in b,
+    ast.Is: operator.is_,
+    ast.IsNot: operator.is_not,
 }
 _ALLOWED_NODES = (
-    ast.Expression, ast.Constant, ast.Name, ast.Load, ast.Store, ast.Attribute, ast.Call,
-    ast.BinOp, ast.UnaryOp, ast.BoolOp, ast.Compare, ast.IfExp, ast.List, ast.Tuple,
-    ast.Subscript, ast.Slice, ast.GeneratorExp, ast.ListComp, ast.comprehension,
-    ast.And, ast.Or, ast.Not, ast.USub, ast.UAdd, *_BINOPS, *_CMPOPS,
+    ast.Expression,
+    ast.Constant,
+    ast.Name,
+    ast.Load,
+    ast.Store,
+    ast.Attribute,
+    ast.Call,
+    ast.BinOp,
+    ast.UnaryOp,
+    ast.BoolOp,
+    ast.Compare,
+    ast.IfExp,
+    ast.List,
+    ast.Tuple,
+    ast.Subscript,
+    ast.Slice,
+    ast.GeneratorExp,
+    ast.ListComp,
+    ast.comprehension,
+    ast.And,
+    ast.Or,
+    ast.Not,
+    ast.USub,
+    ast.UAdd,
+    *_BINOPS,
+    *_CMPOPS,
 )
 _MAX_POWER = 1000
 _MAX_SEQUENCE = 10_000
@@ -95,7 +161,8 @@ class Formula:
             if isinstance(node, ast.Name) and node.id.startswith("_"):
                 raise SettingsError(f"formula {source!r} uses a private name")
             if isinstance(node, ast.Attribute) and (
-                not isinstance(node.value, ast.Name) or node.value.id != "math"
+                not isinstance(node.value, ast.Name)
+                or node.value.id != "math"
                 or node.attr not in _MATH_NAMES
             ):
                 raise SettingsError(f"formula {source!r} uses {ast.unparse(node)}, which is not allowed")
@@ -148,8 +215,11 @@ class _Interpreter:
             left, right = self.run(node.left, scope), self.run(node.right, scope)
             if isinstance(node.op, ast.Pow) and isinstance(right, int | float) and abs(right) > _MAX_POWER:
                 raise SettingsError("exponent too large in a setting formula")
-            if (isinstance(node.op, ast.Mult) and isinstance(left, str | list | tuple)
-                    and right > _MAX_SEQUENCE):
+            if (
+                isinstance(node.op, ast.Mult)
+                and isinstance(left, str | list | tuple)
+                and right > _MAX_SEQUENCE
+            ):
                 raise SettingsError("sequence too long in a setting formula")
             return _BINOPS[type(node.op)](left, right)
         if isinstance(node, ast.UnaryOp):
@@ -182,8 +252,10 @@ class _Interpreter:
         if isinstance(node, ast.Subscript):
             container = self.run(node.value, scope)
             if isinstance(node.slice, ast.Slice):
-                parts = [self.run(p, scope) if p is not None else None
-                         for p in (node.slice.lower, node.slice.upper, node.slice.step)]
+                parts = [
+                    self.run(p, scope) if p is not None else None
+                    for p in (node.slice.lower, node.slice.upper, node.slice.step)
+                ]
                 return container[slice(*parts)]
             return container[self.run(node.slice, scope)]
         if isinstance(node, ast.GeneratorExp | ast.ListComp):
@@ -232,12 +304,20 @@ def convert_value(setting_type: str, value: Any) -> Any:
 
 # Properties whose string values are formulas (Uranium's DefinitionPropertyType.Function).
 _FUNCTION_PROPERTIES = {
-    "value", "resolve", "limit_to_extruder", "enabled", "minimum_value", "maximum_value",
-    "minimum_value_warning", "maximum_value_warning",
+    "value",
+    "resolve",
+    "limit_to_extruder",
+    "enabled",
+    "minimum_value",
+    "maximum_value",
+    "minimum_value_warning",
+    "maximum_value_warning",
 }
 # Uranium's defaults for properties a setting may omit.
 _PROPERTY_DEFAULTS = {
-    "settable_per_extruder": True, "settable_per_mesh": True, "settable_per_meshgroup": True,
+    "settable_per_extruder": True,
+    "settable_per_mesh": True,
+    "settable_per_meshgroup": True,
     "settable_globally": True,
 }
 
@@ -426,8 +506,10 @@ def read_material(path: Path, product: str, nozzle: str) -> Material:
             if not key:
                 continue
             if key == "material_flow_temp_graph":
-                points = [[float(p.get("flow", 0)), float(p.get("temperature", 0))]
-                          for p in setting.findall("m:point", _NS)]
+                points = [
+                    [float(p.get("flow", 0)), float(p.get("temperature", 0))]
+                    for p in setting.findall("m:point", _NS)
+                ]
                 into[key] = json.dumps(points)
             else:
                 into[key] = (setting.text or "").strip()
@@ -459,8 +541,13 @@ def read_material(path: Path, product: str, nozzle: str) -> Material:
 class _Stack:
     """A Cura container stack: instance containers (top first) over a definition, then ``next``."""
 
-    def __init__(self, name: str, containers: list[dict[str, Any]], definition: DefinitionTree,
-                 next_stack: _Stack | None = None) -> None:
+    def __init__(
+        self,
+        name: str,
+        containers: list[dict[str, Any]],
+        definition: DefinitionTree,
+        next_stack: _Stack | None = None,
+    ) -> None:
         self.name = name
         self.containers = containers
         self.definition = definition
@@ -513,15 +600,22 @@ class SettingResolver:
     first (user, quality, material, variant). Literals are converted to the setting's type here.
     """
 
-    def __init__(self, definition: DefinitionTree, extruder_definition: DefinitionTree,
-                 global_containers: list[dict[str, Any]], extruder_containers: list[dict[str, Any]],
-                 material: Material | None = None) -> None:
+    def __init__(
+        self,
+        definition: DefinitionTree,
+        extruder_definition: DefinitionTree,
+        global_containers: list[dict[str, Any]],
+        extruder_containers: list[dict[str, Any]],
+        material: Material | None = None,
+    ) -> None:
         self.definition = definition
         self.extruder_definition = extruder_definition
         self.material = material
         self.global_stack = _Stack("global", [self._typed(c) for c in global_containers], definition)
         self.extruder_stack = _Stack(
-            "extruder", [self._typed(c) for c in extruder_containers], extruder_definition,
+            "extruder",
+            [self._typed(c) for c in extruder_containers],
+            extruder_definition,
             self.global_stack,
         )
         self._cache: dict[tuple[str, str, str], Any] = {}
@@ -542,6 +636,7 @@ class SettingResolver:
     def _unsupported(name: str) -> Callable[..., Any]:
         def fail(*_args: Any) -> Any:
             raise SettingsError(f"{name}() in a profile is not supported; set the value directly")
+
         return fail
 
     def _setting_type(self, key: str) -> str | None:
@@ -610,8 +705,7 @@ class SettingResolver:
         # Global stack: "resolve" first (unless the user set the value: the top container is the
         # user's), then limit_to_extruder.
         user = self.global_stack.containers[0] if self.global_stack.containers else {}
-        if (self.definition.get(key, "resolve") is not None and key not in self._resolving
-                and key not in user):
+        if self.definition.get(key, "resolve") is not None and key not in self._resolving and key not in user:
             self._resolving.add(key)
             try:
                 resolved = self._property(stack, key, "resolve")
@@ -632,8 +726,9 @@ class SettingResolver:
         extruder_keys = keys + [k for k in self.extruder_definition.value_keys() if k not in keys]
         global_values = {k: self.get(self.global_stack, k) for k in keys}
         extruder_values = {k: self.get(self.extruder_stack, k) for k in extruder_keys}
-        return ResolvedSettings(global_values, extruder_values, self.definition,
-                                self.extruder_definition, self.material)
+        return ResolvedSettings(
+            global_values, extruder_values, self.definition, self.extruder_definition, self.material
+        )
 
 
 def unknown_setting_message(key: str, definition: DefinitionTree) -> str:
@@ -650,6 +745,7 @@ _TOKEN = re.compile(r"\{(\w+)(,\s*\w+)?\}")
 
 def expand_gcode_tokens(template: str, values: Mapping[str, Any]) -> str:
     """Replace ``{setting}`` and ``{setting, extruder}`` in start/end G-code, as Cura's front end does."""
+
     def replace(match: re.Match[str]) -> str:
         key = match.group(1)
         return engine_string(values[key]) if key in values else match.group(0)

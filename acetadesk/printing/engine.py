@@ -108,8 +108,9 @@ def find_engine(explicit: str | os.PathLike[str] | None = None) -> Path:
         path = Path(preferred).expanduser()
         if path.is_file() and os.access(path, os.X_OK):
             return path
-        raise EngineMissing(f"the printing preferences point to {path}, which is not CuraEngine. "
-                            f"{HOW_TO_GET}")
+        raise EngineMissing(
+            f"the printing preferences point to {path}, which is not CuraEngine. {HOW_TO_GET}"
+        )
     bundled = bundled_engine()
     if bundled is not None:
         return bundled
@@ -127,8 +128,9 @@ def find_engine(explicit: str | os.PathLike[str] | None = None) -> Path:
 @lru_cache(maxsize=4)
 def _version_of(path: str) -> str:
     try:
-        proc = subprocess.run([path, "help"], capture_output=True, text=True,
-                              timeout=VERSION_TIMEOUT_S, errors="replace")
+        proc = subprocess.run(
+            [path, "help"], capture_output=True, text=True, timeout=VERSION_TIMEOUT_S, errors="replace"
+        )
     except (OSError, subprocess.SubprocessError) as exc:
         raise EngineMissing(f"CuraEngine at {path} does not run ({exc}). {HOW_TO_GET}") from exc
     match = re.search(r"version\s+(\d+(?:\.\d+)+\S*)", proc.stdout + proc.stderr)
@@ -164,16 +166,18 @@ def write_engine_definitions(resolved: ResolvedSettings, folder: Path) -> Path:
             "version": 2,
             "name": name,
             "metadata": metadata,
-            "settings": {k: {"default_value": engine_string(v)} for k, v in values.items()
-                         if v is not None},
+            "settings": {k: {"default_value": engine_string(v)} for k, v in values.items() if v is not None},
         }
         path = folder / f"{name}.def.json"
         path.write_text(json.dumps(doc), encoding="utf-8")
         return path
 
     dump(resolved.extruder_values, EXTRUDER_DEFINITION_ID, {"position": "0"})
-    return dump(resolved.global_values, GLOBAL_DEFINITION_ID,
-                {"machine_extruder_trains": {"0": EXTRUDER_DEFINITION_ID}})
+    return dump(
+        resolved.global_values,
+        GLOBAL_DEFINITION_ID,
+        {"machine_extruder_trains": {"0": EXTRUDER_DEFINITION_ID}},
+    )
 
 
 # ------------------------------------------------------------------------------------------
@@ -188,8 +192,12 @@ _FILAMENT_MM3 = re.compile(r"^Filament \(mm\^3\):\s*(\d+)")
 _TIME_ELAPSED = re.compile(rb";TIME_ELAPSED:([\d.]+)")
 
 STAGE_NAMES = {
-    "start": "preparing", "slice": "slicing layers", "layerparts": "layer parts",
-    "inset+skin": "walls and skin", "support": "support", "export": "writing G-code",
+    "start": "preparing",
+    "slice": "slicing layers",
+    "layerparts": "layer parts",
+    "inset+skin": "walls and skin",
+    "support": "support",
+    "export": "writing G-code",
     "process": "finishing",
 }
 
@@ -214,8 +222,13 @@ def _read_output(stream, lines: queue.Queue) -> None:
     lines.put(None)
 
 
-def run_engine(engine: Path, arguments: list[str], env: dict[str, str] | None = None,
-               task: Task | None = None, output: Path | None = None) -> EngineRun:
+def run_engine(
+    engine: Path,
+    arguments: list[str],
+    env: dict[str, str] | None = None,
+    task: Task | None = None,
+    output: Path | None = None,
+) -> EngineRun:
     """Run ``CuraEngine slice -v -p ...`` in a child process; report progress; honour cancellation.
 
     On cancellation the process is terminated (killed if it lingers), ``output`` is removed and
@@ -226,14 +239,21 @@ def run_engine(engine: Path, arguments: list[str], env: dict[str, str] | None = 
     started = time.monotonic()
     creationflags = getattr(subprocess, "CREATE_NO_WINDOW", 0) if sys.platform == "win32" else 0
     try:
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                                errors="replace", env={**os.environ, **(env or {})},
-                                creationflags=creationflags)
+        proc = subprocess.Popen(
+            cmd,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            errors="replace",
+            env={**os.environ, **(env or {})},
+            creationflags=creationflags,
+        )
     except OSError as exc:
         raise EngineMissing(f"cannot start {engine}: {exc}. {HOW_TO_GET}") from exc
     lines: queue.Queue = queue.Queue()
-    reader = threading.Thread(target=_read_output, args=(proc.stderr, lines), daemon=True,
-                              name="curaengine-output")
+    reader = threading.Thread(
+        target=_read_output, args=(proc.stderr, lines), daemon=True, name="curaengine-output"
+    )
     reader.start()
     run = EngineRun()
     in_header = False
@@ -321,13 +341,18 @@ def fix_gcode_header(gcode: Path, run: EngineRun) -> None:
         return
     replacements = {k: v for k, v in run.header.items() if k not in ("FLAVOR", "Generated with")}
     tmp = gcode.with_suffix(gcode.suffix + ".tmp")
-    with gcode.open("r", encoding="utf-8", errors="replace", newline="") as src, \
-            tmp.open("w", encoding="utf-8", newline="") as dst:
+    with (
+        gcode.open("r", encoding="utf-8", errors="replace", newline="") as src,
+        tmp.open("w", encoding="utf-8", newline="") as dst,
+    ):
         in_header = True
         for line in src:
             if in_header:
-                if line.startswith(";Generated with") or line.startswith(";LAYER") or \
-                        (line.strip() and not line.startswith(";")):
+                if (
+                    line.startswith(";Generated with")
+                    or line.startswith(";LAYER")
+                    or (line.strip() and not line.startswith(";"))
+                ):
                     in_header = False
                 elif line.startswith(";") and ":" in line:
                     key = line[1:].split(":", 1)[0].strip()
@@ -337,8 +362,9 @@ def fix_gcode_header(gcode: Path, run: EngineRun) -> None:
     os.replace(tmp, gcode)
 
 
-def iter_engine_arguments(definition: Path, models: list[Path], output: Path,
-                          threads: int | None = None) -> Iterator[str]:
+def iter_engine_arguments(
+    definition: Path, models: list[Path], output: Path, threads: int | None = None
+) -> Iterator[str]:
     """The engine's command line after ``slice -v -p``."""
     if threads:
         yield f"-m{max(1, min(9, threads))}"

@@ -57,8 +57,9 @@ def filament_grams(filament_mm: float, diameter_mm: float, density_g_cm3: float)
     return volume_mm3 * density_g_cm3 / 1000.0
 
 
-def estimate_from_slice(result: SliceResult, profile: PrinterProfile,
-                        price_per_kg: float | None = None) -> Estimate:
+def estimate_from_slice(
+    result: SliceResult, profile: PrinterProfile, price_per_kg: float | None = None
+) -> Estimate:
     """An estimate from a slice's figures and the profile's filament."""
     material = profile.material
     price = price_per_kg if price_per_kg is not None else material.price_per_kg
@@ -83,18 +84,36 @@ def estimate_from_slice(result: SliceResult, profile: PrinterProfile,
     )
 
 
-def estimate_model(model: Any, profile: PrinterProfile | None = None,
-                   overrides: Mapping[str, Any] | None = None, *, price_per_kg: float | None = None,
-                   orientation: Any = "auto", task: Task | None = None, keep_gcode: Path | None = None,
-                   threads: int | None = None, top_k: int = 2, model_name: str | None = None) -> Estimate:
+def estimate_model(
+    model: Any,
+    profile: PrinterProfile | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    *,
+    price_per_kg: float | None = None,
+    orientation: Any = "auto",
+    task: Task | None = None,
+    keep_gcode: Path | None = None,
+    threads: int | None = None,
+    top_k: int = 2,
+    model_name: str | None = None,
+) -> Estimate:
     """Slice ``model`` (a file or mesh) and return its estimate; the G-code is kept only if asked."""
     profile = profile or get_profile()
     if price_per_kg is None:
         price_per_kg = load_preferences().price_per_kg
     with tempfile.TemporaryDirectory(prefix="acetadesk-estimate-") as tmp:
         out = keep_gcode or Path(tmp) / "estimate.gcode"
-        result = slice_model(model, out, profile, overrides, orientation=orientation, task=task,
-                             threads=threads, top_k=top_k, model_name=model_name)
+        result = slice_model(
+            model,
+            out,
+            profile,
+            overrides,
+            orientation=orientation,
+            task=task,
+            threads=threads,
+            top_k=top_k,
+            model_name=model_name,
+        )
         return estimate_from_slice(result, profile, price_per_kg)
 
 

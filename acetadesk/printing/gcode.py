@@ -53,8 +53,14 @@ def sanitize_text(text: str, limit: int = MAX_MESSAGE_CHARS) -> str:
     """Text safe inside a command: ASCII, no ``:`` (ends a command), no ``;`` (comment), no ``*``
     (checksum), no capital ``N`` (line number)."""
     ascii_text = unicodedata.normalize("NFKD", text).encode("ascii", "ignore").decode("ascii")
-    cleaned = (ascii_text.replace(":", " ").replace(";", ",").replace("*", "").replace("N", "n")
-               .replace("\r", " ").replace("\n", " "))
+    cleaned = (
+        ascii_text.replace(":", " ")
+        .replace(";", ",")
+        .replace("*", "")
+        .replace("N", "n")
+        .replace("\r", " ")
+        .replace("\n", " ")
+    )
     cleaned = re.sub(r"\s+", " ", cleaned).strip()
     return cleaned[:limit]
 
@@ -74,7 +80,7 @@ def sanitize_command(raw: str) -> str | None:
         return None
     head = command.split(None, 1)[0].upper()
     if head in MESSAGE_COMMANDS:
-        text = command[len(head):].strip()
+        text = command[len(head) :].strip()
         return f"{head} {sanitize_text(text)}".rstrip()
     if ":" in command:  # a ':' would end the command early
         command = command.replace(":", " ")
@@ -222,15 +228,24 @@ def dos_name(name: str, taken: Iterable[str] = (), extension: str = "GCO") -> st
     form of ``.gcode``, which its file browser shows.
     """
     stem = Path(name).stem
-    base = _DOS_OK.sub("", unicodedata.normalize("NFKD", stem).encode("ascii", "ignore")
-                       .decode("ascii").upper().replace(" ", "")) or "MODEL"
+    base = (
+        _DOS_OK.sub(
+            "",
+            unicodedata.normalize("NFKD", stem)
+            .encode("ascii", "ignore")
+            .decode("ascii")
+            .upper()
+            .replace(" ", ""),
+        )
+        or "MODEL"
+    )
     ext = _DOS_OK.sub("", extension.upper())[:3] or "GCO"
     used = {t.upper() for t in taken}
     candidate = f"{base[:8]}.{ext}"
     n = 1
     while candidate in used:
         suffix = f"~{n}"
-        candidate = f"{base[:8 - len(suffix)]}{suffix}.{ext}"
+        candidate = f"{base[: 8 - len(suffix)]}{suffix}.{ext}"
         n += 1
         if n > 9999:
             raise GcodeError("no free 8.3 file name left on the card")

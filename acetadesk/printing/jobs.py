@@ -29,8 +29,7 @@ SCHEMA_VERSION = 1
 BUSY_TIMEOUT_S: float = 10.0
 """How long a writer waits for another process (the UI and the CLI share the file)."""
 
-OUTCOMES = ("running", "finished", "failed", "cancelled", "emergency-stop", "interrupted",
-            "printing-from-sd")
+OUTCOMES = ("running", "finished", "failed", "cancelled", "emergency-stop", "interrupted", "printing-from-sd")
 KINDS = ("slice", "estimate", "print", "sd-upload", "sd-card")
 
 CASE_LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,39}$")
@@ -88,7 +87,8 @@ def check_case_label(label: str) -> str:
     if not CASE_LABEL.match(label):
         raise JobRecordError(
             f"case label {label!r} is not allowed: use a de-identified code of letters, digits, "
-            "'-', '_' or '.', at most 40 characters (e.g. 2024-017), never the patient's name")
+            "'-', '_' or '.', at most 40 characters (e.g. 2024-017), never the patient's name"
+        )
     return label
 
 
@@ -106,8 +106,9 @@ class JobRecord:
         self.path = Path(path) if path else user_data_dir() / "jobs.sqlite"
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
-            self._db = sqlite3.connect(self.path, timeout=BUSY_TIMEOUT_S, isolation_level=None,
-                                       check_same_thread=False)
+            self._db = sqlite3.connect(
+                self.path, timeout=BUSY_TIMEOUT_S, isolation_level=None, check_same_thread=False
+            )
             self._db.row_factory = sqlite3.Row
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.executescript(_SCHEMA)
@@ -129,7 +130,8 @@ class JobRecord:
     def mark_interrupted(self) -> int:
         """Mark running jobs whose process has gone as ``interrupted``; return how many."""
         rows = self._db.execute(
-            "SELECT id, pid, pid_started, host FROM jobs WHERE outcome='running'").fetchall()
+            "SELECT id, pid, pid_started, host FROM jobs WHERE outcome='running'"
+        ).fetchall()
         here = socket.gethostname()
         count = 0
         for row in rows:
@@ -142,14 +144,29 @@ class JobRecord:
                 continue  # another computer's job: it decides for itself
             self._db.execute(
                 "UPDATE jobs SET outcome='interrupted', ended_at=?, message=? WHERE id=?",
-                (_now(), "the program ended while this job ran (crash or power loss); it was not "
-                         "resumed: check the printer and the print", row["id"]))
+                (
+                    _now(),
+                    "the program ended while this job ran (crash or power loss); it was not "
+                    "resumed: check the printer and the print",
+                    row["id"],
+                ),
+            )
             count += 1
         return count
 
-    def start(self, kind: str, case_label: str, *, model: Path | None = None, gcode: Path | None = None,
-              printer: str = "", port: str = "", settings: Mapping[str, Any] | None = None,
-              estimate: Mapping[str, Any] | None = None, lines_total: int | None = None) -> int:
+    def start(
+        self,
+        kind: str,
+        case_label: str,
+        *,
+        model: Path | None = None,
+        gcode: Path | None = None,
+        printer: str = "",
+        port: str = "",
+        settings: Mapping[str, Any] | None = None,
+        estimate: Mapping[str, Any] | None = None,
+        lines_total: int | None = None,
+    ) -> int:
         """Record that a job starts; returns its id."""
         if kind not in KINDS:
             raise JobRecordError(f"unknown job kind {kind!r}")
@@ -159,18 +176,40 @@ class JobRecord:
             "INSERT INTO jobs (kind, case_label, model_file, model_sha256, gcode_file, gcode_sha256, printer,"
             " port, settings_json, estimate_json, started_at, outcome, lines_total, pid, pid_started, host,"
             " heartbeat_at) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
-            (kind, label, model.name if model else None,
-             file_sha256(model) if model and model.is_file() else None,
-             gcode.name if gcode else None, file_sha256(gcode) if gcode and gcode.is_file() else None,
-             printer, port, json.dumps(dict(settings or {}), default=str),
-             json.dumps(dict(estimate or {}), default=str), _now(), "running", lines_total, pid,
-             _process_started(pid), socket.gethostname(), _now()))
+            (
+                kind,
+                label,
+                model.name if model else None,
+                file_sha256(model) if model and model.is_file() else None,
+                gcode.name if gcode else None,
+                file_sha256(gcode) if gcode and gcode.is_file() else None,
+                printer,
+                port,
+                json.dumps(dict(settings or {}), default=str),
+                json.dumps(dict(estimate or {}), default=str),
+                _now(),
+                "running",
+                lines_total,
+                pid,
+                _process_started(pid),
+                socket.gethostname(),
+                _now(),
+            ),
+        )
         return int(cur.lastrowid)
 
     def update(self, job_id: int, **fields: Any) -> None:
         """Set some fields of a job (gcode, lines_acked, resends, estimate, message...)."""
-        allowed = {"gcode_file", "gcode_sha256", "lines_total", "lines_acked", "resends", "message",
-                   "estimate_json", "settings_json"}
+        allowed = {
+            "gcode_file",
+            "gcode_sha256",
+            "lines_total",
+            "lines_acked",
+            "resends",
+            "message",
+            "estimate_json",
+            "settings_json",
+        }
         if "gcode" in fields:
             gcode = Path(fields.pop("gcode"))
             fields["gcode_file"] = gcode.name
@@ -189,8 +228,9 @@ class JobRecord:
             raise JobRecordError(f"unknown outcome {outcome!r}")
         if fields:
             self.update(job_id, **fields)
-        self._db.execute("UPDATE jobs SET outcome=?, message=?, ended_at=? WHERE id=?",
-                         (outcome, message, _now(), job_id))
+        self._db.execute(
+            "UPDATE jobs SET outcome=?, message=?, ended_at=? WHERE id=?", (outcome, message, _now(), job_id)
+        )
 
     def add_note(self, job_id: int, text: str) -> None:
         """Append an operator's note (kept with a time stamp)."""
@@ -213,8 +253,9 @@ class JobRecord:
 
     def sd_print_on(self, port: str) -> dict[str, Any] | None:
         """A job printing from the SD card on ``port`` (opening the port would reset the printer)."""
-        row = self._db.execute("SELECT * FROM jobs WHERE outcome='printing-from-sd' AND port=? "
-                               "ORDER BY id DESC LIMIT 1", (port,)).fetchone()
+        row = self._db.execute(
+            "SELECT * FROM jobs WHERE outcome='printing-from-sd' AND port=? ORDER BY id DESC LIMIT 1", (port,)
+        ).fetchone()
         return _as_dict(row) if row else None
 
 
@@ -247,5 +288,11 @@ class PrintJobRecorder:
         elif event.kind == "job-ended":
             outcome = event.data
             p = outcome.progress
-            self.record.finish(self.job_id, outcome.outcome, outcome.message, lines_acked=p.lines_acked,
-                               lines_total=p.lines_total, resends=p.resends)
+            self.record.finish(
+                self.job_id,
+                outcome.outcome,
+                outcome.message,
+                lines_acked=p.lines_acked,
+                lines_total=p.lines_total,
+                resends=p.resends,
+            )

@@ -75,10 +75,19 @@ class BuildVolume:
     def refusal(self, size: Sequence[float]) -> ModelTooLarge:
         """The error that says by how much the model overflows, and what to do about it."""
         over = self.overflow(size)
-        parts = [f"{v:.1f} mm too {word}" for v, word in zip(over, ("wide (X)", "deep (Y)", "tall (Z)"),
-                                                               strict=True) if v > 1e-6]
-        margin = (f" ({self.width_mm - 2 * self.margin_mm:.0f} x {self.depth_mm - 2 * self.margin_mm:.0f}"
-                  f" mm inside the {self.margin_mm:.1f} mm brim/skirt)") if self.margin_mm else ""
+        parts = [
+            f"{v:.1f} mm too {word}"
+            for v, word in zip(over, ("wide (X)", "deep (Y)", "tall (Z)"), strict=True)
+            if v > 1e-6
+        ]
+        margin = (
+            (
+                f" ({self.width_mm - 2 * self.margin_mm:.0f} x {self.depth_mm - 2 * self.margin_mm:.0f}"
+                f" mm inside the {self.margin_mm:.1f} mm brim/skirt)"
+            )
+            if self.margin_mm
+            else ""
+        )
         return ModelTooLarge(
             f"the model is {size[0]:.1f} x {size[1]:.1f} x {size[2]:.1f} mm; {self.printer} builds "
             f"{self.width_mm:.0f} x {self.depth_mm:.0f} x {self.height_mm:.0f} mm{margin}: it is "
@@ -164,8 +173,9 @@ def _rotation_z(angle_rad: float) -> np.ndarray:
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
 
 
-def align_long_axis(vertices: np.ndarray,
-                    direction_xy: Sequence[float] = SUPPORT_LINE_DIRECTION_XY) -> np.ndarray:
+def align_long_axis(
+    vertices: np.ndarray, direction_xy: Sequence[float] = SUPPORT_LINE_DIRECTION_XY
+) -> np.ndarray:
     """The rotation about Z that turns the footprint's principal (longest) axis onto ``direction_xy``."""
     xy = vertices[:, :2] - vertices[:, :2].mean(axis=0)
     if len(xy) < 3:
@@ -188,8 +198,12 @@ def _area_sample(mesh: trimesh.Trimesh, count: int = _SAMPLE_FACES) -> np.ndarra
     return rng.choice(len(areas), count, replace=False, p=areas / total)
 
 
-def find_cup(mesh: trimesh.Trimesh, radii_mm: Sequence[float] = CUP_RADII_MM,
-             min_coverage: float = CUP_MIN_COVERAGE, bin_mm: float = 2.0) -> Cup | None:
+def find_cup(
+    mesh: trimesh.Trimesh,
+    radii_mm: Sequence[float] = CUP_RADII_MM,
+    min_coverage: float = CUP_MIN_COVERAGE,
+    bin_mm: float = 2.0,
+) -> Cup | None:
     """The acetabular cup: the concave spherical region the most surface agrees on, or None.
 
     A Hough vote: every (area-sampled) face votes for the centre of a concave sphere of radius r
@@ -217,7 +231,7 @@ def find_cup(mesh: trimesh.Trimesh, radii_mm: Sequence[float] = CUP_RADII_MM,
         grid = np.bincount(np.ravel_multi_index(k.T, shape), minlength=int(np.prod(shape)))
         votes = ndimage.uniform_filter(grid.reshape(shape).astype(np.float32), 3, mode="constant")
         peak = np.unravel_index(int(np.argmax(votes)), votes.shape)
-        score = float(votes[peak]) / r ** 2
+        score = float(votes[peak]) / r**2
         if best is None or score > best[0]:
             best = (score, float(r), (np.asarray(peak) + 0.5) * bin_mm + lo)
     if best is None:
@@ -229,7 +243,7 @@ def find_cup(mesh: trimesh.Trimesh, radii_mm: Sequence[float] = CUP_RADII_MM,
     on = np.nonzero((np.abs(dist - radius) < max(2.0, 0.1 * radius)) & (facing > 0.8))[0]
     areas = np.asarray(mesh.area_faces)[on]
     area = float(areas.sum())
-    if area < min_coverage * 2 * math.pi * radius ** 2:
+    if area < min_coverage * 2 * math.pi * radius**2:
         return None
     opening = (normals[on] * areas[:, None]).sum(axis=0)
     norm = float(np.linalg.norm(opening))
@@ -246,14 +260,18 @@ def wing_axis(mesh: trimesh.Trimesh, cone_deg: float = WING_CONE_DEG, directions
     normals = np.asarray(mesh.face_normals)[idx]
     i = np.arange(directions) + 0.5  # a Fibonacci half-sphere: every axis once
     polar = np.arccos(1.0 - i / directions)
-    azimuth = math.pi * (1 + 5 ** 0.5) * i
+    azimuth = math.pi * (1 + 5**0.5) * i
     axes = np.stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar), np.cos(polar)], 1)
     share = (np.abs(normals @ axes.T) > math.cos(math.radians(cone_deg))).mean(axis=0)
     return axes[int(np.argmax(share))]
 
 
-def _turned_to_rest(mesh: trimesh.Trimesh, down: np.ndarray, label: str,
-                    direction_xy: Sequence[float] = SUPPORT_LINE_DIRECTION_XY) -> Orientation:
+def _turned_to_rest(
+    mesh: trimesh.Trimesh,
+    down: np.ndarray,
+    label: str,
+    direction_xy: Sequence[float] = SUPPORT_LINE_DIRECTION_XY,
+) -> Orientation:
     down = down / np.linalg.norm(down)
     tilt = _rotation_taking(down, np.array([0.0, 0.0, -1.0]))
     turned = (tilt @ mesh.vertices.T).T
@@ -263,8 +281,9 @@ def _turned_to_rest(mesh: trimesh.Trimesh, down: np.ndarray, label: str,
 PAPER_POSE_LABEL = "wing down, cup up (paper)"
 
 
-def paper_orientation(mesh: trimesh.Trimesh, cup: Cup | None = None,
-                      direction_xy: Sequence[float] = SUPPORT_LINE_DIRECTION_XY) -> Orientation | None:
+def paper_orientation(
+    mesh: trimesh.Trimesh, cup: Cup | None = None, direction_xy: Sequence[float] = SUPPORT_LINE_DIRECTION_XY
+) -> Orientation | None:
     """The paper's placement read from the geometry: the iliac wing (the largest flat-ish region) laid
     on the plate with the side away from the cup down (the iliac fossa, since the acetabulum opens
     laterally), resting on the largest convex-hull face near that direction (so the bone stands on
@@ -287,17 +306,26 @@ def paper_orientation(mesh: trimesh.Trimesh, cup: Cup | None = None,
 
 
 # the side of the model (patient coordinates, LPS) that faces the bed in an axis pose
-AXIS_SIDES = {"+X": "patient's left side", "-X": "patient's right side", "+Y": "back (posterior)",
-              "-Y": "front (anterior)", "+Z": "upper end (superior)", "-Z": "lower end (inferior)"}
+AXIS_SIDES = {
+    "+X": "patient's left side",
+    "-X": "patient's right side",
+    "+Y": "back (posterior)",
+    "-Y": "front (anterior)",
+    "+Z": "upper end (superior)",
+    "-Z": "lower end (inferior)",
+}
 
 
 def _ordinal(n: int) -> str:
     return f"{n}{'th' if 10 <= n % 100 <= 20 else {1: 'st', 2: 'nd', 3: 'rd'}.get(n % 10, 'th')}"
 
 
-def candidate_orientations(mesh: trimesh.Trimesh, max_facets: int = 8,
-                           direction_xy: Sequence[float] = SUPPORT_LINE_DIRECTION_XY,
-                           cup: Cup | None = None) -> list[Orientation]:
+def candidate_orientations(
+    mesh: trimesh.Trimesh,
+    max_facets: int = 8,
+    direction_xy: Sequence[float] = SUPPORT_LINE_DIRECTION_XY,
+    cup: Cup | None = None,
+) -> list[Orientation]:
     """Resting poses worth trying: as loaded, the paper's (when the mesh has a cup), the six axis
     directions down, and the largest hull facets down; each turned about Z so its long axis runs
     along the support lines."""
@@ -333,8 +361,11 @@ def candidate_orientations(mesh: trimesh.Trimesh, max_facets: int = 8,
         if any(float(np.dot(down, k)) > cos_same for k in kept):
             continue
         kept.append(down)
-        chosen.append(paper if label == PAPER_POSE_LABEL and paper is not None
-                      else _turned_to_rest(mesh, down, label, direction_xy))
+        chosen.append(
+            paper
+            if label == PAPER_POSE_LABEL and paper is not None
+            else _turned_to_rest(mesh, down, label, direction_xy)
+        )
     return chosen
 
 
@@ -347,9 +378,15 @@ def transformed(mesh: trimesh.Trimesh, rotation: np.ndarray) -> trimesh.Trimesh:
     return out
 
 
-def score_geometry(mesh: trimesh.Trimesh, orientation: Orientation, volume: BuildVolume,
-                   support_angle_deg: float, support_everywhere: bool = True,
-                   layer_height_mm: float = 0.2, cup: Cup | None = None) -> GeometryScore:
+def score_geometry(
+    mesh: trimesh.Trimesh,
+    orientation: Orientation,
+    volume: BuildVolume,
+    support_angle_deg: float,
+    support_everywhere: bool = True,
+    layer_height_mm: float = 0.2,
+    cup: Cup | None = None,
+) -> GeometryScore:
     """Support area and volume the orientation needs, from the faces that overhang more than
     ``support_angle_deg`` (Cura's measure: 0 = vertical wall, 90 = flat ceiling), each supported
     down to the plate or, when support may stand everywhere, to the model below it; and with a
@@ -379,7 +416,8 @@ def score_geometry(mesh: trimesh.Trimesh, orientation: Orientation, volume: Buil
     heights = heights[idx]
     try:
         locations, ray_idx, _ = mesh.ray.intersects_location(
-            origins, np.tile(down, (len(idx), 1)), multiple_hits=False)
+            origins, np.tile(down, (len(idx), 1)), multiple_hits=False
+        )
     except Exception:  # no ray engine: support to the plate everywhere
         locations, ray_idx = np.zeros((0, 3)), np.zeros(0, dtype=int)
     below = np.full(len(idx), np.nan)
@@ -396,8 +434,9 @@ def score_geometry(mesh: trimesh.Trimesh, orientation: Orientation, volume: Buil
     return GeometryScore(size[2], size, area, vol, volume.fits(size), cup_overhang)  # type: ignore[arg-type]
 
 
-def place_on_plate(mesh: trimesh.Trimesh, orientation: Orientation | None,
-                   volume: BuildVolume) -> PlacedModel:
+def place_on_plate(
+    mesh: trimesh.Trimesh, orientation: Orientation | None, volume: BuildVolume
+) -> PlacedModel:
     """Rotate, put the lowest point on the plate and centre the footprint; refuse when it cannot fit."""
     orientation = orientation or Orientation(np.eye(3), "as loaded")
     m = orientation.matrix4()
@@ -413,8 +452,9 @@ def place_on_plate(mesh: trimesh.Trimesh, orientation: Orientation | None,
     return PlacedModel(rotated, shift @ m, orientation, size)  # type: ignore[arg-type]
 
 
-def fit_by_turning(mesh: trimesh.Trimesh, orientation: Orientation, volume: BuildVolume,
-                   step_deg: float = 5.0) -> Orientation | None:
+def fit_by_turning(
+    mesh: trimesh.Trimesh, orientation: Orientation, volume: BuildVolume, step_deg: float = 5.0
+) -> Orientation | None:
     """When the footprint is too large along the support lines, the closest turn about Z that fits."""
     # the hull has the model's extents in every pose, at a fraction of the points
     hull = np.asarray(mesh.convex_hull.vertices) if len(mesh.vertices) > 1000 else np.asarray(mesh.vertices)
@@ -427,6 +467,8 @@ def fit_by_turning(mesh: trimesh.Trimesh, orientation: Orientation, volume: Buil
             pts = base @ rz.T
             size = pts.max(axis=0) - pts.min(axis=0)
             if volume.fits(tuple(size)):
-                return Orientation(rz @ orientation.rotation,
-                                   f"{orientation.label}, turned {sign * k * step_deg:+.0f} deg to fit")
+                return Orientation(
+                    rz @ orientation.rotation,
+                    f"{orientation.label}, turned {sign * k * step_deg:+.0f} deg to fit",
+                )
     return None

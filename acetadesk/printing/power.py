@@ -36,18 +36,31 @@ class SleepInhibitor:
                 import ctypes
 
                 ok = ctypes.windll.kernel32.SetThreadExecutionState(  # type: ignore[attr-defined]
-                    _ES_CONTINUOUS | _ES_SYSTEM_REQUIRED)
+                    _ES_CONTINUOUS | _ES_SYSTEM_REQUIRED
+                )
                 self.method = "windows" if ok else "none"
             elif sys.platform == "darwin" and shutil.which("caffeinate"):
-                self._proc = subprocess.Popen(["caffeinate", "-i", "-w", str(os.getpid())],
-                                              stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                              stderr=subprocess.DEVNULL)
+                self._proc = subprocess.Popen(
+                    ["caffeinate", "-i", "-w", str(os.getpid())],
+                    stdin=subprocess.DEVNULL,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
                 self.method = "caffeinate"
             elif shutil.which("systemd-inhibit"):
                 self._proc = subprocess.Popen(
-                    ["systemd-inhibit", "--what=sleep:idle", "--who=AcetaDesk", f"--why={self.reason}",
-                     "--mode=block", "cat"],
-                    stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                    [
+                        "systemd-inhibit",
+                        "--what=sleep:idle",
+                        "--who=AcetaDesk",
+                        f"--why={self.reason}",
+                        "--mode=block",
+                        "cat",
+                    ],
+                    stdin=subprocess.PIPE,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
                 try:
                     self._proc.wait(timeout=0.3)  # exits at once when logind is not there
                     self._proc = None
@@ -82,6 +95,7 @@ class SleepInhibitor:
         self.start()
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.stop()

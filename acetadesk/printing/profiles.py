@@ -103,8 +103,12 @@ class PrinterProfile:
             "settings": dict(self.settings),
         }
 
-    def resolve(self, overrides: Mapping[str, Any] | None = None, flavor: str | None = None,
-                resources: Path | None = None) -> ResolvedSettings:
+    def resolve(
+        self,
+        overrides: Mapping[str, Any] | None = None,
+        flavor: str | None = None,
+        resources: Path | None = None,
+    ) -> ResolvedSettings:
         """Every setting CuraEngine reads, with this profile's and ``overrides``' values applied."""
         return resolve_profile(self, overrides or {}, flavor, resources)
 
@@ -119,8 +123,10 @@ def _profile_from_json(doc: Mapping[str, Any], source: str) -> PrinterProfile:
         return value
 
     if doc.get("schema", PROFILE_SCHEMA) != PROFILE_SCHEMA:
-        raise ProfileError(f"printer profile {source} has schema {doc.get('schema')}; "
-                           f"this version reads schema {PROFILE_SCHEMA}")
+        raise ProfileError(
+            f"printer profile {source} has schema {doc.get('schema')}; "
+            f"this version reads schema {PROFILE_SCHEMA}"
+        )
     cura = need(doc, "cura", dict)
     known_cura = set(CuraBase.__dataclass_fields__)
     unknown = set(cura) - known_cura
@@ -133,8 +139,9 @@ def _profile_from_json(doc: Mapping[str, Any], source: str) -> PrinterProfile:
     material = doc.get("material", {})
     known_mat = set(MaterialInfo.__dataclass_fields__)
     if set(material) - known_mat:
-        raise ProfileError(f"printer profile {source}: unknown material entries "
-                           f"{sorted(set(material) - known_mat)}")
+        raise ProfileError(
+            f"printer profile {source}: unknown material entries {sorted(set(material) - known_mat)}"
+        )
     flavor = str(doc.get("flavor", "marlin")).lower()
     if flavor not in FLAVORS:
         raise ProfileError(f"printer profile {source}: flavor must be one of {sorted(FLAVORS)}")
@@ -201,7 +208,8 @@ def _ensure_user_copies() -> None:
             current = _sha256(dst)
             recorded = stamp.read_text().strip() if stamp.is_file() else None
             untouched = current == recorded or (
-                recorded is None and current in EARLIER_SHIPPED_SHA256.get(src.name, ()))
+                recorded is None and current in EARLIER_SHIPPED_SHA256.get(src.name, ())
+            )
             if current == shipped or not untouched:
                 if current == shipped and recorded != shipped:
                     stamp.write_text(shipped + "\n")
@@ -217,8 +225,10 @@ def read_profile(path: Path) -> PrinterProfile:
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as exc:
-        raise ProfileError(f"cannot read printer profile {path}: {exc}; fix the file or delete it "
-                           "to get the shipped one back") from exc
+        raise ProfileError(
+            f"cannot read printer profile {path}: {exc}; fix the file or delete it "
+            "to get the shipped one back"
+        ) from exc
     if not isinstance(doc, dict):
         raise ProfileError(f"printer profile {path} is not a JSON object")
     return _profile_from_json(doc, str(path))
@@ -309,10 +319,15 @@ def parse_assignments(items: list[str] | None) -> dict[str, str]:
 
 
 _PREPEND_BED = ("material_bed_temperature", "material_bed_temperature_layer_0")
-_PREPEND_PRINT = ("material_print_temperature", "material_print_temperature_layer_0",
-                  "default_material_print_temperature", "material_initial_print_temperature",
-                  "material_final_print_temperature", "material_standby_temperature",
-                  "print_temperature")
+_PREPEND_PRINT = (
+    "material_print_temperature",
+    "material_print_temperature_layer_0",
+    "default_material_print_temperature",
+    "material_initial_print_temperature",
+    "material_final_print_temperature",
+    "material_standby_temperature",
+    "print_temperature",
+)
 
 
 def _mentions(gcode: str, keys: tuple[str, ...]) -> bool:
@@ -333,8 +348,12 @@ def _definition(definition_id: str, resources: Path) -> DefinitionTree:
     return _cache[key]
 
 
-def resolve_profile(profile: PrinterProfile, overrides: Mapping[str, Any], flavor: str | None = None,
-                    resources: Path | None = None) -> ResolvedSettings:
+def resolve_profile(
+    profile: PrinterProfile,
+    overrides: Mapping[str, Any],
+    flavor: str | None = None,
+    resources: Path | None = None,
+) -> ResolvedSettings:
     """Stack ``overrides`` and the profile's settings over Cura's quality, material, nozzle and
     definition, evaluate every formula, and apply what Cura's front end adds before slicing
     (start/end G-code tokens, whether the engine must heat before the start G-code)."""
@@ -380,8 +399,10 @@ def resolve_profile(profile: PrinterProfile, overrides: Mapping[str, Any], flavo
             return {}
         path = resources / rel
         if not path.is_file():
-            raise ProfileError(f"profile {profile.id}: {rel} is not in {resources}; reinstall Cura's "
-                               "definitions (python -m acetadesk.printing.cura_resources --install --force)")
+            raise ProfileError(
+                f"profile {profile.id}: {rel} is not in {resources}; reinstall Cura's "
+                "definitions (python -m acetadesk.printing.cura_resources --install --force)"
+            )
         return read_inst_cfg(path)
 
     material: Material | None = None
@@ -391,10 +412,15 @@ def resolve_profile(profile: PrinterProfile, overrides: Mapping[str, Any], flavo
             raise ProfileError(f"profile {profile.id}: material {base.material} is not in {resources}")
         material = read_material(path, base.machine_product, base.nozzle)
     resolver = SettingResolver(
-        definition, extruder,
+        definition,
+        extruder,
         global_containers=[global_user, cfg(base.global_quality)],
-        extruder_containers=[extruder_user, cfg(base.quality), material.settings if material else {},
-                             cfg(base.variant)],
+        extruder_containers=[
+            extruder_user,
+            cfg(base.quality),
+            material.settings if material else {},
+            cfg(base.variant),
+        ],
         material=material,
     )
     resolved = resolver.resolve()
@@ -405,12 +431,14 @@ def resolve_profile(profile: PrinterProfile, overrides: Mapping[str, Any], flavo
 def _finish_like_cura(resolved: ResolvedSettings) -> None:
     """What Cura's StartSliceJob does after evaluation: heat-before-start flags and G-code tokens."""
     tokens = dict(resolved.extruder_values)
-    tokens.update({
-        "print_bed_temperature": resolved.global_values.get("material_bed_temperature"),
-        "print_temperature": resolved.extruder_values.get("material_print_temperature"),
-        "travel_speed": resolved.extruder_values.get("speed_travel"),
-        "initial_extruder_nr": 0,
-    })
+    tokens.update(
+        {
+            "print_bed_temperature": resolved.global_values.get("material_bed_temperature"),
+            "print_temperature": resolved.extruder_values.get("material_print_temperature"),
+            "travel_speed": resolved.extruder_values.get("speed_travel"),
+            "initial_extruder_nr": 0,
+        }
+    )
     start = str(resolved.global_values.get("machine_start_gcode", ""))
     for values in (resolved.global_values, resolved.extruder_values):
         values["material_bed_temp_prepend"] = not _mentions(start, _PREPEND_BED)

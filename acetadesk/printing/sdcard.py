@@ -31,8 +31,9 @@ def removable_drives() -> list[Path]:
     for part in psutil.disk_partitions(all=False):
         opts = part.opts.lower()
         fstype = part.fstype.lower()
-        if "removable" in opts or (fstype in REMOVABLE_FILESYSTEMS and
-                                   part.mountpoint.startswith(MOUNT_ROOTS)):
+        if "removable" in opts or (
+            fstype in REMOVABLE_FILESYSTEMS and part.mountpoint.startswith(MOUNT_ROOTS)
+        ):
             out.append(Path(part.mountpoint))
     return out
 
@@ -47,8 +48,9 @@ def write_to_card(gcode: Path, drive: Path, name: str | None = None) -> Path:
     target = drive / dos_name(name or gcode.name, taken)
     free = shutil.disk_usage(drive).free
     if free < gcode.stat().st_size:
-        raise SDCardError(f"the card has {free // 1_000_000} MB free; the file needs "
-                          f"{gcode.stat().st_size // 1_000_000} MB")
+        raise SDCardError(
+            f"the card has {free // 1_000_000} MB free; the file needs {gcode.stat().st_size // 1_000_000} MB"
+        )
     try:
         with gcode.open("rb") as src, target.open("wb") as dst:
             shutil.copyfileobj(src, dst, 1 << 20)

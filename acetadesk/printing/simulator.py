@@ -38,9 +38,11 @@ from urllib.parse import parse_qs, urlsplit
 import serial
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 
-FIRMWARE_IDENTITY = ("FIRMWARE_NAME:Marlin Ultimaker2; Sprinter/grbl mashup for gen6 "
-                     "FIRMWARE_URL:https://github.com/Ultimaker/Ultimaker2Marlin PROTOCOL_VERSION:1.0 "
-                     "MACHINE_TYPE:Ultimaker2+ (simulated) EXTRUDER_COUNT:1")
+FIRMWARE_IDENTITY = (
+    "FIRMWARE_NAME:Marlin Ultimaker2; Sprinter/grbl mashup for gen6 "
+    "FIRMWARE_URL:https://github.com/Ultimaker/Ultimaker2Marlin PROTOCOL_VERSION:1.0 "
+    "MACHINE_TYPE:Ultimaker2+ (simulated) EXTRUDER_COUNT:1"
+)
 MAX_CMD_SIZE = 96
 
 
@@ -69,8 +71,11 @@ class SimulatorConfig:
     lost_oks: set[int] = field(default_factory=set)
     disconnect_at: int | None = None
     firmware_error_at: int | None = None
-    firmware_error_lines: tuple[str, ...] = ("Error:0", ": Extruder switched off. MINTEMP triggered !",
-                                             "Error:Printer halted. kill() called!")
+    firmware_error_lines: tuple[str, ...] = (
+        "Error:0",
+        ": Extruder switched off. MINTEMP triggered !",
+        "Error:Printer halted. kill() called!",
+    )
     reset_at: int | None = None
     sd_files: dict[str, list[str]] = field(default_factory=dict)
     record_executed: bool = True
@@ -179,10 +184,10 @@ class SimulatedUM2:
                     buf = bytearray()
                     while self._out and self._out[0][0] <= now and len(buf) < size:
                         t, chunk = self._out.popleft()
-                        take = chunk[:size - len(buf)]
+                        take = chunk[: size - len(buf)]
                         buf += take
                         if len(take) < len(chunk):
-                            self._out.appendleft((t, chunk[len(take):]))
+                            self._out.appendleft((t, chunk[len(take) :]))
                     return bytes(buf)
                 if deadline is not None and now >= deadline:
                     return b""
@@ -269,7 +274,7 @@ class SimulatedUM2:
             if room >= len(chunk):
                 self._rx += chunk
             else:
-                self._rx += chunk[:max(0, room)]
+                self._rx += chunk[: max(0, room)]
                 self.dropped_bytes += len(chunk) - max(0, room)
         self.max_rx_fill = max(self.max_rx_fill, len(self._rx))
 
@@ -324,7 +329,7 @@ class SimulatedUM2:
         self.received_lines += 1
         n: int | None = None
         if "N" in line:
-            m = re.match(r"-?\d+", line[line.index("N") + 1:])
+            m = re.match(r"-?\d+", line[line.index("N") + 1 :])
             n = int(m.group(0)) if m else 0
             if n != self._last_n + 1 and "M110" not in line:
                 self._reply(f"Error:Line Number is not Last Line Number+1, Last Line: {self._last_n}")
@@ -382,7 +387,7 @@ class SimulatedUM2:
     @staticmethod
     def _args(cmd: str) -> dict[str, float]:
         out = {}
-        rest = cmd[cmd.find(" ") + 1:] if " " in cmd else ""
+        rest = cmd[cmd.find(" ") + 1 :] if " " in cmd else ""
         for letter, value in re.findall(r"([A-Z])\s*(-?\d*\.?\d+)", rest):
             out[letter] = float(value)
         return out
@@ -444,8 +449,9 @@ class SimulatedUM2:
             return
         if head == "M105":
             t, b = self._temps()
-            self._ok_temp(n, f"ok T:{t:.1f} /{self._hotend.target:.1f} "
-                             f"B:{b:.1f} /{self._bed.target:.1f} @:0 B@:0")
+            self._ok_temp(
+                n, f"ok T:{t:.1f} /{self._hotend.target:.1f} B:{b:.1f} /{self._bed.target:.1f} @:0 B@:0"
+            )
             return
         if head == "M104":
             self._hotend.target = args.get("S", 0.0)
@@ -458,8 +464,11 @@ class SimulatedUM2:
             return
         elif head == "M114":
             p = self._pos
-            self._ok(n, f"X:{p['X']:.2f} Y:{p['Y']:.2f} Z:{p['Z']:.2f} E:{p['E']:.2f} Count X: "
-                        f"{p['X']:.2f} Y:{p['Y']:.2f} Z:{p['Z']:.2f}")
+            self._ok(
+                n,
+                f"X:{p['X']:.2f} Y:{p['Y']:.2f} Z:{p['Z']:.2f} E:{p['E']:.2f} Count X: "
+                f"{p['X']:.2f} Y:{p['Y']:.2f} Z:{p['Z']:.2f}",
+            )
             return
         elif head == "G90":
             self._relative = False
@@ -760,12 +769,15 @@ def main(argv: list[str] | None = None) -> int:
     group = parser.add_mutually_exclusive_group(required=True)
     group.add_argument("--pty", action="store_true", help="serve on a pseudo-terminal")
     group.add_argument("--tcp", type=int, metavar="PORT", help="serve on TCP (0: any free port)")
-    parser.add_argument("--time-scale", type=float, default=1.0,
-                        help="real seconds per simulated second (0.01 = 100 x faster)")
+    parser.add_argument(
+        "--time-scale",
+        type=float,
+        default=1.0,
+        help="real seconds per simulated second (0.01 = 100 x faster)",
+    )
     parser.add_argument("--latency-ms", type=float, default=0.0)
     args = parser.parse_args(argv)
-    sim = SimulatedUM2(SimulatorConfig(time_scale=args.time_scale,
-                                       reply_latency_s=args.latency_ms / 1000.0))
+    sim = SimulatedUM2(SimulatorConfig(time_scale=args.time_scale, reply_latency_s=args.latency_ms / 1000.0))
     try:
         if args.pty:
             serve_pty(sim)

@@ -80,8 +80,9 @@ def load_mesh(source: Path | str | trimesh.Trimesh | Any) -> trimesh.Trimesh:
     elif isinstance(source, str | os.PathLike):
         path = Path(source)
         if path.is_dir():
-            raise MeshError(f"{path} is a folder, not a model file; give the model file "
-                            "(STL, OBJ, PLY or 3MF) itself")
+            raise MeshError(
+                f"{path} is a folder, not a model file; give the model file (STL, OBJ, PLY or 3MF) itself"
+            )
         if not path.is_file():
             raise MeshError(f"model file {path} does not exist")
         if path.suffix.lower() not in MODEL_SUFFIXES:
@@ -99,8 +100,9 @@ def load_mesh(source: Path | str | trimesh.Trimesh | Any) -> trimesh.Trimesh:
         raise MeshError(f"cannot slice a {type(source).__name__}; give a model file or a mesh")
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         what = Path(source).name if isinstance(source, str | os.PathLike) else "the model"
-        raise MeshError(f"{what} holds no triangles: it is not a model file, or it was cut short; "
-                        "export the model again")
+        raise MeshError(
+            f"{what} holds no triangles: it is not a model file, or it was cut short; export the model again"
+        )
     return mesh
 
 
@@ -119,12 +121,16 @@ def model_warnings(mesh: trimesh.Trimesh) -> list[str]:
     shared = int(np.count_nonzero(counts > 2))
     out = []
     if open_edges:
-        out.append(f"the model is not closed ({open_edges:,} open edges): the slicer fills or drops "
-                   "what it cannot close, so the print may lack parts or fill holes; make the model "
-                   "with AcetaDesk's filter, or repair it (e.g. close the holes) first")
+        out.append(
+            f"the model is not closed ({open_edges:,} open edges): the slicer fills or drops "
+            "what it cannot close, so the print may lack parts or fill holes; make the model "
+            "with AcetaDesk's filter, or repair it (e.g. close the holes) first"
+        )
     if shared:
-        out.append(f"{shared:,} edges are shared by more than two triangles (a non-manifold model): "
-                   "the slicer may print walls inside it; repair the model first")
+        out.append(
+            f"{shared:,} edges are shared by more than two triangles (a non-manifold model): "
+            "the slicer may print walls inside it; repair the model first"
+        )
     return out
 
 
@@ -135,8 +141,10 @@ def build_volume(profile: PrinterProfile, resolved: ResolvedSettings) -> BuildVo
     if adhesion == "brim":
         margin = int(resolved.extruder_values.get("brim_line_count", 0)) * width
     elif adhesion == "skirt":
-        margin = float(resolved.extruder_values.get("skirt_gap", 0)) + \
-            int(resolved.extruder_values.get("skirt_line_count", 0)) * width
+        margin = (
+            float(resolved.extruder_values.get("skirt_gap", 0))
+            + int(resolved.extruder_values.get("skirt_line_count", 0)) * width
+        )
     elif adhesion == "raft":
         margin = float(resolved.extruder_values.get("raft_margin", 0))
     else:
@@ -147,15 +155,25 @@ def build_volume(profile: PrinterProfile, resolved: ResolvedSettings) -> BuildVo
 
 def _scaled(task: Task, start: float, end: float, prefix: str = "") -> Task:
     """A task whose progress maps into [start, end] of ``task`` and shares its cancel token."""
+
     def progress(stage: str, fraction: float) -> None:
         task.progress(f"{prefix}{stage}", start + (end - start) * max(0.0, min(1.0, fraction)))
+
     return Task(progress=progress, cancel=task.cancel)
 
 
-def slice_placed(placed: PlacedModel, out: Path, resolved: ResolvedSettings, *, model_name: str,
-                 task: Task | None = None, engine: Path | None = None, threads: int | None = None,
-                 settings_record: Mapping[str, Any] | None = None,
-                 measure_features: bool = True) -> SliceResult:
+def slice_placed(
+    placed: PlacedModel,
+    out: Path,
+    resolved: ResolvedSettings,
+    *,
+    model_name: str,
+    task: Task | None = None,
+    engine: Path | None = None,
+    threads: int | None = None,
+    settings_record: Mapping[str, Any] | None = None,
+    measure_features: bool = True,
+) -> SliceResult:
     """Slice a model already placed on the plate into ``out``."""
     task = task or Task()
     exe = engine or engine_mod.find_engine()
@@ -168,8 +186,9 @@ def slice_placed(placed: PlacedModel, out: Path, resolved: ResolvedSettings, *, 
         placed.mesh.export(stl, file_type="stl")
         definition = engine_mod.write_engine_definitions(resolved, folder)
         args = list(engine_mod.iter_engine_arguments(definition, [stl], out, threads))
-        run = engine_mod.run_engine(exe, args, env={"CURA_ENGINE_SEARCH_PATH": str(folder)},
-                                    task=task, output=out)
+        run = engine_mod.run_engine(
+            exe, args, env={"CURA_ENGINE_SEARCH_PATH": str(folder)}, task=task, output=out
+        )
     if run.return_code != 0 or not out.is_file() or out.stat().st_size == 0:
         detail = "; ".join(run.errors[-3:]) or "; ".join(list(run.tail)[-3:])
         out.unlink(missing_ok=True)
@@ -245,9 +264,14 @@ def _support_geometry(resolved: ResolvedSettings) -> tuple[float, bool, float]:
     return angle, everywhere, float(resolved.global_values.get("layer_height", 0.2))
 
 
-def rank_orientations(mesh: trimesh.Trimesh, profile: PrinterProfile, resolved: ResolvedSettings,
-                      *, task: Task | None = None, cup: Cup | str | None = "find"
-                      ) -> list[tuple[Orientation, OrientationReport]]:
+def rank_orientations(
+    mesh: trimesh.Trimesh,
+    profile: PrinterProfile,
+    resolved: ResolvedSettings,
+    *,
+    task: Task | None = None,
+    cup: Cup | str | None = "find",
+) -> list[tuple[Orientation, OrientationReport]]:
     """Every candidate pose that fits, best first by the mesh alone: a clean cup first, then the
     least support volume, then the lowest. Raises `ModelTooLarge` when none fits."""
     task = task or Task()
@@ -266,21 +290,32 @@ def rank_orientations(mesh: trimesh.Trimesh, profile: PrinterProfile, resolved: 
                 smallest = size  # type: ignore[assignment]
             continue
         score = score_geometry(mesh, fitted, volume, angle, everywhere, layer, cup=found)  # type: ignore[arg-type]
-        reports.append((fitted, OrientationReport(
-            fitted.label, fitted.rotation.round(6).tolist(), score.size_mm,
-            round(score.support_volume_mm3, 1),
-            cup_overhang_mm2=None if score.cup_overhang_mm2 is None else round(score.cup_overhang_mm2, 1))))
+        reports.append(
+            (
+                fitted,
+                OrientationReport(
+                    fitted.label,
+                    fitted.rotation.round(6).tolist(),
+                    score.size_mm,
+                    round(score.support_volume_mm3, 1),
+                    cup_overhang_mm2=None
+                    if score.cup_overhang_mm2 is None
+                    else round(score.cup_overhang_mm2, 1),
+                ),
+            )
+        )
     if not reports:
         raise volume.refusal(smallest or tuple(mesh.extents))
     reports.sort(key=lambda r: (not r[1].cup_clean, r[1].support_volume_mm3, r[1].size_mm[2]))
     return reports
 
 
-def poses_to_slice(ranked: list[tuple[Orientation, OrientationReport]], top_k: int
-                   ) -> list[tuple[Orientation, OrientationReport]]:
+def poses_to_slice(
+    ranked: list[tuple[Orientation, OrientationReport]], top_k: int
+) -> list[tuple[Orientation, OrientationReport]]:
     """The ``top_k`` best-ranked poses; only poses with a clean cup when there are any."""
     clean = [r for r in ranked if r[1].cup_clean]
-    return (clean or ranked)[:max(1, top_k)]
+    return (clean or ranked)[: max(1, top_k)]
 
 
 def better_pose(a: OrientationReport, b: OrientationReport) -> bool:
@@ -294,10 +329,17 @@ def better_pose(a: OrientationReport, b: OrientationReport) -> bool:
     return ta < tb
 
 
-def choose_orientation(mesh: trimesh.Trimesh, profile: PrinterProfile, resolved: ResolvedSettings,
-                       *, top_k: int = 2, task: Task | None = None, engine: Path | None = None,
-                       threads: int | None = None, workdir: Path | None = None
-                       ) -> tuple[Orientation, list[OrientationReport], SliceResult | None]:
+def choose_orientation(
+    mesh: trimesh.Trimesh,
+    profile: PrinterProfile,
+    resolved: ResolvedSettings,
+    *,
+    top_k: int = 2,
+    task: Task | None = None,
+    engine: Path | None = None,
+    threads: int | None = None,
+    workdir: Path | None = None,
+) -> tuple[Orientation, list[OrientationReport], SliceResult | None]:
     """Try resting poses (`rank_orientations`); slice the ``top_k`` best with a clean cup; keep the
     fastest (ties: less support). With ``workdir`` the winner's slice is kept there and returned
     (so it need not be sliced again), else the third item is None."""
@@ -309,11 +351,22 @@ def choose_orientation(mesh: trimesh.Trimesh, profile: PrinterProfile, resolved:
     with tempfile.TemporaryDirectory(prefix="acetadesk-orient-") as tmp:
         folder = Path(workdir) if workdir is not None else Path(tmp)
         for i, (orientation, report) in enumerate(trial):
-            sub = _scaled(task, 0.2 + 0.8 * i / len(trial), 0.2 + 0.8 * (i + 1) / len(trial),
-                          f"placement {i + 1}/{len(trial)}: ")
+            sub = _scaled(
+                task,
+                0.2 + 0.8 * i / len(trial),
+                0.2 + 0.8 * (i + 1) / len(trial),
+                f"placement {i + 1}/{len(trial)}: ",
+            )
             placed = place_on_plate(mesh, orientation, volume)
-            result = slice_placed(placed, folder / f"orientation-{i}.gcode", resolved, model_name="trial",
-                                  task=sub, engine=engine, threads=threads)
+            result = slice_placed(
+                placed,
+                folder / f"orientation-{i}.gcode",
+                resolved,
+                model_name="trial",
+                task=sub,
+                engine=engine,
+                threads=threads,
+            )
             report.print_time_s = result.print_time_s
             report.support_filament_mm = round(result.support_filament_mm or 0.0, 1)
             report.filament_mm = round(result.filament_mm, 1)
@@ -334,11 +387,20 @@ def _extents(mesh: trimesh.Trimesh, rotation: np.ndarray) -> np.ndarray:
     return pts.max(axis=0) - pts.min(axis=0)
 
 
-def slice_model(model: Path | str | trimesh.Trimesh | Any, out: Path, profile: PrinterProfile | None = None,
-                overrides: Mapping[str, Any] | None = None, *, flavor: str | None = None,
-                orientation: Orientation | str | None = None, task: Task | None = None,
-                engine: Path | None = None, threads: int | None = None, top_k: int = 2,
-                model_name: str | None = None) -> SliceResult:
+def slice_model(
+    model: Path | str | trimesh.Trimesh | Any,
+    out: Path,
+    profile: PrinterProfile | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    *,
+    flavor: str | None = None,
+    orientation: Orientation | str | None = None,
+    task: Task | None = None,
+    engine: Path | None = None,
+    threads: int | None = None,
+    top_k: int = 2,
+    model_name: str | None = None,
+) -> SliceResult:
     """Slice a model into ``out`` with a profile (default: Ultimaker 2+, paper settings).
 
     ``orientation``: None or ``"asis"`` keeps the model as loaded (laid on the plate and centred),
@@ -358,14 +420,25 @@ def slice_model(model: Path | str | trimesh.Trimesh | Any, out: Path, profile: P
         out = Path(out)
         out.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(prefix="acetadesk-orient-", dir=out.parent) as work:
-            _, reports, kept = choose_orientation(mesh, profile, resolved, top_k=top_k, task=task,
-                                                  engine=engine, threads=threads, workdir=Path(work))
+            _, reports, kept = choose_orientation(
+                mesh,
+                profile,
+                resolved,
+                top_k=top_k,
+                task=task,
+                engine=engine,
+                threads=threads,
+                workdir=Path(work),
+            )
             assert kept is not None
             os.replace(kept.gcode_path, out)  # the winner's slice is the result: no second slice
         kept.gcode_path = out
         kept.model = name
-        kept.settings = {**profile.settings, **overrides,
-                         "machine_gcode_flavor": resolved.global_values.get("machine_gcode_flavor")}
+        kept.settings = {
+            **profile.settings,
+            **overrides,
+            "machine_gcode_flavor": resolved.global_values.get("machine_gcode_flavor"),
+        }
         kept.orientation_candidates = [r.as_dict() for r in reports]
         kept.warnings = warnings
         return kept
@@ -380,12 +453,24 @@ def slice_model(model: Path | str | trimesh.Trimesh | Any, out: Path, profile: P
         chosen = orientation
         slice_task = task
     else:
-        raise PrintingError(f"orientation must be 'auto', 'paper', 'asis' or an Orientation, "
-                            f"not {orientation!r}")
+        raise PrintingError(
+            f"orientation must be 'auto', 'paper', 'asis' or an Orientation, not {orientation!r}"
+        )
     placed = place_on_plate(mesh, chosen, volume)
-    record = {**profile.settings, **overrides,
-              "machine_gcode_flavor": resolved.global_values.get("machine_gcode_flavor")}
-    result = slice_placed(placed, Path(out), resolved, model_name=name, task=slice_task,
-                          engine=engine, threads=threads, settings_record=record)
+    record = {
+        **profile.settings,
+        **overrides,
+        "machine_gcode_flavor": resolved.global_values.get("machine_gcode_flavor"),
+    }
+    result = slice_placed(
+        placed,
+        Path(out),
+        resolved,
+        model_name=name,
+        task=slice_task,
+        engine=engine,
+        threads=threads,
+        settings_record=record,
+    )
     result.warnings = warnings
     return result

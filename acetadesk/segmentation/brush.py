@@ -24,8 +24,9 @@ def _sphere_region(labelmap: LabelMap, centres_mm: np.ndarray, radius_mm: float)
     if np.any(hi <= lo):
         raise SegmentationError("the brush lies outside the CT")
     box = (slice(lo[2], hi[2]), slice(lo[1], hi[1]), slice(lo[0], hi[0]))
-    kk, jj, ii = np.meshgrid(np.arange(lo[2], hi[2]), np.arange(lo[1], hi[1]),
-                             np.arange(lo[0], hi[0]), indexing="ij")
+    kk, jj, ii = np.meshgrid(
+        np.arange(lo[2], hi[2]), np.arange(lo[1], hi[1]), np.arange(lo[0], hi[0]), indexing="ij"
+    )
     pts = ref.index_to_physical(np.stack([ii, jj, kk], axis=-1).reshape(-1, 3))
     ball = np.zeros(len(pts), dtype=bool)
     r2 = radius_mm * radius_mm
@@ -34,8 +35,9 @@ def _sphere_region(labelmap: LabelMap, centres_mm: np.ndarray, radius_mm: float)
     return box, ball.reshape(kk.shape)
 
 
-def brush_stroke(labelmap: LabelMap, centres_mm: Sequence[Sequence[float]], radius_mm: float,
-                 paint: bool) -> int:
+def brush_stroke(
+    labelmap: LabelMap, centres_mm: Sequence[Sequence[float]], radius_mm: float, paint: bool
+) -> int:
     """Paint (paint=True) or erase spheres at each centre as one edit; returns voxels changed."""
     if radius_mm <= 0:
         raise SegmentationError("the brush radius must be positive")

@@ -95,7 +95,8 @@ def remove_small_islands(labelmap: LabelMap, min_volume_mm3: float) -> int:
     new = keep[labels]
     if not new.any():
         raise SegmentationError(
-            f"every piece is smaller than {min_volume_mm3:g} mm^3; lower the minimum island size")
+            f"every piece is smaller than {min_volume_mm3:g} mm^3; lower the minimum island size"
+        )
     labelmap.set_mask(_expand(box, new, labelmap.mask.shape), f"Remove islands < {min_volume_mm3:g} mm3")
     return int(small.sum())
 

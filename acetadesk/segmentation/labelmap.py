@@ -79,8 +79,9 @@ def packed_bits(mask: np.ndarray) -> bytes:
     return b"".join(out)
 
 
-def make_change(description: str, old: np.ndarray, new: np.ndarray,
-                offset: tuple[int, int, int] = (0, 0, 0)) -> Change | None:
+def make_change(
+    description: str, old: np.ndarray, new: np.ndarray, offset: tuple[int, int, int] = (0, 0, 0)
+) -> Change | None:
     """The change that turns `old` into `new` (same shape), placed at `offset`; None if equal."""
     xor = np.empty(old.shape, dtype=bool)
     for sl in _slabs(old.shape[0], int(np.prod(old.shape[1:]))):
@@ -98,9 +99,13 @@ def make_change(description: str, old: np.ndarray, new: np.ndarray,
 class LabelMap:
     """A binary segmentation on the grid of a CT volume, with an undo history of its edits."""
 
-    def __init__(self, reference: Volume, mask: np.ndarray | None = None,
-                 max_steps: int = DEFAULT_HISTORY_STEPS,
-                 max_bytes: int = DEFAULT_HISTORY_BYTES) -> None:
+    def __init__(
+        self,
+        reference: Volume,
+        mask: np.ndarray | None = None,
+        max_steps: int = DEFAULT_HISTORY_STEPS,
+        max_bytes: int = DEFAULT_HISTORY_BYTES,
+    ) -> None:
         self.reference = reference
         shape = reference.array.shape
         if mask is None:
@@ -157,8 +162,9 @@ class LabelMap:
             self._record(change)
         return change
 
-    def set_region(self, box: tuple[slice, slice, slice], new_patch: np.ndarray,
-                   description: str) -> Change | None:
+    def set_region(
+        self, box: tuple[slice, slice, slice], new_patch: np.ndarray, description: str
+    ) -> Change | None:
         """Replace the voxels inside `box` (a brush stroke, a crop) as one undoable edit."""
         box = tuple(slice(*s.indices(n)[:2]) for s, n in zip(box, self._mask.shape, strict=True))
         old = self._mask[box]

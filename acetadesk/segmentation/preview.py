@@ -57,8 +57,9 @@ def coarse_reference(reference: Volume, factor: int, shape: tuple[int, int, int]
     """The grid of a `block_reduce_any` mask: block centres, `factor` times the spacing (no voxels)."""
     centre = reference.index_to_physical(np.full(3, (factor - 1) / 2.0))
     empty = np.broadcast_to(np.int16(0), shape)
-    return Volume(empty, tuple(s * factor for s in reference.spacing), tuple(centre),
-                  reference.direction.copy())
+    return Volume(
+        empty, tuple(s * factor for s in reference.spacing), tuple(centre), reference.direction.copy()
+    )
 
 
 def preview_factor(shape: tuple[int, ...], max_voxels: int = PREVIEW_MAX_VOXELS) -> int:
@@ -98,7 +99,7 @@ def ct_bone_preview(volume: Volume, lower_hu: float, max_voxels: int = PREVIEW_M
     nk = -(-arr.shape[0] // factor)
     small = np.zeros((nk, -(-arr.shape[1] // factor), -(-arr.shape[2] // factor)), bool)
     for k in range(nk):
-        slab = arr[k * factor:(k + 1) * factor] >= lower_hu
+        slab = arr[k * factor : (k + 1) * factor] >= lower_hu
         small[k] = block_reduce_any(slab, factor)[0]
     if not small.any():
         return None

@@ -18,9 +18,13 @@ def _plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u, np.cross(normal, u)
 
 
-def scissors_cut(labelmap: LabelMap, polygon_mm: Sequence[Sequence[float]],
-                 view_direction: Sequence[float], erase_inside: bool = True,
-                 eye_mm: Sequence[float] | None = None) -> int:
+def scissors_cut(
+    labelmap: LabelMap,
+    polygon_mm: Sequence[Sequence[float]],
+    view_direction: Sequence[float],
+    erase_inside: bool = True,
+    eye_mm: Sequence[float] | None = None,
+) -> int:
     """Erase the segmented voxels inside (or outside) the extruded polygon; returns voxels removed.
 
     `polygon_mm` are the polygon's corners in patient mm, drawn on a plane facing `view_direction`.
@@ -37,8 +41,9 @@ def scissors_cut(labelmap: LabelMap, polygon_mm: Sequence[Sequence[float]],
     u, v = _plane_basis(normal)
     origin = poly.mean(axis=0)
     poly2d = np.stack([(poly - origin) @ u, (poly - origin) @ v], axis=1)
-    area = 0.5 * abs(np.dot(poly2d[:, 0], np.roll(poly2d[:, 1], 1))
-                     - np.dot(poly2d[:, 1], np.roll(poly2d[:, 0], 1)))
+    area = 0.5 * abs(
+        np.dot(poly2d[:, 0], np.roll(poly2d[:, 1], 1)) - np.dot(poly2d[:, 1], np.roll(poly2d[:, 0], 1))
+    )
     if area < 1e-6:
         raise SegmentationError("the drawn shape encloses no area; draw a closed outline")
     path = Path(np.vstack([poly2d, poly2d[:1]]), closed=True)

@@ -19,7 +19,8 @@ def threshold_mask(volume: Volume, lower_hu: float, upper_hu: float | None = Non
     if upper_hu is not None and upper_hu < lower_hu:
         raise SegmentationError(
             f"the upper threshold ({upper_hu:g} HU) is below the lower one ({lower_hu:g} HU); "
-            "swap them or raise the upper threshold")
+            "swap them or raise the upper threshold"
+        )
     arr = volume.array
     mask = arr >= lower_hu
     if upper_hu is not None:

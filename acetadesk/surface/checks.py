@@ -30,8 +30,13 @@ class ShellChecks:
     @property
     def printable(self) -> bool:
         """True when every guarantee holds."""
-        return (self.watertight and self.manifold and self.consistently_oriented
-                and self.positive_volume and self.self_intersections == 0)
+        return (
+            self.watertight
+            and self.manifold
+            and self.consistently_oriented
+            and self.positive_volume
+            and self.self_intersections == 0
+        )
 
     def failures(self) -> list[str]:
         """Plain-language list of what fails."""
@@ -39,8 +44,7 @@ class ShellChecks:
         if not self.watertight:
             out.append(f"not watertight ({self.boundary_edges} open edges)")
         if not self.manifold:
-            out.append(f"not manifold ({self.nonmanifold_edges} edges, "
-                       f"{self.nonmanifold_vertices} vertices)")
+            out.append(f"not manifold ({self.nonmanifold_edges} edges, {self.nonmanifold_vertices} vertices)")
         if not self.consistently_oriented:
             out.append("inconsistent face orientation")
         if not self.positive_volume:
@@ -77,8 +81,7 @@ def boundary_edges(faces: np.ndarray) -> np.ndarray:
     return _face_edges(faces)[counts[inverse] == 1]
 
 
-def count_self_intersections(points: np.ndarray, faces: np.ndarray,
-                             edges: np.ndarray | None = None) -> int:
+def count_self_intersections(points: np.ndarray, faces: np.ndarray, edges: np.ndarray | None = None) -> int:
     """Edges that pass through a triangle they do not belong to (any such edge means an intersection).
 
     Two non-coplanar triangles intersect only if an edge of one crosses the other, so casting every
@@ -110,15 +113,22 @@ def count_self_intersections(points: np.ndarray, faces: np.ndarray,
     start = a + margin[:, None] * dirs
     remaining = length - 2 * margin
     # a cheap any-hit pass first: most edges touch nothing and need no closer look
-    blocked = run_rays(scene, start.astype(np.float32), dirs.astype(np.float32),
-                       remaining.astype(np.float32), "OCCLUDED")
+    blocked = run_rays(
+        scene, start.astype(np.float32), dirs.astype(np.float32), remaining.astype(np.float32), "OCCLUDED"
+    )
     live = np.flatnonzero(np.asarray(blocked) >= 0)
     crossings = 0
     for _ in range(4):  # a contact or grazing hit can hide a crossing behind it: look past it
         if live.size == 0:
             break
-        out = run_rays(scene, start[live].astype(np.float32), dirs[live].astype(np.float32),
-                       remaining[live].astype(np.float32), "INTERSECT", output=True)
+        out = run_rays(
+            scene,
+            start[live].astype(np.float32),
+            dirs[live].astype(np.float32),
+            remaining[live].astype(np.float32),
+            "INTERSECT",
+            output=True,
+        )
         tri = np.asarray(out["primID"]).astype(np.int64)
         t = np.asarray(out["tfar"], dtype=np.float64)
         hit = tri >= 0
@@ -217,8 +227,7 @@ def _pinched_vertices_oriented(faces: np.ndarray, n_points: int, p: np.ndarray, 
     return int(np.count_nonzero(fans > 1))
 
 
-def _nonmanifold_vertices_from_pairs(faces: np.ndarray, n_points: int, p: np.ndarray,
-                                     q: np.ndarray) -> int:
+def _nonmanifold_vertices_from_pairs(faces: np.ndarray, n_points: int, p: np.ndarray, q: np.ndarray) -> int:
     """Vertices whose corners form more than one fan, from the face-edge pairs sharing an edge.
 
     Face edge i (of the 3F, slot block i // F) runs from corner 3 (i % F) + i // F to the next

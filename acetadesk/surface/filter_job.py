@@ -20,9 +20,13 @@ DISPLAY_MAX_FACES = 150_000
 
 # The whole job as the window runs it (writing the mask, the child's stages, reading the results),
 # each stage's usual share of the time: a progress bar over the whole (`progress.staged`).
-JOB_STAGE_WEIGHTS = {"preparing": 0.03, "segmented model": 0.05,
-                     **{k: 0.74 * w for k, w in STAGE_WEIGHTS.items()},
-                     "saving": 0.12, "loading the shell": 0.06}
+JOB_STAGE_WEIGHTS = {
+    "preparing": 0.03,
+    "segmented model": 0.05,
+    **{k: 0.74 * w for k, w in STAGE_WEIGHTS.items()},
+    "saving": 0.12,
+    "loading the shell": 0.06,
+}
 """The 3D view shows the shell reduced to about this many triangles (the slices use the full one)."""
 
 
@@ -30,9 +34,14 @@ def write_mask(path: Path, mask: np.ndarray, reference: Volume) -> Path:
     """Store a mask and its grid for `run_filter_job`."""
     from acetadesk.case import pack_mask
 
-    np.savez(path, shape=np.asarray(mask.shape), bits=pack_mask(mask),
-             spacing=np.asarray(reference.spacing), origin=np.asarray(reference.origin),
-             direction=np.asarray(reference.direction))
+    np.savez(
+        path,
+        shape=np.asarray(mask.shape),
+        bits=pack_mask(mask),
+        spacing=np.asarray(reference.spacing),
+        origin=np.asarray(reference.origin),
+        direction=np.asarray(reference.direction),
+    )
     return path
 
 
@@ -41,8 +50,9 @@ def read_mask(path: Path) -> tuple[np.ndarray, Volume]:
     with np.load(path) as d:
         shape = tuple(int(v) for v in d["shape"])
         mask = np.unpackbits(d["bits"], count=int(np.prod(shape))).reshape(shape).astype(bool)
-        ref = Volume(np.broadcast_to(np.int16(0), shape), tuple(d["spacing"]), tuple(d["origin"]),
-                     d["direction"])
+        ref = Volume(
+            np.broadcast_to(np.int16(0), shape), tuple(d["spacing"]), tuple(d["origin"]), d["direction"]
+        )
     return mask, ref
 
 
@@ -50,8 +60,9 @@ def with_normals(mesh):
     """The mesh with point normals, so that the 3D view shades it smoothly without computing them."""
     if "Normals" in mesh.point_data:
         return mesh
-    return mesh.compute_normals(cell_normals=False, split_vertices=False, consistent_normals=False,
-                                auto_orient_normals=False)
+    return mesh.compute_normals(
+        cell_normals=False, split_vertices=False, consistent_normals=False, auto_orient_normals=False
+    )
 
 
 def display_copy(mesh, max_faces: int = DISPLAY_MAX_FACES):
@@ -69,7 +80,8 @@ def display_copy(mesh, max_faces: int = DISPLAY_MAX_FACES):
     tri = mesh if mesh.is_all_triangles else mesh.triangulate()
     faces = np.asarray(tri.faces).reshape(-1, 4)[:, 1:]
     points, kept = fast_simplification.simplify(
-        np.asarray(tri.points, dtype=np.float32), faces, target_reduction=1.0 - max_faces / tri.n_cells)
+        np.asarray(tri.points, dtype=np.float32), faces, target_reduction=1.0 - max_faces / tri.n_cells
+    )
     cells = np.hstack([np.full((len(kept), 1), 3, dtype=kept.dtype), kept]).ravel()
     return pv.PolyData(np.asarray(points, dtype=float), cells)
 
@@ -97,6 +109,10 @@ def run_filter_job(task: Task, mask_file: str, out_dir: str, parameters: dict) -
     report["total_s"] = round(time.perf_counter() - t0, 2)
     (out / "report.json").write_text(json.dumps(report, indent=1))
     task.report("saving", 1.0)
-    return {"segmentation": str(out / "segmentation.stl"), "shell": str(out / "shell.stl"),
-            "surface": str(out / "surface.vtp"), "display": str(out / "shell_display.vtp"),
-            "report": report}
+    return {
+        "segmentation": str(out / "segmentation.stl"),
+        "shell": str(out / "shell.stl"),
+        "surface": str(out / "surface.vtp"),
+        "display": str(out / "shell_display.vtp"),
+        "report": report,
+    }

@@ -51,8 +51,12 @@ SURFACE_SMOOTHING_PASSBAND = 0.05
 """Windowed-sinc pass band for the segmented surface (smaller is smoother; 0 switches it off)."""
 
 
-def extract_surface(mask: np.ndarray, reference: Volume, smoothing_voxels: float = 0.6,
-                    passband: float = SURFACE_SMOOTHING_PASSBAND) -> pv.PolyData:
+def extract_surface(
+    mask: np.ndarray,
+    reference: Volume,
+    smoothing_voxels: float = 0.6,
+    passband: float = SURFACE_SMOOTHING_PASSBAND,
+) -> pv.PolyData:
     """Closed surface of a label map (flying edges on the lightly blurred mask), in LPS mm.
 
     The blur (Gaussian, `smoothing_voxels` voxels) puts the surface at sub-voxel positions; a
@@ -68,14 +72,15 @@ def extract_surface(mask: np.ndarray, reference: Volume, smoothing_voxels: float
     lo = kji.min(axis=0)
     hi = kji.max(axis=0) + 1
     sub = np.zeros(tuple(hi - lo + 2 * pad), dtype=np.float32)
-    sub[pad:-pad, pad:-pad, pad:-pad] = mask[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+    sub[pad:-pad, pad:-pad, pad:-pad] = mask[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
     lo = lo - pad
     if smoothing_voxels > 0:
         sub = ndimage.gaussian_filter(sub, smoothing_voxels, mode="constant")
     grid = pv.ImageData(dimensions=sub.shape[::-1], origin=tuple(float(v) for v in lo[::-1]))
     grid.point_data["m"] = sub.ravel(order="C")
-    surf = grid.contour([0.5], scalars="m", method="flying_edges", compute_normals=False,
-                        compute_scalars=False)
+    surf = grid.contour(
+        [0.5], scalars="m", method="flying_edges", compute_normals=False, compute_scalars=False
+    )
     if surf.n_points == 0:
         raise SegmentationError("the segmentation is too thin to make a surface; check the threshold")
     if passband > 0:
@@ -169,8 +174,9 @@ def drop_tiny_components(mesh: pv.PolyData, min_volume_mm3: float) -> tuple[pv.P
     labels = component_labels(f, len(pts))
     face_label = labels[f[:, 0]]
     a, b, c = (pts[f[:, i]] for i in range(3))
-    vol = np.bincount(face_label, weights=np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0,
-                      minlength=labels.max() + 1)
+    vol = np.bincount(
+        face_label, weights=np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0, minlength=labels.max() + 1
+    )
     keep_label = np.abs(vol) >= min_volume_mm3
     keep = keep_label[face_label]
     dropped = int(np.count_nonzero(~keep_label[np.unique(face_label)]))

@@ -78,7 +78,8 @@ class FilterParameters:
         if self.resolution_mm > self.gap_mm:
             raise FilterError(
                 f"a remesh resolution of {self.resolution_mm:g} mm cannot resolve gaps of "
-                f"G = {self.gap_mm:g} mm; use a resolution of at most G (0.5 mm is the default)")
+                f"G = {self.gap_mm:g} mm; use a resolution of at most G (0.5 mm is the default)"
+            )
 
     def as_dict(self) -> dict:
         """Plain dict (for reports and saved cases)."""
@@ -93,8 +94,15 @@ class FilterParameters:
 
 STAGES = ("prepare", "envelope", "projection", "shrinkwrap", "prune", "solidify", "checks")
 # each stage's share of the filter's time (001_RI at 250 HU, bench/bench_filter.py, 2026-12-14)
-STAGE_WEIGHTS = {"prepare": 0.03, "envelope": 0.07, "projection": 0.02, "shrinkwrap": 0.22,
-                 "prune": 0.17, "solidify": 0.24, "checks": 0.25}
+STAGE_WEIGHTS = {
+    "prepare": 0.03,
+    "envelope": 0.07,
+    "projection": 0.02,
+    "shrinkwrap": 0.22,
+    "prune": 0.17,
+    "solidify": 0.24,
+    "checks": 0.25,
+}
 
 
 @dataclass
@@ -216,8 +224,14 @@ class SurfaceFilter:
 
             report, finish = stage("projection")
             s, proj_stats = project_into_cavities(
-                s, rays, p.edge_threshold_mm, p.subdivide_edge_mm, p.projection_min_mm,
-                p.projection_max_mm, p.neighbour_distance_mm)
+                s,
+                rays,
+                p.edge_threshold_mm,
+                p.subdivide_edge_mm,
+                p.projection_min_mm,
+                p.projection_max_mm,
+                p.neighbour_distance_mm,
+            )
             inter["projected"] = s
             report(1.0)
             finish()
@@ -235,14 +249,19 @@ class SurfaceFilter:
             report, finish = stage("prune")
             s = remesh(s, p.resolution_mm)
             report(0.5)
-            surface, prune_stats = prune_and_snap(s, target, rays, p.gap_mm, p.resolution_mm,
-                                                 p.min_opening_mm)
+            surface, prune_stats = prune_and_snap(
+                s, target, rays, p.gap_mm, p.resolution_mm, p.min_opening_mm
+            )
             inter["pruned"] = surface
             finish()
 
             report, finish = stage("solidify")
-            shell = solidify(surface, p.thickness_mm, min(p.shell_voxel_mm, p.resolution_mm),
-                             Task(lambda _s, f: report(f), task.cancel))
+            shell = solidify(
+                surface,
+                p.thickness_mm,
+                min(p.shell_voxel_mm, p.resolution_mm),
+                Task(lambda _s, f: report(f), task.cancel),
+            )
             finish()
 
             report, finish = stage("checks")
@@ -251,12 +270,22 @@ class SurfaceFilter:
             report(1.0)
             finish()
             if strict and not checks.printable:
-                raise FilterError("the shell failed its checks (" + "; ".join(checks.failures())
-                                  + "); try a finer resolution, or report this case")
-        return FilterResult(shell=shell, surface=surface, parameters=p,
-                            intermediates=inter if self.keep_intermediates else {},
-                            timings_s=timings, projection=proj_stats, prune=prune_stats,
-                            checks=checks, peak_memory_mb=peak_memory_mb())
+                raise FilterError(
+                    "the shell failed its checks ("
+                    + "; ".join(checks.failures())
+                    + "); try a finer resolution, or report this case"
+                )
+        return FilterResult(
+            shell=shell,
+            surface=surface,
+            parameters=p,
+            intermediates=inter if self.keep_intermediates else {},
+            timings_s=timings,
+            projection=proj_stats,
+            prune=prune_stats,
+            checks=checks,
+            peak_memory_mb=peak_memory_mb(),
+        )
 
 
 def _check_settling(distances: np.ndarray, iteration: int, p: FilterParameters) -> None:
@@ -269,7 +298,8 @@ def _check_settling(distances: np.ndarray, iteration: int, p: FilterParameters) 
             f"the surface did not settle on the segmentation (half of it is still {median:.1f} mm "
             "away after several shrinkwraps). This happens when the segmentation holds more than one "
             "bone or large enclosed cavities (a whole pelvis, the spine, ribs): separate the "
-            "hemipelvis first (side, scissors, crop, keep island), or raise the edge threshold E_T")
+            "hemipelvis first (side, scissors, crop, keep island), or raise the edge threshold E_T"
+        )
 
 
 def _check_input(segmented: pv.PolyData, p: FilterParameters) -> None:
@@ -280,8 +310,10 @@ def _check_input(segmented: pv.PolyData, p: FilterParameters) -> None:
     if np.min(size) < 2 * p.resolution_mm:
         raise FilterError(
             f"the segmentation is only {np.min(size):.1f} mm thick in one direction, too small for a "
-            f"{p.resolution_mm:g} mm resolution; check the threshold and the kept pieces")
+            f"{p.resolution_mm:g} mm resolution; check the threshold and the kept pieces"
+        )
     if np.max(size) > 600:
         raise FilterError(
             f"the segmentation is {np.max(size):.0f} mm long: more than a pelvis; crop it to the "
-            "hemipelvis to print")
+            "hemipelvis to print"
+        )

@@ -55,10 +55,15 @@ def subdivide_long_edges(surface: pv.PolyData, max_edge_mm: float) -> pv.PolyDat
     return make_mesh(np.asarray(out.points), faces_of(out))
 
 
-def project_into_cavities(surface: pv.PolyData, rays: RayCaster, edge_threshold_mm: float,
-                          subdivide_edge_mm: float, projection_min_mm: float,
-                          projection_max_mm: float, neighbour_distance_mm: float
-                          ) -> tuple[pv.PolyData, ProjectionStats]:
+def project_into_cavities(
+    surface: pv.PolyData,
+    rays: RayCaster,
+    edge_threshold_mm: float,
+    subdivide_edge_mm: float,
+    projection_min_mm: float,
+    projection_max_mm: float,
+    neighbour_distance_mm: float,
+) -> tuple[pv.PolyData, ProjectionStats]:
     """Step 3 of the method: subdivide the faces with an edge over E_T and cast them onto M."""
     stats = ProjectionStats()
     pts0 = np.asarray(surface.points, dtype=float)

@@ -62,8 +62,9 @@ def drop_small_pieces(faces: np.ndarray, n_points: int, min_faces: int) -> tuple
     return faces[keep], int(np.count_nonzero(sizes < min_faces))
 
 
-def spans_gap(points: np.ndarray, normals: np.ndarray, dist: np.ndarray, rays: RayCaster,
-              gap_mm: float) -> np.ndarray:
+def spans_gap(
+    points: np.ndarray, normals: np.ndarray, dist: np.ndarray, rays: RayCaster, gap_mm: float
+) -> np.ndarray:
     """The pruning rule: G or more from M, or G/2 from M over bone at least G deep along -normal."""
     far = dist >= gap_mm
     maybe = np.flatnonzero(~far & (dist >= 0.5 * gap_mm))
@@ -77,14 +78,17 @@ def _face_pieces(faces: np.ndarray) -> np.ndarray:
     """Edge-connected piece label of every face."""
     nf = len(faces)
     _, _, inverse = edge_counts(faces)
-    graph = coo_matrix((np.ones(3 * nf, dtype=np.int8), (np.tile(np.arange(nf), 3), inverse)),
-                       shape=(nf, int(inverse.max()) + 1))
+    graph = coo_matrix(
+        (np.ones(3 * nf, dtype=np.int8), (np.tile(np.arange(nf), 3), inverse)),
+        shape=(nf, int(inverse.max()) + 1),
+    )
     _, labels = connected_components(graph @ graph.T, directed=False)
     return labels
 
 
-def _small_openings(points: np.ndarray, faces: np.ndarray, removed: np.ndarray,
-                    max_extent_mm: float) -> np.ndarray:
+def _small_openings(
+    points: np.ndarray, faces: np.ndarray, removed: np.ndarray, max_extent_mm: float
+) -> np.ndarray:
     """Removed faces whose removed piece spans less than `max_extent_mm`: pits, not fracture lines."""
     idx = np.flatnonzero(removed)
     if idx.size == 0 or max_extent_mm <= 0:
@@ -102,8 +106,14 @@ def _small_openings(points: np.ndarray, faces: np.ndarray, removed: np.ndarray,
     return out
 
 
-def prune_and_snap(surface: pv.PolyData, target: ClosestPoints, rays: RayCaster, gap_mm: float,
-                   resolution_mm: float, min_opening_mm: float = 3.0) -> tuple[pv.PolyData, PruneStats]:
+def prune_and_snap(
+    surface: pv.PolyData,
+    target: ClosestPoints,
+    rays: RayCaster,
+    gap_mm: float,
+    resolution_mm: float,
+    min_opening_mm: float = 3.0,
+) -> tuple[pv.PolyData, PruneStats]:
     """Delete what spans a gap of G or more, snap the rest onto M, drop faces still spanning one.
 
     Openings smaller than `min_opening_mm` across are closed again: a pore or a noise pit in the
@@ -120,7 +130,8 @@ def prune_and_snap(surface: pv.PolyData, target: ClosestPoints, rays: RayCaster,
             f"the surface did not settle on the segmentation (half of it is still {settled:.1f} mm away). "
             "This happens when the segmentation holds more than one bone or large enclosed cavities "
             "(a whole pelvis, the spine, ribs): separate the hemipelvis first (side, scissors, crop, "
-            "keep island), or raise the edge threshold E_T")
+            "keep island), or raise the edge threshold E_T"
+        )
     far = spans_gap(pts, vertex_normals(surface), dist, rays, gap_mm)
     stats.vertices_pruned = int(far.sum())
     removed = np.any(far[all_faces], axis=1)
@@ -144,6 +155,7 @@ def prune_and_snap(surface: pv.PolyData, target: ClosestPoints, rays: RayCaster,
     if len(faces) == 0:
         raise FilterError(
             f"no part of the surface lies within the gap distance G = {gap_mm:g} mm of the "
-            "segmentation; raise G or check the segmentation")
+            "segmentation; raise G or check the segmentation"
+        )
     stats.faces_out = len(faces)
     return compact(snapped, faces), stats

@@ -42,8 +42,9 @@ PARALLEL_RAYS = 200_000
 """Batches at least this large are split over the cores (embreex releases the GIL)."""
 
 
-def run_rays(scene, origins: np.ndarray, directions: np.ndarray, tfar: np.ndarray, query: str,
-             output: bool = False):
+def run_rays(
+    scene, origins: np.ndarray, directions: np.ndarray, tfar: np.ndarray, query: str, output: bool = False
+):
     """Cast a batch on an Embree scene, split over the cores when it is large.
 
     Returns what `EmbreeScene.run` returns: an int array (hit primitive or -1) or, with
@@ -56,8 +57,7 @@ def run_rays(scene, origins: np.ndarray, directions: np.ndarray, tfar: np.ndarra
     parts = np.array_split(np.arange(n), workers)
 
     def one(idx: np.ndarray):
-        return scene.run(origins[idx], directions[idx], dists=tfar[idx].copy(), query=query,
-                         output=output)
+        return scene.run(origins[idx], directions[idx], dists=tfar[idx].copy(), query=query, output=output)
 
     with ThreadPoolExecutor(workers) as pool:
         results = list(pool.map(one, parts))
@@ -77,11 +77,11 @@ class RayCaster:
         self._scene = rtcs.EmbreeScene()
         # Embree works in float32: shift to the mesh centre so large patient coordinates keep precision
         self._shift = pts.mean(axis=0) if len(pts) else np.zeros(3)
-        TriangleMesh(self._scene, (pts - self._shift).astype(np.float32),
-                     faces_of(mesh).astype(np.uint32))
+        TriangleMesh(self._scene, (pts - self._shift).astype(np.float32), faces_of(mesh).astype(np.uint32))
 
-    def first_hit(self, origins: np.ndarray, directions: np.ndarray,
-                  max_distance: float | np.ndarray = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    def first_hit(
+        self, origins: np.ndarray, directions: np.ndarray, max_distance: float | np.ndarray = np.inf
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(distance to the first hit or inf, triangle index or -1) along unit `directions`."""
         n = len(origins)
         if n == 0:

@@ -16,8 +16,7 @@ from acetadesk.surface.queries import RayCaster
 MAX_REMESH_VOXELS = 400_000_000
 
 
-def voxelize(mesh: pv.PolyData, spacing_mm: float, margin_voxels: int = 3
-             ) -> tuple[np.ndarray, np.ndarray]:
+def voxelize(mesh: pv.PolyData, spacing_mm: float, margin_voxels: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """Inside of a closed surface on an axis-aligned grid: (mask [z, y, x] uint8, grid origin xyz).
 
     Scan-line parity: one ray per grid row along +x (Embree, batched), every crossing toggles
@@ -30,7 +29,8 @@ def voxelize(mesh: pv.PolyData, spacing_mm: float, margin_voxels: int = 3
     if int(np.prod(dims)) > MAX_REMESH_VOXELS:
         raise FilterError(
             f"the model ({(b[:, 1] - b[:, 0]).round()} mm) needs {np.prod(dims) / 1e6:.0f} M voxels at "
-            f"{spacing_mm} mm; crop the segmentation to one hemipelvis or raise the resolution")
+            f"{spacing_mm} mm; crop the segmentation to one hemipelvis or raise the resolution"
+        )
     rays = RayCaster(mesh)
     nx, ny, nz = dims
     kk, jj = np.meshgrid(np.arange(nz), np.arange(ny), indexing="ij")
@@ -95,8 +95,9 @@ def contour_grid(field: np.ndarray, origin: np.ndarray, spacing_mm: float, level
     """Iso-surface (flying edges) of a [z, y, x] scalar grid, in mm, normals outward."""
     grid = pv.ImageData(dimensions=field.shape[::-1], spacing=(spacing_mm,) * 3, origin=tuple(origin))
     grid.point_data["f"] = np.ascontiguousarray(field, dtype=np.float32).ravel(order="C")
-    surf = grid.contour([level], scalars="f", method="flying_edges", compute_normals=False,
-                        compute_scalars=False)
+    surf = grid.contour(
+        [level], scalars="f", method="flying_edges", compute_normals=False, compute_scalars=False
+    )
     if surf.n_points == 0:
         return surf
     return orient_outward(make_mesh(np.asarray(surf.points), faces_of(surf)))
@@ -123,7 +124,8 @@ def vertex_normals(mesh: pv.PolyData) -> np.ndarray:
     f = faces_of(mesh)
     fn = np.cross(pts[f[:, 1]] - pts[f[:, 0]], pts[f[:, 2]] - pts[f[:, 0]])  # length = 2 * area
     idx = f.ravel()
-    vn = np.stack([np.bincount(idx, weights=np.repeat(fn[:, c], 3), minlength=len(pts))
-                   for c in range(3)], axis=1)
+    vn = np.stack(
+        [np.bincount(idx, weights=np.repeat(fn[:, c], 3), minlength=len(pts)) for c in range(3)], axis=1
+    )
     norm = np.linalg.norm(vn, axis=1, keepdims=True)
     return vn / np.where(norm > 0, norm, 1.0)

@@ -54,8 +54,11 @@ class MeshSections:
         out = []
         masks = np.stack([e[0] for e in ends], axis=1)
         two = masks.sum(axis=1) == 2  # a plane through a corner only touches: no segment
-        for row_mask, (i, j) in ((masks[:, 0] & masks[:, 1], (0, 1)), (masks[:, 1] & masks[:, 2], (1, 2)),
-                                 (masks[:, 0] & masks[:, 2], (0, 2))):
+        for row_mask, (i, j) in (
+            (masks[:, 0] & masks[:, 1], (0, 1)),
+            (masks[:, 1] & masks[:, 2], (1, 2)),
+            (masks[:, 0] & masks[:, 2], (0, 2)),
+        ):
             sel = row_mask & two
             if sel.any():
                 out.append(np.stack([ends[i][1][sel], ends[j][1][sel]], axis=1))

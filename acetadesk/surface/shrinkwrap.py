@@ -9,8 +9,9 @@ from acetadesk.surface.mesh import faces_of, make_mesh
 from acetadesk.surface.queries import ClosestPoints
 
 
-def shrink(surface: pv.PolyData, target: ClosestPoints, offset_mm: float,
-           distances: list[np.ndarray] | None = None) -> pv.PolyData:
+def shrink(
+    surface: pv.PolyData, target: ClosestPoints, offset_mm: float, distances: list[np.ndarray] | None = None
+) -> pv.PolyData:
     """Move each vertex s to m - O * dir (m its closest point on M, dir the unit vector s -> m).
 
     That is s + (lambda - O) dir: the vertex stops at distance O from M. Vertices already on M

@@ -52,8 +52,9 @@ def rim_directions(points: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
     return rim, b
 
 
-def solidify(surface: pv.PolyData, thickness_mm: float, voxel_mm: float,
-             task: Task | None = None) -> pv.PolyData:
+def solidify(
+    surface: pv.PolyData, thickness_mm: float, voxel_mm: float, task: Task | None = None
+) -> pv.PolyData:
     """A closed shell of thickness T under the open (or closed) outward-facing surface."""
     task = task or Task()
     pts = np.asarray(surface.points, dtype=float)
@@ -84,13 +85,14 @@ def solidify(surface: pv.PolyData, thickness_mm: float, voxel_mm: float,
     active = ndimage.binary_dilation(active, iterations=grow)
     blocks = np.argwhere(active)  # (z, y, x) block indices
     task.report("solidify", 0.2)
-    offs = np.stack(np.meshgrid(np.arange(BLOCK), np.arange(BLOCK), np.arange(BLOCK), indexing="ij"),
-                    axis=-1).reshape(-1, 3)
+    offs = np.stack(
+        np.meshgrid(np.arange(BLOCK), np.arange(BLOCK), np.arange(BLOCK), indexing="ij"), axis=-1
+    ).reshape(-1, 3)
     field = np.full(tuple(dims[::-1]), 1.0, dtype=np.float32)
     tree = cKDTree(pts)
     chunk = max(1, 2_000_000 // len(offs))
     for start in range(0, len(blocks), chunk):
-        zyx = (blocks[start:start + chunk, None, :] * BLOCK + offs[None]).reshape(-1, 3)
+        zyx = (blocks[start : start + chunk, None, :] * BLOCK + offs[None]).reshape(-1, 3)
         x = lo + zyx[:, ::-1] * h
         dist, idx = tree.query(x, k=1, distance_upper_bound=reach, workers=-1)
         near = np.isfinite(dist)

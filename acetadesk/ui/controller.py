@@ -701,8 +701,13 @@ class Controller(QObject):
                 self.ct_preview, self.ct_preview_hu = mesh, lower
                 self.surfaceChanged.emit()
 
-        self.run_job("3D view of the CT", lambda task: ct_bone_preview(vol, lower), done,
-                     runner=self.previews, quiet=True)
+        self.run_job(
+            "3D view of the CT",
+            lambda task: ct_bone_preview(vol, lower),
+            done,
+            runner=self.previews,
+            quiet=True,
+        )
 
     def schedule_surface_preview(self) -> None:
         """Recompute the 3D segmentation surface soon."""

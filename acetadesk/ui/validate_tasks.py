@@ -19,8 +19,13 @@ from acetadesk.progress import Task
 
 def _with_normals(pd):
     """Point normals for smooth shading, computed here so that the window need not."""
-    return pd.compute_normals(cell_normals=False, point_normals=True, split_vertices=False,
-                              consistent_normals=False, auto_orient_normals=False)
+    return pd.compute_normals(
+        cell_normals=False,
+        point_normals=True,
+        split_vertices=False,
+        consistent_normals=False,
+        auto_orient_normals=False,
+    )
 
 
 def load_printed_surface(
@@ -83,8 +88,10 @@ def validate_in_tab(
     print_mesh = load_mesh(surface["surface"])
     pairs = None
     if landmarks_planned is not None and landmarks_printed is not None:
-        pairs = (np.asarray(landmarks_planned, float).reshape(-1, 3),
-                 np.asarray(landmarks_printed, float).reshape(-1, 3))
+        pairs = (
+            np.asarray(landmarks_planned, float).reshape(-1, 3),
+            np.asarray(landmarks_printed, float).reshape(-1, 3),
+        )
     settings = ValidationSettings(tolerance_mm=tolerance_mm, refine=refine or pairs is None)
     result = validate(plan, print_mesh, landmarks=pairs, settings=settings, task=task)
     result.printed_source = surface["source"]  # the surface came from a CT when it did

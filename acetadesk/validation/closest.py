@@ -45,7 +45,5 @@ class SurfaceLocator:
     def signed_distances(self, points: np.ndarray) -> np.ndarray:
         """Signed distances (negative inside); meaningful only for a closed, outward-oriented mesh."""
         q = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
-        s, _, _, _ = igl.signed_distance(
-            q, self._v, self._f, sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL
-        )
+        s, _, _, _ = igl.signed_distance(q, self._v, self._f, sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
         return np.asarray(s)

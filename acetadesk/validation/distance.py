@@ -62,9 +62,11 @@ class DeviationRegion:
         """One line for people: where, how big, how far, which way."""
         c = ", ".join(f"{v:.1f}" for v in self.centroid_mm)
         ext = np.subtract(self.bounds_max_mm, self.bounds_min_mm)
-        return (f"{self.area_mm2:.0f} mm2 on the {self.where} part around ({c}) mm LPS, "
-                f"{ext[0]:.0f} x {ext[1]:.0f} x {ext[2]:.0f} mm, up to {self.max_abs_mm:.2f} mm "
-                f"({self.kind})")
+        return (
+            f"{self.area_mm2:.0f} mm2 on the {self.where} part around ({c}) mm LPS, "
+            f"{ext[0]:.0f} x {ext[1]:.0f} x {ext[2]:.0f} mm, up to {self.max_abs_mm:.2f} mm "
+            f"({self.kind})"
+        )
 
     def to_dict(self) -> dict:
         """Plain JSON-ready data."""
@@ -107,15 +109,21 @@ def _where(centroid: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> str:
     """Anatomical words (LPS: +x left, +y posterior, +z superior) for a point within a box."""
     rel = (centroid - (lo + hi) / 2) / np.maximum((hi - lo) / 2, 1e-9)
     words = []
-    for axis, (neg, pos) in ((2, ("inferior", "superior")), (1, ("anterior", "posterior")),
-                             (0, ("right", "left"))):
+    for axis, (neg, pos) in (
+        (2, ("inferior", "superior")),
+        (1, ("anterior", "posterior")),
+        (0, ("right", "left")),
+    ):
         if abs(rel[axis]) > 0.33:
             words.append(pos if rel[axis] > 0 else neg)
     return "-".join(words) if words else "central"
 
 
 def deviation_regions(
-    mesh: TriangleMesh, distances: np.ndarray, tolerance_mm: float, signed: bool,
+    mesh: TriangleMesh,
+    distances: np.ndarray,
+    tolerance_mm: float,
+    signed: bool,
     max_regions: int = 5,
 ) -> list[DeviationRegion]:
     """The largest connected patches of vertices beyond tolerance, largest area first."""
@@ -141,16 +149,23 @@ def deviation_regions(
         elif mean_signed < 0:
             kind = "excess: printed material beyond the planned surface"
         else:
-            kind = ("missing: the planned surface lies outside the printed material (material "
-                    "missing, or the print's surface runs elsewhere, e.g. over a leftover support)")
-        regions.append(DeviationRegion(
-            n_vertices=len(members), area_mm2=float(comp_area[comp]),
-            centroid_mm=[float(v) for v in centroid],
-            bounds_min_mm=[float(v) for v in pts.min(axis=0)],
-            bounds_max_mm=[float(v) for v in pts.max(axis=0)],
-            max_abs_mm=float(np.abs(d).max()), mean_signed_mm=mean_signed, kind=kind,
-            where=_where(centroid, lo, hi),
-        ))
+            kind = (
+                "missing: the planned surface lies outside the printed material (material "
+                "missing, or the print's surface runs elsewhere, e.g. over a leftover support)"
+            )
+        regions.append(
+            DeviationRegion(
+                n_vertices=len(members),
+                area_mm2=float(comp_area[comp]),
+                centroid_mm=[float(v) for v in centroid],
+                bounds_min_mm=[float(v) for v in pts.min(axis=0)],
+                bounds_max_mm=[float(v) for v in pts.max(axis=0)],
+                max_abs_mm=float(np.abs(d).max()),
+                mean_signed_mm=mean_signed,
+                kind=kind,
+                where=_where(centroid, lo, hi),
+            )
+        )
     return regions
 
 
@@ -160,8 +175,10 @@ def verdict(
     """Pass when at least `min_fraction_within` of the surface is within tolerance; say where not."""
     share = 100 * stats.within_tolerance
     passed = stats.within_tolerance >= min_fraction_within
-    head = (f"{share:.1f}% of the planned surface is within {stats.tolerance_mm:g} mm of the print "
-            f"(required {100 * min_fraction_within:.0f}%)")
+    head = (
+        f"{share:.1f}% of the planned surface is within {stats.tolerance_mm:g} mm of the print "
+        f"(required {100 * min_fraction_within:.0f}%)"
+    )
     if not regions:
         return passed, f"{'Passed' if passed else 'Failed'}: {head}."
     tail = "; largest region beyond tolerance: " + regions[0].describe()

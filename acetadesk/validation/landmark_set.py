@@ -112,11 +112,13 @@ class LandmarkSet:
     # --- saving with the case ------------------------------------------------------------------------
     def to_json(self) -> list[dict]:
         """The pairs as plain JSON (points in mm, None where not placed), in order."""
+
         def pt(p: np.ndarray | None) -> list[float] | None:
             return None if p is None else [float(v) for v in p]
 
-        return [{"planned": pt(pr.planned), "printed": pt(pr.printed), "label": pr.label}
-                for pr in self.pairs]
+        return [
+            {"planned": pt(pr.planned), "printed": pt(pr.printed), "label": pr.label} for pr in self.pairs
+        ]
 
     @classmethod
     def from_json(cls, data: list[dict] | None) -> LandmarkSet:
@@ -133,8 +135,9 @@ class LandmarkSet:
                             raise ValueError("not finite")
                         pair.set(side, point)
             except (AttributeError, TypeError, ValueError) as exc:
-                raise ValidationError(f"landmark pair {n} in the case is not readable ({exc}); "
-                                      "its landmarks were not restored") from exc
+                raise ValidationError(
+                    f"landmark pair {n} in the case is not readable ({exc}); its landmarks were not restored"
+                ) from exc
             if not pair.empty:
                 out.pairs.append(pair)
         return out

@@ -44,8 +44,9 @@ def _system(value: object, where: str) -> str:
         return "RAS"
     if s in ("LPS", "1"):
         return "LPS"
-    raise ValidationError(f"{where}: coordinate system {value!r} is not RAS or LPS; save it from "
-                          "Slicer again.")
+    raise ValidationError(
+        f"{where}: coordinate system {value!r} is not RAS or LPS; save it from Slicer again."
+    )
 
 
 def _to_lps(points: np.ndarray, system: str) -> np.ndarray:
@@ -106,8 +107,10 @@ def _read_plain_json(doc: object, path: Path) -> Landmarks:
         system = _system(doc.get("coordinate_system", "LPS"), path.name)
         items = doc.get("points")
     if not isinstance(items, list):
-        raise ValidationError(f"{path.name}: expected a list of [x, y, z] points in mm (or "
-                              '{"points": [...], "coordinate_system": "LPS"}).')
+        raise ValidationError(
+            f"{path.name}: expected a list of [x, y, z] points in mm (or "
+            '{"points": [...], "coordinate_system": "LPS"}).'
+        )
     pts, labels = [], []
     for i, item in enumerate(items):
         pos, label = item, str(i + 1)

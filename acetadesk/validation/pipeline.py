@@ -212,7 +212,8 @@ def validate(
     used_params = None
     if isinstance(printed, Volume):
         print_mesh, used_params = printed_surface_from_ct(
-            printed, settings.band, filter_parameters, settings.refilter_ct, task)
+            printed, settings.band, filter_parameters, settings.refilter_ct, task
+        )
         source = "ct"
     else:
         print_mesh, source = _as_mesh(printed, "printed"), "mesh"
@@ -243,7 +244,16 @@ def validate(
     task.report("Measuring distances", 1.0)
     timings["distance_s"] = time.perf_counter() - t0
     return ValidationResult(
-        registration=reg, statistics=stats, regions=regions, passed=passed, verdict=text,
-        distances_mm=d, planned=plan, printed=print_mesh.transformed(reg.matrix),
-        printed_source=source, settings=settings, filter_parameters=used_params, timings_s=timings,
+        registration=reg,
+        statistics=stats,
+        regions=regions,
+        passed=passed,
+        verdict=text,
+        distances_mm=d,
+        planned=plan,
+        printed=print_mesh.transformed(reg.matrix),
+        printed_source=source,
+        settings=settings,
+        filter_parameters=used_params,
+        timings_s=timings,
     )

@@ -123,8 +123,7 @@ def check_landmarks(points: np.ndarray, name: str) -> None:
     spread = s / np.sqrt(len(pts))  # RMS extent along the principal directions, mm
     if spread[0] < 1.0:
         raise ValidationError(
-            f"The landmarks on the {name} model lie within 1 mm of each other; spread them over "
-            "the model."
+            f"The landmarks on the {name} model lie within 1 mm of each other; spread them over the model."
         )
     if spread[1] < max(0.5, 0.02 * spread[0]):
         raise ValidationError(
@@ -133,9 +132,7 @@ def check_landmarks(points: np.ndarray, name: str) -> None:
         )
 
 
-def landmark_transform(
-    moving: np.ndarray, fixed: np.ndarray, allow_scaling: bool = False
-) -> LandmarkFit:
+def landmark_transform(moving: np.ndarray, fixed: np.ndarray, allow_scaling: bool = False) -> LandmarkFit:
     """Least-squares rigid (or similarity) transform taking `moving` landmarks onto `fixed`."""
     mv = np.asarray(moving, dtype=float).reshape(-1, 3)
     fx = np.asarray(fixed, dtype=float).reshape(-1, 3)
@@ -302,9 +299,14 @@ def register(
         lm_planned, lm_printed = landmarks
         fit = landmark_transform(lm_printed, lm_planned, allow_scaling)
         result = RegistrationResult(
-            matrix=fit.matrix, method="landmarks", rms_mm=fit.rms_mm, landmark_rms_mm=fit.rms_mm,
-            landmark_residuals_mm=list(fit.residuals_mm), n_landmarks=len(lm_planned),
-            scale=fit.scale, initial_alignment=f"{len(lm_planned)} landmark pairs",
+            matrix=fit.matrix,
+            method="landmarks",
+            rms_mm=fit.rms_mm,
+            landmark_rms_mm=fit.rms_mm,
+            landmark_residuals_mm=list(fit.residuals_mm),
+            n_landmarks=len(lm_planned),
+            scale=fit.scale,
+            initial_alignment=f"{len(lm_planned)} landmark pairs",
         )
         task.report("Registering landmarks", 1.0)
         if not refine:
@@ -319,8 +321,10 @@ def register(
             )
         pr_pts, _ = printed.mesh.sample(settings.coarse_samples * 2, seed=2)
         pl_pts, _ = planned.sample(settings.coarse_samples * 2, seed=3)
-        cands = [("no motion", np.eye(4)), *principal_axes_candidates(
-            pl_pts, pr_pts, settings.close_eigen_ratio)]
+        cands = [
+            ("no motion", np.eye(4)),
+            *principal_axes_candidates(pl_pts, pr_pts, settings.close_eigen_ratio),
+        ]
         csrc, csrc_n = planned.sample(settings.coarse_samples, seed=4)
         scored = []
         for i, (name, m0) in enumerate(cands):
@@ -337,7 +341,10 @@ def register(
         best = icp(src, src_n, printed, coarse.matrix, settings, task=task)
         method = "identity+icp" if name == "no motion" else "principal-axes+icp"
         result = RegistrationResult(
-            matrix=np.eye(4), method=method, rms_mm=0.0, initial_alignment=name,
+            matrix=np.eye(4),
+            method=method,
+            rms_mm=0.0,
+            initial_alignment=name,
             candidates=[{"start": n, "score_mm": s} for s, n, _ in scored],
         )
     result.matrix = np.linalg.inv(best.matrix)

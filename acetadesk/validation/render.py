@@ -33,14 +33,21 @@ def colour_limits(distances: np.ndarray, tolerance_mm: float, signed: bool) -> t
     return (-top, top) if signed else (0.0, top)
 
 
-def _draw_view(ax, mesh: TriangleMesh, face_values: np.ndarray, norm: Normalize, cmap,
-               forward: np.ndarray, up: np.ndarray) -> None:
+def _draw_view(
+    ax,
+    mesh: TriangleMesh,
+    face_values: np.ndarray,
+    norm: Normalize,
+    cmap,
+    forward: np.ndarray,
+    up: np.ndarray,
+) -> None:
     right = np.cross(forward, up)
     tri = mesh.vertices[mesh.faces]
     normals = mesh.face_normals()
     facing = normals @ forward
     keep = facing < 0  # towards the viewer
-    depth = (tri[keep].mean(axis=1) @ forward)
+    depth = tri[keep].mean(axis=1) @ forward
     order = np.argsort(depth)[::-1]
     t = tri[keep][order]
     uv = np.stack([t @ right, t @ up], axis=-1)
@@ -59,8 +66,12 @@ def _draw_view(ax, mesh: TriangleMesh, face_values: np.ndarray, norm: Normalize,
 
 
 def distance_views_png(
-    mesh: TriangleMesh, distances: np.ndarray, path: str | Path, tolerance_mm: float,
-    signed: bool, title: str = "",
+    mesh: TriangleMesh,
+    distances: np.ndarray,
+    path: str | Path,
+    tolerance_mm: float,
+    signed: bool,
+    title: str = "",
 ) -> Path:
     """Three views of the planned shell coloured by distance, with a colour bar, as a PNG."""
     lo, hi = colour_limits(distances, tolerance_mm, signed)
@@ -73,8 +84,11 @@ def distance_views_png(
     for ax, (name, (fwd, up)) in zip(axes, VIEWS.items(), strict=True):
         _draw_view(ax, mesh, face_values, norm, cmap, np.array(fwd), np.array(up))
         ax.set_title(name)
-    label = ("signed distance to the printed surface (mm)\n< 0: print beyond the plan, "
-             "> 0: print inside the plan" if signed else "distance to the printed surface (mm)")
+    label = (
+        "signed distance to the printed surface (mm)\n< 0: print beyond the plan, > 0: print inside the plan"
+        if signed
+        else "distance to the printed surface (mm)"
+    )
     bar = fig.colorbar(ScalarMappable(norm, cmap), ax=list(axes), shrink=0.85, pad=0.02)
     bar.set_label(label)
     for t in (-tolerance_mm, tolerance_mm) if signed else (tolerance_mm,):
@@ -86,8 +100,7 @@ def distance_views_png(
     return path
 
 
-def histogram_png(distances: np.ndarray, path: str | Path, tolerance_mm: float,
-                  signed: bool) -> Path:
+def histogram_png(distances: np.ndarray, path: str | Path, tolerance_mm: float, signed: bool) -> Path:
     """Histogram of the per-vertex distances with the tolerance marked, as a PNG."""
     fig = Figure(figsize=(7, 4), dpi=100)
     FigureCanvasAgg(fig)

@@ -80,14 +80,18 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
         w.writerows(rows)
 
 
-_CSS = ("body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse;"
-        "margin:1em 0}td,th{border:1px solid #999;padding:4px 8px;text-align:right}"
-        "th{background:#eee}.pass{color:#1e7b34}.fail{color:#b03a2e}img{max-width:100%}"
-        "pre{background:#f6f6f6;padding:1em;overflow:auto}")
+_CSS = (
+    "body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse;"
+    "margin:1em 0}td,th{border:1px solid #999;padding:4px 8px;text-align:right}"
+    "th{background:#eee}.pass{color:#1e7b34}.fail{color:#b03a2e}img{max-width:100%}"
+    "pre{background:#f6f6f6;padding:1em;overflow:auto}"
+)
 
 
 def write_report(
-    result: ValidationResult, out_dir: str | Path, case: str | None = None,
+    result: ValidationResult,
+    out_dir: str | Path,
+    case: str | None = None,
     inputs: dict | None = None,
 ) -> Path:
     """Write report.html (self-contained), validation.json/.csv, the PNGs and the coloured mesh."""
@@ -96,8 +100,14 @@ def write_report(
     case = case or out.name
     s = result.statistics
     row = table_row(result, case)
-    views = distance_views_png(result.planned, result.distances_mm, out / VIEWS_NAME,
-                               s.tolerance_mm, s.signed, f"{case}: planned shell by distance")
+    views = distance_views_png(
+        result.planned,
+        result.distances_mm,
+        out / VIEWS_NAME,
+        s.tolerance_mm,
+        s.signed,
+        f"{case}: planned shell by distance",
+    )
     hist = histogram_png(result.distances_mm, out / HISTOGRAM_NAME, s.tolerance_mm, s.signed)
     result.planned_polydata().save(str(out / MESH_NAME))
     doc = {
@@ -111,8 +121,11 @@ def write_report(
     (out / JSON_NAME).write_text(json.dumps(doc, indent=1), encoding="utf-8")
     _write_csv(out / CSV_NAME, [row])
     regions = "".join(f"<li>{html.escape(g.describe())}</li>" for g in result.regions)
-    params = {"validation": result.settings.to_dict(), "filter": result.filter_parameters,
-              "inputs": inputs or {}}
+    params = {
+        "validation": result.settings.to_dict(),
+        "filter": result.filter_parameters,
+        "inputs": inputs or {},
+    }
     cls = "pass" if result.passed else "fail"
     page = f"""<!DOCTYPE html><html><head><meta charset="utf-8">
 <title>Validation of {html.escape(case)}</title><style>{_CSS}</style></head><body>
@@ -121,9 +134,9 @@ def write_report(
 <h2>Table 2 row</h2>{_table_html([row], COLUMNS)}
 <p>Registration: {html.escape(result.registration.method)}
 ({html.escape(result.registration.initial_alignment)}); printed model from
-{html.escape(result.printed_source)}; distances {'signed' if s.signed else 'unsigned'}
-(mean signed {_fmt('x', s.mean_signed_mm)} mm).</p>
-<h2>Regions beyond tolerance</h2><ul>{regions or '<li>none</li>'}</ul>
+{html.escape(result.printed_source)}; distances {"signed" if s.signed else "unsigned"}
+(mean signed {_fmt("x", s.mean_signed_mm)} mm).</p>
+<h2>Regions beyond tolerance</h2><ul>{regions or "<li>none</li>"}</ul>
 <h2>Planned shell coloured by distance</h2>{_img(views)}
 <h2>Histogram of distances</h2>{_img(hist)}
 <h2>Parameters used</h2><pre>{html.escape(json.dumps(params, indent=1))}</pre>
@@ -139,8 +152,9 @@ def read_case_row(report_dir: str | Path) -> dict:
     """The Table 2 row stored in one report folder."""
     p = Path(report_dir) / JSON_NAME
     if not p.is_file():
-        raise ValidationError(f"{report_dir} holds no {JSON_NAME}; run `acetadesk validate "
-                              "--report DIR` for that case first.")
+        raise ValidationError(
+            f"{report_dir} holds no {JSON_NAME}; run `acetadesk validate --report DIR` for that case first."
+        )
     try:
         return dict(json.loads(p.read_text(encoding="utf-8"))["table_row"])
     except (json.JSONDecodeError, KeyError) as exc:
@@ -168,8 +182,7 @@ def format_table(rows: list[dict]) -> str:
     """The cohort table as aligned plain text."""
     cells = [[t for _, t in COLUMNS]] + [[_fmt(k, r.get(k)) for k, _ in COLUMNS] for r in rows]
     widths = [max(len(c[i]) for c in cells) for i in range(len(COLUMNS))]
-    return "\n".join("  ".join(c.rjust(w) for c, w in zip(line, widths, strict=True))
-                     for line in cells)
+    return "\n".join("  ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) for line in cells)
 
 
 def write_cohort(report_dirs: list[str | Path], out_dir: str | Path) -> tuple[Path, list[dict]]:
@@ -179,15 +192,17 @@ def write_cohort(report_dirs: list[str | Path], out_dir: str | Path) -> tuple[Pa
     out.mkdir(parents=True, exist_ok=True)
     _write_csv(out / "cohort.csv", rows)
     summary = cohort_summary(rows)
-    (out / "cohort.json").write_text(json.dumps({"rows": rows, "summary": summary}, indent=1),
-                                     encoding="utf-8")
+    (out / "cohort.json").write_text(
+        json.dumps({"rows": rows, "summary": summary}, indent=1), encoding="utf-8"
+    )
     ranges = "".join(
         f"<li>{html.escape(k)}: {v['min']:.2f} - {v['max']:.2f} (mean {v['mean']:.2f})</li>"
-        for k, v in summary.items() if isinstance(v, dict)
+        for k, v in summary.items()
+        if isinstance(v, dict)
     )
     page = f"""<!DOCTYPE html><html><head><meta charset="utf-8"><title>Validation cohort</title>
 <style>{_CSS}</style></head><body><h1>Validation of the printed models</h1>
-<p>{summary['passed']} of {summary['cases']} passed.</p>{_table_html(rows, COLUMNS)}
+<p>{summary["passed"]} of {summary["cases"]} passed.</p>{_table_html(rows, COLUMNS)}
 <ul>{ranges}</ul></body></html>"""
     path = out / "cohort.html"
     path.write_text(page, encoding="utf-8")

@@ -151,5 +151,10 @@ def printed_ct(
     occ, origin = voxel_occupancy(printed, spacing_mm)
     rng = np.random.default_rng(seed)
     hu = AIR_HU + occ * (material_hu - AIR_HU) + rng.normal(0.0, noise_hu, occ.shape)
-    return Volume(np.round(hu).astype(np.int16), (spacing_mm,) * 3, tuple(origin), np.eye(3),
-                  source="synthetic printed-model CT")
+    return Volume(
+        np.round(hu).astype(np.int16),
+        (spacing_mm,) * 3,
+        tuple(origin),
+        np.eye(3),
+        source="synthetic printed-model CT",
+    )

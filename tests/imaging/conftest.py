@@ -17,15 +17,20 @@ PATIENT = PatientInfo(name="Doe^Jane", patient_id="SECRET-4711", birth_date="196
 def rotation(axis: str, degrees: float) -> np.ndarray:
     """A right-handed rotation matrix about x, y or z."""
     c, s = np.cos(np.radians(degrees)), np.sin(np.radians(degrees))
-    m = {"x": [[1, 0, 0], [0, c, -s], [0, s, c]], "y": [[c, 0, s], [0, 1, 0], [-s, 0, c]],
-         "z": [[c, -s, 0], [s, c, 0], [0, 0, 1]]}[axis]
+    m = {
+        "x": [[1, 0, 0], [0, c, -s], [0, s, c]],
+        "y": [[c, 0, s], [0, 1, 0], [-s, 0, c]],
+        "z": [[c, -s, 0], [s, c, 0], [0, 0, 1]],
+    }[axis]
     return np.array(m, float)
 
 
-def make_volume(shape_kji: tuple[int, int, int] = (12, 40, 48),
-                spacing: tuple[float, float, float] = (0.8, 0.9, 2.0),
-                origin: tuple[float, float, float] = (-20.0, 35.0, 110.0),
-                direction: np.ndarray | None = None) -> Volume:
+def make_volume(
+    shape_kji: tuple[int, int, int] = (12, 40, 48),
+    spacing: tuple[float, float, float] = (0.8, 0.9, 2.0),
+    origin: tuple[float, float, float] = (-20.0, 35.0, 110.0),
+    direction: np.ndarray | None = None,
+) -> Volume:
     """A volume whose every slice differs (so a wrong slice order shows), values in HU."""
     k, j, i = np.indices(shape_kji)
     array = (-1000 + 100 * k + 3 * j + i).astype(np.int16)
@@ -44,8 +49,9 @@ def write_series(tmp_path: Path) -> Callable[..., tuple[Volume, list[Path]]]:
     """Write a volume as a DICOM series in a fresh folder; returns (volume, files)."""
     count = 0
 
-    def write(vol: Volume | None = None, folder: Path | None = None, **kwargs: object
-              ) -> tuple[Volume, list[Path]]:
+    def write(
+        vol: Volume | None = None, folder: Path | None = None, **kwargs: object
+    ) -> tuple[Volume, list[Path]]:
         nonlocal count
         count += 1
         vol = vol if vol is not None else make_volume()

@@ -30,10 +30,13 @@ def _transcode(src, dst, syntax) -> None:
         assert writer.Write()
 
 
-@pytest.mark.parametrize("syntax, name", [
-    (gdcm.TransferSyntax.JPEGLSLossless, "JPEG-LS Lossless"),
-    (gdcm.TransferSyntax.JPEGLosslessProcess14_1, "JPEG Lossless"),
-])
+@pytest.mark.parametrize(
+    "syntax, name",
+    [
+        (gdcm.TransferSyntax.JPEGLSLossless, "JPEG-LS Lossless"),
+        (gdcm.TransferSyntax.JPEGLosslessProcess14_1, "JPEG Lossless"),
+    ],
+)
 def test_jpeg_ls_and_lossless_jpeg_series_read_back_exactly(tmp_path, syntax, name):
     rng = np.random.default_rng(5)
     vol = Volume(rng.normal(0, 300, (5, 48, 40)).astype(np.int16), (0.7, 0.7, 1.0), (10.0, -5.0, 2.0))

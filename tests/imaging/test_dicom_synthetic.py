@@ -123,10 +123,12 @@ def test_slightly_mixed_orientations_refused(write_series):
 def test_distinct_orientations_split_into_stacks(write_series, tmp_path):
     axial, files = write_series(make_volume(shape_kji=(8, 16, 16), direction=np.eye(3)))
     coronal_dir = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])
-    _, more = write_series(make_volume(shape_kji=(6, 16, 20), direction=coronal_dir),
-                           folder=tmp_path / "other")
-    _, scout = write_series(make_volume(shape_kji=(1, 30, 30), direction=coronal_dir),
-                            folder=tmp_path / "scout")
+    _, more = write_series(
+        make_volume(shape_kji=(6, 16, 20), direction=coronal_dir), folder=tmp_path / "other"
+    )
+    _, scout = write_series(
+        make_volume(shape_kji=(1, 30, 30), direction=coronal_dir), folder=tmp_path / "scout"
+    )
     uid = pydicom.dcmread(files[0]).SeriesInstanceUID
     for i, path in enumerate(more + scout):
         _edit(path, SeriesInstanceUID=uid, SeriesNumber=1)
@@ -142,8 +144,9 @@ def test_distinct_orientations_split_into_stacks(write_series, tmp_path):
 
 def test_scout_inside_a_ct_series_is_listed_apart(write_series, tmp_path):
     vol, files = write_series()
-    _, scout = write_series(make_volume(shape_kji=(1, 30, 30), direction=np.eye(3)),
-                            folder=tmp_path / "scout")
+    _, scout = write_series(
+        make_volume(shape_kji=(1, 30, 30), direction=np.eye(3)), folder=tmp_path / "scout"
+    )
     ds = pydicom.dcmread(scout[0])
     ds.SeriesInstanceUID = pydicom.dcmread(files[0]).SeriesInstanceUID
     ds.ImageType = ["ORIGINAL", "PRIMARY", "LOCALIZER"]
@@ -166,12 +169,20 @@ def test_duplicate_positions_refused_but_copies_dropped(write_series):
     assert not info.is_volume and "share slice positions" in info.reason
 
 
-def _write_stack(write_series, positions: np.ndarray, row: np.ndarray, col: np.ndarray,
-                 shape: tuple[int, int], spacing: float, value) -> Path:
+def _write_stack(
+    write_series,
+    positions: np.ndarray,
+    row: np.ndarray,
+    col: np.ndarray,
+    shape: tuple[int, int],
+    spacing: float,
+    value,
+) -> Path:
     """A series whose slice k sits at positions[k] with orientation (row, col); HU = value(P)."""
     direction = np.column_stack([row, col, np.cross(row, col)])
-    template = Volume(np.zeros((len(positions), *shape), np.int16), (spacing, spacing, 1.0),
-                      tuple(positions[0]), direction)
+    template = Volume(
+        np.zeros((len(positions), *shape), np.int16), (spacing, spacing, 1.0), tuple(positions[0]), direction
+    )
     _, files = write_series(template)
     j, i = np.indices(shape)
     for path, p in zip(files, positions, strict=True):
@@ -207,8 +218,7 @@ def test_gantry_tilt_resampled_to_true_positions(write_series):
 
     vol = load_ct(folder)
     assert any("gantry tilt" in w and "20.0°" in w for w in vol.warnings)
-    np.testing.assert_allclose(vol.direction, np.column_stack([row, col, np.cross(row, col)]),
-                               atol=1e-6)
+    np.testing.assert_allclose(vol.direction, np.column_stack([row, col, np.cross(row, col)]), atol=1e-6)
     assert vol.spacing[2] == pytest.approx(2.5 * np.cos(tilt), abs=1e-4)
     assert np.linalg.norm(_centroid(vol) - centre) < 0.5
     ijk = np.rint(vol.physical_to_index(centre)).astype(int)
@@ -225,8 +235,15 @@ def test_uneven_spacing_resampled(write_series):
     z = np.concatenate([np.arange(10) * 2.0, 18.0 + np.arange(1, 11) * 3.0])
     positions = np.column_stack([np.full_like(z, -20.0), np.full_like(z, -20.0), z])
     centre = np.array([1.5, -2.0, 27.0])
-    folder = _write_stack(write_series, positions, np.array([1.0, 0, 0]),
-                          np.array([0, 1.0, 0]), (40, 40), 1.0, _ball(centre, 6.0))
+    folder = _write_stack(
+        write_series,
+        positions,
+        np.array([1.0, 0, 0]),
+        np.array([0, 1.0, 0]),
+        (40, 40),
+        1.0,
+        _ball(centre, 6.0),
+    )
     vol = load_ct(folder)
     assert any("uneven slice spacing" in w and "2.00 to 3.00 mm" in w for w in vol.warnings)
     assert not any("tilt" in w for w in vol.warnings)
@@ -293,7 +310,7 @@ def test_undecodable_pixels_give_clear_error(write_series):
         ds.save_as(path)
     data = bytearray(files[2].read_bytes())
     start = data.index(b"\xff\x4f\xff\x51")  # JPEG 2000 codestream: SOC, SIZ markers
-    data[start + 2:start + 60] = bytes(58)  # wreck its header, keep the length
+    data[start + 2 : start + 60] = bytes(58)  # wreck its header, keep the length
     files[2].write_bytes(bytes(data))
     with pytest.raises(LoadError) as exc:
         load_ct(files[0].parent)
@@ -327,9 +344,15 @@ def test_non_dicom_and_directory_files_ignored(write_series, tmp_path):
 def test_patient_identity_never_logged(write_series, caplog):
     tilt = np.radians(10.0)
     positions = np.array([[0.0, 0.0, 2.0 * s] for s in range(6)])
-    folder = _write_stack(write_series, positions, np.array([1.0, 0, 0]),
-                          np.array([0, np.cos(tilt), -np.sin(tilt)]), (16, 16), 1.0,
-                          lambda p: p[..., 0] * 0)
+    folder = _write_stack(
+        write_series,
+        positions,
+        np.array([1.0, 0, 0]),
+        np.array([0, np.cos(tilt), -np.sin(tilt)]),
+        (16, 16),
+        1.0,
+        lambda p: p[..., 0] * 0,
+    )
     with caplog.at_level(logging.DEBUG):
         vol = load_ct(folder)
         scan_folder(folder)

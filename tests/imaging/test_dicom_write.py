@@ -29,18 +29,19 @@ def test_plausible_ct_tags(write_series):
     assert first.SOPInstanceUID != second.SOPInstanceUID
     assert first.SOPInstanceUID == first.file_meta.MediaStorageSOPInstanceUID
     assert first.PatientName == PATIENT.name  # anonymize=False in this fixture
-    np.testing.assert_allclose([float(v) for v in second.ImagePositionPatient],
-                               vol.index_to_physical([0, 0, 1]), atol=1e-5)
-    np.testing.assert_allclose([float(v) for v in first.ImageOrientationPatient],
-                               vol.direction[:, :2].T.ravel(), atol=1e-6)
+    np.testing.assert_allclose(
+        [float(v) for v in second.ImagePositionPatient], vol.index_to_physical([0, 0, 1]), atol=1e-5
+    )
+    np.testing.assert_allclose(
+        [float(v) for v in first.ImageOrientationPatient], vol.direction[:, :2].T.ravel(), atol=1e-6
+    )
     np.testing.assert_allclose([float(v) for v in first.PixelSpacing], (0.9, 0.8))
 
 
 @pytest.mark.parametrize(("scale", "slope"), [(40.0, 1.0), (100.0, 126400 / 65535)])
 def test_float_and_wide_values_are_rescaled(tmp_path, scale, slope):
     vol = make_volume(shape_kji=(12, 40, 48))
-    wide = Volume((vol.array.astype(np.float32) + 1000) * scale + 0.3, vol.spacing, vol.origin,
-                  vol.direction)
+    wide = Volume((vol.array.astype(np.float32) + 1000) * scale + 0.3, vol.spacing, vol.origin, vol.direction)
     assert wide.array.max() > 32767
     write_dicom_series(wide, tmp_path / "wide")
     ds = pydicom.dcmread(tmp_path / "wide" / "CT00001.dcm")
@@ -57,8 +58,9 @@ def test_default_is_deidentified_and_no_silent_overwrite(tmp_path):
     assert ds.PatientBirthDate == "" and ds.PatientIdentityRemoved == "YES"
     with pytest.raises(ExportError, match="already holds a series"):
         write_dicom_series(make_volume(), tmp_path / "out", PATIENT, "Again")
-    again = write_dicom_series(make_volume(shape_kji=(3, 8, 8)), tmp_path / "out", None, "Again",
-                               overwrite=True)
+    again = write_dicom_series(
+        make_volume(shape_kji=(3, 8, 8)), tmp_path / "out", None, "Again", overwrite=True
+    )
     assert len(list((tmp_path / "out").iterdir())) == len(again) == 3
 
 

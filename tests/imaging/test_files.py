@@ -26,8 +26,7 @@ DIRECTIONS = {
 @pytest.mark.parametrize("suffix", SUFFIXES)
 @pytest.mark.parametrize("kind", list(DIRECTIONS))
 def test_round_trip_keeps_geometry(tmp_path, suffix, kind):
-    vol = make_volume(shape_kji=(5, 7, 9), origin=(12.5, -40.25, 301.0),
-                      direction=DIRECTIONS[kind])
+    vol = make_volume(shape_kji=(5, 7, 9), origin=(12.5, -40.25, 301.0), direction=DIRECTIONS[kind])
     path = write_volume_file(vol, tmp_path / f"ct{suffix}")
     back = read_volume_file(path)
     assert back.same_grid(vol, tol=1e-4)
@@ -64,16 +63,17 @@ def test_broken_files_give_load_errors(tmp_path):
         read_volume_file(tmp_path / "junk.nii.gz")
     good = write_volume_file(make_volume(shape_kji=(20, 30, 30)), tmp_path / "good.nii.gz")
     raw = gzip.decompress(good.read_bytes())
-    cut = {"cut.nii.gz": gzip.compress(raw[: len(raw) // 3]),  # a whole gzip of part of it
-           "cut_stream.nii.gz": good.read_bytes()[: good.stat().st_size // 2],
-           "cut.nii": raw[: len(raw) - 10]}
+    cut = {
+        "cut.nii.gz": gzip.compress(raw[: len(raw) // 3]),  # a whole gzip of part of it
+        "cut_stream.nii.gz": good.read_bytes()[: good.stat().st_size // 2],
+        "cut.nii": raw[: len(raw) - 10],
+    }
     for name, data in cut.items():  # SimpleITK alone would zero-fill these silently
         (tmp_path / name).write_bytes(data)
         with pytest.raises(LoadError, match=f"{name}: the file is cut short"):
             load_ct(tmp_path / name)
     (tmp_path / "whole.nii").write_bytes(raw)
-    np.testing.assert_array_equal(load_ct(tmp_path / "whole.nii").array,
-                                  read_volume_file(good).array)
+    np.testing.assert_array_equal(load_ct(tmp_path / "whole.nii").array, read_volume_file(good).array)
     for suffix in (".nrrd", ".mha"):
         data = write_volume_file(make_volume(), tmp_path / f"ct{suffix}").read_bytes()
         (tmp_path / f"ct{suffix}").write_bytes(data[: len(data) // 2])

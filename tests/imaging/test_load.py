@@ -28,8 +28,7 @@ def test_missing_path_and_empty_folder(tmp_path):
 
 def test_no_usable_series_lists_what_was_found(write_series, tmp_path):
     root = tmp_path / "exam"
-    write_series(make_volume(shape_kji=(2, 8, 8)), folder=root / "short",
-                 series_description="Two slices")
+    write_series(make_volume(shape_kji=(2, 8, 8)), folder=root / "short", series_description="Two slices")
     _, files = write_series(folder=root / "gap", series_description="Gappy", series_number=2)
     files[4].unlink()
     with pytest.raises(LoadError) as exc:
@@ -42,10 +41,8 @@ def test_no_usable_series_lists_what_was_found(write_series, tmp_path):
 
 def test_choose_by_slices_uid_or_index(write_series, tmp_path):
     root = tmp_path / "exam"
-    small, _ = write_series(make_volume(shape_kji=(4, 8, 8)), folder=root / "a",
-                            series_number=1)
-    big, files = write_series(make_volume(shape_kji=(9, 8, 8)), folder=root / "b",
-                              series_number=2)
+    small, _ = write_series(make_volume(shape_kji=(4, 8, 8)), folder=root / "a", series_number=1)
+    big, files = write_series(make_volume(shape_kji=(9, 8, 8)), folder=root / "b", series_number=2)
     _, mr = write_series(make_volume(shape_kji=(20, 8, 8)), folder=root / "c", series_number=3)
     for path in mr:
         ds = pydicom.dcmread(path)

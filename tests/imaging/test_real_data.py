@@ -21,9 +21,13 @@ from acetadesk.imaging.volume import Volume
 
 pytestmark = pytest.mark.shared_data
 
-NIFTI_FILES = ["totalseg-example/example_ct.nii.gz",
-               *(f"pelvic-fracture-001/001_{n}.nii.gz" for n in
-                 ("LI", "RI", "SA", "LI_mask", "RI_mask", "SA_mask", "pelvis_bone_only"))]
+NIFTI_FILES = [
+    "totalseg-example/example_ct.nii.gz",
+    *(
+        f"pelvic-fracture-001/001_{n}.nii.gz"
+        for n in ("LI", "RI", "SA", "LI_mask", "RI_mask", "SA_mask", "pelvis_bone_only")
+    ),
+]
 
 
 def _gdcm(folder: Path) -> Volume:
@@ -79,8 +83,7 @@ def test_philips_exam(shared_data):
 
 def _sample(vol: Volume, pts: np.ndarray) -> np.ndarray:
     ijk = vol.physical_to_index(pts)
-    return ndimage.map_coordinates(vol.array.astype(np.float32), ijk[:, ::-1].T, order=1,
-                                   cval=np.nan)
+    return ndimage.map_coordinates(vol.array.astype(np.float32), ijk[:, ::-1].T, order=1, cval=np.nan)
 
 
 def test_ge_gantry_tilt_resampled_at_true_positions(shared_data):
@@ -101,8 +104,11 @@ def test_ge_gantry_tilt_resampled_at_true_positions(shared_data):
         hu = ds.pixel_array.astype(float)
         hu[hu == -1500] = -1000
         dy, dx = (float(v) for v in ds.PixelSpacing)
-        pts = (np.array(ds.ImagePositionPatient, float) + (i.reshape(-1, 1) * dx) * iop[:3]
-               + (j.reshape(-1, 1) * dy) * iop[3:])
+        pts = (
+            np.array(ds.ImagePositionPatient, float)
+            + (i.reshape(-1, 1) * dx) * iop[:3]
+            + (j.reshape(-1, 1) * dy) * iop[3:]
+        )
         truth = hu[j.ravel(), i.ravel()]
         ours = np.abs(_sample(vol, pts) - truth).mean()
         theirs = np.abs(_sample(naive, pts) - truth).mean()
@@ -112,8 +118,11 @@ def test_ge_gantry_tilt_resampled_at_true_positions(shared_data):
 def test_all_of_shared_data(shared_data):
     series = discover_series(shared_data)
     assert [(s.description, s.n_images, s.is_volume) for s in series] == [
-        ("", 28, True), ("STD BRAIN 5MM", 28, True), ("Exam Summary", 6, False),
-        ("CT Body 3.0", 20, True)]
+        ("", 28, True),
+        ("STD BRAIN 5MM", 28, True),
+        ("Exam Summary", 6, False),
+        ("CT Body 3.0", 20, True),
+    ]
     vol = load_ct(shared_data)  # a tie of 28 slices: the first listed, with a note
     assert vol.array.shape[0] == 37
     assert any("3 usable CT series" in w for w in vol.warnings)

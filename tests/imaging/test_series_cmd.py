@@ -12,8 +12,9 @@ from .conftest import PATIENT, make_volume
 def test_lists_series_without_identity(write_series, tmp_path, capsys):
     root = tmp_path / "exam"
     write_series(folder=root / "ct", series_description="Pelvis 1mm", series_number=3)
-    _, files = write_series(make_volume(shape_kji=(6, 8, 8)), folder=root / "gap",
-                            series_description="Broken", series_number=4)
+    _, files = write_series(
+        make_volume(shape_kji=(6, 8, 8)), folder=root / "gap", series_description="Broken", series_number=4
+    )
     files[2].unlink()
     assert main(["series", str(root)]) == 0
     out = capsys.readouterr().out
@@ -56,5 +57,7 @@ def test_another_file_asks_for_its_folder(write_series, tmp_path, capsys):
     assert main(["series", str(files[0])]) == 2
     captured = capsys.readouterr()
     assert captured.out == ""
-    assert captured.err == (f"acetadesk: {files[0].name} is a file: give the folder that holds the "
-                            f"DICOM series (e.g. {files[0].resolve().parent}).\n")
+    assert captured.err == (
+        f"acetadesk: {files[0].name} is a file: give the folder that holds the "
+        f"DICOM series (e.g. {files[0].resolve().parent}).\n"
+    )

@@ -34,16 +34,23 @@ def _vtk_names() -> set[str]:
 def test_every_vtk_name_acetadesk_uses_is_in_a_bundled_module(cfg) -> None:
     modules = [importlib.import_module(f"vtkmodules.{m}") for m in cfg.vtk_modules()]
     missing = {n for n in _vtk_names() if not any(n in vars(m) for m in modules)}
-    assert not missing, (f"{sorted(missing)} come from VTK modules the bundle leaves out: add the module "
-                         "to VTK_ACETADESK_MODULES in packaging/bundle_config.py")
+    assert not missing, (
+        f"{sorted(missing)} come from VTK modules the bundle leaves out: add the module "
+        "to VTK_ACETADESK_MODULES in packaging/bundle_config.py"
+    )
 
 
 def test_mesh_formats_have_their_vtk_readers(cfg) -> None:
     from acetadesk.surface.mesh import MESH_SUFFIXES
 
     kept = set(cfg.vtk_modules())
-    readers = {".stl": "vtkIOGeometry", ".obj": "vtkIOGeometry", ".ply": "vtkIOPLY", ".vtp": "vtkIOXML",
-               ".vtk": "vtkIOLegacy"}
+    readers = {
+        ".stl": "vtkIOGeometry",
+        ".obj": "vtkIOGeometry",
+        ".ply": "vtkIOPLY",
+        ".vtp": "vtkIOXML",
+        ".vtk": "vtkIOLegacy",
+    }
     for suffix in MESH_SUFFIXES:
         if suffix in readers:
             assert readers[suffix] in kept, suffix
@@ -97,8 +104,12 @@ def test_no_acetadesk_module_imports_an_excluded_module(cfg) -> None:
 
 
 def test_every_qt_module_acetadesk_imports_is_bundled(cfg) -> None:
-    used = {name.split(".")[1] for path in SOURCES for name in _imports(path)
-            if name.startswith("PySide6.") and name.count(".") >= 1}
+    used = {
+        name.split(".")[1]
+        for path in SOURCES
+        for name in _imports(path)
+        if name.startswith("PySide6.") and name.count(".") >= 1
+    }
     assert used <= set(cfg.QT_MODULES), f"add to QT_MODULES: {sorted(used - set(cfg.QT_MODULES))}"
 
 
@@ -164,16 +175,28 @@ def test_notice_lists_every_distribution_in_the_built_bundle(manifest) -> None:
 
 def test_notice_names_the_debian_packages_of_copied_libraries(manifest) -> None:
     text = _notice()
-    packages = {e["package"].split(":")[0] for e in manifest["engine"] + manifest["system_libraries"]
-                if e.get("package") and e["package"] != "python"}
+    packages = {
+        e["package"].split(":")[0]
+        for e in manifest["engine"] + manifest["system_libraries"]
+        if e.get("package") and e["package"] != "python"
+    }
     missing = {p for p in packages if f"`{p}`" not in text}
     assert not missing, f"Debian packages with libraries in the bundle, not named in NOTICE.md: {missing}"
 
 
 def test_notice_states_the_licences_the_issue_names() -> None:
     text = _notice()
-    for needle in ("CuraEngine", "AGPL-3.0", "separate process", "LGPL-3.0", "PySide6", "VTK",
-                   "SimpleITK", "Apache-2.0", "GPL-3.0"):
+    for needle in (
+        "CuraEngine",
+        "AGPL-3.0",
+        "separate process",
+        "LGPL-3.0",
+        "PySide6",
+        "VTK",
+        "SimpleITK",
+        "Apache-2.0",
+        "GPL-3.0",
+    ):
         assert needle in text, needle
 
 

@@ -17,8 +17,11 @@ from tests.packaging.conftest import PACKAGING, ROOT, load_packaging_module
 
 ISS = PACKAGING / "windows" / "acetadesk.iss"
 
-WINDOWS_TO_LINUX = {"AcetaDesk.exe": "acetadesk", "acetadesk-cli.exe": "acetadesk",
-                    "CuraEngine.exe": "CuraEngine"}
+WINDOWS_TO_LINUX = {
+    "AcetaDesk.exe": "acetadesk",
+    "acetadesk-cli.exe": "acetadesk",
+    "CuraEngine.exe": "CuraEngine",
+}
 """Windows file names and their Linux counterparts in the same place of the bundle."""
 
 
@@ -41,7 +44,7 @@ def iss_sources() -> list[tuple[str, bool]]:
             continue
         source = _expand(re.search(r'Source:\s*"([^"]+)"', line).group(1), defines)
         assert source.startswith(bundle_prefix + "\\"), f"{source}: not from the bundle"
-        rel = source[len(bundle_prefix) + 1:]
+        rel = source[len(bundle_prefix) + 1 :]
         excludes = re.search(r'Excludes:\s*"([^"]+)"', line)
         paths = [rel] + ([e.lstrip("\\") for e in excludes.group(1).split(",")] if excludes else [])
         for i, path in enumerate(paths):
@@ -57,9 +60,14 @@ def iss_sources() -> list[tuple[str, bool]]:
 
 def test_iss_takes_the_programs_engine_definitions_and_notice() -> None:
     paths = {p for p, _ in iss_sources()}
-    assert {"acetadesk", "NOTICE.md", "_internal/engine/CuraEngine",
-            "_internal/resources/cura/definitions/ultimaker2_plus.def.json",
-            "_internal/resources/printers/ultimaker2_plus_paper.json", "_internal"} <= paths
+    assert {
+        "acetadesk",
+        "NOTICE.md",
+        "_internal/engine/CuraEngine",
+        "_internal/resources/cura/definitions/ultimaker2_plus.def.json",
+        "_internal/resources/printers/ultimaker2_plus_paper.json",
+        "_internal",
+    } <= paths
 
 
 def test_iss_sources_exist_in_the_built_bundle(bundle) -> None:

@@ -71,10 +71,17 @@ def test_windowed_executable_opens_the_window() -> None:
     assert entry.gui_arguments("/opt/AcetaDesk/acetadesk", ["--version"]) == ["--version"]
 
 
-@pytest.mark.parametrize(("setting", "remote", "mesa", "expected"), [
-    (None, False, True, False), (None, True, True, True), ("software", False, True, True),
-    ("hardware", True, True, False), ("SOFTWARE", False, False, False), ("auto", True, False, False),
-])
+@pytest.mark.parametrize(
+    ("setting", "remote", "mesa", "expected"),
+    [
+        (None, False, True, False),
+        (None, True, True, True),
+        ("software", False, True, True),
+        ("hardware", True, True, False),
+        ("SOFTWARE", False, False, False),
+        ("auto", True, False, False),
+    ],
+)
 def test_software_opengl_choice(setting, remote, mesa, expected) -> None:
     entry = load_packaging_module("entry")
     assert entry.wants_software_opengl(setting, remote, mesa) is expected
@@ -95,8 +102,33 @@ def test_quick_self_test_region_holds_its_seed_in_bone() -> None:
 
 def _xwd(rgb: np.ndarray) -> bytes:
     h, w, _ = rgb.shape
-    header = [100, 7, 2, 24, w, h, 0, 0, 32, 0, 32, 32, w * 4, 4, 0xFF0000, 0xFF00, 0xFF, 8, 256, 0,
-              w, h, 0, 0, 0]
+    header = [
+        100,
+        7,
+        2,
+        24,
+        w,
+        h,
+        0,
+        0,
+        32,
+        0,
+        32,
+        32,
+        w * 4,
+        4,
+        0xFF0000,
+        0xFF00,
+        0xFF,
+        8,
+        256,
+        0,
+        w,
+        h,
+        0,
+        0,
+        0,
+    ]
     head = struct.pack(">25I", *header)
     head += b"\0" * (100 - len(head))
     bgrx = np.zeros((h, w, 4), dtype=np.uint8)
@@ -118,13 +150,23 @@ def test_xvfb_framebuffer_reader(tmp_path: Path) -> None:
 
 def _clean_env(tmp_path: Path) -> dict[str, str]:
     (tmp_path / "bin").mkdir(exist_ok=True)
-    return {"HOME": str(tmp_path), "ACETADESK_HOME": str(tmp_path / "acetadesk"),
-            "PATH": str(tmp_path / "bin"), "LANG": "C.UTF-8", "QT_QPA_PLATFORM": "offscreen"}
+    return {
+        "HOME": str(tmp_path),
+        "ACETADESK_HOME": str(tmp_path / "acetadesk"),
+        "PATH": str(tmp_path / "bin"),
+        "LANG": "C.UTF-8",
+        "QT_QPA_PLATFORM": "offscreen",
+    }
 
 
 def test_built_program_says_its_versions_with_its_own_engine(bundle: Path, tmp_path: Path) -> None:
-    proc = subprocess.run([str(bundle / "acetadesk"), "--version"], env=_clean_env(tmp_path),
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [str(bundle / "acetadesk"), "--version"],
+        env=_clean_env(tmp_path),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr
     for name in ("AcetaDesk", "VTK", "SimpleITK", "Qt (PySide6)", "CuraEngine: 4.13"):
         assert name in proc.stdout
@@ -148,8 +190,13 @@ def test_built_program_decodes_jpeg2000(bundle: Path, tmp_path: Path, shared_dat
 
 def test_bundled_engine_runs_on_its_own_libraries(bundle: Path, cfg) -> None:
     engine = bundle / cfg.CONTENTS_DIRNAME / cfg.ENGINE_DIRNAME / "CuraEngine"
-    proc = subprocess.run([str(engine), "help"], env={"PATH": "/nonexistent", "LD_LIBRARY_PATH": ""},
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [str(engine), "help"],
+        env={"PATH": "/nonexistent", "LD_LIBRARY_PATH": ""},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert "4.13" in proc.stdout + proc.stderr
     out = subprocess.run(["ldd", str(engine)], capture_output=True, text=True, env=dict(os.environ)).stdout
     for line in out.splitlines():

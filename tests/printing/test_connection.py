@@ -44,9 +44,18 @@ def write_job(path: Path, moves: int = 600, heat: bool = True, layers: int = 10)
 
 
 def settings(**kw) -> SenderSettings:
-    base = dict(reset_wait_s=2.0, handshake_timeout_s=2.0, move_timeout_s=1.0, default_timeout_s=1.0,
-                home_timeout_s=2.0, heat_timeout_s=1.0, long_timeout_s=2.0, temperature_interval_s=0.05,
-                progress_interval_s=0.02, keep_awake=False)
+    base = dict(
+        reset_wait_s=2.0,
+        handshake_timeout_s=2.0,
+        move_timeout_s=1.0,
+        default_timeout_s=1.0,
+        home_timeout_s=2.0,
+        heat_timeout_s=1.0,
+        long_timeout_s=2.0,
+        temperature_interval_s=0.05,
+        progress_interval_s=0.02,
+        keep_awake=False,
+    )
     base.update(kw)
     return SenderSettings(**base)
 
@@ -54,8 +63,14 @@ def settings(**kw) -> SenderSettings:
 class Run:
     """One printer, one connection, one job; what the printer executed and what the host sent."""
 
-    def __init__(self, tmp_path: Path, sim_config: SimulatorConfig | None = None,
-                 sender: SenderSettings | None = None, moves: int = 600, heat: bool = False):
+    def __init__(
+        self,
+        tmp_path: Path,
+        sim_config: SimulatorConfig | None = None,
+        sender: SenderSettings | None = None,
+        moves: int = 600,
+        heat: bool = False,
+    ):
         self.sim = SimulatedUM2(sim_config or SimulatorConfig(**FAST))
         self.conn = PrinterConnection(self.sim.url, settings=sender or settings())
         self.job = write_job(tmp_path / "job.gcode", moves, heat)
@@ -125,8 +140,9 @@ def test_clean_job_keeps_the_window_and_runs_every_line_once(run_factory):
 
 def test_window_never_overflows_while_the_planner_is_full(run_factory):
     # slow moves: the planner fills, the firmware stops reading, the receive buffer fills up
-    run = run_factory(sim_config=SimulatorConfig(move_time_s=0.4, time_scale=0.01, reset_time_s=5),
-                      moves=80).start()
+    run = run_factory(
+        sim_config=SimulatorConfig(move_time_s=0.4, time_scale=0.01, reset_time_s=5), moves=80
+    ).start()
     out = run.finish()
     assert out.outcome == "finished"
     assert run.sim.dropped_bytes == 0
@@ -176,12 +192,19 @@ def test_resend_after_checksum_errors(run_factory):
 
 
 def test_silent_long_commands_and_heating_status_lines(run_factory):
-    cfg = SimulatorConfig(time_scale=0.02, reset_time_s=0.05, home_time_s=60, move_time_s=0.0,
-                          hotend_rate_c_s=4.0, bed_rate_c_s=2.0)
+    cfg = SimulatorConfig(
+        time_scale=0.02,
+        reset_time_s=0.05,
+        home_time_s=60,
+        move_time_s=0.0,
+        hotend_rate_c_s=4.0,
+        bed_rate_c_s=2.0,
+    )
     # G28 is silent for 1.2 s real and heating takes ~3 s real: longer than the 1 s heat timeout,
     # but the once-a-second status lines keep the line alive
-    run = run_factory(sim_config=cfg, moves=50, heat=True,
-                      sender=settings(home_timeout_s=5.0, heat_timeout_s=1.0)).start()
+    run = run_factory(
+        sim_config=cfg, moves=50, heat=True, sender=settings(home_timeout_s=5.0, heat_timeout_s=1.0)
+    ).start()
     out = run.finish()
     assert out.outcome == "finished"
     assert_exactly_once_in_order(run)
@@ -225,18 +248,21 @@ def test_disconnect_mid_job_fails_and_is_recorded(run_factory, tmp_path):
     assert out.outcome == "failed" and not out.all_acknowledged
     assert "disconnected" in out.message
     executed = run.executed_job_lines()
-    assert executed == run.expected[:len(executed)] and len(executed) < len(run.expected)
+    assert executed == run.expected[: len(executed)] and len(executed) < len(run.expected)
     row = record.get(job)
     assert row["outcome"] == "failed" and "disconnected" in row["message"]
 
 
-@pytest.mark.parametrize("error_lines", [
-    ("Error:0", ": Extruder switched off. MINTEMP triggered !", "Error:Printer halted. kill() called!"),
-    ("Error:0", ": Extruder switched off. MAXTEMP triggered !"),
-    ("Error:Printer stopped due to errors. Fix the error and use M999 to restart.",),
-    ("!! thermal runaway",),
-    ("Error:Heating failed",),
-])
+@pytest.mark.parametrize(
+    "error_lines",
+    [
+        ("Error:0", ": Extruder switched off. MINTEMP triggered !", "Error:Printer halted. kill() called!"),
+        ("Error:0", ": Extruder switched off. MAXTEMP triggered !"),
+        ("Error:Printer stopped due to errors. Fix the error and use M999 to restart.",),
+        ("!! thermal runaway",),
+        ("Error:Heating failed",),
+    ],
+)
 def test_firmware_error_mid_job_stops_and_is_recorded(run_factory, tmp_path, error_lines):
     cfg = SimulatorConfig(firmware_error_at=120, firmware_error_lines=error_lines, **FAST)
     run = run_factory(sim_config=cfg)
@@ -248,7 +274,7 @@ def test_firmware_error_mid_job_stops_and_is_recorded(run_factory, tmp_path, err
     assert out.outcome == "failed"
     assert error_lines[0] in out.message
     executed = run.executed_job_lines()
-    assert executed == run.expected[:len(executed)] and len(executed) < len(run.expected)
+    assert executed == run.expected[: len(executed)] and len(executed) < len(run.expected)
     assert record.get(job)["outcome"] == "failed"
     assert run.conn.state == "error"
 
@@ -258,7 +284,7 @@ def test_printer_reset_mid_job_fails(run_factory):
     out = run.finish()
     assert out.outcome == "failed" and "restarted" in out.message
     executed = run.executed_job_lines()
-    assert executed == run.expected[:len(executed)]
+    assert executed == run.expected[: len(executed)]
 
 
 def test_printer_that_stops_answering_fails(run_factory):
@@ -276,7 +302,7 @@ def test_a_line_that_never_gets_through_is_an_unreliable_link(run_factory):
     out = run.finish()
     assert out.outcome == "failed" and "unreliable link" in out.message
     executed = run.executed_job_lines()
-    assert executed == run.expected[:len(executed)] and len(executed) < 60
+    assert executed == run.expected[: len(executed)] and len(executed) < 60
 
 
 def test_pause_parks_and_resume_restores(run_factory):
@@ -300,30 +326,41 @@ def test_pause_parks_and_resume_restores(run_factory):
     assert out.outcome == "finished"
     assert_exactly_once_in_order(run)
     commands = [cmd for _, cmd in run.sim.executed]
-    back = next(c for c in commands[commands.index("G28 X0 Y0"):] if c.startswith("G1 X"))
+    back = next(c for c in commands[commands.index("G28 X0 Y0") :] if c.startswith("G1 X"))
     assert f"X{parked_at['X']:.3f}" in back and f"Y{parked_at['Y']:.3f}" in back
     assert any(c.startswith("G92 E") for c in commands)
 
 
 def test_cancel_switches_off_and_parks(run_factory):
     # moves of 10 ms: the job lasts 3 s, so a loaded machine still cancels it midway
-    run = run_factory(sim_config=SimulatorConfig(time_scale=0.01, move_time_s=1.0, reset_time_s=0.05),
-                      moves=300).start()
+    run = run_factory(
+        sim_config=SimulatorConfig(time_scale=0.01, move_time_s=1.0, reset_time_s=0.05), moves=300
+    ).start()
     while run.conn.progress.lines_acked < 40:
         time.sleep(0.01)
     run.conn.cancel()
     out = run.finish()
     assert out.outcome == "cancelled" and not out.all_acknowledged
     commands = [cmd for _, cmd in run.sim.executed]
-    assert commands[-9:] == ["M104 S0", "M140 S0", "M107", "G91", "G1 E-2 F1500", "G1 Z10 F600", "G90",
-                             "G28 X0 Y0", "M84"]
+    assert commands[-9:] == [
+        "M104 S0",
+        "M140 S0",
+        "M107",
+        "G91",
+        "G1 E-2 F1500",
+        "G1 Z10 F600",
+        "G90",
+        "G28 X0 Y0",
+        "M84",
+    ]
     executed = run.executed_job_lines()
-    assert executed == run.expected[:len(executed)] and len(executed) < len(run.expected)
+    assert executed == run.expected[: len(executed)] and len(executed) < len(run.expected)
 
 
 def test_emergency_stop_halts_the_printer(run_factory):
-    run = run_factory(sim_config=SimulatorConfig(time_scale=0.01, move_time_s=0.2, reset_time_s=0.05),
-                      moves=300).start()
+    run = run_factory(
+        sim_config=SimulatorConfig(time_scale=0.01, move_time_s=0.2, reset_time_s=0.05), moves=300
+    ).start()
     while run.conn.progress.lines_acked < 20:
         time.sleep(0.01)
     run.conn.emergency_stop()
@@ -334,8 +371,9 @@ def test_emergency_stop_halts_the_printer(run_factory):
 
 
 def test_progress_layers_and_eta(run_factory):
-    run = run_factory(sim_config=SimulatorConfig(time_scale=0.01, move_time_s=0.05, reset_time_s=0.05),
-                      moves=400).start()
+    run = run_factory(
+        sim_config=SimulatorConfig(time_scale=0.01, move_time_s=0.05, reset_time_s=0.05), moves=400
+    ).start()
     out = run.finish()
     progress = [e.data for e in run.kinds("progress")]
     acked = [p.lines_acked for p in progress]
@@ -366,7 +404,7 @@ def test_sd_upload_and_start(run_factory):
     while run.sim._sd_print is not None and time.monotonic() < deadline:
         time.sleep(0.01)
     from_sd = [cmd for n, cmd in run.sim.executed if n is None]
-    assert from_sd[-len(run.expected):] == run.expected  # printed from the card
+    assert from_sd[-len(run.expected) :] == run.expected  # printed from the card
 
 
 def test_unreachable_port_says_what_to_do():
@@ -375,28 +413,41 @@ def test_unreachable_port_says_what_to_do():
         conn.connect()
 
 
-@pytest.mark.parametrize(("line", "hotend", "target", "bed"), [
-    ("ok T:200.0 /200.0 B:60.0 /60.0 @:0 B@:0", 200.0, 200.0, 60.0),
-    ("T:21.3/ 0.0", 21.3, 0.0, None),
-    ("T:185.4 E:0 W:?", 185.4, None, None),
-    ("T:201.0 E:0 B:58.2", 201.0, None, 58.2),
-])
+@pytest.mark.parametrize(
+    ("line", "hotend", "target", "bed"),
+    [
+        ("ok T:200.0 /200.0 B:60.0 /60.0 @:0 B@:0", 200.0, 200.0, 60.0),
+        ("T:21.3/ 0.0", 21.3, 0.0, None),
+        ("T:185.4 E:0 W:?", 185.4, None, None),
+        ("T:201.0 E:0 B:58.2", 201.0, None, 58.2),
+    ],
+)
 def test_temperature_reports(line, hotend, target, bed):
     t = parse_temperatures(line)
     assert (t.hotend, t.hotend_target, t.bed) == (hotend, target, bed)
 
 
-@pytest.mark.parametrize(("line", "kind"), [
-    ("ok", "ok"), ("ok T:20.0 /0.0", "ok"), ("Resend: 12", "resend"), ("rs 12", "resend"),
-    ("Error:checksum mismatch, Last Line: 11", "recoverable"),
-    ("Error:Line Number is not Last Line Number+1, Last Line: 11", "recoverable"),
-    ("Error:No Checksum with line number, Last Line: 3", "recoverable"),
-    ("Error:0", "fatal"), (": Extruder switched off. MINTEMP triggered !", "fatal"),
-    ("Error:Printer halted. kill() called!", "fatal"), ("!! heater decoupled", "fatal"),
-    ("Printer stopped due to errors. Fix the error and use M999 to restart.", "fatal"),
-    ("start", "start"), ("echo:busy: processing", "busy"), ("T:200.0 E:0 W:?", "temperature"),
-    ("echo:Unknown command: \"M999\"", "info"),
-])
+@pytest.mark.parametrize(
+    ("line", "kind"),
+    [
+        ("ok", "ok"),
+        ("ok T:20.0 /0.0", "ok"),
+        ("Resend: 12", "resend"),
+        ("rs 12", "resend"),
+        ("Error:checksum mismatch, Last Line: 11", "recoverable"),
+        ("Error:Line Number is not Last Line Number+1, Last Line: 11", "recoverable"),
+        ("Error:No Checksum with line number, Last Line: 3", "recoverable"),
+        ("Error:0", "fatal"),
+        (": Extruder switched off. MINTEMP triggered !", "fatal"),
+        ("Error:Printer halted. kill() called!", "fatal"),
+        ("!! heater decoupled", "fatal"),
+        ("Printer stopped due to errors. Fix the error and use M999 to restart.", "fatal"),
+        ("start", "start"),
+        ("echo:busy: processing", "busy"),
+        ("T:200.0 E:0 W:?", "temperature"),
+        ('echo:Unknown command: "M999"', "info"),
+    ],
+)
 def test_printer_lines_are_classified(line, kind):
     assert classify_line(line) == kind
 

@@ -28,11 +28,19 @@ REPO = Path(__file__).resolve().parents[2]
 
 def test_crashed_job_shows_as_interrupted(tmp_path):
     db = tmp_path / "jobs.sqlite"
-    code = ("import sys; from pathlib import Path; from acetadesk.printing.jobs import JobRecord; "
-            f"r = JobRecord(Path({str(db)!r})); print(r.start('print', '2024-099', printer='UM2+')); "
-            "sys.stdout.flush(); import os; os._exit(1)")  # dies without finishing the job
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False,
-                         env={**os.environ}, cwd=REPO)
+    code = (
+        "import sys; from pathlib import Path; from acetadesk.printing.jobs import JobRecord; "
+        f"r = JobRecord(Path({str(db)!r})); print(r.start('print', '2024-099', printer='UM2+')); "
+        "sys.stdout.flush(); import os; os._exit(1)"
+    )  # dies without finishing the job
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=False,
+        env={**os.environ},
+        cwd=REPO,
+    )
     job = int(out.stdout.strip())
     with JobRecord(db) as record:
         row = record.get(job)
@@ -71,30 +79,64 @@ def test_cli_estimate_json_two_models_and_reduction(engine, tmp_path, capsys):
     solid, shell = tmp_path / "solid.stl", tmp_path / "shell.stl"
     box(30, 30, 20).export(solid)
     open_shell_box(30, 30, 20).export(shell)
-    assert main(["estimate", str(solid), str(shell), "--json", "--orient", "asis",
-                 "--price-per-kg", "40", "--case", "T-1"]) == 0
+    assert (
+        main(
+            [
+                "estimate",
+                str(solid),
+                str(shell),
+                "--json",
+                "--orient",
+                "asis",
+                "--price-per-kg",
+                "40",
+                "--case",
+                "T-1",
+            ]
+        )
+        == 0
+    )
     data = json.loads(capsys.readouterr().out)
     assert [d["model"] for d in data] == ["solid.stl", "shell.stl"]
     for d in data:
         assert {"model", "print_time_s", "filament_mm", "filament_g", "cost"} <= set(d)
         assert d["cost"] == pytest.approx(d["filament_g"] / 1000 * 40, abs=0.01)
     assert data[1]["reduction_vs_first_percent"] == pytest.approx(
-        (1 - data[1]["print_time_s"] / data[0]["print_time_s"]) * 100, abs=0.2)
+        (1 - data[1]["print_time_s"] / data[0]["print_time_s"]) * 100, abs=0.2
+    )
     assert main(["estimate", str(solid), str(shell), "--orient", "asis"]) == 0
     text = capsys.readouterr().out
     assert "% less time than solid.stl" in text
     assert main(["jobs", "--json"]) == 0
     jobs = json.loads(capsys.readouterr().out)
-    assert any(j["kind"] == "estimate" and j["case_label"] == "T-1" and j["outcome"] == "finished"
-               for j in jobs)
+    assert any(
+        j["kind"] == "estimate" and j["case_label"] == "T-1" and j["outcome"] == "finished" for j in jobs
+    )
 
 
 def test_cli_slice_with_settings_and_flavor(engine, tmp_path, capsys):
     model = tmp_path / "m.stl"
     box(20, 20, 6).export(model)
     out = tmp_path / "m.gcode"
-    assert main(["slice", str(model), "--out", str(out), "--flavor", "ultigcode", "--orient", "asis",
-                 "--set", "layer_height=0.1", "--set", "infill_sparse_density=20"]) == 0
+    assert (
+        main(
+            [
+                "slice",
+                str(model),
+                "--out",
+                str(out),
+                "--flavor",
+                "ultigcode",
+                "--orient",
+                "asis",
+                "--set",
+                "layer_height=0.1",
+                "--set",
+                "infill_sparse_density=20",
+            ]
+        )
+        == 0
+    )
     summary = summarize(out)
     assert summary.flavor == "UltiGCode"
     assert summary.layer_count == 58
@@ -110,8 +152,9 @@ def test_cli_print_exits_zero_when_every_line_is_acknowledged(tmp_path, capsys):
     assert main(["print", str(job), "--port", sim.url, "--case", "2024-020"]) == 0
     executed = [c for c in sim.job_commands() if c not in ("M105", "M110 N0", "M115")]
     assert executed == [line.command for line in iter_job_lines(job)]
-    failing = SimulatedUM2(SimulatorConfig(time_scale=0.001, reset_time_s=0.05, firmware_error_at=50),
-                           name="cli-fail")
+    failing = SimulatedUM2(
+        SimulatorConfig(time_scale=0.001, reset_time_s=0.05, firmware_error_at=50), name="cli-fail"
+    )
     assert main(["print", str(job), "--port", failing.url]) == 1
     capsys.readouterr()
     # a user's mistake is a one-line message and exit 2, before any port is opened
@@ -147,8 +190,14 @@ def test_cli_print_ctrl_c_cancels_safely(tmp_path):
     assert ready.wait(5)
     job = write_job(tmp_path / "j.gcode", moves=400, heat=False)
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.Popen([sys.executable, "-m", "acetadesk", "print", str(job), "--port", port[0]],
-                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "acetadesk", "print", str(job), "--port", port[0]],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.monotonic() + 30
     while len(sim.job_commands()) < 30 and time.monotonic() < deadline:
         time.sleep(0.05)
@@ -173,32 +222,42 @@ def test_write_to_card_uses_an_83_name(tmp_path):
         write_to_card(gcode, tmp_path / "nocard")
 
 
-@pytest.mark.parametrize(("name", "expected"), [
-    ("shell.gcode", "SHELL.GCO"), ("Hemipelvis links.gcode", "HEMIPELV.GCO"), ("ä.gcode", "A.GCO"),
-    ("???.gcode", "MODEL.GCO"),
-])
+@pytest.mark.parametrize(
+    ("name", "expected"),
+    [
+        ("shell.gcode", "SHELL.GCO"),
+        ("Hemipelvis links.gcode", "HEMIPELV.GCO"),
+        ("ä.gcode", "A.GCO"),
+        ("???.gcode", "MODEL.GCO"),
+    ],
+)
 def test_dos_names(name, expected):
     assert dos_name(name) == expected
 
 
-@pytest.mark.parametrize(("raw", "sent"), [
-    ("G1 X10 Y20 ; move", "G1 X10 Y20"),
-    ("; only a comment", None),
-    ("   ", None),
-    ("M117 Layer: 3 of N=9; ok", "M117 Layer 3 of n=9"),
-    ("M117 Schönes Modell*", "M117 Schones Modell"),
-])
+@pytest.mark.parametrize(
+    ("raw", "sent"),
+    [
+        ("G1 X10 Y20 ; move", "G1 X10 Y20"),
+        ("; only a comment", None),
+        ("   ", None),
+        ("M117 Layer: 3 of N=9; ok", "M117 Layer 3 of n=9"),
+        ("M117 Schönes Modell*", "M117 Schones Modell"),
+    ],
+)
 def test_commands_are_cleaned_before_framing(raw, sent):
     assert sanitize_command(raw) == sent
 
 
 def test_printing_never_imports_qt():
-    code = ("import sys, importlib, pkgutil, acetadesk.printing as p, acetadesk.commands.printing_cmds\n"
-            "for m in pkgutil.iter_modules(p.__path__):\n"
-            "    importlib.import_module('acetadesk.printing.' + m.name)\n"
-            "bad = [m for m in sys.modules if m.split('.')[0] in ('PySide6', 'PyQt5', 'PyQt6', 'pyvistaqt', "
-            "'qtpy')]\n"
-            "print(bad); sys.exit(1 if bad else 0)")
+    code = (
+        "import sys, importlib, pkgutil, acetadesk.printing as p, acetadesk.commands.printing_cmds\n"
+        "for m in pkgutil.iter_modules(p.__path__):\n"
+        "    importlib.import_module('acetadesk.printing.' + m.name)\n"
+        "bad = [m for m in sys.modules if m.split('.')[0] in ('PySide6', 'PyQt5', 'PyQt6', 'pyvistaqt', "
+        "'qtpy')]\n"
+        "print(bad); sys.exit(1 if bad else 0)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
     assert out.returncode == 0, out.stdout + out.stderr
 
@@ -240,8 +299,10 @@ def test_input_mistakes_are_refused_before_a_job_is_recorded(cura_resources, tmp
     folder = tmp_path / "models"
     folder.mkdir()
     cases = [
-        (["estimate", str(tmp_path / "missing.stl")], "model file " + str(tmp_path / "missing.stl")
-         + " does not exist"),
+        (
+            ["estimate", str(tmp_path / "missing.stl")],
+            "model file " + str(tmp_path / "missing.stl") + " does not exist",
+        ),
         (["estimate", str(folder)], f"{folder} is a folder, not a model file"),
         (["estimate", str(notes)], "cannot read .txt models"),
         (["estimate", str(garbage)], "garbage.stl holds no triangles"),
@@ -252,10 +313,11 @@ def test_input_mistakes_are_refused_before_a_job_is_recorded(cura_resources, tmp
         (["slice", str(garbage), "--out", str(tmp_path / "g.gcode")], "garbage.stl holds no triangles"),
         (["slice", str(folder), "--out", str(tmp_path / "g.gcode")], "is a folder, not a model file"),
         (["slice", str(good), "--out", str(folder)], "is a folder; give the G-code file"),
-        (["slice", str(good), "--out", str(tmp_path / "g.gcode"), "--set", "infil=20"],
-         "not a Cura setting"),
-        (["print", str(tmp_path / "j.gcode"), "--port", "loop://", "--baud", "0"],
-         "--baud must be a positive number (got 0)"),
+        (["slice", str(good), "--out", str(tmp_path / "g.gcode"), "--set", "infil=20"], "not a Cura setting"),
+        (
+            ["print", str(tmp_path / "j.gcode"), "--port", "loop://", "--baud", "0"],
+            "--baud must be a positive number (got 0)",
+        ),
         (["jobs", "--limit", "-1"], "--limit must not be negative (got -1)"),
         (["jobs", "--note", "x", "text"], "give the job's number first"),
     ]
@@ -281,8 +343,13 @@ def test_input_mistakes_are_refused_before_a_job_is_recorded(cura_resources, tmp
 
 def _run_into_closed_reader(argv: list[str], env: dict, read_first_line: bool) -> subprocess.CompletedProcess:
     """Run the CLI with stdout into a pipe whose reader closes early (like `| head -1`)."""
-    proc = subprocess.Popen([sys.executable, "-m", "acetadesk", *argv], cwd=REPO, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "acetadesk", *argv],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     if read_first_line:
         assert proc.stdout.readline()
     proc.stdout.close()

@@ -52,7 +52,7 @@ def test_find_cup_on_a_pocket_and_not_on_a_box():
     assert abs(cup.radius_mm - 18.0) <= 2.0
     assert np.allclose(cup.center, (0, 0, 24), atol=2.5)
     assert cup.opening @ (0, 0, 1) > 0.95
-    assert cup.area_mm2 > 0.6 * 2 * np.pi * 18 ** 2
+    assert cup.area_mm2 > 0.6 * 2 * np.pi * 18**2
     assert find_cup(box(40, 40, 20)) is None
 
 
@@ -66,7 +66,7 @@ def test_cup_overhang_counts_a_cup_facing_down(paper_profile):
     down = score_geometry(model, flipped, volume, 70, cup=cup)
     assert up.cup_overhang_mm2 == 0
     # facing down, the floor of the pocket within 20 degrees of flat needs support: 2 pi r^2 (1 - cos 20)
-    assert down.cup_overhang_mm2 == pytest.approx(2 * np.pi * 18 ** 2 * (1 - np.cos(np.radians(20))), rel=0.3)
+    assert down.cup_overhang_mm2 == pytest.approx(2 * np.pi * 18**2 * (1 - np.cos(np.radians(20))), rel=0.3)
 
 
 def test_paper_pose_lays_the_wing_down_and_the_cup_up():
@@ -91,8 +91,9 @@ def test_auto_keeps_the_cup_free_of_support(engine, paper_profile, tmp_path):
     assert not as_loaded.cup_clean and as_loaded.cup_overhang_mm2 > 100
     assert ranked[0][1].cup_clean
     fast = {"infill_sparse_density": 10}
-    auto = slice_model(model, tmp_path / "auto.gcode", paper_profile, fast, orientation="auto",
-                       top_k=1, threads=1)
+    auto = slice_model(
+        model, tmp_path / "auto.gcode", paper_profile, fast, orientation="auto", top_k=1, threads=1
+    )
     cup = find_cup(model)
     chosen = next(c for c in auto.orientation_candidates if c["chosen"])
     assert opening_after(Orientation(np.array(chosen["rotation"]), ""), cup) @ (0, 0, 1) > 0.9
@@ -109,10 +110,12 @@ def test_support_type_buildplate_keeps_support_off_the_model(engine, paper_profi
     top = manifold3d.Manifold.cube((30, 30, 2), True).translate((0, 0, 11))
     table = to_trimesh(base + leg + top)
     common = {"infill_sparse_density": 20}
-    everywhere = slice_model(table, tmp_path / "e.gcode", paper_profile,
-                             {**common, "support_type": "everywhere"}, threads=1)
-    plate = slice_model(table, tmp_path / "b.gcode", paper_profile,
-                        {**common, "support_type": "buildplate"}, threads=1)
+    everywhere = slice_model(
+        table, tmp_path / "e.gcode", paper_profile, {**common, "support_type": "everywhere"}, threads=1
+    )
+    plate = slice_model(
+        table, tmp_path / "b.gcode", paper_profile, {**common, "support_type": "buildplate"}, threads=1
+    )
     assert everywhere.support_filament_mm > 30  # 5% lines under a 30 x 30 mm top
     assert not plate.support_filament_mm
 
@@ -123,10 +126,12 @@ def test_closed_shell_gets_support_inside_only_when_it_may_stand_anywhere(engine
     outer = manifold3d.Manifold.cube((30, 30, 16), True).translate((0, 0, 8))
     inner = manifold3d.Manifold.cube((28.4, 28.4, 14.4), True).translate((0, 0, 8))
     hollow = to_trimesh(outer - inner)
-    everywhere = slice_model(hollow, tmp_path / "e.gcode", paper_profile, {"support_type": "everywhere"},
-                             threads=1)
-    plate = slice_model(hollow, tmp_path / "b.gcode", paper_profile, {"support_type": "buildplate"},
-                        threads=1)
+    everywhere = slice_model(
+        hollow, tmp_path / "e.gcode", paper_profile, {"support_type": "everywhere"}, threads=1
+    )
+    plate = slice_model(
+        hollow, tmp_path / "b.gcode", paper_profile, {"support_type": "buildplate"}, threads=1
+    )
     assert everywhere.support_filament_mm > 50  # 5% lines under the 28 x 28 mm ceiling
     assert not plate.support_filament_mm
     assert plate.print_time_s < everywhere.print_time_s

@@ -41,14 +41,33 @@ def test_engine_alone_ignores_infill_density(engine, cura_resources, small_box_s
     """The trap: CuraEngine's command line never evaluates formulas, so -s infill_sparse_density
     changes nothing; the engine reads infill_line_distance."""
     definition = cura_resources / "definitions" / "ultimaker2_plus.def.json"
-    env = {**os.environ, "CURA_ENGINE_SEARCH_PATH":
-           f"{cura_resources / 'definitions'}{os.pathsep}{cura_resources / 'extruders'}"}
+    env = {
+        **os.environ,
+        "CURA_ENGINE_SEARCH_PATH": os.pathsep.join(
+            [str(cura_resources / "definitions"), str(cura_resources / "extruders")]
+        ),
+    }
     sizes = []
     for density in (10, 100):
         out = tmp_path / f"raw{density}.gcode"
-        subprocess.run([str(engine), "slice", "-j", str(definition), "-s",
-                        f"infill_sparse_density={density}", "-o", str(out), "-l", str(small_box_stl)],
-                       check=True, capture_output=True, env=env, timeout=120)
+        subprocess.run(
+            [
+                str(engine),
+                "slice",
+                "-j",
+                str(definition),
+                "-s",
+                f"infill_sparse_density={density}",
+                "-o",
+                str(out),
+                "-l",
+                str(small_box_stl),
+            ],
+            check=True,
+            capture_output=True,
+            env=env,
+            timeout=120,
+        )
         sizes.append(feature_extrusion_mm(out).get("FILL", 0.0))
     assert sizes[0] == pytest.approx(sizes[1])
 
@@ -178,8 +197,9 @@ def test_slicing_reports_progress_and_can_be_cancelled(engine, paper_profile, tm
     assert not out.exists()
     assert any(stage.startswith("slicing:") for stage, _ in seen)
     done = []
-    slice_model(box(10, 10, 5), tmp_path / "ok.gcode", paper_profile,
-                task=Task(progress=lambda s, f: done.append(f)))
+    slice_model(
+        box(10, 10, 5), tmp_path / "ok.gcode", paper_profile, task=Task(progress=lambda s, f: done.append(f))
+    )
     assert done[-1] == pytest.approx(1.0) and done == sorted(done)
 
 
@@ -193,9 +213,20 @@ def test_too_large_is_refused_with_the_overflow(engine, paper_profile, tmp_path)
         slice_(tmp_path, paper_profile, box(50, 50, 210), "tall")
     # a manual turn that lays the tall box down makes it fit
     flat = Orientation(rotation_from_euler_deg(90, 0, 0), "lying")
-    result = slice_model(box(50, 50, 210), tmp_path / "lying.gcode", paper_profile,
-                         {"adhesion_type": "none", "infill_sparse_density": 0, "top_bottom_thickness": 0.2,
-                          "wall_line_count": 1, "support_enable": False}, orientation=flat, threads=1)
+    result = slice_model(
+        box(50, 50, 210),
+        tmp_path / "lying.gcode",
+        paper_profile,
+        {
+            "adhesion_type": "none",
+            "infill_sparse_density": 0,
+            "top_bottom_thickness": 0.2,
+            "wall_line_count": 1,
+            "support_enable": False,
+        },
+        orientation=flat,
+        threads=1,
+    )
     assert result.size_mm[2] == pytest.approx(50, abs=0.01)
 
 
@@ -233,4 +264,3 @@ def test_auto_orientation_keeps_the_faster_pose_and_reports_both(engine, paper_p
     assert all("support_volume_mm3" in c for c in auto.orientation_candidates)
     tried = [c for c in auto.orientation_candidates if c["print_time_s"] is not None]
     assert len(tried) == 2
-

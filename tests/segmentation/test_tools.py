@@ -29,15 +29,15 @@ def test_threshold_counts_and_upper_limit():
 def test_islands_keep_remove_small_and_largest():
     v = make_volume()
     m = np.zeros(v.array.shape, bool)
-    m[1:3, 1:3, 1:3] = True        # 8 voxels
-    m[5:8, 5:8, 5:8] = True        # 27 voxels
-    m[0, 11, 13] = True            # 1 voxel
-    m[3, 3, 3] = True              # touches the first cube only at a corner: separate piece
+    m[1:3, 1:3, 1:3] = True  # 8 voxels
+    m[5:8, 5:8, 5:8] = True  # 27 voxels
+    m[0, 11, 13] = True  # 1 voxel
+    m[3, 3, 3] = True  # touches the first cube only at a corner: separate piece
     lm = LabelMap(v, m)
     assert islands.keep_island_at(lm, v.index_to_physical(np.array([6, 6, 6]))) == 27
     assert lm.voxel_count == 27
     lm.undo()
-    assert islands.remove_small_islands(lm, 2.0) == 2     # the two single voxels
+    assert islands.remove_small_islands(lm, 2.0) == 2  # the two single voxels
     assert lm.voxel_count == 35
     assert islands.keep_largest_islands(lm, 1) == 1 and lm.voxel_count == 27
     lm.undo()
@@ -111,7 +111,7 @@ def test_scissors_perspective_pyramid_cuts_more_far_away():
 def test_keep_side_at_the_midsagittal_plane():
     v = make_volume(shape=(4, 4, 20), origin=(-10.0, 0.0, 0.0))  # x from -10 to 9
     m = np.zeros(v.array.shape, bool)
-    m[:, :, 2:5] = True    # x -8..-6: patient's right (LPS x < 0)
+    m[:, :, 2:5] = True  # x -8..-6: patient's right (LPS x < 0)
     m[:, :, 15:18] = True  # x 5..7: patient's left
     lm = LabelMap(v, m)
     x0 = sides.keep_side(lm, "right")

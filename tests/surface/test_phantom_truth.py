@@ -71,8 +71,13 @@ def test_the_floor_of_the_cup_is_reached(shell):
 def test_without_projection_the_floor_is_not_reached(demo_output):
     """The projection step is what gets there: with it switched off the test above fails."""
     segmented = read_mesh(demo_output / "segmented.stl")
-    params = FilterParameters(edge_threshold_mm=1e6, subdivide_edge_mm=5.0, resolution_mm=1.0,
-                              working_resolution_mm=1.5, shell_voxel_mm=0.5)
+    params = FilterParameters(
+        edge_threshold_mm=1e6,
+        subdivide_edge_mm=5.0,
+        resolution_mm=1.0,
+        working_resolution_mm=1.5,
+        shell_voxel_mm=0.5,
+    )
     r = SurfaceFilter(params, keep_intermediates=False).run(segmented)
     assert r.projection.projected == 0
     assert ClosestPoints(r.shell).distance(GEO.cup_floor[None])[0] > 10.0

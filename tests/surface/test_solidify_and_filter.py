@@ -84,8 +84,9 @@ def test_filter_can_be_cancelled_between_stages():
             token.cancel()
 
     with pytest.raises(Cancelled):
-        SurfaceFilter(FilterParameters(resolution_mm=1.0)).run(pv.Icosphere(radius=30, nsub=4),
-                                                               Task(progress, token))
+        SurfaceFilter(FilterParameters(resolution_mm=1.0)).run(
+            pv.Icosphere(radius=30, nsub=4), Task(progress, token)
+        )
     assert "prune" not in seen
 
 
@@ -94,8 +95,15 @@ def test_filter_on_a_sphere_gives_a_closed_shell_of_its_surface():
     r = SurfaceFilter(FilterParameters(resolution_mm=1.0, working_resolution_mm=1.5)).run(ball)
     assert r.checks.printable
     assert set(r.intermediates) == {"envelope", "projected", "wrapped", "pruned"}
-    assert set(r.timings_s) == {"prepare", "envelope", "projection", "shrinkwrap", "prune",
-                                "solidify", "checks"}
+    assert set(r.timings_s) == {
+        "prepare",
+        "envelope",
+        "projection",
+        "shrinkwrap",
+        "prune",
+        "solidify",
+        "checks",
+    }
     radius = np.linalg.norm(np.asarray(r.surface.points), axis=1)
     assert abs(radius.mean() - 25.0) < 0.1  # snapped onto M
     vol = mesh_stats(r.shell)["volume_mm3"]
@@ -106,7 +114,7 @@ def test_a_wrap_that_does_not_settle_is_refused_with_what_to_do():
     from acetadesk.surface.pipeline import _check_settling
 
     p = FilterParameters()
-    _check_settling(np.full(1000, 9.7), 1, p)       # too early to judge
-    _check_settling(np.full(1000, 0.3), 4, p)       # settled: a hemipelvis
+    _check_settling(np.full(1000, 9.7), 1, p)  # too early to judge
+    _check_settling(np.full(1000, 0.3), 4, p)  # settled: a hemipelvis
     with pytest.raises(FilterError, match="separate the hemipelvis"):
         _check_settling(np.r_[np.zeros(400), np.full(600, 9.7)], 2, p)  # the whole torso CT

@@ -212,5 +212,4 @@ def test_staged_progress_is_a_fraction_of_the_whole_that_never_goes_back():
     task.report("elsewhere", 0.9)  # a stage the weights do not know keeps the fraction reached
     task.report("a", 0.5)  # a late report of an earlier stage does not move the bar back
     task.report("b", 1.0)
-    assert seen == [("a", 0.0), ("a", 0.25), ("b", 0.625), ("elsewhere", 0.625), ("a", 0.625),
-                    ("b", 1.0)]
+    assert seen == [("a", 0.0), ("a", 0.25), ("b", 0.625), ("elsewhere", 0.625), ("a", 0.625), ("b", 1.0)]

@@ -74,11 +74,16 @@ def spread_vertices(plan, views) -> list[int]:
     moved = apply_matrix(MOTION, plan.vertices)
     rng = np.random.default_rng(3)
     cands = [int(k) for k in rng.choice(len(plan.vertices), 400, replace=False)]
-    cands = [k for k in cands if visible(views, "planned", plan.vertices[k])
-             and visible(views, "printed", moved[k], 0.5)]
+    cands = [
+        k
+        for k in cands
+        if visible(views, "planned", plan.vertices[k]) and visible(views, "printed", moved[k], 0.5)
+    ]
     # far apart on the screen in both views (a click near a landmark would grab it)
-    xy = {s: np.array([views.display_position(s, p)[:2] for p in pts])
-          for s, pts in (("planned", plan.vertices[cands]), ("printed", moved[cands]))}
+    xy = {
+        s: np.array([views.display_position(s, p)[:2] for p in pts])
+        for s, pts in (("planned", plan.vertices[cands]), ("printed", moved[cands]))
+    }
     chosen = [0]
     while len(chosen) < PAIRS + 1 and len(chosen) < len(cands):
         gaps = [np.linalg.norm(xy[s][:, None] - xy[s][chosen][None], axis=2).min(axis=1) for s in xy]
@@ -192,8 +197,10 @@ def test_landmarks_by_clicking_register_the_print(case, tmp_path):
     assert panel.verdict.text().startswith("PASS") and "Landmarks: 6 pairs" in panel.numbers.text()
     shown = re.search(r"onto the plan: ([0-9.]+)°", panel.numbers.text())  # the recovered motion
     assert shown and abs(float(shown.group(1)) - 35.0) < 1.5
-    print(f"\nlandmarks only: rotation error {rot_lm:.3f} deg, translation error {shift_lm:.3f} mm, "
-          f"landmark RMS {res['summary']['landmark_rms_mm']:.3f} mm")
+    print(
+        f"\nlandmarks only: rotation error {rot_lm:.3f} deg, translation error {shift_lm:.3f} mm, "
+        f"landmark RMS {res['summary']['landmark_rms_mm']:.3f} mm"
+    )
 
     panel.path.setText(str(tmp_path / "another_print.stl"))  # not the model the landmarks are on
     d.qtbot.mouseClick(panel.register, Qt.MouseButton.LeftButton)
@@ -209,8 +216,10 @@ def test_landmarks_by_clicking_register_the_print(case, tmp_path):
     assert s["method"] == "landmarks+icp" and s["passed"] and s["mad_mm"] < 0.1
     rot, shift = motion_error(np.asarray(res["matrix"]), MOTION, centre)
     assert rot < 0.5 and shift < 0.3, (rot, shift)
-    print(f"landmarks + ICP: rotation error {rot:.3f} deg, translation error {shift:.3f} mm, "
-          f"MAD {s['mad_mm']:.3f} mm, ICP RMS {s['icp_rms_mm']:.3f} mm")
+    print(
+        f"landmarks + ICP: rotation error {rot:.3f} deg, translation error {shift:.3f} mm, "
+        f"MAD {s['mad_mm']:.3f} mm, ICP RMS {s['icp_rms_mm']:.3f} mm"
+    )
     assert "validate" in [r.step for r in c.case.record]
 
     # the overlay: distance colouring with its colour bar, and the print registered onto the plan

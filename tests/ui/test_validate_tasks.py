@@ -24,8 +24,9 @@ def test_a_ct_of_the_print_is_segmented_filtered_and_written_for_the_views(tmp_p
     path = write_volume_file(ct, tmp_path / "print_ct.nrrd")
     stages: list[str] = []
     params = fast_filter_parameters().as_dict()
-    info = load_printed_surface(Task(lambda s, f: stages.append(s)), str(path), params,
-                                str(tmp_path / "surface.vtp"))
+    info = load_printed_surface(
+        Task(lambda s, f: stages.append(s)), str(path), params, str(tmp_path / "surface.vtp")
+    )
     assert info["source"] == "ct" and info["filter_parameters"]["resolution_mm"] == 1.5
     assert info["vertices"] > 1000 and info["name"] == "print_ct.nrrd"
     assert {"Segmenting the print", "Extracting the printed surface", "shrinkwrap"} <= set(stages)
@@ -46,10 +47,18 @@ def test_validate_in_tab_with_landmarks_loads_the_scan_and_writes_the_report(tmp
     lm_a = plan.vertices[idx]
     lm_b = apply_matrix(MOTION, lm_a)
     res = validate_in_tab(
-        Task(), planned=str(planned), printed=str(scan_path), surface=None,
-        landmarks_planned=lm_a.tolist(), landmarks_printed=lm_b.tolist(), refine=False,
-        tolerance_mm=1.0, filter_parameters=None, report_dir=str(tmp_path / "report"),
-        case_label="Case_tasks", surface_out=str(tmp_path / "printed.vtp"),
+        Task(),
+        planned=str(planned),
+        printed=str(scan_path),
+        surface=None,
+        landmarks_planned=lm_a.tolist(),
+        landmarks_printed=lm_b.tolist(),
+        refine=False,
+        tolerance_mm=1.0,
+        filter_parameters=None,
+        report_dir=str(tmp_path / "report"),
+        case_label="Case_tasks",
+        surface_out=str(tmp_path / "printed.vtp"),
     )
     s = res["summary"]
     assert s["method"] == "landmarks" and s["passed"] and s["printed_source"] == "mesh"

@@ -284,7 +284,7 @@ def test_scissors_in_the_3d_view_cut_along_the_line_of_sight(loaded):
     assert 0 < after < before
     # the cut runs along the view (front to back): a tunnel through the bone's whole depth, inside
     # the outline drawn (projected along y, the front view's line of sight)
-    (poly, direction, _eye), = drawn
+    ((poly, direction, _eye),) = drawn
     assert abs(direction[1]) > 0.99
     removed = np.argwhere(mask_before & ~c.labelmap.mask)[:, ::-1].astype(float)  # (i, j, k)
     pts = c.volume.index_to_physical(removed)
@@ -428,8 +428,13 @@ def test_dropping_a_dicom_folder_opens_it(window, phantom_dicom):
     d, w, c = window, window.w, window.c
     mime = QMimeData()
     mime.setUrls([QUrl.fromLocalFile(str(phantom_dicom))])
-    event = QDropEvent(QPointF(400, 300), Qt.DropAction.CopyAction, mime, Qt.MouseButton.LeftButton,
-                       Qt.KeyboardModifier.NoModifier)
+    event = QDropEvent(
+        QPointF(400, 300),
+        Qt.DropAction.CopyAction,
+        mime,
+        Qt.MouseButton.LeftButton,
+        Qt.KeyboardModifier.NoModifier,
+    )
     w.dropEvent(event)
     d.wait(lambda: c.volume is not None and not c.busy, 60, "the dropped CT")
     assert c.volume.array.shape == (152, 120, 120) and w.step == "view"
@@ -468,8 +473,9 @@ def test_session_folders_go_even_without_a_shutdown(tmp_path):
         # no shutdown(): the program just ends, as after an unhandled error
     )
     env = {**os.environ, "QT_QPA_PLATFORM": "offscreen", "ACETADESK_HOME": str(tmp_path / "home")}
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env,
-                         timeout=120, check=True).stdout.split()
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120, check=True
+    ).stdout.split()
     assert len(out) == 2 and all("acetadesk-" in f for f in out)
     assert not any(os.path.exists(f) for f in out)
 
@@ -481,8 +487,9 @@ def test_without_a_display_the_window_says_what_to_do(tmp_path):
 
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "QT_QPA_PLATFORM")}
     env["ACETADESK_HOME"] = str(tmp_path / "home")
-    run = subprocess.run([sys.executable, "-m", "acetadesk", "gui"], capture_output=True, text=True,
-                         env=env, timeout=120)
+    run = subprocess.run(
+        [sys.executable, "-m", "acetadesk", "gui"], capture_output=True, text=True, env=env, timeout=120
+    )
     assert run.returncode == 2
     assert run.stderr.strip().splitlines() == [run.stderr.strip()]  # one line
     assert "no display" in run.stderr and "xvfb-run" in run.stderr

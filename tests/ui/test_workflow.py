@@ -203,8 +203,9 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     assert "changed" in fp.advanced.toggle.text()
     stages: list[str] = []
     fractions: list[float] = []
-    c.progress.connect(lambda job, stage, f: (stages.append(stage), fractions.append(f))
-                       if job == "Surface filter" else None)
+    c.progress.connect(
+        lambda job, stage, f: (stages.append(stage), fractions.append(f)) if job == "Surface filter" else None
+    )
     qtbot.mouseClick(fp.run, Qt.MouseButton.LeftButton)
     d.wait(lambda: fp.bar.isVisible(), 10, "the filter's progress bar")
     d.wait(lambda: "shrinkwrap" in stages, 60, "the shrinkwrap stage")

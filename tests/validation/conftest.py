@@ -25,8 +25,9 @@ def rotation(axis: np.ndarray, angle_deg: float) -> np.ndarray:
     return np.eye(3) + np.sin(a) * kx + (1 - np.cos(a)) * kx @ kx
 
 
-def motion(axis: tuple[float, float, float], angle_deg: float,
-           shift: tuple[float, float, float]) -> np.ndarray:
+def motion(
+    axis: tuple[float, float, float], angle_deg: float, shift: tuple[float, float, float]
+) -> np.ndarray:
     """4x4 rigid motion."""
     m = np.eye(4)
     m[:3, :3] = rotation(np.array(axis), angle_deg)
@@ -34,8 +35,9 @@ def motion(axis: tuple[float, float, float], angle_deg: float,
     return m
 
 
-def motion_error(recovered_printed_to_planned: np.ndarray, planned_to_printed: np.ndarray,
-                 centre: np.ndarray) -> tuple[float, float]:
+def motion_error(
+    recovered_printed_to_planned: np.ndarray, planned_to_printed: np.ndarray, centre: np.ndarray
+) -> tuple[float, float]:
     """Rotation error (deg) and translation error at `centre` (mm) of a recovered registration."""
     t = recovered_printed_to_planned @ planned_to_printed  # identity when exact
     ang = float(np.degrees(np.arccos(np.clip((np.trace(t[:3, :3]) - 1) / 2, -1, 1))))

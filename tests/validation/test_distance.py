@@ -20,14 +20,14 @@ from .conftest import vtk_distances
 
 @pytest.fixture(scope="module")
 def sphere() -> TriangleMesh:
-    return TriangleMesh.from_polydata(pv.Sphere(radius=10.0, theta_resolution=120,
-                                                phi_resolution=60))
+    return TriangleMesh.from_polydata(pv.Sphere(radius=10.0, theta_resolution=120, phi_resolution=60))
 
 
 def test_distances_are_point_to_surface_not_point_to_point():
     # two big triangles: the query's nearest vertex is 10 mm away, the surface 1 mm
-    square = TriangleMesh(np.array([[-10, -10, 0], [10, -10, 0], [10, 10, 0], [-10, 10, 0]]),
-                          np.array([[0, 1, 2], [0, 2, 3]]))
+    square = TriangleMesh(
+        np.array([[-10, -10, 0], [10, -10, 0], [10, 10, 0], [-10, 10, 0]]), np.array([[0, 1, 2], [0, 2, 3]])
+    )
     d = SurfaceLocator(square).query(np.array([[0.3, 0.2, 1.0], [0.0, 0.0, -2.5]])).distances
     np.testing.assert_allclose(d, [1.0, 2.5])
 

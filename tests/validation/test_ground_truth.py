@@ -106,17 +106,19 @@ def filtered_truth():
     from acetadesk.surface.pipeline import FilterParameters, SurfaceFilter
 
     shell = TriangleMesh.from_polydata(
-        SurfaceFilter(FilterParameters()).run(bone_phantom().to_polydata()).shell)
+        SurfaceFilter(FilterParameters()).run(bone_phantom().to_polydata()).shell
+    )
     p, n = outer_point(shell, [0.5, -0.6, -0.4])
     blob_centre = p + 1.5 * n
     printed = union(shell, icosphere(blob_centre, BLOB_RADIUS_MM))
-    return Truth(shell.oriented_outward(), printed, blob_centre,
-                 vtk_distances(shell.vertices, printed))
+    return Truth(shell.oriented_outward(), printed, blob_centre, vtk_distances(shell.vertices, printed))
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not all(_have(m) for m in [*CT_PATH, "acetadesk.surface.pipeline"]),
-                    reason="the surface filter is not built yet")
+@pytest.mark.skipif(
+    not all(_have(m) for m in [*CT_PATH, "acetadesk.surface.pipeline"]),
+    reason="the surface filter is not built yet",
+)
 def test_ct_path_through_the_same_filter(filtered_truth, scanner_pose):
     ct = printed_ct(filtered_truth.scanned(scanner_pose), spacing_mm=CT_SPACING_MM, seed=3)
     res = validate(filtered_truth.planned, ct)

@@ -45,14 +45,23 @@ def test_fcsv_is_read_in_lps_whatever_system_it_was_saved_in(tmp_path, system, s
 def test_mrk_json_is_read_in_lps(tmp_path, system, stored):
     doc = {
         "@schema": "https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/"
-                   "Markups/Resources/Schema/markups-schema-v1.0.3.json#",
-        "markups": [{
-            "type": "Fiducial", "coordinateSystem": system, "coordinateUnits": "mm",
-            "controlPoints": [
-                {"id": str(i + 1), "label": f"P-{i + 1}", "position": list(p),
-                 "positionStatus": "defined"} for i, p in enumerate(stored)
-            ],
-        }],
+        "Markups/Resources/Schema/markups-schema-v1.0.3.json#",
+        "markups": [
+            {
+                "type": "Fiducial",
+                "coordinateSystem": system,
+                "coordinateUnits": "mm",
+                "controlPoints": [
+                    {
+                        "id": str(i + 1),
+                        "label": f"P-{i + 1}",
+                        "position": list(p),
+                        "positionStatus": "defined",
+                    }
+                    for i, p in enumerate(stored)
+                ],
+            }
+        ],
     }
     path = tmp_path / "a.mrk.json"
     path.write_text(json.dumps(doc))
@@ -109,11 +118,13 @@ def test_unequal_counts_say_what_to_do():
 
 @pytest.mark.parametrize(
     ("name", "text", "match"),
-    [("x.json", "{not json", "not valid JSON"),
-     ("x.json", '[[1, 2], [3, 4, 5]]', "three numbers"),
-     ("x.txt", "1,2,3", ".json, .mrk.json or .fcsv"),
-     ("x.fcsv", "# CoordinateSystem = IJK\n1,2,3,4\n", "not RAS or LPS"),
-     ("x.fcsv", "# columns = id,x,y,z\nF,1,two,3\n", "cannot read a point")],
+    [
+        ("x.json", "{not json", "not valid JSON"),
+        ("x.json", "[[1, 2], [3, 4, 5]]", "three numbers"),
+        ("x.txt", "1,2,3", ".json, .mrk.json or .fcsv"),
+        ("x.fcsv", "# CoordinateSystem = IJK\n1,2,3,4\n", "not RAS or LPS"),
+        ("x.fcsv", "# columns = id,x,y,z\nF,1,two,3\n", "cannot read a point"),
+    ],
 )
 def test_bad_files_give_a_clear_error(tmp_path, name, text, match):
     path = tmp_path / name

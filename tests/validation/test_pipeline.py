@@ -35,14 +35,13 @@ def test_scaling_is_used_only_when_asked(truth):
     lm = truth.planned.vertices[:: truth.planned.n_vertices // 10][:10]
     pairs = (lm, apply_matrix(pose, lm))
     scan = truth.printed.transformed(pose)
-    rigid = validate(truth.planned, scan, landmarks=pairs,
-                     settings=ValidationSettings(refine=False))
-    scaled = validate(truth.planned, scan, landmarks=pairs,
-                      settings=ValidationSettings(refine=False, allow_scaling=True))
+    rigid = validate(truth.planned, scan, landmarks=pairs, settings=ValidationSettings(refine=False))
+    scaled = validate(
+        truth.planned, scan, landmarks=pairs, settings=ValidationSettings(refine=False, allow_scaling=True)
+    )
     assert rigid.registration.scale == 1.0
     assert scaled.registration.scale == pytest.approx(1 / 1.02, rel=1e-6)
-    assert scaled.statistics.mad_mm == pytest.approx(float(np.abs(truth.distances).mean()),
-                                                     abs=0.01)
+    assert scaled.statistics.mad_mm == pytest.approx(float(np.abs(truth.distances).mean()), abs=0.01)
     assert rigid.statistics.mad_mm > scaled.statistics.mad_mm + 0.1
 
 

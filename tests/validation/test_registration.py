@@ -57,10 +57,12 @@ def test_a_mirror_is_never_returned():
 
 @pytest.mark.parametrize(
     ("points", "match"),
-    [(FIXED[:2], "at least 3"),
-     (np.outer(np.arange(6), [1.0, 2.0, 0.5]), "one line"),
-     (np.outer(np.arange(6), [1.0, 2.0, 0.5]) + RNG.normal(0, 0.05, (6, 3)), "one line"),
-     (np.zeros((4, 3)) + RNG.normal(0, 0.01, (4, 3)), "within 1 mm")],
+    [
+        (FIXED[:2], "at least 3"),
+        (np.outer(np.arange(6), [1.0, 2.0, 0.5]), "one line"),
+        (np.outer(np.arange(6), [1.0, 2.0, 0.5]) + RNG.normal(0, 0.05, (6, 3)), "one line"),
+        (np.zeros((4, 3)) + RNG.normal(0, 0.01, (4, 3)), "within 1 mm"),
+    ],
 )
 def test_degenerate_landmarks_are_refused(points, match):
     with pytest.raises(ValidationError, match=match):
@@ -107,8 +109,9 @@ def test_icp_ignores_a_missing_part_of_the_print(truth, scanner_pose):
     assert res.icp_inlier_fraction < 0.9  # the planned samples over the missing part were dropped
 
 
-@pytest.mark.parametrize("pose", [((0.3, -0.5, 0.8), 35.0), ((1.0, 1.0, 0.0), 150.0),
-                                  ((0.0, 0.0, 1.0), 180.0)])
+@pytest.mark.parametrize(
+    "pose", [((0.3, -0.5, 0.8), 35.0), ((1.0, 1.0, 0.0), 150.0), ((0.0, 0.0, 1.0), 180.0)]
+)
 def test_automatic_alignment_finds_large_motions(truth, pose):
     m = motion(pose[0], pose[1], (30.0, -12.0, 55.0))
     res = register(truth.planned, _locator(truth.scanned(m)))

@@ -352,8 +352,11 @@ class FilterPanel(QWidget):
         runs = [r for r in case.record if r.step == "filter"]
         # from the click to the shell on screen, as the status bar says; else the child's own total
         whole = runs[-1].duration_s if runs else rep.get("total_s")
-        took = (f"made in {whole:.0f}\u00a0s (the filter {stages:.0f}\u00a0s)" if whole
-                else f"filter {stages:.0f}\u00a0s")
+        took = (
+            f"made in {whole:.0f}\u00a0s (the filter {stages:.0f}\u00a0s)"
+            if whole
+            else f"filter {stages:.0f}\u00a0s"
+        )
         nb = "\u00a0"
         text = (
             f"Shell: {s.get('vertices', 0):,} vertices, {s.get('faces', 0):,} triangles, "

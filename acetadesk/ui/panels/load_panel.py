@@ -173,7 +173,8 @@ class LoadPanel(QWidget):
         sx, sy, sz = vol.spacing
         source = self.c.ct_path.name if self.c.ct_path is not None else ""  # on screen only
         self.ct_info.setText(
-            (f"{source}: " if source else "") + f"{i} x {j} x {k} voxels, {sx:.2f} x {sy:.2f} x {sz:.2f} mm"
+            (f"{source}: " if source else "")
+            + f"{i} x {j} x {k} voxels, {sx:.2f} x {sy:.2f} x {sz:.2f} mm"
             + (f"\n{len(vol.warnings)} warning(s): " + "; ".join(vol.warnings) if vol.warnings else "")
         )
         if self.c.case is not None and not self.label.hasFocus():

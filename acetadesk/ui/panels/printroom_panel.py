@@ -181,8 +181,9 @@ class PrintRoomPanel(QWidget):
         self.labels["elapsed"].setText(_clock(s["elapsed_s"]) if self.p.job_progress else "–")
         health = s["resends_per_1000"]
         self.labels["health"].setText(
-            "–" if state == "disconnected" else
-            f"{health:.1f} resends / 1000 lines" + (" (unreliable link)" if health > 100 else "")
+            "–"
+            if state == "disconnected"
+            else f"{health:.1f} resends / 1000 lines" + (" (unreliable link)" if health > 100 else "")
         )
         self.bar.setValue(int(s["fraction"] * 1000))
         printing = self.p.printing

@@ -26,8 +26,10 @@ TOOL_BUTTONS = {  # tool -> (text, tooltip)
     "scissors": ("Scissors", "Drag a closed outline on a slice: cut through the whole volume (S)"),
     "paint": ("Paint", "Drag on a slice to add to the segmentation (P)"),
     "erase": ("Erase", "Drag on a slice to remove from the segmentation (E)"),
-    "crop": ("Crop box", "Drag a rectangle on a slice to set the box in that plane, "
-             "or the box's handles in the 3D view (C)"),
+    "crop": (
+        "Crop box",
+        "Drag a rectangle on a slice to set the box in that plane, or the box's handles in the 3D view (C)",
+    ),
 }
 
 

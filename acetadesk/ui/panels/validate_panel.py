@@ -104,8 +104,10 @@ class ValidatePanel(QWidget):
         pick_file.clicked.connect(self._pick_file)
         pick_dir.clicked.connect(self._pick_dir)
         self.load = button(
-            "Load", "Show the printed model beside the plan to place landmarks (a CT is segmented "
-            "and filtered first)", name="button_validate_load",
+            "Load",
+            "Show the printed model beside the plan to place landmarks (a CT is segmented "
+            "and filtered first)",
+            name="button_validate_load",
         )
         self.load.clicked.connect(self.load_printed)
         bl.addWidget(self.path)
@@ -162,12 +164,15 @@ class ValidatePanel(QWidget):
         for r, (side, title) in enumerate((("planned", "Planned shell"), ("printed", "Printed model"))):
             grid.addWidget(QLabel(title), r, 0)
             for col, (what, tip) in enumerate(
-                (("Import...", "Read this model's landmarks: JSON, Slicer .fcsv or .mrk.json"),
-                 ("Export...", "Write this model's landmarks: Slicer .mrk.json, .fcsv or JSON"))
+                (
+                    ("Import...", "Read this model's landmarks: JSON, Slicer .fcsv or .mrk.json"),
+                    ("Export...", "Write this model's landmarks: Slicer .mrk.json, .fcsv or JSON"),
+                )
             ):
                 b = button(what, tip, name=f"button_landmarks_{what[:6].lower()}_{side}")
                 b.clicked.connect(
-                    (lambda _=False, s=side: self._import(s)) if col == 0
+                    (lambda _=False, s=side: self._import(s))
+                    if col == 0
                     else (lambda _=False, s=side: self._export(s))
                 )
                 grid.addWidget(b, r, col + 1)
@@ -221,8 +226,10 @@ class ValidatePanel(QWidget):
         self.open_report = button("Open the report", "The HTML report with the Table 2 row and pictures")
         self.open_report.setEnabled(False)
         self.open_report.clicked.connect(self._open_report)
-        self.save_report = button("Save the report...", "Copy the report folder (HTML, CSV, JSON, "
-                                  "pictures, coloured shell) into a folder you choose")
+        self.save_report = button(
+            "Save the report...",
+            "Copy the report folder (HTML, CSV, JSON, pictures, coloured shell) into a folder you choose",
+        )
         self.save_report.setEnabled(False)
         self.save_report.clicked.connect(self._save_report)
         bl.addWidget(row(self.open_report, self.save_report, stretch=True))
@@ -249,11 +256,18 @@ class ValidatePanel(QWidget):
         patient = getattr(c.volume, "patient", None)
         if path and patient is not None and path_reveals_identity(path, patient):
             path = None  # a path naming the patient stays out of the case (the user picks it again)
-        last = self.result["summary"] if self.result else (c.case.validation.get("last_result")
-                                                           if c.case is not None else None)
-        return {"landmarks": self.landmarks.to_json(), "printed_path": path,
-                "tolerance_mm": float(self.tolerance.value()), "refine": self.refine.isChecked(),
-                "last_result": last}
+        last = (
+            self.result["summary"]
+            if self.result
+            else (c.case.validation.get("last_result") if c.case is not None else None)
+        )
+        return {
+            "landmarks": self.landmarks.to_json(),
+            "printed_path": path,
+            "tolerance_mm": float(self.tolerance.value()),
+            "refine": self.refine.isChecked(),
+            "last_result": last,
+        }
 
     def _restore_from_case(self) -> None:
         """On opening a case: its landmarks, printed model and settings, as they were left."""
@@ -281,8 +295,9 @@ class ValidatePanel(QWidget):
         last = saved.get("last_result")
         if last:
             ok = bool(last.get("passed"))
-            self.verdict.setText(f"Last result (saved with the case): {'PASS' if ok else 'FAIL'}: "
-                                 f"{last.get('verdict', '')}")
+            self.verdict.setText(
+                f"Last result (saved with the case): {'PASS' if ok else 'FAIL'}: {last.get('verdict', '')}"
+            )
             self.verdict.setStyleSheet(f"font-weight: bold; color: {'#1a7f37' if ok else '#c00'};")
         else:
             self.verdict.setText("Not validated yet.")
@@ -295,8 +310,12 @@ class ValidatePanel(QWidget):
         super().showEvent(e)
         self._show_planned()
         # a reopened case: show its printed model again, so that its saved landmarks sit on it
-        if (self.printed_path and self.printed_surface is None and not self._running
-                and Path(self.printed_path).exists()):
+        if (
+            self.printed_path
+            and self.printed_surface is None
+            and not self._running
+            and Path(self.printed_path).exists()
+        ):
             self.load_printed()
 
     def _models_changed(self) -> None:
@@ -353,14 +372,18 @@ class ValidatePanel(QWidget):
         def job(task):
             import pyvista as pv
 
-            info = run_in_process(f"{TASKS}:load_printed_surface", task, printed=printed,
-                                  filter_parameters=params, out=out)
+            info = run_in_process(
+                f"{TASKS}:load_printed_surface", task, printed=printed, filter_parameters=params, out=out
+            )
             return info, pv.read(info["surface"])  # read here, not on the UI thread
 
         self._set_busy(True)
-        c.run_job("Loading the printed model", job,
-                  lambda r: (self._set_busy(False), self._printed_loaded(printed, *r)),
-                  on_fail=lambda: self._set_busy(False))
+        c.run_job(
+            "Loading the printed model",
+            job,
+            lambda r: (self._set_busy(False), self._printed_loaded(printed, *r)),
+            on_fail=lambda: self._set_busy(False),
+        )
 
     def _printed_loaded(self, printed: str, info: dict, mesh) -> None:
         new = self.printed_path is not None and printed != self.printed_path
@@ -474,8 +497,11 @@ class ValidatePanel(QWidget):
             num.setTextAlignment(Qt.AlignmentFlag.AlignCenter)
             num.setBackground(QBrush(QColor(pair_colour_hex(r))))
             num.setForeground(QBrush(QColor("white")))
-            items = [num, QTableWidgetItem(_xyz(pr.planned) or "click on the plan"),
-                     QTableWidgetItem(_xyz(pr.printed) or "click on the print")]
+            items = [
+                num,
+                QTableWidgetItem(_xyz(pr.planned) or "click on the plan"),
+                QTableWidgetItem(_xyz(pr.printed) or "click on the print"),
+            ]
             for k, side in ((1, "planned"), (2, "printed")):
                 if pr.get(side) is None:
                     items[k].setForeground(QBrush(QColor("#999")))
@@ -571,9 +597,18 @@ class ValidatePanel(QWidget):
 
             write_planned()  # a big shell's STL takes a moment: not on the UI thread
             res = run_in_process(
-                f"{TASKS}:validate_in_tab", task, planned=planned, printed=printed, surface=surface,
-                landmarks_planned=lm_a, landmarks_printed=lm_b, refine=refine, tolerance_mm=tol,
-                filter_parameters=params, report_dir=report_dir, case_label=label,
+                f"{TASKS}:validate_in_tab",
+                task,
+                planned=planned,
+                printed=printed,
+                surface=surface,
+                landmarks_planned=lm_a,
+                landmarks_printed=lm_b,
+                refine=refine,
+                tolerance_mm=tol,
+                filter_parameters=params,
+                report_dir=report_dir,
+                case_label=label,
                 surface_out=surface_out,
             )
             # meshes are read here, off the UI thread: the distance-coloured shell (point data
@@ -594,8 +629,13 @@ class ValidatePanel(QWidget):
             c.case.record_step(
                 "validate",
                 started,
-                {"tolerance_mm": tol, "printed": Path(printed).name, "method": s.get("method"),
-                 "landmark_pairs": 0 if pairs is None else len(pairs[0]), "refine": refine},
+                {
+                    "tolerance_mm": tol,
+                    "printed": Path(printed).name,
+                    "method": s.get("method"),
+                    "landmark_pairs": 0 if pairs is None else len(pairs[0]),
+                    "refine": refine,
+                },
                 {k: s.get(k) for k in ("mad_mm", "max_mm", "registration_rms_mm", "passed")},
             )
             c.schedule_autosave()

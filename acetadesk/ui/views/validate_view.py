@@ -131,8 +131,13 @@ class ValidateViews(QWidget):
         from pyvistaqt import QtInteractor
 
         self.plotter = QtInteractor(
-            self, shape=(1, 2), auto_update=False, multi_samples=0, border=True,
-            border_color="#555566", border_width=2,
+            self,
+            shape=(1, 2),
+            auto_update=False,
+            multi_samples=0,
+            border=True,
+            border_color="#555566",
+            border_width=2,
         )
         self.plotter.setAcceptDrops(False)
         self.plotter.setObjectName("validate_plotter")
@@ -154,8 +159,12 @@ class ValidateViews(QWidget):
                 # a rotating interactor style grabs the focus: passive observers still hear the
                 # moves and the release (the press is ours to abort when it grabs a landmark)
                 iren.GetCommand(self._tags[ev]).PassiveObserverOn()
-        for ev in ("MouseWheelForwardEvent", "MouseWheelBackwardEvent", "MiddleButtonPressEvent",
-                   "RightButtonPressEvent"):
+        for ev in (
+            "MouseWheelForwardEvent",
+            "MouseWheelBackwardEvent",
+            "MiddleButtonPressEvent",
+            "RightButtonPressEvent",
+        ):
             iren.GetCommand(iren.AddObserver(ev, self._on_touch, 10.0)).PassiveObserverOn()
         iren.AddObserver("KeyPressEvent", self._on_key, 10.0)
         self._rebuild()
@@ -309,8 +318,13 @@ class ValidateViews(QWidget):
                 continue
             self._text("Planned shell" if side == "planned" else "Printed model (its own position)")
             actor = p.add_mesh(
-                mesh, color=PLANNED if side == "planned" else PRINTED, name="vv_model",
-                reset_camera=False, render=False, pickable=True, **_shading(mesh),
+                mesh,
+                color=PLANNED if side == "planned" else PRINTED,
+                name="vv_model",
+                reset_camera=False,
+                render=False,
+                pickable=True,
+                **_shading(mesh),
             )
             self._model_actors[side] = actor
             if not self._camera_set[side]:
@@ -325,12 +339,26 @@ class ValidateViews(QWidget):
         p.subplot(0, 0)
         self._text("Planned shell: distance to the print")
         p.add_mesh(
-            res["mesh"], scalars="distance_mm", cmap="coolwarm", clim=(lo, hi), name="vv_distance",
-            reset_camera=False, render=False, pickable=False,
+            res["mesh"],
+            scalars="distance_mm",
+            cmap="coolwarm",
+            clim=(lo, hi),
+            name="vv_distance",
+            reset_camera=False,
+            render=False,
+            pickable=False,
             scalar_bar_args={
-                "title": "distance to the print (mm)", "vertical": False, "n_labels": 5,
-                "fmt": "%.1f", "position_x": 0.15, "position_y": 0.015, "width": 0.7, "height": 0.08,
-                "title_font_size": 14, "label_font_size": 12, "color": "#dddddd",
+                "title": "distance to the print (mm)",
+                "vertical": False,
+                "n_labels": 5,
+                "fmt": "%.1f",
+                "position_x": 0.15,
+                "position_y": 0.015,
+                "width": 0.7,
+                "height": 0.08,
+                "title_font_size": 14,
+                "label_font_size": 12,
+                "color": "#dddddd",
             },
             **_shading(res["mesh"]),
         )
@@ -341,13 +369,26 @@ class ValidateViews(QWidget):
         p.subplot(0, 1)
         self._text("Registered: planned (bone) and print (blue)")
         if self.models["planned"] is not None:
-            p.add_mesh(self.models["planned"], color=PLANNED, name="vv_overlay_planned",
-                       reset_camera=False, render=False, pickable=False,
-                       **_shading(self.models["planned"]))
+            p.add_mesh(
+                self.models["planned"],
+                color=PLANNED,
+                name="vv_overlay_planned",
+                reset_camera=False,
+                render=False,
+                pickable=False,
+                **_shading(self.models["planned"]),
+            )
         if self.models["printed"] is not None:
-            actor = p.add_mesh(self.models["printed"], color=PRINTED, opacity=0.6,
-                               name="vv_overlay_printed", reset_camera=False, render=False,
-                               pickable=False, **_shading(self.models["printed"]))
+            actor = p.add_mesh(
+                self.models["printed"],
+                color=PRINTED,
+                opacity=0.6,
+                name="vv_overlay_printed",
+                reset_camera=False,
+                render=False,
+                pickable=False,
+                **_shading(self.models["printed"]),
+            )
             actor.user_matrix = res["matrix"]
             # where the two surfaces coincide the print wins the depth test (no z-fighting speckle)
             actor.mapper.SetResolveCoincidentTopologyToPolygonOffset()
@@ -406,8 +447,11 @@ class ValidateViews(QWidget):
         if self.mode == "overlay" and self._result is not None:
             m = self._result["matrix"]
             mapped = [(i, p @ m[:3, :3].T + m[:3, 3], c) for i, p, c in self._landmarks["printed"]]
-            jobs = [(0, self._landmarks["planned"], 1.0, True), (1, self._landmarks["planned"], 1.0, True),
-                    (1, mapped, 0.6, False)]
+            jobs = [
+                (0, self._landmarks["planned"], 1.0, True),
+                (1, self._landmarks["planned"], 1.0, True),
+                (1, mapped, 0.6, False),
+            ]
         else:
             jobs = [(0, self._landmarks["planned"], 1.0, True), (1, self._landmarks["printed"], 1.0, True)]
         for k, items, scale, labelled in jobs:
@@ -448,11 +492,17 @@ class ValidateViews(QWidget):
                     ren.AddActor(text)
                     actors.append(text)
                 self._marker_actors.append((ren, actors))
-                self.markers.append({
-                    "view": side, "index": i, "position": np.asarray(point, float),
-                    "colour": tuple(colour), "label": str(i + 1) if labelled else "",
-                    "selected": selected, "registered": not labelled,
-                })
+                self.markers.append(
+                    {
+                        "view": side,
+                        "index": i,
+                        "position": np.asarray(point, float),
+                        "colour": tuple(colour),
+                        "label": str(i + 1) if labelled else "",
+                        "selected": selected,
+                        "registered": not labelled,
+                    }
+                )
 
     # --- picking ------------------------------------------------------------------------------------
     def _side_at(self, x: float, y: float) -> str | None:

@@ -111,13 +111,19 @@ class View3D(QWidget):
         if showing_ct:
             # Before any segmentation: the CT's bone as it is (femoral head, sacrum and all), greyer
             # than the segmentation, so that it is not taken for it.
-            p.add_mesh(ct, color=CT_BONE, name="ct_preview", smooth_shading=True, reset_camera=False,
-                       render=False)
+            p.add_mesh(
+                ct, color=CT_BONE, name="ct_preview", smooth_shading=True, reset_camera=False, render=False
+            )
         lm = self.c.labelmap
         pending = lm is not None and lm.voxel_count > 0  # segmented; its 3D view is being made
-        self._set_hint((f"3D view: the CT at {self.c.ct_preview_hu:g} HU and above "
-                        + ("(the segmentation follows)" if pending else "(not yet segmented)"))
-                       if showing_ct else "")
+        self._set_hint(
+            (
+                f"3D view: the CT at {self.c.ct_preview_hu:g} HU and above "
+                + ("(the segmentation follows)" if pending else "(not yet segmented)")
+            )
+            if showing_ct
+            else ""
+        )
         if shell is not None and shell.n_points:
             p.add_mesh(
                 shell,
@@ -292,8 +298,14 @@ class View3D(QWidget):
         box = tuple(float(v) for v in c.crop_box)
         if self._box_widget is None:
             self._box_widget = self.plotter.add_box_widget(
-                self._box_moved, bounds=box, factor=1.0, rotation_enabled=False,
-                color="#ffcc33", pass_widget=True, interaction_event="end")
+                self._box_moved,
+                bounds=box,
+                factor=1.0,
+                rotation_enabled=False,
+                color="#ffcc33",
+                pass_widget=True,
+                interaction_event="end",
+            )
         elif box != self._box_shown:
             self._box_widget.PlaceWidget(box)
         self._box_shown = box

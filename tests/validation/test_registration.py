@@ -116,7 +116,9 @@ def test_automatic_alignment_finds_large_motions(truth, pose):
     m = motion(pose[0], pose[1], (30.0, -12.0, 55.0))
     res = register(truth.planned, _locator(truth.scanned(m)))
     rot, tr = motion_error(res.matrix, m, truth.planned.area_centroid())
-    assert res.method == "principal-axes+icp"
+    # A cup is nearly symmetric about its axis: from "no motion" the coarse ICP can reach the same
+    # 180-degree answer as a principal-axes start (scores equal to 1e-6 mm), so either may win.
+    assert res.method in {"principal-axes+icp", "identity+icp"}
     assert rot < 0.5 and tr < 0.3
     assert len(res.candidates) >= 5
 

@@ -2,7 +2,7 @@
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test lint bench bundle deb gui clean
+.PHONY: setup demo test test-fast lint lock bench bundle deb gui clean
 
 setup:
 	./scripts/setup.sh
@@ -14,6 +14,12 @@ test: setup
 	$(BIN)/ruff check acetadesk tests bench scripts packaging
 	$(BIN)/ruff format --check acetadesk tests bench scripts packaging
 	$(BIN)/python -m pytest -q
+
+test-fast: setup
+	$(BIN)/python -m pytest -q -x -m "not gui and not slow"
+
+lock: setup
+	./scripts/lock.sh
 
 lint: setup
 	$(BIN)/ruff check acetadesk tests bench scripts packaging

@@ -12,6 +12,7 @@ from PySide6.QtCore import QTimer
 from PySide6.QtWidgets import QApplication
 
 from acetadesk.paths import user_data_dir
+from acetadesk.ui import gc_guard
 
 _handler: logging.Handler | None = None
 
@@ -81,6 +82,7 @@ def make_app(argv: list[str] | None = None) -> QApplication:
     app.setStyle("Fusion")
     setup_logging()
     sys.excepthook = _excepthook
+    gc_guard.install(app)  # no Qt object may be finalised by the collector off this thread
     return app  # type: ignore[return-value]
 
 

@@ -29,7 +29,7 @@ from acetadesk.imaging.volume import Volume
 from acetadesk.progress import Task
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.surface.pipeline import FilterParameters
-from acetadesk.ui.workers import Job, JobRunner
+from acetadesk.ui.workers import Job, JobRunner, weak_callback
 
 log = logging.getLogger(__name__)
 
@@ -81,7 +81,7 @@ class Controller(QObject):
         super().__init__(parent)
         self.jobs = JobRunner(serial=True, parent=self)
         self.previews = JobRunner(serial=True, parent=self)
-        self.jobs.changed.connect(lambda: self.busyChanged.emit(self.busy))
+        self.jobs.changed.connect(self._jobs_changed)
         self.display = Display()
         self.filter_parameters = FilterParameters()
         self.volume: Volume | None = None
@@ -122,6 +122,12 @@ class Controller(QObject):
         # The CT readers (pydicom, SimpleITK) take ~0.3 s to import: do it in the background soon
         # after start-up, so the first "open" neither waits for it nor stalls the window.
         QTimer.singleShot(WARM_UP_DELAY_MS, self, self._warm_up)  # not after this object is gone
+
+    def _jobs_changed(self) -> None:
+        self.busyChanged.emit(self.busy)
+
+    def _mask_edited(self, _labelmap: LabelMap) -> None:
+        self.maskChanged.emit()
 
     def _warm_up(self) -> None:
         if not self.jobs.busy:  # a running load imports the readers itself
@@ -269,7 +275,7 @@ class Controller(QObject):
         self._set_volume(volume)
         self.ct_path, self.series_uid = path, series_uid
         self.labelmap = LabelMap(volume)
-        self.labelmap.subscribe(lambda _lm: self.maskChanged.emit())
+        self.labelmap.subscribe(weak_callback(self._mask_edited))
         self.case = case_mod.Case(
             label=case_mod.default_label(),
             ct=case_mod.CtReference.of(volume, path, series_uid),
@@ -327,7 +333,7 @@ class Controller(QObject):
         self.ct_path = Path(c.ct.path) if c.ct and c.ct.path else opened.folder
         self.series_uid = c.ct.series_uid if c.ct else None
         self.labelmap = lm
-        lm.subscribe(lambda _lm: self.maskChanged.emit())
+        lm.subscribe(weak_callback(self._mask_edited))
         self._saved_revision = lm.revision
         self.models = {k: v for k, v in models.items() if v is not None}
         if "shell" in self.models:

@@ -70,7 +70,7 @@ class PrintController(QObject):
         super().__init__(parent)
         self.session = session  # the main Controller (None in the print-room monitor)
         self.jobs = JobRunner(serial=True, parent=self)
-        self.jobs.changed.connect(lambda: self.busyChanged.emit(self.busy))
+        self.jobs.changed.connect(self._jobs_changed)
         self.profile_id: str | None = None
         self.estimates: dict[str, dict] = {}
         self.refusals: dict[str, str] = {}
@@ -104,6 +104,9 @@ class PrintController(QObject):
     def busy(self) -> bool:
         """True while estimating or slicing."""
         return self.jobs.busy
+
+    def _jobs_changed(self) -> None:
+        self.busyChanged.emit(self.busy)
 
     def _run(self, name: str, fn, on_done) -> Job:
         job = Job(name, fn)

@@ -9,9 +9,12 @@ starved. A job's `fn` must not touch widgets.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 import traceback
+import warnings
+import weakref
 from collections.abc import Callable
 from typing import Any
 
@@ -55,6 +58,25 @@ class Job(QRunnable):
             self._last = (now, stage)
             self.signals.progress.emit(stage, float(fraction))
 
+    def release(self) -> None:
+        """Drop the work and every slot once the job is over (on the UI thread).
+
+        The slots and `fn` are closures over the window's objects, which keep the job: without
+        this each finished job would leave a reference cycle holding Qt objects for the collector.
+        """
+        self.fn = _finished_job
+        for signal in (
+            self.signals.progress,
+            self.signals.done,
+            self.signals.failed,
+            self.signals.cancelled,
+            self.signals.finished,
+        ):
+            with warnings.catch_warnings():  # PySide warns when nothing was connected
+                warnings.simplefilter("ignore", RuntimeWarning)
+                with contextlib.suppress(RuntimeError, TypeError):
+                    signal.disconnect()
+
     def cancel(self) -> None:
         """Ask the task to stop at its next progress check."""
         self.task.cancel.cancel()
@@ -94,6 +116,10 @@ class Job(QRunnable):
             self.signals.finished.emit()
 
 
+def _finished_job(task: Task) -> None:
+    raise RuntimeError("a job runs once")
+
+
 class JobRunner(QObject):
     """A queue of jobs on one pool; `serial=True` runs them one after another (edits, saves).
 
@@ -112,14 +138,17 @@ class JobRunner(QObject):
     def start(self, job: Job) -> Job:
         """Queue a job; it is forgotten when it finishes."""
         self.active.append(job)
-        job.signals.finished.connect(lambda: self._forget(job))
+        job.signals.finished.connect(self._finished)  # a bound slot: no closure holding the job
         self.pool.start(job)
         self.changed.emit()
         return job
 
-    def _forget(self, job: Job) -> None:
-        if job in self.active:
-            self.active.remove(job)
+    def _finished(self) -> None:
+        sender = self.sender()
+        for job in list(self.active):
+            if job.signals is sender:
+                self.active.remove(job)
+                job.release()
         self.changed.emit()
 
     @property
@@ -135,3 +164,19 @@ class JobRunner(QObject):
     def wait(self, timeout_ms: int = 30000) -> bool:
         """Block until every job finished (shutdown and tests)."""
         return self.pool.waitForDone(timeout_ms)
+
+
+def weak_callback(method: Callable[..., Any]) -> Callable[..., None]:
+    """A callback for a core object's listeners that does not keep the method's owner alive.
+
+    A label map that calls back a Qt object which holds the label map is a reference cycle with a
+    QObject in it; this breaks it (the call does nothing once the owner is gone).
+    """
+    ref = weakref.WeakMethod(method)  # type: ignore[arg-type]
+
+    def call(*args: Any) -> None:
+        bound = ref()
+        if bound is not None:
+            bound(*args)
+
+    return call

@@ -1,7 +1,10 @@
 """Fixtures of the GUI tests: a small phantom CT, the real window under Xvfb, waits and screenshots.
 
 The window is closed (and its 3D plotter with it) in teardown: a leaked plotter crashes the next
-test. Every GUI test carries a timeout so that a hung event loop fails instead of stalling CI.
+test. Every test here carries a timeout with pytest-timeout's "thread" method: a GUI thread blocked
+in a C mutex (a deadlock) cannot be interrupted by the default "signal" method, the thread method
+dumps every thread's stack and ends the process, so that a hang is a failure with its stacks
+instead of a stalled CI run. The core tests elsewhere keep the configured method.
 """
 
 from __future__ import annotations
@@ -13,8 +16,32 @@ from pathlib import Path
 
 import pytest
 
+HERE = Path(__file__).resolve().parent
 SCREENSHOTS = "screenshots"
 PHANTOM_SPACING_MM = (1.5, 1.5, 1.5)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Every test under tests/ui times out with the "thread" method (its own timeout is kept)."""
+    for item in items:
+        if HERE not in item.path.parents:
+            continue  # the hook sees the whole session's items
+        marker = item.get_closest_marker("timeout")
+        timeout = None
+        if marker is not None:
+            timeout = marker.kwargs.get("timeout", marker.args[0] if marker.args else None)
+        if timeout is None:
+            timeout = float(config.getini("timeout") or 0)
+        item.add_marker(pytest.mark.timeout(timeout, method="thread"), append=False)
+
+
+@pytest.fixture(scope="package", autouse=True)
+def _normal_collector_after_gui_tests():
+    """The window's GUI-thread collector stops after these tests: the core tests get Python's own."""
+    yield
+    from acetadesk.ui import gc_guard
+
+    gc_guard.uninstall()
 
 
 @pytest.fixture(scope="session")

@@ -49,7 +49,9 @@ def format_listing(series: list[SeriesInfo], show_patient: bool = False, root: P
     """The table printed by `acetadesk series`."""
     rows = [("#", "series", "modality", "description", "images", "spacing mm", "folder", "usable")]
     for i, s in enumerate(series):
-        if s.is_volume:
+        if s.not_ct_reason:  # PET, MR, NM...: values are not Hounsfield units
+            state = f"no: {s.not_ct_reason}"
+        elif s.is_volume:
             state = "yes" + (f" ({'; '.join(w.split(':')[0] for w in s.warnings)})" if s.warnings else "")
         else:
             state = f"no: {s.reason}"
@@ -98,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
             f"No DICOM series under {folder} ({scan.files_seen} files, "
             f"{scan.non_dicom} not DICOM, {len(scan.unreadable)} damaged)."
         )
-    usable = sum(s.is_volume and s.modality == "CT" for s in scan.series)
+    usable = sum(s.is_ct_volume for s in scan.series)
     print(
         f"{len(scan.series)} series under {folder} ({usable} usable CT volume{'s' if usable != 1 else ''}):"
     )

@@ -73,6 +73,18 @@ class SeriesInfo:
         return len(self.files)
 
     @property
+    def is_ct_volume(self) -> bool:
+        """A usable volume of CT images (values in HU): the only kind chosen without being named."""
+        return self.is_volume and self.modality == "CT"
+
+    @property
+    def not_ct_reason(self) -> str:
+        """Why a readable volume is still not usable as a CT, e.g. 'PT, not a CT'; '' for CT."""
+        if not self.is_volume or self.modality == "CT":
+            return ""
+        return f"{self.modality or 'modality not recorded'}, not a CT"
+
+    @property
     def sop_class_name(self) -> str:
         """Readable SOP class, e.g. 'CT Image Storage'."""
         return UID(self.sop_class_uid).name if self.sop_class_uid else "unknown SOP class"

@@ -20,7 +20,7 @@ def describe_series(series: list[SeriesInfo]) -> str:
     """One line per series: index, modality, description, images and why it is refused."""
     lines = []
     for i, s in enumerate(series):
-        state = "usable" if s.is_volume else f"refused: {s.reason}"
+        state = "usable" if s.is_ct_volume else f"refused: {s.reason or s.not_ct_reason}"
         desc = f' "{s.description}"' if s.description else ""
         lines.append(f"[{i}] {s.modality or '?'}{desc}, {s.n_images} images: {state}")
     return "; ".join(lines)
@@ -44,7 +44,7 @@ def choose_series(
         if not usable:
             raise LoadError(matches[0].refusal())
         return max(usable, key=lambda s: s.n_images)
-    candidates = [s for s in series if s.is_volume and s.modality == "CT"]
+    candidates = [s for s in series if s.is_ct_volume]
     if not candidates and len(series) == 1 and not series[0].is_volume:
         raise LoadError(series[0].refusal())
     if not candidates:
@@ -96,7 +96,7 @@ def load_dicom_folder(
             info = choose_series(scan.series, series_uid, str(folder))
     except LoadError as exc:
         raise LoadError(f"{exc} {damaged}." if damaged else str(exc)) from None
-    others = [s for s in scan.series if s is not info and s.is_volume and s.modality == "CT"]
+    others = [s for s in scan.series if s is not info and s.is_ct_volume]
     volume = read_series(info, task)
     if damaged:
         volume.warnings.append(damaged)

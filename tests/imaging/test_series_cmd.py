@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import pydicom
 import pytest
+from pydicom.uid import MRImageStorage, PositronEmissionTomographyImageStorage
 
 from acetadesk.cli import main
+from acetadesk.errors import LoadError
+from acetadesk.imaging.load import load_ct
 
 from .conftest import PATIENT, make_volume
 
@@ -61,3 +65,50 @@ def test_another_file_asks_for_its_folder(write_series, tmp_path, capsys):
         f"acetadesk: {files[0].name} is a file: give the folder that holds the "
         f"DICOM series (e.g. {files[0].resolve().parent}).\n"
     )
+
+
+def _retag(files: list, modality: str, sop_class: str) -> None:
+    """Make a written CT series another modality, as a PET/CT or MR scanner would store it."""
+    for path in files:
+        ds = pydicom.dcmread(path)
+        ds.Modality = modality
+        ds.SOPClassUID = ds.file_meta.MediaStorageSOPClassUID = sop_class
+        ds.save_as(path)
+
+
+def test_pet_and_mr_are_listed_as_not_ct_and_never_chosen(write_series, tmp_path, capsys):
+    root = tmp_path / "petct"
+    ct, _ = write_series(make_volume(shape_kji=(6, 8, 8)), folder=root / "ct", series_number=1)
+    _, pet = write_series(
+        make_volume(shape_kji=(20, 8, 8)), folder=root / "pet", series_description="PET AC", series_number=2
+    )
+    _retag(pet, "PT", PositronEmissionTomographyImageStorage)
+    _, mr = write_series(
+        make_volume(shape_kji=(16, 8, 8)), folder=root / "mr", series_description="T1", series_number=3
+    )
+    _retag(mr, "MR", MRImageStorage)
+
+    assert main(["series", str(root)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == f"3 series under {root} (1 usable CT volume):"
+    assert lines[2].split()[2] == "CT" and lines[2].endswith("  yes")
+    assert lines[3].split()[2] == "PT" and lines[3].endswith("  no: PT, not a CT")
+    assert lines[4].split()[2] == "MR" and lines[4].endswith("  no: MR, not a CT")
+
+    vol = load_ct(root)  # the CT, though the PET and the MR have more slices
+    assert vol.same_grid(ct) and not any("usable CT series" in w for w in vol.warnings)
+
+    (root / "ct").rename(tmp_path / "ct-elsewhere")
+    with pytest.raises(LoadError) as exc:
+        load_ct(root)
+    assert str(exc.value).startswith(f"No usable CT series in {root}.")
+    assert '"PET AC", 20 images: refused: PT, not a CT' in str(exc.value)
+
+
+def test_shared_petct_example_is_its_ct_part(shared_data, capsys):
+    folder = shared_data / "totalseg-example/example_ct_dicom"  # the CT of a Siemens PET/CT
+    modalities = {pydicom.dcmread(p, stop_before_pixels=True).Modality for p in folder.iterdir()}
+    assert modalities == {"CT"}
+    assert main(["series", str(folder)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].endswith("(1 usable CT volume):") and lines[2].endswith("  yes")

@@ -40,7 +40,7 @@ from acetadesk.ui.panels.segment_panel import SegmentPanel
 from acetadesk.ui.panels.validate_panel import ValidatePanel, validation_available
 from acetadesk.ui.panels.view_panel import ViewPanel
 from acetadesk.ui.print_controller import PrintController
-from acetadesk.ui.settings import Settings
+from acetadesk.ui.settings import Settings, first_window_size
 from acetadesk.ui.views.slice_view import SliceView
 from acetadesk.ui.views.view3d import View3D
 
@@ -66,6 +66,12 @@ TOOL_KEYS = {
     "C": "crop",
 }
 VOLUME_FILTER = "CT volumes (*.nii *.nii.gz *.nrrd *.nhdr *.mha *.mhd *.dcm);;All files (*)"
+
+
+VIEW3D_WIDTH_SHARE = 0.6
+"""The 3D view's share of the top row of views (the axial slice has the rest)."""
+TOP_ROW_HEIGHT_SHARE = 0.58
+"""The top row's (axial and 3D) share of the views' height."""
 
 
 class MainWindow(QMainWindow):
@@ -234,10 +240,13 @@ class MainWindow(QMainWindow):
         self._inner = (top, bottom)
         for s in (top, bottom, self.grid):
             s.setChildrenCollapsible(False)
-        # four equal panes (axial | 3D over coronal | sagittal), as in Slicer's four-up layout;
-        # a layout the user dragged is restored from the settings later
-        for s in (top, bottom, self.grid):
-            s.setSizes([1000, 1000])
+        # axial | 3D over coronal | sagittal, as in Slicer's four-up layout, but with the 3D view
+        # (where the bone, the shell and the bed are judged) wider and the top row taller; the
+        # splitters keep these proportions as the window grows, and a layout the user dragged is
+        # restored from the settings later
+        top.setSizes([round(1000 * (1 - VIEW3D_WIDTH_SHARE)), round(1000 * VIEW3D_WIDTH_SHARE)])
+        bottom.setSizes([1000, 1000])
+        self.grid.setSizes([round(1000 * TOP_ROW_HEIGHT_SHARE), round(1000 * (1 - TOP_ROW_HEIGHT_SHARE))])
         self.center = QStackedWidget()
         self.center.addWidget(self.grid)
         self.room = PrintRoomPanel(self.printing)
@@ -367,8 +376,8 @@ class MainWindow(QMainWindow):
     def _restore_settings(self) -> None:
         s = self.settings
         geo = s.get_bytes("window/geometry")
-        if geo is not None:
-            self.restoreGeometry(geo)
+        if geo is None or not self.restoreGeometry(geo):
+            self._first_geometry()
         for key, split in (
             ("window/main", self.main_split),
             ("window/grid", self.grid),
@@ -397,6 +406,18 @@ class MainWindow(QMainWindow):
         flavor.setCurrentIndex(max(0, flavor.findData(s.get("printer/flavor", "marlin"))))
         self.panels["load"].set_recent(s.recent())
         self._fill_recent_menu()
+
+    def _first_geometry(self) -> None:
+        """The first start: maximised on a laptop-sized screen, else most of it, centred."""
+        area = self.screen().availableGeometry()
+        size = first_window_size(area.width(), area.height())
+        if size is None:  # un-maximised, it still fits the screen
+            w, h = min(self.width(), area.width() * 9 // 10), min(self.height(), area.height() * 9 // 10)
+            self.resize(w, h)
+            self.setWindowState(self.windowState() | Qt.WindowState.WindowMaximized)
+            return
+        self.resize(*size)
+        self.move(area.center() - self.rect().center())
 
     def save_settings(self) -> None:
         """Window layout, display, thresholds, printer choices."""

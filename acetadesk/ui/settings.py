@@ -15,6 +15,18 @@ from acetadesk.paths import user_config_dir
 
 MAX_RECENT = 8
 
+MAXIMISE_BELOW_PX = (1920, 1150)
+"""A screen whose free area is narrower or lower than this starts the window maximised."""
+FIRST_SIZE_FRACTION = 0.85
+"""On a larger screen the first window takes this fraction of the free area, centred."""
+
+
+def first_window_size(available_w: int, available_h: int) -> tuple[int, int] | None:
+    """The window's size on its first start on a screen with this free area; None: maximised."""
+    if available_w < MAXIMISE_BELOW_PX[0] or available_h < MAXIMISE_BELOW_PX[1]:
+        return None
+    return round(available_w * FIRST_SIZE_FRACTION), round(available_h * FIRST_SIZE_FRACTION)
+
 
 class Settings:
     """Typed access to the program's QSettings."""

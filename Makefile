@@ -2,7 +2,7 @@
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test lint bench bundle deb gui clean
+.PHONY: setup demo test lint bench bundle deb gui clean screenshots
 
 setup:
 	./scripts/setup.sh
@@ -31,6 +31,14 @@ bundle: setup
 deb: bundle
 	./packaging/build_deb.sh
 	./packaging/check_deb.sh
+
+# docs/screenshots from the full-size sample case in the real window (minutes: the filter and
+# CuraEngine at full size); the slices of a real CT too when ../shared/data has one, into out/
+# (its terms forbid redistribution: never committed)
+REAL_CT := ../shared/data/pelvic-fracture-001/001_pelvis_bone_only.nii.gz
+screenshots: setup
+	$(BIN)/python scripts/update_screenshots.py
+	if [ -f $(REAL_CT) ]; then $(BIN)/python scripts/update_screenshots.py --ct $(REAL_CT) --out out/screenshots-real; fi
 
 clean:
 	rm -rf out build dist .pytest_cache tests/_artifacts

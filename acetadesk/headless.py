@@ -15,12 +15,14 @@ import pyvista as pv
 
 from acetadesk import __version__
 from acetadesk.errors import SegmentationError
+from acetadesk.files_atomic import atomic_write
 from acetadesk.imaging.volume import Volume
 from acetadesk.progress import Task
 from acetadesk.segmentation import crop, islands
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.segmentation.threshold import BONE_LOWER_HU, threshold_mask
-from acetadesk.surface.mesh import extract_surface, mesh_stats, write_mesh
+from acetadesk.surface.mesh import extract_surface, mesh_stats
+from acetadesk.surface.mesh_files import write_model
 from acetadesk.surface.pipeline import FilterParameters, FilterResult, SurfaceFilter, peak_memory_mb
 
 
@@ -47,6 +49,18 @@ class PipelineOutcome:
     timings_s: dict[str, float] = field(default_factory=dict)
 
 
+def _missing_label_message(labels: np.ndarray, wanted: int) -> str:
+    """'label 99 is not in the mask (labels present: 1, 2, 3)'."""
+    present = [int(v) for v in np.unique(labels) if v > 0] if labels.dtype.kind in "iub" else []
+    if not present and labels.dtype.kind == "f":
+        present = [float(v) for v in np.unique(labels) if v > 0][:20]
+    shown = ", ".join(f"{v:g}" for v in present[:20]) + (", ..." if len(present) > 20 else "")
+    return (
+        f"label {wanted} is not in the mask (labels present: {shown or 'none, every voxel is 0'}); "
+        "give one of those with --label"
+    )
+
+
 def segment(volume: Volume, options: SegmentationOptions, task: Task | None = None) -> LabelMap:
     """Threshold (or take a label volume), crop, then keep the seed's piece or all large pieces."""
     task = task or Task()
@@ -60,6 +74,10 @@ def segment(volume: Volume, options: SegmentationOptions, task: Task | None = No
             )
         arr = options.mask.array
         mask = arr == options.mask_label if options.mask_label is not None else arr > 0
+        if options.mask_label is not None and not mask.any():
+            raise SegmentationError(_missing_label_message(arr, options.mask_label))
+        if options.mask_label is None and not mask.any():
+            raise SegmentationError("the mask holds no labelled voxel (every value is 0); check the file")
         labelmap.set_mask(mask, "Mask" + (f" label {options.mask_label}" if options.mask_label else ""))
     else:
         labelmap.set_mask(threshold_mask(volume, options.lower_hu, options.upper_hu), "Threshold")
@@ -92,6 +110,10 @@ def run_pipeline(
     t0 = time.perf_counter()
     segmented = extract_surface(labelmap.mask, volume)
     timings["mesh_extraction"] = time.perf_counter() - t0
+    if segmented.n_points:
+        from acetadesk.surface.job_memory import check_filter_memory
+
+        check_filter_memory(segmented.bounds, parameters)
     t0 = time.perf_counter()
     result = SurfaceFilter(parameters).run(segmented, task)
     timings["filter"] = time.perf_counter() - t0
@@ -106,15 +128,18 @@ def write_outputs(
     source: dict,
     intermediates_dir: Path | None = None,
 ) -> dict:
-    """Write the shell, the segmented model, the JSON report and optionally the intermediate surfaces."""
-    write_mesh(outcome.result.shell, shell_path)
+    """Write the shell, the segmented model, the JSON report and optionally the intermediate surfaces.
+
+    Each file is written atomically: a previous file at a target stays whole until its new one is.
+    """
+    write_model(outcome.result.shell, shell_path)
     if segmented_path is not None:
-        write_mesh(outcome.segmented, segmented_path)
+        write_model(outcome.segmented, segmented_path)
     if intermediates_dir is not None:
         intermediates_dir.mkdir(parents=True, exist_ok=True)
         for name, mesh in outcome.result.intermediates.items():
-            write_mesh(mesh, intermediates_dir / f"{name}.vtp")
-        write_mesh(outcome.result.surface, intermediates_dir / "surface.vtp")
+            write_model(mesh, intermediates_dir / f"{name}.vtp")
+        write_model(outcome.result.surface, intermediates_dir / "surface.vtp")
     report = {
         "acetadesk_version": __version__,
         "source": source,
@@ -130,6 +155,5 @@ def write_outputs(
         "peak_memory_mb": round(peak_memory_mb(), 1),
     }
     if report_path is not None:
-        report_path.parent.mkdir(parents=True, exist_ok=True)
-        report_path.write_text(json.dumps(report, indent=2))
+        atomic_write(report_path, json.dumps(report, indent=2))
     return report

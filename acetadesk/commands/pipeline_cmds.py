@@ -205,6 +205,30 @@ def _source_record(volume, args: argparse.Namespace) -> dict:
     }
 
 
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Every file the command will write can be written: said before the CT is read.
+
+    A folder that does not exist is refused (with what to do), not created: a typing slip in
+    `--out` must not scatter folders. `--intermediates` names a folder, which is created inside
+    an existing one.
+    """
+    from acetadesk.files_atomic import check_writable
+
+    targets = [("--out", args.out), ("--segmented-out", args.segmented_out), ("--report", args.report)]
+    for option, target in targets:
+        if target:
+            check_writable(target, option)
+    if args.intermediates:
+        folder = Path(args.intermediates)
+        check_writable(folder / "surface.vtp", "--intermediates", create_folder=folder.parent.is_dir())
+    named = [Path(t).resolve() for _, t in targets if t]
+    if len(set(named)) < len(named):
+        raise AcetaDeskError("--out, --segmented-out and --report must name different files")
+    source = Path(args.input).resolve()
+    if source in named:
+        raise AcetaDeskError(f"{Path(args.input).name} is the input: write the outputs to other files")
+
+
 def cmd_filter(args: argparse.Namespace) -> int:
     """CT (or a label volume) in, shell STL and report out."""
     from acetadesk.imaging.files import read_volume_file
@@ -216,6 +240,7 @@ def cmd_filter(args: argparse.Namespace) -> int:
     for target in (args.out, args.segmented_out):
         if target and Path(target).suffix.lower() not in MESH_SUFFIXES:
             raise MeshError(f"cannot write {Path(target).name}: use one of {MESH_FORMATS}")
+    _check_outputs(args)
     seed = _parse_point(args.seed) if args.seed else None
     crop = parse_box(args.crop) if args.crop else None
     if crop is not None and not all(

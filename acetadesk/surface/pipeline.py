@@ -56,19 +56,33 @@ class FilterParameters:
     min_opening_mm: float = 3.0
 
     def validate(self) -> None:
-        """Raise FilterError with a plain reason when a value cannot work."""
+        """Raise FilterError with a plain reason when a value cannot work.
+
+        Every value must be a finite number inside its range (`PARAMETER_RANGES`), iterations
+        whole numbers; then the pairs that depend on each other are checked.
+        """
+        from acetadesk.surface.parameter_ranges import PARAMETER_RANGES
+
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name in ("projection_min_mm", "offset_mm", "min_opening_mm"):
-                if value < 0:
-                    raise FilterError(f"{f.name} must not be negative (got {value})")
-                if not math.isfinite(value):  # nan and inf pass the comparison above
-                    raise FilterError(f"{f.name} must be a finite number (got {value})")
-            elif f.name.startswith("iterations"):
-                if int(value) != value or value < 0:
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise FilterError(f"{f.name} must be a number (got {value!r})")
+            if not math.isfinite(value):
+                raise FilterError(f"{f.name} must be a finite number (got {value})")
+            if f.name.startswith("iterations") and int(value) != value:
+                raise FilterError(f"{f.name} must be a whole number >= 0 (got {value})")
+            limits = PARAMETER_RANGES.get(f.name)
+            if limits is None:
+                if value <= 0:
+                    raise FilterError(f"{f.name} must be a positive number (got {value})")
+            elif not limits.contains(value):
+                if f.name.startswith("iterations") and value < 0:
                     raise FilterError(f"{f.name} must be a whole number >= 0 (got {value})")
-            elif not (value > 0 and math.isfinite(value)):
-                raise FilterError(f"{f.name} must be a positive number (got {value})")
+                if value < 0 and limits.minimum == 0:
+                    raise FilterError(f"{f.name} must not be negative (got {value})")
+                if value <= 0 and limits.minimum > 0 and not f.name.startswith("iterations"):
+                    raise FilterError(f"{f.name} must be a positive number (got {value})")
+                raise FilterError(f"{f.name} must be from {limits.text()} (got {value:g})")
         if self.projection_max_mm <= self.projection_min_mm:
             raise FilterError("the projection maximum must be larger than the minimum")
         if self.subdivide_edge_mm >= self.edge_threshold_mm:

@@ -1,0 +1,163 @@
+"""Writing output files so that a crash, a kill or a full disk never leaves half a file.
+
+Every file the program makes for the user goes through `atomic_output`: the content is written to a
+hidden temporary name in the target's own folder, flushed to the disk (`fsync`), then moved over the
+target with `os.replace`, which is atomic on one file system. A previous file at the target stays as
+it was until the new one is complete; on any error the temporary file is removed.
+
+`check_writable` is called before long work, so an unwritable or missing folder is said in one
+sentence before the filter or the slicer runs, not after.
+"""
+
+from __future__ import annotations
+
+import errno
+import getpass
+import os
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from acetadesk.errors import ExportError
+
+TEMP_PREFIX = ".acetadesk-tmp-"
+"""Temporary files beside a target start with this (hidden on Unix; easy to recognise and remove)."""
+
+
+def current_user() -> str:
+    """The name of the user the program runs as (for 'permission denied' messages)."""
+    try:
+        return getpass.getuser()
+    except Exception:  # no name for this uid (containers): the number says it
+        return f"uid {os.getuid()}" if hasattr(os, "getuid") else "this user"
+
+
+def permission_message(path: str | os.PathLike[str], doing: str = "read") -> str:
+    """'Permission denied: cannot read FILE as user NAME; ...' in the program's words."""
+    return (
+        f"Permission denied: cannot {doing} {path} as user {current_user()}; "
+        "change its permissions or run as a user who may."
+    )
+
+
+def _disk_full(exc: OSError) -> bool:
+    return exc.errno in (errno.ENOSPC, getattr(errno, "EDQUOT", -1), errno.EFBIG)
+
+
+def write_error(path: Path, exc: OSError) -> ExportError:
+    """An OSError while writing `path`, said as one sentence (the previous file is kept)."""
+    kept = " The previous file there is unchanged." if path.exists() else ""
+    if _disk_full(exc):
+        return ExportError(f"Cannot write {path}: the disk is full. Free some space and run again.{kept}")
+    if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+        return ExportError(permission_message(path.parent, "write into") + kept)
+    return ExportError(f"Cannot write {path}: {exc.strerror or exc}.{kept}")
+
+
+def check_writable(path: str | os.PathLike[str], option: str = "--out", create_folder: bool = False) -> Path:
+    """Make sure a file can be written at `path` before the work that makes it starts.
+
+    The folder must exist (or is created when `create_folder`), be a folder and be writable by
+    this user; an existing target must be a file. Raises ExportError naming what to do.
+    """
+    path = Path(path).expanduser()
+    folder = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise ExportError(f"{option} {path} is a folder; give a file name inside it.")
+    if not folder.exists():
+        if not create_folder:
+            raise ExportError(
+                f"{option} {path}: the folder {folder} does not exist; create it first "
+                "(mkdir -p) or choose another folder."
+            )
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise write_error(path, exc) from exc
+    if not folder.is_dir():
+        raise ExportError(f"{option} {path}: {folder} is a file, not a folder.")
+    probe = folder / f"{TEMP_PREFIX}probe-{uuid.uuid4().hex[:8]}"
+    try:
+        fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        os.close(fd)
+        os.unlink(probe)
+    except PermissionError as exc:
+        raise ExportError(permission_message(folder, "write into")) from exc
+    except OSError as exc:
+        if exc.errno == errno.EROFS:
+            raise ExportError(
+                f"{option} {path}: {folder} is on a read-only disk; choose another folder."
+            ) from exc
+        raise write_error(path, exc) from exc
+    if path.exists() and not os.access(path, os.W_OK) and not os.access(folder, os.W_OK):
+        raise ExportError(permission_message(path, "replace"))
+    return path
+
+
+def _fsync_file(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _fsync_folder(folder: Path) -> None:
+    """Make the rename itself durable (POSIX); a no-op where folders cannot be opened."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def temp_path_for(path: Path) -> Path:
+    """A fresh hidden name beside `path`, keeping its suffixes (writers choose the format by them)."""
+    return path.with_name(f"{TEMP_PREFIX}{uuid.uuid4().hex[:8]}-{path.name}")
+
+
+@contextmanager
+def atomic_output(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield a temporary path beside `path`; on success it is fsynced and moved onto `path`.
+
+    On any error (or Ctrl+C) the temporary file is removed and `path` keeps its previous content.
+    OSErrors (disk full, permission denied) become ExportError with one sentence.
+    """
+    path = Path(path)
+    tmp = temp_path_for(path)
+    try:
+        yield tmp
+        if not tmp.exists():
+            raise ExportError(f"Cannot write {path}: the writer produced no file.")
+        _fsync_file(tmp)
+        os.replace(tmp, path)
+        _fsync_folder(path.parent)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise write_error(path, exc) from exc
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def atomic_write(path: str | os.PathLike[str], data: bytes | str, encoding: str = "utf-8") -> Path:
+    """Write bytes or text to `path` atomically (temporary name, fsync, rename)."""
+    path = Path(path)
+    payload = data.encode(encoding) if isinstance(data, str) else data
+    with atomic_output(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(payload)
+    return path
+
+
+def atomic_write_with(path: str | os.PathLike[str], writer: Callable[[Path], object]) -> Path:
+    """Let `writer(tmp)` write the file (a library's save function), then move it onto `path`."""
+    path = Path(path)
+    with atomic_output(path) as tmp:
+        writer(tmp)
+    return path

@@ -57,6 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
+    _route_library_logs()
     try:
         status = _run(args)
     except BrokenPipeError:
@@ -93,6 +94,41 @@ def _run(args: argparse.Namespace) -> int:
 
         return open_window(sample=False)
     return int(args.func(args) or 0)
+
+
+def cli_log_file():
+    """The command line's log file (library messages; no patient data), or None if unwritable."""
+    from acetadesk.paths import user_data_dir
+
+    try:
+        folder = user_data_dir() / "logs"
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    return folder / "acetadesk-cli.log"
+
+
+_library_handler: logging.Handler | None = None
+
+
+def _route_library_logs() -> None:
+    """pydicom's and ITK's messages go to the log file, never to the user's terminal."""
+    global _library_handler
+    from acetadesk.imaging.itk_log import route_library_logs
+
+    if _library_handler is None:
+        path = cli_log_file()
+        if path is not None:
+            _library_handler = logging.FileHandler(path, delay=True, encoding="utf-8")
+            _library_handler.setFormatter(
+                logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s")
+            )
+        else:
+            _library_handler = logging.NullHandler()
+        itk = logging.getLogger("acetadesk.itk")
+        itk.propagate = False
+        itk.addHandler(_library_handler)
+    route_library_logs(_library_handler)
 
 
 def _stdout_gone() -> bool:

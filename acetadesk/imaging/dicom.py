@@ -27,6 +27,7 @@ from acetadesk.imaging.geometry import (
     StackRefusal,
     analyse_stack,
     orientation_difference_deg,
+    unit_orientation,
 )
 from acetadesk.imaging.resample import regular_grid
 from acetadesk.imaging.volume import PatientInfo, Volume
@@ -102,17 +103,28 @@ class DicomScan:
     non_dicom: int = 0
     directory_files: int = 0
     unreadable: list[Path] = field(default_factory=list)
+    denied: list[Path] = field(default_factory=list)  # files or folders this user may not read
 
 
 # ---------------------------------------------------------------------------------------------
 # discovery
 
 
-def _walk(folder: Path, recursive: bool) -> list[Path]:
+def _walk(folder: Path, recursive: bool, denied: list[Path] | None = None) -> list[Path]:
+    """Files under `folder`; folders that cannot be listed go to `denied` (never silently skipped)."""
+    denied = denied if denied is not None else []
     if not recursive:
-        return sorted(p for p in folder.iterdir() if p.is_file())
+        try:
+            return sorted(p for p in folder.iterdir() if p.is_file())
+        except PermissionError:
+            denied.append(folder)
+            return []
     files = []
-    for root, dirs, names in os.walk(folder):
+
+    def on_error(exc: OSError) -> None:
+        denied.append(Path(exc.filename) if exc.filename else folder)
+
+    for root, dirs, names in os.walk(folder, onerror=on_error):
         dirs.sort()
         files.extend(Path(root) / n for n in sorted(names))
     return files
@@ -124,8 +136,9 @@ def scan_folder(
     """Discover the DICOM series in `folder` (and its subfolders), reading headers only."""
     task = task or Task()
     folder = Path(folder)
-    paths = _walk(folder, recursive)
-    scan = DicomScan(series=[], files_seen=len(paths))
+    denied: list[Path] = []
+    paths = _walk(folder, recursive, denied)
+    scan = DicomScan(series=[], files_seen=len(paths), denied=denied)
     groups: dict[str, list[SliceHeader]] = {}
     patients: dict[str, PatientInfo] = {}
     for i, path in enumerate(paths):
@@ -133,6 +146,9 @@ def scan_folder(
             task.report("Searching DICOM files", i / max(1, len(paths)))
         if path.name.upper() == "DICOMDIR":
             scan.directory_files += 1
+            continue
+        if not os.access(path, os.R_OK) and path.is_file():
+            scan.denied.append(path)
             continue
         if not looks_like_dicom(path):
             scan.non_dicom += 1
@@ -191,6 +207,11 @@ def _image_problem(h: SliceHeader) -> str:
         return "these are localizer (scout) images, not a CT volume"
     if h.samples_per_pixel != 1:
         return "colour images, not a CT volume"
+    if h.orientation is not None:
+        try:
+            unit_orientation(h.orientation)
+        except StackRefusal as exc:
+            return f"{exc}: the slices cannot be placed in space; export the series again"
     if h.frames > 1:
         return (
             "multi-frame (enhanced) images are not supported; export the series as classic "
@@ -278,6 +299,9 @@ def _series_from_headers(headers: list[SliceHeader], patient: PatientInfo) -> li
             info.reason = str(exc)
         else:
             info.is_volume = True
+            too_large = _too_large(stack)
+            if too_large:
+                info.is_volume, info.reason = False, too_large
             info.files = [stack[i].path for i in geom.order]
             info.headers = [stack[i] for i in geom.order]
             info.slice_step = float(np.median(np.diff(geom.offsets_mm)))
@@ -289,6 +313,24 @@ def _series_from_headers(headers: list[SliceHeader], patient: PatientInfo) -> li
         info.reason = problem
         infos.append(info)
     return infos
+
+
+def _too_large(headers: Sequence[SliceHeader]) -> str:
+    """Why a stack's declared size cannot be read on this machine now, or ''."""
+    from acetadesk.imaging.volume_headers import READ_COPIES
+    from acetadesk.memory_budget import budget_bytes, gib
+
+    h0 = headers[0]
+    per_slice = h0.rows * h0.columns
+    needed = per_slice * len(headers) * 2 * READ_COPIES + per_slice * 8 * 2  # int16 stack + one HU slice
+    budget = budget_bytes()
+    if needed <= budget:
+        return ""
+    return (
+        f"the images declare {h0.columns} x {h0.rows} pixels x {len(headers)} slices, which needs about "
+        f"{gib(needed)} of memory to read, but {gib(budget)} is free (if the size is real, export a "
+        "smaller region; otherwise the headers are damaged)"
+    )
 
 
 def _analyse(headers: Sequence[SliceHeader]) -> StackGeometry:
@@ -316,6 +358,15 @@ def _read_pixels(header: SliceHeader, info: SeriesInfo) -> np.ndarray:
     try:
         ds = pydicom.dcmread(header.path, force=not has_preamble(header.path))
         pixels = ds.pixel_array
+    except PermissionError as exc:
+        from acetadesk.files_atomic import permission_message
+
+        raise LoadError(permission_message(header.path)) from exc
+    except MemoryError as exc:
+        raise LoadError(
+            f"The pixels of {header.path.name} in {info.label()} do not fit the memory free now "
+            f"({header.columns} x {header.rows} declared); export a smaller region."
+        ) from exc
     except Exception as exc:
         name = header.path.name
         ts = UID(header.transfer_syntax).name if header.transfer_syntax else "unknown"

@@ -18,7 +18,10 @@ import numpy as np
 import SimpleITK as sitk
 
 from acetadesk.errors import ExportError, LoadError
+from acetadesk.files_atomic import atomic_output, permission_message
+from acetadesk.imaging.itk_log import quiet_itk
 from acetadesk.imaging.volume import Volume
+from acetadesk.imaging.volume_headers import check_declared_volume, check_spacing
 
 log = logging.getLogger(__name__)
 
@@ -122,10 +125,16 @@ def read_volume_file(path: str | os.PathLike[str], hu: bool = False) -> Volume:
     path = Path(path)
     if not path.is_file():
         raise LoadError(f"No such file: {path}.")
+    if not os.access(path, os.R_OK):
+        raise LoadError(permission_message(path))
+    check_declared_volume(path)
     if volume_suffix(path) in (".nii", ".nii.gz"):
         _check_nifti_complete(path)
     try:
-        img = sitk.ReadImage(str(path))
+        with quiet_itk():
+            img = sitk.ReadImage(str(path))
+    except MemoryError as exc:
+        raise LoadError(f"{path.name} is too large to read into the memory free now; crop it first.") from exc
     except RuntimeError as exc:
         log.debug("SimpleITK could not read %s: %s", path.name, exc)
         raise LoadError(
@@ -142,6 +151,7 @@ def read_volume_file(path: str | os.PathLike[str], hu: bool = False) -> Volume:
         raise LoadError(
             f"{path.name} is a {img.GetDimension()}D image of size {img.GetSize()}; a CT volume is 3D."
         )
+    check_spacing(img.GetSpacing(), path.name)
     volume = Volume.from_sitk(_as_hu_image(img) if hu else img, source=str(path))
     if not np.allclose(volume.direction.T @ volume.direction, np.eye(3), atol=1e-4):
         raise LoadError(f"{path.name} has a non-orthonormal direction matrix (sheared grid).")
@@ -157,8 +167,16 @@ def write_volume_file(volume: Volume, path: str | os.PathLike[str]) -> Path:
     if not path.parent.is_dir():
         raise ExportError(f"Cannot write {path.name}: the folder {path.parent} does not exist.")
     compress = suffix in (".nii.gz", ".nrrd", ".mha")
+    if suffix == ".mhd":  # the voxels go to a .raw file beside it, which a rename would orphan
+        try:
+            with quiet_itk():
+                sitk.WriteImage(volume.to_sitk(), str(path), useCompression=compress)
+        except RuntimeError as exc:
+            raise ExportError(f"Cannot write {path}: {str(exc).strip().splitlines()[-1][:200]}") from exc
+        return path
     try:
-        sitk.WriteImage(volume.to_sitk(), str(path), useCompression=compress)
+        with atomic_output(path) as tmp, quiet_itk():
+            sitk.WriteImage(volume.to_sitk(), str(tmp), useCompression=compress)
     except RuntimeError as exc:
         raise ExportError(f"Cannot write {path}: {str(exc).strip().splitlines()[-1][:200]}") from exc
     return path

@@ -136,10 +136,14 @@ def analyse_stack(slices: Sequence[SlicePlacement], tilt_tag_deg: float | None =
     if len({(s.rows, s.columns) for s in slices}) > 1:
         raise StackRefusal("images of different sizes")
     spacings = np.array([s.pixel_spacing for s in slices], float)
+    if not (np.isfinite(spacings).all() and spacings.min() > 0):  # before comparing: -0.7 = -0.7
+        bad = spacings[~(np.isfinite(spacings) & (spacings > 0)).all(axis=1)][0]
+        raise StackRefusal(
+            f"PixelSpacing is zero or negative ({bad[1]:g} mm between rows, {bad[0]:g} mm between "
+            "columns): the size of the images is unknown; export the series again"
+        )
     if np.ptp(spacings, axis=0).max() > 1e-4 * spacings.max():
         raise StackRefusal("images with different PixelSpacing")
-    if spacings.min() <= 0:
-        raise StackRefusal("PixelSpacing is zero or negative")
 
     ref = slices[0].orientation
     worst = max(orientation_difference_deg(ref, s.orientation) for s in slices)  # type: ignore[arg-type]

@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 from acetadesk.errors import LoadError
+from acetadesk.files_atomic import permission_message
 from acetadesk.imaging.dicom import DicomScan, SeriesInfo, read_series, scan_folder
 from acetadesk.imaging.dicom_header import read_header
 from acetadesk.imaging.files import read_volume_file, volume_suffix
@@ -78,6 +79,9 @@ def load_dicom_folder(
 ) -> Volume:
     """Discover the series in `folder` and read the chosen one."""
     scan = scan_folder(folder, task, recursive=only_file is None)
+    if scan.denied:
+        more = f" (and {len(scan.denied) - 1} more)" if len(scan.denied) > 1 else ""
+        raise LoadError(permission_message(scan.denied[0]) + more)
     if not scan.series:
         raise LoadError(_no_dicom_message(folder, scan))
     damaged = ""
@@ -121,8 +125,16 @@ def _is_dicom_file(path: Path) -> bool:
 def load_ct(path: str | os.PathLike[str], series_uid: str | None = None, task: Task | None = None) -> Volume:
     """Open a CT from a DICOM folder (searched recursively), a DICOM file or a volume file."""
     path = Path(path).expanduser()
+    try:
+        path.stat()
+    except PermissionError as exc:
+        raise LoadError(permission_message(path)) from exc
+    except OSError:
+        pass
     if not path.exists():
         raise LoadError(f"No such file or folder: {path}. Check the path.")
+    if not os.access(path, os.R_OK | (os.X_OK if path.is_dir() else 0)):
+        raise LoadError(permission_message(path))
     if path.is_dir():
         return load_dicom_folder(path, series_uid, task)
     if volume_suffix(path):

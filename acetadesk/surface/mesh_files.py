@@ -93,7 +93,9 @@ def _check_binary_stl(path: Path) -> None:
             if b"facet" in (head + rest).lower() or size < STL_HEADER_BYTES:
                 return  # ASCII STL
     if len(head) < STL_HEADER_BYTES:
-        raise MeshError(f"{path.name} is cut short ({size} bytes, less than an STL header); export it again.")
+        raise MeshError(
+            f"{path.name} is not an STL model ({size} bytes, shorter than an STL header); export the model again."
+        )
     count = struct.unpack("<I", head[80:84])[0]
     needed = STL_HEADER_BYTES + STL_TRIANGLE_BYTES * count
     if count == 0:

@@ -2,16 +2,12 @@
 
 from __future__ import annotations
 
-import warnings
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pyvista as pv
 import scipy.sparse as sp
-from vtkmodules.vtkCommonCore import vtkObject, vtkOutputWindow, vtkStringOutputWindow
 
 from acetadesk.errors import MeshError
 
@@ -143,46 +139,17 @@ class TriangleMesh:
 
 
 def load_mesh(path: str | Path) -> TriangleMesh:
-    """Read an STL/PLY/OBJ/VTP/VTK surface in mm, or raise MeshError with what to do."""
+    """Read an STL/PLY/OBJ/VTP/VTK surface in mm by the program's one model reader (the same rules
+    as `slice` and `estimate`), or raise MeshError with what to do."""
+    from acetadesk.surface.mesh_files import read_model_arrays
+
     p = Path(path)
-    if not p.is_file():
-        raise MeshError(f"No mesh file at {p}; check the path.")
-    if p.suffix.lower() not in MESH_SUFFIXES:
+    if p.is_file() and p.suffix.lower() not in MESH_SUFFIXES:
         raise MeshError(f"{p.name}: unknown mesh format; use one of {', '.join(MESH_SUFFIXES)}.")
-    try:
-        with quiet_vtk():
-            data = pv.read(str(p))
-    except Exception as exc:  # VTK readers raise many types
-        raise MeshError(f"{p.name} could not be read as a mesh ({_first_line(exc)}).") from exc
-    if data is not None and not isinstance(data, pv.PolyData):
-        data = data.extract_surface()
-    if data is None or data.n_cells == 0:
-        raise MeshError(f"{p.name} holds no faces; export the model again as a surface mesh.")
-    return TriangleMesh.from_polydata(data)
+    points, faces = read_model_arrays(p)
+    return TriangleMesh(points, faces).without_degenerate_faces()
 
 
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__
-
-
-@contextmanager
-def quiet_vtk() -> Iterator[vtkStringOutputWindow]:
-    """Keep VTK's error and warning text (a reader's dozens of lines on a broken file) off stderr.
-
-    VTK's global warning display is off and its output window is one that only collects the text
-    (yielded, for whoever wants it); both are restored afterwards. pyvista's UserWarning about a
-    failed read is suppressed too: the caller turns a failed or empty read into one plain message.
-    """
-    previous_window = vtkOutputWindow.GetInstance()
-    previous_display = vtkObject.GetGlobalWarningDisplay()
-    collector = vtkStringOutputWindow()
-    vtkOutputWindow.SetInstance(collector)
-    vtkObject.GlobalWarningDisplayOff()
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            yield collector
-    finally:
-        vtkObject.SetGlobalWarningDisplay(previous_display)
-        vtkOutputWindow.SetInstance(previous_window)

@@ -30,6 +30,7 @@ from acetadesk.validation.distance import (
 )
 from acetadesk.validation.geometry import MESH_SUFFIXES, TriangleMesh, apply_matrix, load_mesh
 from acetadesk.validation.landmarks import Landmarks, pair_landmarks
+from acetadesk.validation.pairing import check_printed_near_plan, check_sizes_match
 from acetadesk.validation.registration import IcpSettings, RegistrationResult, register
 
 
@@ -228,10 +229,12 @@ def validate(
             pa, pb = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
         pairs = (pa, pb)
 
+    check_sizes_match(plan, print_mesh)
     t0 = time.perf_counter()
     locator = SurfaceLocator(print_mesh)
     reg = register(plan, locator, pairs, settings.refine, settings.allow_scaling, settings.icp, task)
     timings["registration_s"] = time.perf_counter() - t0
+    check_printed_near_plan(plan, print_mesh, np.linalg.inv(reg.matrix), settings.tolerance_mm)
 
     t0 = time.perf_counter()
     task.report("Measuring distances", 0.0)

@@ -207,8 +207,9 @@ def test_a_text_file_named_stl_is_one_line_without_vtk_noise(case_files, tmp_pat
     )
     assert proc.returncode == 2
     assert proc.stderr == (
-        "acetadesk: fake.stl holds no faces; export the model again as a surface mesh.\n"
-    )  # no vtkSTLReader lines, no UserWarning
+        "acetadesk: fake.stl is not an STL model (19 bytes, shorter than an STL header); "
+        "export the model again.\n"
+    )  # no vtkSTLReader lines, no UserWarning (the one model reader's words since issue 12)
     assert proc.stdout == ""
 
 
@@ -218,8 +219,8 @@ def test_quiet_vtk_restores_vtk_output(tmp_path):
     from acetadesk.validation.geometry import load_mesh
 
     window, display = vtkOutputWindow.GetInstance(), vtkObject.GetGlobalWarningDisplay()
-    (tmp_path / "empty.ply").write_bytes(b"")
-    with pytest.raises(MeshError, match=r"empty\.ply (holds no faces|could not be read)"):
+    (tmp_path / "empty.ply").write_bytes(b"ply\nformat nonsense\nend_header\n")  # VTK gets to read it
+    with pytest.raises(MeshError, match=r"empty\.ply (holds no (faces|triangles)|could not be read)"):
         load_mesh(tmp_path / "empty.ply")
     assert vtkOutputWindow.GetInstance() is window and vtkObject.GetGlobalWarningDisplay() == display
 

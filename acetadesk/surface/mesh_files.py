@@ -94,7 +94,8 @@ def _check_binary_stl(path: Path) -> None:
                 return  # ASCII STL
     if len(head) < STL_HEADER_BYTES:
         raise MeshError(
-            f"{path.name} is not an STL model ({size} bytes, shorter than an STL header); export the model again."
+            f"{path.name} is not an STL model ({size} bytes, shorter than an STL header); "
+            "export the model again."
         )
     count = struct.unpack("<I", head[80:84])[0]
     needed = STL_HEADER_BYTES + STL_TRIANGLE_BYTES * count

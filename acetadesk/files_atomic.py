@@ -27,10 +27,37 @@ TEMP_PREFIX = ".acetadesk-tmp-"
 
 def current_user() -> str:
     """The name of the user the program runs as (for 'permission denied' messages)."""
+    if hasattr(os, "geteuid"):  # the effective user decides what may be read, whatever $USER says
+        try:
+            import pwd
+
+            return pwd.getpwuid(os.geteuid()).pw_name
+        except (ImportError, KeyError):  # no name for this uid (containers): the number says it
+            return f"uid {os.geteuid()}"
     try:
         return getpass.getuser()
-    except Exception:  # no name for this uid (containers): the number says it
-        return f"uid {os.getuid()}" if hasattr(os, "getuid") else "this user"
+    except Exception:
+        return "this user"
+
+
+def may_read(path: str | os.PathLike[str]) -> bool:
+    """True when this process may read the file (or list the folder) at `path`.
+
+    Tried, not asked: `os.access` answers for the real user, and root's answer is always yes.
+    """
+    path = Path(path)
+    try:
+        if path.is_dir():
+            with os.scandir(path):
+                pass
+        else:
+            with open(path, "rb"):
+                pass
+    except PermissionError:
+        return False
+    except OSError:
+        return True  # missing or otherwise broken: not a question of permission
+    return True
 
 
 def permission_message(path: str | os.PathLike[str], doing: str = "read") -> str:
@@ -62,6 +89,13 @@ def check_writable(path: str | os.PathLike[str], option: str = "--out", create_f
     this user; an existing target must be a file. Raises ExportError naming what to do.
     """
     path = Path(path).expanduser()
+    try:
+        return _check_writable(path, option, create_folder)
+    except PermissionError as exc:  # a folder on the way that this user may not enter
+        raise ExportError(permission_message(path, "write")) from exc
+
+
+def _check_writable(path: Path, option: str, create_folder: bool) -> Path:
     folder = path.parent if str(path.parent) else Path(".")
     if path.is_dir():
         raise ExportError(f"{option} {path} is a folder; give a file name inside it.")
@@ -90,8 +124,6 @@ def check_writable(path: str | os.PathLike[str], option: str = "--out", create_f
                 f"{option} {path}: {folder} is on a read-only disk; choose another folder."
             ) from exc
         raise write_error(path, exc) from exc
-    if path.exists() and not os.access(path, os.W_OK) and not os.access(folder, os.W_OK):
-        raise ExportError(permission_message(path, "replace"))
     return path
 
 

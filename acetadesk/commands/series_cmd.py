@@ -93,6 +93,11 @@ def run(args: argparse.Namespace) -> int:
             f"(e.g. {folder.resolve().parent})."
         )
     scan = scan_folder(folder)
+    if scan.denied:
+        from acetadesk.files_atomic import permission_message
+
+        more = f" (and {len(scan.denied) - 1} more)" if len(scan.denied) > 1 else ""
+        raise LoadError(permission_message(scan.denied[0]) + more)
     if not scan.series:
         raise LoadError(
             f"No DICOM series under {folder} ({scan.files_seen} files, "

@@ -21,6 +21,7 @@ import pydicom
 from pydicom.uid import UID
 
 from acetadesk.errors import Cancelled, LoadError
+from acetadesk.files_atomic import may_read
 from acetadesk.imaging.dicom_header import SliceHeader, has_preamble, looks_like_dicom, read_header
 from acetadesk.imaging.geometry import (
     StackGeometry,
@@ -147,7 +148,7 @@ def scan_folder(
         if path.name.upper() == "DICOMDIR":
             scan.directory_files += 1
             continue
-        if not os.access(path, os.R_OK) and path.is_file():
+        if not may_read(path):
             scan.denied.append(path)
             continue
         if not looks_like_dicom(path):

@@ -18,7 +18,7 @@ import numpy as np
 import SimpleITK as sitk
 
 from acetadesk.errors import ExportError, LoadError
-from acetadesk.files_atomic import atomic_output, permission_message
+from acetadesk.files_atomic import atomic_output, may_read, permission_message
 from acetadesk.imaging.itk_log import quiet_itk
 from acetadesk.imaging.volume import Volume
 from acetadesk.imaging.volume_headers import check_declared_volume, check_spacing
@@ -125,7 +125,7 @@ def read_volume_file(path: str | os.PathLike[str], hu: bool = False) -> Volume:
     path = Path(path)
     if not path.is_file():
         raise LoadError(f"No such file: {path}.")
-    if not os.access(path, os.R_OK):
+    if not may_read(path):
         raise LoadError(permission_message(path))
     check_declared_volume(path)
     if volume_suffix(path) in (".nii", ".nii.gz"):

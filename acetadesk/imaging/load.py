@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 
 from acetadesk.errors import LoadError
-from acetadesk.files_atomic import permission_message
+from acetadesk.files_atomic import may_read, permission_message
 from acetadesk.imaging.dicom import DicomScan, SeriesInfo, read_series, scan_folder
 from acetadesk.imaging.dicom_header import read_header
 from acetadesk.imaging.files import read_volume_file, volume_suffix
@@ -133,7 +133,7 @@ def load_ct(path: str | os.PathLike[str], series_uid: str | None = None, task: T
         pass
     if not path.exists():
         raise LoadError(f"No such file or folder: {path}. Check the path.")
-    if not os.access(path, os.R_OK | (os.X_OK if path.is_dir() else 0)):
+    if not may_read(path):
         raise LoadError(permission_message(path))
     if path.is_dir():
         return load_dicom_folder(path, series_uid, task)

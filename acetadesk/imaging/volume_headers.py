@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import gzip
 import math
-import os
 import re
 import struct
 import zlib
@@ -19,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from acetadesk.errors import LoadError
-from acetadesk.files_atomic import permission_message
+from acetadesk.files_atomic import may_read, permission_message
 from acetadesk.memory_budget import budget_bytes, gib
 
 AXES = ("x (i, columns)", "y (j, rows)", "z (k, slices)")
@@ -234,7 +233,7 @@ def check_declared_volume(path: Path) -> DeclaredVolume | None:
             f"{path.name} keeps its voxels in {declared.data_file.name}, which is missing from "
             f"{declared.data_file.parent}; copy {declared.data_file.name} beside {path.name}."
         )
-    if declared.data_file is not None and not os.access(declared.data_file, os.R_OK):
+    if declared.data_file is not None and not may_read(declared.data_file):
         raise LoadError(permission_message(declared.data_file))
     check_size(declared.voxels, declared.bytes_per_voxel, path.name, " x ".join(map(str, declared.size)))
     return declared

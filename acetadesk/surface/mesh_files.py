@@ -24,7 +24,7 @@ import numpy as np
 import pyvista as pv
 
 from acetadesk.errors import MeshError
-from acetadesk.files_atomic import atomic_write_with, permission_message
+from acetadesk.files_atomic import atomic_write_with, may_read, permission_message
 
 READ_SUFFIXES = (".stl", ".obj", ".ply", ".3mf", ".vtp", ".vtk", ".off")
 """Model formats `read_model` reads (3MF and OFF through trimesh, the others through VTK)."""
@@ -73,7 +73,7 @@ def _check_file(path: Path, what: str) -> None:
         )
     if not path.exists():
         raise MeshError(f"No {what} file at {path}; check the path.")
-    if not os.access(path, os.R_OK):
+    if not may_read(path):
         raise MeshError(permission_message(path))
     if path.suffix.lower() not in READ_SUFFIXES:
         raise MeshError(

@@ -6,6 +6,7 @@ import json
 import re
 import subprocess
 import sys
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -153,6 +154,19 @@ def test_user_mistakes_give_one_line_and_exit_2(small_ct, tmp_path, args, messag
         (["--min-opening", "-1"], "--min-opening must not be negative (got -1)"),
         (["--iterations=-1,3"], "the first number of --iterations must be a whole number >= 0 (got -1)"),
         (["--projection-max", "0"], "--projection-max must be a positive number (got 0)"),
+        # positive and finite but unworkable (issue 12): the ranges of the window's Advanced panel
+        (["--offset", "1e9"], "--offset must be from 0 to 50 mm (got 1e+09)"),
+        (["--thickness", "1e9"], "--thickness must be from 0.2 to 5 mm (got 1e+09)"),
+        (["--thickness", "100"], "--thickness must be from 0.2 to 5 mm (got 100)"),
+        (
+            ["--iterations", "1000000,1"],
+            "the first number of --iterations must be from 0 to 20 (got 1000000)",
+        ),
+        (
+            ["--iterations", "3,1000000"],
+            "the second number of --iterations must be from 1 to 30 (got 1000000)",
+        ),
+        (["--gap", "1e6"], "--gap must be from 0.1 to 10 mm (got 1e+06)"),
     ],
 )
 def test_nonsense_values_are_refused_before_any_work(small_ct, tmp_path, capsys, monkeypatch, extra, line):
@@ -185,3 +199,220 @@ def test_min_opening_option_reaches_the_parameters_and_help_matches_the_checks()
     assert all(suffix in helps["out"] for suffix in MESH_SUFFIXES)  # the formats the check accepts
     assert "removed" in helps["gap"] and "2 G stay open" in helps["gap"]
     assert "smallest opening kept" in helps["min_opening"]
+
+
+# --- issue 12: outputs written atomically, checked before the work ---------------------------------
+
+
+@pytest.fixture(scope="module")
+def outcome(small_ct):
+    """One real pipeline outcome on the small CT, handed to the commands below instead of a rerun."""
+    from acetadesk.headless import SegmentationOptions, run_pipeline
+    from acetadesk.imaging.load import load_ct
+    from acetadesk.surface.pipeline import FilterParameters
+
+    params = FilterParameters(resolution_mm=1.0, gap_mm=1.0, iterations_before=2, iterations_after=3)
+    return run_pipeline(load_ct(small_ct[0]), SegmentationOptions(lower_hu=250.0), params)
+
+
+@pytest.fixture
+def cached_pipeline(monkeypatch, outcome):
+    """`filter` runs the pipeline instantly (the outcome above); records whether it ran."""
+    import acetadesk.commands.pipeline_cmds as cmds
+
+    ran = []
+
+    def run(*args, **kwargs):
+        ran.append(True)
+        return outcome
+
+    monkeypatch.setattr(cmds, "run_pipeline", run)
+    return ran
+
+
+def _no_temp_files(folder):
+    return [p.name for p in folder.iterdir() if "tmp" in p.name.lower()]
+
+
+def test_a_missing_out_folder_is_refused_before_the_work_and_not_created(
+    small_ct, tmp_path, capsys, cached_pipeline
+):
+    out = tmp_path / "no" / "such" / "shell.stl"
+    assert main(["filter", str(small_ct[0]), "--out", str(out), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "does not exist" in err and "mkdir" in err
+    assert not cached_pipeline and not (tmp_path / "no").exists()
+
+
+def test_out_naming_a_folder_or_inside_a_file_is_refused_before_the_work(
+    small_ct, tmp_path, capsys, cached_pipeline
+):
+    (tmp_path / "file.txt").write_text("x")
+    (tmp_path / "folder.stl").mkdir()
+    for out, words in (
+        (tmp_path / "folder.stl", "is a folder"),
+        (tmp_path / "file.txt" / "s.stl", "not a folder"),
+    ):
+        assert main(["filter", str(small_ct[0]), "--out", str(out), "-q"]) == 2
+        assert words in capsys.readouterr().err
+    assert not cached_pipeline
+
+
+def test_an_unwritable_out_folder_is_said_before_the_filter_runs(
+    small_ct, tmp_path, capsys, monkeypatch, cached_pipeline
+):
+    import os
+
+    from acetadesk.files_atomic import current_user
+
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o555)
+    with _unprivileged(tmp_path, monkeypatch):
+        user = current_user()
+        status = main(["filter", str(small_ct[0]), "--out", str(locked / "shell.stl"), "-q"])
+    err = capsys.readouterr().err
+    assert status == 2 and err.count("\n") == 1, err
+    assert "Permission denied" in err and str(locked) in err and f"user {user}" in err
+    assert not cached_pipeline and os.listdir(locked) == []
+
+
+def test_an_interrupted_write_keeps_the_previous_file_and_leaves_no_part(
+    small_ct, tmp_path, monkeypatch, cached_pipeline
+):
+    """kill -9 or Ctrl+C in the middle of writing the STL: the earlier good shell stays as it was."""
+    import pyvista as pv
+
+    out = tmp_path / "shell.stl"
+    previous = b"solid previous\nendsolid previous\n"
+    out.write_bytes(previous)
+    real_save = pv.PolyData.save
+
+    def save_half_then_die(self, filename, *args, **kwargs):
+        real_save(self, filename, *args, **kwargs)
+        data = open(filename, "rb").read()
+        with open(filename, "wb") as fh:
+            fh.write(data[: len(data) // 2])
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(pv.PolyData, "save", save_half_then_die)
+    assert main(["filter", str(small_ct[0]), "--out", str(out), "-q"]) == 130
+    assert out.read_bytes() == previous
+    assert _no_temp_files(tmp_path) == []
+
+
+def test_a_full_disk_is_one_sentence_and_the_previous_file_survives(
+    small_ct, tmp_path, capsys, cached_pipeline
+):
+    import os
+    import subprocess as sp
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if os.geteuid() != 0 or sp.run(["mount", "-t", "tmpfs", "-o", "size=96k", "tmpfs", str(disk)]).returncode:
+        pytest.skip("needs root to mount a small tmpfs as a full disk")
+    try:
+        out = disk / "shell.stl"
+        previous = b"solid previous\nendsolid previous\n"
+        out.write_bytes(previous)
+        status = main(["filter", str(small_ct[0]), "--out", str(out), "-q"])
+        err = capsys.readouterr().err
+        assert status == 2 and err.count("\n") == 1, err
+        assert "disk is full" in err and "previous file" in err
+        assert out.read_bytes() == previous
+        assert _no_temp_files(disk) == []
+    finally:
+        sp.run(["umount", str(disk)], check=False)
+
+
+def test_report_and_segmented_outputs_are_replaced_whole(small_ct, tmp_path, cached_pipeline):
+    out, seg, report = tmp_path / "s.stl", tmp_path / "seg.stl", tmp_path / "r.json"
+    for p in (out, seg, report):
+        p.write_text("old")
+    assert (
+        main(
+            [
+                "filter",
+                str(small_ct[0]),
+                "--out",
+                str(out),
+                "--segmented-out",
+                str(seg),
+                "--report",
+                str(report),
+                "-q",
+            ]
+        )
+        == 0
+    )
+    assert read_mesh(out).n_points > 0 and read_mesh(seg).n_points > 0
+    assert json.loads(report.read_text())["filter"]["shell"]["vertices"] > 0
+    assert _no_temp_files(tmp_path) == []
+
+
+def test_a_job_that_cannot_fit_in_memory_is_refused_before_the_filter(
+    small_ct, tmp_path, capsys, monkeypatch
+):
+    import acetadesk.surface.job_memory as job_memory
+    from acetadesk.surface.pipeline import SurfaceFilter
+
+    monkeypatch.setattr(job_memory, "budget_bytes", lambda: 50 * 2**20)  # a machine with 50 MiB free
+    monkeypatch.setattr(SurfaceFilter, "run", lambda *a, **k: pytest.fail("the filter started"))
+    assert main(["filter", str(small_ct[0]), "--out", str(tmp_path / "s.stl"), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "memory" in err and "crop" in err
+
+
+def test_a_label_not_in_the_mask_names_the_labels_present(small_ct, tmp_path, capsys):
+    ct, labels, _ = small_ct
+    assert (
+        main(
+            [
+                "filter",
+                str(ct),
+                "--mask",
+                str(labels),
+                "--label",
+                "99",
+                "--out",
+                str(tmp_path / "s.stl"),
+                "-q",
+            ]
+        )
+        == 2
+    )
+    assert capsys.readouterr().err == (
+        "acetadesk: label 99 is not in the mask (labels present: 3); give one of those with --label\n"
+    )
+
+
+@contextmanager
+def _unprivileged(tmp_path, monkeypatch):
+    """Run as `nobody` when we are root (root may write anywhere, whatever the mode)."""
+    import os
+
+    if os.geteuid() != 0:
+        yield
+        return
+    import acetadesk.headless
+    import acetadesk.imaging.load
+    import acetadesk.segmentation.crop  # noqa: F401
+    from acetadesk.cli import _route_library_logs, build_parser
+
+    build_parser()
+    _route_library_logs()
+    for parent in (tmp_path, *tmp_path.parents):
+        if str(parent) in ("/", "/tmp"):
+            break
+        parent.chmod(parent.stat().st_mode | 0o755)
+    home = tmp_path / "home"
+    home.mkdir(exist_ok=True)
+    home.chmod(0o777)
+    monkeypatch.setenv("ACETADESK_HOME", str(home))
+    os.setegid(65534)
+    os.seteuid(65534)
+    try:
+        yield
+    finally:
+        os.seteuid(0)
+        os.setegid(0)

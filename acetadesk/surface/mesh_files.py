@@ -13,7 +13,9 @@ file is accepted or refused the same way everywhere:
 
 from __future__ import annotations
 
+import errno
 import os
+import shutil
 import struct
 import warnings
 from collections.abc import Iterator
@@ -239,14 +241,28 @@ def write_model(mesh: pv.PolyData, path: str | os.PathLike[str]) -> Path:
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise MeshError(f"cannot write {path.name}: use one of {', '.join(MESH_SUFFIXES)}")
 
+    expected = STL_HEADER_BYTES + STL_TRIANGLE_BYTES * mesh.n_cells  # binary STL; others similar
+
+    def disk_full() -> OSError:
+        return OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
     def writer(tmp: Path) -> None:
-        with quiet_vtk():
-            write_mesh(mesh, tmp)
-        if tmp.stat().st_size == 0:  # VTK writers report a full disk on their output window only
-            raise OSError(28, "No space left on device")
-        if tmp.suffix.lower() == ".stl" and mesh.is_all_triangles:
-            expected = STL_HEADER_BYTES + STL_TRIANGLE_BYTES * mesh.n_cells
-            if tmp.stat().st_size < expected:
-                raise OSError(28, "No space left on device")
+        try:
+            with quiet_vtk():
+                write_mesh(mesh, tmp)
+        except OSError as exc:
+            if exc.errno is not None:
+                raise
+            if shutil.disk_usage(tmp.parent).free < expected:  # pyvista's 'VTK writer failed'
+                raise disk_full() from exc
+            raise
+        except Exception as exc:  # VTK's writers say a full disk only as 'writer failed'
+            if shutil.disk_usage(tmp.parent).free < expected:
+                raise disk_full() from exc
+            text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise MeshError(f"Cannot write {path}: {text[:160]}") from exc
+        size = tmp.stat().st_size
+        if size == 0 or (tmp.suffix.lower() == ".stl" and mesh.is_all_triangles and size < expected):
+            raise disk_full()  # a writer that stopped short without a word
 
     return atomic_write_with(path, writer)

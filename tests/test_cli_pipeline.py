@@ -7,6 +7,7 @@ import re
 import subprocess
 import sys
 from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -290,7 +291,7 @@ def test_an_interrupted_write_keeps_the_previous_file_and_leaves_no_part(
 
     def save_half_then_die(self, filename, *args, **kwargs):
         real_save(self, filename, *args, **kwargs)
-        data = open(filename, "rb").read()
+        data = Path(filename).read_bytes()
         with open(filename, "wb") as fh:
             fh.write(data[: len(data) // 2])
         raise KeyboardInterrupt

@@ -1,0 +1,487 @@
+"""Separate one hemipelvis from the femur, the sacrum and the other side, by classical image analysis.
+
+The route: on a coarse working grid (about 1.6 mm) in patient axes, find the mid-sagittal plane by
+mirror symmetry and the femoral heads as spheres inside their joint space; put markers on each
+bone from the anatomy (femoral head and shaft; sacrum on the midline behind the pubis; each ilium
+above its hip); flood the bone from the markers along the distance map (marker-based watershed),
+so that parts meet in the thin or empty valleys of the joints; a ridge on the fitted joint sphere
+keeps a femoral head that touches its cup out of the hemipelvis. Pieces no marker reached (loose
+fragments) go to the nearest bone, so a fracture gap never drops a fragment. Metal is set apart.
+The result carries every part, named, with its volume, so that a user can take any part back.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import SimpleITK as sitk
+from scipy import ndimage
+
+from acetadesk.errors import SegmentationError
+from acetadesk.imaging.volume import Volume
+from acetadesk.progress import Task
+from acetadesk.segmentation.pelvis_anatomy import (
+    FemoralHead,
+    Midline,
+    find_femoral_head,
+    find_midline,
+    solid_bone_edt,
+)
+from acetadesk.segmentation.pelvis_frame import patient_frame
+
+HEMIPELVIS, FEMUR, SACRUM, OTHER_HEMIPELVIS, OTHER = 1, 2, 3, 4, 5
+PART_NAMES = {
+    HEMIPELVIS: "hemipelvis",
+    FEMUR: "femur",
+    SACRUM: "sacrum/spine",
+    OTHER_HEMIPELVIS: "other hemipelvis",
+    OTHER: "other (table, metal, calcifications)",
+}
+METAL_HU = 2500.0
+WORKING_SPACING_MM = 1.6
+"""Target voxel size of the working grid (integer subsampling of the CT's grid)."""
+ILIUM_MIN_LATERAL_MM = 60.0
+"""Bone this far from the midline and above the hip is ilium: the marker of a hemipelvis."""
+SACRUM_HALF_WIDTH_MM = 12.0
+FAR_PIECE_MM = 20.0
+"""A piece no marker reached and farther than this from every bone is 'other' (table, calcification)."""
+METAL_NEAR_HIP_MM = 40.0
+MIN_HEMIPELVIS_CM3 = 20.0
+DENSITY_LOW_HU, DENSITY_HIGH_HU = 250.0, 1000.0
+DENSITY_WEIGHT_MM = 4.0
+"""How much dense (cortical) bone counts against thin bone in the watershed relief, in mm of depth."""
+
+
+@dataclass(frozen=True)
+class SeparatedPart:
+    """One named part of the segmentation, with its size."""
+
+    label: int
+    name: str
+    voxels: int
+    volume_cm3: float
+
+
+@dataclass
+class SeparationResult:
+    """Labels on the CT grid (uint8, [k, j, i]): 1 the kept hemipelvis, 2 femur, 3 sacrum/spine,
+    4 other hemipelvis, 5 other; 0 not segmented."""
+
+    labels: np.ndarray
+    side: str
+    parts: list[SeparatedPart]
+    warnings: list[str] = field(default_factory=list)
+    timings_s: dict[str, float] = field(default_factory=dict)
+    midline_x_mm: float = 0.0
+    femoral_head_mm: tuple[float, float, float, float] | None = None
+    """Centre x, y, z and radius (mm) of the kept side's femoral head, when one was found."""
+
+    @property
+    def hemipelvis(self) -> np.ndarray:
+        """The kept hemipelvis as a bool mask on the CT grid."""
+        return self.labels == HEMIPELVIS
+
+    def part(self, label: int) -> SeparatedPart:
+        """The part with this label."""
+        return next(p for p in self.parts if p.label == label)
+
+    def removed(self) -> list[SeparatedPart]:
+        """The parts that were taken away (non-empty ones), largest first."""
+        return sorted((p for p in self.parts if p.label != HEMIPELVIS and p.voxels), key=lambda p: -p.voxels)
+
+    def summary(self) -> str:
+        """One line: what was kept and what was removed, in cm3."""
+        kept = self.part(HEMIPELVIS)
+        gone = ", ".join(f"{p.name} {p.volume_cm3:.0f} cm3" for p in self.removed()) or "nothing"
+        return f"kept the {self.side} hemipelvis ({kept.volume_cm3:.0f} cm3); removed {gone}"
+
+    def report(self) -> dict:
+        """The result as plain data for a JSON report (no patient data)."""
+        return {
+            "side": self.side,
+            "parts": {p.name: {"label": p.label, "volume_cm3": round(p.volume_cm3, 2)} for p in self.parts},
+            "midline_x_mm": round(self.midline_x_mm, 1),
+            "femoral_head_mm": None
+            if self.femoral_head_mm is None
+            else [round(v, 1) for v in self.femoral_head_mm],
+            "warnings": list(self.warnings),
+            "timings_s": {k: round(v, 3) for k, v in self.timings_s.items()},
+        }
+
+
+def _factors(spacing_zyx: tuple[float, float, float]) -> tuple[int, int, int]:
+    return tuple(max(1, round(WORKING_SPACING_MM / s)) for s in spacing_zyx)  # type: ignore[return-value]
+
+
+def _pool(array: np.ndarray, f: tuple[int, int, int], how: str) -> np.ndarray:
+    """Block mean or max over f-sized blocks (the array is padded at its far ends)."""
+    pad = [(0, (-n) % k) for n, k in zip(array.shape, f, strict=True)]
+    if any(p[1] for p in pad):
+        array = np.pad(array, pad, mode="edge")
+    z, y, x = (n // k for n, k in zip(array.shape, f, strict=True))
+    blocks = array.reshape(z, f[0], y, f[1], x, f[2])
+    if how == "max":
+        return blocks.max(axis=(1, 3, 5))
+    return blocks.mean(axis=(1, 3, 5), dtype=np.float32)
+
+
+def _ball(shape, centre_zyx, spacing, radius_mm: float) -> np.ndarray:
+    zz, yy, xx = (np.arange(n) * s for n, s in zip(shape, spacing, strict=True))
+    c = np.asarray(centre_zyx) * spacing
+    d2 = (zz[:, None, None] - c[0]) ** 2 + (yy[None, :, None] - c[1]) ** 2 + (xx[None, None, :] - c[2]) ** 2
+    return d2 <= radius_mm**2
+
+
+def _check_side(side: str | None) -> str | None:
+    if side is None:
+        return None
+    side = side.lower()
+    if side not in ("left", "right"):
+        raise SegmentationError(f"side must be 'left' or 'right', not {side!r}")
+    return side
+
+
+def separate_hemipelvis(
+    volume: Volume,
+    mask: np.ndarray,
+    side: str | None = None,
+    seed_mm: tuple[float, float, float] | None = None,
+    task: Task | None = None,
+) -> SeparationResult:
+    """Split the thresholded bone `mask` into the `side` hemipelvis (or the one at `seed_mm`) and the rest."""
+    task = task or Task()
+    timings: dict[str, float] = {}
+    t_all = t0 = time.perf_counter()
+    side = _check_side(side)
+    if side is None and seed_mm is None:
+        raise SegmentationError("say which hemipelvis to keep: a side (left or right) or a seed point")
+    if mask.shape != volume.array.shape:
+        raise SegmentationError(
+            f"the segmentation grid {mask.shape} differs from the CT {volume.array.shape}; threshold this CT"
+        )
+    if not mask.any():
+        raise SegmentationError("the segmentation is empty; threshold the CT first (lower the threshold?)")
+    frame = patient_frame(volume)
+    m_full = frame.to_patient(mask)
+    ct_full = frame.to_patient(volume.array)
+    nz = [np.flatnonzero(m_full.any(axis=a)) for a in ((1, 2), (0, 2), (0, 1))]
+    box = tuple(slice(int(n[0]), int(n[-1]) + 1) for n in nz)
+    m_crop = np.ascontiguousarray(m_full[box])
+    ct_crop = ct_full[box]
+    f = _factors(frame.spacing_zyx)
+    spacing = np.asarray(frame.spacing_zyx) * np.asarray(f)
+    metal_crop = m_crop & (ct_crop > METAL_HU)
+    bone = _pool(m_crop, f, "mean") >= 0.5
+    metal = _pool(metal_crop, f, "max") if metal_crop.any() else np.zeros_like(bone)
+    bone &= ~metal
+    density = np.clip((_pool(ct_crop, f, "mean") - DENSITY_LOW_HU) / (DENSITY_HIGH_HU - DENSITY_LOW_HU), 0, 1)
+    timings["prepare"] = time.perf_counter() - t0
+    task.report("separate", 0.15)
+
+    t0 = time.perf_counter()
+    voxel_cm3 = float(np.prod(frame.spacing_zyx)) / 1000.0
+    offset_zyx = np.asarray([s.start for s in box], dtype=float)
+
+    def to_mm(zyx_work: np.ndarray) -> np.ndarray:
+        return frame.point_mm(offset_zyx + (np.asarray(zyx_work) + 0.5) * np.asarray(f) - 0.5)
+
+    midline = find_midline(bone, spacing)
+    seed_work = None
+    if seed_mm is not None:
+        seed_work = (frame.index_of(seed_mm) - offset_zyx + 0.5) / np.asarray(f) - 0.5
+        seed_side = "left" if seed_work[2] > midline.x_index else "right"
+        if side is None:
+            side = seed_side if midline.bilateral else "right"
+    assert side is not None
+    _check_pelvis(bone, spacing, midline, side)
+    timings["midline"] = time.perf_counter() - t0
+    task.report("separate", 0.3)
+
+    t0 = time.perf_counter()
+    markers, heads = _markers(bone, spacing, midline, side, seed_work)
+    timings["landmarks"] = time.perf_counter() - t0
+    task.report("separate", 0.5)
+
+    t0 = time.perf_counter()
+    labels = _flood(bone, density, spacing, markers, heads)
+    labels = _assign_loose_pieces(bone, labels, spacing)
+    labels = _favour_hemipelvis(labels)
+    timings["watershed"] = time.perf_counter() - t0
+    task.report("separate", 0.8)
+
+    t0 = time.perf_counter()
+    full = _to_ct_grid(labels, m_crop, metal_crop, f, frame, box, m_full.shape)
+    timings["labels"] = time.perf_counter() - t0
+
+    counts = np.bincount(full.ravel(), minlength=6)
+    parts = [
+        SeparatedPart(lab, PART_NAMES[lab], int(counts[lab]), counts[lab] * voxel_cm3) for lab in PART_NAMES
+    ]
+    if counts[HEMIPELVIS] * voxel_cm3 < MIN_HEMIPELVIS_CM3:
+        raise SegmentationError(
+            f"no hemipelvis found on the {side} side ({counts[HEMIPELVIS] * voxel_cm3:.0f} cm3 of bone "
+            "there); choose the other side or check the threshold"
+        )
+    warnings = _metal_warnings(metal, heads.get(side), spacing, side)
+    if not midline.bilateral:
+        warnings.append(
+            "only one side of the pelvis is in view: the midline is taken at the bone's medial edge"
+        )
+    if heads.get(side) is None:
+        warnings.append(f"no femoral head found in the {side} acetabulum: nothing was removed as femur there")
+    head = heads.get(side)
+    head_mm = None
+    if head is not None:
+        c = to_mm(head.centre_zyx)
+        head_mm = (float(c[0]), float(c[1]), float(c[2]), head.radius_mm)
+    midline_mm = float(to_mm(np.array([0.0, 0.0, midline.x_index]))[0])
+    timings["total"] = time.perf_counter() - t_all
+    task.report("separate", 1.0)
+    return SeparationResult(full, side, parts, warnings, timings, midline_mm, head_mm)
+
+
+def _check_pelvis(bone: np.ndarray, spacing: np.ndarray, midline: Midline, side: str) -> None:
+    """Refuse a CT that holds no pelvis (a head, a limb) before any work."""
+    cols = np.flatnonzero(bone.any(axis=(0, 1)))
+    if cols.size == 0:
+        raise SegmentationError("the segmentation is empty; threshold the CT first")
+    width_mm = (cols[-1] - cols[0] + 1) * spacing[2]
+    slices = np.flatnonzero(bone.any(axis=(1, 2)))
+    height_mm = (slices[-1] - slices[0] + 1) * spacing[0]
+    if width_mm < 90.0 or height_mm < 60.0:
+        raise SegmentationError(
+            f"the bone in this CT is {width_mm:.0f} x {height_mm:.0f} mm (width x height): too small for a "
+            "pelvis; load a CT of the pelvis"
+        )
+    if midline.bilateral:
+        x = (np.arange(bone.shape[2]) - midline.x_index) * spacing[2]
+        own = x > 0 if side == "left" else x < 0
+        lateral = np.abs(x[own & bone.any(axis=(0, 1))])
+        reach = float(lateral.max()) if lateral.size else 0.0
+        if reach < ILIUM_MIN_LATERAL_MM:
+            raise SegmentationError(
+                f"there is no bone on the {side} side beyond {reach:.0f} mm from the midline; "
+                "choose the other side or check the CT"
+            )
+        if width_mm < 190.0 or _looks_like_skull(bone, spacing):
+            raise SegmentationError(
+                "this CT shows no pelvis (the bone is a closed shell or too narrow); load a CT of the pelvis"
+            )
+
+
+def _looks_like_skull(bone: np.ndarray, spacing: np.ndarray) -> bool:
+    """A skull: bone surrounding a large enclosed space in most axial slices."""
+    enclosed = 0
+    slices = [k for k in range(bone.shape[0]) if bone[k].any()]
+    for k in slices:
+        filled = ndimage.binary_fill_holes(bone[k])
+        if (filled & ~bone[k]).sum() * spacing[1] * spacing[2] > 0.5 * filled.sum() * spacing[1] * spacing[2]:
+            enclosed += 1
+    return enclosed > 0.5 * max(len(slices), 1)
+
+
+def _lateral_mm(shape, spacing, midline: Midline, side: str) -> np.ndarray:
+    """Signed distance (mm) of each column from the midline, positive towards `side`."""
+    x = (np.arange(shape[2]) - midline.x_index) * spacing[2]
+    return x if side == "left" else -x
+
+
+def _markers(bone, spacing, midline: Midline, side: str, seed_work):
+    """Marker image (uint8 labels 1-4 on the working grid) and the femoral heads found per side."""
+    markers = np.zeros(bone.shape, dtype=np.uint8)
+    solid = solid_bone_edt(bone, spacing)
+    z_mm = np.arange(bone.shape[0]) * spacing[0]
+    y_idx = np.flatnonzero(bone.any(axis=(0, 2)))
+    y_lo, y_hi = y_idx[0], y_idx[-1]
+    sides = [side] + ([("right" if side == "left" else "left")] if midline.bilateral else [])
+    heads: dict[str, FemoralHead | None] = {}
+    for s in sides:
+        lat = _lateral_mm(bone.shape, spacing, midline, s)[None, None, :]
+        region = np.broadcast_to(lat > 45.0, bone.shape)
+        head = find_femoral_head(bone, solid, spacing, region)
+        heads[s] = head
+        label = HEMIPELVIS if s == side else OTHER_HEMIPELVIS
+        ilium = bone & (lat > ILIUM_MIN_LATERAL_MM)
+        if head is not None:
+            c = head.centre_zyx
+            cz = c[0] * spacing[0]
+            ilium &= (z_mm > cz + head.split_radius_mm + 6.0)[:, None, None]
+            core = bone & _ball(bone.shape, c, spacing, head.radius_mm - 1.5 * spacing.max())
+            lat_head = float(_lateral_mm(bone.shape, spacing, midline, s)[round(c[2])])
+            shaft = bone & (z_mm < cz - head.radius_mm - 25.0)[:, None, None] & (lat > lat_head - 5.0)
+            markers[core | shaft] = FEMUR
+        else:
+            reach = float(lat[0, 0][bone.any(axis=(0, 1)) & (lat[0, 0] > 0)].max(initial=0.0))
+            ilium &= lat > max(ILIUM_MIN_LATERAL_MM, 0.6 * reach)
+        ilium = ndimage.binary_erosion(ilium, iterations=1) | (ilium & ~ndimage.binary_erosion(bone))
+        markers[ilium & (markers == 0)] = label
+    # the sacrum: bone on the midline, behind the anterior third (the pubis lies in front)
+    lat = _lateral_mm(bone.shape, spacing, midline, side)[None, None, :]
+    if midline.bilateral:
+        slab = np.abs(lat) < SACRUM_HALF_WIDTH_MM
+    else:  # one side in view: the sacrum is the bone at the medial edge
+        cols = np.flatnonzero(bone.any(axis=(0, 1)))
+        edge = float(np.min(lat[0, 0, cols]))
+        slab = lat < edge + 2 * SACRUM_HALF_WIDTH_MM
+    y_ok = (np.arange(bone.shape[1]) > y_lo + 0.35 * (y_hi - y_lo))[None, :, None]
+    sacrum = bone & slab & y_ok & (markers == 0)
+    head = heads.get(side)
+    if head is not None:  # the sacrum lies above the hip joints
+        sacrum &= (z_mm > head.centre_zyx[0] * spacing[0] - 10.0)[:, None, None]
+    lab, n = ndimage.label(sacrum)
+    if n:
+        sizes = np.bincount(lab.ravel())
+        sizes[0] = 0
+        markers[lab == int(np.argmax(sizes))] = SACRUM
+    if seed_work is not None:
+        ball = _ball(bone.shape, seed_work, spacing, 4.0) & bone
+        markers[ball] = HEMIPELVIS
+    return markers, heads
+
+
+def _flood(
+    bone: np.ndarray, density: np.ndarray, spacing: np.ndarray, markers: np.ndarray, heads: dict
+) -> np.ndarray:
+    """Marker-based watershed of the bone's distance map and density, with a ridge on each joint sphere.
+
+    Joints and fracture lines are where the bone is thin and faint: high relief, where floods meet.
+    """
+    dist = ndimage.distance_transform_edt(bone, sampling=spacing).astype(np.float32)
+    relief = -np.minimum(dist, 12.0) - DENSITY_WEIGHT_MM * density
+    relief[~bone] = 50.0
+    for head in heads.values():
+        if head is None:
+            continue
+        relief = np.maximum(relief, _joint_ridge(bone.shape, spacing, head))
+    img = sitk.GetImageFromArray(relief)
+    img.SetSpacing(tuple(float(s) for s in spacing[::-1]))
+    mk = sitk.GetImageFromArray(markers)
+    mk.CopyInformation(img)
+    ws = sitk.MorphologicalWatershedFromMarkers(img, mk, markWatershedLine=False, fullyConnected=False)
+    labels = sitk.GetArrayFromImage(ws).astype(np.uint8)
+    labels[~bone] = 0
+    return labels
+
+
+def _joint_ridge(shape, spacing, head: FemoralHead) -> np.ndarray:
+    """High relief on the sphere between head and cup, over the part of the head the cup covers."""
+    c = head.centre_zyx * spacing
+    zz, yy, xx = (np.arange(n) * s - cc for n, s, cc in zip(shape, spacing, c, strict=True))
+    r = np.sqrt(zz[:, None, None] ** 2 + yy[None, :, None] ** 2 + xx[None, None, :] ** 2)
+    cosang = (
+        zz[:, None, None] * head.dome_zyx[0]
+        + yy[None, :, None] * head.dome_zyx[1]
+        + xx[None, None, :] * head.dome_zyx[2]
+    ) / np.maximum(r, 1e-6)
+    half = max(0.75 * float(spacing.max()), 0.5 * (head.split_radius_mm - head.radius_mm))
+    band = (np.abs(r - head.split_radius_mm) <= half) & (cosang >= np.cos(np.radians(head.coverage_deg)))
+    return np.where(band, 40.0, -np.inf).astype(np.float32)
+
+
+def _assign_loose_pieces(bone: np.ndarray, labels: np.ndarray, spacing: np.ndarray) -> np.ndarray:
+    """Pieces no marker reached go to the nearest labelled bone; far ones are 'other'."""
+    pieces, n = ndimage.label(bone)
+    if n == 0:
+        return labels
+    has_marker = np.zeros(n + 1, dtype=bool)
+    reached = labels > 0
+    has_marker[np.unique(pieces[reached])] = True
+    has_marker[0] = False
+    loose = bone & ~has_marker[pieces]
+    if not loose.any():
+        return labels
+    anchored = bone & has_marker[pieces]
+    if not anchored.any():
+        labels[loose] = OTHER
+        return labels
+    dist, idx = ndimage.distance_transform_edt(~anchored, sampling=spacing, return_indices=True)
+    nearest = labels[idx[0], idx[1], idx[2]]
+    ids = np.unique(pieces[loose])
+    where = ndimage.minimum_position(dist, pieces, ids)
+    lookup = np.zeros(n + 1, dtype=np.uint8)
+    for pid, pos in zip(ids, where, strict=True):  # each loose piece goes whole to its nearest bone
+        lookup[pid] = nearest[pos] if dist[pos] <= FAR_PIECE_MM else OTHER
+    out = labels.copy()
+    out[loose] = lookup[pieces[loose]]
+    return out
+
+
+def _favour_hemipelvis(labels: np.ndarray) -> np.ndarray:
+    """Bone one working voxel across the hemipelvis' border with the sacrum goes to the hemipelvis.
+
+    The working grid is coarser than the CT: a voxel in doubt at the sacroiliac joint is kept, as a
+    fragment's edge lost is worse for the shell than a thin layer of joint surface (easy to cut).
+    """
+    grown = ndimage.binary_dilation(labels == HEMIPELVIS, ndimage.generate_binary_structure(3, 1))
+    out = labels.copy()
+    out[grown & (labels == SACRUM)] = HEMIPELVIS
+    return out
+
+
+def _favour_hemipelvis_fine(crop: np.ndarray, layers: int) -> None:
+    """The same at the CT's resolution, over as many voxels as one working voxel spans (in place)."""
+    if layers < 1:
+        return
+    sac = crop == SACRUM
+    hemi = crop == HEMIPELVIS
+    if not (sac.any() and hemi.any()):
+        return
+    lo = [
+        max(0, int(min(np.flatnonzero(a.any(axis=o))[0] for a in (sac,))) - layers)
+        for o in ((1, 2), (0, 2), (0, 1))
+    ]
+    hi = [int(np.flatnonzero(sac.any(axis=o))[-1]) + layers + 1 for o in ((1, 2), (0, 2), (0, 1))]
+    box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
+    grown = ndimage.binary_dilation(hemi[box], ndimage.generate_binary_structure(3, 1), iterations=layers)
+    sub = crop[box]
+    sub[grown & sac[box]] = HEMIPELVIS
+
+
+def _to_ct_grid(labels, m_crop, metal_crop, f, frame, box, full_shape) -> np.ndarray:
+    """Working labels back onto every segmented voxel of the CT grid, metal as 'other'."""
+    labelled = labels > 0
+    if labelled.any() and not labelled.all():
+        _, idx = ndimage.distance_transform_edt(~labelled, return_indices=True)
+        labels = labels[idx[0], idx[1], idx[2]]
+    up = labels
+    for axis, k in enumerate(f):
+        if k > 1:
+            up = np.repeat(up, k, axis=axis)
+    up = up[: m_crop.shape[0], : m_crop.shape[1], : m_crop.shape[2]]
+    crop = np.where(m_crop, up, 0).astype(np.uint8)
+    _favour_hemipelvis_fine(crop, max(f))
+    crop[metal_crop] = OTHER
+    full = np.zeros(full_shape, dtype=np.uint8)
+    full[box] = crop
+    return frame.from_patient(full)
+
+
+def _metal_warnings(metal: np.ndarray, head: FemoralHead | None, spacing: np.ndarray, side: str) -> list[str]:
+    if not metal.any():
+        return []
+    if head is not None:
+        pts = np.argwhere(metal) * spacing
+        d = np.linalg.norm(pts - head.centre_zyx * spacing, axis=1).min() - head.radius_mm
+        if d <= METAL_NEAR_HIP_MM:
+            return [
+                f"metal (> {METAL_HU:g} HU) {max(d, 0):.0f} mm from the {side} femoral head: it is set "
+                "apart as 'other'; check the cup where its streaks fall"
+            ]
+    return [f"metal (> {METAL_HU:g} HU) found and set apart as 'other'"]
+
+
+def apply_separation(labelmap, result: SeparationResult) -> int:
+    """Keep the separated hemipelvis in `labelmap` as one undo step; returns its voxel count."""
+    kept = result.hemipelvis
+    labelmap.set_mask(kept, f"Separate the {result.side} hemipelvis")
+    return int(np.count_nonzero(kept))
+
+
+def take_back(labelmap, result: SeparationResult, label: int) -> int:
+    """Add a removed part back to the segmentation (one undo step); returns the voxels added."""
+    part = result.labels == label
+    added = int(np.count_nonzero(part & ~labelmap.mask))
+    labelmap.set_mask(labelmap.mask | part, f"Take back the {PART_NAMES[label]}")
+    return added

@@ -24,15 +24,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from acetadesk.printing.connection import PrinterConnection, SenderSettings
 from acetadesk.printing.gcode import iter_job_lines
+from acetadesk.printing.gcode_check import check_print_file
 from acetadesk.printing.simulator import SimulatedUM2, SimulatorConfig
 
 
 def generate(path: Path, lines: int) -> Path:
-    """A Cura-like job: layers of short G1 moves with marks, ~30 bytes a line."""
+    """A complete Cura-like job: layers of short G1 moves with CuraEngine's marks, ~30 bytes a line."""
     with path.open("w") as fh:
-        fh.write(";FLAVOR:Marlin\n;TIME:36000\nG28\nG92 E0\n")
-        e = 0.0
         per_layer = 2000
+        fh.write(f";FLAVOR:Marlin\n;TIME:36000\n;LAYER_COUNT:{-(-lines // per_layer)}\nG28\nG92 E0\n")
+        e = 0.0
         for i in range(lines):
             if i % per_layer == 0:
                 fh.write(f";LAYER:{i // per_layer}\n")
@@ -40,7 +41,7 @@ def generate(path: Path, lines: int) -> Path:
                     fh.write(f";TIME_ELAPSED:{i * 0.036:.1f}\n")
             e += 0.0213
             fh.write(f"G1 X{100 + (i * 7) % 60:.3f} Y{100 + (i * 11) % 60:.3f} E{e:.5f}\n")
-        fh.write(";TIME_ELAPSED:36000\nM84\n")
+        fh.write(";TIME_ELAPSED:36000\nM84\n;End of Gcode\n")
     return path
 
 
@@ -111,6 +112,13 @@ def run(job: Path, latency_s: float, baudrate: int, record: bool, sample_memory:
     return result
 
 
+def time_check(job: Path) -> dict:
+    """How long the completeness check (one pass before the port opens) takes on ``job``."""
+    t0 = time.monotonic()
+    checked = check_print_file(job)
+    return {"commands": checked.commands, "seconds": round(time.monotonic() - t0, 3)}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--lines", type=int, default=20000)
@@ -120,6 +128,8 @@ def main() -> int:
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         job = generate(Path(tmp) / "job.gcode", args.lines)
+        out["check"] = time_check(job)
+        print("check", json.dumps(out["check"]), flush=True)
         for latency in (0.0, 0.002):
             key = f"throughput_{int(latency * 1000)}ms"
             out[key] = run(job, latency, 250000, record=True)
@@ -127,6 +137,8 @@ def main() -> int:
         if not args.skip_memory:
             big = generate(Path(tmp) / "big.gcode", args.big_lines)
             out["file_mb"] = round(big.stat().st_size / 1e6, 1)
+            out["check_1M"] = time_check(big)
+            print("check_1M", json.dumps(out["check_1M"]), flush=True)
             out["memory_1M"] = run(big, 0.0, 2_000_000, record=False, sample_memory=True)
             print("memory_1M", json.dumps(out["memory_1M"]), flush=True)
     print(json.dumps(out, indent=2))

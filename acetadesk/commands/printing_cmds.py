@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from acetadesk.commands.checks import not_negative, positive
@@ -125,7 +127,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     orientation = _orientation(args.orient)
     meshes = _check_inputs(args.models, profile, overrides)
     results = []
-    with JobRecord() as record:
+    with _sigterm_as_interrupt(), JobRecord() as record:
         for model, mesh in zip(args.models, meshes, strict=True):
             job = record.start(
                 "estimate",
@@ -191,7 +193,7 @@ def cmd_slice(args: argparse.Namespace) -> int:
     if args.out.is_dir():
         raise PrintingError(f"--out {args.out} is a folder; give the G-code file to write")
     (mesh,) = _check_inputs([args.model], profile, overrides, args.flavor)
-    with JobRecord() as record:
+    with _sigterm_as_interrupt(), JobRecord() as record:
         job = record.start(
             "slice",
             args.case,
@@ -232,6 +234,7 @@ def cmd_print(args: argparse.Namespace) -> int:
     """``acetadesk print FILE.gcode --port PORT [--baud 250000]``: 0 only when every line was acknowledged."""
     from acetadesk.printing.connection import PrinterBusy, PrinterConnection, list_ports
     from acetadesk.printing.estimate import format_duration
+    from acetadesk.printing.gcode_check import check_print_file
     from acetadesk.printing.jobs import JobRecord, PrintJobRecorder
     from acetadesk.printing.sdcard import write_to_card
 
@@ -245,15 +248,18 @@ def cmd_print(args: argparse.Namespace) -> int:
         raise PrintingError("give the G-code file to print")
     if not args.gcode.is_file():
         raise PrintingError(f"{args.gcode} does not exist")
+    if not args.sd_card and not args.port:
+        raise PrintingError("give --port (see --list-ports)")
+    # the file proves it is a whole job before any port is opened (that resets a UM2) or job recorded
+    purpose = "sd-card" if args.sd_card else ("sd-upload" if args.sd_upload else "usb")
+    checked = check_print_file(args.gcode, purpose)
     with JobRecord() as record:
         if args.sd_card:
             job = record.start("sd-card", args.case, gcode=args.gcode)
-            target = write_to_card(args.gcode, args.sd_card)
+            target = write_to_card(args.gcode, args.sd_card, checked=checked)
             record.finish(job, "finished", f"written to the card as {target.name}")
             print(f"written as {target}; print it from the printer's menu")
             return 0
-        if not args.port:
-            raise PrintingError("give --port (see --list-ports)")
         busy = record.sd_print_on(args.port)
         if busy:
             raise PrinterBusy(
@@ -261,61 +267,109 @@ def cmd_print(args: argparse.Namespace) -> int:
                 "would reset the printer and stop it. Wait until it is done"
             )
         connection = PrinterConnection(args.port, args.baud)
-        firmware = connection.connect()
-        print(f"connected: {firmware.name}", file=sys.stderr)
-        kind = "sd-upload" if args.sd_upload else "print"
-        job = record.start(kind, args.case, gcode=args.gcode, printer=firmware.name, port=args.port)
-        connection.subscribe(PrintJobRecorder(record, job))
-        last = [0.0]
+        stopped_by: list[int] = []
+        streaming = threading.Event()
 
-        def show(event) -> None:
-            if event.kind == "progress" and time.monotonic() - last[0] > 1.0:
-                last[0] = time.monotonic()
-                p = event.data
-                eta = format_duration(p.eta_s) if p.eta_s is not None else "?"
-                layer = f" layer {p.layer}/{p.layer_count}" if p.layer is not None else ""
-                print(
-                    f"\r{p.lines_acked}/{p.lines_total} lines ({p.fraction:.1%}){layer}, ETA {eta}, "
-                    f"resends {p.resends_per_1000:.1f}/1000   ",
-                    end="",
-                    file=sys.stderr,
-                    flush=True,
-                )
-            elif event.kind in ("error", "state") and event.message:
-                print(f"\n{event.kind}: {event.message}", file=sys.stderr)
-
-        connection.subscribe(show)
-        interrupted = threading.Event()
-        previous = signal.getsignal(signal.SIGINT)
-
-        def on_sigint(signum, frame) -> None:
-            if interrupted.is_set():
+        def on_stop_signal(signum, frame) -> None:
+            # Ctrl+C, and SIGTERM (logout, `timeout`, a service stop) the same way: a safe stop
+            if not streaming.is_set():
+                raise KeyboardInterrupt  # nothing is printing yet: stop here
+            if stopped_by:
                 print("\nemergency stop (M112)", file=sys.stderr)
                 connection.emergency_stop()
                 return
-            interrupted.set()
-            print("\ncancelling safely (Ctrl+C again: emergency stop)...", file=sys.stderr)
+            stopped_by.append(signum)
+            name = "Ctrl+C" if signum == signal.SIGINT else signal.Signals(signum).name
+            print(f"\n{name}: cancelling safely (Ctrl+C again: emergency stop)...", file=sys.stderr)
             connection.cancel()
 
-        if threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGINT, on_sigint)
-        try:
-            connection.start_job(args.gcode, upload_as=args.sd_upload)
-            outcome = None
-            while outcome is None:
-                outcome = connection.wait(0.5)
-        finally:
-            if threading.current_thread() is threading.main_thread():
-                signal.signal(signal.SIGINT, previous)
-            if args.sd_upload and outcome is not None and outcome.outcome == "finished":
-                record.finish(
-                    job, "printing-from-sd", f"uploaded as {args.sd_upload}; printing from the card"
-                )
-            connection.close()
+        outcome = None
+        with _stop_signals(on_stop_signal):
+            try:
+                firmware = connection.connect()
+                print(f"connected: {firmware.name}", file=sys.stderr)
+                kind = "sd-upload" if args.sd_upload else "print"
+                job = record.start(kind, args.case, gcode=args.gcode, printer=firmware.name, port=args.port)
+                connection.subscribe(PrintJobRecorder(record, job))
+                connection.subscribe(_progress_line(format_duration))
+                try:
+                    connection.start_job(args.gcode, upload_as=args.sd_upload, checked=checked)
+                except BaseException as exc:
+                    record.finish(
+                        job, "cancelled" if isinstance(exc, KeyboardInterrupt) else "failed", str(exc)
+                    )
+                    raise
+                streaming.set()
+                while outcome is None:
+                    outcome = connection.wait(0.5)
+            finally:
+                if args.sd_upload and outcome is not None and outcome.outcome == "finished":
+                    record.finish(
+                        job, "printing-from-sd", f"uploaded as {args.sd_upload}; printing from the card"
+                    )
+                connection.close()  # a job still running (an exception here) is cancelled safely first
     print(f"\n{outcome.outcome}: {outcome.message}", file=sys.stderr)
-    if interrupted.is_set():
-        return 130
+    if stopped_by:
+        return 128 + stopped_by[0]
     return 0 if outcome.all_acknowledged else 1
+
+
+def _progress_line(format_duration):
+    """A printer-event listener that keeps one progress line on stderr."""
+    last = [0.0]
+
+    def show(event) -> None:
+        if event.kind == "progress" and time.monotonic() - last[0] > 1.0:
+            last[0] = time.monotonic()
+            p = event.data
+            eta = format_duration(p.eta_s) if p.eta_s is not None else "?"
+            layer = f" layer {p.layer}/{p.layer_count}" if p.layer is not None else ""
+            print(
+                f"\r{p.lines_acked}/{p.lines_total} lines ({p.fraction:.1%}){layer}, ETA {eta}, "
+                f"resends {p.resends_per_1000:.1f}/1000   ",
+                end="",
+                file=sys.stderr,
+                flush=True,
+            )
+        elif event.kind in ("error", "state") and event.message:
+            print(f"\n{event.kind}: {event.message}", file=sys.stderr)
+
+    return show
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM stops the work as Ctrl+C does: the engine is stopped, working folders are removed
+    and the job is recorded as cancelled (Python's default would end at once, leaving them)."""
+
+    def interrupt(signum, frame) -> None:
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "SIGTERM"):
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+@contextlib.contextmanager
+def _stop_signals(handler) -> Iterator[None]:
+    """Route SIGINT and SIGTERM to ``handler`` meanwhile (main thread only; others keep theirs)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    wanted = [signal.SIGINT] + ([signal.SIGTERM] if hasattr(signal, "SIGTERM") else [])
+    previous = {sig: signal.getsignal(sig) for sig in wanted}
+    for sig in wanted:
+        signal.signal(sig, handler)
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 def cmd_jobs(args: argparse.Namespace) -> int:

@@ -38,12 +38,20 @@ import serial
 import serial.tools.list_ports
 
 from acetadesk.errors import PrintingError
-from acetadesk.printing.gcode import JobLine, frame, iter_job_lines, reset_line_numbers, summarize
+from acetadesk.printing.gcode import JobLine, frame, iter_job_lines, reset_line_numbers
+from acetadesk.printing.gcode_check import JobCheck, check_print_file
 from acetadesk.printing.power import SleepInhibitor
 from acetadesk.printing.simulator import register_url_handler
 
 log = logging.getLogger(__name__)
 register_url_handler()
+
+
+SAFE_STOP_COMMANDS = ("M104 S0", "M140 S0", "M107", "M84")
+"""Heaters off, fan off, motors off: sent on every way a job can end (the printer must never stay hot)."""
+
+SAFE_STOP_BYTES = b"".join(c.encode() + b"\n" for c in SAFE_STOP_COMMANDS)
+"""The same unnumbered (Marlin runs a line without ``N`` whatever its line counter says)."""
 
 
 class PrinterConnectionError(PrintingError):
@@ -95,6 +103,10 @@ class SenderSettings:
     z_feed_mm_min: float = 600.0
     retract_feed_mm_min: float = 1500.0
     keep_awake: bool = True
+    close_cancel_timeout_s: float = 30.0
+    """``close()`` during a job cancels it safely first and waits this long for the cancel to end."""
+    reconnect_timeout_s: float = 6.0
+    """After a disconnect, how long to try to reopen the port and switch the heaters off."""
 
     def timeout_for(self, command: str) -> float:
         """How long the printer may stay silent while ``command`` is in flight."""
@@ -334,6 +346,9 @@ class PrinterConnection:
         self._last_progress_event = 0.0
         self._job: Iterator[JobLine] | None = None
         self._job_path: Path | None = None
+        self._job_upload: str | None = None
+        self._job_expected = 0
+        self._job_read = 0
         self._job_done_reading = False
         self._job_event = threading.Event()
         self._job_outcome: JobOutcome | None = None
@@ -459,13 +474,41 @@ class PrinterConnection:
                 raise PrinterConnectionError(f"{self.port}: the printer rejected the handshake ({line})")
 
     def close(self) -> None:
-        """Stop the sender thread and close the port (an unfinished job is not cancelled)."""
+        """Stop the sender thread and close the port; a running job is first cancelled safely
+        (heaters, fan and motors off), and if that does not end in time they are switched off
+        unnumbered before the port closes."""
+        active = self._job is not None and self._thread is not None and self._thread.is_alive()
+        if active and self._thread is not threading.current_thread():
+            try:
+                self.cancel()
+                self._job_event.wait(self.settings.close_cancel_timeout_s)
+            except PrintingError:
+                pass
         self._closing = True
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=5)
         self._thread = None
+        if self._job is not None:
+            self._write_safe_stop()
+            self._end_job(
+                "failed", "the connection was closed during the job; heaters and motors were switched off"
+            )
         self._close_port()
         self._set_state("disconnected")
+
+    def _write_safe_stop(self) -> bool:
+        """Heaters, fan and motors off, unnumbered, past the queue (best effort: the port may be gone)."""
+        if self._ser is None:
+            return False
+        try:
+            if self._job_upload is not None:
+                self._ser.write(b"M29\n")  # close the file on the card first, or the lines go into it
+            self._ser.write(SAFE_STOP_BYTES)
+            with contextlib.suppress(AttributeError):
+                self._ser.flush()
+            return True
+        except (serial.SerialException, OSError):
+            return False
 
     def _close_port(self) -> None:
         if self._ser is not None:
@@ -474,36 +517,42 @@ class PrinterConnection:
             self._ser = None
 
     # -------------------------------------------------------------------------------- controls
-    def start_job(self, path: Path, upload_as: str | None = None, start_after_upload: bool = True) -> None:
+    def start_job(
+        self,
+        path: Path,
+        upload_as: str | None = None,
+        start_after_upload: bool = True,
+        checked: JobCheck | None = None,
+    ) -> None:
         """Stream a G-code file to the printer (RepRap/Marlin flavour) and print it.
 
-        With ``upload_as`` (an 8.3 name) the file is written to the printer's SD card instead
-        (M28 ... M29) and, if ``start_after_upload``, printed from there (M23, M24); any flavour.
+        The file must prove it is a complete job first (`gcode_check.check_print_file`; pass its
+        result as ``checked`` to skip a second pass over an unchanged file). With ``upload_as`` (an
+        8.3 name) the file is written to the printer's SD card instead (M28 ... M29) and, if
+        ``start_after_upload``, printed from there (M23, M24); any flavour.
         """
         path = Path(path)
-        summary = summarize(path)
-        if upload_as is None and summary.flavor and summary.flavor.lower().startswith("ultigcode"):
-            raise PrinterBusy(
-                f"{path.name} is UltiGCode, which has no temperatures and would print "
-                "cold over USB: slice with --flavor marlin, or print it from the SD card"
-            )
-        if summary.commands == 0:
-            raise PrintingError(f"{path.name} holds no G-code commands")
+        if checked is None or not checked.still_matches(path):
+            checked = check_print_file(path, "usb" if upload_as is None else "sd-upload")
+        summary = checked
         done = threading.Event()
         error: list[BaseException] = []
 
         def begin() -> None:
             try:
+                extra = 0 if upload_as is None else (4 if start_after_upload else 2)
                 if self.state not in ("ready",):
                     raise PrinterBusy(f"the printer is {self.state}; wait for it to be ready")
                 self._job = _job_source(path, upload_as, start_after_upload)
                 self._no_polls = upload_as is not None  # an M105 would be written into the file
                 self._job_path = path
+                self._job_read = 0
+                self._job_upload = upload_as
+                self._job_expected = summary.commands + extra
                 self._job_done_reading = False
                 self._job_outcome = None
                 self._job_event.clear()
                 self._sync_sent = None
-                extra = 0 if upload_as is None else (4 if start_after_upload else 2)
                 self.progress = JobProgress(
                     lines_total=summary.commands + extra,
                     layer_count=summary.layer_count,
@@ -599,7 +648,10 @@ class PrinterConnection:
                 return
             except Exception as exc:  # a bug must end the job visibly, not hang it
                 log.exception("printer sender failed")
-                self._end_job("failed", f"internal error in the sender: {exc}")
+                self._write_safe_stop()
+                self._end_job(
+                    "failed", f"internal error in the sender: {exc}; heaters and motors switched off"
+                )
                 self._set_state("error", str(exc))
                 return
 
@@ -607,12 +659,45 @@ class PrinterConnection:
         where = f" at line {self.progress.lines_acked} of {self.progress.lines_total}" if self._job else ""
         self._close_port()
         if self._job is not None or self.state in ("printing", "pausing", "paused", "resuming", "cancelling"):
+            if self._reconnect_and_stop():
+                after = "it was reconnected and its heaters, fan and motors switched off"
+            else:
+                after = "it could not be reached again and may still be hot: switch it off"
             self._end_job(
-                "failed",
-                f"the printer was disconnected{where} ({exc}); it may still be hot "
-                "and moving: check it, the job cannot be resumed",
+                "failed", f"the printer was disconnected{where} ({exc}); {after}; the job cannot be resumed"
             )
         self._set_state("disconnected", f"disconnected: {exc}")
+
+    def _reconnect_and_stop(self) -> bool:
+        """Reopen the port once it is back and switch heaters and motors off; True when the printer
+        acknowledged. (Reopening resets a UM2, which alone turns its heaters off.)"""
+        s = self.settings
+        deadline = time.monotonic() + s.reconnect_timeout_s
+        while not self._closing and time.monotonic() < deadline:
+            try:
+                self._ser = self._factory(
+                    self.port, baudrate=s.baudrate, timeout=s.read_timeout_s, write_timeout=s.write_timeout_s
+                )
+            except (serial.SerialException, OSError, ValueError):
+                time.sleep(0.2)
+                continue
+            try:
+                self._rxbuf.clear()
+                self._wait_for_start()
+                self._ser.write(SAFE_STOP_BYTES)
+                oks = 0
+                answer_by = time.monotonic() + s.handshake_timeout_s
+                while oks < len(SAFE_STOP_COMMANDS):
+                    line = self._readline_blocking(answer_by)
+                    if line is None:
+                        return False
+                    oks += classify_line(line) == "ok"
+                return True
+            except (serial.SerialException, OSError):
+                return False
+            finally:
+                self._close_port()
+        return False
 
     def _handle_line(self, line: str) -> None:
         self._last_rx = time.monotonic()
@@ -816,8 +901,15 @@ class PrinterConnection:
             self._pending_job = next(self._job)  # type: ignore[arg-type]
         except StopIteration:
             self._job_done_reading = True
+            if self._job_read != self._job_expected:
+                self._on_fatal(
+                    f"the G-code file changed while it was printed ({self._job_read} commands read, "
+                    f"{self._job_expected} checked before the start): the job was stopped"
+                )
+                return None
             self._send_sync()
             return None
+        self._job_read += 1
         return self._pending_job
 
     def _send_sync(self) -> None:
@@ -922,16 +1014,28 @@ class PrinterConnection:
 
     # -------------------------------------------------------------------------------- job end
     def _job_finished(self) -> None:
+        """The final M105 was answered: every job line is done. Then heaters, fan and motors off
+        (an upload is done: the printer now prints it from its card and must not be touched)."""
         self._update_progress(time.monotonic())
         self.progress.lines_acked = self.progress.lines_total
-        self._end_job("finished", "every line was acknowledged", all_acknowledged=True)
-        self._set_state("ready", "job finished")
+
+        def finished() -> None:
+            self._end_job("finished", "every line was acknowledged", all_acknowledged=True)
+            self._set_state("ready", "job finished")
+
+        if self._job_upload is not None:
+            finished()
+            return
+        for command in SAFE_STOP_COMMANDS:
+            self._control.append((command, "control"))
+        self._after_drain = finished
 
     def _end_job(self, outcome: str, message: str, all_acknowledged: bool = False) -> None:
         if self._job is None and self._job_outcome is not None:
             return
         self._update_progress(time.monotonic())
         self._job = None
+        self._job_upload = None
         self._pending_job = None
         self._sync_sent = None
         self._job_done_reading = False
@@ -950,10 +1054,9 @@ class PrinterConnection:
         self._inflight_bytes = 0
         self._resend_from = None
         self._control.clear()
+        # heaters, fan and motors off, best effort: a halted firmware will not answer
+        self._write_safe_stop()
         if self._job is not None or self.state in ("printing", "paused", "pausing", "resuming", "cancelling"):
-            # heaters off, best effort: a halted firmware will not answer
-            with contextlib.suppress(serial.SerialException, OSError):
-                self._ser.write(b"M104 S0\nM140 S0\n")
             self._end_job("failed", f"the printer reported an error and the job was stopped: {reason}")
         self._set_state("error", reason)
 
@@ -1035,6 +1138,15 @@ class PrinterConnection:
         self._control.clear()
         self._position_waiter = None
         s = self.settings
+        if self._job_upload is not None:
+            # close the half-written file on the card and delete it, so that it cannot be printed
+            for cmd in ("M29", f"M30 {self._job_upload}", *SAFE_STOP_COMMANDS):
+                self._control.append((cmd, "control"))
+            self._after_drain = lambda: (
+                self._end_job("cancelled", "upload cancelled: the partial file was deleted from the card"),
+                self._set_state("ready", "upload cancelled"),
+            )
+            return
         for cmd in (
             "M104 S0",
             "M140 S0",

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from acetadesk.printing.profiles import PrinterProfile, get_profile, load_preferences
-from acetadesk.printing.slicer import SliceResult, slice_model
+from acetadesk.printing.slicer import SliceResult, slice_model, work_prefix
 from acetadesk.progress import Task
 
 
@@ -101,7 +101,7 @@ def estimate_model(
     profile = profile or get_profile()
     if price_per_kg is None:
         price_per_kg = load_preferences().price_per_kg
-    with tempfile.TemporaryDirectory(prefix="acetadesk-estimate-") as tmp:
+    with tempfile.TemporaryDirectory(prefix=work_prefix("estimate")) as tmp:
         out = keep_gcode or Path(tmp) / "estimate.gcode"
         result = slice_model(
             model,

@@ -15,6 +15,7 @@ import psutil
 
 from acetadesk.errors import PrintingError
 from acetadesk.printing.gcode import dos_name
+from acetadesk.printing.gcode_check import JobCheck, check_print_file
 from acetadesk.printing.jobs import file_sha256
 
 REMOVABLE_FILESYSTEMS = ("vfat", "msdos", "exfat", "fat32", "fat")
@@ -38,10 +39,16 @@ def removable_drives() -> list[Path]:
     return out
 
 
-def write_to_card(gcode: Path, drive: Path, name: str | None = None) -> Path:
-    """Copy ``gcode`` onto ``drive`` under a free 8.3 name, flushed to the card and verified."""
+def write_to_card(gcode: Path, drive: Path, name: str | None = None, checked: JobCheck | None = None) -> Path:
+    """Copy ``gcode`` onto ``drive`` under a free 8.3 name, flushed to the card and verified.
+
+    The file must be a complete job (`gcode_check.check_print_file`, or its result ``checked``):
+    the printer's menu would print a truncated one as far as it goes and stop hot.
+    """
     gcode = Path(gcode)
     drive = Path(drive)
+    if checked is None or not checked.still_matches(gcode):
+        check_print_file(gcode, "sd-card")
     if not drive.is_dir():
         raise SDCardError(f"{drive} is not a mounted drive; insert the card and pick its drive")
     taken = [p.name for p in drive.iterdir()]

@@ -70,6 +70,8 @@ class SimulatorConfig:
     """Lines whose checksum fails every time (a link that cannot carry them)."""
     lost_oks: set[int] = field(default_factory=set)
     disconnect_at: int | None = None
+    reconnectable: bool = False
+    """After ``disconnect_at`` the port can be opened again (a cable pulled and plugged back)."""
     firmware_error_at: int | None = None
     firmware_error_lines: tuple[str, ...] = (
         "Error:0",
@@ -139,8 +141,9 @@ class SimulatedUM2:
     def attach(self) -> None:
         """The host opened the port: the board resets, then says ``start``."""
         with self._cv:
-            if self.disconnected:
+            if self.disconnected and not self.config.reconnectable:
                 raise SerialException(f"could not open port {self.url}: device not present")
+            self.disconnected = False
             self._reset_state()
             self.connected = True
             self._boot_until = self._now() + self.config.reset_time_s * self.config.time_scale
@@ -486,6 +489,13 @@ class SimulatedUM2:
             name = cmd.split(None, 1)[1].strip().upper() if " " in cmd else "UNTITLED.GCO"
             self._saving = (name, [])
             self._ok(n, f"Writing to file: {name}")
+            return
+        elif head == "M30":
+            name = cmd.split(None, 1)[1].strip().upper() if " " in cmd else ""
+            if cfg.sd_files.pop(name, None) is not None:
+                self._ok(n, f"File deleted:{name}")
+            else:
+                self._ok(n, f"Deletion failed, File: {name}.")
             return
         elif head == "M23":
             name = cmd.split(None, 1)[1].strip().upper() if " " in cmd else ""

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import logging
 import os
+import re
+import shutil
 import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -16,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import psutil
 import trimesh
 
 from acetadesk.errors import MeshError, PrintingError
@@ -180,7 +183,7 @@ def slice_placed(
     version = engine_mod.engine_version(exe)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="acetadesk-slice-") as tmp:
+    with tempfile.TemporaryDirectory(prefix=work_prefix("slice")) as tmp:
         folder = Path(tmp)
         stl = folder / "model.stl"
         placed.mesh.export(stl, file_type="stl")
@@ -348,7 +351,7 @@ def choose_orientation(
     volume = build_volume(profile, resolved)
     trial = poses_to_slice(ranked, top_k)
     best: tuple[Orientation, OrientationReport, SliceResult] | None = None
-    with tempfile.TemporaryDirectory(prefix="acetadesk-orient-") as tmp:
+    with tempfile.TemporaryDirectory(prefix=work_prefix("orient")) as tmp:
         folder = Path(workdir) if workdir is not None else Path(tmp)
         for i, (orientation, report) in enumerate(trial):
             sub = _scaled(
@@ -382,6 +385,35 @@ def choose_orientation(
     return best[0], [r for _, r in ranked], kept
 
 
+WORK_PREFIXES = ("acetadesk-orient-", "acetadesk-slice-", "acetadesk-estimate-")
+"""Working folders of a slice: beside the output (trial slices) and in the temporary folder (the model)."""
+
+_WORK_NAME = re.compile(r"acetadesk-(?:orient|slice|estimate)-(\d+)-")
+
+
+def work_prefix(kind: str) -> str:
+    """``acetadesk-<kind>-<pid>-``: the process id lets a later run remove what a killed one left."""
+    return f"acetadesk-{kind}-{os.getpid()}-"
+
+
+def sweep_stale_work(folder: Path) -> int:
+    """Remove the working folders of slices whose process is gone (killed); return how many."""
+    removed = 0
+    try:
+        entries = list(Path(folder).iterdir())
+    except OSError:
+        return 0
+    for entry in entries:
+        m = _WORK_NAME.match(entry.name)
+        if m is None or not entry.is_dir() or int(m.group(1)) == os.getpid():
+            continue
+        if psutil.pid_exists(int(m.group(1))):
+            continue
+        shutil.rmtree(entry, ignore_errors=True)
+        removed += not entry.exists()
+    return removed
+
+
 def _extents(mesh: trimesh.Trimesh, rotation: np.ndarray) -> np.ndarray:
     pts = (rotation @ mesh.vertices.T).T
     return pts.max(axis=0) - pts.min(axis=0)
@@ -411,6 +443,8 @@ def slice_model(
     task = task or Task()
     profile = profile or get_profile()
     overrides = dict(overrides or {})
+    sweep_stale_work(Path(tempfile.gettempdir()))
+    sweep_stale_work(Path(out).parent)
     mesh = load_mesh(model)
     warnings = model_warnings(mesh)
     name = model_name or (Path(model).name if isinstance(model, str | os.PathLike) else "model")
@@ -419,7 +453,7 @@ def slice_model(
     if orientation == "auto":
         out = Path(out)
         out.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(prefix="acetadesk-orient-", dir=out.parent) as work:
+        with tempfile.TemporaryDirectory(prefix=work_prefix("orient"), dir=out.parent) as work:
             _, reports, kept = choose_orientation(
                 mesh,
                 profile,

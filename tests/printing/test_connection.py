@@ -10,14 +10,13 @@ import pytest
 import serial
 
 from acetadesk.printing.connection import (
-    PrinterBusy,
     PrinterConnection,
     PrinterConnectionError,
     SenderSettings,
     classify_line,
     parse_temperatures,
 )
-from acetadesk.printing.gcode import checksum, frame, iter_job_lines
+from acetadesk.printing.gcode import GcodeError, checksum, frame, iter_job_lines
 from acetadesk.printing.jobs import JobRecord, PrintJobRecorder
 from acetadesk.printing.simulator import SimulatedUM2, SimulatorConfig
 
@@ -25,12 +24,13 @@ FAST = {"time_scale": 0.001, "reset_time_s": 0.05}
 
 
 def write_job(path: Path, moves: int = 600, heat: bool = True, layers: int = 10) -> Path:
-    """A small Marlin job: heat, home, then moves in layers with the slicer's marks."""
-    lines = [";FLAVOR:Marlin", ";TIME:600"]
+    """A small, complete Marlin job: heat, home, then moves in layers with CuraEngine's marks
+    (``;LAYER_COUNT:``, ``;LAYER:``, ``;TIME_ELAPSED:``, ``;End of Gcode``)."""
+    per_layer = max(1, moves // layers)
+    lines = [";FLAVOR:Marlin", ";TIME:600", f";LAYER_COUNT:{-(-moves // per_layer)}"]
     if heat:
         lines += ["M140 S60", "M190 S60", "M104 S200", "M109 S200"]
     lines += ["G28 ;home", "G92 E0", "M117 Printing: case N1; go"]
-    per_layer = max(1, moves // layers)
     for i in range(moves):
         if i % per_layer == 0:
             layer = i // per_layer
@@ -38,7 +38,7 @@ def write_job(path: Path, moves: int = 600, heat: bool = True, layers: int = 10)
                 lines.append(f";TIME_ELAPSED:{layer * 60 / layers * 10:.1f}")
             lines.append(f";LAYER:{layer}")
         lines.append(f"G1 X{(i * 37) % 200 + 0.5:.3f} Y{(i * 53) % 200 + 0.25:.3f} E{i * 0.05:.5f} F3000")
-    lines += [f";TIME_ELAPSED:{600:.1f}", "M104 S0", "M140 S0", "M84"]
+    lines += [f";TIME_ELAPSED:{600:.1f}", "M104 S0", "M140 S0", "M84", ";End of Gcode"]
     path.write_text("\n".join(lines) + "\n")
     return path
 
@@ -389,7 +389,7 @@ def test_ultigcode_is_refused_over_usb(run_factory, tmp_path):
     run.conn.connect()
     ulti = tmp_path / "u.gcode"
     ulti.write_text(";FLAVOR:UltiGCode\n;TIME:10\nG1 X10 F3000\n")
-    with pytest.raises(PrinterBusy, match="cold"):
+    with pytest.raises(GcodeError, match="cold"):
         run.conn.start_job(ulti)
 
 

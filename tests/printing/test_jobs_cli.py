@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from acetadesk.cli import main
+from acetadesk.printing.connection import SAFE_STOP_COMMANDS
 from acetadesk.printing.gcode import dos_name, iter_job_lines, sanitize_command, summarize
 from acetadesk.printing.jobs import JobRecord, JobRecordError
 from acetadesk.printing.sdcard import SDCardError, write_to_card
@@ -151,7 +152,8 @@ def test_cli_print_exits_zero_when_every_line_is_acknowledged(tmp_path, capsys):
     job = write_job(tmp_path / "j.gcode", moves=200, heat=True)
     assert main(["print", str(job), "--port", sim.url, "--case", "2024-020"]) == 0
     executed = [c for c in sim.job_commands() if c not in ("M105", "M110 N0", "M115")]
-    assert executed == [line.command for line in iter_job_lines(job)]
+    # the whole file, then the safe stop that ends every job (heaters, fan, motors off)
+    assert executed == [line.command for line in iter_job_lines(job)] + list(SAFE_STOP_COMMANDS)
     failing = SimulatedUM2(
         SimulatorConfig(time_scale=0.001, reset_time_s=0.05, firmware_error_at=50), name="cli-fail"
     )
@@ -212,8 +214,7 @@ def test_cli_print_ctrl_c_cancels_safely(tmp_path):
 def test_write_to_card_uses_an_83_name(tmp_path):
     card = tmp_path / "card"
     card.mkdir()
-    gcode = tmp_path / "Case 2024-017 shell v2.gcode"
-    gcode.write_text("G28\nG1 X10\n")
+    gcode = write_job(tmp_path / "Case 2024-017 shell v2.gcode", moves=20)
     first = write_to_card(gcode, card)
     second = write_to_card(gcode, card)
     assert first.name == "CASE2024.GCO" and second.name == "CASE20~1.GCO"

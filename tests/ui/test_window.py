@@ -49,13 +49,14 @@ def _point(view, mm) -> QPoint:
 
 
 def write_job(path: Path, moves: int) -> Path:
-    """A Marlin job of `moves` slow moves (heating skipped): long enough to be running when asked."""
-    lines = [";FLAVOR:Marlin", ";TIME:600", "G28", "G92 E0", ";LAYER:0"]
+    """A complete Marlin job (CuraEngine's marks) of `moves` slow moves (heating skipped): long
+    enough to be running when asked."""
+    lines = [";FLAVOR:Marlin", ";TIME:600", ";LAYER_COUNT:1", "G28", "G92 E0", ";LAYER:0"]
     lines += [
         f"G1 X{(i * 37) % 200 + 0.5:.2f} Y{(i * 53) % 200 + 0.5:.2f} E{i * 0.05:.3f} F3000"
         for i in range(moves)
     ]
-    lines += [";TIME_ELAPSED:600.0", "M84"]
+    lines += [";TIME_ELAPSED:600.0", "M84", ";End of Gcode"]
     path.write_text("\n".join(lines) + "\n")
     return path
 

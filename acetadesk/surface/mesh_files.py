@@ -85,6 +85,23 @@ def _check_file(path: Path, what: str) -> None:
         raise MeshError(f"{path.name} is empty (0 bytes); export the {what} again.")
 
 
+STL_RECORD = np.dtype([("normal", "<f4", 3), ("vertices", "<f4", (3, 3)), ("attribute", "<u2")])
+
+
+def _read_binary_stl(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """(points, triangles) of a binary STL read exactly as stored (NaN kept, for the checks to
+    see); None for an ASCII STL. VTK's reader drops such files' triangles without a word."""
+    with open(path, "rb") as fh:
+        head = fh.read(STL_HEADER_BYTES)
+        if head[:5].lower() == b"solid" and b"facet" in (head + fh.read(1024)).lower():
+            return None
+        fh.seek(STL_HEADER_BYTES)
+        count = struct.unpack("<I", head[80:84])[0]
+        records = np.fromfile(fh, dtype=STL_RECORD, count=count)
+    points = records["vertices"].reshape(-1, 3).astype(np.float64)
+    return points, np.arange(len(points), dtype=np.int64).reshape(-1, 3)
+
+
 def _check_binary_stl(path: Path) -> None:
     """A binary STL must hold as many triangles as its header says (VTK reads past the end)."""
     size = path.stat().st_size
@@ -199,9 +216,11 @@ def read_model_arrays(
     """
     path = Path(path).expanduser()
     _check_file(path, what)
+    arrays = None
     if path.suffix.lower() == ".stl":
         _check_binary_stl(path)
-    points, faces = _read_arrays(path, what)
+        arrays = _read_binary_stl(path)
+    points, faces = arrays if arrays is not None else _read_arrays(path, what)
     if len(faces) and np.isfinite(points).all():
         points, faces = _merge_duplicates(points, faces)
     check_model_geometry(points, faces, path.name, require_volume)

@@ -114,7 +114,7 @@ _library_handler: logging.Handler | None = None
 def _route_library_logs() -> None:
     """pydicom's and ITK's messages go to the log file, never to the user's terminal."""
     global _library_handler
-    from acetadesk.imaging.itk_log import route_library_logs
+    from acetadesk.library_logs import route_library_logs
 
     if _library_handler is None:
         path = cli_log_file()

@@ -7,6 +7,9 @@ huge offset, ends in one sentence instead of an allocation error or a machine th
 
 from __future__ import annotations
 
+import contextlib
+import os
+
 import psutil
 
 USABLE_SHARE = 0.8
@@ -18,9 +21,18 @@ def available_bytes() -> int:
     return int(psutil.virtual_memory().available)
 
 
+BUDGET_ENV = "ACETADESK_MEMORY_BUDGET_MB"
+"""Set to a number of MiB to cap the budget below what the machine has (tests, shared machines)."""
+
+
 def budget_bytes() -> int:
-    """What one job may plan to use: `USABLE_SHARE` of the available memory."""
-    return int(USABLE_SHARE * available_bytes())
+    """What one job may plan to use: `USABLE_SHARE` of the available memory (or `BUDGET_ENV`)."""
+    budget = int(USABLE_SHARE * available_bytes())
+    cap = os.environ.get(BUDGET_ENV, "").strip()
+    if cap:
+        with contextlib.suppress(ValueError):
+            budget = min(budget, int(float(cap) * 2**20))
+    return budget
 
 
 def gib(n: float) -> str:

@@ -98,7 +98,10 @@ def nifti_header(path: Path) -> DeclaredVolume | None:
         return None
     ndim = dims[0]
     if not 1 <= ndim <= 7:
-        return None
+        raise LoadError(
+            f"{path.name} declares {ndim} dimensions (a NIfTI image has 1 to 7): the header is damaged. "
+            "Export the volume again."
+        )
     size = tuple(int(d) for d in dims[1 : ndim + 1])
     spatial = min(ndim, 3)
     nbytes = NIFTI_BYTES.get(datatype, max(1, bitpix // 8) if bitpix > 0 else 1)
@@ -190,14 +193,24 @@ def declared_volume(path: Path) -> DeclaredVolume | None:
     return None
 
 
+MAX_SPACING_MM = 100.0
+"""No CT has voxels 10 cm apart: a larger spacing is a damaged header (or metres taken for mm)."""
+
+
 def check_spacing(spacing: tuple[float, ...] | list[float], name: str) -> None:
-    """Every spacing finite and above zero, else LoadError naming the file and the axis."""
+    """Every spacing finite, above zero and at most `MAX_SPACING_MM`, else LoadError naming the
+    file and the axis."""
     for axis, value in enumerate(spacing[:3]):
         if not (math.isfinite(value) and value > 0):
             raise LoadError(
                 f"{name} declares a voxel spacing of {value:g} mm along {AXES[axis]}: a spacing must be "
                 "a positive number, so the size of the scan is unknown. Export the volume again "
                 "with its real spacing."
+            )
+        if value > MAX_SPACING_MM:
+            raise LoadError(
+                f"{name} declares a voxel spacing of {value:g} mm along {AXES[axis]}, more than any CT "
+                f"({MAX_SPACING_MM:g} mm): the header is damaged. Export the volume again."
             )
 
 

@@ -232,12 +232,14 @@ def cmd_slice(args: argparse.Namespace) -> int:
 
 def cmd_print(args: argparse.Namespace) -> int:
     """``acetadesk print FILE.gcode --port PORT [--baud 250000]``: 0 only when every line was acknowledged."""
+    from acetadesk.printing import simulator
     from acetadesk.printing.connection import PrinterBusy, PrinterConnection, list_ports
     from acetadesk.printing.estimate import format_duration
     from acetadesk.printing.gcode_check import check_print_file
     from acetadesk.printing.jobs import JobRecord, PrintJobRecorder
     from acetadesk.printing.sdcard import write_to_card
 
+    simulator.register()  # --port um2sim://NAME: the simulated printer (for demos and tests)
     positive("--baud", args.baud)
     if args.list_ports:
         for p in list_ports():

@@ -250,3 +250,19 @@ def dos_name(name: str, taken: Iterable[str] = (), extension: str = "GCO") -> st
         if n > 9999:
             raise GcodeError("no free 8.3 file name left on the card")
     return candidate
+
+
+def job_source(path: Path, upload_as: str | None, start: bool) -> Iterator[JobLine]:
+    """The job's lines; for an SD upload wrapped in M28/M29 (and M23/M24 to start it)."""
+    if upload_as is None:
+        yield from iter_job_lines(path)
+        return
+    index = 0
+    yield JobLine(index, 0, f"M28 {upload_as}", None, None)
+    for line in iter_job_lines(path):
+        index += 1
+        yield JobLine(index, line.source_line, line.command, None, None)
+    tail = ["M29"] + ([f"M23 {upload_as}", "M24"] if start else [])
+    for command in tail:
+        index += 1
+        yield JobLine(index, 0, command, None, None)

@@ -14,7 +14,7 @@ It behaves as the firmware does where a host can get it wrong:
   firmware error (MINTEMP, kill), a board reset; the board resets (``start``) when the port opens.
 
 Use it through pyserial: ``sim = SimulatedUM2(config)`` then ``serial.serial_for_url(sim.url)``
-(the ``um2sim://`` scheme is registered by `register_url_handler`), or serve it on a pseudo-terminal
+(the ``um2sim://`` scheme is registered by `register`), or serve it on a pseudo-terminal
 or TCP port: ``python -m acetadesk.printing.simulator --pty`` / ``--tcp 5555``.
 """
 
@@ -31,8 +31,9 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 from urllib.parse import parse_qs, urlsplit
 
 import serial
@@ -66,6 +67,8 @@ class SimulatorConfig:
     ambient_c: float = 21.0
     reset_time_s: float = 1.8
     checksum_errors: set[int] = field(default_factory=set)
+    checksum_error_line: str = "Error:checksum mismatch, Last Line: {last}"
+    """How the firmware words a bad checksum (``{last}``: the last good line); families differ."""
     corrupt_always: set[int] = field(default_factory=set)
     """Lines whose checksum fails every time (a link that cannot carry them)."""
     lost_oks: set[int] = field(default_factory=set)
@@ -84,17 +87,78 @@ class SimulatorConfig:
     """Keep every executed command in `executed` (off for million-line benches: count and digest only)."""
 
 
+class Executed(NamedTuple):
+    """A command the firmware carried out: its line number (None: unnumbered or from the card)."""
+
+    number: int | None
+    command: str
+
+
+@dataclass
+class _Chunk:
+    """Bytes on the wire, arriving at ``at`` (monotonic seconds)."""
+
+    at: float
+    data: bytes
+
+
+@dataclass(frozen=True)
+class _Command:
+    n: int | None
+    text: str
+    args: dict[str, float]
+    from_sd: bool
+
+
+@dataclass
+class _Move:
+    """A move waiting for room in the planner (acknowledged when queued)."""
+
+    n: int | None
+    duration_s: float
+    from_sd: bool
+
+
+@dataclass
+class _Wait:
+    """A command that waits for the planner to empty, then ``duration_s`` more (G28, G4, M400)."""
+
+    n: int | None
+    duration_s: float
+    until: float | None
+    from_sd: bool
+
+
+@dataclass
+class _Heat:
+    """M109/M190: waiting for a heater, with a status line every simulated second."""
+
+    n: int | None
+    which: str
+    last_report: float
+    from_sd: bool
+
+
+@dataclass
+class _Upload:
+    """A file being written to the card (M28 ... M29)."""
+
+    name: str
+    lines: list[str]
+
+
 @dataclass
 class _Heater:
     current: float
     target: float = 0.0
     rate: float = 1.0
     at: float = 0.0
+    ambient: float = 21.0
 
     def update(self, now_sim: float) -> float:
         dt = max(0.0, now_sim - self.at)
         self.at = now_sim
-        goal = max(self.target, 21.0)
+        goal = max(self.target, self.ambient)
         step = self.rate * dt
         if self.current < goal:
             self.current = min(goal, self.current + step)
@@ -114,10 +178,10 @@ class SimulatedUM2:
         self.name = name or f"sim{next(self._names)}"
         SimulatedUM2.registry[self.name] = self
         self._cv = threading.Condition()
-        self._wire: deque[tuple[float, bytes]] = deque()
+        self._wire: deque[_Chunk] = deque()
         self._wire_free_at = 0.0
-        self._out: deque[tuple[float, bytes]] = deque()
-        self.executed: list[tuple[int | None, str]] = []
+        self._out: deque[_Chunk] = deque()
+        self.executed: list[Executed] = []
         self.executed_count = 0
         self._digest = hashlib.sha256()
         """Every command the firmware carried out, in order: (line number or None, command)."""
@@ -172,7 +236,7 @@ class SimulatedUM2:
             start = max(now, self._wire_free_at)
             arrive = start + len(data) * 10.0 / self.config.baudrate
             self._wire_free_at = arrive
-            self._wire.append((arrive, bytes(data)))
+            self._wire.append(_Chunk(arrive, bytes(data)))
             self._cv.notify_all()
 
     def host_read(self, size: int, timeout: float | None) -> bytes:
@@ -183,27 +247,32 @@ class SimulatedUM2:
                 if self.disconnected:
                     raise SerialException("read failed: device disconnected")
                 now = self._now()
-                if self._out and self._out[0][0] <= now:
+                if self._out and self._out[0].at <= now:
                     buf = bytearray()
-                    while self._out and self._out[0][0] <= now and len(buf) < size:
-                        t, chunk = self._out.popleft()
-                        take = chunk[: size - len(buf)]
+                    while self._out and self._out[0].at <= now and len(buf) < size:
+                        chunk = self._out.popleft()
+                        take = chunk.data[: size - len(buf)]
                         buf += take
-                        if len(take) < len(chunk):
-                            self._out.appendleft((t, chunk[len(take) :]))
+                        if len(take) < len(chunk.data):
+                            self._out.appendleft(_Chunk(chunk.at, chunk.data[len(take) :]))
                     return bytes(buf)
                 if deadline is not None and now >= deadline:
                     return b""
                 wait = None if deadline is None else deadline - now
                 if self._out:
-                    wait = self._out[0][0] - now if wait is None else min(wait, self._out[0][0] - now)
+                    wait = self._out[0].at - now if wait is None else min(wait, self._out[0].at - now)
                 self._cv.wait(timeout=max(0.0, wait) if wait is not None else 0.05)
+
+    def clear_replies(self) -> None:
+        """Forget the replies not read yet (the host flushed its input buffer)."""
+        with self._cv:
+            self._out.clear()
 
     def host_in_waiting(self) -> int:
         """Reply bytes ready for the host."""
         with self._cv:
             now = self._now()
-            return sum(len(c) for t, c in self._out if t <= now)
+            return sum(len(c.data) for c in self._out if c.at <= now)
 
     # -- firmware state --------------------------------------------------------------------
     def _reset_state(self) -> None:
@@ -213,14 +282,15 @@ class SimulatedUM2:
         self._comment = False
         self._last_n = 0
         self._planner: deque[float] = deque()
-        self._current: tuple | None = None
+        self._current: _Move | _Wait | _Heat | None = None
         self._pos = {"X": 0.0, "Y": 0.0, "Z": 0.0, "E": 0.0}
         self._feed = 3000.0
         self._relative = False
         self._relative_e = False
-        self._hotend = _Heater(self.config.ambient_c, rate=self.config.hotend_rate_c_s)
-        self._bed = _Heater(self.config.ambient_c, rate=self.config.bed_rate_c_s)
-        self._saving: tuple[str, list[str]] | None = None
+        ambient = self.config.ambient_c
+        self._hotend = _Heater(ambient, rate=self.config.hotend_rate_c_s, ambient=ambient)
+        self._bed = _Heater(ambient, rate=self.config.bed_rate_c_s, ambient=ambient)
+        self._saving: _Upload | None = None
         self._sd_print: deque[str] | None = None
         self._sd_name = ""
         self._sd_total = 0
@@ -239,7 +309,7 @@ class SimulatedUM2:
 
     def _reply(self, *lines: str) -> None:
         t = self._now() + self.config.reply_latency_s
-        self._out.append((t, "".join(f"{ln}\n" for ln in lines).encode()))
+        self._out.append(_Chunk(t, "".join(f"{ln}\n" for ln in lines).encode()))
         self._cv.notify_all()
 
     def _run(self) -> None:
@@ -263,7 +333,7 @@ class SimulatedUM2:
                 if wait is None:
                     continue
                 if self._wire:
-                    wait = min(wait, max(0.0, self._wire[0][0] - now))
+                    wait = min(wait, max(0.0, self._wire[0].at - now))
                 if self._planner:
                     wait = min(wait, max(0.0, self._planner[0] - now))
                 if wait > 0:
@@ -271,8 +341,8 @@ class SimulatedUM2:
 
     def _deliver(self, now: float) -> None:
         cap = self.config.rx_buffer_bytes
-        while self._wire and self._wire[0][0] <= now:
-            _, chunk = self._wire.popleft()
+        while self._wire and self._wire[0].at <= now:
+            chunk = self._wire.popleft().data
             room = cap - len(self._rx)
             if room >= len(chunk):
                 self._rx += chunk
@@ -351,7 +421,7 @@ class SimulatedUM2:
                 if n in self.config.corrupt_always:
                     bad = True
                 if bad:
-                    self._reply(f"Error:checksum mismatch, Last Line: {self._last_n}")
+                    self._reply(self.config.checksum_error_line.format(last=self._last_n))
                     self._flush_resend()
                     return
                 line = body
@@ -374,7 +444,7 @@ class SimulatedUM2:
         self._cmdbuf.append((n, line.strip()))
 
     def _kill(self) -> None:
-        self._record((None, "M112"))
+        self._record(Executed(None, "M112"))
         self._hotend.target = self._bed.target = 0.0
         self.halted = True
         self._reply("Error:Printer halted. kill() called!")
@@ -398,15 +468,13 @@ class SimulatedUM2:
     def _execute(self, n: int | None, cmd: str, from_sd: bool = False) -> None:
         cfg = self.config
         if self._saving is not None and not from_sd:
-            name, lines = self._saving
             if cmd.startswith("M29"):
-                self.config.sd_files[name] = lines
+                self.config.sd_files[self._saving.name] = self._saving.lines
                 self._saving = None
                 self._reply("Done saving file.")
-                self._ok(n)
             else:
-                lines.append(cmd)
-                self._ok(n)
+                self._saving.lines.append(cmd)
+            self._ok(n)
             return
         if n is not None and cfg.firmware_error_at is not None and n == cfg.firmware_error_at:
             self.halted = True
@@ -420,111 +488,182 @@ class SimulatedUM2:
             self._boot_until = self._now() + cfg.reset_time_s * cfg.time_scale
             return
         head = cmd.split(None, 1)[0].upper() if cmd else ""
-        args = self._args(cmd)
-        record = (n, cmd)
-        if head in ("G0", "G1", "G2", "G3"):
-            self._record(record)
-            self._current = ("move", n, self._move_duration(args), from_sd)
-            self._continue(self._now())
+        self._record(Executed(n, cmd))
+        handler = self._HANDLERS.get(head)
+        if handler is None:
+            if not from_sd:
+                self._ok(n, f'echo:Unknown command: "{cmd}"')
             return
-        self._record(record)
-        if head in ("G28", "G4", "M400", "M84"):
-            if head == "G28":
-                duration = cfg.home_time_s
-                for axis in ("X", "Y", "Z"):
-                    if axis in cmd or not any(a in cmd for a in "XYZ"):
-                        self._pos[axis] = 0.0
-            elif head == "G4":
-                duration = args.get("P", 0.0) / 1000.0 + args.get("S", 0.0)
-            else:
-                duration = 0.0
-            self._current = ("sync", n, duration * cfg.time_scale, None, from_sd)
+        handler(self, _Command(n, cmd, self._args(cmd), from_sd))
+
+    # -- one handler per command (``_gcode_<CMD>``); each answers ``ok`` itself -------------
+    def _gcode_move(self, c: _Command) -> None:
+        self._current = _Move(c.n, self._move_duration(c.args), c.from_sd)
+        self._continue(self._now())
+
+    def _gcode_G28(self, c: _Command) -> None:
+        for axis in ("X", "Y", "Z"):
+            if axis in c.text or not any(a in c.text for a in "XYZ"):
+                self._pos[axis] = 0.0
+        self._wait(c, self.config.home_time_s)
+
+    def _gcode_G4(self, c: _Command) -> None:
+        self._wait(c, c.args.get("P", 0.0) / 1000.0 + c.args.get("S", 0.0))
+
+    def _gcode_sync(self, c: _Command) -> None:  # M400, M84: when the planner is empty
+        self._wait(c, 0.0)
+
+    def _wait(self, c: _Command, duration_s: float) -> None:
+        self._current = _Wait(c.n, duration_s * self.config.time_scale, None, c.from_sd)
+
+    def _gcode_M109(self, c: _Command) -> None:
+        self._hotend.target = c.args.get("S", c.args.get("R", self._hotend.target))
+        self._current = _Heat(c.n, "hotend", self._sim_now(), c.from_sd)
+
+    def _gcode_M190(self, c: _Command) -> None:
+        self._bed.target = c.args.get("S", c.args.get("R", self._bed.target))
+        self._current = _Heat(c.n, "bed", self._sim_now(), c.from_sd)
+
+    def _gcode_M104(self, c: _Command) -> None:
+        self._hotend.target = c.args.get("S", 0.0)
+        self._done(c)
+
+    def _gcode_M140(self, c: _Command) -> None:
+        self._bed.target = c.args.get("S", 0.0)
+        self._done(c)
+
+    def _gcode_M105(self, c: _Command) -> None:
+        if c.from_sd:
             return
-        if head == "M109":
-            self._hotend.target = args.get("S", args.get("R", self._hotend.target))
-            self._current = ("heat", n, "hotend", self._sim_now(), from_sd)
-            return
-        if head == "M190":
-            self._bed.target = args.get("S", args.get("R", self._bed.target))
-            self._current = ("heat", n, "bed", self._sim_now(), from_sd)
-            return
-        if from_sd:
-            return
-        if head == "M105":
-            t, b = self._temps()
-            self._ok_temp(
-                n, f"ok T:{t:.1f} /{self._hotend.target:.1f} B:{b:.1f} /{self._bed.target:.1f} @:0 B@:0"
-            )
-            return
-        if head == "M104":
-            self._hotend.target = args.get("S", 0.0)
-        elif head == "M140":
-            self._bed.target = args.get("S", 0.0)
-        elif head == "M110":
-            self._last_n = int(args.get("N", 0))
-        elif head == "M115":
-            self._ok(n, FIRMWARE_IDENTITY)
-            return
-        elif head == "M114":
-            p = self._pos
+        t, b = self._temps()
+        self._ok_temp(
+            c.n, f"ok T:{t:.1f} /{self._hotend.target:.1f} B:{b:.1f} /{self._bed.target:.1f} @:0 B@:0"
+        )
+
+    def _gcode_M110(self, c: _Command) -> None:
+        self._last_n = int(c.args.get("N", 0))
+        self._done(c)
+
+    def _gcode_M115(self, c: _Command) -> None:
+        if not c.from_sd:
+            self._ok(c.n, FIRMWARE_IDENTITY)
+
+    def _gcode_M114(self, c: _Command) -> None:
+        p = self._pos
+        if not c.from_sd:
             self._ok(
-                n,
+                c.n,
                 f"X:{p['X']:.2f} Y:{p['Y']:.2f} Z:{p['Z']:.2f} E:{p['E']:.2f} Count X: "
                 f"{p['X']:.2f} Y:{p['Y']:.2f} Z:{p['Z']:.2f}",
             )
-            return
-        elif head == "G90":
-            self._relative = False
-        elif head == "G91":
-            self._relative = True
-        elif head == "M82":
-            self._relative_e = False
-        elif head == "M83":
-            self._relative_e = True
-        elif head == "G92":
-            for k, v in args.items():
-                if k in self._pos:
-                    self._pos[k] = v
-        elif head == "M28":
-            name = cmd.split(None, 1)[1].strip().upper() if " " in cmd else "UNTITLED.GCO"
-            self._saving = (name, [])
-            self._ok(n, f"Writing to file: {name}")
-            return
-        elif head == "M30":
-            name = cmd.split(None, 1)[1].strip().upper() if " " in cmd else ""
-            if cfg.sd_files.pop(name, None) is not None:
-                self._ok(n, f"File deleted:{name}")
-            else:
-                self._ok(n, f"Deletion failed, File: {name}.")
-            return
-        elif head == "M23":
-            name = cmd.split(None, 1)[1].strip().upper() if " " in cmd else ""
-            if name in cfg.sd_files:
-                self._sd_name = name
-                self._sd_total = sum(len(x) + 1 for x in cfg.sd_files[name])
-                self._ok(n, f"File opened: {name} Size: {self._sd_total}", "File selected")
-            else:
-                self._ok(n, f"open failed, File: {name}.")
-            return
-        elif head == "M24":
-            if self._sd_name:
-                self._sd_print = deque(cfg.sd_files[self._sd_name])
-        elif head == "M27":
-            if self._sd_print is not None:
-                left = sum(len(x) + 1 for x in self._sd_print)
-                self._ok(n, f"SD printing byte {self._sd_total - left}/{self._sd_total}")
-            else:
-                self._ok(n, "Not SD printing")
-            return
-        elif head == "M20":
-            self._ok(n, "Begin file list", *sorted(cfg.sd_files), "End file list")
-            return
-        elif head in ("M106", "M107", "M117", "G21", "M18", "M42", "M280", "M999", "T0"):
-            pass
+
+    def _modes(self, relative: bool | None = None, relative_e: bool | None = None) -> None:
+        if relative is not None:
+            self._relative = relative
+        if relative_e is not None:
+            self._relative_e = relative_e
+
+    def _gcode_G90(self, c: _Command) -> None:
+        self._modes(relative=False)
+        self._done(c)
+
+    def _gcode_G91(self, c: _Command) -> None:
+        self._modes(relative=True)
+        self._done(c)
+
+    def _gcode_M82(self, c: _Command) -> None:
+        self._modes(relative_e=False)
+        self._done(c)
+
+    def _gcode_M83(self, c: _Command) -> None:
+        self._modes(relative_e=True)
+        self._done(c)
+
+    def _gcode_G92(self, c: _Command) -> None:
+        for k, v in c.args.items():
+            if k in self._pos:
+                self._pos[k] = v
+        self._done(c)
+
+    @staticmethod
+    def _file_name(c: _Command, default: str = "") -> str:
+        return c.text.split(None, 1)[1].strip().upper() if " " in c.text else default
+
+    def _gcode_M28(self, c: _Command) -> None:
+        name = self._file_name(c, "UNTITLED.GCO")
+        self._saving = _Upload(name, [])
+        self._ok(c.n, f"Writing to file: {name}")
+
+    def _gcode_M30(self, c: _Command) -> None:
+        name = self._file_name(c)
+        if self.config.sd_files.pop(name, None) is not None:
+            self._ok(c.n, f"File deleted:{name}")
         else:
-            self._ok(n, f'echo:Unknown command: "{cmd}"')
-            return
-        self._ok(n)
+            self._ok(c.n, f"Deletion failed, File: {name}.")
+
+    def _gcode_M23(self, c: _Command) -> None:
+        name = self._file_name(c)
+        files = self.config.sd_files
+        if name in files:
+            self._sd_name = name
+            self._sd_total = sum(len(x) + 1 for x in files[name])
+            self._ok(c.n, f"File opened: {name} Size: {self._sd_total}", "File selected")
+        else:
+            self._ok(c.n, f"open failed, File: {name}.")
+
+    def _gcode_M24(self, c: _Command) -> None:
+        if self._sd_name:
+            self._sd_print = deque(self.config.sd_files[self._sd_name])
+        self._done(c)
+
+    def _gcode_M27(self, c: _Command) -> None:
+        if self._sd_print is not None:
+            left = sum(len(x) + 1 for x in self._sd_print)
+            self._ok(c.n, f"SD printing byte {self._sd_total - left}/{self._sd_total}")
+        else:
+            self._ok(c.n, "Not SD printing")
+
+    def _gcode_M20(self, c: _Command) -> None:
+        self._ok(c.n, "Begin file list", *sorted(self.config.sd_files), "End file list")
+
+    def _gcode_accept(self, c: _Command) -> None:  # understood, nothing to simulate
+        self._done(c)
+
+    def _done(self, c: _Command) -> None:
+        if not c.from_sd:
+            self._ok(c.n)
+
+    _HANDLERS: ClassVar[dict[str, Callable[[SimulatedUM2, _Command], None]]] = {
+        "G0": _gcode_move,
+        "G1": _gcode_move,
+        "G2": _gcode_move,
+        "G3": _gcode_move,
+        "G4": _gcode_G4,
+        "G28": _gcode_G28,
+        "G90": _gcode_G90,
+        "G91": _gcode_G91,
+        "G92": _gcode_G92,
+        "M20": _gcode_M20,
+        "M23": _gcode_M23,
+        "M24": _gcode_M24,
+        "M27": _gcode_M27,
+        "M28": _gcode_M28,
+        "M30": _gcode_M30,
+        "M82": _gcode_M82,
+        "M83": _gcode_M83,
+        "M84": _gcode_sync,
+        "M400": _gcode_sync,
+        "M104": _gcode_M104,
+        "M105": _gcode_M105,
+        "M109": _gcode_M109,
+        "M110": _gcode_M110,
+        "M114": _gcode_M114,
+        "M115": _gcode_M115,
+        "M140": _gcode_M140,
+        "M190": _gcode_M190,
+        **dict.fromkeys(("M106", "M107", "M117", "G21", "M18", "M42", "M280", "M999", "T0"), _gcode_accept),
+    }
+    """What the firmware does with each command it knows; others are answered 'Unknown command'."""
 
     def _ok_temp(self, n: int | None, line: str) -> None:
         if n is not None and n in self.config.lost_oks and n not in self._injected_lost:
@@ -553,53 +692,64 @@ class SimulatedUM2:
         return math.sqrt(dist2) / speed * self.config.time_scale
 
     def _continue(self, now: float) -> float | None:
-        kind = self._current[0]
-        if kind == "move":
-            _, n, duration, from_sd = self._current
+        current = self._current
+        if isinstance(current, _Move):
             if len(self._planner) >= self.config.planner_blocks:
                 return max(0.0, self._planner[0] - now)
             start = max(now, self._planner[-1] if self._planner else now)
-            self._planner.append(start + duration)
+            self._planner.append(start + current.duration_s)
             self._current = None
-            if not from_sd:
-                self._ok(n)
+            if not current.from_sd:
+                self._ok(current.n)
             return None
-        if kind == "sync":
-            _, n, duration, until, from_sd = self._current
-            if until is None:
+        if isinstance(current, _Wait):
+            if current.until is None:
                 if self._planner:
                     return max(0.0, self._planner[-1] - now)
-                until = now + duration
-                self._current = ("sync", n, duration, until, from_sd)
-            if now < until:
-                return until - now
+                current.until = now + current.duration_s
+            if now < current.until:
+                return current.until - now
             self._current = None
-            if not from_sd:
-                self._ok(n)
+            if not current.from_sd:
+                self._ok(current.n)
             return None
-        _, n, which, last_report, from_sd = self._current
+        assert isinstance(current, _Heat)
         t, b = self._temps()
-        heater = self._hotend if which == "hotend" else self._bed
+        heater = self._hotend if current.which == "hotend" else self._bed
         if abs(heater.current - heater.target) < 0.5 or heater.target <= self.config.ambient_c:
             self._current = None
-            if not from_sd:
-                self._ok(n)
+            if not current.from_sd:
+                self._ok(current.n)
             return None
         sim_now = self._sim_now()
-        if sim_now - last_report >= 1.0:
-            if which == "hotend":
-                self._reply(f"T:{t:.1f} E:0 W:?")
-            else:
-                self._reply(f"T:{t:.1f} E:0 B:{b:.1f}")
-            self._current = (kind, n, which, sim_now, from_sd)
-        return max(0.0, (last_report + 1.0 - sim_now) * self.config.time_scale)
+        if sim_now - current.last_report >= 1.0:
+            self._reply(f"T:{t:.1f} E:0 W:?" if current.which == "hotend" else f"T:{t:.1f} E:0 B:{b:.1f}")
+            current.last_report = sim_now
+        return max(0.0, (current.last_report + 1.0 - sim_now) * self.config.time_scale)
 
-    def _record(self, record: tuple[int | None, str]) -> None:
+    def _record(self, record: Executed) -> None:
         self.executed_count += 1
-        if record[0] is not None:
-            self._digest.update(record[1].encode() + b"\n")
+        if record.number is not None:
+            self._digest.update(record.command.encode() + b"\n")
         if self.config.record_executed:
             self.executed.append(record)
+
+    def hang(self) -> None:
+        """Stop answering without a word (a firmware that hangs), as a fault to test against."""
+        with self._cv:
+            self.halted = True
+            self._cv.notify_all()
+
+    @property
+    def sd_printing(self) -> bool:
+        """True while the printer prints a file from its card."""
+        with self._cv:
+            return self._sd_print is not None
+
+    def heater_targets(self) -> tuple[float, float]:
+        """The hot end's and the bed's target temperatures (0: off)."""
+        with self._cv:
+            return self._hotend.target, self._bed.target
 
     @property
     def executed_digest(self) -> str:
@@ -661,8 +811,7 @@ class SimSerial(SerialBase):
 
     def reset_input_buffer(self) -> None:
         if self.sim is not None:
-            with self.sim._cv:
-                self.sim._out.clear()
+            self.sim.clear_replies()
 
     def reset_output_buffer(self) -> None:
         pass
@@ -698,11 +847,16 @@ def _printer_for_url(url: str) -> SimulatedUM2:
     return SimulatedUM2(cfg, name=name)
 
 
-def register_url_handler() -> None:
-    """Make ``um2sim://`` known to ``serial.serial_for_url``."""
+def register() -> None:
+    """Make ``um2sim://`` known to ``serial.serial_for_url`` (the CLI, the tests and the desktop
+    app's start-up call it; importing the connection does not)."""
     package = "acetadesk.printing"
     if package not in serial.protocol_handler_packages:
         serial.protocol_handler_packages.append(package)
+
+
+register_url_handler = register
+"""The former name of `register`."""
 
 
 # ------------------------------------------------------------------------------------------

@@ -83,3 +83,11 @@ def mushroom_stl(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("models") / "mushroom.stl"
     mushroom().export(path)
     return path
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _simulator_urls() -> None:
+    """``um2sim://`` URLs open the simulated printer (whoever uses the simulator registers it)."""
+    from acetadesk.printing import simulator
+
+    simulator.register()

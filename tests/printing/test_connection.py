@@ -43,6 +43,14 @@ def write_job(path: Path, moves: int = 600, heat: bool = True, layers: int = 10)
     return path
 
 
+def wait_until(condition, timeout: float = 20.0, what: str = "the condition") -> None:
+    """Poll ``condition`` until it holds, failing after ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.01)
+
+
 def settings(**kw) -> SenderSettings:
     base = dict(
         reset_wait_s=2.0,
@@ -290,9 +298,8 @@ def test_printer_reset_mid_job_fails(run_factory):
 def test_printer_that_stops_answering_fails(run_factory):
     run = run_factory(sim_config=SimulatorConfig(**FAST), sender=settings(move_timeout_s=0.2, max_timeouts=2))
     run.start()
-    time.sleep(0.05)
-    with run.sim._cv:
-        run.sim.halted = True  # hangs without a word
+    wait_until(lambda: run.conn.progress.lines_acked > 5, what="the job to start")
+    run.sim.hang()  # hangs without a word
     out = run.finish()
     assert out.outcome == "failed" and "stopped answering" in out.message
 
@@ -308,19 +315,20 @@ def test_a_line_that_never_gets_through_is_an_unreliable_link(run_factory):
 def test_pause_parks_and_resume_restores(run_factory):
     cfg = SimulatorConfig(time_scale=0.01, move_time_s=0.2, reset_time_s=0.05)
     run = run_factory(sim_config=cfg, moves=300).start()
-    while run.conn.progress.lines_acked < 60:
-        time.sleep(0.01)
+    wait_until(lambda: run.conn.progress.lines_acked >= 60, what="60 lines")
     run.conn.pause()
-    deadline = time.monotonic() + 10
-    while run.conn.state != "paused" and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert run.conn.state == "paused"
+    wait_until(lambda: run.conn.state == "paused", 10, "the pause")
     at_pause = len(run.executed_job_lines())
-    time.sleep(0.2)
-    assert len(run.executed_job_lines()) == at_pause  # nothing of the job while paused
+    polls = sum(1 for _, c in run.sim.executed if c == "M105")
+    # the sender goes on polling temperatures while paused: a few polls prove time went by ...
+    wait_until(
+        lambda: sum(1 for _, c in run.sim.executed if c == "M105") >= polls + 3, 10, "polls while paused"
+    )
+    assert len(run.executed_job_lines()) == at_pause  # ... and no job line was sent meanwhile
     tail = [cmd for _, cmd in run.sim.executed if cmd != "M105"][-7:]
     assert tail == ["M400", "M114", "G91", "G1 E-5 F1500", "G1 Z10 F600", "G90", "G28 X0 Y0"]
-    parked_at = dict(run.conn._saved["pos"])
+    parked_at = run.conn.parked_position
+    assert set(parked_at) >= {"X", "Y", "Z", "E"}
     run.conn.resume()
     out = run.finish()
     assert out.outcome == "finished"
@@ -336,8 +344,7 @@ def test_cancel_switches_off_and_parks(run_factory):
     run = run_factory(
         sim_config=SimulatorConfig(time_scale=0.01, move_time_s=1.0, reset_time_s=0.05), moves=300
     ).start()
-    while run.conn.progress.lines_acked < 40:
-        time.sleep(0.01)
+    wait_until(lambda: run.conn.progress.lines_acked >= 40, what="40 lines")
     run.conn.cancel()
     out = run.finish()
     assert out.outcome == "cancelled" and not out.all_acknowledged
@@ -361,13 +368,13 @@ def test_emergency_stop_halts_the_printer(run_factory):
     run = run_factory(
         sim_config=SimulatorConfig(time_scale=0.01, move_time_s=0.2, reset_time_s=0.05), moves=300
     ).start()
-    while run.conn.progress.lines_acked < 20:
-        time.sleep(0.01)
+    wait_until(lambda: run.conn.progress.lines_acked >= 20, what="20 lines")
     run.conn.emergency_stop()
     out = run.finish()
     assert out.outcome == "emergency-stop"
-    time.sleep(0.1)
-    assert run.sim.halted and (None, "M112") in run.sim.executed
+    wait_until(lambda: run.sim.halted, 5, "the printer to halt")
+    assert (None, "M112") in run.sim.executed
+    assert run.sim.heater_targets() == (0.0, 0.0)
 
 
 def test_progress_layers_and_eta(run_factory):
@@ -381,7 +388,8 @@ def test_progress_layers_and_eta(run_factory):
     assert max(p.layer or 0 for p in progress) >= 5
     etas = [p.eta_s for p in progress if p.eta_s is not None]
     assert etas and etas[-1] < etas[0]
-    assert out.progress.layer_count is None or out.progress.layer_count >= 0
+    assert out.progress.layer_count == 10  # the file's ;LAYER_COUNT:
+    assert out.progress.layer == 9 and out.progress.lines_acked == out.progress.lines_total
 
 
 def test_ultigcode_is_refused_over_usb(run_factory, tmp_path):
@@ -400,9 +408,7 @@ def test_sd_upload_and_start(run_factory):
     out = run.finish()
     assert out.outcome == "finished"
     assert run.sim.config.sd_files["CASE017.GCO"] == run.expected
-    deadline = time.monotonic() + 5
-    while run.sim._sd_print is not None and time.monotonic() < deadline:
-        time.sleep(0.01)
+    wait_until(lambda: not run.sim.sd_printing, 5, "the card's print to end")
     from_sd = [cmd for n, cmd in run.sim.executed if n is None]
     assert from_sd[-len(run.expected) :] == run.expected  # printed from the card
 
@@ -437,7 +443,7 @@ def test_temperature_reports(line, hotend, target, bed):
         ("Error:checksum mismatch, Last Line: 11", "recoverable"),
         ("Error:Line Number is not Last Line Number+1, Last Line: 11", "recoverable"),
         ("Error:No Checksum with line number, Last Line: 3", "recoverable"),
-        ("Error:0", "fatal"),
+        ("Error:0", "error"),  # a fault unless a Resend: follows
         (": Extruder switched off. MINTEMP triggered !", "fatal"),
         ("Error:Printer halted. kill() called!", "fatal"),
         ("!! heater decoupled", "fatal"),

@@ -335,3 +335,21 @@ def test_a_killed_slice_leaves_no_working_files(engine, small_box_stl, tmp_path,
     again.send_signal(signal.SIGTERM)
     again.communicate(timeout=60)
     assert _leftovers(out_dir, tmpdir) == []  # ... so the next slice removes what the dead one left
+
+
+# ------------------------------------------------------ transmission errors in any firmware's words
+@pytest.mark.parametrize(
+    "wording",
+    [
+        "Error:checksum mismatch, Last Line: {last}",  # Marlin, the UM2, Prusa
+        "Error: Missing checksum",  # stopped the job before
+        "Error:Wrong checksum",  # Repetier
+        "Error:expected line {last} got something else",  # Repetier
+        "Error:the firmware of tomorrow says it differently",  # any Error: then Resend:
+    ],
+)
+def test_checksum_errors_in_other_firmwares_words_are_resent(jobs, wording):
+    j = jobs(SimulatorConfig(checksum_errors={20, 150}, checksum_error_line=wording, **FAST)).start()
+    out = j.outcome()
+    assert out.outcome == "finished" and out.all_acknowledged, out.message
+    assert j.sim.resends_requested >= 2 and out.progress.resends >= 2

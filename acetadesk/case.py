@@ -356,12 +356,16 @@ def save_case(
     folder = Path(folder)
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        if (
+        reveals = (
             ct_volume is not None
             and case.ct is not None
             and not include_patient
             and path_reveals_identity(case.ct.path, ct_volume.patient)
-        ):
+        )
+        # a case whose CT was embedded before (an autosave) and is now saved elsewhere ("Save as")
+        # takes its CT along
+        moved = case.ct is not None and bool(case.ct.embedded)
+        if (reveals or moved) and ct_volume is not None and case.ct is not None:
             if not (folder / EMBEDDED_CT).is_file():
                 _write_embedded_ct(folder / EMBEDDED_CT, ct_volume)
             case.ct.embedded = EMBEDDED_CT

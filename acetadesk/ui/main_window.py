@@ -37,7 +37,7 @@ from acetadesk.ui.panels.load_panel import LoadPanel
 from acetadesk.ui.panels.print_panel import PrintPanel
 from acetadesk.ui.panels.printroom_panel import PrintRoomPanel
 from acetadesk.ui.panels.segment_panel import SegmentPanel
-from acetadesk.ui.panels.validate_panel import ValidatePanel, validation_available
+from acetadesk.ui.panels.validate_panel import ValidatePanel
 from acetadesk.ui.panels.view_panel import ViewPanel
 from acetadesk.ui.print_controller import PrintController
 from acetadesk.ui.settings import Settings
@@ -160,7 +160,7 @@ class MainWindow(QMainWindow):
         self._action("quit", "Quit", self.close, "Ctrl+Q")
         self._action("undo", "Undo", c.undo, ["Ctrl+Z"], "Undo the last segmentation edit")
         self._action("redo", "Redo", c.redo, ["Ctrl+Y", "Ctrl+Shift+Z"], "Redo the last undone edit")
-        self._action("threshold", "Apply threshold", lambda: c.apply_threshold(), "Ctrl+T")
+        self._action("threshold", "Apply threshold", lambda: c.edit("threshold"), "Ctrl+T")
         self._action("filter", "Make the shell", lambda: self.panels["filter"].run.click(), "Ctrl+R")
         self._action("estimate", "Estimate", self.printing.estimate, "Ctrl+E")
         self._action("cancel", "Cancel the running task", self.escape, "Esc")
@@ -253,7 +253,6 @@ class MainWindow(QMainWindow):
             it.setData(Qt.ItemDataRole.UserRole, key)
             self.steps.addItem(it)
         self.steps.currentRowChanged.connect(lambda r: self.go_to(STEPS[r][0]) if r >= 0 else None)
-        validate = validation_available()
         room_info = QWidget()
         rl = QVBoxLayout(room_info)
         note = QLabel(
@@ -274,12 +273,10 @@ class MainWindow(QMainWindow):
             "filter": FilterPanel(self.c, self.actions_),
             "print": PrintPanel(self.printing, self.view3d.show_bed),
             "room": room_info,
-            "validate": ValidatePanel(self.c, self.view3d.show_validation)
-            if validate
-            else QLabel("Validation of printed models comes with its own update."),
+            "validate": ValidatePanel(self.c, self.view3d.show_validation),
         }
-        if validate:  # its two 3D views replace the slices and 3D view during the step
-            self.center.addWidget(self.panels["validate"].views)
+        # the Validate step's two 3D views replace the slices and the 3D view during the step
+        self.center.addWidget(self.panels["validate"].views)
         self.panel_stack = QStackedWidget()
         for key, _ in STEPS:
             scroll = QScrollArea()
@@ -344,13 +341,14 @@ class MainWindow(QMainWindow):
         c, p = self.c, self.printing
         for v in self.slices.values():
             v.hovered.connect(self.hover.setText)
-        self.view3d.scissorsDrawn.connect(c.scissors)
+        self.view3d.scissorsDrawn.connect(self._scissors_3d)
         self.view3d.piecePicked.connect(c.pick_piece_3d)
         for src in (c, p):
-            src.failed.connect(self.show_error)
-            src.status.connect(lambda text: self.statusBar().showMessage(text, 8000))
             src.progress.connect(self._progress)
             src.busyChanged.connect(self._busy)
+        for src in (c, p, self.panels["validate"]):
+            src.failed.connect(self.show_error)
+            src.status.connect(self._show_status)
         c.info.connect(self.show_info)
         c.volumeChanged.connect(self._enable_steps)
         c.maskChanged.connect(self._enable_steps)
@@ -450,7 +448,7 @@ class MainWindow(QMainWindow):
         if key == "print":
             return "shell" in c.models
         if key == "validate":
-            return validation_available() and "shell" in c.models
+            return "shell" in c.models
         return True
 
     def _enable_steps(self) -> None:
@@ -464,9 +462,7 @@ class MainWindow(QMainWindow):
                 "segment": "Load a CT first",
                 "filter": "Segment the bone first",
                 "print": "Make the shell first",
-                "validate": "Make the shell first"
-                if validation_available()
-                else "Validation of printed models is not installed in this version",
+                "validate": "Make the shell first",
             }
             it.setToolTip("" if enabled else tips.get(key, ""))
         self._update_nav()
@@ -593,6 +589,12 @@ class MainWindow(QMainWindow):
         )
         if path:
             self.c.export_model("shell", path)
+
+    def _show_status(self, text: str) -> None:
+        self.statusBar().showMessage(text, 8000)
+
+    def _scissors_3d(self, polygon_mm, view_direction, eye_mm) -> None:
+        self.c.edit("scissors", polygon_mm=polygon_mm, view_direction=view_direction, eye_mm=eye_mm)
 
     def start_3d_scissors(self) -> None:
         """Draw a scissors outline in the 3D view."""
@@ -737,7 +739,6 @@ class MainWindow(QMainWindow):
         self.c.shutdown()
         if getattr(self, "_monitor", None) is not None:
             self._monitor.close()
-        if hasattr(self.panels["validate"], "close_plotter"):
-            self.panels["validate"].close_plotter()
+        self.panels["validate"].close_plotter()
         self.view3d.close_plotter()
         super().closeEvent(e)

@@ -11,10 +11,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import re
-import shutil
 import tempfile
 import time
-import weakref
 from collections import deque
 from datetime import datetime, timedelta
 from pathlib import Path
@@ -24,7 +22,7 @@ from PySide6.QtCore import QObject, QTimer, Signal
 
 from acetadesk.errors import AcetaDeskError
 from acetadesk.progress import Task
-from acetadesk.ui.workers import Job, JobRunner
+from acetadesk.ui.workers import Job, JobHost
 
 log = logging.getLogger(__name__)
 
@@ -69,8 +67,9 @@ class PrintController(QObject):
     def __init__(self, session=None, parent: QObject | None = None) -> None:
         super().__init__(parent)
         self.session = session  # the main Controller (None in the print-room monitor)
-        self.jobs = JobRunner(serial=True, parent=self)
-        self.jobs.changed.connect(self._jobs_changed)
+        self.host = JobHost("acetadesk-print-", self)
+        self.jobs = self.host.runner
+        self.host.forward_to(self)
         self.profile_id: str | None = None
         self.estimates: dict[str, dict] = {}
         self.refusals: dict[str, str] = {}
@@ -90,11 +89,6 @@ class PrintController(QObject):
         self.job_started: datetime | None = None
         self._record = None
         self._unsubscribe = None
-        self._work = Path(tempfile.mkdtemp(prefix="acetadesk-print-"))
-        # removed at shutdown, and in any case when this object goes or the program exits (the folder
-        # holds meshes made from the patient's CT)
-        self._work_cleanup = weakref.finalize(self, shutil.rmtree, str(self._work), True)
-        self.current_job: Job | None = None
         self._refresh = QTimer(self, interval=2000)
         self._refresh.timeout.connect(self.jobsChanged.emit)
         self._refresh.start()
@@ -105,34 +99,17 @@ class PrintController(QObject):
         """True while estimating or slicing."""
         return self.jobs.busy
 
-    def _jobs_changed(self) -> None:
-        self.busyChanged.emit(self.busy)
+    @property
+    def current_job(self) -> Job | None:
+        """The last estimate, slice or connection job."""
+        return self.host.current
 
     def _run(self, name: str, fn, on_done) -> Job:
-        job = Job(name, fn)
-        self.current_job = job
-        job.signals.progress.connect(lambda st, f: self.progress.emit(name, st, f))
-        job.signals.done.connect(lambda r: self._guard(on_done, r, name))
-        job.signals.failed.connect(lambda m, d: self._failed(name, m, d))
-        job.signals.cancelled.connect(lambda: self.status.emit(f"{name}: cancelled"))
-        self.jobs.start(job)
-        return job
-
-    def _guard(self, fn, result, name: str) -> None:
-        try:
-            fn(result)
-        except AcetaDeskError as exc:
-            self.failed.emit(name, str(exc), "")
-
-    def _failed(self, name: str, message: str, details: str) -> None:
-        if details:
-            log.error("%s failed: %s\n%s", name, message, details)
-        self.failed.emit(name, message, details)
+        return self.host.run(name, fn, on_done)
 
     def cancel(self) -> None:
         """Cancel the running estimate or slice."""
-        if self.current_job is not None and self.current_job.running:
-            self.current_job.cancel()
+        self.host.cancel()
 
     @property
     def record(self):
@@ -165,7 +142,7 @@ class PrintController(QObject):
         out = {}
         for name in ("shell", "segmentation"):
             if name in s.models:
-                path = self._work / f"{name}.stl"
+                path = self.host.folder / f"{name}.stl"
                 write_mesh(s.models[name], path)
                 out[name] = str(path)
         return out
@@ -180,7 +157,7 @@ class PrintController(QObject):
         except AcetaDeskError as exc:
             self.failed.emit("Estimate", str(exc), "")
             return
-        out = tempfile.mkdtemp(prefix="estimate-", dir=self._work)
+        out = tempfile.mkdtemp(prefix="estimate-", dir=self.host.folder)
         profile_id = self.profile_id
         started = time.time()
 
@@ -251,7 +228,7 @@ class PrintController(QObject):
         rot = chosen_rotation(self.estimates.get("shell", {}))
         rotation = None if rot is None else rot.tolist()
         label = self._label()
-        out = str(self._work / f"{label}_{flavor}.gcode")
+        out = str(self.host.folder / f"{label}_{flavor}.gcode")
         profile_id = self.profile_id
         started = time.time()
 
@@ -503,14 +480,14 @@ class PrintController(QObject):
         """Stop slicing and close the printer connection."""
         self._refresh.stop()
         self.jobs.cancel_all()
-        self.jobs.wait(20000)
+        self.jobs.wait(20000)  # the scratch folder goes last, after the connection is closed
         if self.connection is not None:
             self.connection.close()
             self.connection = None
         if self._record is not None:
             self._record.close()
             self._record = None
-        self._work_cleanup()  # once: the finalizer then has nothing left to do
+        self.host.shutdown(0)
 
     def job_summary(self) -> dict[str, Any]:
         """What the print-room view shows about the running job."""

@@ -11,11 +11,14 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import shutil
+import tempfile
 import time
 import traceback
 import warnings
 import weakref
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from PySide6.QtCore import QObject, QRunnable, QThreadPool, Signal
@@ -164,6 +167,104 @@ class JobRunner(QObject):
     def wait(self, timeout_ms: int = 30000) -> bool:
         """Block until every job finished (shutdown and tests)."""
         return self.pool.waitForDone(timeout_ms)
+
+
+class JobHost(QObject):
+    """How a window runs its long tasks: a serial queue, progress, failure and cancel as signals,
+    and a private scratch folder (removed at shutdown, or when the program exits: it holds meshes
+    made from the patient's CT). The session controller, the print controller and the Validate
+    tab all run their jobs through one of these.
+    """
+
+    progress = Signal(str, str, float)  # job, stage, fraction
+    failed = Signal(str, str, str)  # title, message, details
+    status = Signal(str)
+    busyChanged = Signal(bool)
+
+    def __init__(self, prefix: str, parent: QObject | None = None) -> None:
+        super().__init__(parent)
+        self.runner = JobRunner(serial=True, parent=self)
+        self.runner.changed.connect(self._changed)
+        self.current: Job | None = None
+        self._loud: set[Job] = set()
+        self.folder = Path(tempfile.mkdtemp(prefix=prefix))
+        self._cleanup = weakref.finalize(self, shutil.rmtree, str(self.folder), True)
+
+    def _changed(self) -> None:
+        self.busyChanged.emit(self.busy)
+
+    def forward_to(self, owner: QObject) -> None:
+        """Re-emit progress, failed, status and busyChanged as `owner`'s signals of the same names."""
+        for name in ("progress", "failed", "status", "busyChanged"):
+            getattr(self, name).connect(getattr(owner, name).emit)
+
+    @property
+    def busy(self) -> bool:
+        """True while a job of the serial queue is queued or runs."""
+        return self.runner.busy
+
+    @property
+    def working(self) -> bool:
+        """True while a job the user asked for runs (what a progress bar shows; not autosaves)."""
+        return bool(self._loud)
+
+    def scratch(self, stem: str, suffix: str = "") -> Path:
+        """A new path in the scratch folder (`stem-<ms>suffix`, not created)."""
+        return self.folder / f"{stem}-{int(time.time() * 1000)}{suffix}"
+
+    def run(
+        self,
+        name: str,
+        fn: Callable[[Task], Any],
+        on_done: Callable[[Any], None] | None = None,
+        runner: JobRunner | None = None,
+        quiet: bool = False,
+        on_fail: Callable[[], None] | None = None,
+    ) -> Job:
+        """Run `fn(task)` off the UI thread; `on_done(result)`, or `on_fail()`, on the UI thread."""
+        job = Job(name, fn)
+        if not quiet:
+            self.current = job
+            self._loud.add(job)
+            job.signals.progress.connect(lambda stage, f: self.progress.emit(name, stage, f))
+            job.signals.finished.connect(lambda: self._loud.discard(job))
+        if on_done is not None:
+            job.signals.done.connect(lambda result: self._guarded(on_done, result, name))
+
+        def failed(message: str, details: str) -> None:
+            if details:
+                log.error("%s failed: %s\n%s", name, message, details)
+            self.failed.emit(name, message, details)
+            if on_fail is not None:
+                on_fail()
+
+        def cancelled() -> None:
+            self.status.emit(f"{name}: cancelled; nothing was changed")
+            if on_fail is not None:
+                on_fail()
+
+        job.signals.failed.connect(failed)
+        job.signals.cancelled.connect(cancelled)
+        (runner or self.runner).start(job)
+        return job
+
+    def _guarded(self, fn: Callable[[Any], None], result: Any, name: str) -> None:
+        try:
+            fn(result)
+        except AcetaDeskError as exc:
+            self.failed.emit(name, str(exc), "")
+
+    def cancel(self) -> None:
+        """Cancel the running job the user asked for (a Cancel button, Esc)."""
+        if self.current is not None and self.current.running:
+            self.current.cancel()
+            self.status.emit(f"Cancelling {self.current.name}...")
+
+    def shutdown(self, timeout_ms: int = 30000) -> None:
+        """Stop the jobs, wait for them, remove the scratch folder."""
+        self.runner.cancel_all()
+        self.runner.wait(timeout_ms)
+        self._cleanup()  # once: the finalizer then has nothing left to do
 
 
 def weak_callback(method: Callable[..., Any]) -> Callable[..., None]:

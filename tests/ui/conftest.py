@@ -116,7 +116,7 @@ class WindowDriver:
             lambda: (
                 not self.c.busy
                 and lm is not None
-                and self.c._surface_revision == lm.revision
+                and self.c.ws.surface_revision == lm.revision
                 and not self.c.previews.busy
             ),
             timeout_s,
@@ -187,10 +187,11 @@ def window(qtbot, screenshot_dir):
 def loaded(window, phantom_dicom):
     """The main window with the phantom loaded and thresholded at the sample's 250 HU."""
     from acetadesk.phantom import SAMPLE_LOWER_HU
+    from acetadesk.segmentation.threshold import BONE_UPPER_HU
 
     c = window.c
     c.open_path(phantom_dicom)
     window.wait(lambda: c.volume is not None and not c.busy, 60, "the CT to load")
-    c.apply_threshold(SAMPLE_LOWER_HU, 3071)
+    c.edit("threshold", lower_hu=SAMPLE_LOWER_HU, upper_hu=BONE_UPPER_HU)
     window.wait(lambda: not c.busy and c.labelmap.voxel_count > 0, 30, "the threshold")
     return window

@@ -57,14 +57,11 @@ def test_the_monitor_lists_jobs_and_stops_the_printer(qtbot, tmp_path, screensho
 @pytest.mark.timeout(180)
 def test_validate_tab_measures_a_scan_of_the_print(loaded, tmp_path):
     d, w, c = loaded, loaded.w, loaded.c
-    from acetadesk.ui.panels.validate_panel import validation_available
-
-    assert validation_available()
     assert not w.step_enabled("validate")  # nothing planned yet
-    c.keep_island(SAMPLE_SEED_MM)
+    c.edit("keep_island", point_mm=SAMPLE_SEED_MM)
     centre = np.asarray(PhantomGeometry().gaps[3].centre)
     c.set_crop_box([v for x in centre for v in (x - 11, x + 11)])
-    c.crop()
+    c.edit("crop")
     d.wait(lambda: not c.busy and c.labelmap.history()[-1] == "Crop to box", 30, "the crop")
     c.set_filter_parameters(fast_filter_parameters())
     c.run_filter()

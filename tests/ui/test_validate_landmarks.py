@@ -270,7 +270,7 @@ def test_landmarks_and_the_printed_model_are_saved_with_the_case(loaded, qtbot, 
     scan_path = tmp_path / "scan_of_print.stl"
     scan.save(scan_path)
     c.models = {**c.models, "shell": plan.to_polydata()}
-    c._unsaved_models["shell"] = c.models["shell"]  # as a filter run registers its shell
+    c.ws.unsaved_models["shell"] = c.models["shell"]  # as a filter run registers its shell
     c.modelsChanged.emit()
     w.go_to("validate")
     panel = w.panels["validate"]

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from PySide6.QtCore import QPoint, QPointF, Qt
+from PySide6.QtCore import QPoint, QPointF, Qt, QTimer
 from PySide6.QtGui import QMouseEvent
 from PySide6.QtWidgets import QApplication, QPushButton, QToolButton
 
@@ -63,7 +63,7 @@ def write_job(path: Path, moves: int) -> Path:
 @pytest.mark.timeout(120)
 def test_a_saved_case_reopens_exactly_as_left(loaded, qtbot, screenshot_dir, tmp_path):
     d, w, c = loaded, loaded.w, loaded.c
-    c.keep_island(SAMPLE_SEED_MM)
+    c.edit("keep_island", point_mm=SAMPLE_SEED_MM)
     d.wait(lambda: not c.busy and c.labelmap.history()[-1] == "Keep island", 30, "keep island")
     w.go_to("segment")
     seg = w.panels["segment"]
@@ -139,8 +139,8 @@ def test_errors_are_readable_messages_never_tracebacks(window, tmp_path, monkeyp
     monkeypatch.setattr(islands, "keep_island_at", broken_tool)
     from acetadesk.imaging.volume import Volume
 
-    c._volume_loaded(Volume(np.full((8, 8, 8), 500, np.int16), (1, 1, 1)), tmp_path / "x.nrrd", None, 0.0)
-    c.keep_island((4, 4, 4))
+    c.volume_loaded(Volume(np.full((8, 8, 8), 500, np.int16), (1, 1, 1)), tmp_path / "x.nrrd", None, 0.0)
+    c.edit("keep_island", point_mm=(4, 4, 4))
     d.wait(lambda: any("internal error" in m[1] for m in w.messages), 20, "the bug's message")
     text = [m[1] for m in w.messages if "internal error" in m[1]][-1]
     assert "Traceback" not in text and str(log_file()) in text
@@ -298,7 +298,7 @@ def test_scissors_in_the_3d_view_cut_along_the_line_of_sight(loaded):
 
 
 @pytest.mark.timeout(120)
-def test_a_click_on_a_piece_in_3d_removes_it(loaded):
+def test_a_click_on_a_piece_in_3d_removes_it(loaded, monkeypatch):
     """With the remove tool, a click (not a drag) on a piece in the 3D view removes that piece."""
     from acetadesk.segmentation.islands import first_segmented_along, label_islands
 
@@ -329,25 +329,41 @@ def test_a_click_on_a_piece_in_3d_removes_it(loaded):
                     break
     assert target is not None, "no smaller piece is visible in the 3D view"
     label, x, y = target
+    queued: list[str] = []  # every job the session starts from here on
+    run_job = c.run_job
+
+    def counting(name, *args, **kwargs):
+        queued.append(name)
+        return run_job(name, *args, **kwargs)
+
+    monkeypatch.setattr(c, "run_job", counting)
+
+    def after_the_view_handled_it() -> None:
+        """The view hands a pick on with a 0 ms timer: a timer queued after it fires after it."""
+        fired: list[int] = []
+        QTimer.singleShot(0, lambda: fired.append(1))
+        d.qtbot.waitUntil(lambda: bool(fired), timeout=5000)
+
     c.set_tool("navigate")  # with another tool a click only turns the view
     for event in ("LeftButtonPressEvent", "LeftButtonReleaseEvent"):
         iren.SetEventInformation(x, y, 0, 0)
         iren.InvokeEvent(event)
-    d.qtbot.wait(200)
-    assert c.labelmap.history()[-1] != "Remove island"
+    after_the_view_handled_it()
+    assert queued == []  # no edit was queued
     c.set_tool("remove")
     iren.SetEventInformation(x, y, 0, 0)
     iren.InvokeEvent("LeftButtonPressEvent")
     iren.SetEventInformation(x + 30, y, 0, 0)  # a drag turns the view and removes nothing
     iren.InvokeEvent("LeftButtonReleaseEvent")
-    d.qtbot.wait(200)
-    assert c.labelmap.history()[-1] != "Remove island"
+    after_the_view_handled_it()
+    assert queued == []
     before = c.labelmap.voxel_count
     for event in ("LeftButtonPressEvent", "LeftButtonReleaseEvent"):
         iren.SetEventInformation(x, y, 0, 0)
         iren.InvokeEvent(event)
     d.wait(lambda: not c.busy and c.labelmap.history()[-1] == "Remove island", 30, "the removal")
     assert c.labelmap.voxel_count == before - int(sizes[label])
+    assert queued == ["Remove island"]  # the same counting sees a real pick
     assert not c.labelmap.mask[labels == label].any()
     for other in big:
         if other != label:
@@ -376,7 +392,7 @@ def test_the_crop_box_can_be_dragged_in_3d(loaded):
     w.go_to("segment")
     d.shot("20_crop_box_3d")
     before = c.labelmap.voxel_count
-    c.crop()
+    c.edit("crop")
     d.wait(lambda: not c.busy and c.labelmap.voxel_count < before, 30, "the crop")
     c.set_tool("navigate")
     assert view.crop_box_widget_bounds() is None
@@ -467,7 +483,7 @@ def test_session_folders_go_even_without_a_shutdown(tmp_path):
         "from acetadesk.ui.controller import Controller\n"
         "from acetadesk.ui.print_controller import PrintController\n"
         "make_app(); c = Controller(); p = PrintController(c)\n"
-        "for f in (c._work, p._work):\n"
+        "for f in (c.host.folder, p.host.folder):\n"
         "    (f / 'shell.stl').write_text('solid x')\n"
         "    print(f)\n"
         # no shutdown(): the program just ends, as after an unhandled error

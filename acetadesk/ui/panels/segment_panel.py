@@ -68,7 +68,7 @@ class SegmentPanel(QWidget):
             "Threshold the whole CT into the segmentation (one undo step)",
             name="button_apply_threshold",
         )
-        self.apply.clicked.connect(lambda: controller.apply_threshold(self.lower.value(), self.upper.value()))
+        self.apply.clicked.connect(self._apply_threshold)
         bl.addWidget(row(self.preview, self.apply))
         lay.addWidget(box)
 
@@ -79,9 +79,9 @@ class SegmentPanel(QWidget):
         small = button(
             "Remove smaller", "Remove every piece smaller than the size given", name="button_remove_small"
         )
-        small.clicked.connect(lambda: controller.remove_small_islands(self.min_mm3.value()))
+        small.clicked.connect(self._remove_small)
         largest = button("Keep largest", "Keep only the largest piece", name="button_keep_largest")
-        largest.clicked.connect(lambda: controller.keep_largest(1))
+        largest.clicked.connect(self._keep_largest)
         bl.addWidget(row(QLabel("Size"), self.min_mm3, small))
         bl.addWidget(largest)
         lay.addWidget(box)
@@ -97,14 +97,14 @@ class SegmentPanel(QWidget):
         self.erase_inside = QRadioButton("Erase inside")
         self.keep_inside = QRadioButton("Keep inside")
         self.erase_inside.setChecked(True)
-        self.erase_inside.toggled.connect(lambda on: setattr(controller, "scissors_erase_inside", on))
+        self.erase_inside.toggled.connect(self._parameters_edited)
         bl.addWidget(row(self.erase_inside, self.keep_inside, stretch=True))
         lay.addWidget(box)
 
         box, bl = group("Brush")
         self.radius = QDoubleSpinBox(decimals=1, minimum=0.5, maximum=30, value=3.0, suffix=" mm")
         self.radius.setToolTip("Radius of the ball the brush paints or erases")
-        self.radius.valueChanged.connect(lambda v: setattr(controller, "brush_radius_mm", float(v)))
+        self.radius.valueChanged.connect(self._parameters_edited)
         bl.addWidget(row(self._tool("paint"), self._tool("erase"), QLabel("Radius"), self.radius))
         lay.addWidget(box)
 
@@ -123,7 +123,7 @@ class SegmentPanel(QWidget):
         reset = button("Whole CT", "Reset the box to the whole CT")
         reset.clicked.connect(self._reset_box)
         crop = button("Apply crop", "Clear everything outside the box", name="button_apply_crop")
-        crop.clicked.connect(controller.crop)
+        crop.clicked.connect(self._crop)
         bl.addWidget(row(self._tool("crop"), reset, crop))
         lay.addWidget(box)
 
@@ -138,10 +138,12 @@ class SegmentPanel(QWidget):
         right = button(
             "Keep patient's right", "Keep the half on the patient's right", name="button_keep_right"
         )
-        left.clicked.connect(lambda: controller.keep_side("left", self.at_cursor.isChecked()))
-        right.clicked.connect(lambda: controller.keep_side("right", self.at_cursor.isChecked()))
+        left.clicked.connect(self._keep_left)
+        right.clicked.connect(self._keep_right)
         bl.addWidget(row(right, left))
         bl.addWidget(self.at_cursor)
+        self.at_cursor.toggled.connect(self._parameters_edited)
+        self.min_mm3.valueChanged.connect(self._parameters_edited)
         lay.addWidget(box)
 
         box, bl = group("History")
@@ -173,6 +175,52 @@ class SegmentPanel(QWidget):
         controller.toolChanged.connect(self.refresh_tools)
         controller.busyChanged.connect(self.refresh)
         controller.caseChanged.connect(self._mirror_threshold)
+        controller.caseChanged.connect(self.refresh_parameters)
+
+    # --- the tools' settings live in the workspace; these widgets mirror them ---------------------
+    def _parameters_edited(self, *_args) -> None:
+        c = self.c
+        c.set_tool_parameters("brush", radius_mm=float(self.radius.value()))
+        c.set_tool_parameters("scissors", erase_inside=self.erase_inside.isChecked())
+        c.set_tool_parameters("small_islands", min_mm3=float(self.min_mm3.value()))
+        c.set_tool_parameters("side", at_cursor=self.at_cursor.isChecked())
+
+    def refresh_parameters(self) -> None:
+        """Show the tools' settings of the open case (a reopened case brings its own)."""
+        p = self.c.tool_parameters
+        for widget, value in (
+            (self.radius, p["brush"]["radius_mm"]),
+            (self.min_mm3, p["small_islands"]["min_mm3"]),
+        ):
+            widget.blockSignals(True)
+            widget.setValue(float(value))
+            widget.blockSignals(False)
+        for widget, on in (
+            (self.erase_inside, bool(p["scissors"]["erase_inside"])),
+            (self.keep_inside, not p["scissors"]["erase_inside"]),
+            (self.at_cursor, bool(p["side"]["at_cursor"])),
+        ):
+            widget.blockSignals(True)
+            widget.setChecked(on)
+            widget.blockSignals(False)
+
+    def _apply_threshold(self) -> None:
+        self.c.edit("threshold", lower_hu=float(self.lower.value()), upper_hu=float(self.upper.value()))
+
+    def _remove_small(self) -> None:
+        self.c.edit("small_islands", min_mm3=float(self.min_mm3.value()))
+
+    def _keep_largest(self) -> None:
+        self.c.edit("largest", count=1)
+
+    def _crop(self) -> None:
+        self.c.edit("crop")
+
+    def _keep_left(self) -> None:
+        self.c.edit("side", side="left", at_cursor=self.at_cursor.isChecked())
+
+    def _keep_right(self) -> None:
+        self.c.edit("side", side="right", at_cursor=self.at_cursor.isChecked())
 
     def _tool(self, tool: str):
         text, tip = TOOL_BUTTONS[tool]

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import Qt, QUrl
+from PySide6.QtCore import Qt, QUrl, Signal
 from PySide6.QtGui import QBrush, QColor, QDesktopServices, QKeySequence, QShortcut
 from PySide6.QtWidgets import (
     QAbstractItemView,
@@ -53,32 +53,24 @@ TASKS = "acetadesk.ui.validate_tasks"
 COLUMNS = ("#", "Planned shell (mm)", "Printed model (mm)", "Residual")
 
 
-def validation_available() -> bool:
-    """True when the core offers `validate(...)` (the validation package is installed)."""
-    try:
-        from acetadesk.validation import validate  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def _xyz(p) -> str:
     return "" if p is None else ", ".join(f"{v:.1f}" for v in p)
 
 
 class ValidatePanel(QWidget):
-    """Measure how far the print is from the plan."""
+    """Measure how far the print is from the plan (its state: the workspace's `ValidationState`)."""
+
+    failed = Signal(str, str, str)  # title, message, details
+    status = Signal(str)
 
     def __init__(self, controller, show_validation, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         from acetadesk.ui.views.validate_view import ValidateViews
-        from acetadesk.validation.landmark_set import LandmarkSet
 
         self.c = controller
         self.show_validation = show_validation  # the main 3D view's distance colouring
         self.setObjectName("panel_validate")
         self.result: dict | None = None
-        self.landmarks = LandmarkSet()
         self.views = ValidateViews()  # the window shows it in the centre during this step
         self.printed_surface: dict | None = None  # what load_printed_surface returned
         self.printed_path: str | None = None  # the path that surface came from
@@ -242,57 +234,49 @@ class ValidatePanel(QWidget):
         v.dragged.connect(self.move_landmark)
         v.deleteRequested.connect(self.delete_selected)
         controller.modelsChanged.connect(self._models_changed)
-        controller.validation_state_provider = self.validation_state
+        self.path.textChanged.connect(self._settings_edited)
+        self.tolerance.valueChanged.connect(self._settings_edited)
+        self.refine.toggled.connect(self._settings_edited)
         controller.caseChanged.connect(self._restore_from_case)
         self._refresh_landmarks()
 
-    # --- saved with the case ---------------------------------------------------------------------
-    def validation_state(self) -> dict:
-        """What the case keeps of this step: landmarks, the printed model, tolerance, the last result."""
-        from acetadesk.case import path_reveals_identity
+    # --- saved with the case: the workspace's ValidationState, which these widgets mirror ------------
+    @property
+    def state(self):
+        """The Validate step's state (`acetadesk.workspace.ValidationState`, saved with the case)."""
+        return self.c.validation
 
-        c = self.c
-        path = self.path.text().strip() or None
-        patient = getattr(c.volume, "patient", None)
-        if path and patient is not None and path_reveals_identity(path, patient):
-            path = None  # a path naming the patient stays out of the case (the user picks it again)
-        last = (
-            self.result["summary"]
-            if self.result
-            else (c.case.validation.get("last_result") if c.case is not None else None)
-        )
-        return {
-            "landmarks": self.landmarks.to_json(),
-            "printed_path": path,
-            "tolerance_mm": float(self.tolerance.value()),
-            "refine": self.refine.isChecked(),
-            "last_result": last,
-        }
+    @property
+    def landmarks(self):
+        """The landmark pairs being placed."""
+        return self.state.landmarks
+
+    def _settings_edited(self, *_args) -> None:
+        st = self.state
+        st.printed_path = self.path.text().strip() or None
+        st.tolerance_mm = float(self.tolerance.value())
+        st.refine = self.refine.isChecked()
 
     def _restore_from_case(self) -> None:
         """On opening a case: its landmarks, printed model and settings, as they were left."""
-        from acetadesk.errors import AcetaDeskError
-        from acetadesk.validation.landmark_set import LandmarkSet
-
         case = self.c.case
         if case is None or case.case_id == self._restored_case:
             return
         self._restored_case = case.case_id
-        saved = case.validation or {}
-        try:
-            self.landmarks = LandmarkSet.from_json(saved.get("landmarks"))
-        except AcetaDeskError as exc:
-            self.landmarks = LandmarkSet()
-            self.c.failed.emit("Opening the case", str(exc), "")
-        self._autosaved_revision = self.landmarks.revision
+        st = self.state
+        self._autosaved_revision = st.landmarks.revision
         self.result, self._residuals, self._residual_revision = None, None, None
         self.printed_surface = None
-        path = saved.get("printed_path") or ""
+        path = st.printed_path or ""
+        for widget in (self.path, self.tolerance, self.refine):
+            widget.blockSignals(True)
         self.path.setText(path)
+        self.tolerance.setValue(float(st.tolerance_mm))
+        self.refine.setChecked(bool(st.refine))
+        for widget in (self.path, self.tolerance, self.refine):
+            widget.blockSignals(False)
         self.printed_path = path or None  # loading it again keeps its landmarks
-        self.tolerance.setValue(float(saved.get("tolerance_mm", 1.0)))
-        self.refine.setChecked(bool(saved.get("refine", True)))
-        last = saved.get("last_result")
+        last = st.last_result
         if last:
             ok = bool(last.get("passed"))
             self.verdict.setText(
@@ -349,7 +333,7 @@ class ValidatePanel(QWidget):
     def _printed_path(self, what: str) -> str | None:
         printed = self.path.text().strip()
         if not printed or not Path(printed).exists():
-            self.c.failed.emit(what, "Choose the printed model's CT or surface scan first.", "")
+            self.failed.emit(what, "Choose the printed model's CT or surface scan first.", "")
             return None
         return printed
 
@@ -366,7 +350,7 @@ class ValidatePanel(QWidget):
         from acetadesk.processes import run_in_process
 
         c = self.c
-        out = str(c._work / f"printed-{int(time.time() * 1000)}.vtp")
+        out = str(c.host.scratch("printed", ".vtp"))
         params = c.filter_parameters.as_dict()
 
         def job(task):
@@ -390,7 +374,7 @@ class ValidatePanel(QWidget):
         self.printed_surface, self.printed_path = info, printed
         if new and self.landmarks.counts()["printed"]:
             self.landmarks.clear("printed")
-            self.c.status.emit("Another printed model: its landmarks were cleared")
+            self.status.emit("Another printed model: its landmarks were cleared")
         kind = "CT, segmented and filtered" if info["source"] == "ct" else "surface scan"
         self.printed_info.setText(f"{info['name']}: {info['vertices']:,} vertices ({kind}).")
         self.views.clear_result()
@@ -418,7 +402,7 @@ class ValidatePanel(QWidget):
     def delete_selected(self) -> None:
         """Delete the selected landmark (Del key, or the Delete button)."""
         if not self.landmarks.remove_selected():
-            self.c.status.emit("Select a landmark first (click it in a view or in the table)")
+            self.status.emit("Select a landmark first (click it in a view or in the table)")
         self._refresh_landmarks()
 
     def _delete_pair(self) -> None:
@@ -452,9 +436,9 @@ class ValidatePanel(QWidget):
         try:
             n = self.landmarks.import_file(side, path)
         except AcetaDeskError as exc:
-            self.c.failed.emit("Import landmarks", str(exc), "")
+            self.failed.emit("Import landmarks", str(exc), "")
             return
-        self.c.status.emit(f"{n} landmarks of the {side} model read from {Path(path).name}")
+        self.status.emit(f"{n} landmarks of the {side} model read from {Path(path).name}")
         self._refresh_landmarks()
 
     def _export(self, side: str) -> None:
@@ -471,12 +455,12 @@ class ValidatePanel(QWidget):
         try:
             skipped = self.landmarks.export_file(side, path)
         except AcetaDeskError as exc:
-            self.c.failed.emit("Export landmarks", str(exc), "")
+            self.failed.emit("Export landmarks", str(exc), "")
             return
         text = f"Wrote the {side} model's landmarks to {Path(path).name}"
         if skipped:
             text += f" (pairs {', '.join(str(i + 1) for i in skipped)} have no point there)"
-        self.c.status.emit(text)
+        self.status.emit(text)
 
     def _set_stale(self) -> None:
         self.views.clear_result()
@@ -533,10 +517,10 @@ class ValidatePanel(QWidget):
         try:
             pairs = self.landmarks.check()
         except AcetaDeskError as exc:
-            self.c.failed.emit(title, str(exc), "")
+            self.failed.emit(title, str(exc), "")
             return
         if self.printed_path is not None and self.path.text().strip() != self.printed_path:
-            self.c.failed.emit(
+            self.failed.emit(
                 title,
                 f"The landmarks were placed on {Path(self.printed_path).name}, not on the model "
                 "named now; press Load to show that one (its landmarks start afresh).",
@@ -551,7 +535,7 @@ class ValidatePanel(QWidget):
         cached = self._planned_file
         if cached is not None and cached[0] == id(shell) and cached[1].is_file():
             return cached[1], lambda: None
-        path = self.c._work / f"planned_shell-{int(time.time() * 1000)}.stl"
+        path = self.c.host.scratch("planned_shell", ".stl")
         self._planned_file = (id(shell), path)
 
         def write() -> None:
@@ -570,7 +554,7 @@ class ValidatePanel(QWidget):
         if pairs is not None and not isinstance(pairs, tuple):
             pairs = None  # called from a button's clicked(bool)
         if "shell" not in c.models or c.case is None:
-            c.failed.emit("Validate", "There is no planned shell: make the shell first.", "")
+            self.failed.emit("Validate", "There is no planned shell: make the shell first.", "")
             return
         if self._running:
             return
@@ -580,9 +564,8 @@ class ValidatePanel(QWidget):
             return
         planned, write_planned = self._planned_stl()
         planned = str(planned)
-        stamp = int(time.time() * 1000)
-        report_dir = str(c._work / f"validation-{stamp}")
-        surface_out = str(c._work / f"printed-{stamp}.vtp")
+        report_dir = str(c.host.scratch("validation"))
+        surface_out = str(c.host.scratch("printed", ".vtp"))
         tol = float(self.tolerance.value())
         refine = self.refine.isChecked()
         params = c.filter_parameters.as_dict()
@@ -626,6 +609,7 @@ class ValidatePanel(QWidget):
                 self._printed_loaded(printed, res["surface"], printed_mesh)
             self.result = res
             s = res["summary"]
+            self.state.last_result = s
             c.case.record_step(
                 "validate",
                 started,
@@ -714,9 +698,9 @@ class ValidatePanel(QWidget):
         try:
             shutil.copytree(src, dest)
         except OSError as exc:
-            self.c.failed.emit("Save the report", f"Could not copy the report to {folder}: {exc}.", "")
+            self.failed.emit("Save the report", f"Could not copy the report to {folder}: {exc}.", "")
             return None
-        self.c.status.emit(f"Report saved in {dest}")
+        self.status.emit(f"Report saved in {dest}")
         return dest
 
     def close_plotter(self) -> None:

@@ -266,7 +266,7 @@ class SliceView(QWidget):
             p.drawRect(QRectF(QPointF(x.min(), y.min()), QPointF(x.max(), y.max())))
         if tool in ("paint", "erase") and (self._mouse is not None or self._stroke):
             s, _, _ = self._scale()
-            r = self.c.brush_radius_mm * s
+            r = self.c.tool_parameters["brush"]["radius_mm"] * s
             p.setPen(QPen(COLOURS["tool"] if tool == "paint" else QColor(255, 120, 120), 1.2))
             p.setBrush(Qt.BrushStyle.NoBrush)
             if self._stroke:
@@ -404,7 +404,7 @@ class SliceView(QWidget):
             last = self._stroke[-1]
             g = self.geometry_
             dist_mm = np.hypot((col - last[0]) * g.pixel_mm[0], (row - last[1]) * g.pixel_mm[1])
-            if dist_mm >= BRUSH_STEP_FRACTION * self.c.brush_radius_mm:
+            if dist_mm >= BRUSH_STEP_FRACTION * self.c.tool_parameters["brush"]["radius_mm"]:
                 self._stroke.append((col, row))
             self.update()
         elif self.c.tool in ("paint", "erase"):
@@ -420,14 +420,18 @@ class SliceView(QWidget):
         g, vol = self.geometry_, self.c.volume
         moved = (pos - self._press).manhattanLength() > 3
         if drag == "keep" and not moved:
-            self.c.keep_island(self.mm_at(pos))
+            self.c.edit("keep_island", point_mm=self.mm_at(pos))
         elif drag == "remove" and not moved:
-            self.c.remove_island(self.mm_at(pos))
+            self.c.edit("remove_island", point_mm=self.mm_at(pos))
         elif drag == "scissors" and len(stroke) >= 3:
             poly = [g.mm(vol, index, col, row) for col, row in stroke]
-            self.c.scissors(poly, g.view_direction(vol))
+            self.c.edit("scissors", polygon_mm=poly, view_direction=g.view_direction(vol))
         elif drag in ("paint", "erase") and stroke:
-            self.c.brush([g.mm(vol, index, col, row) for col, row in stroke], paint=drag == "paint")
+            self.c.edit(
+                "brush",
+                centres_mm=[g.mm(vol, index, col, row) for col, row in stroke],
+                paint=drag == "paint",
+            )
         elif drag == "crop" and len(stroke) >= 2 and moved:
             self._set_crop_from(stroke[0], stroke[-1], index)
         self.update()

@@ -1,0 +1,16 @@
+"""The open case without Qt: its state and rules (`state`), edit tools (`tools`), validation state."""
+
+from acetadesk.workspace.state import Display, PlannedEdit, SavePayload, Workspace
+from acetadesk.workspace.tools import TOOLS, EditResult, EditTool
+from acetadesk.workspace.validation import ValidationState
+
+__all__ = [
+    "TOOLS",
+    "Display",
+    "EditResult",
+    "EditTool",
+    "PlannedEdit",
+    "SavePayload",
+    "ValidationState",
+    "Workspace",
+]

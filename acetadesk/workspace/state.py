@@ -1,0 +1,406 @@
+"""The state of one open case, without Qt: what the window shows and the rules that keep it consistent.
+
+A `Workspace` holds the CT, the label map, the parameters of the filter and of every segmentation
+tool, the shell and its models, the crop box, the crosshair and what is stale. Its rules: the
+crosshair is clamped to the CT, the crop box is normalised, a new CT resets what belonged to the
+old one, a save gathers its payload here and a reopened case is restored here. Edits go through
+`edit(tool, **params)` (the table in `workspace.tools`). The Qt `Controller` runs these calls in
+jobs and turns their outcome into signals; the CLI and the tests call them directly.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from acetadesk import case as case_mod
+from acetadesk.errors import AcetaDeskError, SegmentationError
+from acetadesk.imaging.slices import VIEWS, WINDOW_PRESETS, SliceGeometry
+from acetadesk.imaging.volume import Volume
+from acetadesk.segmentation.labelmap import LabelMap
+from acetadesk.segmentation.threshold import BONE_LOWER_HU, BONE_UPPER_HU
+from acetadesk.surface.pipeline import FilterParameters
+from acetadesk.workspace.tools import EditResult, EditTool, default_parameters, tool
+from acetadesk.workspace.validation import ValidationState
+
+MOUSE_TOOLS = ("navigate", "measure", "keep", "remove", "scissors", "paint", "erase", "crop")
+MODEL_NAMES = ("shell", "segmentation", "surface")  # the models a case keeps on disk
+Box = tuple[float, float, float, float, float, float]
+
+
+@dataclass
+class Display:
+    """How the slices are shown (the views mirror it)."""
+
+    window: float = WINDOW_PRESETS["Bone"][0]
+    level: float = WINDOW_PRESETS["Bone"][1]
+    lower_hu: float = BONE_LOWER_HU
+    upper_hu: float = BONE_UPPER_HU
+    preview: bool = False  # threshold preview instead of the segmentation fill
+    show_mask: bool = True
+    show_outline: bool = False  # verification view: segmentation outline in green
+    show_section: bool = False  # verification view: the shell's cross-section in red
+    show_crosshair: bool = True
+    mask_opacity: float = 0.45
+
+
+SAVED_DISPLAY = ("window", "level", "lower_hu", "upper_hu")
+
+
+@dataclass
+class PlannedEdit:
+    """One edit with its parameters resolved (on the UI thread), ready to run (anywhere)."""
+
+    tool: EditTool
+    params: dict[str, Any]
+    labelmap: LabelMap
+    started: float = field(default_factory=time.time)
+
+    @property
+    def title(self) -> str:
+        """What the job and the case history call this edit."""
+        return self.tool.title_for(self.params)
+
+    def run(self) -> EditResult:
+        """Apply the tool to the label map (a job thread may call this)."""
+        return self.tool.apply(self.labelmap, **self.params)
+
+
+@dataclass
+class SavePayload:
+    """What a save writes, gathered at one moment: `write()` may then run on a job thread."""
+
+    folder: Path
+    case: case_mod.Case
+    labelmap: LabelMap | None  # None: unchanged since the last save
+    meshes: dict[str, Any]
+    volume: Volume
+    revision: int | None
+    include_patient: bool
+
+    def write(self) -> Path:
+        """Write the case folder; returns it."""
+        return case_mod.save_case(
+            self.folder,
+            self.case,
+            self.labelmap,
+            self.meshes,
+            ct_volume=self.volume,
+            include_patient=self.include_patient,
+        )
+
+
+class Workspace:
+    """One open case: its data, its parameters, its view state and the rules between them."""
+
+    def __init__(self) -> None:
+        self.display = Display()
+        self.filter_parameters = FilterParameters()
+        self.tool_parameters: dict[str, dict[str, Any]] = default_parameters()
+        self.validation = ValidationState()
+        self.tool = "navigate"  # the slice views' mouse tool
+        self.volume: Volume | None = None
+        self.ct_path: Path | None = None
+        self.series_uid: str | None = None
+        self.labelmap: LabelMap | None = None
+        self.case: case_mod.Case | None = None
+        self.case_folder: Path | None = None  # the user's folder, or None (the autosave area)
+        self.geometries: dict[str, SliceGeometry] = {}
+        self.cursor_mm = np.zeros(3)
+        self.crop_box: Box | None = None
+        self.models: dict[str, Any] = {}  # shell, segmentation, surface, display (meshes)
+        self.sections = None  # MeshSections of the shell
+        self.filter_revision: int | None = None  # label map revision the shell was made from
+        self.surface_preview = None  # coarse surface of the segmentation for the 3D view
+        self.surface_revision: int | None = None  # label map revision of that surface
+        self.ct_preview = None  # coarse surface of the CT's bone, until a segmentation exists
+        self.ct_preview_hu: float | None = None
+        self.saved_revision: int | None = None
+        self.unsaved_models: dict[str, Any] = {}  # meshes (or files) not yet in the case folder
+        self.warnings: list[str] = []  # what the last restore could not take over (shown once)
+
+    # --- a new CT, a reopened case -------------------------------------------------------------
+    def _reset_for(self, volume: Volume) -> None:
+        """What belongs to the previous CT goes; the crosshair centres, the crop box is the CT."""
+        self.volume = volume
+        self.geometries = {v: SliceGeometry.of(volume, v) for v in VIEWS}
+        centre = np.array(volume.array.shape, dtype=float)[::-1] / 2.0
+        self.cursor_mm = volume.index_to_physical(np.floor(centre))
+        self.models = {}
+        self.sections = None
+        self.surface_preview = None
+        self.surface_revision = None
+        self.ct_preview = None
+        self.ct_preview_hu = None
+        self.filter_revision = None
+        self.unsaved_models = {}
+        self.crop_box = tuple(float(v) for v in volume.physical_bounds())  # type: ignore[assignment]
+
+    def new_case(self, volume: Volume, path: Path, series_uid: str | None, started: float) -> None:
+        """A freshly loaded CT becomes a new, unsaved case with an empty segmentation."""
+        self._reset_for(volume)
+        self.ct_path, self.series_uid = Path(path), series_uid
+        self.labelmap = LabelMap(volume)
+        self.validation = ValidationState()
+        self.case = case_mod.Case(
+            label=case_mod.default_label(),
+            ct=case_mod.CtReference.of(volume, path, series_uid),
+            filter_parameters=self.filter_parameters.as_dict(),
+        )
+        self.case_folder = None
+        self.saved_revision = None
+        self.case.record_step(
+            "load",
+            started,
+            {"series_uid": series_uid},
+            {"shape_ijk": list(volume.shape_ijk), "spacing_mm": list(volume.spacing)},
+        )
+
+    def restore(
+        self,
+        opened: case_mod.OpenedCase,
+        volume: Volume,
+        labelmap: LabelMap,
+        models: dict[str, Any],
+        sections: Any = None,
+        surface: Any = None,
+    ) -> None:
+        """A reopened case exactly as it was left (display, crosshair, parameters, staleness)."""
+        self._reset_for(volume)
+        self.warnings = []
+        c = opened.case
+        self.case, self.case_folder = c, opened.folder
+        self.ct_path = Path(c.ct.path) if c.ct and c.ct.path else opened.folder
+        self.series_uid = c.ct.series_uid if c.ct else None
+        self.labelmap = labelmap
+        self.saved_revision = labelmap.revision
+        self.models = {k: v for k, v in models.items() if v is not None}
+        st = c.ui_state
+        if "shell" in self.models:
+            self.filter_revision = labelmap.revision if not st.get("shell_stale") else -1
+        self.sections = sections
+        self.surface_preview = surface
+        self.surface_revision = labelmap.revision
+        self.filter_parameters = FilterParameters.from_dict(c.filter_parameters or {})
+        for name in SAVED_DISPLAY:
+            setattr(self.display, name, float(st.get(name, getattr(self.display, name))))
+        if "cursor_mm" in st:
+            self.set_cursor(st["cursor_mm"])
+        self.tool_parameters = default_parameters()
+        for name, values in (st.get("tool_parameters") or {}).items():
+            if name in self.tool_parameters and isinstance(values, dict):
+                known = {k: v for k, v in values.items() if k in self.tool_parameters[name]}
+                self.tool_parameters[name].update(known)
+        try:
+            self.validation = ValidationState.from_json(c.validation or {})
+        except AcetaDeskError as exc:  # damaged landmarks: the rest of the case still opens
+            self.validation = ValidationState.from_json({**(c.validation or {}), "landmarks": None})
+            self.warnings.append(str(exc))
+
+    # --- view state -----------------------------------------------------------------------------
+    def set_cursor(self, point_mm) -> None:
+        """Move the crosshair, clamped to the CT's voxel centres."""
+        if self.volume is None:
+            return
+        p = np.asarray(point_mm, dtype=float)
+        ijk = np.clip(self.volume.physical_to_index(p), 0, np.array(self.volume.shape_ijk) - 1)
+        self.cursor_mm = self.volume.index_to_physical(ijk)
+
+    def slice_index(self, view: str) -> int:
+        """The slice of `view` through the crosshair."""
+        g = self.geometries[view]
+        idx = float(g.screen_of_mm(self.volume, self.cursor_mm)[0])
+        return int(np.clip(round(idx), 0, g.n_slices - 1))
+
+    def step_slice(self, view: str, steps: int) -> None:
+        """Scroll a view by whole slices (the crosshair moves along its normal)."""
+        if self.volume is None:
+            return
+        g = self.geometries[view]
+        idx, col, row = g.screen_of_mm(self.volume, self.cursor_mm)
+        new = float(np.clip(round(idx) + steps, 0, g.n_slices - 1))
+        self.set_cursor(g.mm(self.volume, new, col, row))
+
+    def set_crop_box(self, box) -> None:
+        """The crop box (x0, x1, y0, y1, z0, z1) in LPS mm, each axis in increasing order."""
+        x0, x1, y0, y1, z0, z1 = (float(v) for v in box)
+        self.crop_box = (min(x0, x1), max(x0, x1), min(y0, y1), max(y0, y1), min(z0, z1), max(z0, z1))
+
+    def set_window(self, window: float, level: float) -> None:
+        """Window width (at least 1 HU) and level of the slices."""
+        self.display.window, self.display.level = max(1.0, float(window)), float(level)
+
+    def set_display(self, **changes: Any) -> None:
+        """Change display settings by name (an unknown name is an AttributeError)."""
+        for k in changes:
+            if not hasattr(self.display, k):
+                raise AttributeError(k)
+        for k, v in changes.items():
+            setattr(self.display, k, v)
+
+    def set_tool(self, name: str) -> None:
+        """The slice views' mouse tool."""
+        if name not in MOUSE_TOOLS:
+            raise ValueError(f"no mouse tool {name!r}; known: {', '.join(MOUSE_TOOLS)}")
+        self.tool = name
+
+    def set_tool_parameters(self, name: str, **values: Any) -> None:
+        """The user's settings of a segmentation tool (saved with the case)."""
+        known = self.tool_parameters.get(name)
+        if known is None:
+            raise ValueError(f"the tool {name!r} has no settings")
+        unknown = set(values) - set(known)
+        if unknown:
+            raise ValueError(f"the tool {name!r} has no setting {', '.join(sorted(unknown))}")
+        known.update(values)
+
+    # --- edits -----------------------------------------------------------------------------------
+    def plan_edit(self, name: str, **params: Any) -> PlannedEdit:
+        """Resolve an edit's parameters: given ones (remembered), then saved settings, then context."""
+        t = tool(name)
+        if self.labelmap is None:
+            raise case_mod.CaseError("Load a CT first.")
+        settings = self.tool_parameters.get(name)
+        if settings is not None:
+            settings.update({k: v for k, v in params.items() if k in settings})
+        resolved = {**(t.context(self) if t.context else {}), **(settings or {}), **params}
+        if name == "threshold":  # the sliders show what was applied; the preview gives way to it
+            self.display.lower_hu = float(resolved["lower_hu"])
+            self.display.upper_hu = float(resolved["upper_hu"])
+            self.display.preview = False
+        if name == "crop" and resolved.get("box_mm") is None:
+            raise case_mod.CaseError("There is no crop box: load a CT first.")
+        return PlannedEdit(t, resolved, self.labelmap)
+
+    def record_edit(self, edit: PlannedEdit, result: EditResult) -> None:
+        """Note a finished edit in the case history (undo and redo are not steps)."""
+        if self.case is None or not edit.tool.record:
+            return
+        figure = result.value if isinstance(result.value, int | float | str) else None
+        self.case.record_step(
+            "segment",
+            edit.started,
+            {"edit": edit.title, **edit.tool.history_entry(edit.params)},
+            {"result": figure, "voxels": edit.labelmap.voxel_count},
+        )
+
+    def edit(self, name: str, **params: Any) -> EditResult:
+        """Apply a segmentation tool now, as one undo step, and record it (the CLI and the tests)."""
+        planned = self.plan_edit(name, **params)
+        result = planned.run()
+        self.record_edit(planned, result)
+        return result
+
+    # --- the shell -------------------------------------------------------------------------------
+    @property
+    def shell_stale(self) -> bool:
+        """True when the segmentation changed after the shell was made."""
+        return "shell" in self.models and (
+            self.labelmap is None or self.filter_revision != self.labelmap.revision
+        )
+
+    def filter_inputs(self) -> tuple[np.ndarray, Volume, FilterParameters, int]:
+        """What a filter run takes (mask, CT, parameters, revision); refuses an empty segmentation."""
+        lm, vol = self.labelmap, self.volume
+        if lm is None or vol is None or lm.voxel_count == 0:
+            raise SegmentationError("The segmentation is empty: threshold the CT and keep the bone first.")
+        self.filter_parameters.validate()
+        return np.asarray(lm.mask), vol, self.filter_parameters, lm.revision
+
+    def set_filter_parameters(self, params: FilterParameters) -> None:
+        """The parameters the next filter run uses (validated first)."""
+        params.validate()
+        self.filter_parameters = params
+
+    def shell_made(
+        self,
+        models: dict[str, Any],
+        sections: Any,
+        report: dict,
+        files: dict[str, Path],
+        revision: int,
+        parameters: dict,
+        started: float,
+    ) -> None:
+        """A filter run finished: its models replace the old ones; estimates made before go."""
+        self.models = models
+        self.sections = sections
+        self.filter_revision = revision
+        self.unsaved_models.update(files)  # written by the filter: saving only copies files
+        self.display.show_outline = True
+        self.display.show_section = True
+        if self.case is not None:
+            self.case.filter_report = report
+            self.case.estimates = {}
+            self.case.record_step(
+                "filter",
+                started,
+                parameters,
+                {
+                    "shell": report.get("shell"),
+                    "timings_s": report.get("timings_s"),
+                    "checks": report.get("checks"),
+                },
+            )
+
+    # --- saving ----------------------------------------------------------------------------------
+    def retarget(self, folder: str | Path) -> Path:
+        """ "Save as": the case moves to `folder` (.acetacase added); saved meshes are copied there."""
+        target = Path(folder)
+        if target.suffix != case_mod.CASE_SUFFIX:
+            target = target.with_name(target.name + case_mod.CASE_SUFFIX)
+        if self.case is None:
+            return target
+        old = self.case_folder or case_mod.autosave_folder(self.case)
+        if old.is_dir() and old.resolve() != target.resolve():
+            self.saved_revision = None  # write everything into the new place
+            for name in MODEL_NAMES:
+                if name in self.unsaved_models:
+                    continue
+                info = self.case.models.get(name)
+                saved = old / info["file"] if info else None
+                if saved is not None and saved.is_file():
+                    self.unsaved_models[name] = saved  # copied, not re-meshed
+                elif name in self.models:
+                    self.unsaved_models[name] = self.models[name]
+        self.case_folder = target
+        return target
+
+    def save_payload(self, include_patient: bool = False, ui_state: dict | None = None) -> SavePayload:
+        """Gather what a save writes into the case (view state, parameters, validation) now."""
+        if self.case is None or self.volume is None:
+            raise case_mod.CaseError("There is no case to save: load a CT first.")
+        case = self.case
+        lm = self.labelmap
+        changed = lm if (lm is not None and lm.revision != self.saved_revision) else None
+        if ui_state:
+            case.ui_state.update(ui_state)
+        case.ui_state.update({name: getattr(self.display, name) for name in SAVED_DISPLAY})
+        case.ui_state.update(
+            {
+                "cursor_mm": [float(v) for v in self.cursor_mm],
+                "shell_stale": self.shell_stale,
+                "tool_parameters": {k: dict(v) for k, v in self.tool_parameters.items()},
+            }
+        )
+        case.validation = self.validation.to_json(getattr(self.volume, "patient", None))
+        case.filter_parameters = self.filter_parameters.as_dict()
+        return SavePayload(
+            folder=self.case_folder or case_mod.autosave_folder(case),
+            case=case,
+            labelmap=changed,
+            meshes=dict(self.unsaved_models),
+            volume=self.volume,
+            revision=lm.revision if lm is not None else None,
+            include_patient=include_patient,
+        )
+
+    def saved(self, payload: SavePayload) -> None:
+        """A save finished: what it wrote is no longer unsaved."""
+        self.saved_revision = payload.revision
+        for k in payload.meshes:
+            self.unsaved_models.pop(k, None)

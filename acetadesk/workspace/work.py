@@ -1,0 +1,136 @@
+"""The open case's long tasks, without Qt: reopen a case, make the shell, the shell's section tables.
+
+Each takes a `Task` (progress and cancel) and returns plain objects; the window runs them in jobs,
+the tests call them directly.
+"""
+
+from __future__ import annotations
+
+import logging
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from acetadesk import case as case_mod
+from acetadesk.imaging.slices import VIEWS, SliceGeometry
+from acetadesk.imaging.volume import Volume
+from acetadesk.progress import Task
+from acetadesk.segmentation.labelmap import LabelMap
+from acetadesk.surface.pipeline import FilterParameters
+from acetadesk.workspace.state import MODEL_NAMES
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class ReopenedCase:
+    """Everything `Workspace.restore` needs, read off the UI thread."""
+
+    opened: case_mod.OpenedCase
+    volume: Volume
+    labelmap: LabelMap
+    models: dict[str, Any]
+    sections: Any
+    surface: Any
+
+
+@dataclass
+class MadeShell:
+    """A filter run's outcome: the models, their section tables, the report, the files written."""
+
+    models: dict[str, Any]
+    sections: Any
+    report: dict
+    files: dict[str, Path]
+
+    def summary(self, seconds: float) -> str:
+        """One line for the status bar."""
+        s = self.report.get("shell", {})
+        return (
+            f"Shell ready: {s.get('vertices', 0):,} vertices, "
+            f"{s.get('volume_mm3', 0) / 1000:.1f} cm³ in {seconds:.0f} s"
+        )
+
+
+def read_case(folder: str | Path, task: Task) -> ReopenedCase:
+    """Read a saved case: its CT, segmentation, models, the shell's sections and a 3D preview."""
+    from acetadesk.segmentation.preview import preview_surface
+
+    opened = case_mod.open_case(folder)
+    volume = opened.load_ct(task)
+    saved = opened.segmentation()
+    lm = saved.labelmap(volume) if saved else LabelMap(volume)
+    models = {n: opened.read_model(n) for n in MODEL_NAMES if opened.model_path(n)}
+    sections = sections_for(models.get("shell"), volume)
+    surface = preview_surface(np.asarray(lm.mask), volume)
+    return ReopenedCase(opened, volume, lm, models, sections, surface)
+
+
+def make_shell(
+    mask: np.ndarray, volume: Volume, params: FilterParameters, work: Path, task: Task
+) -> MadeShell:
+    """Run the surface filter on `mask` in a child process (files under `work`); read its models."""
+    from acetadesk.processes import run_in_process
+    from acetadesk.progress import staged
+    from acetadesk.surface.filter_job import JOB_STAGE_WEIGHTS, write_mask
+    from acetadesk.surface.mesh import read_mesh
+
+    out = Path(tempfile.mkdtemp(prefix="filter-", dir=work))
+    task = staged(task, JOB_STAGE_WEIGHTS)  # one bar over the whole job, never going back
+    task.report("preparing", 0.0)
+    mask_file = write_mask(out / "mask.npz", mask, volume)
+    res = run_in_process(
+        "acetadesk.surface.filter_job:run_filter_job",
+        task,
+        mask_file=str(mask_file),
+        out_dir=str(out / "result"),
+        parameters=params.as_dict(),
+    )
+    task.report("loading the shell", 0.0)
+    models = {k: read_mesh(res[k]) for k in (*MODEL_NAMES, "display")}
+    files = {k: Path(res[k]) for k in MODEL_NAMES}
+    task.report("loading the shell", 0.6)
+    sections = sections_for(models["shell"], volume)
+    task.report("loading the shell", 1.0)
+    return MadeShell(models, sections, res["report"], files)
+
+
+def sections_for(shell, volume: Volume):
+    """Section tables of the shell for the three slice normals (None without a shell)."""
+    if shell is None:
+        return None
+    from acetadesk.surface.sections import MeshSections
+
+    sec = MeshSections(shell)
+    sec.prepare([SliceGeometry.of(volume, v).plane(volume, 0)[1] for v in VIEWS])
+    return sec
+
+
+def discover(folder: Path, task: Task) -> list:
+    """The DICOM series in `folder` (the readers are imported here, off the UI thread)."""
+    from acetadesk.imaging.dicom import discover_series
+
+    return discover_series(folder, task)
+
+
+def describe_grid(volume: Volume) -> str:
+    """'512 x 512 x 300 voxels, 0.70 x 0.70 x 1.00 mm' (no patient data)."""
+    shape = " x ".join(map(str, volume.shape_ijk))
+    spacing = " x ".join(f"{s:.2f}" for s in volume.spacing)
+    return f"{shape} voxels, {spacing} mm"
+
+
+def warm_up_readers() -> None:
+    """Import the CT readers in a daemon thread (imports are thread-safe; a failure is only logged)."""
+    import threading
+
+    def run() -> None:
+        try:
+            import acetadesk.imaging.load  # noqa: F401
+        except Exception:  # the real import, when it is needed, reports the problem
+            log.exception("warming up the CT readers failed")
+
+    threading.Thread(target=run, name="acetadesk-warm-up", daemon=True).start()

@@ -97,6 +97,7 @@ def settle(app, seconds: float) -> None:
 
 def bench_filter_stall(ct: Path, lower_hu: float) -> dict:
     """Load, threshold and filter a real hemipelvis in the window; stall per phase."""
+    from acetadesk.segmentation.threshold import BONE_UPPER_HU
     from acetadesk.ui.app import make_app
     from acetadesk.ui.main_window import MainWindow
 
@@ -112,7 +113,7 @@ def bench_filter_stall(ct: Path, lower_hu: float) -> dict:
         c.open_path(ct)
         out["load_s"] = pump_until(app, lambda: c.volume is not None and not c.busy, 120)
         meter.enter("threshold")
-        c.apply_threshold(lower_hu, 3071)
+        c.edit("threshold", lower_hu=lower_hu, upper_hu=BONE_UPPER_HU)
         out["threshold_s"] = pump_until(app, lambda: not c.busy and c.labelmap.voxel_count > 0, 120)
         pump_until(app, lambda: not c.previews.busy and c.surface_preview is not None, 120)
         meter.enter("idle before the filter")  # the machine's own jitter, for comparison
@@ -169,7 +170,7 @@ def bench_preview_latency(moves: int = 40) -> dict:
     arr[:, (r2 < 120**2) & (r2 > 100**2)] = 900  # a tube of "bone" through every slice
     vol = Volume(arr, (0.8, 0.8, 1.0))
     try:
-        c._volume_loaded(vol, Path("synthetic.nrrd"), None, time.time())
+        c.volume_loaded(vol, Path("synthetic.nrrd"), None, time.time())
         pump_until(app, lambda: not c.busy, 60)
         w.go_to("segment")
         seg = w.panels["segment"]

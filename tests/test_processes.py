@@ -1,0 +1,61 @@
+"""Work in a child process (progress, cancel, a child that ignores cancel, errors); staged progress."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+
+from acetadesk.errors import Cancelled, SegmentationError
+from acetadesk.processes import BackgroundCrash, run_in_process
+from acetadesk.progress import Task
+
+TARGETS = "tests._proc_targets"
+
+
+def test_process_runs_with_progress():
+    seen = []
+    out = run_in_process(f"{TARGETS}:count", Task(lambda s, f: seen.append((s, f))), n=5)
+    assert out["n"] == 5 and out["pid"] != os.getpid()
+    assert seen[-1] == ("counting", 1.0)
+
+
+def test_process_cancel_stops_the_child():
+    task = Task()
+    task.progress = lambda s, f: task.cancel.cancel()
+    t0 = time.monotonic()
+    with pytest.raises(Cancelled):
+        run_in_process(f"{TARGETS}:loop_until_cancelled", task)
+    assert time.monotonic() - t0 < 20
+
+
+def test_process_that_ignores_cancel_is_killed():
+    task = Task()
+    task.progress = lambda s, f: task.cancel.cancel()
+    t0 = time.monotonic()
+    with pytest.raises(Cancelled):
+        run_in_process(f"{TARGETS}:ignore_cancel", task, grace_s=0.5)
+    assert time.monotonic() - t0 < 20
+
+
+def test_process_errors_come_back_readable():
+    with pytest.raises(SegmentationError, match="threshold the CT first"):
+        run_in_process(f"{TARGETS}:user_error")
+    with pytest.raises(BackgroundCrash, match="ZeroDivisionError") as info:
+        run_in_process(f"{TARGETS}:crash")
+    assert "Traceback" in info.value.details
+
+
+def test_staged_progress_is_a_fraction_of_the_whole_that_never_goes_back():
+    from acetadesk.progress import staged
+
+    seen = []
+    task = staged(Task(lambda stage, f: seen.append((stage, round(f, 3)))), {"a": 1.0, "b": 3.0})
+    task.report("a", 0.0)
+    task.report("a", 1.0)  # the first quarter of the work done: 25%, not 100%
+    task.report("b", 0.5)
+    task.report("elsewhere", 0.9)  # a stage the weights do not know keeps the fraction reached
+    task.report("a", 0.5)  # a late report of an earlier stage does not move the bar back
+    task.report("b", 1.0)
+    assert seen == [("a", 0.0), ("a", 0.25), ("b", 0.625), ("elsewhere", 0.625), ("a", 0.625), ("b", 1.0)]

@@ -639,13 +639,3 @@ def dismiss_recovery(recovery: Recovery, delete_autosave: bool = False) -> None:
     recovery.lock.unlink(missing_ok=True)
     if delete_autosave and recovery.autosaved:
         shutil.rmtree(recovery.folder, ignore_errors=True)
-
-
-def move_case(source: Path, target: Path) -> Path:
-    """Move an autosaved case to the folder the user chose ("Save as")."""
-    target = Path(target)
-    if target.exists() and any(target.iterdir()):
-        raise CaseError(f"{target} exists and is not empty; choose a new case folder")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copytree(source, target, dirs_exist_ok=True)
-    return target

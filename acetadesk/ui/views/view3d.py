@@ -147,11 +147,6 @@ class View3D(QWidget):
         self.hint.setText(f"{what}\n{how}" if what else f"3D view: {how}")
         self.hint.adjustSize()
 
-    def front_view(self) -> None:
-        """Look at the patient from the front (anterior), head up."""
-        self._place_camera(None, (0.0, -1.0, 0.0), (0.0, 0.0, 1.0))  # anterior is -y in LPS
-        self.plotter.render()
-
     def _place_camera(self, focal, direction, up) -> None:
         """Aim the camera from `direction` (towards the viewer) and fit the scene, without rendering.
 

@@ -4,7 +4,9 @@ A `Job` wraps a core function `fn(task) -> result`; it runs on a `QThreadPool` a
 through Qt signals, which Qt delivers on the UI thread. Progress is throttled so that a chatty
 core function cannot flood the event loop. Work that holds the GIL for long (the filter, slicing)
 goes through `acetadesk.processes.run_in_process` inside the job, so the UI thread is never
-starved. A job's `fn` must not touch widgets.
+starved. A job's `fn` must not touch widgets. `JobHost` is how a window starts jobs (a serial
+queue, user-facing progress/failure/cancel signals, a scratch folder); a finished job drops its
+closures (`Job.release`) so that it leaves no reference cycle holding Qt objects behind.
 """
 
 from __future__ import annotations

@@ -356,12 +356,16 @@ def save_case(
     folder = Path(folder)
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        if (
+        reveals = (
             ct_volume is not None
             and case.ct is not None
             and not include_patient
             and path_reveals_identity(case.ct.path, ct_volume.patient)
-        ):
+        )
+        # a case whose CT was embedded before (an autosave) and is now saved elsewhere ("Save as")
+        # takes its CT along
+        moved = case.ct is not None and bool(case.ct.embedded)
+        if (reveals or moved) and ct_volume is not None and case.ct is not None:
             if not (folder / EMBEDDED_CT).is_file():
                 _write_embedded_ct(folder / EMBEDDED_CT, ct_volume)
             case.ct.embedded = EMBEDDED_CT
@@ -635,13 +639,3 @@ def dismiss_recovery(recovery: Recovery, delete_autosave: bool = False) -> None:
     recovery.lock.unlink(missing_ok=True)
     if delete_autosave and recovery.autosaved:
         shutil.rmtree(recovery.folder, ignore_errors=True)
-
-
-def move_case(source: Path, target: Path) -> Path:
-    """Move an autosaved case to the folder the user chose ("Save as")."""
-    target = Path(target)
-    if target.exists() and any(target.iterdir()):
-        raise CaseError(f"{target} exists and is not empty; choose a new case folder")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copytree(source, target, dirs_exist_ok=True)
-    return target

@@ -171,6 +171,8 @@ def run_validate(args: argparse.Namespace) -> int:
             "Give both --landmarks-planned and --landmarks-printed, or neither (automatic alignment)."
         )
     _check_numbers(args)
+    if args.report:
+        _check_report_folder(args.report, "--report")
     task = Task(progress=_progress_logger())
     planned = load_mesh(args.planned)
     printed = load_printed(args.printed, task=task)
@@ -218,9 +220,20 @@ def run_validate(args: argparse.Namespace) -> int:
     return 0 if result.passed else 1
 
 
+def _check_report_folder(folder: str, option: str) -> None:
+    """The report folder can be written (created inside an existing folder): said before the work."""
+    from acetadesk.files_atomic import check_writable
+
+    path = Path(folder).expanduser()
+    check_writable(path / "report.html", option, create_folder=path.parent.is_dir())
+
+
 def run_cohort(args: argparse.Namespace) -> int:
     """Print (and write) the cohort table of several report folders."""
     from acetadesk.validation.report import cohort_rows, cohort_summary, format_table, write_cohort
+
+    if args.out:
+        _check_report_folder(args.out, "--out")
 
     if args.out:
         path, rows = write_cohort(args.reports, args.out)

@@ -5,12 +5,15 @@ from __future__ import annotations
 import base64
 import csv
 import html
+import io
 import json
 from datetime import UTC, datetime
 from pathlib import Path
 
 from acetadesk import __version__
 from acetadesk.errors import ValidationError
+from acetadesk.files_atomic import atomic_write, atomic_write_with
+from acetadesk.surface.mesh_files import write_model
 from acetadesk.validation.pipeline import ValidationResult
 from acetadesk.validation.render import distance_views_png, histogram_png
 
@@ -74,10 +77,11 @@ def _img(path: Path) -> str:
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:
-    with path.open("w", newline="", encoding="utf-8") as f:
-        w = csv.DictWriter(f, fieldnames=[k for k, _ in COLUMNS], extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
+    text = io.StringIO(newline="")
+    w = csv.DictWriter(text, fieldnames=[k for k, _ in COLUMNS], extrasaction="ignore")
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write(path, text.getvalue())
 
 
 _CSS = (
@@ -100,16 +104,21 @@ def write_report(
     case = case or out.name
     s = result.statistics
     row = table_row(result, case)
-    views = distance_views_png(
-        result.planned,
-        result.distances_mm,
+    views = atomic_write_with(
         out / VIEWS_NAME,
-        s.tolerance_mm,
-        s.signed,
-        f"{case}: planned shell by distance",
+        lambda tmp: distance_views_png(
+            result.planned,
+            result.distances_mm,
+            tmp,
+            s.tolerance_mm,
+            s.signed,
+            f"{case}: planned shell by distance",
+        ),
     )
-    hist = histogram_png(result.distances_mm, out / HISTOGRAM_NAME, s.tolerance_mm, s.signed)
-    result.planned_polydata().save(str(out / MESH_NAME))
+    hist = atomic_write_with(
+        out / HISTOGRAM_NAME, lambda tmp: histogram_png(result.distances_mm, tmp, s.tolerance_mm, s.signed)
+    )
+    write_model(result.planned_polydata(), out / MESH_NAME)
     doc = {
         "case": case,
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -118,7 +127,7 @@ def write_report(
         "table_row": row,
         **result.to_dict(),
     }
-    (out / JSON_NAME).write_text(json.dumps(doc, indent=1), encoding="utf-8")
+    atomic_write(out / JSON_NAME, json.dumps(doc, indent=1))
     _write_csv(out / CSV_NAME, [row])
     regions = "".join(f"<li>{html.escape(g.describe())}</li>" for g in result.regions)
     params = {
@@ -143,9 +152,7 @@ def write_report(
 <h2>Registration</h2><pre>{html.escape(json.dumps(result.registration.to_dict(), indent=1))}</pre>
 <p>AcetaDesk {__version__}; numbers in {JSON_NAME} and {CSV_NAME}; the coloured shell in
 {MESH_NAME} (opens in 3D Slicer or ParaView).</p></body></html>"""
-    path = out / HTML_NAME
-    path.write_text(page, encoding="utf-8")
-    return path
+    return atomic_write(out / HTML_NAME, page)
 
 
 def read_case_row(report_dir: str | Path) -> dict:
@@ -192,9 +199,7 @@ def write_cohort(report_dirs: list[str | Path], out_dir: str | Path) -> tuple[Pa
     out.mkdir(parents=True, exist_ok=True)
     _write_csv(out / "cohort.csv", rows)
     summary = cohort_summary(rows)
-    (out / "cohort.json").write_text(
-        json.dumps({"rows": rows, "summary": summary}, indent=1), encoding="utf-8"
-    )
+    atomic_write(out / "cohort.json", json.dumps({"rows": rows, "summary": summary}, indent=1))
     ranges = "".join(
         f"<li>{html.escape(k)}: {v['min']:.2f} - {v['max']:.2f} (mean {v['mean']:.2f})</li>"
         for k, v in summary.items()
@@ -204,6 +209,4 @@ def write_cohort(report_dirs: list[str | Path], out_dir: str | Path) -> tuple[Pa
 <style>{_CSS}</style></head><body><h1>Validation of the printed models</h1>
 <p>{summary["passed"]} of {summary["cases"]} passed.</p>{_table_html(rows, COLUMNS)}
 <ul>{ranges}</ul></body></html>"""
-    path = out / "cohort.html"
-    path.write_text(page, encoding="utf-8")
-    return path, rows
+    return atomic_write(out / "cohort.html", page), rows

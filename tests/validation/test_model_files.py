@@ -131,3 +131,29 @@ def test_a_true_pair_still_passes(tmp_path, capsys):
     pv.Sphere(radius=20.2, theta_resolution=36, phi_resolution=36, center=(5, -3, 2)).save(str(printed))
     assert main(["validate", "--planned", str(planned), "--printed", str(printed)]) == 0
     assert "pass" in capsys.readouterr().out.lower()
+
+
+def test_a_report_folder_that_cannot_be_made_is_said_before_the_work(tmp_path, capsys, monkeypatch):
+    import acetadesk.validation.pipeline as pipeline
+
+    monkeypatch.setattr(pipeline, "load_printed", lambda *a, **k: pytest.fail("the print was read first"))
+    ball = tmp_path / "ball.stl"
+    pv.Sphere(radius=20.0).save(str(ball))
+    report = tmp_path / "no" / "such" / "report"
+    argv = ["validate", "--planned", str(ball), "--printed", str(ball), "--report", str(report)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "does not exist" in err and not (tmp_path / "no").exists()
+
+
+def test_a_report_is_written_whole_with_no_temporary_files_left(tmp_path, capsys):
+    planned, printed = tmp_path / "plan.stl", tmp_path / "print.stl"
+    pv.Sphere(radius=20.0, theta_resolution=40, phi_resolution=40).save(str(planned))
+    pv.Sphere(radius=20.2, theta_resolution=36, phi_resolution=36).save(str(printed))
+    report = tmp_path / "report"
+    assert (
+        main(["validate", "--planned", str(planned), "--printed", str(printed), "--report", str(report)]) == 0
+    )
+    names = sorted(p.name for p in report.iterdir())
+    assert "report.html" in names and "validation.json" in names
+    assert not [n for n in names if "tmp" in n]

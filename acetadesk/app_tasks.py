@@ -61,8 +61,8 @@ def place_model(model: str, profile_id: str | None, rotation: list | None, out: 
     else:
         # the placement centres the footprint on x = y = 0; the bed view's origin is the corner
         placed_mesh.apply_translation([volume.width_mm / 2, volume.depth_mm / 2, 0.0])
-    from acetadesk.surface.filter_job import display_copy, with_normals
-    from acetadesk.surface.mesh import make_mesh, write_mesh
+    from acetadesk.surface.filter_job import display_copy
+    from acetadesk.surface.mesh import make_mesh, with_normals, write_mesh
 
     shown = make_mesh(np.asarray(placed_mesh.vertices), np.asarray(placed_mesh.faces))
     write_mesh(with_normals(display_copy(shown)), out)  # for the bed view only: light, shaded
@@ -77,10 +77,19 @@ def place_model(model: str, profile_id: str | None, rotation: list | None, out: 
 
 
 def estimate_case(
-    task: Task, models: dict[str, str], profile_id: str | None, out_dir: str, top_k: int = 3
+    task: Task,
+    models: dict[str, str],
+    profile_id: str | None,
+    out_dir: str,
+    top_k: int = 3,
+    place: bool = True,
 ) -> dict[str, Any]:
-    """Estimate each model (automatic orientation) and place the shell on the bed as chosen."""
-    from acetadesk.printing.estimate import estimate_model
+    """Estimate each model (automatic orientation) and place the shell on the bed as chosen.
+
+    Estimates are cached by model geometry and settings, so re-estimating a model costs nothing;
+    without `place` (the unfiltered comparison, run after the shell) nothing is placed.
+    """
+    from acetadesk.printing.estimate import EstimateCache, estimate_model
     from acetadesk.printing.placement import ModelTooLarge
     from acetadesk.printing.profiles import get_profile
 
@@ -89,6 +98,7 @@ def estimate_case(
     out.mkdir(parents=True, exist_ok=True)
     estimates: dict[str, Any] = {}
     refusals: dict[str, str] = {}
+    cache = EstimateCache()
     names = list(models)
     for i, name in enumerate(names):
         sub = _scaled(task, i / len(names), (i + 1) / len(names), name)
@@ -101,12 +111,17 @@ def estimate_case(
                 top_k=top_k,
                 keep_gcode=out / f"{name}.gcode",
                 model_name=f"{name}.stl",
+                cache=cache,
             )
         except ModelTooLarge as exc:
             refusals[name] = str(exc)
             continue
         estimates[name] = est.to_json()
-        estimates[name]["gcode"] = str(out / f"{name}.gcode")
+        if (out / f"{name}.gcode").is_file():  # not when the estimate came from the cache
+            estimates[name]["gcode"] = str(out / f"{name}.gcode")
+    if not place:
+        task.report("done", 1.0)
+        return {"estimates": estimates, "refusals": refusals, "placement": None}
     shell = "shell" if "shell" in models else names[0]
     rotation = chosen_rotation(estimates.get(shell, {}))
     placement = place_model(

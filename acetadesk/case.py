@@ -40,7 +40,7 @@ import numpy as np
 from acetadesk.errors import CaseError
 from acetadesk.imaging.volume import PatientInfo, Volume
 from acetadesk.paths import user_data_dir
-from acetadesk.segmentation.labelmap import Change, LabelMap
+from acetadesk.segmentation.labelmap import Change, LabelMap, pack_mask
 
 CASE_SUFFIX = ".acetacase"
 MANIFEST = "case.json"
@@ -242,28 +242,6 @@ def _atomic_write_with(path: Path, writer) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-
-
-PACK_SLAB_VOXELS = 4_000_000
-"""`pack_mask` packs this many voxels per call, so a thread gives the UI the GIL between slabs."""
-
-
-def pack_mask(mask: np.ndarray) -> np.ndarray:
-    """`np.packbits(mask, axis=None)`, computed in slabs of whole slices (each a multiple of 8 voxels).
-
-    One packbits call over a 100-million-voxel mask holds Python's GIL for about 0.1 s, which the
-    window feels as a stall when a save or the filter's input is prepared on a worker thread.
-    """
-    mask = np.ascontiguousarray(mask, dtype=bool)
-    per_slice = int(np.prod(mask.shape[1:]))
-    step = max(8, (PACK_SLAB_VOXELS // max(per_slice, 1)) // 8 * 8)  # 8 slices: whole bytes
-    if mask.shape[0] <= step:
-        return np.packbits(mask, axis=None)
-    parts = []
-    for k in range(0, mask.shape[0], step):
-        parts.append(np.packbits(mask[k : k + step], axis=None))
-        time.sleep(0)  # let a waiting thread (the UI) take the GIL
-    return np.concatenate(parts)
 
 
 def write_segmentation(path: Path, labelmap: LabelMap) -> None:

@@ -187,6 +187,8 @@ def test_a_model_written_already_is_copied_into_the_case(tmp_path):
 
 @pytest.mark.parametrize("shape", [(37, 13, 11), (3, 5, 7), (64, 9, 10)])
 def test_mask_packed_in_slabs_equals_packbits(shape, monkeypatch):
-    monkeypatch.setattr(case_mod, "PACK_SLAB_VOXELS", 300)
+    from acetadesk.segmentation import labelmap
+
+    monkeypatch.setattr(labelmap, "SLAB_VOXELS", 300)
     mask = np.random.default_rng(3).random(shape) > 0.6
-    assert np.array_equal(case_mod.pack_mask(mask), np.packbits(mask, axis=None))
+    assert np.array_equal(labelmap.pack_mask(mask), np.packbits(mask, axis=None))

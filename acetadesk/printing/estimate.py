@@ -7,7 +7,10 @@ cross-section and density; cost from a price per kilogram the user can set.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+import os
 import tempfile
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
@@ -84,6 +87,77 @@ def estimate_from_slice(
     )
 
 
+ESTIMATE_CACHE_VERSION = 1
+"""Bumped when the slicing or the figures change, so that older cached estimates are not used."""
+
+
+def model_digest(model: Any) -> str:
+    """SHA-256 of a model's geometry: the file's bytes, or a mesh's (trimesh, pyvista) points and faces."""
+    h = hashlib.sha256()
+    if isinstance(model, (str, Path)):
+        with open(model, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+        return h.hexdigest()
+    import numpy as np
+
+    points = model.vertices if hasattr(model, "vertices") else model.points  # trimesh or pyvista
+    h.update(np.ascontiguousarray(points, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(model.faces, dtype=np.int64).tobytes())
+    return h.hexdigest()
+
+
+CACHE_FOLDER_ENV = "ACETADESK_ESTIMATE_CACHE"
+"""Environment variable naming another folder for the estimate cache (benchmarks, tests)."""
+
+
+class EstimateCache:
+    """Estimates kept on disk by model geometry and slicing settings: re-estimating costs nothing."""
+
+    def __init__(self, folder: Path | None = None) -> None:
+        if folder is None and os.environ.get(CACHE_FOLDER_ENV):
+            folder = Path(os.environ[CACHE_FOLDER_ENV])
+        if folder is None:
+            from acetadesk.paths import user_data_dir
+
+            folder = user_data_dir() / "estimates"
+        self.folder = Path(folder)
+
+    def key(self, digest: str, profile: PrinterProfile, **settings: Any) -> str:
+        """The cache key of a model digest under a profile and the other settings of the slice."""
+        from acetadesk import __version__
+
+        data = {
+            "version": ESTIMATE_CACHE_VERSION,
+            "acetadesk": __version__,
+            "model": digest,
+            "profile": profile.name,
+            "profile_settings": profile.settings,
+            **settings,
+        }
+        return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
+
+    def get(self, key: str) -> Estimate | None:
+        """The cached estimate, or None (absent or unreadable)."""
+        path = self.folder / f"{key}.json"
+        try:
+            data = json.loads(path.read_text())
+            data["size_mm"] = tuple(data["size_mm"])
+            return Estimate(**data)
+        except (OSError, ValueError, TypeError, KeyError):
+            return None
+
+    def put(self, key: str, estimate: Estimate) -> None:
+        """Keep an estimate (written atomically; a folder that cannot be written is skipped)."""
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            tmp = self.folder / f".{key}.tmp"
+            tmp.write_text(json.dumps(asdict(estimate), default=str))
+            os.replace(tmp, self.folder / f"{key}.json")
+        except OSError:
+            pass
+
+
 def estimate_model(
     model: Any,
     profile: PrinterProfile | None = None,
@@ -96,11 +170,52 @@ def estimate_model(
     threads: int | None = None,
     top_k: int = 2,
     model_name: str | None = None,
+    cache: EstimateCache | None = None,
 ) -> Estimate:
-    """Slice ``model`` (a file or mesh) and return its estimate; the G-code is kept only if asked."""
+    """Slice ``model`` (a file or mesh) and return its estimate; the G-code is kept only if asked.
+
+    With a `cache` and a named orientation ("auto", "paper"...), an estimate of the same geometry
+    under the same settings is taken from it without slicing (then no G-code is written).
+    """
     profile = profile or get_profile()
     if price_per_kg is None:
         price_per_kg = load_preferences().price_per_kg
+    key = None
+    if cache is not None and isinstance(orientation, str):
+        key = cache.key(
+            model_digest(model),
+            profile,
+            overrides=dict(overrides or {}),
+            orientation=orientation,
+            top_k=top_k,
+            price_per_kg=price_per_kg,
+            model_name=model_name,
+        )
+        hit = cache.get(key)
+        if hit is not None:
+            if task is not None:
+                task.report("cached estimate", 1.0)
+            return hit
+    estimate = _slice_and_estimate(
+        model, profile, overrides, price_per_kg, orientation, task, keep_gcode, threads, top_k, model_name
+    )
+    if key is not None:
+        cache.put(key, estimate)
+    return estimate
+
+
+def _slice_and_estimate(
+    model: Any,
+    profile: PrinterProfile,
+    overrides: Mapping[str, Any] | None,
+    price_per_kg: float,
+    orientation: Any,
+    task: Task | None,
+    keep_gcode: Path | None,
+    threads: int | None,
+    top_k: int,
+    model_name: str | None,
+) -> Estimate:
     with tempfile.TemporaryDirectory(prefix="acetadesk-estimate-") as tmp:
         out = keep_gcode or Path(tmp) / "estimate.gcode"
         result = slice_model(

@@ -117,13 +117,6 @@ def keep_largest_islands(labelmap: LabelMap, count: int = 1) -> int:
     return int(order.size)
 
 
-def island_summary(mask: np.ndarray, voxel_volume_mm3: float) -> list[tuple[int, float]]:
-    """(label, volume mm^3) of every piece, largest first."""
-    _, sizes = label_islands(mask)
-    order = np.argsort(sizes)[::-1]
-    return [(int(i), float(sizes[i] * voxel_volume_mm3)) for i in order if sizes[i] > 0]
-
-
 def first_segmented_along(labelmap: LabelMap, start_mm, direction, max_mm: float = 10.0) -> np.ndarray | None:
     """The first segmented point on the line from `start_mm` along `direction`, within `max_mm`.
 

@@ -67,6 +67,23 @@ def _slabs(n_slices: int, per_slice: int, multiple: int = 1):
         yield slice(k, min(n_slices, k + step))
 
 
+def pack_mask(mask: np.ndarray) -> np.ndarray:
+    """`np.packbits(mask, axis=None)`, computed in slabs of whole slices (each a multiple of 8 voxels).
+
+    One packbits call over a 100-million-voxel mask holds Python's GIL for about 0.1 s, which the
+    window feels as a stall when a save or the filter's input is prepared on a worker thread.
+    """
+    mask = np.ascontiguousarray(mask, dtype=bool)
+    slabs = list(_slabs(mask.shape[0], int(np.prod(mask.shape[1:])), 8))
+    if len(slabs) <= 1:
+        return np.packbits(mask, axis=None)
+    parts = []
+    for sl in slabs:
+        parts.append(np.packbits(mask[sl], axis=None))
+        time.sleep(0)  # let a waiting thread (the window) take the GIL
+    return np.concatenate(parts)
+
+
 def packed_bits(mask: np.ndarray) -> bytes:
     """zlib-compressed `np.packbits(mask, axis=None)`, computed slab by slab (8 slices at a time)."""
     mask = np.ascontiguousarray(mask, dtype=bool)

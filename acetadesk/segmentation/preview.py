@@ -73,8 +73,7 @@ def preview_surface(mask: np.ndarray, reference: Volume, max_voxels: int = PREVI
 
     It carries point normals, so the view shades it smoothly without computing them on the UI thread.
     """
-    from acetadesk.surface.filter_job import with_normals
-    from acetadesk.surface.mesh import extract_surface
+    from acetadesk.surface.mesh import extract_surface, with_normals
 
     if not mask.any():
         return None
@@ -103,7 +102,6 @@ def ct_bone_preview(volume: Volume, lower_hu: float, max_voxels: int = PREVIEW_M
         small[k] = block_reduce_any(slab, factor)[0]
     if not small.any():
         return None
-    from acetadesk.surface.filter_job import with_normals
-    from acetadesk.surface.mesh import extract_surface
+    from acetadesk.surface.mesh import extract_surface, with_normals
 
     return with_normals(extract_surface(small, coarse_reference(volume, factor, small.shape)))

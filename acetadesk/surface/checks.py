@@ -9,7 +9,8 @@ import pyvista as pv
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from acetadesk.surface.mesh import faces_of, signed_volume
+from acetadesk.surface.queries import run_rays
+from acetadesk.surface.topology import edge_counts, face_edges, faces_of, signed_volume
 
 
 @dataclass
@@ -60,27 +61,6 @@ class ShellChecks:
         return d
 
 
-def _face_edges(faces: np.ndarray) -> np.ndarray:
-    """(3F, 2) directed edges of every face, slot by slot."""
-    return np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-
-
-def edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Unique undirected edges, how many faces use each, and the inverse index of every face edge."""
-    e = _face_edges(faces)
-    n = np.int64(faces.max()) + 1
-    key = np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1])
-    ukey, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
-    uniq = np.stack([ukey // n, ukey % n], axis=1)
-    return uniq, counts, inverse.ravel()
-
-
-def boundary_edges(faces: np.ndarray) -> np.ndarray:
-    """(B, 2) directed edges used by exactly one face (the rims of an open surface)."""
-    _, counts, inverse = edge_counts(faces)
-    return _face_edges(faces)[counts[inverse] == 1]
-
-
 def count_self_intersections(points: np.ndarray, faces: np.ndarray, edges: np.ndarray | None = None) -> int:
     """Edges that pass through a triangle they do not belong to (any such edge means an intersection).
 
@@ -89,8 +69,6 @@ def count_self_intersections(points: np.ndarray, faces: np.ndarray, edges: np.nd
     """
     from embreex import rtcore_scene as rtcs
     from embreex.mesh_construction import TriangleMesh
-
-    from acetadesk.surface.queries import run_rays
 
     if len(faces) == 0:
         return 0
@@ -156,7 +134,7 @@ def check_shell(mesh: pv.PolyData, self_intersections: bool = True) -> ShellChec
     if len(f) == 0:
         return ShellChecks(False, False, False, False, 0, 0, 0, 0, 0, 0.0)
     nf = len(f)
-    e = _face_edges(f)
+    e = face_edges(f)
     n = np.int64(len(pts))
     key = np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1])
     order = np.argsort(key, kind="stable")
@@ -251,17 +229,3 @@ def _nonmanifold_vertices_from_pairs(faces: np.ndarray, n_points: int, p: np.nda
     groups = np.unique(flat.astype(np.int64) * n + labels)
     fans = np.bincount(groups // n, minlength=n_points)
     return int(np.count_nonzero(fans > 1))
-
-
-def component_labels(faces: np.ndarray, n_points: int) -> np.ndarray:
-    """Connected-component label of every vertex (vertices joined by face edges)."""
-    e = _face_edges(faces)
-    graph = coo_matrix((np.ones(len(e), dtype=np.int8), (e[:, 0], e[:, 1])), shape=(n_points, n_points))
-    _, labels = connected_components(graph, directed=False)
-    return labels
-
-
-def count_components(faces: np.ndarray, n_points: int) -> int:
-    """Number of connected pieces that hold at least one face."""
-    labels = component_labels(faces, n_points)
-    return int(np.unique(labels[np.unique(faces)]).size)

@@ -14,6 +14,7 @@ import numpy as np
 
 from acetadesk.imaging.volume import Volume
 from acetadesk.progress import Task
+from acetadesk.segmentation.labelmap import pack_mask
 from acetadesk.surface.pipeline import STAGE_WEIGHTS
 
 DISPLAY_MAX_FACES = 150_000
@@ -32,8 +33,6 @@ JOB_STAGE_WEIGHTS = {
 
 def write_mask(path: Path, mask: np.ndarray, reference: Volume) -> Path:
     """Store a mask and its grid for `run_filter_job`."""
-    from acetadesk.case import pack_mask
-
     np.savez(
         path,
         shape=np.asarray(mask.shape),
@@ -54,15 +53,6 @@ def read_mask(path: Path) -> tuple[np.ndarray, Volume]:
             np.broadcast_to(np.int16(0), shape), tuple(d["spacing"]), tuple(d["origin"]), d["direction"]
         )
     return mask, ref
-
-
-def with_normals(mesh):
-    """The mesh with point normals, so that the 3D view shades it smoothly without computing them."""
-    if "Normals" in mesh.point_data:
-        return mesh
-    return mesh.compute_normals(
-        cell_normals=False, split_vertices=False, consistent_normals=False, auto_orient_normals=False
-    )
 
 
 def display_copy(mesh, max_faces: int = DISPLAY_MAX_FACES):
@@ -88,7 +78,7 @@ def display_copy(mesh, max_faces: int = DISPLAY_MAX_FACES):
 
 def run_filter_job(task: Task, mask_file: str, out_dir: str, parameters: dict) -> dict:
     """Extract the segmented model, run the surface filter, write the results; returns their files."""
-    from acetadesk.surface.mesh import extract_surface, write_mesh
+    from acetadesk.surface.mesh import extract_surface, with_normals, write_mesh
     from acetadesk.surface.pipeline import FilterParameters, SurfaceFilter
 
     out = Path(out_dir)

@@ -13,17 +13,9 @@ from scipy import ndimage
 
 from acetadesk.errors import MeshError, SegmentationError
 from acetadesk.imaging.volume import Volume
+from acetadesk.surface.topology import compact, component_labels, faces_of, signed_volume
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".3mf", ".vtp", ".vtk")
-
-
-def faces_of(mesh: pv.PolyData) -> np.ndarray:
-    """The (F, 3) triangle index array of a triangle mesh."""
-    if mesh.n_cells == 0:
-        return np.zeros((0, 3), dtype=np.int64)
-    if not mesh.is_all_triangles:
-        mesh = mesh.triangulate()
-    return mesh.faces.reshape(-1, 4)[:, 1:].astype(np.int64, copy=False)
 
 
 def make_mesh(points: np.ndarray, faces: np.ndarray) -> pv.PolyData:
@@ -31,12 +23,6 @@ def make_mesh(points: np.ndarray, faces: np.ndarray) -> pv.PolyData:
     faces = np.asarray(faces, dtype=np.int64)
     cells = np.hstack([np.full((len(faces), 1), 3, dtype=np.int64), faces]).ravel()
     return pv.PolyData(np.asarray(points, dtype=float), cells)
-
-
-def signed_volume(points: np.ndarray, faces: np.ndarray) -> float:
-    """Volume enclosed by a closed triangle mesh; positive when its normals face outward."""
-    a, b, c = (points[faces[:, i]] for i in range(3))
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
 
 
 def orient_outward(mesh: pv.PolyData) -> pv.PolyData:
@@ -167,8 +153,6 @@ def to_trimesh(mesh: pv.PolyData):
 
 def drop_tiny_components(mesh: pv.PolyData, min_volume_mm3: float) -> tuple[pv.PolyData, int]:
     """Remove closed pieces enclosing less than `min_volume_mm3` (marching-cubes specks)."""
-    from acetadesk.surface.checks import component_labels
-
     pts = np.asarray(mesh.points, dtype=float)
     f = faces_of(mesh)
     labels = component_labels(f, len(pts))
@@ -179,14 +163,20 @@ def drop_tiny_components(mesh: pv.PolyData, min_volume_mm3: float) -> tuple[pv.P
     )
     keep_label = np.abs(vol) >= min_volume_mm3
     keep = keep_label[face_label]
-    dropped = int(np.count_nonzero(~keep_label[np.unique(face_label)]))
+    present = np.bincount(face_label, minlength=len(keep_label)) > 0
+    dropped = int(np.count_nonzero(present & ~keep_label))
     if dropped == 0:
         return mesh, 0
-    f = f[keep]
-    used = np.unique(f)
-    remap = np.full(len(pts), -1, dtype=np.int64)
-    remap[used] = np.arange(len(used))
-    return make_mesh(pts[used], remap[f]), dropped
+    return make_mesh(*compact(pts, f[keep])), dropped
+
+
+def with_normals(mesh: pv.PolyData) -> pv.PolyData:
+    """The mesh with point normals, so that the 3D view shades it smoothly without computing them."""
+    if "Normals" in mesh.point_data:
+        return mesh
+    return mesh.compute_normals(
+        cell_normals=False, split_vertices=False, consistent_normals=False, auto_orient_normals=False
+    )
 
 
 def points_inside(mesh: pv.PolyData, points: np.ndarray) -> np.ndarray:

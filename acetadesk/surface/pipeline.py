@@ -25,14 +25,16 @@ import pyvista as pv
 
 from acetadesk.errors import FilterError
 from acetadesk.progress import Task
+from acetadesk.surface.budget import check_budget
 from acetadesk.surface.checks import ShellChecks, check_shell
-from acetadesk.surface.mesh import faces_of, mesh_stats
+from acetadesk.surface.mesh import mesh_stats
 from acetadesk.surface.projection import ProjectionStats, project_into_cavities
 from acetadesk.surface.prune import PruneStats, prune_and_snap
 from acetadesk.surface.queries import ClosestPoints, RayCaster
 from acetadesk.surface.remesh import remesh
 from acetadesk.surface.shrinkwrap import shrink
 from acetadesk.surface.solidify import solidify
+from acetadesk.surface.topology import faces_of
 
 
 @dataclass
@@ -114,6 +116,7 @@ class FilterResult:
     parameters: FilterParameters
     intermediates: dict[str, pv.PolyData] = field(default_factory=dict)
     timings_s: dict[str, float] = field(default_factory=dict)
+    cpu_s: dict[str, float] = field(default_factory=dict)  # user + sys of all threads, per stage
     projection: ProjectionStats = field(default_factory=ProjectionStats)
     prune: PruneStats = field(default_factory=PruneStats)
     checks: ShellChecks | None = None
@@ -186,101 +189,99 @@ class SurfaceFilter:
         _check_input(segmented, p)
         timings: dict[str, float] = {}
         inter: dict[str, pv.PolyData] = {}
-        done = 0.0
+
+        cpu: dict[str, float] = {}
 
         def stage(name: str):
-            nonlocal done
             start = time.perf_counter()
+            start_cpu = time.process_time()
 
             def report(frac: float) -> None:
                 task.report(name, frac)
 
             def finish() -> None:
-                nonlocal done
                 timings[name] = time.perf_counter() - start
-                done += STAGE_WEIGHTS[name]
+                cpu[name] = time.process_time() - start_cpu
 
             return report, finish
 
-        if True:
-            report, finish = stage("prepare")
-            target = ClosestPoints(segmented)
-            rays = RayCaster(segmented)
-            report(1.0)
-            finish()
+        report, finish = stage("prepare")
+        target = ClosestPoints(segmented)
+        rays = RayCaster(segmented)
+        report(1.0)
+        finish()
 
-            report, finish = stage("envelope")
-            # the envelope keeps O = 15 mm from M: a coarse copy of M answers its queries as well,
-            # and the start sphere needs only a few vertices (the first remesh evens them out)
-            coarse = ClosestPoints(cluster_decimate(segmented, p.envelope_resolution_mm / 2))
-            s = enclosing_sphere(segmented, p.offset_mm + 5.0, 4 * p.envelope_resolution_mm)
-            for i in range(p.iterations_before):
-                if i > 0:
-                    s = remesh(s, p.envelope_resolution_mm)
-                s = shrink(s, coarse if p.offset_mm > 0 else target, p.offset_mm)
-                report((i + 1) / max(1, p.iterations_before))
-            inter["envelope"] = s
-            finish()
+        report, finish = stage("envelope")
+        # the envelope keeps O = 15 mm from M: a coarse copy of M answers its queries as well,
+        # and the start sphere needs only a few vertices (the first remesh evens them out)
+        coarse = ClosestPoints(cluster_decimate(segmented, p.envelope_resolution_mm / 2))
+        s = enclosing_sphere(segmented, p.offset_mm + 5.0, 4 * p.envelope_resolution_mm)
+        for i in range(p.iterations_before):
+            if i > 0:
+                s = remesh(s, p.envelope_resolution_mm)
+            s = shrink(s, coarse if p.offset_mm > 0 else target, p.offset_mm)
+            report((i + 1) / max(1, p.iterations_before))
+        inter["envelope"] = s
+        finish()
 
-            report, finish = stage("projection")
-            s, proj_stats = project_into_cavities(
-                s,
-                rays,
-                p.edge_threshold_mm,
-                p.subdivide_edge_mm,
-                p.projection_min_mm,
-                p.projection_max_mm,
-                p.neighbour_distance_mm,
+        report, finish = stage("projection")
+        s, proj_stats = project_into_cavities(
+            s,
+            rays,
+            p.edge_threshold_mm,
+            p.subdivide_edge_mm,
+            p.projection_min_mm,
+            p.projection_max_mm,
+            p.neighbour_distance_mm,
+        )
+        inter["projected"] = s
+        report(1.0)
+        finish()
+
+        report, finish = stage("shrinkwrap")
+        for i in range(p.iterations_after):
+            s = remesh(s, p.working_resolution_mm)
+            moved: list[np.ndarray] = []
+            s = shrink(s, target, 0.0, moved)
+            _check_settling(moved[0], i, p)
+            report((i + 1) / p.iterations_after)
+        inter["wrapped"] = s
+        finish()
+
+        report, finish = stage("prune")
+        s = remesh(s, p.resolution_mm)
+        report(0.5)
+        surface, prune_stats = prune_and_snap(s, target, rays, p.gap_mm, p.resolution_mm, p.min_opening_mm)
+        inter["pruned"] = surface
+        finish()
+
+        report, finish = stage("solidify")
+        shell = solidify(
+            surface,
+            p.thickness_mm,
+            min(p.shell_voxel_mm, p.resolution_mm),
+            Task(lambda _s, f: report(f), task.cancel),
+        )
+        finish()
+
+        report, finish = stage("checks")
+        report(0.0)
+        checks = check_shell(shell)
+        report(1.0)
+        finish()
+        if strict and not checks.printable:
+            raise FilterError(
+                "the shell failed its checks ("
+                + "; ".join(checks.failures())
+                + "); try a finer resolution, or report this case"
             )
-            inter["projected"] = s
-            report(1.0)
-            finish()
-
-            report, finish = stage("shrinkwrap")
-            for i in range(p.iterations_after):
-                s = remesh(s, p.working_resolution_mm)
-                moved: list[np.ndarray] = []
-                s = shrink(s, target, 0.0, moved)
-                _check_settling(moved[0], i, p)
-                report((i + 1) / p.iterations_after)
-            inter["wrapped"] = s
-            finish()
-
-            report, finish = stage("prune")
-            s = remesh(s, p.resolution_mm)
-            report(0.5)
-            surface, prune_stats = prune_and_snap(
-                s, target, rays, p.gap_mm, p.resolution_mm, p.min_opening_mm
-            )
-            inter["pruned"] = surface
-            finish()
-
-            report, finish = stage("solidify")
-            shell = solidify(
-                surface,
-                p.thickness_mm,
-                min(p.shell_voxel_mm, p.resolution_mm),
-                Task(lambda _s, f: report(f), task.cancel),
-            )
-            finish()
-
-            report, finish = stage("checks")
-            report(0.0)
-            checks = check_shell(shell)
-            report(1.0)
-            finish()
-            if strict and not checks.printable:
-                raise FilterError(
-                    "the shell failed its checks ("
-                    + "; ".join(checks.failures())
-                    + "); try a finer resolution, or report this case"
-                )
         return FilterResult(
             shell=shell,
             surface=surface,
             parameters=p,
             intermediates=inter if self.keep_intermediates else {},
             timings_s=timings,
+            cpu_s=cpu,
             projection=proj_stats,
             prune=prune_stats,
             checks=checks,
@@ -317,3 +318,4 @@ def _check_input(segmented: pv.PolyData, p: FilterParameters) -> None:
             f"the segmentation is {np.max(size):.0f} mm long: more than a pelvis; crop it to the "
             "hemipelvis to print"
         )
+    check_budget(b.ravel(), len(faces_of(segmented)), p)

@@ -19,10 +19,10 @@ import numpy as np
 import pyvista as pv
 import vtk
 
-from acetadesk.surface.checks import edge_counts
-from acetadesk.surface.mesh import faces_of, make_mesh
+from acetadesk.surface.mesh import make_mesh
 from acetadesk.surface.queries import ClosestPoints, RayCaster
 from acetadesk.surface.remesh import vertex_normals
+from acetadesk.surface.topology import edge_counts, faces_of
 
 
 @dataclass

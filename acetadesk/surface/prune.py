@@ -19,14 +19,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import pyvista as pv
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from acetadesk.errors import FilterError
-from acetadesk.surface.checks import edge_counts
-from acetadesk.surface.mesh import faces_of, make_mesh
+from acetadesk.surface.mesh import make_mesh
 from acetadesk.surface.queries import ClosestPoints, RayCaster
 from acetadesk.surface.remesh import vertex_normals
+from acetadesk.surface.topology import compact, face_pieces, faces_of
 
 MIN_PIECE_FACES = 30
 
@@ -44,19 +42,11 @@ class PruneStats:
     mean_gap_before_snap_mm: float = 0.0
 
 
-def compact(points: np.ndarray, faces: np.ndarray) -> pv.PolyData:
-    """Drop the points no face uses."""
-    used = np.unique(faces)
-    remap = np.full(len(points), -1, dtype=np.int64)
-    remap[used] = np.arange(len(used))
-    return make_mesh(points[used], remap[faces])
-
-
 def drop_small_pieces(faces: np.ndarray, n_points: int, min_faces: int) -> tuple[np.ndarray, int]:
     """Remove edge-connected pieces of fewer than `min_faces` faces."""
     if len(faces) == 0:
         return faces, 0
-    labels = _face_pieces(faces)
+    labels = face_pieces(faces)
     sizes = np.bincount(labels)
     keep = sizes[labels] >= min_faces
     return faces[keep], int(np.count_nonzero(sizes < min_faces))
@@ -74,18 +64,6 @@ def spans_gap(
     return far
 
 
-def _face_pieces(faces: np.ndarray) -> np.ndarray:
-    """Edge-connected piece label of every face."""
-    nf = len(faces)
-    _, _, inverse = edge_counts(faces)
-    graph = coo_matrix(
-        (np.ones(3 * nf, dtype=np.int8), (np.tile(np.arange(nf), 3), inverse)),
-        shape=(nf, int(inverse.max()) + 1),
-    )
-    _, labels = connected_components(graph @ graph.T, directed=False)
-    return labels
-
-
 def _small_openings(
     points: np.ndarray, faces: np.ndarray, removed: np.ndarray, max_extent_mm: float
 ) -> np.ndarray:
@@ -93,7 +71,7 @@ def _small_openings(
     idx = np.flatnonzero(removed)
     if idx.size == 0 or max_extent_mm <= 0:
         return np.zeros(len(faces), dtype=bool)
-    labels = _face_pieces(faces[idx])
+    labels = face_pieces(faces[idx])
     centres = points[faces[idx]].mean(axis=1)
     n = labels.max() + 1
     lo = np.full((n, 3), np.inf)
@@ -158,4 +136,4 @@ def prune_and_snap(
             "segmentation; raise G or check the segmentation"
         )
     stats.faces_out = len(faces)
-    return compact(snapped, faces), stats
+    return make_mesh(*compact(snapped, faces)), stats

@@ -11,7 +11,10 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pyvista as pv
 
-from acetadesk.surface.mesh import faces_of
+from acetadesk.surface.topology import faces_of
+
+PARALLEL_QUERIES = 50_000
+"""Closest-point batches at least this large are split over the cores."""
 
 
 class ClosestPoints:
@@ -30,8 +33,20 @@ class ClosestPoints:
         pts = np.ascontiguousarray(points, dtype=np.float64)
         if len(pts) == 0:
             return np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
-        sq, face, closest = self._tree.squared_distance(self.vertices, self.faces, pts)
+        workers = min(os.cpu_count() or 1, 8)
+        if len(pts) < PARALLEL_QUERIES or workers == 1:
+            sq, face, closest = self._tree.squared_distance(self.vertices, self.faces, pts)
+        else:  # libigl releases the GIL: one slice of the points per core
+            parts = np.array_split(pts, workers)
+            with ThreadPoolExecutor(workers) as pool:
+                res = list(pool.map(self._squared_distance, parts))
+            sq = np.concatenate([np.asarray(r[0]).ravel() for r in res])
+            face = np.concatenate([np.asarray(r[1]).ravel() for r in res])
+            closest = np.concatenate([np.asarray(r[2]) for r in res])
         return np.sqrt(np.maximum(sq, 0.0)).ravel(), np.asarray(closest), np.asarray(face).ravel()
+
+    def _squared_distance(self, pts: np.ndarray):
+        return self._tree.squared_distance(self.vertices, self.faces, pts)
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Unsigned distance from every row of `points` to the mesh."""

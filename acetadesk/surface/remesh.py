@@ -10,74 +10,146 @@ import pyvista as pv
 from scipy import ndimage
 
 from acetadesk.errors import FilterError
-from acetadesk.surface.mesh import faces_of, make_mesh, orient_outward
-from acetadesk.surface.queries import RayCaster
+from acetadesk.surface.mesh import make_mesh, orient_outward
+from acetadesk.surface.topology import faces_of
 
 MAX_REMESH_VOXELS = 400_000_000
+
+
+def grid_of(bounds: np.ndarray, spacing_mm: float, margin_voxels: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """(origin xyz, dims xyz) of the grid `voxelize` lays over bounds [[x0, x1], [y0, y1], [z0, z1]]."""
+    b = np.asarray(bounds, dtype=float).reshape(3, 2)
+    origin = b[:, 0] - margin_voxels * spacing_mm
+    dims = np.ceil((b[:, 1] - b[:, 0]) / spacing_mm).astype(int) + 2 * margin_voxels + 1
+    return origin, dims
 
 
 def voxelize(mesh: pv.PolyData, spacing_mm: float, margin_voxels: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """Inside of a closed surface on an axis-aligned grid: (mask [z, y, x] uint8, grid origin xyz).
 
-    Scan-line parity: one ray per grid row along +x (Embree, batched), every crossing toggles
-    inside/outside. Rows whose crossings do not pair up (a ray through an edge) are cast again a
-    hair's breadth aside.
+    Scan conversion by parity: every grid row along +x is crossed by the triangles whose (y, z)
+    shadow holds the row, all found at once (`row_crossings`); each crossing toggles inside and
+    outside from the next voxel on. The work grows with the surface's area plus the grid's volume,
+    never with the number of crossings along a row (ribs, spine).
     """
     b = np.asarray(mesh.bounds, dtype=float).reshape(3, 2)
-    origin = b[:, 0] - margin_voxels * spacing_mm
-    dims = np.ceil((b[:, 1] - b[:, 0]) / spacing_mm).astype(int) + 2 * margin_voxels + 1
+    origin, dims = grid_of(b, spacing_mm, margin_voxels)
     if int(np.prod(dims)) > MAX_REMESH_VOXELS:
         raise FilterError(
             f"the model ({(b[:, 1] - b[:, 0]).round()} mm) needs {np.prod(dims) / 1e6:.0f} M voxels at "
             f"{spacing_mm} mm; crop the segmentation to one hemipelvis or raise the resolution"
         )
-    rays = RayCaster(mesh)
-    nx, ny, nz = dims
-    kk, jj = np.meshgrid(np.arange(nz), np.arange(ny), indexing="ij")
-    rows = np.stack([kk.ravel(), jj.ravel()], axis=1)
+    nx, ny, nz = (int(v) for v in dims)
+    row, x = row_crossings(np.asarray(mesh.points, dtype=float), faces_of(mesh), origin, spacing_mm, dims)
+    # a row whose crossings do not pair up meets a hole in the surface: it toggles nothing
+    odd = np.bincount(row, minlength=ny * nz) % 2 == 1
+    keep = ~odd[row]
+    row, x = row[keep], x[keep]
+    i = np.clip(np.ceil((x - origin[0]) / spacing_mm).astype(np.int64), 0, nx)
     toggles = np.zeros((nz, ny, nx + 1), dtype=np.uint8)
-    pending = np.arange(len(rows))
-    for attempt in range(3):
-        jitter = np.array([0.0, 1.3e-3, 0.7e-3]) * spacing_mm * attempt
-        start = np.empty((len(pending), 3))
-        start[:, 0] = origin[0] - spacing_mm
-        start[:, 1] = origin[1] + rows[pending, 1] * spacing_mm + jitter[1]
-        start[:, 2] = origin[2] + rows[pending, 0] * spacing_mm + jitter[2]
-        xs = _crossings(rays, start, spacing_mm * (nx + 1))
-        counts = np.bincount(xs[0], minlength=len(pending))
-        good = counts % 2 == 0
-        keep = good[xs[0]]
-        row_id, x = xs[0][keep], xs[1][keep]
-        i = np.clip(np.ceil((x - origin[0]) / spacing_mm).astype(int), 0, nx)
-        k, j = rows[pending[row_id], 0], rows[pending[row_id], 1]
-        np.add.at(toggles, (k, j, i), 1)
-        pending = pending[~good]
-        if pending.size == 0:
-            break
-    np.bitwise_and(toggles, 1, out=toggles)
+    flat, counts = np.unique(row * (nx + 1) + i, return_counts=True)
+    toggles.reshape(-1)[flat[counts % 2 == 1]] = 1
     inside = np.bitwise_xor.accumulate(toggles[:, :, :nx], axis=2)
     return inside, origin
 
 
-def _crossings(rays: RayCaster, start: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray]:
-    """All (ray index, x) where rays from `start` along +x cross the mesh within `length`."""
-    direction = np.tile([1.0, 0.0, 0.0], (len(start), 1))
-    live = np.arange(len(start))
-    pos = start[:, 0].copy()
-    out_ray, out_x = [], []
-    for _ in range(10000):
-        if live.size == 0:
-            break
-        origins = start[live].copy()
-        origins[:, 0] = pos[live]
-        dist, _ = rays.first_hit(origins, direction[live], start[live, 0] + length - pos[live])
-        hit = np.isfinite(dist)
-        live = live[hit]
-        x = pos[live] + dist[hit]
-        out_ray.append(live)
+SCAN_CHUNK = 2_000_000
+"""Triangle-row candidates tested per numpy pass in `row_crossings` (bounds its memory)."""
+
+
+def row_crossings(
+    points: np.ndarray, faces: np.ndarray, origin: np.ndarray, spacing_mm: float, dims: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(row index k * ny + j, x) of every crossing of the grid rows along +x with the triangles.
+
+    Row (j, k) runs at y = origin_y + j h, z = origin_z + k h. Whether it passes through a
+    triangle's (y, z) shadow is decided by edge functions computed on each edge in one fixed
+    vertex order, so the two triangles sharing an edge see the same value with opposite signs; a
+    row exactly on an edge or a vertex is decided by a symbolic shift of the row (simulation of
+    simplicity). Each row therefore meets a closed surface an even number of times, exactly.
+    """
+    h = float(spacing_mm)
+    ny, nz = int(dims[1]), int(dims[2])
+    if len(faces) == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0)
+    yz = points[:, 1:] - origin[1:]  # rows at j h, k h
+    tri = yz[faces]  # (F, 3, 2)
+    # widened by a hair: a row on the shadow's border is decided by the exact test, not by rounding
+    lo = np.ceil(tri.min(axis=1) / h - 1e-7).astype(np.int64)
+    hi = np.floor(tri.max(axis=1) / h + 1e-7).astype(np.int64)
+    lo = np.maximum(lo, 0)
+    hi = np.minimum(hi, [ny - 1, nz - 1])
+    nj = np.maximum(hi[:, 0] - lo[:, 0] + 1, 0)
+    nk = np.maximum(hi[:, 1] - lo[:, 1] + 1, 0)
+    count = nj * nk
+    has = np.flatnonzero(count > 0)
+    out_row, out_x = [], []
+    bounds = np.cumsum(count[has])
+    start = 0
+    while start < len(has):
+        base = int(bounds[start - 1]) if start else 0
+        stop = int(np.searchsorted(bounds, base + SCAN_CHUNK, side="right"))
+        stop = max(stop, start + 1)
+        t = has[start:stop]
+        c = count[t]
+        ti = np.repeat(t, c)
+        first = np.cumsum(c) - c
+        off = np.arange(int(c.sum()), dtype=np.int64) - np.repeat(first, c)
+        j = lo[ti, 0] + off % nj[ti]
+        k = lo[ti, 1] + off // nj[ti]
+        r, x = _crossings_of(points, faces, ti, j, k, origin, h)
+        out_row.append(k[r] * ny + j[r])
         out_x.append(x)
-        pos[live] = x + 1e-5
-    return np.concatenate(out_ray), np.concatenate(out_x)
+        start = stop
+    if not out_row:
+        return np.zeros(0, dtype=np.int64), np.zeros(0)
+    return np.concatenate(out_row), np.concatenate(out_x)
+
+
+def _edge_function(
+    points: np.ndarray, u: np.ndarray, v: np.ndarray, py: np.ndarray, pz: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(value, side) of the (y, z)-projected edge u -> v at the points (py, pz); side is never 0.
+
+    Computed on the edge ordered by vertex index, negated for the other direction; a point on the
+    edge's line takes the side of a point shifted by (eps, eps^2). The value (twice the signed area
+    of edge and point) weights the crossing's x.
+    """
+    swap = u > v
+    a = np.where(swap, v, u)
+    b = np.where(swap, u, v)
+    ay, az = points[a, 1], points[a, 2]
+    dy = points[b, 1] - ay
+    dz = points[b, 2] - az
+    e = dy * (pz - az) - dz * (py - ay)
+    side = np.sign(e)
+    zero = e == 0
+    if zero.any():
+        side[zero] = np.where(dz[zero] != 0, -np.sign(dz[zero]), np.sign(dy[zero]))
+    return np.where(swap, -e, e), np.where(swap, -side, side)
+
+
+def _crossings_of(
+    points: np.ndarray,
+    faces: np.ndarray,
+    ti: np.ndarray,
+    j: np.ndarray,
+    k: np.ndarray,
+    origin: np.ndarray,
+    h: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which candidates (triangle ti, row j, k) cross, and at which x."""
+    py = origin[1] + j * h
+    pz = origin[2] + k * h
+    fa, fb, fc = faces[ti, 0], faces[ti, 1], faces[ti, 2]
+    e_ab, s_ab = _edge_function(points, fa, fb, py, pz)
+    e_bc, s_bc = _edge_function(points, fb, fc, py, pz)
+    e_ca, s_ca = _edge_function(points, fc, fa, py, pz)
+    hit = np.flatnonzero((s_ab == s_bc) & (s_bc == s_ca) & (s_ab != 0))
+    wa, wb, wc = e_bc[hit], e_ca[hit], e_ab[hit]
+    total = wa + wb + wc  # twice the projected area: not 0, or the three sides could not agree
+    x = (wa * points[fa[hit], 0] + wb * points[fb[hit], 0] + wc * points[fc[hit], 0]) / total
+    return hit, x
 
 
 def outer_solid(mask: np.ndarray) -> np.ndarray:

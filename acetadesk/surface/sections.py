@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from acetadesk.surface.mesh import faces_of
+from acetadesk.surface.topology import faces_of
 
 
 class MeshSections:

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pyvista as pv
 
-from acetadesk.surface.mesh import faces_of, make_mesh
+from acetadesk.surface.mesh import make_mesh
 from acetadesk.surface.queries import ClosestPoints
+from acetadesk.surface.topology import faces_of
 
 
 def shrink(

@@ -19,9 +19,9 @@ from scipy.spatial import cKDTree
 
 from acetadesk.errors import FilterError
 from acetadesk.progress import Task
-from acetadesk.surface.checks import boundary_edges
-from acetadesk.surface.mesh import drop_tiny_components, faces_of
+from acetadesk.surface.mesh import drop_tiny_components
 from acetadesk.surface.remesh import MAX_REMESH_VOXELS, contour_grid, vertex_normals
+from acetadesk.surface.topology import boundary_edges, faces_of
 
 MIN_PIECE_MM3 = 0.5  # closed specks smaller than this are marching-cubes noise, not bone
 BLOCK = 2  # voxels per block edge when finding the narrow band around the surface

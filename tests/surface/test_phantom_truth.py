@@ -10,11 +10,11 @@ import pyvista as pv
 from scipy.spatial import cKDTree
 
 from acetadesk.phantom import PhantomGeometry
-from acetadesk.surface.checks import boundary_edges
 from acetadesk.surface.mesh import faces_of, points_inside, read_mesh
 from acetadesk.surface.pipeline import FilterParameters, SurfaceFilter
 from acetadesk.surface.queries import ClosestPoints, RayCaster
 from acetadesk.surface.remesh import vertex_normals
+from acetadesk.surface.topology import boundary_edges
 
 GEO = PhantomGeometry()
 pytestmark = pytest.mark.slow

@@ -8,12 +8,13 @@ import pyvista as pv
 
 from acetadesk.errors import Cancelled, FilterError
 from acetadesk.progress import CancelToken, Task
-from acetadesk.surface.checks import boundary_edges, check_shell
+from acetadesk.surface.checks import check_shell
 from acetadesk.surface.mesh import faces_of, make_mesh, mesh_stats
 from acetadesk.surface.pipeline import FilterParameters, SurfaceFilter
 from acetadesk.surface.queries import RayCaster
 from acetadesk.surface.remesh import vertex_normals
 from acetadesk.surface.solidify import solidify
+from acetadesk.surface.topology import boundary_edges
 
 
 def open_cap(radius=20.0) -> pv.PolyData:

@@ -41,13 +41,6 @@ def case_files(tmp_path_factory, truth):
     return d
 
 
-def _have_ct_path() -> bool:
-    import importlib.util
-
-    names = ("acetadesk.imaging.load", "acetadesk.segmentation.threshold", "acetadesk.surface.mesh")
-    return all(importlib.util.find_spec(n) is not None for n in names)
-
-
 def _run(capsys, argv):
     code = main(argv)
     out = capsys.readouterr()
@@ -266,7 +259,6 @@ print("QT", qt)
     assert (tmp_path / "r" / "distance_views.png").stat().st_size > 20_000
 
 
-@pytest.mark.skipif(not _have_ct_path(), reason="CT loading/extraction not built yet")
 def test_validate_a_printed_ct_file(truth, tmp_path, capsys):
     import SimpleITK as sitk
 

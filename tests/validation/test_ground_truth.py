@@ -4,8 +4,6 @@ the blob, from a surface scan and from a CT of the print."""
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
 import pyvista as pv
@@ -83,17 +81,6 @@ def test_ct_of_the_print_through_threshold_and_marching_cubes(truth, scanner_pos
     _check(res, truth, scanner_pose)
 
 
-def _have(module: str) -> bool:
-    try:
-        return importlib.util.find_spec(module) is not None
-    except ModuleNotFoundError:
-        return False
-
-
-CT_PATH = ["acetadesk.segmentation.threshold", "acetadesk.surface.mesh"]
-
-
-@pytest.mark.skipif(not all(_have(m) for m in CT_PATH), reason="threshold/extraction not built yet")
 def test_ct_path_without_refiltering(truth, scanner_pose, ct):
     res = validate(truth.planned, ct, settings=ValidationSettings(refilter_ct=False))
     assert res.printed_source == "ct" and res.filter_parameters is None
@@ -115,10 +102,6 @@ def filtered_truth():
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(
-    not all(_have(m) for m in [*CT_PATH, "acetadesk.surface.pipeline"]),
-    reason="the surface filter is not built yet",
-)
 def test_ct_path_through_the_same_filter(filtered_truth, scanner_pose):
     ct = printed_ct(filtered_truth.scanned(scanner_pose), spacing_mm=CT_SPACING_MM, seed=3)
     res = validate(filtered_truth.planned, ct)

@@ -1,0 +1,94 @@
+"""What a filter run will cost, known before it starts: refuse work that cannot finish in time.
+
+The filter's work grows with the voxel grids its remeshes and the solidify lay over the surface
+(each the bounding box of the model at one resolution) and with the size of the segmented mesh.
+Both are known before the first stage, so a model that would take more than `MAX_FILTER_S` (or more
+memory than `MAX_FILTER_MB`) is refused with its size and what to crop, instead of running for an
+hour. The rates are fitted to 001_RI's stage times on a quiet 2-core machine (about 19 s for its
+34 M-voxel final grid; bench/bench_filter.py), so the estimate is of wall time there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from acetadesk.errors import FilterError
+
+MAX_FILTER_S = 120.0
+"""Longest filter the program starts on a 2-core machine (the issue's bound: two minutes)."""
+MAX_FILTER_MB = 2048.0
+"""Most memory the filter's grids may take."""
+
+S_PER_COARSE_VOXEL = 0.16e-6
+"""One remesh voxel at the envelope or working resolution (scan conversion, blur, contour, wrap)."""
+S_PER_FINE_VOXEL = 0.39e-6
+"""One voxel of the final remesh plus the solidify grid and the checks of the shell it gives."""
+S_PER_INPUT_FACE = 1.0e-6
+"""One face of the segmented mesh (search trees, the envelope's coarse copy)."""
+BYTES_PER_FINE_VOXEL = 14.0
+"""Peak bytes per voxel of the finest grid (mask, labels, blurred field, contour output)."""
+
+
+@dataclass
+class FilterCost:
+    """The estimated cost of filtering one model, and where it comes from."""
+
+    seconds: float
+    memory_mb: float
+    size_mm: tuple[float, float, float]
+    fine_voxels: int
+    input_faces: int
+
+    def refusal(self) -> str | None:
+        """Why the run is refused (one sentence with what to do), or None when it may start."""
+        size = " x ".join(f"{v:.0f}" for v in self.size_mm)
+        if self.seconds <= MAX_FILTER_S and self.memory_mb <= MAX_FILTER_MB:
+            return None
+        what = (
+            f"about {self.seconds / 60:.0f} minutes"
+            if self.seconds > MAX_FILTER_S
+            else f"about {self.memory_mb / 1024:.1f} GB of memory"
+        )
+        return (
+            f"the segmentation spans {size} mm and would take {what} to filter: crop it to the "
+            "hemipelvis you want to print (crop box or scissors, then keep the island), or raise "
+            "the resolution"
+        )
+
+
+def _voxels(size_mm: np.ndarray, spacing_mm: float, margin_mm: float = 0.0) -> float:
+    return float(np.prod(np.ceil((size_mm + 2 * margin_mm) / spacing_mm) + 7))
+
+
+def filter_cost(bounds: np.ndarray, n_faces: int, parameters) -> FilterCost:
+    """The cost of filtering a segmented mesh with `bounds` [x0, x1, y0, y1, z0, z1] and `n_faces`."""
+    p = parameters
+    size = np.asarray(bounds, dtype=float).reshape(3, 2) @ np.array([-1.0, 1.0])
+    envelope = (p.iterations_before - 1) * _voxels(size, p.envelope_resolution_mm, p.offset_mm)
+    working = p.iterations_after * _voxels(size, p.working_resolution_mm)
+    fine = _voxels(size, p.resolution_mm)
+    shell = _voxels(size, min(p.shell_voxel_mm, p.resolution_mm), p.thickness_mm + 2.0)
+    seconds = (
+        S_PER_COARSE_VOXEL * (envelope + working)
+        + S_PER_FINE_VOXEL * 0.5 * (fine + shell)
+        + S_PER_INPUT_FACE * n_faces
+    )
+    memory_mb = BYTES_PER_FINE_VOXEL * max(fine, shell) / 2**20
+    return FilterCost(
+        seconds=seconds,
+        memory_mb=memory_mb,
+        size_mm=(float(size[0]), float(size[1]), float(size[2])),
+        fine_voxels=int(fine),
+        input_faces=int(n_faces),
+    )
+
+
+def check_budget(bounds: np.ndarray, n_faces: int, parameters) -> FilterCost:
+    """The cost of a run; raises FilterError, before any work, when it is too long or too big."""
+    cost = filter_cost(bounds, n_faces, parameters)
+    reason = cost.refusal()
+    if reason:
+        raise FilterError(reason)
+    return cost

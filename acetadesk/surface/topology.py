@@ -1,0 +1,77 @@
+"""Triangle-mesh topology on plain numpy arrays: faces, edges, pieces, volume, compaction.
+
+Every surface module builds on these; this module imports nothing of the project (and no VTK),
+so it can sit under all of them without an import cycle.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+
+def faces_of(mesh: Any) -> np.ndarray:
+    """The (F, 3) triangle index array of a triangle `pyvista.PolyData`."""
+    if mesh.n_cells == 0:
+        return np.zeros((0, 3), dtype=np.int64)
+    if not mesh.is_all_triangles:
+        mesh = mesh.triangulate()
+    return mesh.faces.reshape(-1, 4)[:, 1:].astype(np.int64, copy=False)
+
+
+def signed_volume(points: np.ndarray, faces: np.ndarray) -> float:
+    """Volume enclosed by a closed triangle mesh; positive when its normals face outward."""
+    a, b, c = (points[faces[:, i]] for i in range(3))
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def face_edges(faces: np.ndarray) -> np.ndarray:
+    """(3F, 2) directed edges of every face, slot by slot."""
+    return np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+
+
+def edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unique undirected edges, how many faces use each, and the inverse index of every face edge."""
+    e = face_edges(faces)
+    n = np.int64(faces.max()) + 1
+    key = np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1])
+    ukey, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    uniq = np.stack([ukey // n, ukey % n], axis=1)
+    return uniq, counts, inverse.ravel()
+
+
+def boundary_edges(faces: np.ndarray) -> np.ndarray:
+    """(B, 2) directed edges used by exactly one face (the rims of an open surface)."""
+    _, counts, inverse = edge_counts(faces)
+    return face_edges(faces)[counts[inverse] == 1]
+
+
+def component_labels(faces: np.ndarray, n_points: int) -> np.ndarray:
+    """Connected-component label of every vertex (vertices joined by face edges)."""
+    e = face_edges(faces)
+    graph = coo_matrix((np.ones(len(e), dtype=np.int8), (e[:, 0], e[:, 1])), shape=(n_points, n_points))
+    _, labels = connected_components(graph, directed=False)
+    return labels
+
+
+def face_pieces(faces: np.ndarray) -> np.ndarray:
+    """Edge-connected piece label of every face (faces joined when they share an edge)."""
+    nf = len(faces)
+    _, _, inverse = edge_counts(faces)
+    graph = coo_matrix(
+        (np.ones(3 * nf, dtype=np.int8), (np.tile(np.arange(nf), 3), inverse)),
+        shape=(nf, int(inverse.max()) + 1),
+    )
+    _, labels = connected_components(graph @ graph.T, directed=False)
+    return labels
+
+
+def compact(points: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(points, faces) without the points no face uses, faces renumbered."""
+    used = np.flatnonzero(np.bincount(faces.ravel(), minlength=len(points)))
+    remap = np.full(len(points), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return points[used], remap[faces]

@@ -1,0 +1,95 @@
+"""Scan conversion of closed surfaces (exact parity, any number of crossings) and the cost check."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+import pyvista as pv
+
+from acetadesk.errors import FilterError
+from acetadesk.surface.budget import MAX_FILTER_S, filter_cost
+from acetadesk.surface.mesh import make_mesh, points_inside
+from acetadesk.surface.pipeline import FilterParameters, SurfaceFilter
+from acetadesk.surface.queries import ClosestPoints
+from acetadesk.surface.remesh import grid_of, row_crossings, voxelize
+from acetadesk.surface.topology import faces_of
+
+
+def _centres(mesh: pv.PolyData, h: float, mask: np.ndarray) -> np.ndarray:
+    origin, _ = grid_of(np.asarray(mesh.bounds), h)
+    kji = np.indices(mask.shape).reshape(3, -1).T
+    return origin + kji[:, ::-1] * h
+
+
+def test_voxelize_matches_the_winding_number_of_a_sphere():
+    mesh = pv.Sphere(radius=10.0, center=(1.1, -2.3, 0.7), theta_resolution=40, phi_resolution=40)
+    h = 0.7
+    mask, _ = voxelize(mesh, h)
+    inside = points_inside(mesh, _centres(mesh, h, mask))
+    assert mask.sum() > 1000
+    assert np.array_equal(mask.ravel().astype(bool), inside)
+
+
+def test_rows_through_edges_and_vertices_cross_an_even_number_of_times():
+    # a box on the grid: every row at its faces' height runs exactly along an edge or a vertex
+    h = 0.5
+    box = pv.Box(bounds=(0.0, 4.0, 0.0, 3.0, 0.0, 2.0), level=3).triangulate()
+    pts, faces = np.asarray(box.points, dtype=float), faces_of(box)
+    origin, dims = grid_of(np.asarray(box.bounds), h)
+    row, _ = row_crossings(pts, faces, origin, h, dims)
+    counts = np.bincount(row, minlength=int(dims[1] * dims[2]))
+    assert counts.max() == 2 and np.all(counts % 2 == 0)
+    mask, _ = voxelize(box, h)
+    # rows on the box's faces are decided one way, consistently: a whole number of rows per layer
+    inside = points_inside(box, _centres(box, h, mask) + np.array([1e-3, 1e-4, 1e-5]))
+    assert abs(int(mask.sum()) - int(inside.sum())) <= mask.shape[2] * (mask.shape[0] + mask.shape[1])
+
+
+def test_many_crossings_per_row_cost_no_rounds():
+    # 30 thin plates one behind another along x: 60 crossings on every row through them
+    plates = [pv.Box(bounds=(2.0 * i, 2.0 * i + 0.8, -20, 20, -20, 20)).triangulate() for i in range(30)]
+    mesh = pv.merge(plates)
+    h = 0.4
+    start = time.perf_counter()
+    mask, _ = voxelize(mesh, h)
+    elapsed = time.perf_counter() - start
+    assert mask.sum() > 0
+    row_through = mask[mask.shape[0] // 2, mask.shape[1] // 2]
+    assert int(np.count_nonzero(np.diff(row_through.astype(np.int8)) == 1)) == 30
+    sample = _centres(mesh, h, mask)[::11]
+    off_surface = ClosestPoints(mesh).distance(sample) > 1e-6  # grid points on a plate's face are moot
+    inside = points_inside(mesh, sample[off_surface])
+    assert np.array_equal(mask.ravel()[::11][off_surface].astype(bool), inside)
+    print(f"voxelized {mask.size / 1e6:.1f} M voxels with 60 crossings a row in {elapsed:.2f} s")
+
+
+def test_an_open_surface_toggles_nothing_on_the_rows_through_its_hole():
+    sphere = pv.Sphere(radius=5.0, theta_resolution=30, phi_resolution=30)
+    pts, faces = np.asarray(sphere.points), faces_of(sphere)
+    keep = pts[faces].mean(axis=1)[:, 0] > -4.0  # the cap facing -x removed
+    mask, _ = voxelize(make_mesh(pts, faces[keep]), 0.5)
+    closed, _ = voxelize(sphere, 0.5)
+    assert 0 < mask.sum() < closed.sum()
+
+
+def test_the_cost_of_a_hemipelvis_is_accepted_and_a_whole_chest_refused():
+    p = FilterParameters()
+    hemipelvis = filter_cost(np.array([0, 155, 0, 127, 0, 201]), 425_000, p)
+    assert hemipelvis.refusal() is None and hemipelvis.seconds < MAX_FILTER_S
+    chest = filter_cost(np.array([0, 330, 0, 240, 0, 300]), 900_000, p)
+    reason = chest.refusal()
+    assert reason is not None and "crop" in reason and "330 x 240 x 300 mm" in reason
+
+
+def test_the_filter_refuses_a_too_costly_model_before_any_work():
+    big = pv.Box(bounds=(0, 340, 0, 250, 0, 320)).triangulate()
+    stages: list[str] = []
+    from acetadesk.progress import Task
+
+    start = time.perf_counter()
+    with pytest.raises(FilterError, match="crop it to the hemipelvis"):
+        SurfaceFilter(FilterParameters()).run(big, Task(lambda s, f: stages.append(s)))
+    assert stages == []  # not one stage started
+    assert time.perf_counter() - start < 5.0

@@ -114,7 +114,7 @@ def _check_inputs(models: list[Path], profile, overrides: dict, flavor: str | No
 
 def cmd_estimate(args: argparse.Namespace) -> int:
     """``acetadesk estimate MODEL [MORE ...] [--json]``."""
-    from acetadesk.printing.estimate import estimate_model, format_duration, reduction_percent
+    from acetadesk.printing.estimate import EstimateCache, estimate_model, reduction_percent
     from acetadesk.printing.jobs import JobRecord
     from acetadesk.printing.profiles import get_profile, parse_assignments
     from acetadesk.progress import Task
@@ -125,6 +125,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     orientation = _orientation(args.orient)
     meshes = _check_inputs(args.models, profile, overrides)
     results = []
+    cache = EstimateCache()
     with JobRecord() as record:
         for model, mesh in zip(args.models, meshes, strict=True):
             job = record.start(
@@ -144,6 +145,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
                     orientation=orientation,
                     task=task,
                     model_name=Path(model).name,
+                    cache=cache,
                 )
             except BaseException as exc:
                 record.finish(job, "cancelled" if isinstance(exc, KeyboardInterrupt) else "failed", str(exc))
@@ -154,6 +156,8 @@ def cmd_estimate(args: argparse.Namespace) -> int:
                 print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
             for warning in est.warnings:
                 print(f"acetadesk: warning: {Path(model).name}: {warning}", file=sys.stderr)
+            if not args.json:  # each model's line as soon as it is known
+                _print_estimate(est, results[0] if len(results) > 1 else None)
     out = [e.to_json() for e in results]
     for i, item in enumerate(out[1:], start=1):
         item["reduction_vs_first_percent"] = round(
@@ -161,20 +165,24 @@ def cmd_estimate(args: argparse.Namespace) -> int:
         )
     if args.json:
         print(json.dumps(out, indent=2))
-        return 0
-    for e in results:
-        support = f", support {e.support_filament_mm / 1000:.2f} m" if e.support_filament_mm else ""
-        print(
-            f"{e.model}: {format_duration(e.print_time_s)} ({e.print_time_s:.0f} s), "
-            f"{e.filament_mm / 1000:.2f} m = {e.filament_g:.0f} g, {e.cost:.2f} {e.currency} "
-            f"at {e.price_per_kg:g} {e.currency}/kg{support}; {e.orientation}"
-        )
-    if len(results) >= 2:
-        for e in results[1:]:
-            pct = reduction_percent(results[0].print_time_s, e.print_time_s)
-            word = "less" if pct >= 0 else "more"
-            print(f"{e.model} takes {abs(pct):.0f}% {word} time than {results[0].model}")
     return 0
+
+
+def _print_estimate(e, first=None) -> None:
+    """One model's estimate line, and how it compares with the first model's."""
+    from acetadesk.printing.estimate import format_duration, reduction_percent
+
+    support = f", support {e.support_filament_mm / 1000:.2f} m" if e.support_filament_mm else ""
+    print(
+        f"{e.model}: {format_duration(e.print_time_s)} ({e.print_time_s:.0f} s), "
+        f"{e.filament_mm / 1000:.2f} m = {e.filament_g:.0f} g, {e.cost:.2f} {e.currency} "
+        f"at {e.price_per_kg:g} {e.currency}/kg{support}; {e.orientation}",
+        flush=True,
+    )
+    if first is not None:
+        pct = reduction_percent(first.print_time_s, e.print_time_s)
+        word = "less" if pct >= 0 else "more"
+        print(f"{e.model} takes {abs(pct):.0f}% {word} time than {first.model}", flush=True)
 
 
 def cmd_slice(args: argparse.Namespace) -> int:

@@ -65,12 +65,16 @@ class PrintController(QObject):
     failed = Signal(str, str, str)
     status = Signal(str)
     busyChanged = Signal(bool)
+    comparisonProgress = Signal(float)  # the unfiltered estimate running in the background; -1 when none
 
     def __init__(self, session=None, parent: QObject | None = None) -> None:
         super().__init__(parent)
         self.session = session  # the main Controller (None in the print-room monitor)
         self.jobs = JobRunner(serial=True, parent=self)
         self.jobs.changed.connect(lambda: self.busyChanged.emit(self.busy))
+        # the unfiltered comparison runs apart: it never holds up slicing or sending
+        self.comparison_jobs = JobRunner(serial=True, parent=self)
+        self.comparison_job: Job | None = None
         self.profile_id: str | None = None
         self.estimates: dict[str, dict] = {}
         self.refusals: dict[str, str] = {}
@@ -169,7 +173,7 @@ class PrintController(QObject):
 
     # --- estimate, placement, slice ---------------------------------------------------------------
     def estimate(self) -> None:
-        """Estimate the shell and the unfiltered segmentation side by side (and place the shell)."""
+        """Estimate the shell (and place it), then the unfiltered segmentation in the background."""
         from acetadesk.processes import run_in_process
 
         try:
@@ -177,6 +181,9 @@ class PrintController(QObject):
         except AcetaDeskError as exc:
             self.failed.emit("Estimate", str(exc), "")
             return
+        self.cancel_comparison()
+        compare = {k: v for k, v in models.items() if k == "segmentation" and len(models) > 1}
+        models = {k: v for k, v in models.items() if k not in compare}
         out = tempfile.mkdtemp(prefix="estimate-", dir=self._work)
         profile_id = self.profile_id
         started = time.time()
@@ -187,8 +194,8 @@ class PrintController(QObject):
             )
 
         def done(res: dict) -> None:
-            self.estimates = res["estimates"]
-            self.refusals = res["refusals"]
+            self.estimates = dict(res["estimates"])
+            self.refusals = dict(res["refusals"])
             self._set_placement(res["placement"])
             self.sliced = None
             if self.session is not None and self.session.case is not None:
@@ -211,9 +218,52 @@ class PrintController(QObject):
             if self.refusals:
                 self.failed.emit("Estimate", " ".join(self.refusals.values()), "")
             else:
-                self.status.emit("Estimates ready")
+                self.status.emit("Shell estimate ready" if compare else "Estimates ready")
+            if compare:
+                self._estimate_comparison(compare, out, profile_id)
 
         self._run("Estimate", job, done)
+
+    def _estimate_comparison(self, models: dict[str, str], out: str, profile_id: str | None) -> None:
+        """The unfiltered segmentation's estimate, after the shell's, in the background."""
+        from acetadesk.processes import run_in_process
+
+        def job(task: Task) -> dict:
+            return run_in_process(
+                "acetadesk.app_tasks:estimate_case",
+                task,
+                models=models,
+                profile_id=profile_id,
+                out_dir=out,
+                place=False,
+            )
+
+        def done(res: dict) -> None:
+            self.comparisonProgress.emit(-1.0)
+            self.estimates.update(res["estimates"])
+            self.refusals.update(res["refusals"])
+            if self.session is not None and self.session.case is not None:
+                self.session.case.estimates = {
+                    k: {kk: vv for kk, vv in v.items() if kk != "settings"} for k, v in self.estimates.items()
+                }
+                self.session.schedule_autosave()
+            self.estimatesChanged.emit()
+            self.status.emit("Estimates ready")
+
+        comparison = Job("Comparison", job)
+        comparison.signals.progress.connect(lambda _st, f: self.comparisonProgress.emit(f))
+        comparison.signals.done.connect(lambda r: self._guard(done, r, "Comparison"))
+        comparison.signals.failed.connect(lambda m, d: self._failed("Comparison", m, d))
+        comparison.signals.cancelled.connect(lambda: self.comparisonProgress.emit(-1.0))
+        self.comparison_job = comparison
+        self.comparisonProgress.emit(0.0)
+        self.comparison_jobs.start(comparison)
+
+    def cancel_comparison(self) -> None:
+        """Stop the unfiltered comparison if it is running (its result is not needed now)."""
+        if self.comparison_jobs.busy:  # queued or running
+            self.comparison_jobs.cancel_all()
+            self.comparisonProgress.emit(-1.0)
 
     def _set_placement(self, placement: dict) -> None:
         import pyvista as pv
@@ -499,8 +549,10 @@ class PrintController(QObject):
     def shutdown(self) -> None:
         """Stop slicing and close the printer connection."""
         self._refresh.stop()
+        self.comparison_jobs.cancel_all()
         self.jobs.cancel_all()
         self.jobs.wait(20000)
+        self.comparison_jobs.wait(20000)
         if self.connection is not None:
             self.connection.close()
             self.connection = None

@@ -232,7 +232,9 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     pr = w.printing
     assert pp.estimate.isEnabled() and not pp.send.isEnabled()
     qtbot.mouseClick(pp.estimate, Qt.MouseButton.LeftButton)
-    d.wait(lambda: not pr.busy and bool(pr.estimates), 150, "the estimates")
+    d.wait(lambda: not pr.busy and "shell" in pr.estimates, 150, "the shell's estimate")
+    assert pp.table.item(0, 0).text().endswith(" h")  # shown without waiting for the comparison
+    d.wait(lambda: "segmentation" in pr.estimates, 150, "the unfiltered comparison (background)")
     shell, solid = pr.estimates["shell"], pr.estimates["segmentation"]
     assert 0 < shell["print_time_s"] < solid["print_time_s"]
     assert pr.reduction_percent() > 20 and "% faster" in pp.reduction.text()

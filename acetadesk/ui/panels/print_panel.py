@@ -151,6 +151,7 @@ class PrintPanel(QWidget):
         printing.slicedChanged.connect(self.refresh)
         printing.printerState.connect(self._printer_state)
         printing.busyChanged.connect(lambda _b: self.refresh())
+        printing.comparisonProgress.connect(self._comparison_progress)
         printing.printerProgress.connect(lambda _p: self._ready_text())
         if printing.session is not None:
             printing.session.modelsChanged.connect(self.refresh)
@@ -208,6 +209,13 @@ class PrintPanel(QWidget):
         else:
             self.ready.setText(f"Ready at {when}{started}: {-margin_h:.1f} h AFTER the target {target:%H:%M}")
             self.ready.setStyleSheet("font-size: 14px; font-weight: bold; color: #c00;")
+
+    def _comparison_progress(self, fraction: float) -> None:
+        """The unfiltered estimate's own progress, in its column while it runs in the background."""
+        if fraction < 0 or "segmentation" in self.p.estimates:
+            self.refresh()
+            return
+        self.table.setItem(0, 1, QTableWidgetItem(f"estimating… {100 * fraction:.0f}%"))
 
     def refresh(self) -> None:
         """Mirror the printing state."""

@@ -3,13 +3,16 @@
     .venv/bin/python bench/bench_filter.py            # real hemipelvis + phantom + 512x512x600 CT
     .venv/bin/python bench/bench_filter.py real       # only one case (real | phantom | big)
 
-Targets (2-core machine): whole filter under 30 s for a hemipelvis at 0.5 mm; peak memory under
-3 GB for a 512 x 512 x 600 CT. Each case runs in its own process so that peaks do not mix.
+Targets (issue 13, 2-core machine): the filter on 001_RI within 10 s on a quiet machine; peak memory
+within 2 GB for a 512 x 512 x 600 CT. Each case runs in its own process so that peaks do not mix.
+Every stage is timed in wall time and in CPU time (user + sys of all the process's threads), with
+the load average: on a shared machine the wall time says more about the neighbours than the code.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -101,6 +104,9 @@ def run_case(case: str) -> dict:
         "mesh_extraction_s": round(outcome.timings_s["mesh_extraction"], 2),
         "filter_stages_s": {k: round(v, 2) for k, v in r.timings_s.items()},
         "filter_total_s": round(sum(r.timings_s.values()), 2),
+        "filter_cpu_s": {k: round(v, 2) for k, v in r.cpu_s.items()},
+        "filter_total_cpu_s": round(sum(r.cpu_s.values()), 2),
+        "load_avg": [round(v, 1) for v in os.getloadavg()],
         "segmented_vertices": int(outcome.segmented.n_points),
         "shell_vertices": int(r.shell.n_points),
         "printable": bool(r.checks.printable),
@@ -139,6 +145,8 @@ def main(argv: list[str]) -> int:
             f"peak memory {m['peak_memory_mb']:.0f} MB (after loading the CT: "
             f"{m['peak_memory_after_load_mb']:.0f} MB)"
         )
+        cpu = ", ".join(f"{k} {v:.1f}" for k, v in m["filter_cpu_s"].items())
+        print(f"   filter CPU {m['filter_total_cpu_s']:.1f} s ({cpu}); load average {m['load_avg']}")
         print(
             "   peak resident memory by stage (MB): "
             + ", ".join(f"{k} {v:.0f}" for k, v in m["peak_rss_by_stage_mb"].items())

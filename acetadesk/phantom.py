@@ -123,6 +123,11 @@ class PhantomGeometry:
     head_radius: float = 25.5
     cortex_min_mm: float = 1.0
     cortex_max_mm: float = 3.0
+    si_gap_mm: float = 3.0
+    """Width of the sacroiliac joint space."""
+    head_shift_mm: float = 0.0
+    """How far the femoral head is pushed into the cup (towards its floor): more than the cartilage
+    gap (cup_radius - head_radius) makes it touch the cup over a patch, as in a central fracture."""
 
     def __post_init__(self) -> None:
         c, a = self.cup_centre, self.cup_axis
@@ -170,19 +175,30 @@ class PhantomGeometry:
 
     def femur(self, p: np.ndarray, hemipelvis: np.ndarray | None = None) -> np.ndarray:
         """The femoral head, neck and upper shaft, kept at least the cartilage gap from the pelvis."""
-        c = self.cup_centre
+        shift = -self.head_shift_mm * self.cup_axis
+        c = self.cup_centre + shift
         head = sd_sphere(p, c, self.head_radius)
-        neck = sd_capsule(p, c, self.neck_end, 15.0)
-        shaft = sd_capsule(p, self.neck_end, self.neck_end + np.array([8.0, 0.0, -70.0]), 14.0)
+        neck = sd_capsule(p, c, self.neck_end + shift, 15.0)
+        shaft = sd_capsule(
+            p, self.neck_end + shift, self.neck_end + shift + np.array([8.0, 0.0, -70.0]), 14.0
+        )
         femur = smooth_union(smooth_union(head, neck, 4.0), shaft, 8.0)
         hp = self.hemipelvis_intact(p) if hemipelvis is None else hemipelvis
-        return np.maximum(femur, -(hp - (self.cup_radius - self.head_radius)))
+        clearance = max(self.cup_radius - self.head_radius - self.head_shift_mm, 0.0)
+        return np.maximum(femur, -(hp - clearance))
+
+    def screw(self, p: np.ndarray) -> np.ndarray:
+        """A 6.5 mm screw from below the greater trochanter up the femoral neck into the head."""
+        shift = -self.head_shift_mm * self.cup_axis
+        tip = self.cup_centre + shift + 8.0 * self.cup_axis
+        axis = _unit(self.neck_end - self.cup_centre)
+        return sd_capsule(p, tip, tip + 75.0 * axis, 3.25)
 
     def sacrum(self, p: np.ndarray, hemipelvis: np.ndarray | None = None) -> np.ndarray:
         """A piece of sacrum beside the ilium, across a 3 mm sacroiliac joint."""
         hp = self.hemipelvis_intact(p) if hemipelvis is None else hemipelvis
         block = sd_box(p, [-14.0, 42.0, 58.0], np.eye(3), (17.0, 22.0, 34.0), 6.0)
-        return np.maximum(block, -(hp - 3.0))
+        return np.maximum(block, -(hp - self.si_gap_mm))
 
     def cortex_thickness(self, p: np.ndarray) -> np.ndarray:
         """Cortical thickness, varying smoothly between 1 and 3 mm."""
@@ -214,6 +230,8 @@ class PhantomSpec:
     blur_mm: float = 0.35
     seed: int = 20201
     geometry: PhantomGeometry = field(default_factory=PhantomGeometry)
+    screw: bool = False
+    """A metal screw (3000 HU) in the femoral neck, with streaks across its slices."""
 
 
 def _tissue_hu(
@@ -229,6 +247,41 @@ def _tissue_hu(
     cancellous = 250.0 + 95.0 * rng_field
     bone_hu = cortex * 1350.0 + (1.0 - cortex) * cancellous
     return hu * (1.0 - occ) + bone_hu * occ
+
+
+def _with_screw(hu: np.ndarray, p: np.ndarray, geo: PhantomGeometry) -> np.ndarray:
+    """Metal where the screw is, and streaks (bright and dark rays) across the slices it crosses."""
+    d = geo.screw(p)
+    hu = np.where(d < 0, 3000.0, hu).astype(np.float32)
+    tip = geo.cup_centre - geo.head_shift_mm * geo.cup_axis + 8.0 * geo.cup_axis
+    rel = p - tip
+    axis = _unit(geo.neck_end - geo.cup_centre)
+    angle = np.arctan2(rel[..., 1], rel[..., 0])
+    near = np.exp(-np.maximum(d, 0.0) / 25.0) * (np.abs(rel @ axis - 37.0) < 40.0)
+    streak = 350.0 * np.cos(9.0 * angle) * near * (d >= 0)
+    return (hu + streak).astype(np.float32)
+
+
+def phantom_parts(spec: PhantomSpec | None = None) -> np.ndarray:
+    """Truth for separation tests: uint8 [k, j, i] with 1 hemipelvis, 2 femur, 3 sacrum, 0 none."""
+    spec = spec or PhantomSpec()
+    geo = spec.geometry
+    sx, sy, sz = spec.spacing
+    xs = np.arange(spec.x_range[0], spec.x_range[1], sx)
+    ys = np.arange(spec.y_range[0], spec.y_range[1], sy)
+    zs = np.arange(spec.z_range[0], spec.z_range[1], sz)
+    out = np.zeros((len(zs), len(ys), len(xs)), dtype=np.uint8)
+    yy, xx = np.meshgrid(ys, xs, indexing="ij")
+    for k0 in range(0, len(zs), 16):
+        z = zs[k0 : k0 + 16]
+        p = np.stack(np.broadcast_arrays(xx[None], yy[None], z[:, None, None]), axis=-1)
+        intact = geo.hemipelvis_intact(p)
+        hp = intact
+        for gap in geo.gaps:
+            hp = np.maximum(hp, -gap.sdf(p))
+        fields = np.stack([hp, geo.femur(p, intact), geo.sacrum(p, intact)])
+        out[k0 : k0 + len(z)] = np.where(fields.min(axis=0) < 0, fields.argmin(axis=0) + 1, 0)
+    return out
 
 
 def make_phantom(spec: PhantomSpec | None = None, task: Task | None = None) -> Volume:
@@ -270,6 +323,8 @@ def make_phantom(spec: PhantomSpec | None = None, task: Task | None = None) -> V
             hp = np.maximum(hp, -gap.sdf(p))
         bone = np.minimum(np.minimum(hp, geo.femur(p, hp_intact)), geo.sacrum(p, hp_intact))
         hu = _tissue_hu(p, bone, geo, voxel, cancellous_field(a, b)).astype(np.float32)
+        if spec.screw:
+            hu = _with_screw(hu, p, geo)
         if spec.blur_mm > 0:
             hu = ndimage.gaussian_filter(hu, sigma, mode="nearest")
         hu = hu[k0 - a : k0 - a + (k1 - k0)]

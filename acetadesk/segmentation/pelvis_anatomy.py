@@ -6,16 +6,25 @@ frame, x towards the patient's left) and returns positions in that grid's voxel 
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
 
+log = logging.getLogger(__name__)
+
 SYMMETRY_MIN_SCORE = 0.45
 """Overlap of the bone with its mirror image below which the image is taken to hold one side only."""
-HEAD_MIN_RADIUS_MM = 15.0
+BILATERAL_BALANCE = 0.7
+"""The shorter half of a whole pelvis reaches at least this share as far from the midline."""
+HEAD_MIN_RADIUS_MM = 18.0
 HEAD_MAX_RADIUS_MM = 34.0
-HEAD_MIN_GAP_RAYS = 0.18
+HEAD_MIN_SOLID_MM = 12.0
+"""A femoral head (marrow filled) is at least this deep at its centre."""
+SMALL_HOLE_CM2 = 25.0
+"""Holes in an axial slice up to this area are marrow (a femoral head's is about 15 cm2)."""
+HEAD_MIN_GAP_RAYS = 0.25
 """Share of rays from the centre that must cross a joint space (bone, gap, bone) to call it a hip."""
 HEAD_MAX_RESIDUAL_MM = 2.5
 
@@ -45,26 +54,33 @@ class FemoralHead:
 
 
 def find_midline(bone: np.ndarray, spacing_zyx: np.ndarray) -> Midline:
-    """The mid-sagittal plane of the bone by mirror symmetry of its two projections (not the image centre)."""
-    pzx = bone.sum(axis=1).astype(np.float32)
-    pyx = bone.sum(axis=0).astype(np.float32)
+    """The mid-sagittal plane of the bone by mirror symmetry in 3D (not the image centre)."""
+    step = [max(1, round(3.0 / s)) for s in spacing_zyx]
+    coarse = bone[:: step[0], :: step[1], :]
+    tolerant = ndimage.binary_dilation(coarse, iterations=2).astype(np.float32)
+    coarse = coarse.astype(np.float32)
     nx = bone.shape[2]
-    cols = np.flatnonzero(pzx.sum(axis=0))
+    cols = np.flatnonzero(coarse.any(axis=(0, 1)))
     if cols.size == 0:
         return Midline(nx / 2.0, 0.0, False)
     lo, hi = cols[0], cols[-1]
-    total = float(pzx.sum() + pyx.sum())
+    total = float(coarse.sum())
     best, best_s = 0.0, lo + hi
     span = hi - lo
     for s in range(int(lo + hi - 0.6 * span), int(lo + hi + 0.6 * span) + 1):
         x = np.arange(max(0, s - nx + 1), min(nx, s + 1))
         if x.size == 0:
             continue
-        score = float(np.minimum(pzx[:, x], pzx[:, s - x]).sum() + np.minimum(pyx[:, x], pyx[:, s - x]).sum())
+        score = float((coarse[:, :, x] * tolerant[:, :, s - x]).sum())
         if score > best:
             best, best_s = score, s
     symmetry = best / max(total, 1.0)
-    return Midline(best_s / 2.0, symmetry, symmetry >= SYMMETRY_MIN_SCORE)
+    x0 = best_s / 2.0
+    # both halves must reach as far out: a lone hemipelvis mirrors onto itself about its own cup
+    reach_left, reach_right = (hi - x0) * spacing_zyx[2], (x0 - lo) * spacing_zyx[2]
+    balanced = min(reach_left, reach_right) >= BILATERAL_BALANCE * max(reach_left, reach_right)
+    bilateral = symmetry >= SYMMETRY_MIN_SCORE and balanced and min(reach_left, reach_right) >= 70.0
+    return Midline(x0, symmetry, bilateral)
 
 
 def _fibonacci_sphere(n: int) -> np.ndarray:
@@ -91,26 +107,43 @@ def _ray_profiles(bone: np.ndarray, centre_mm: np.ndarray, spacing: np.ndarray, 
     return bone[idx[..., 0], idx[..., 1], idx[..., 2]] & inside
 
 
-def _crossings(prof: np.ndarray, radii: np.ndarray, start: float, max_gap_mm: float):
-    """Per ray: radius where bone ends after `start`, and where bone starts again within `max_gap_mm`."""
-    n = prof.shape[0]
-    exit_r = np.full(n, np.nan)
-    entry_r = np.full(n, np.nan)
-    begin = int(np.searchsorted(radii, start))
-    for r in range(n):
-        p = prof[r]
-        seen = np.flatnonzero(p[begin:]) + begin
-        if seen.size == 0:
-            continue
-        after = np.flatnonzero(~p[seen[0] :]) + seen[0]
-        if after.size == 0:
-            continue
-        e = after[0]
-        exit_r[r] = radii[e]
-        back = np.flatnonzero(p[e:]) + e
-        if back.size and radii[back[0]] - radii[e] <= max_gap_mm:
-            entry_r[r] = radii[back[0]]
+def _gap_runs(prof: np.ndarray, radii: np.ndarray, lo: float, hi: float, max_gap_mm: float):
+    """Per ray, the runs of non-bone between two stretches of bone: list of (start, end) radii."""
+    out = []
+    for p in prof:
+        edges = np.flatnonzero(np.diff(p.astype(np.int8)))
+        runs = []
+        for e in edges:
+            if p[e] and not p[e + 1]:  # bone ends at radii[e + 1]
+                back = np.flatnonzero(p[e + 1 :])
+                if back.size:
+                    r0, r1 = radii[e + 1], radii[e + 1 + back[0]]
+                    if lo <= r0 <= hi and r1 - r0 <= max_gap_mm:
+                        runs.append((r0, r1))
+        out.append(runs)
+    return out
+
+
+def _joint_at(runs, radius_mm: float, tol_mm: float):
+    """Per ray the gap nearest `radius_mm` (within `tol_mm`): exit and entry radii (nan: none)."""
+    exit_r = np.full(len(runs), np.nan)
+    entry_r = np.full(len(runs), np.nan)
+    for i, rr in enumerate(runs):
+        if rr:
+            r0, r1 = min(rr, key=lambda g: abs(g[0] - radius_mm))
+            if abs(r0 - radius_mm) <= tol_mm:
+                exit_r[i], entry_r[i] = r0, r1
     return exit_r, entry_r
+
+
+def _mode_radius(runs, step: float) -> float:
+    starts = np.array([g[0] for rr in runs for g in rr])
+    if starts.size == 0:
+        return float("nan")
+    hist, edges = np.histogram(starts, bins=np.arange(starts.min(), starts.max() + 2 * step, 2 * step))
+    smooth = np.convolve(hist, [1, 2, 1], mode="same")
+    i = int(np.argmax(smooth))
+    return float(0.5 * (edges[i] + edges[i + 1]))
 
 
 def find_femoral_head(
@@ -125,19 +158,24 @@ def find_femoral_head(
     edt = np.where(region, solid_edt_mm, 0.0)
     flat = int(np.argmax(edt))
     r0 = float(edt.flat[flat])
-    if r0 < 0.55 * HEAD_MIN_RADIUS_MM:
+    log.debug("head search: thickest bone %.1f mm", r0)
+    if r0 < HEAD_MIN_SOLID_MM:
         return None
     c = np.asarray(np.unravel_index(flat, edt.shape), dtype=float) * spacing
     dirs = _fibonacci_sphere(300)
     step = 0.5 * float(spacing.min())
     radii = np.arange(0.0, HEAD_MAX_RADIUS_MM * 1.6, step)
     max_gap = max(6.0, 2.5 * float(spacing.max()))
-    for _ in range(3):
+    tol = max(3.0, 1.5 * float(spacing.max()))
+    radius = float("nan")
+    for _ in range(4):
         prof = _ray_profiles(bone, c, spacing, radii, dirs)
-        exit_r, entry_r = _crossings(prof, radii, 0.45 * r0, max_gap)
-        ok = np.isfinite(exit_r) & (exit_r <= HEAD_MAX_RADIUS_MM * 1.3)
-        gap = ok & np.isfinite(entry_r)
+        runs = _gap_runs(prof, radii, 0.4 * HEAD_MIN_RADIUS_MM, 1.4 * HEAD_MAX_RADIUS_MM, max_gap)
+        guess = _mode_radius(runs, step) if not np.isfinite(radius) else radius
+        exit_r, entry_r = _joint_at(runs, guess, tol)
+        gap = np.isfinite(exit_r)
         if gap.sum() < 12:
+            log.debug("head search: %d rays cross a gap", int(gap.sum()))
             return None
         pts = c + exit_r[gap, None] * dirs[gap]
         centre, radius = _fit_sphere(pts)
@@ -150,11 +188,12 @@ def find_femoral_head(
         if moved < 0.5 * float(spacing.min()):
             break
     prof = _ray_profiles(bone, c, spacing, radii, dirs)
-    exit_r, entry_r = _crossings(prof, radii, 0.6 * radius, max_gap)
-    near = np.isfinite(exit_r) & (np.abs(exit_r - radius) < max(3.0, 1.5 * spacing.max()))
-    gap = near & np.isfinite(entry_r)
+    runs = _gap_runs(prof, radii, 0.4 * HEAD_MIN_RADIUS_MM, 1.4 * HEAD_MAX_RADIUS_MM, max_gap)
+    exit_r, entry_r = _joint_at(runs, radius, tol)
+    gap = np.isfinite(exit_r)
     share = float(gap.mean())
-    residual = float(np.median(np.abs(exit_r[near] - radius))) if near.any() else np.inf
+    residual = float(np.median(np.abs(exit_r[gap] - radius))) if gap.any() else np.inf
+    log.debug("head candidate r0 %.1f radius %.1f share %.2f residual %.2f", r0, radius, share, residual)
     if not (HEAD_MIN_RADIUS_MM <= radius <= HEAD_MAX_RADIUS_MM) or share < HEAD_MIN_GAP_RAYS:
         return None
     if residual > HEAD_MAX_RESIDUAL_MM:
@@ -172,7 +211,22 @@ def find_femoral_head(
 
 
 def solid_bone_edt(bone: np.ndarray, spacing_zyx: np.ndarray) -> np.ndarray:
-    """Distance (mm) to the outside of the bone with its marrow filled: thick bones stand out."""
-    closed = ndimage.binary_closing(bone, ndimage.generate_binary_structure(3, 1), iterations=1)
-    solid = ndimage.binary_fill_holes(closed | bone)
+    """Distance (mm) to the outside of the bone with its marrow filled: thick bones stand out.
+
+    Marrow is a hole of an axial slice smaller than `SMALL_HOLE_CM2` (the pelvic ring is larger).
+    """
+    solid = bone.copy()
+    pixel_cm2 = spacing_zyx[1] * spacing_zyx[2] / 100.0
+    for k in range(bone.shape[0]):
+        if not bone[k].any():
+            continue
+        holes, n = ndimage.label(~bone[k])
+        if n < 2:
+            continue
+        sizes = np.bincount(holes.ravel())
+        border = np.unique(np.concatenate([holes[0], holes[-1], holes[:, 0], holes[:, -1]]))
+        small = sizes * pixel_cm2 <= SMALL_HOLE_CM2
+        small[0] = False
+        small[border] = False
+        solid[k] |= small[holes]
     return ndimage.distance_transform_edt(solid, sampling=spacing_zyx).astype(np.float32)

@@ -195,6 +195,9 @@ def separate_hemipelvis(
         if side is None:
             side = seed_side if midline.bilateral else "right"
     assert side is not None
+    if not midline.bilateral:  # one side in view: its medial edge stands for the midline
+        cols = np.flatnonzero(bone.any(axis=(0, 1)))
+        midline = Midline(float(cols[-1] if side == "right" else cols[0]), midline.symmetry, False)
     _check_pelvis(bone, spacing, midline, side)
     timings["midline"] = time.perf_counter() - t0
     task.report("separate", 0.3)
@@ -309,9 +312,7 @@ def _markers(bone, spacing, midline: Midline, side: str, seed_work):
             cz = c[0] * spacing[0]
             ilium &= (z_mm > cz + head.split_radius_mm + 6.0)[:, None, None]
             core = bone & _ball(bone.shape, c, spacing, head.radius_mm - 1.5 * spacing.max())
-            lat_head = float(_lateral_mm(bone.shape, spacing, midline, s)[round(c[2])])
-            shaft = bone & (z_mm < cz - head.radius_mm - 25.0)[:, None, None] & (lat > lat_head - 5.0)
-            markers[core | shaft] = FEMUR
+            markers[core] = FEMUR  # the neck and shaft are flooded from the head
         else:
             reach = float(lat[0, 0][bone.any(axis=(0, 1)) & (lat[0, 0] > 0)].max(initial=0.0))
             ilium &= lat > max(ILIUM_MIN_LATERAL_MM, 0.6 * reach)

@@ -18,6 +18,7 @@ SIGPIPE_STATUS = 141
 COMMAND_MODULES = (
     "acetadesk.commands.series_cmd",
     "acetadesk.commands.pipeline_cmds",
+    "acetadesk.commands.separate_cmd",
     "acetadesk.commands.printing_cmds",
     "acetadesk.commands.validation_cmds",
     "acetadesk.commands.app_cmds",

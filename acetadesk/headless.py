@@ -35,6 +35,8 @@ class SegmentationOptions:
     min_island_mm3: float = 500.0
     mask: Volume | None = None
     mask_label: int | None = None
+    side: str | None = None
+    """Keep this hemipelvis ('left' or 'right'): femur, sacrum and the other side separated away."""
 
 
 @dataclass
@@ -72,6 +74,11 @@ def segment(volume: Volume, options: SegmentationOptions, task: Task | None = No
     if options.crop_mm is not None:
         crop.crop_to_box(labelmap, options.crop_mm)
     task.report("segment", 0.5)
+    if options.side is not None and options.seed_mm is None and options.mask is None:
+        from acetadesk.segmentation.separate import apply_separation, separate_hemipelvis
+
+        labelmap.separation = separate_hemipelvis(volume, labelmap.mask, options.side, task=task)
+        apply_separation(labelmap, labelmap.separation)
     if options.seed_mm is not None:  # one piece is kept: no small islands are left to remove
         islands.keep_island_at(labelmap, np.asarray(options.seed_mm, dtype=float))
     elif options.min_island_mm3 > 0:
@@ -119,6 +126,7 @@ def write_outputs(
         "acetadesk_version": __version__,
         "source": source,
         "segmentation": {
+            "separation": sep.report() if (sep := getattr(outcome.labelmap, "separation", None)) else None,
             "voxels": outcome.labelmap.voxel_count,
             "volume_mm3": round(outcome.labelmap.volume_mm3, 1),
             "edits": outcome.labelmap.history(),

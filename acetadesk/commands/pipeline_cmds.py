@@ -199,6 +199,7 @@ def _source_record(volume, args: argparse.Namespace) -> dict:
         "lower_hu": args.lower,
         "upper_hu": args.upper,
         "seed_mm": args.seed,
+        "side": args.side,
         "crop_mm": args.crop,
         "min_island_mm3": args.min_island,
         "mask_label": args.label if args.mask else None,
@@ -232,6 +233,7 @@ def cmd_filter(args: argparse.Namespace) -> int:
         min_island_mm3=args.min_island,
         mask=mask,
         mask_label=args.label,
+        side=args.side,
     )
     task = Task(_progress_printer(not args.quiet))
     outcome = run_pipeline(volume, options, params, task)
@@ -245,6 +247,8 @@ def cmd_filter(args: argparse.Namespace) -> int:
         Path(args.intermediates) if args.intermediates else None,
     )
     if not args.quiet:
+        if (separation := getattr(outcome.labelmap, "separation", None)) is not None:
+            print(f"separation: {separation.summary()}")
         print(_summary(report))
         print(f"wrote {out}")
     return 0
@@ -292,6 +296,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--upper", type=float, default=None, help="upper threshold, HU (default none)")
     p.add_argument("--seed", help="keep only the piece at X,Y,Z (patient LPS mm)")
     p.add_argument("--crop", help="keep only X0:X1,Y0:Y1,Z0:Z1 (patient LPS mm)")
+    p.add_argument(
+        "--side",
+        choices=("left", "right"),
+        help="keep this hemipelvis: femur, sacrum and the other side are separated away "
+        "(when no --seed or --mask is given)",
+    )
     p.add_argument(
         "--min-island", type=float, default=500.0, help="drop pieces smaller than this, mm3 (default 500)"
     )

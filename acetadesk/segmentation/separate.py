@@ -204,6 +204,8 @@ def separate_hemipelvis(
 
     t0 = time.perf_counter()
     markers, heads = _markers(bone, spacing, midline, side, seed_work)
+    if not midline.bilateral:
+        _check_lone_side(heads.get(side), side)
     timings["landmarks"] = time.perf_counter() - t0
     task.report("separate", 0.5)
 
@@ -272,6 +274,18 @@ def _check_pelvis(bone: np.ndarray, spacing: np.ndarray, midline: Midline, side:
             raise SegmentationError(
                 "this CT shows no pelvis (the bone is a closed shell or too narrow); load a CT of the pelvis"
             )
+
+
+def _check_lone_side(head: FemoralHead | None, side: str) -> None:
+    """With one hemipelvis in view, refuse the other side: its cup faces the midline it lies away from."""
+    if head is None:
+        return  # no cup to tell by: trust the user's side
+    lone = "right" if head.dome_zyx[2] > 0 else "left"  # the cup's dome points medially
+    if lone != side:
+        raise SegmentationError(
+            f"this CT holds only a {lone} hemipelvis: there is nothing to keep on the {side} side; "
+            f"choose --side {lone}"
+        )
 
 
 def _looks_like_skull(bone: np.ndarray, spacing: np.ndarray) -> bool:

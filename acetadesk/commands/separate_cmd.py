@@ -1,0 +1,79 @@
+"""`acetadesk separate`: threshold a CT and split it into the kept hemipelvis and the named other parts."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from acetadesk.commands.checks import finite, shown
+from acetadesk.errors import AcetaDeskError, ExportError
+
+LABEL_SUFFIXES = (".nii.gz", ".nii", ".nrrd", ".mha", ".mhd")
+
+
+def _check_out(path: str) -> Path:
+    out = Path(path)
+    if not any(out.name.lower().endswith(s) for s in LABEL_SUFFIXES):
+        raise ExportError(f"cannot write {out.name}: use one of {', '.join(LABEL_SUFFIXES)}")
+    if not out.parent.is_dir():
+        raise ExportError(f"the folder {out.parent} does not exist; create it or choose another --out")
+    return out
+
+
+def cmd_separate(args: argparse.Namespace) -> int:
+    """CT in, label map out: 1 hemipelvis, 2 femur, 3 sacrum/spine, 4 other hemipelvis, 5 other."""
+    from acetadesk.imaging.files import write_volume_file
+    from acetadesk.imaging.load import load_ct
+    from acetadesk.imaging.volume import Volume
+    from acetadesk.segmentation.separate import separate_hemipelvis
+    from acetadesk.segmentation.threshold import threshold_mask
+
+    finite("--lower", args.lower)
+    finite("--upper", args.upper)
+    if args.upper is not None and args.upper <= args.lower:
+        raise AcetaDeskError(
+            f"--upper must be above --lower (got --lower {shown(args.lower)} --upper {shown(args.upper)})"
+        )
+    out = _check_out(args.out)
+    volume = load_ct(args.input, series_uid=args.series)
+    mask = threshold_mask(volume, args.lower, args.upper)
+    if not mask.any():
+        raise AcetaDeskError(
+            f"nothing in {Path(args.input).name} lies above {shown(args.lower)} HU; lower --lower or check "
+            "that the image is in Hounsfield units"
+        )
+    result = separate_hemipelvis(volume, mask, side=args.side)
+    labels = Volume(
+        result.labels.astype(np.uint8),
+        spacing=volume.spacing,
+        origin=volume.origin,
+        direction=volume.direction,
+        source="AcetaDesk separation",
+    )
+    write_volume_file(labels, out)
+    if args.report:
+        Path(args.report).write_text(json.dumps(result.report(), indent=2))
+    if not args.quiet:
+        print(result.summary())
+        for w in result.warnings:
+            print(f"note: {w}")
+        print(f"separation time: {result.timings_s['total']:.1f} s")
+        print(f"wrote {out} (labels: 1 hemipelvis, 2 femur, 3 sacrum/spine, 4 other hemipelvis, 5 other)")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add `separate`."""
+    p = sub.add_parser("separate", help="keep one hemipelvis: femur, sacrum and the other side as labels")
+    p.add_argument("input", help="DICOM folder, or NIfTI/NRRD/MHA file")
+    p.add_argument("--side", required=True, choices=("left", "right"), help="the patient's side to keep")
+    p.add_argument("--out", required=True, help="label volume (.nii.gz, .nrrd, .mha)")
+    p.add_argument("--lower", type=float, default=250.0, help="lower threshold, HU (default 250)")
+    p.add_argument("--upper", type=float, default=None, help="upper threshold, HU (default none)")
+    p.add_argument("--series", help="series UID or index (see `acetadesk series`)")
+    p.add_argument("--report", help="JSON report (parts and volumes, warnings, timings)")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    p.set_defaults(func=cmd_separate)

@@ -22,6 +22,7 @@ import pytest
 
 from acetadesk.cli import main
 from acetadesk.printing.connection import PrinterConnection
+from acetadesk.printing.gcode_check import IncompleteJob
 from acetadesk.printing.jobs import JobRecord, PrintJobRecorder
 from acetadesk.printing.simulator import SimulatedUM2, SimulatorConfig, serve_tcp
 
@@ -103,6 +104,16 @@ def test_what_is_not_a_gcode_job_is_refused_in_one_sentence(tmp_path, capsys, ki
     assert "Traceback" not in err
     assert sim.received_lines == 0
     assert job_count() == before  # no job left "running" (later "interrupted (crash or power loss)")
+
+
+def test_the_connection_the_desktop_app_uses_refuses_a_truncated_job(jobs, tmp_path):
+    j = jobs(SimulatorConfig(**FAST))
+    j.conn.connect()
+    with pytest.raises(IncompleteJob, match="layer 43 of 100"):
+        j.conn.start_job(truncated_job(tmp_path / "cut.gcode"))
+    assert j.conn.state == "ready" and j.conn.wait(0) is None
+    sent = [c for c in j.sim.job_commands() if c != "M105"]  # (temperature polls go on)
+    assert sent == ["M110 N0", "M115"]  # the handshake, and not one line of the job
 
 
 def test_a_truncated_job_is_not_written_to_a_card(tmp_path, capsys):

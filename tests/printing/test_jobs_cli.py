@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -19,10 +18,11 @@ from acetadesk.printing.connection import SAFE_STOP_COMMANDS
 from acetadesk.printing.gcode import dos_name, iter_job_lines, sanitize_command, summarize
 from acetadesk.printing.jobs import JobRecord, JobRecordError
 from acetadesk.printing.sdcard import SDCardError, write_to_card
-from acetadesk.printing.simulator import SimulatedUM2, SimulatorConfig, serve_tcp
+from acetadesk.printing.simulator import SimulatedUM2, SimulatorConfig
 
 from .conftest import box, open_shell_box
 from .test_connection import write_job
+from .test_job_safety import serve
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -173,23 +173,7 @@ def test_cli_print_exits_zero_when_every_line_is_acknowledged(tmp_path, capsys):
 
 def test_cli_print_ctrl_c_cancels_safely(tmp_path):
     sim = SimulatedUM2(SimulatorConfig(time_scale=0.05, move_time_s=0.2, reset_time_s=0.05), name="tcp")
-    ready = threading.Event()
-    port: list[str] = []
-    import contextlib
-    import io
-
-    def serve() -> None:
-        buf = io.StringIO()
-        with contextlib.redirect_stdout(buf):
-            t = threading.Thread(target=serve_tcp, args=(sim, 0), daemon=True)
-            t.start()
-            while "socket://" not in buf.getvalue():
-                time.sleep(0.01)
-        port.append(buf.getvalue().strip())
-        ready.set()
-
-    serve()
-    assert ready.wait(5)
+    port = [serve(sim)]
     job = write_job(tmp_path / "j.gcode", moves=400, heat=False)
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     proc = subprocess.Popen(

@@ -97,7 +97,9 @@ def test_a_job_keeps_its_window_and_finishes_only_after_the_final_m105_and_the_s
     assert sum(len(f"N{n} {c}*00\n") for n, c in first) <= 127 + 2 * len(first)  # the window
     assert s.p.lines_in_flight == len(first) < 40
     seen = list(first)
-    while not any(c == "M105" for _, c in seen):
+    for _ in range(100):
+        if any(c == "M105" for _, c in seen):
+            break
         s.reply("ok")
         seen += s.sent()
     job = [c for _, c in seen if c.startswith("G1")]
@@ -151,7 +153,9 @@ def test_an_error_followed_by_resend_is_a_transmission_error_whatever_its_words(
 
 def test_a_resend_of_the_issue_line_100_is_recovered():
     s = Script().start(150)
-    while s.p.progress.lines_sent < 110:
+    for _ in range(200):
+        if s.p.progress.lines_sent >= 110:
+            break
         for _ in s.sent():
             s.reply("ok")
     s.sent()

@@ -169,6 +169,7 @@ class PrinterProtocol:
         self._position_waiter: Callable[[dict[str, float]], None] | None = None
         self._modes = ModalState()
         self._clock = JobClock(self.progress, now)
+        self._framed: _Sent | None = None
 
     # ------------------------------------------------------------------------------ I/O ends
     def data_to_send(self) -> bytes:
@@ -531,8 +532,21 @@ class PrinterProtocol:
             self.progress.lines_sent += 1
 
     def _new_line(self, command: str, origin: str, job_line: JobLine | None = None) -> _Sent:
+        # the line that waits for room is framed once, not on every look at the window
+        cached = self._framed
+        if (
+            cached is not None
+            and cached.number == self._next_number
+            and cached.command == command
+            and cached.origin == origin
+            and cached.job_line is job_line
+        ):
+            return cached
         data = (frame(self._next_number, command) + "\n").encode("ascii", "replace")
-        return _Sent(self._next_number, data, command, origin, job_line, self.settings.timeout_for(command))
+        self._framed = _Sent(
+            self._next_number, data, command, origin, job_line, self.settings.timeout_for(command)
+        )
+        return self._framed
 
     def _pump(self) -> None:
         if self._fault is not None or self.state in (PrinterState.DISCONNECTED, PrinterState.CONNECTING):

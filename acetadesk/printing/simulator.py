@@ -228,15 +228,17 @@ class SimulatedUM2:
             self._thread.join(timeout=2)
 
     def host_write(self, data: bytes) -> None:
-        """Bytes from the host onto the wire; they reach the receive buffer at the baud rate."""
+        """Bytes from the host onto the wire; they reach the receive buffer at the baud rate, line
+        by line (a line of a long write arrives when its own bytes have, not when the write's)."""
         with self._cv:
             if self.disconnected:
                 raise SerialException("write failed: device disconnected")
             now = self._now()
-            start = max(now, self._wire_free_at)
-            arrive = start + len(data) * 10.0 / self.config.baudrate
-            self._wire_free_at = arrive
-            self._wire.append(_Chunk(arrive, bytes(data)))
+            for piece in bytes(data).splitlines(keepends=True):
+                start = max(now, self._wire_free_at)
+                arrive = start + len(piece) * 10.0 / self.config.baudrate
+                self._wire_free_at = arrive
+                self._wire.append(_Chunk(arrive, piece))
             self._cv.notify_all()
 
     def host_read(self, size: int, timeout: float | None) -> bytes:

@@ -89,12 +89,13 @@ def _orientation(text: str):
 
 
 def _progress_printer(enabled: bool):
-    last = [0.0, ""]
+    last_at = [0.0]
+    last_stage = [""]
 
     def show(stage: str, fraction: float) -> None:
         now = time.monotonic()
-        if enabled and (now - last[0] > 0.5 or stage != last[1]):
-            last[0], last[1] = now, stage
+        if enabled and (now - last_at[0] > 0.5 or stage != last_stage[0]):
+            last_at[0], last_stage[0] = now, stage
             print(f"\r{stage[:50]:<50} {fraction:6.1%}", end="", file=sys.stderr, flush=True)
 
     return show

@@ -778,7 +778,7 @@ class SimSerial(SerialBase):
         super().__init__(*args, **kwargs)
 
     def open(self) -> None:
-        if self.is_open:
+        if self.is_open:  # type: ignore[has-type]  # pyserial sets it in SerialBase.__init__
             raise SerialException("port already open")
         if self._port is None:
             raise SerialException("port must be configured first")

@@ -409,6 +409,11 @@ class PrintController(QObject):
         """Open the port (the board resets), handshake, and follow the printer's events."""
         from acetadesk.printing.connection import PrinterConnection
 
+        if self.printing:  # closing the port would cancel the print and block while it parks
+            self.failed.emit(
+                "Connect", f"A print is running on {self.port}: stop it in the Print room first.", ""
+            )
+            return
         if self.connection is not None:
             self.disconnect_printer()
         conn = PrinterConnection(port, settings=settings)
@@ -442,8 +447,8 @@ class PrintController(QObject):
         self.printerState.emit("disconnected", "disconnected")
 
     def send_to_printer(self) -> None:
-        """Start printing the sliced G-code on the connected printer."""
-        from acetadesk.printing.jobs import PrintJobRecorder
+        """Check the sliced G-code is a complete job (off the UI thread), then start printing it."""
+        from acetadesk.printing.gcode_check import check_print_file
 
         if self.connection is None:
             self.failed.emit("Print", "Connect to the printer first (choose its port).", "")
@@ -452,21 +457,36 @@ class PrintController(QObject):
             self.failed.emit("Print", "Slice the shell first.", "")
             return
         gcode = Path(self.sliced["gcode"])
+        # Reading a 30 MB file takes seconds: never on the UI thread. Nothing is recorded and no
+        # line is sent until the whole file has proved to be a complete job.
+        self._run(
+            "Print", lambda task: check_print_file(gcode), lambda checked: self._start_print(gcode, checked)
+        )
+
+    def _start_print(self, gcode: Path, checked) -> None:
+        from acetadesk.printing.jobs import PrintJobRecorder
+
+        if self.connection is None:
+            self.failed.emit("Print", "The printer was disconnected before the print could start.", "")
+            return
+        jid: int | None = None
         try:
             jid = self.record.start(
                 "print",
                 self._label(),
                 gcode=gcode,
-                printer=self.sliced.get("printer", ""),
+                printer=self.sliced.get("printer", "") if self.sliced else "",
                 port=self.port,
-                estimate={"print_time_s": self.sliced["print_time_s"]},
+                estimate={"print_time_s": self.sliced["print_time_s"]} if self.sliced else {},
             )
+            self.job_id = jid
             self.connection.subscribe(PrintJobRecorder(_own_record(), jid))
-            self.connection.start_job(gcode)
+            self.connection.start_job(gcode, checked=checked)
         except AcetaDeskError as exc:
+            if jid is not None:  # recorded, but not one line sent: not "running" nor "interrupted"
+                self.record.finish(jid, "failed", str(exc))
             self.failed.emit("Print", str(exc), "")
             return
-        self.job_id = jid
         self.job_started = datetime.now()
         self.temperature_log.clear()
         if self.session is not None and self.session.case is not None:

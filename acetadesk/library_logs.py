@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
 import threading
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
-
-import SimpleITK as sitk
 
 log = logging.getLogger("acetadesk.itk")
 
@@ -27,26 +26,30 @@ LIBRARY_PATHS = ("pydicom", "SimpleITK", "pyvista", "vtkmodules", "trimesh", "PI
 before delimiter' from pydicom on every damaged file)."""
 
 _lock = threading.Lock()
-_installed: sitk.LoggerBase | None = None
+_installed: object | None = None
 
 
-class _ItkToLogging(sitk.LoggerBase):
-    """SimpleITK's global logger: every ITK message becomes a debug/warning record of ours."""
+def _itk_logger():
+    """SimpleITK's global logger: every ITK message becomes a debug/info record of ours."""
+    import SimpleITK as sitk
 
-    def DisplayText(self, t: str) -> None:
-        log.debug("%s", t.strip())
+    class ItkToLogging(sitk.LoggerBase):
+        def DisplayText(self, t: str) -> None:
+            log.debug("%s", t.strip())
 
-    def DisplayErrorText(self, t: str) -> None:
-        log.info("ITK error: %s", t.strip())
+        def DisplayErrorText(self, t: str) -> None:
+            log.info("ITK error: %s", t.strip())
 
-    def DisplayWarningText(self, t: str) -> None:
-        log.info("ITK warning: %s", t.strip())
+        def DisplayWarningText(self, t: str) -> None:
+            log.info("ITK warning: %s", t.strip())
 
-    def DisplayGenericOutputText(self, t: str) -> None:
-        log.debug("%s", t.strip())
+        def DisplayGenericOutputText(self, t: str) -> None:
+            log.debug("%s", t.strip())
 
-    def DisplayDebugText(self, t: str) -> None:
-        log.debug("%s", t.strip())
+        def DisplayDebugText(self, t: str) -> None:
+            log.debug("%s", t.strip())
+
+    return ItkToLogging()
 
 
 def install_itk_logger() -> None:
@@ -54,7 +57,7 @@ def install_itk_logger() -> None:
     global _installed
     with _lock:
         if _installed is None:
-            logger = _ItkToLogging()
+            logger = _itk_logger()
             logger.SetAsGlobalITKLogger()
             _installed = logger
 
@@ -102,7 +105,8 @@ def route_library_logs(handler: logging.Handler | None = None) -> None:
         logger.propagate = False
         if handler is not None and handler not in logger.handlers:
             logger.addHandler(handler)
-    install_itk_logger()
+    if "SimpleITK" in sys.modules:  # else the readers install it when they first read (quiet_itk)
+        install_itk_logger()
     _install_warning_router()
 
 

@@ -172,7 +172,9 @@ def check_model_geometry(
         raise MeshError(f"{name} holds no triangles; export the model again.")
     if faces.min() < 0 or faces.max() >= len(points):
         raise MeshError(f"{name} is damaged: its triangles name vertices it does not hold; export it again.")
-    used = points[np.unique(faces)]
+    mask = np.zeros(len(points), dtype=bool)
+    mask[faces.ravel()] = True
+    used = points[mask]
     bad = ~np.isfinite(used).all(axis=1)
     if bad.any():
         raise MeshError(
@@ -228,7 +230,21 @@ def read_model_arrays(
 
 
 def _merge_duplicates(points: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    unique, inverse = np.unique(points, axis=0, return_inverse=True)
+    """Merge exactly equal vertices (an STL repeats each one for every triangle)."""
+    points = np.asarray(points, dtype=np.float64) + 0.0  # -0.0 and 0.0 as one
+    # Rank each coordinate (three 1-D sorts), then one 1-D sort of the combined ranks: several
+    # times faster than np.unique(axis=0) or a lexsort on the floats.
+    ranks, sizes = [], []
+    for axis in range(3):
+        values, rank = np.unique(points[:, axis], return_inverse=True)
+        ranks.append(rank.reshape(-1).astype(np.int64))
+        sizes.append(len(values))
+    if float(sizes[0]) * sizes[1] * sizes[2] < 2**62:
+        key = (ranks[0] * sizes[1] + ranks[1]) * sizes[2] + ranks[2]
+        _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    else:  # too many distinct values to combine in 64 bits
+        _, first, inverse = np.unique(np.stack(ranks, axis=1), axis=0, return_index=True, return_inverse=True)
+    unique = points[first]
     faces = inverse.reshape(-1)[faces]
     keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
     return unique, faces[keep]

@@ -393,6 +393,9 @@ def read_series(info: SeriesInfo, task: Task | None = None) -> Volume:
         geom = _analyse(info.headers)
     except StackRefusal as exc:
         raise LoadError(f"Cannot load {info.label()} as a CT volume: {exc}.") from exc
+    from acetadesk.imaging.volume_headers import check_spacing
+
+    check_spacing((*geom.pixel_spacing, geom.step_mm), info.label())  # the rule of every format
     headers = [info.headers[i] for i in geom.order]
     n = len(headers)
     stack = np.empty((n, info.rows, info.columns), dtype=np.int16)

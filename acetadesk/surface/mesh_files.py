@@ -120,11 +120,16 @@ def _check_binary_stl(path: Path) -> None:
     needed = STL_HEADER_BYTES + STL_TRIANGLE_BYTES * count
     if count == 0:
         raise MeshError(f"{path.name} holds no triangles (its header counts 0); export the model again.")
+    have = (size - STL_HEADER_BYTES) // STL_TRIANGLE_BYTES
     if size < needed:
-        have = (size - STL_HEADER_BYTES) // STL_TRIANGLE_BYTES
         raise MeshError(
             f"{path.name} is cut short: its header counts {count:,} triangles but the file holds "
             f"{have:,}; copy or export it again."
+        )
+    if have > count:  # whole triangles beyond the count: the count itself is damaged
+        raise MeshError(
+            f"{path.name} is damaged: its header counts {count:,} triangles but the file holds "
+            f"{have:,}; export it again."
         )
 
 
@@ -187,9 +192,10 @@ def check_model_geometry(
             f"{name} is {extent.max() / 1000:,.0f} m across: not a model in millimetres (wrong units, or a "
             "damaged coordinate); export it again in mm."
         )
-    if extent.min() < MIN_EXTENT_MM:
+    thickness = _thinnest_extent(used) if extent.min() >= MIN_EXTENT_MM else float(extent.min())
+    if thickness < MIN_EXTENT_MM:
         raise MeshError(
-            f"{name} has no printable volume: it is {extent.min() * 1000:.3g} micrometres thin "
+            f"{name} has no printable volume: it is {thickness * 1000:.3g} micrometres thin "
             f"(size {' x '.join(f'{e:.3g}' for e in extent)} mm); export the solid model, in mm."
         )
     if require_volume and _is_closed(faces):
@@ -200,6 +206,17 @@ def check_model_geometry(
                 f"{name} has no printable volume ({volume:.3g} mm3 enclosed, size "
                 f"{' x '.join(f'{e:.3g}' for e in extent)} mm); export the solid model, in mm."
             )
+
+
+def _thinnest_extent(points: np.ndarray) -> float:
+    """The model's extent along its thinnest principal axis (a tilted flat sheet: 0), mm."""
+    sample = points[:: max(1, len(points) // 200_000)]  # the axes of a large model from a subset
+    centred = sample - sample.mean(axis=0)
+    if len(centred) < 3:
+        return 0.0
+    _, vectors = np.linalg.eigh(centred.T @ centred)
+    along = points @ vectors[:, 0]  # the axis of least spread
+    return float(along.max() - along.min())
 
 
 def _is_closed(faces: np.ndarray) -> bool:

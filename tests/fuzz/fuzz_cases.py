@@ -34,6 +34,7 @@ class Case:
     kind: str  # "dicom", "nifti" or "stl"
     path: str  # the folder (dicom) or file
     mutation: str
+    must_refuse: bool = False  # a mutation no reader may accept (e.g. a spacing of 0)
 
 
 # --- seeds ----------------------------------------------------------------------------------------
@@ -225,6 +226,8 @@ def _dicom_case(source: Path, target: Path, rng: random.Random) -> Case:
             d = ds if f == victim else pydicom.dcmread(f)
             _set_and_save(d, field, value, f)
         what = f"{field} = {extreme} in {'every slice' if all_slices else 'one slice'}"
+        if field == "PixelSpacing" and all_slices:
+            return Case("dicom", str(target), f"{source.name}/{victim.name}: {what}", must_refuse=True)
     return Case("dicom", str(target), f"{source.name}/{victim.name}: {what}")
 
 
@@ -267,6 +270,8 @@ def _nifti_case(source: Path, target: Path, rng: random.Random) -> Case:
         raw[offset : offset + struct.calcsize(fmt)] = _pack_extreme(fmt, extreme)
         name.write_bytes(bytes(raw))
         what = f"{field} = {extreme}"
+        refuse = field.startswith(("pixdim", "dim"))  # a huge size: the voxels are missing
+        return Case("nifti", str(name), f"{source.name}: {what}", must_refuse=refuse)
     return Case("nifti", str(name), f"{source.name}: {what}")
 
 
@@ -283,6 +288,7 @@ def _stl_case(source: Path, target: Path, rng: random.Random) -> Case:
         raw[80:84] = struct.pack("<I", new)
         name.write_bytes(bytes(raw))
         what = f"triangle count {count} -> {new}"
+        return Case("stl", str(name), f"{source.name}: {what}", must_refuse=True)
     else:
         tri = rng.randrange(count)
         value = rng.choice([float("nan"), float("inf"), 3.0e38, -3.0e38, 0.0])
@@ -290,6 +296,7 @@ def _stl_case(source: Path, target: Path, rng: random.Random) -> Case:
         raw[at : at + 4] = struct.pack("<f", value)
         name.write_bytes(bytes(raw))
         what = f"vertex coordinate of triangle {tri} = {value:g}"
+        return Case("stl", str(name), f"{source.name}: {what}", must_refuse=value != 0.0)
     return Case("stl", str(name), f"{source.name}: {what}")
 
 

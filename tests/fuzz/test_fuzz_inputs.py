@@ -3,7 +3,8 @@ ends in a clear refusal or a sound result, never a traceback, a hang or a memory
 
 Each case runs in a worker process with a memory limit and a per-case time bound, so a hang or an
 allocation beyond the cap is caught and named instead of stopping the suite. Run alone with
-`pytest tests/fuzz -q`; FUZZ_CASES and FUZZ_SEED change the number of cases and the seed.
+`pytest tests/fuzz -q`; FUZZ_CASES and FUZZ_SEED change the number of cases and the seed,
+FUZZ_NO_SHARED=1 uses the synthetic seeds even where the shared data is present.
 """
 
 from __future__ import annotations
@@ -73,7 +74,8 @@ class Worker:
 @pytest.mark.timeout(600)
 def test_mutated_inputs_end_in_a_clear_error_or_a_sound_result(tmp_path):
     shared = shared_data_dir()
-    seeds = seed_inputs(shared if shared.is_dir() else None, tmp_path / "seeds")
+    use_shared = shared.is_dir() and not os.environ.get("FUZZ_NO_SHARED")
+    seeds = seed_inputs(shared if use_shared else None, tmp_path / "seeds")
     cases = make_cases(seeds, tmp_path / "cases", CASES, SEED)
     stderr_path = tmp_path / "worker-stderr.txt"
     pool = Worker(stderr_path)
@@ -88,8 +90,10 @@ def test_mutated_inputs_end_in_a_clear_error_or_a_sound_result(tmp_path):
         pool.stop()
     took = time.perf_counter() - started
     counts = Counter(status for status, _, _ in outcomes)
-    print(f"\n{len(cases)} fuzz cases in {took:.1f} s: {dict(counts)}")
+    must = sum(c.must_refuse for c in cases)
+    print(f"\n{len(cases)} fuzz cases in {took:.1f} s: {dict(counts)}; {must} had to be refused")
     bad = [(c.kind, c.mutation, detail) for status, detail, c in outcomes if status in ("crash", "hang")]
+    bad += [(c.kind, c.mutation, "accepted") for status, _, c in outcomes if c.must_refuse and status == "ok"]
     assert not bad, "\n\n".join(f"{kind} [{mutation}]:\n{detail}" for kind, mutation, detail in bad[:8])
     assert counts["refused"] > 0 and counts["ok"] > 0  # the mutations reach both outcomes
     noise = stderr_path.read_text(errors="replace").strip() if stderr_path.exists() else ""

@@ -27,8 +27,15 @@ def _binary_stl(path, triangles: np.ndarray, count: int | None = None) -> None:
 
 def _degenerate(tmp_path, kind: str):
     path = tmp_path / f"{kind}.stl"
-    if kind == "one-triangle":
-        _binary_stl(path, np.array([[[0, 0, 0], [10, 0, 0], [0, 10, 0]]], float))
+    if kind == "one-triangle":  # tilted: its bounding box has depth on every axis
+        _binary_stl(path, np.array([[[0, 0, 0], [10, 0, 3], [0, 10, 7]]], float))
+    elif kind == "tilted-sheet":  # an open flat sheet of many triangles, at an angle to the axes
+        sheet = pv.Plane(i_size=30, j_size=20, i_resolution=10, j_resolution=10, direction=(1, 2, 3))
+        sheet = sheet.triangulate()
+        _binary_stl(path, np.asarray(sheet.points)[sheet.faces.reshape(-1, 4)[:, 1:]])
+    elif kind == "count-below-file":
+        m = _cube(10.0)
+        _binary_stl(path, np.asarray(m.points)[m.faces.reshape(-1, 4)[:, 1:]], count=1)
     elif kind == "flat":  # a closed but flat model (a box of zero height): no volume
         m = _cube(10.0)
         pts = np.asarray(m.points).copy()
@@ -52,6 +59,8 @@ def _degenerate(tmp_path, kind: str):
 
 KINDS = {
     "one-triangle": r"no printable volume",
+    "tilted-sheet": r"no printable volume: it is .* micrometres thin",
+    "count-below-file": r"damaged: its header counts 1 triangles but the file holds 12",
     "flat": r"no printable volume",
     "micrometre": r"no printable volume",
     "nan-vertex": r"not numbers \(NaN or infinite\)",

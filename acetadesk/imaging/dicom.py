@@ -355,6 +355,12 @@ def _hu_slice(pixels: np.ndarray, header: SliceHeader) -> np.ndarray:
     return hu
 
 
+def _one_line(exc: BaseException, limit: int = 300) -> str:
+    """A library's (often multi-line) error text as one line of at most `limit` characters."""
+    text = " ".join(str(exc).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _read_pixels(header: SliceHeader, info: SeriesInfo) -> np.ndarray:
     try:
         ds = pydicom.dcmread(header.path, force=not has_preamble(header.path))
@@ -372,7 +378,7 @@ def _read_pixels(header: SliceHeader, info: SeriesInfo) -> np.ndarray:
         name = header.path.name
         ts = UID(header.transfer_syntax).name if header.transfer_syntax else "unknown"
         raise LoadError(
-            f"Cannot read the pixels of {name} in {info.label()}: {type(exc).__name__}: {exc} "
+            f"Cannot read the pixels of {name} in {info.label()}: {type(exc).__name__}: {_one_line(exc)} "
             f"(transfer syntax: {ts}). The file may be truncated or damaged, or its compression "
             "needs a decoder that is not installed (pylibjpeg-openjpeg, pylibjpeg-libjpeg)."
         ) from exc

@@ -265,3 +265,38 @@ def test_itk_warnings_stay_off_the_terminal(tmp_path):
     assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("acetadesk: nothing in the CT"), (
         proc.stderr
     )
+
+
+def test_rle_series_declaring_8000_pixels_square_is_one_line_without_pydicom_noise(tmp_path):
+    """pydicom logs an ERROR with a traceback of its own when the RLE data does not fill the
+    declared frame; the user sees only the program's sentence."""
+    from pydicom.uid import RLELossless
+
+    files = _series(tmp_path)
+    for f in files:
+        ds = pydicom.dcmread(f)
+        ds.compress(RLELossless)
+        ds.Rows = ds.Columns = 8000
+        ds.save_as(f)
+    home = tmp_path / "home"
+    home.mkdir()
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "acetadesk",
+            "filter",
+            str(tmp_path / "dcm"),
+            "--out",
+            str(tmp_path / "s.stl"),
+            "-q",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "ACETADESK_HOME": str(home), "PYTHONPATH": str(REPO)},
+    )
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("acetadesk: "), proc.stderr
+    assert "Traceback" not in proc.stderr and "ERROR" not in proc.stderr

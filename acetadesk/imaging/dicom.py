@@ -123,7 +123,13 @@ def _walk(folder: Path, recursive: bool, denied: list[Path] | None = None) -> li
     files = []
 
     def on_error(exc: OSError) -> None:
-        denied.append(Path(exc.filename) if exc.filename else folder)
+        if isinstance(exc, PermissionError):
+            denied.append(Path(exc.filename) if exc.filename else folder)
+        else:  # a path too long or too deep to open, a vanished folder: never silently skipped
+            raise LoadError(
+                f"Cannot open the folder {exc.filename or folder}: {exc.strerror or exc}. Move the "
+                "DICOM files to a shorter path and choose that folder."
+            ) from exc
 
     for root, dirs, names in os.walk(folder, onerror=on_error):
         dirs.sort()

@@ -300,3 +300,24 @@ def test_rle_series_declaring_8000_pixels_square_is_one_line_without_pydicom_noi
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("acetadesk: "), proc.stderr
     assert "Traceback" not in proc.stderr and "ERROR" not in proc.stderr
+
+
+def test_a_folder_too_deep_to_open_is_said_not_called_empty(tmp_path):
+    """Nested folders whose full path passes the system's limit (PATH_MAX) cannot be listed."""
+    deep = tmp_path / "top"
+    deep.mkdir()
+    fd = os.open(deep, os.O_RDONLY)
+    try:
+        depth = 0
+        while depth < 40:  # 40 x 250 characters: far beyond PATH_MAX (4096)
+            name = f"{depth:03d}" + "d" * 247
+            os.mkdir(name, dir_fd=fd)
+            new = os.open(name, os.O_RDONLY, dir_fd=fd)
+            os.close(fd)
+            fd = new
+            depth += 1
+    finally:
+        os.close(fd)
+    with pytest.raises(LoadError) as exc:
+        load_ct(tmp_path / "top")
+    assert "empty" not in str(exc.value) and "Cannot open the folder" in str(exc.value)

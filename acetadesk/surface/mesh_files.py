@@ -28,8 +28,9 @@ import pyvista as pv
 from acetadesk.errors import MeshError
 from acetadesk.files_atomic import atomic_write_with, may_read, permission_message
 
-READ_SUFFIXES = (".stl", ".obj", ".ply", ".3mf", ".vtp", ".vtk", ".off")
-"""Model formats `read_model` reads (3MF and OFF through trimesh, the others through VTK)."""
+TRIMESH_SUFFIXES = (".3mf", ".off", ".glb", ".gltf")
+READ_SUFFIXES = (".stl", ".obj", ".ply", ".vtp", ".vtk", *TRIMESH_SUFFIXES)
+"""Model formats `read_model` reads (binary STL by hand, 3MF/OFF/glTF through trimesh, the rest VTK)."""
 
 MIN_EXTENT_MM = 0.1
 """A model thinner than this in any direction has nothing a printer can lay down (a layer is 0.1 mm
@@ -137,7 +138,7 @@ def _read_arrays(path: Path, what: str) -> tuple[np.ndarray, np.ndarray]:
     """(points, triangles) of a model file, or MeshError with what to do."""
     suffix = path.suffix.lower()
     try:
-        if suffix in (".3mf", ".off"):
+        if suffix in TRIMESH_SUFFIXES:
             import trimesh
 
             with warnings.catch_warnings():

@@ -135,7 +135,13 @@ def _walk(folder: Path, recursive: bool, denied: list[Path] | None = None) -> li
     files = []
 
     def on_error(exc: OSError) -> None:
-        denied.append(Path(exc.filename) if exc.filename else folder)
+        if isinstance(exc, PermissionError):
+            denied.append(Path(exc.filename) if exc.filename else folder)
+        else:  # a path too long or too deep to open, a vanished folder: never silently skipped
+            raise LoadError(
+                f"Cannot open the folder {exc.filename or folder}: {exc.strerror or exc}. Move the "
+                "DICOM files to a shorter path and choose that folder."
+            ) from exc
 
     for root, dirs, names in os.walk(folder, onerror=on_error):
         dirs.sort()
@@ -367,6 +373,12 @@ def _hu_slice(pixels: np.ndarray, header: SliceHeader) -> np.ndarray:
     return hu
 
 
+def _one_line(exc: BaseException, limit: int = 300) -> str:
+    """A library's (often multi-line) error text as one line of at most `limit` characters."""
+    text = " ".join(str(exc).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _read_pixels(header: SliceHeader, info: SeriesInfo) -> np.ndarray:
     try:
         ds = pydicom.dcmread(header.path, force=not has_preamble(header.path))
@@ -384,7 +396,7 @@ def _read_pixels(header: SliceHeader, info: SeriesInfo) -> np.ndarray:
         name = header.path.name
         ts = UID(header.transfer_syntax).name if header.transfer_syntax else "unknown"
         raise LoadError(
-            f"Cannot read the pixels of {name} in {info.label()}: {type(exc).__name__}: {exc} "
+            f"Cannot read the pixels of {name} in {info.label()}: {type(exc).__name__}: {_one_line(exc)} "
             f"(transfer syntax: {ts}). The file may be truncated or damaged, or its compression "
             "needs a decoder that is not installed (pylibjpeg-openjpeg, pylibjpeg-libjpeg)."
         ) from exc
@@ -405,6 +417,9 @@ def read_series(info: SeriesInfo, task: Task | None = None) -> Volume:
         geom = _analyse(info.headers)
     except StackRefusal as exc:
         raise LoadError(f"Cannot load {info.label()} as a CT volume: {exc}.") from exc
+    from acetadesk.imaging.volume_headers import check_spacing
+
+    check_spacing((*geom.pixel_spacing, geom.step_mm), info.label())  # the rule of every format
     headers = [info.headers[i] for i in geom.order]
     n = len(headers)
     stack = np.empty((n, info.rows, info.columns), dtype=np.int16)

@@ -28,8 +28,9 @@ import pyvista as pv
 from acetadesk.errors import MeshError
 from acetadesk.files_atomic import atomic_write_with, may_read, permission_message
 
-READ_SUFFIXES = (".stl", ".obj", ".ply", ".3mf", ".vtp", ".vtk", ".off")
-"""Model formats `read_model` reads (3MF and OFF through trimesh, the others through VTK)."""
+TRIMESH_SUFFIXES = (".3mf", ".off", ".glb", ".gltf")
+READ_SUFFIXES = (".stl", ".obj", ".ply", ".vtp", ".vtk", *TRIMESH_SUFFIXES)
+"""Model formats `read_model` reads (binary STL by hand, 3MF/OFF/glTF through trimesh, the rest VTK)."""
 
 MIN_EXTENT_MM = 0.1
 """A model thinner than this in any direction has nothing a printer can lay down (a layer is 0.1 mm
@@ -120,11 +121,16 @@ def _check_binary_stl(path: Path) -> None:
     needed = STL_HEADER_BYTES + STL_TRIANGLE_BYTES * count
     if count == 0:
         raise MeshError(f"{path.name} holds no triangles (its header counts 0); export the model again.")
+    have = (size - STL_HEADER_BYTES) // STL_TRIANGLE_BYTES
     if size < needed:
-        have = (size - STL_HEADER_BYTES) // STL_TRIANGLE_BYTES
         raise MeshError(
             f"{path.name} is cut short: its header counts {count:,} triangles but the file holds "
             f"{have:,}; copy or export it again."
+        )
+    if have > count:  # whole triangles beyond the count: the count itself is damaged
+        raise MeshError(
+            f"{path.name} is damaged: its header counts {count:,} triangles but the file holds "
+            f"{have:,}; export it again."
         )
 
 
@@ -132,7 +138,7 @@ def _read_arrays(path: Path, what: str) -> tuple[np.ndarray, np.ndarray]:
     """(points, triangles) of a model file, or MeshError with what to do."""
     suffix = path.suffix.lower()
     try:
-        if suffix in (".3mf", ".off"):
+        if suffix in TRIMESH_SUFFIXES:
             import trimesh
 
             with warnings.catch_warnings():
@@ -172,7 +178,9 @@ def check_model_geometry(
         raise MeshError(f"{name} holds no triangles; export the model again.")
     if faces.min() < 0 or faces.max() >= len(points):
         raise MeshError(f"{name} is damaged: its triangles name vertices it does not hold; export it again.")
-    used = points[np.unique(faces)]
+    mask = np.zeros(len(points), dtype=bool)
+    mask[faces.ravel()] = True
+    used = points[mask]
     bad = ~np.isfinite(used).all(axis=1)
     if bad.any():
         raise MeshError(
@@ -185,9 +193,10 @@ def check_model_geometry(
             f"{name} is {extent.max() / 1000:,.0f} m across: not a model in millimetres (wrong units, or a "
             "damaged coordinate); export it again in mm."
         )
-    if extent.min() < MIN_EXTENT_MM:
+    thickness = _thinnest_extent(used) if extent.min() >= MIN_EXTENT_MM else float(extent.min())
+    if thickness < MIN_EXTENT_MM:
         raise MeshError(
-            f"{name} has no printable volume: it is {extent.min() * 1000:.3g} micrometres thin "
+            f"{name} has no printable volume: it is {thickness * 1000:.3g} micrometres thin "
             f"(size {' x '.join(f'{e:.3g}' for e in extent)} mm); export the solid model, in mm."
         )
     if require_volume and _is_closed(faces):
@@ -198,6 +207,17 @@ def check_model_geometry(
                 f"{name} has no printable volume ({volume:.3g} mm3 enclosed, size "
                 f"{' x '.join(f'{e:.3g}' for e in extent)} mm); export the solid model, in mm."
             )
+
+
+def _thinnest_extent(points: np.ndarray) -> float:
+    """The model's extent along its thinnest principal axis (a tilted flat sheet: 0), mm."""
+    sample = points[:: max(1, len(points) // 200_000)]  # the axes of a large model from a subset
+    centred = sample - sample.mean(axis=0)
+    if len(centred) < 3:
+        return 0.0
+    _, vectors = np.linalg.eigh(centred.T @ centred)
+    along = points @ vectors[:, 0]  # the axis of least spread
+    return float(along.max() - along.min())
 
 
 def _is_closed(faces: np.ndarray) -> bool:
@@ -228,7 +248,21 @@ def read_model_arrays(
 
 
 def _merge_duplicates(points: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    unique, inverse = np.unique(points, axis=0, return_inverse=True)
+    """Merge exactly equal vertices (an STL repeats each one for every triangle)."""
+    points = np.asarray(points, dtype=np.float64) + 0.0  # -0.0 and 0.0 as one
+    # Rank each coordinate (three 1-D sorts), then one 1-D sort of the combined ranks: several
+    # times faster than np.unique(axis=0) or a lexsort on the floats.
+    ranks, sizes = [], []
+    for axis in range(3):
+        values, rank = np.unique(points[:, axis], return_inverse=True)
+        ranks.append(rank.reshape(-1).astype(np.int64))
+        sizes.append(len(values))
+    if float(sizes[0]) * sizes[1] * sizes[2] < 2**62:
+        key = (ranks[0] * sizes[1] + ranks[1]) * sizes[2] + ranks[2]
+        _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    else:  # too many distinct values to combine in 64 bits
+        _, first, inverse = np.unique(np.stack(ranks, axis=1), axis=0, return_index=True, return_inverse=True)
+    unique = points[first]
     faces = inverse.reshape(-1)[faces]
     keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
     return unique, faces[keep]

@@ -212,6 +212,8 @@ class Workspace:
 
     def slice_index(self, view: str) -> int:
         """The slice of `view` through the crosshair."""
+        if self.volume is None:
+            return 0
         g = self.geometries[view]
         idx = float(g.screen_of_mm(self.volume, self.cursor_mm)[0])
         return int(np.clip(round(idx), 0, g.n_slices - 1))

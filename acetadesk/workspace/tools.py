@@ -105,14 +105,13 @@ def _largest(labelmap: LabelMap, count: int) -> int:
 def _scissors(labelmap: LabelMap, polygon_mm, view_direction, erase_inside: bool, eye_mm=None) -> int:
     from acetadesk.segmentation.scissors import scissors_cut
 
-    poly = np.asarray(polygon_mm, dtype=float)
-    return scissors_cut(labelmap, poly, view_direction, bool(erase_inside), eye_mm)
+    return scissors_cut(labelmap, polygon_mm, view_direction, bool(erase_inside), eye_mm)
 
 
 def _brush(labelmap: LabelMap, centres_mm, paint: bool, radius_mm: float) -> int:
     from acetadesk.segmentation.brush import brush_stroke
 
-    return brush_stroke(labelmap, np.asarray(centres_mm, dtype=float), float(radius_mm), bool(paint))
+    return brush_stroke(labelmap, centres_mm, float(radius_mm), bool(paint))
 
 
 def _crop(labelmap: LabelMap, box_mm) -> int:

@@ -101,6 +101,15 @@ class WindowDriver:
                 return
         raise AssertionError(f"timed out waiting for {what or condition}; messages: {self.w.messages}")
 
+    def settle(self) -> None:
+        """Process events until every 0 ms timer queued so far has fired (the views hand clicks on
+        with one): a check after this sees what a click did, without a fixed wait."""
+        from PySide6.QtCore import QTimer
+
+        fired: list[int] = []
+        QTimer.singleShot(0, lambda: fired.append(1))
+        self.qtbot.waitUntil(lambda: bool(fired), timeout=5000)
+
     def idle(self, timeout_s: float = 120.0) -> None:
         """Wait until no job of the session or the printing runs."""
         self.wait(

@@ -53,7 +53,7 @@ def click(driver, views, side: str, point) -> None:
     """A real left click (press and release) on the plotter where `point` of `side`'s view is."""
     x, y = views.widget_position(side, point)
     QTest.mouseClick(views.plotter, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, QPoint(x, y))
-    driver.qtbot.wait(10)
+    driver.settle()  # the views hand a pick on with a 0 ms timer
 
 
 def visible(views, side: str, point, tol_mm: float = 0.3) -> bool:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from PySide6.QtCore import QPoint, QPointF, Qt, QTimer
+from PySide6.QtCore import QPoint, QPointF, Qt
 from PySide6.QtGui import QMouseEvent
 from PySide6.QtWidgets import QApplication, QPushButton, QToolButton
 
@@ -338,24 +338,18 @@ def test_a_click_on_a_piece_in_3d_removes_it(loaded, monkeypatch):
 
     monkeypatch.setattr(c, "run_job", counting)
 
-    def after_the_view_handled_it() -> None:
-        """The view hands a pick on with a 0 ms timer: a timer queued after it fires after it."""
-        fired: list[int] = []
-        QTimer.singleShot(0, lambda: fired.append(1))
-        d.qtbot.waitUntil(lambda: bool(fired), timeout=5000)
-
     c.set_tool("navigate")  # with another tool a click only turns the view
     for event in ("LeftButtonPressEvent", "LeftButtonReleaseEvent"):
         iren.SetEventInformation(x, y, 0, 0)
         iren.InvokeEvent(event)
-    after_the_view_handled_it()
+    d.settle()  # the view hands a pick on with a 0 ms timer
     assert queued == []  # no edit was queued
     c.set_tool("remove")
     iren.SetEventInformation(x, y, 0, 0)
     iren.InvokeEvent("LeftButtonPressEvent")
     iren.SetEventInformation(x + 30, y, 0, 0)  # a drag turns the view and removes nothing
     iren.InvokeEvent("LeftButtonReleaseEvent")
-    after_the_view_handled_it()
+    d.settle()  # the view hands a pick on with a 0 ms timer
     assert queued == []
     before = c.labelmap.voxel_count
     for event in ("LeftButtonPressEvent", "LeftButtonReleaseEvent"):

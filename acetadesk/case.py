@@ -458,11 +458,11 @@ class OpenedCase:
         return path if path.is_file() else None
 
     def read_model(self, name: str):
-        """A saved model as PolyData, or None."""
-        from acetadesk.surface.mesh import read_mesh
+        """A saved model as PolyData, or None (read by the one model reader, with its rules)."""
+        from acetadesk.surface.mesh_files import read_model
 
         path = self.model_path(name)
-        return read_mesh(path) if path else None
+        return read_model(path) if path else None
 
     def ct_source(self) -> tuple[Path, str | None]:
         """What to open to get the case's CT: the embedded copy or the referenced path and series."""

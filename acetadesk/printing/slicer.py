@@ -22,6 +22,7 @@ import psutil
 import trimesh
 
 from acetadesk.errors import MeshError, PrintingError
+from acetadesk.files_atomic import atomic_output
 from acetadesk.printing import engine as engine_mod
 from acetadesk.printing.cura_settings import ResolvedSettings
 from acetadesk.printing.gcode import feature_extrusion_mm, summarize
@@ -41,11 +42,12 @@ from acetadesk.printing.placement import (
 )
 from acetadesk.printing.profiles import PrinterProfile, get_profile
 from acetadesk.progress import Task
+from acetadesk.surface.mesh_files import READ_SUFFIXES, check_model_geometry, read_model_trimesh
 
 log = logging.getLogger(__name__)
 
-MODEL_SUFFIXES = (".stl", ".obj", ".ply", ".3mf", ".off", ".glb", ".gltf")
-"""Model files trimesh reads for us (CuraEngine 4.13 itself reads only STL)."""
+MODEL_SUFFIXES = READ_SUFFIXES
+"""Model files the slicer takes (CuraEngine 4.13 itself reads only STL: the placed mesh is written as one)."""
 
 TIME_TIE_FRACTION = 0.02
 """Orientations whose print times differ by less than this share tie; less support then wins."""
@@ -77,35 +79,26 @@ class SliceResult:
 
 
 def load_mesh(source: Path | str | trimesh.Trimesh | Any) -> trimesh.Trimesh:
-    """A triangle mesh from a file (STL/OBJ/PLY/3MF...), a trimesh or a pyvista surface, in mm."""
+    """A triangle mesh from a file (STL/OBJ/PLY/3MF...), a trimesh or a pyvista surface, in mm.
+
+    Files are read by the project's one model reader (`surface.mesh_files`) and a pyvista surface
+    meets its rules too: a model with no printable volume, a NaN vertex or a damaged STL is refused
+    with `MeshError` in one sentence. A trimesh is taken as it is (it comes from this reader).
+    """
     if isinstance(source, trimesh.Trimesh):
         mesh = source
     elif isinstance(source, str | os.PathLike):
-        path = Path(source)
-        if path.is_dir():
-            raise MeshError(
-                f"{path} is a folder, not a model file; give the model file (STL, OBJ, PLY or 3MF) itself"
-            )
-        if not path.is_file():
-            raise MeshError(f"model file {path} does not exist")
-        if path.suffix.lower() not in MODEL_SUFFIXES:
-            raise MeshError(f"{path.name}: cannot read {path.suffix} models; use STL, OBJ, PLY or 3MF")
-        try:
-            loaded = trimesh.load(path, force="mesh")
-        except Exception as exc:
-            raise MeshError(f"cannot read {path.name}: {exc}") from exc
-        mesh = loaded
+        mesh = read_model_trimesh(source)
     elif hasattr(source, "faces") and hasattr(source, "points"):  # pyvista.PolyData
         surface = source.triangulate() if hasattr(source, "triangulate") else source
-        faces = np.asarray(surface.faces).reshape(-1, 4)[:, 1:]
-        mesh = trimesh.Trimesh(np.asarray(surface.points, dtype=float), faces, process=False)
+        points = np.asarray(surface.points, dtype=float)
+        faces = np.asarray(surface.faces, dtype=np.int64).reshape(-1, 4)[:, 1:]
+        check_model_geometry(points, faces, "the model")
+        mesh = trimesh.Trimesh(points, faces, process=False)
     else:
         raise MeshError(f"cannot slice a {type(source).__name__}; give a model file or a mesh")
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        what = Path(source).name if isinstance(source, str | os.PathLike) else "the model"
-        raise MeshError(
-            f"{what} holds no triangles: it is not a model file, or it was cut short; export the model again"
-        )
+    if len(mesh.faces) == 0:
+        raise MeshError("the model holds no triangles; export the model again")
     return mesh
 
 
@@ -177,42 +170,47 @@ def slice_placed(
     settings_record: Mapping[str, Any] | None = None,
     measure_features: bool = True,
 ) -> SliceResult:
-    """Slice a model already placed on the plate into ``out``."""
+    """Slice a model already placed on the plate into ``out``.
+
+    The engine writes beside ``out`` under a temporary name, which becomes ``out`` only when the
+    G-code is complete (`files_atomic.atomic_output`): a failed, cancelled or killed slice leaves
+    nothing half-written there, and a previous file at ``out`` unchanged.
+    """
     task = task or Task()
     exe = engine or engine_mod.find_engine()
     version = engine_mod.engine_version(exe)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix=work_prefix("slice")) as tmp:
-        folder = Path(tmp)
-        stl = folder / "model.stl"
-        placed.mesh.export(stl, file_type="stl")
-        definition = engine_mod.write_engine_definitions(resolved, folder)
-        args = list(engine_mod.iter_engine_arguments(definition, [stl], out, threads))
-        run = engine_mod.run_engine(
-            exe, args, env={"CURA_ENGINE_SEARCH_PATH": str(folder)}, task=task, output=out
-        )
-    if run.return_code != 0 or not out.is_file() or out.stat().st_size == 0:
-        detail = "; ".join(run.errors[-3:]) or "; ".join(list(run.tail)[-3:])
-        out.unlink(missing_ok=True)
-        raise engine_mod.SlicingFailed(f"CuraEngine failed (exit {run.return_code}): {detail}")
-    elapsed = engine_mod.last_time_elapsed(out)
-    print_time = run.print_time_s if run.print_time_s is not None else elapsed
-    if print_time is None:
-        raise engine_mod.SlicingFailed("CuraEngine reported no print time; the G-code may be empty")
-    diameter = float(resolved.extruder_values.get("material_diameter", 2.85))
-    area = np.pi * (diameter / 2) ** 2
-    if run.filament_m is not None:
-        filament_mm = run.filament_m * 1000.0
-        filament_mm3 = filament_mm * area
-    elif run.filament_mm3 is not None:
-        filament_mm3 = run.filament_mm3
-        filament_mm = filament_mm3 / area
-    else:
-        raise engine_mod.SlicingFailed("CuraEngine reported no filament use")
-    engine_mod.fix_gcode_header(out, run)
-    summary = summarize(out)
-    features = feature_extrusion_mm(out) if measure_features else {}
+    with atomic_output(out) as partial:
+        with tempfile.TemporaryDirectory(prefix=work_prefix("slice")) as tmp:
+            folder = Path(tmp)
+            stl = folder / "model.stl"
+            placed.mesh.export(stl, file_type="stl")
+            definition = engine_mod.write_engine_definitions(resolved, folder)
+            args = list(engine_mod.iter_engine_arguments(definition, [stl], partial, threads))
+            run = engine_mod.run_engine(
+                exe, args, env={"CURA_ENGINE_SEARCH_PATH": str(folder)}, task=task, output=partial
+            )
+        if run.return_code != 0 or not partial.is_file() or partial.stat().st_size == 0:
+            detail = "; ".join(run.errors[-3:]) or "; ".join(list(run.tail)[-3:])
+            raise engine_mod.SlicingFailed(f"CuraEngine failed (exit {run.return_code}): {detail}")
+        elapsed = engine_mod.last_time_elapsed(partial)
+        print_time = run.print_time_s if run.print_time_s is not None else elapsed
+        if print_time is None:
+            raise engine_mod.SlicingFailed("CuraEngine reported no print time; the G-code may be empty")
+        diameter = float(resolved.extruder_values.get("material_diameter", 2.85))
+        area = np.pi * (diameter / 2) ** 2
+        if run.filament_m is not None:
+            filament_mm = run.filament_m * 1000.0
+            filament_mm3 = filament_mm * area
+        elif run.filament_mm3 is not None:
+            filament_mm3 = run.filament_mm3
+            filament_mm = filament_mm3 / area
+        else:
+            raise engine_mod.SlicingFailed("CuraEngine reported no filament use")
+        engine_mod.fix_gcode_header(partial, run)
+        summary = summarize(partial)
+        features = feature_extrusion_mm(partial) if measure_features else {}
     support = sum(v for k, v in features.items() if k.startswith("SUPPORT")) if features else None
     return SliceResult(
         model=model_name,
@@ -465,7 +463,8 @@ def slice_model(
                 workdir=Path(work),
             )
             assert kept is not None
-            os.replace(kept.gcode_path, out)  # the winner's slice is the result: no second slice
+            with atomic_output(out) as partial:  # the winner's slice is the result: no second slice
+                os.replace(kept.gcode_path, partial)
         kept.gcode_path = out
         kept.model = name
         kept.settings = {

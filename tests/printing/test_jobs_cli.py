@@ -264,7 +264,7 @@ def test_cli_warns_about_an_open_model_and_names_a_broken_file(engine, tmp_path,
     garbage.write_text("this is not a model\n")
     assert main(["estimate", str(garbage)]) == 2
     err = capsys.readouterr().err
-    assert "garbage.stl holds no triangles" in err and "export the model again" in err
+    assert "garbage.stl is not an STL model" in err and "export the model again" in err
     assert "Traceback" not in err
 
 
@@ -286,16 +286,16 @@ def test_input_mistakes_are_refused_before_a_job_is_recorded(cura_resources, tmp
     cases = [
         (
             ["estimate", str(tmp_path / "missing.stl")],
-            "model file " + str(tmp_path / "missing.stl") + " does not exist",
+            "No model file at " + str(tmp_path / "missing.stl") + "; check the path",
         ),
         (["estimate", str(folder)], f"{folder} is a folder, not a model file"),
-        (["estimate", str(notes)], "cannot read .txt models"),
-        (["estimate", str(garbage)], "garbage.stl holds no triangles"),
-        (["estimate", str(good), str(tmp_path / "typo.stl")], "typo.stl does not exist"),
+        (["estimate", str(notes)], "cannot read .txt; use STL"),
+        (["estimate", str(garbage)], "garbage.stl is not an STL model"),
+        (["estimate", str(good), str(tmp_path / "typo.stl")], "typo.stl; check the path"),
         (["estimate", str(good), "--price-per-kg", "-3"], "--price-per-kg must not be negative (got -3)"),
         (["estimate", str(good), "--price-per-kg", "nan"], "--price-per-kg must be a finite number"),
         (["estimate", str(good), "--orient", "90,nan,0"], "the three angles must be finite numbers"),
-        (["slice", str(garbage), "--out", str(tmp_path / "g.gcode")], "garbage.stl holds no triangles"),
+        (["slice", str(garbage), "--out", str(tmp_path / "g.gcode")], "garbage.stl is not an STL model"),
         (["slice", str(folder), "--out", str(tmp_path / "g.gcode")], "is a folder, not a model file"),
         (["slice", str(good), "--out", str(folder)], "is a folder; give the G-code file"),
         (["slice", str(good), "--out", str(tmp_path / "g.gcode"), "--set", "infil=20"], "not a Cura setting"),

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from acetadesk.commands.checks import not_negative, positive
 from acetadesk.errors import PrintingError
+from acetadesk.files_atomic import check_writable
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -201,6 +202,7 @@ def cmd_slice(args: argparse.Namespace) -> int:
     orientation = _orientation(args.orient)
     if args.out.is_dir():
         raise PrintingError(f"--out {args.out} is a folder; give the G-code file to write")
+    check_writable(args.out, "--out")  # a missing or unwritable folder is said before the slicing
     (mesh,) = _check_inputs([args.model], profile, overrides, args.flavor)
     with _sigterm_as_interrupt(), JobRecord() as record:
         job = record.start(

@@ -25,6 +25,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from acetadesk.errors import PrintingError
+from acetadesk.files_atomic import atomic_output
 from acetadesk.printing.cura_settings import ResolvedSettings, engine_string
 from acetadesk.progress import Task
 
@@ -340,8 +341,8 @@ def fix_gcode_header(gcode: Path, run: EngineRun) -> None:
     if not run.header:
         return
     replacements = {k: v for k, v in run.header.items() if k not in ("FLAVOR", "Generated with")}
-    tmp = gcode.with_suffix(gcode.suffix + ".tmp")
     with (
+        atomic_output(gcode) as tmp,  # a kill while rewriting leaves the engine's file as it was
         gcode.open("r", encoding="utf-8", errors="replace", newline="") as src,
         tmp.open("w", encoding="utf-8", newline="") as dst,
     ):
@@ -359,7 +360,6 @@ def fix_gcode_header(gcode: Path, run: EngineRun) -> None:
                     if key in replacements:
                         line = f";{key}:{replacements[key]}\n"
             dst.write(line)
-    os.replace(tmp, gcode)
 
 
 def iter_engine_arguments(

@@ -57,7 +57,8 @@ def place_model(model: str, profile_id: str | None, rotation: list | None, out: 
         placed_mesh.apply_translation(
             [volume.width_mm / 2 - (lo[0] + hi[0]) / 2, volume.depth_mm / 2 - (lo[1] + hi[1]) / 2, -lo[2]]
         )
-        size = tuple(float(v) for v in hi - lo)
+        x, y, z = (float(v) for v in hi - lo)
+        size = (x, y, z)
     else:
         # the placement centres the footprint on x = y = 0; the bed view's origin is the corner
         placed_mesh.apply_translation([volume.width_mm / 2, volume.depth_mm / 2, 0.0])

@@ -259,7 +259,8 @@ def write_segmentation(path: Path, labelmap: LabelMap) -> None:
 
     def writer(tmp: Path) -> None:
         with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)  # the payloads are compressed already
+            # numpy's stub reads **arrays as possibly holding allow_pickle (a bool); they never do
+            np.savez(fh, **arrays)  # type: ignore[arg-type]  # the payloads are compressed already
 
     _atomic_write_with(path, writer)
 

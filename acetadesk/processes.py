@@ -46,15 +46,15 @@ def _main_not_reimported() -> Iterator[None]:
     """
     main = sys.modules.get("__main__")
     path = getattr(main, "__file__", None)
-    hide = main is not None and path is not None and getattr(main, "__spec__", None) is None
+    hidden = main if path is not None and getattr(main, "__spec__", None) is None else None
     with _START_LOCK:
-        if hide:
-            del main.__file__
+        if hidden is not None:
+            del hidden.__file__
         try:
             yield
         finally:
-            if hide:
-                main.__file__ = path
+            if hidden is not None:
+                hidden.__file__ = path
 
 
 CHILD_NICENESS = 10
@@ -80,12 +80,13 @@ def _lower_priority() -> None:
 
 def _child(target: str, kwargs: dict, out: Any, cancel_event: Any) -> None:
     _lower_priority()
-    last = [0.0, ""]
+    last_at, last_stage = 0.0, ""
 
     def progress(stage: str, fraction: float) -> None:
+        nonlocal last_at, last_stage
         now = time.monotonic()
-        if stage != last[1] or now - last[0] >= PROGRESS_INTERVAL_S or fraction >= 1.0:
-            last[0], last[1] = now, stage
+        if stage != last_stage or now - last_at >= PROGRESS_INTERVAL_S or fraction >= 1.0:
+            last_at, last_stage = now, stage
             out.put(("progress", (stage, float(fraction))))
 
     task = Task(progress, CancelToken(_event=cancel_event))

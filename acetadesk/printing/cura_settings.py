@@ -229,12 +229,12 @@ class _Interpreter:
             return -value if isinstance(node.op, ast.USub) else +value
         if isinstance(node, ast.BoolOp):
             is_and = isinstance(node.op, ast.And)
-            value: Any = None
+            last: Any = None
             for operand in node.values:
-                value = self.run(operand, scope)
-                if (not value) if is_and else value:
-                    return value
-            return value
+                last = self.run(operand, scope)
+                if (not last) if is_and else last:
+                    return last
+            return last
         if isinstance(node, ast.Compare):
             left = self.run(node.left, scope)
             for op, comparator in zip(node.ops, node.comparators, strict=True):
@@ -259,10 +259,10 @@ class _Interpreter:
                 return container[slice(*parts)]
             return container[self.run(node.slice, scope)]
         if isinstance(node, ast.GeneratorExp | ast.ListComp):
-            if len(node.generators) != 1 or not isinstance(node.generators[0].target, ast.Name):
-                raise SettingsError("only simple comprehensions are allowed in a setting formula")
             gen = node.generators[0]
-            var = gen.target.id  # type: ignore[union-attr]
+            if len(node.generators) != 1 or not isinstance(gen.target, ast.Name):
+                raise SettingsError("only simple comprehensions are allowed in a setting formula")
+            var = gen.target.id
             out = []
             for item in self.run(gen.iter, scope):
                 inner = {**scope, var: item}
@@ -432,10 +432,16 @@ class DefinitionTree:
 # Instance containers: user values, quality, nozzle variant, material
 
 
+class _CaseSensitiveParser(configparser.ConfigParser):
+    """A ConfigParser that keeps keys as written (Cura's setting keys are case-sensitive)."""
+
+    def optionxform(self, optionstr: str) -> str:
+        return optionstr
+
+
 def read_inst_cfg(path: Path) -> dict[str, Any]:
     """The ``[values]`` of a Cura ``.inst.cfg``; ``=...`` values become formulas."""
-    parser = configparser.ConfigParser(interpolation=None)
-    parser.optionxform = str  # setting keys are case-sensitive
+    parser = _CaseSensitiveParser(interpolation=None)
     try:
         parser.read(path, encoding="utf-8")
     except (OSError, configparser.Error) as exc:

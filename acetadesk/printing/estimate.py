@@ -199,7 +199,7 @@ def estimate_model(
     estimate = _slice_and_estimate(
         model, profile, overrides, price_per_kg, orientation, task, keep_gcode, threads, top_k, model_name
     )
-    if key is not None:
+    if cache is not None and key is not None:
         cache.put(key, estimate)
     return estimate
 
@@ -208,7 +208,7 @@ def _slice_and_estimate(
     model: Any,
     profile: PrinterProfile,
     overrides: Mapping[str, Any] | None,
-    price_per_kg: float,
+    price_per_kg: float | None,
     orientation: Any,
     task: Task | None,
     keep_gcode: Path | None,

@@ -196,7 +196,9 @@ class JobRecord:
                 _now(),
             ),
         )
-        return int(cur.lastrowid)
+        if cur.lastrowid is None:  # sqlite sets it after every INSERT; never None here
+            raise JobRecordError("the job record did not store the new job; try again")
+        return cur.lastrowid
 
     def update(self, job_id: int, **fields: Any) -> None:
         """Set some fields of a job (gcode, lines_acked, resends, estimate, message...)."""

@@ -149,7 +149,8 @@ class PlacedModel:
 
 def rotation_from_euler_deg(rx: float, ry: float, rz: float) -> np.ndarray:
     """Rotation about X, then Y, then Z (degrees, fixed axes) as a 3x3 matrix."""
-    return trimesh.transformations.euler_matrix(*np.radians([rx, ry, rz]), axes="sxyz")[:3, :3]
+    ax, ay, az = (float(v) for v in np.radians([rx, ry, rz]))
+    return trimesh.transformations.euler_matrix(ax, ay, az, axes="sxyz")[:3, :3]
 
 
 def _rotation_taking(a: np.ndarray, b: np.ndarray) -> np.ndarray:

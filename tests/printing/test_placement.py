@@ -165,3 +165,18 @@ def test_shipped_profile_prints_support_from_the_plate_only(paper_profile):
     resolved = paper_profile.resolve()
     assert resolved.global_values["support_type"] == "buildplate"
     assert resolved.global_values["support_enable"] is True and resolved["support_angle"] == 70
+
+
+def test_manual_angles_turn_about_x_then_y_then_z_fixed_axes():
+    # --orient 90,0,90: X takes +y to +z, then Z takes +x to +y (the CLI's documented order)
+    r = rotation_from_euler_deg(90, 0, 90)
+    assert np.allclose(r @ [1, 0, 0], [0, 1, 0]) and np.allclose(r @ [0, 1, 0], [0, 0, 1])
+    assert np.allclose(r @ [0, 0, 1], [1, 0, 0])
+    # fixed axes: the same as Rz @ Ry @ Rx, not the other way round
+    rx, ry, rz = (
+        rotation_from_euler_deg(30, 0, 0),
+        rotation_from_euler_deg(0, 40, 0),
+        rotation_from_euler_deg(0, 0, 50),
+    )
+    assert np.allclose(rotation_from_euler_deg(30, 40, 50), rz @ ry @ rx)
+    assert not np.allclose(rotation_from_euler_deg(30, 40, 50), rx @ ry @ rz)

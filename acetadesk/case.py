@@ -259,7 +259,8 @@ def write_segmentation(path: Path, labelmap: LabelMap) -> None:
 
     def writer(tmp: Path) -> None:
         with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)  # the payloads are compressed already
+            # numpy's stub reads **arrays as possibly holding allow_pickle (a bool); they never do
+            np.savez(fh, **arrays)  # type: ignore[arg-type]  # the payloads are compressed already
 
     _atomic_write_with(path, writer)
 
@@ -458,11 +459,11 @@ class OpenedCase:
         return path if path.is_file() else None
 
     def read_model(self, name: str):
-        """A saved model as PolyData, or None."""
-        from acetadesk.surface.mesh import read_mesh
+        """A saved model as PolyData, or None (read by the one model reader, with its rules)."""
+        from acetadesk.surface.mesh_files import read_model
 
         path = self.model_path(name)
-        return read_mesh(path) if path else None
+        return read_model(path) if path else None
 
     def ct_source(self) -> tuple[Path, str | None]:
         """What to open to get the case's CT: the embedded copy or the referenced path and series."""

@@ -20,9 +20,8 @@ MESH_SUFFIXES = (".stl", ".obj", ".ply", ".3mf", ".vtp", ".vtk")
 
 def make_mesh(points: np.ndarray, faces: np.ndarray) -> pv.PolyData:
     """A triangle PolyData from (N, 3) points and (F, 3) faces."""
-    faces = np.asarray(faces, dtype=np.int64)
-    cells = np.hstack([np.full((len(faces), 1), 3, dtype=np.int64), faces]).ravel()
-    return pv.PolyData(np.asarray(points, dtype=float), cells)
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    return pv.PolyData.from_regular_faces(np.asarray(points, dtype=float), faces)
 
 
 def orient_outward(mesh: pv.PolyData) -> pv.PolyData:

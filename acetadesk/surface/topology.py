@@ -19,7 +19,8 @@ def faces_of(mesh: Any) -> np.ndarray:
         return np.zeros((0, 3), dtype=np.int64)
     if not mesh.is_all_triangles:
         mesh = mesh.triangulate()
-    return mesh.faces.reshape(-1, 4)[:, 1:].astype(np.int64, copy=False)
+    # the cell connectivity read directly (no legacy-format export), copied so that the caller owns it
+    return np.array(mesh.regular_faces, dtype=np.int64)
 
 
 def signed_volume(points: np.ndarray, faces: np.ndarray) -> float:

@@ -98,18 +98,19 @@ def run_case(name: str) -> dict:
             "peak_mb": round(peak_memory_mb()),
         }
         del mask
-    p = FilterParameters()
-    cost = filter_cost(np.asarray(mesh.bounds), mesh.n_cells, p)
-    out["estimate_s"] = round(cost.seconds, 1)
-    out["estimate_mb"] = round(cost.memory_mb)
-    w, c = time.perf_counter(), _cpu()
-    try:
-        r = SurfaceFilter(p, keep_intermediates=False).run(mesh)
-        out["filter"] = f"finished, printable={r.checks.printable}"
-    except FilterError as exc:
-        out["filter"] = f"refused: {exc}"
-    out["filter_wall_s"] = round(time.perf_counter() - w, 2)
-    out["filter_cpu_s"] = round(_cpu() - c, 2)
+    for resolution in (0.5, 1.0):  # the default, and `--resolution 1.0` as a user tried the chest CT
+        p = FilterParameters(resolution_mm=resolution, gap_mm=max(1.0, resolution))
+        cost = filter_cost(np.asarray(mesh.bounds), mesh.n_cells, p)
+        run = {"estimate_s": round(cost.seconds, 1), "estimate_mb": round(cost.memory_mb)}
+        w, c = time.perf_counter(), _cpu()
+        try:
+            r = SurfaceFilter(p, keep_intermediates=False).run(mesh)
+            run["outcome"] = f"finished, printable={r.checks.printable}"
+        except FilterError as exc:
+            run["outcome"] = f"stopped: {exc}"  # the cost check (before any stage) or a later check
+        run["wall_s"] = round(time.perf_counter() - w, 2)
+        run["cpu_s"] = round(_cpu() - c, 2)
+        out[f"filter_{resolution}mm"] = run
     out["peak_mb"] = round(peak_memory_mb())
     out["load_avg"] = [round(v, 1) for v in os.getloadavg()]
     return out
@@ -134,11 +135,13 @@ def main(argv: list[str]) -> int:
             for h, v in ((h, m[f"voxelize_{h}mm"]) for h in ("1.0", "0.5"))
         )
         print(f"{name}: {m['faces']:,} faces, {m['size_mm']} mm; {vox}")
-        print(
-            f"   filter: estimated {m['estimate_s']} s, {m['estimate_mb']} MB; {m['filter']} after "
-            f"{m['filter_wall_s']} s wall / {m['filter_cpu_s']} s CPU; peak {m['peak_mb']} MB; "
-            f"load {m['load_avg']}"
-        )
+        for res in ("0.5", "1.0"):
+            f = m[f"filter_{res}mm"]
+            print(
+                f"   filter at {res} mm: estimated {f['estimate_s']} s, {f['estimate_mb']} MB; "
+                f"{f['outcome']} after {f['wall_s']} s wall / {f['cpu_s']} s CPU"
+            )
+        print(f"   peak {m['peak_mb']} MB; load {m['load_avg']}")
     return 0
 
 

@@ -28,7 +28,9 @@ S_PER_FINE_VOXEL = 0.39e-6
 S_PER_INPUT_FACE = 1.0e-6
 """One face of the segmented mesh (search trees, the envelope's coarse copy)."""
 BYTES_PER_FINE_VOXEL = 14.0
-"""Peak bytes per voxel of the finest grid (mask, labels, blurred field, contour output)."""
+"""Peak bytes per voxel of the final remesh's grid (mask, two labellings, blurred field)."""
+BYTES_PER_SHELL_VOXEL = 5.0
+"""Peak bytes per voxel of the solidify grid (one float32 field and the narrow band)."""
 
 
 @dataclass
@@ -75,7 +77,7 @@ def filter_cost(bounds: np.ndarray, n_faces: int, parameters) -> FilterCost:
         + S_PER_FINE_VOXEL * 0.5 * (fine + shell)
         + S_PER_INPUT_FACE * n_faces
     )
-    memory_mb = BYTES_PER_FINE_VOXEL * max(fine, shell) / 2**20
+    memory_mb = max(BYTES_PER_FINE_VOXEL * fine, BYTES_PER_SHELL_VOXEL * shell) / 2**20
     return FilterCost(
         seconds=seconds,
         memory_mb=memory_mb,

@@ -100,7 +100,7 @@ def run_case(name: str) -> dict:
         del mask
     for resolution in (0.5, 1.0):  # the default, and `--resolution 1.0` as a user tried the chest CT
         p = FilterParameters(resolution_mm=resolution, gap_mm=max(1.0, resolution))
-        cost = filter_cost(np.asarray(mesh.bounds), mesh.n_cells, p)
+        cost = filter_cost(np.asarray(mesh.bounds), mesh.n_cells, p, float(mesh.area))
         run = {"estimate_s": round(cost.seconds, 1), "estimate_mb": round(cost.memory_mb)}
         w, c = time.perf_counter(), _cpu()
         try:

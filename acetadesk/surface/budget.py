@@ -31,6 +31,14 @@ BYTES_PER_FINE_VOXEL = 14.0
 """Peak bytes per voxel of the final remesh's grid (mask, two labellings, blurred field)."""
 BYTES_PER_SHELL_VOXEL = 5.0
 """Peak bytes per voxel of the solidify grid (one float32 field and the narrow band)."""
+SHELL_FACES_PER_INPUT_FACE = 3.2
+"""Faces of the shell per face of the segmented mesh (001_RI: 425 k in, 1.36 M out), when its area
+is not given."""
+SHELL_FACES_PER_AREA = 3.1
+"""Faces of the shell per (area of the segmented mesh / shell voxel^2): 001_RI, 108,554 mm^2 at 0.5 mm."""
+BYTES_PER_SHELL_FACE = 800.0
+"""Peak bytes per shell face while it is made and checked (mesh, edges, ray scene): 001_RI's checks
+took 1.1 GB for 1.36 M faces; a pelvis with both femurs (1.15 M faces in) peaked at 3.5 GB."""
 
 
 @dataclass
@@ -64,7 +72,7 @@ def _voxels(size_mm: np.ndarray, spacing_mm: float, margin_mm: float = 0.0) -> f
     return float(np.prod(np.ceil((size_mm + 2 * margin_mm) / spacing_mm) + 7))
 
 
-def filter_cost(bounds: np.ndarray, n_faces: int, parameters) -> FilterCost:
+def filter_cost(bounds: np.ndarray, n_faces: int, parameters, area_mm2: float | None = None) -> FilterCost:
     """The cost of filtering a segmented mesh with `bounds` [x0, x1, y0, y1, z0, z1] and `n_faces`."""
     p = parameters
     size = np.asarray(bounds, dtype=float).reshape(3, 2) @ np.array([-1.0, 1.0])
@@ -77,7 +85,14 @@ def filter_cost(bounds: np.ndarray, n_faces: int, parameters) -> FilterCost:
         + S_PER_FINE_VOXEL * 0.5 * (fine + shell)
         + S_PER_INPUT_FACE * n_faces
     )
-    memory_mb = max(BYTES_PER_FINE_VOXEL * fine, BYTES_PER_SHELL_VOXEL * shell) / 2**20
+    grids = max(BYTES_PER_FINE_VOXEL * fine, BYTES_PER_SHELL_VOXEL * shell)
+    h_shell = min(p.shell_voxel_mm, p.resolution_mm)
+    shell_faces = (
+        SHELL_FACES_PER_INPUT_FACE * n_faces
+        if area_mm2 is None
+        else SHELL_FACES_PER_AREA * area_mm2 / h_shell**2
+    )
+    memory_mb = (grids + BYTES_PER_SHELL_FACE * shell_faces) / 2**20
     return FilterCost(
         seconds=seconds,
         memory_mb=memory_mb,
@@ -87,9 +102,9 @@ def filter_cost(bounds: np.ndarray, n_faces: int, parameters) -> FilterCost:
     )
 
 
-def check_budget(bounds: np.ndarray, n_faces: int, parameters) -> FilterCost:
+def check_budget(bounds: np.ndarray, n_faces: int, parameters, area_mm2: float | None = None) -> FilterCost:
     """The cost of a run; raises FilterError, before any work, when it is too long or too big."""
-    cost = filter_cost(bounds, n_faces, parameters)
+    cost = filter_cost(bounds, n_faces, parameters, area_mm2)
     reason = cost.refusal()
     if reason:
         raise FilterError(reason)

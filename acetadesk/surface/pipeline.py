@@ -318,4 +318,4 @@ def _check_input(segmented: pv.PolyData, p: FilterParameters) -> None:
             f"the segmentation is {np.max(size):.0f} mm long: more than a pelvis; crop it to the "
             "hemipelvis to print"
         )
-    check_budget(b.ravel(), len(faces_of(segmented)), p)
+    check_budget(b.ravel(), len(faces_of(segmented)), p, float(segmented.area))

@@ -75,6 +75,7 @@ class PrintController(QObject):
         # the unfiltered comparison runs apart: it never holds up slicing or sending
         self.comparison_jobs = JobRunner(serial=True, parent=self)
         self.comparison_job: Job | None = None
+        self._estimate_round = 0  # a comparison finishing after a newer estimate began is dropped
         self.profile_id: str | None = None
         self.estimates: dict[str, dict] = {}
         self.refusals: dict[str, str] = {}
@@ -182,6 +183,7 @@ class PrintController(QObject):
             self.failed.emit("Estimate", str(exc), "")
             return
         self.cancel_comparison()
+        self._estimate_round += 1
         compare = {k: v for k, v in models.items() if k == "segmentation" and len(models) > 1}
         models = {k: v for k, v in models.items() if k not in compare}
         out = tempfile.mkdtemp(prefix="estimate-", dir=self._work)
@@ -228,6 +230,8 @@ class PrintController(QObject):
         """The unfiltered segmentation's estimate, after the shell's, in the background."""
         from acetadesk.processes import run_in_process
 
+        round_ = self._estimate_round
+
         def job(task: Task) -> dict:
             return run_in_process(
                 "acetadesk.app_tasks:estimate_case",
@@ -240,6 +244,8 @@ class PrintController(QObject):
 
         def done(res: dict) -> None:
             self.comparisonProgress.emit(-1.0)
+            if round_ != self._estimate_round:
+                return
             self.estimates.update(res["estimates"])
             self.refusals.update(res["refusals"])
             if self.session is not None and self.session.case is not None:

@@ -53,7 +53,7 @@ class PipelineOutcome:
 
 def _missing_label_message(labels: np.ndarray, wanted: int) -> str:
     """'label 99 is not in the mask (labels present: 1, 2, 3)'."""
-    present = [int(v) for v in np.unique(labels) if v > 0] if labels.dtype.kind in "iub" else []
+    present: list[float] = [int(v) for v in np.unique(labels) if v > 0] if labels.dtype.kind in "iub" else []
     if not present and labels.dtype.kind == "f":
         present = [float(v) for v in np.unique(labels) if v > 0][:20]
     shown = ", ".join(f"{v:g}" for v in present[:20]) + (", ..." if len(present) > 20 else "")

@@ -132,7 +132,7 @@ def _walk(folder: Path, recursive: bool, denied: list[Path] | None = None) -> li
         except PermissionError:
             denied.append(folder)
             return []
-    files = []
+    files: list[Path] = []
 
     def on_error(exc: OSError) -> None:
         if isinstance(exc, PermissionError):
@@ -363,6 +363,7 @@ def _analyse(headers: Sequence[SliceHeader]) -> StackGeometry:
 
 def _hu_slice(pixels: np.ndarray, header: SliceHeader) -> np.ndarray:
     """Stored values to HU (float64 or int64), padding to air."""
+    hu: np.ndarray
     if float(header.slope).is_integer() and float(header.intercept).is_integer():
         hu = pixels.astype(np.int64) * int(header.slope) + int(header.intercept)
     else:
@@ -435,8 +436,9 @@ def read_series(info: SeriesInfo, task: Task | None = None) -> Volume:
     if info.modality != "CT":
         warnings.append(f"modality is {info.modality or 'unknown'}, not CT: values are not HU")
     if geom.regular:
-        array, origin = stack, tuple(float(v) for v in geom.first_position)
-        spacing = (*geom.pixel_spacing, geom.step_mm)
+        x0, y0, z0 = (float(v) for v in geom.first_position)
+        array, origin = stack, (x0, y0, z0)
+        spacing = (geom.pixel_spacing[0], geom.pixel_spacing[1], geom.step_mm)
     else:
         array, origin, spacing = regular_grid(stack, geom, AIR_HU, task)
     for text in warnings:

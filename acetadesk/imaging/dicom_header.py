@@ -57,7 +57,7 @@ class SliceHeader:
 
 def _float_list(value: object, n: int) -> np.ndarray | None:
     try:
-        arr = np.array([float(v) for v in value], float)  # type: ignore[attr-defined]
+        arr = np.array([float(v) for v in value], dtype=np.float64)  # type: ignore[attr-defined]
     except (TypeError, ValueError):
         return None
     return arr if arr.shape == (n,) and np.all(np.isfinite(arr)) else None

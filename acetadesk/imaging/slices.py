@@ -44,12 +44,13 @@ WINDOW_PRESETS = {  # name -> (window, level) in HU
 def axis_assignment(direction: np.ndarray) -> tuple[int, int, int]:
     """For patient axes x, y, z: the array axis (0 = k, 1 = j, 2 = i) that runs closest to it."""
     d = np.abs(np.asarray(direction, dtype=float))  # rows: x, y, z; columns: i, j, k
-    best, best_score = (2, 1, 0), -1.0
+    best: tuple[int, ...] = (2, 1, 0)
+    best_score = -1.0
     for perm in permutations(range(3)):  # perm[p] = column (i/j/k) for patient axis p
         score = sum(d[p, c] for p, c in enumerate(perm))
         if score > best_score + 1e-9:
             best, best_score = perm, score
-    return tuple(2 - c for c in best)  # type: ignore[return-value]
+    return (2 - best[0], 2 - best[1], 2 - best[2])
 
 
 @dataclass(frozen=True)
@@ -83,7 +84,7 @@ class SliceGeometry:
             view,
             tuple(volume.array.shape),
             col_axis,
-            sign(col_axis, rp) != rs,  # type: ignore[arg-type]
+            sign(col_axis, rp) != rs,
             row_axis,
             sign(row_axis, dp) != ds,
             slice_axis,

@@ -183,9 +183,10 @@ class LabelMap:
         self, box: tuple[slice, slice, slice], new_patch: np.ndarray, description: str
     ) -> Change | None:
         """Replace the voxels inside `box` (a brush stroke, a crop) as one undoable edit."""
-        box = tuple(slice(*s.indices(n)[:2]) for s, n in zip(box, self._mask.shape, strict=True))
+        k, j, i = (slice(*s.indices(n)[:2]) for s, n in zip(box, self._mask.shape, strict=True))
+        box = (k, j, i)
         old = self._mask[box]
-        change = make_change(description, old, new_patch, tuple(s.start for s in box))  # type: ignore[arg-type]
+        change = make_change(description, old, new_patch, (k.start, j.start, i.start))
         if change is not None:
             self._mask[box] = new_patch
             self._record(change)

@@ -50,16 +50,17 @@ def block_reduce_any(mask: np.ndarray, factor: int) -> np.ndarray:
     k, j, i = (-(-n // factor) * factor for n in mask.shape)
     padded = np.zeros((k, j, i), dtype=bool)
     padded[: mask.shape[0], : mask.shape[1], : mask.shape[2]] = mask
-    return padded.reshape(k // factor, factor, j // factor, factor, i // factor, factor).any(axis=(1, 3, 5))
+    blocks = padded.reshape(k // factor, factor, j // factor, factor, i // factor, factor)
+    return np.asarray(blocks.any(axis=(1, 3, 5)))
 
 
 def coarse_reference(reference: Volume, factor: int, shape: tuple[int, int, int]) -> Volume:
     """The grid of a `block_reduce_any` mask: block centres, `factor` times the spacing (no voxels)."""
     centre = reference.index_to_physical(np.full(3, (factor - 1) / 2.0))
     empty = np.broadcast_to(np.int16(0), shape)
-    return Volume(
-        empty, tuple(s * factor for s in reference.spacing), tuple(centre), reference.direction.copy()
-    )
+    sx, sy, sz = (float(s) * factor for s in reference.spacing)
+    cx, cy, cz = (float(c) for c in centre)
+    return Volume(empty, (sx, sy, sz), (cx, cy, cz), reference.direction.copy())
 
 
 def preview_factor(shape: tuple[int, ...], max_voxels: int = PREVIEW_MAX_VOXELS) -> int:

@@ -6,6 +6,7 @@ Meshes are `pyvista.PolyData` of triangles in patient coordinates (LPS, mm) thro
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyvista as pv
@@ -20,8 +21,8 @@ MESH_SUFFIXES = (".stl", ".obj", ".ply", ".3mf", ".vtp", ".vtk")
 
 def make_mesh(points: np.ndarray, faces: np.ndarray) -> pv.PolyData:
     """A triangle PolyData from (N, 3) points and (F, 3) faces."""
-    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    return pv.PolyData.from_regular_faces(np.asarray(points, dtype=float), faces)
+    regular: Any = np.asarray(faces, dtype=np.int64).reshape(-1, 3)  # pyvista's hint wants dtype[int]
+    return pv.PolyData.from_regular_faces(np.asarray(points, dtype=float), regular)
 
 
 def orient_outward(mesh: pv.PolyData) -> pv.PolyData:
@@ -129,13 +130,13 @@ def read_mesh(path: str | Path) -> pv.PolyData:
         if suffix == ".3mf":
             import trimesh
 
-            tm = trimesh.load(path, force="mesh")
+            tm: Any = trimesh.load(path, force="mesh")
             mesh = make_mesh(np.asarray(tm.vertices), np.asarray(tm.faces))
         else:
-            mesh = pv.read(path)
-            if not isinstance(mesh, pv.PolyData):
-                mesh = mesh.extract_surface()
-            mesh = mesh.triangulate()
+            data: Any = pv.read(path)
+            if not isinstance(data, pv.PolyData):
+                data = data.extract_surface()
+            mesh = data.triangulate()
     except Exception as exc:  # a broken file: say which and what to do
         raise MeshError(f"cannot read {path.name} as a mesh ({exc}); export it again as STL") from exc
     if mesh.n_cells == 0:

@@ -25,8 +25,8 @@ class MeshSections:
         if key not in self._extent:
             d = self.points @ normal
             fd = d[self.faces]
-            self._extent[key] = (d, fd.min(axis=1), fd.max(axis=1))  # type: ignore[index]
-        return self._extent[key]  # type: ignore[index]
+            self._extent[key] = (d, fd.min(axis=1), fd.max(axis=1))
+        return self._extent[key]
 
     def prepare(self, normals) -> None:
         """Precompute the extents along these normals (call off the UI thread)."""

@@ -146,7 +146,7 @@ def deviation_regions(
         mean_signed = float(d.mean()) if signed else None
         if not signed:
             kind = "deviation"
-        elif mean_signed < 0:
+        elif mean_signed is not None and mean_signed < 0:
             kind = "excess: printed material beyond the planned surface"
         else:
             kind = (

@@ -218,7 +218,12 @@ class LandmarkSet:
 
     def placed(self, side: str) -> list[tuple[int, np.ndarray]]:
         """(index, point) of every placed point on `side`."""
-        return [(i, pr.get(side)) for i, pr in enumerate(self.pairs) if pr.get(side) is not None]
+        out: list[tuple[int, np.ndarray]] = []
+        for i, pr in enumerate(self.pairs):
+            point = pr.get(side)
+            if point is not None:
+                out.append((i, point))
+        return out
 
     def counts(self) -> dict[str, int]:
         """How many points each side has, and how many pairs are complete."""
@@ -260,7 +265,7 @@ class LandmarkSet:
         """Per pair: distance in mm between the planned point and the printed one mapped onto the plan."""
         out: list[float | None] = []
         for pr in self.pairs:
-            if not pr.complete:
+            if not pr.complete or pr.printed is None or pr.planned is None:
                 out.append(None)
                 continue
             moved = apply_matrix(printed_to_planned, pr.printed[None])[0]

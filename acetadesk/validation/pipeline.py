@@ -174,7 +174,7 @@ def printed_surface_from_ct(
 
     params = _filter_parameters(filter_parameters)
     shell = SurfaceFilter(params).run(surface, task=task).shell
-    used = asdict(params) if is_dataclass(params) else dict(vars(params))
+    used = asdict(params) if is_dataclass(params) and not isinstance(params, type) else dict(vars(params))
     return _as_mesh(shell, "printed"), used
 
 

@@ -54,7 +54,7 @@ def _draw_view(
     rgba = cmap(norm(face_values[keep][order]))
     shade = 0.35 + 0.65 * np.abs(facing[keep][order])
     rgba[:, :3] *= shade[:, None]
-    ax.add_collection(PolyCollection(uv, facecolors=rgba, edgecolors="none", antialiased=False))
+    ax.add_collection(PolyCollection(list(uv), facecolors=rgba, edgecolors="none", antialiased=False))
     allv = mesh.vertices
     u, v = allv @ right, allv @ up
     pad = 0.03 * max(np.ptp(u), np.ptp(v))

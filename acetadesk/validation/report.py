@@ -54,7 +54,7 @@ def _fmt(key: str, value: object) -> str:
     if value is None:
         return "-"
     if key == "within_tolerance":
-        return f"{100 * float(value):.1f}%"
+        return f"{100 * float(value):.1f}%"  # type: ignore[arg-type]
     if key == "passed":
         return "yes" if value else "NO"
     if isinstance(value, float):

@@ -51,13 +51,13 @@ def cup_shell(
     ring_pts = (radius_mm * (1 + bumps))[..., None] * d * np.asarray(axes)
     outer = np.vstack([[0, 0, radius_mm * axes[2] * 1.0], ring_pts.reshape(-1, 3)])
 
-    def vid(i: np.ndarray, j: np.ndarray) -> np.ndarray:  # ring i (1-based), azimuth j
+    def vid(i: np.ndarray | int, j: np.ndarray) -> np.ndarray:  # ring i (1-based), azimuth j
         return 1 + (i - 1) * azimuths + (j % azimuths)
 
     j = np.arange(azimuths)
     fan = np.stack([np.zeros(azimuths, dtype=int), vid(1, j), vid(1, j + 1)], axis=1)
-    ii, jj = np.meshgrid(np.arange(1, rings), j, indexing="ij")
-    ii, jj = ii.ravel(), jj.ravel()
+    grid_i, grid_j = np.meshgrid(np.arange(1, rings), j, indexing="ij")
+    ii, jj = grid_i.ravel(), grid_j.ravel()
     a, b = vid(ii, jj), vid(ii, jj + 1)
     c, e = vid(ii + 1, jj), vid(ii + 1, jj + 1)
     quads = np.vstack([np.stack([a, c, e], 1), np.stack([a, e, b], 1)])

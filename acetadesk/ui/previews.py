@@ -35,7 +35,7 @@ class Previews(QObject):
 
     def update_ct(self) -> None:
         """The CT's bone surface at the lower threshold."""
-        from acetadesk.segmentation.preview import ct_bone_preview
+        from acetadesk.surface.preview import ct_bone_preview
 
         ws = self.c.ws
         vol, lower = ws.volume, ws.display.lower_hu
@@ -53,7 +53,7 @@ class Previews(QObject):
 
     def update_surface(self) -> None:
         """The segmentation's surface now (or after the running one)."""
-        from acetadesk.segmentation.preview import preview_surface
+        from acetadesk.surface.preview import preview_surface
 
         ws = self.c.ws
         lm, vol = ws.labelmap, ws.volume

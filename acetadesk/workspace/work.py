@@ -57,7 +57,7 @@ class MadeShell:
 
 def read_case(folder: str | Path, task: Task) -> ReopenedCase:
     """Read a saved case: its CT, segmentation, models, the shell's sections and a 3D preview."""
-    from acetadesk.segmentation.preview import preview_surface
+    from acetadesk.surface.preview import preview_surface
 
     opened = case_mod.open_case(folder)
     volume = opened.load_ct(task)

@@ -8,15 +8,10 @@ import pytest
 from acetadesk.errors import SegmentationError
 from acetadesk.imaging.slices import SliceGeometry
 from acetadesk.imaging.volume import Volume
-from acetadesk.segmentation.preview import (
-    block_reduce_any,
-    outline,
-    preview_factor,
-    preview_surface,
-    threshold_slice,
-)
+from acetadesk.segmentation.preview import block_reduce_any, outline, threshold_slice
 from acetadesk.segmentation.threshold import threshold_mask
 from acetadesk.surface.mesh import extract_surface
+from acetadesk.surface.preview import preview_factor, preview_surface
 
 
 def test_slice_threshold_matches_the_volume_threshold():

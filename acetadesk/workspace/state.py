@@ -21,9 +21,11 @@ from acetadesk import case as case_mod
 from acetadesk.errors import AcetaDeskError, SegmentationError
 from acetadesk.imaging.slices import VIEWS, WINDOW_PRESETS, SliceGeometry
 from acetadesk.imaging.volume import Volume
+from acetadesk.progress import Task
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.segmentation.threshold import BONE_LOWER_HU, BONE_UPPER_HU
 from acetadesk.surface.pipeline import FilterParameters
+from acetadesk.workspace.separation import RemovedPart, Separation, preset_side
 from acetadesk.workspace.tools import EditResult, EditTool, default_parameters, tool
 from acetadesk.workspace.validation import ValidationState
 
@@ -65,9 +67,9 @@ class PlannedEdit:
         """What the job and the case history call this edit."""
         return self.tool.title_for(self.params)
 
-    def run(self) -> EditResult:
-        """Apply the tool to the label map (a job thread may call this)."""
-        return self.tool.apply(self.labelmap, **self.params)
+    def run(self, task: Task | None = None) -> EditResult:
+        """Apply the tool to the label map (a job thread may call this; long tools report to `task`)."""
+        return self.tool.apply(self.labelmap, task, **self.params)
 
 
 @dataclass
@@ -122,6 +124,7 @@ class Workspace:
         self.saved_revision: int | None = None
         self.unsaved_models: dict[str, Any] = {}  # meshes (or files) not yet in the case folder
         self.warnings: list[str] = []  # what the last restore could not take over (shown once)
+        self.separation: Separation | None = None  # the last one-click separation (not saved)
 
     # --- a new CT, a reopened case -------------------------------------------------------------
     def _reset_for(self, volume: Volume) -> None:
@@ -138,6 +141,7 @@ class Workspace:
         self.ct_preview_hu = None
         self.filter_revision = None
         self.unsaved_models = {}
+        self.separation = None
         self.crop_box = tuple(float(v) for v in volume.physical_bounds())  # type: ignore[assignment]
 
     def new_case(self, volume: Volume, path: Path, series_uid: str | None, started: float) -> None:
@@ -274,21 +278,36 @@ class Workspace:
             self.display.lower_hu = float(resolved["lower_hu"])
             self.display.upper_hu = float(resolved["upper_hu"])
             self.display.preview = False
+        if name == "separate" and resolved.get("side") is None:
+            resolved["side"] = self.separation_side()
         if name == "crop" and resolved.get("box_mm") is None:
             raise case_mod.CaseError("There is no crop box: load a CT first.")
         return PlannedEdit(t, resolved, self.labelmap)
 
     def record_edit(self, edit: PlannedEdit, result: EditResult) -> None:
-        """Note a finished edit in the case history (undo and redo are not steps)."""
+        """Note a finished edit in the case history (undo and redo are not steps); a separation's
+        removed parts are kept for taking back."""
+        if isinstance(result.kept_state, Separation):
+            self.separation = result.kept_state
         if self.case is None or not edit.tool.record:
             return
         figure = result.value if isinstance(result.value, int | float | str) else None
+        outcome: dict[str, Any] = {"result": figure, "voxels": edit.labelmap.voxel_count}
+        if result.removed:
+            outcome["removed_cm3"] = {
+                name: round(float(getattr(p, "volume_cm3", 0.0)), 1) for name, p in result.removed.items()
+            }
         self.case.record_step(
-            "segment",
-            edit.started,
-            {"edit": edit.title, **edit.tool.history_entry(edit.params)},
-            {"result": figure, "voxels": edit.labelmap.voxel_count},
+            "segment", edit.started, {"edit": edit.title, **edit.tool.history_entry(edit.params)}, outcome
         )
+
+    def separation_side(self) -> str:
+        """The side the separate button offers (the user's last choice, else the crosshair's side)."""
+        return preset_side(self.tool_parameters["separate"].get("side"), self.cursor_mm, self.volume)
+
+    def removed_parts(self) -> list[tuple[RemovedPart, bool]]:
+        """The last separation's removed parts (True: taken back); empty once it was undone."""
+        return [] if self.separation is None else self.separation.state(self.labelmap)
 
     def edit(self, name: str, **params: Any) -> EditResult:
         """Apply a segmentation tool now, as one undo step, and record it (the CLI and the tests)."""

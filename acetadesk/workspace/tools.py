@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from acetadesk.progress import Task
 from acetadesk.segmentation.labelmap import LabelMap
 
 
@@ -26,7 +27,8 @@ class EditResult:
     tool: str
     value: Any = None
     message: str = ""
-    removed: dict[str, Any] = field(default_factory=dict)  # e.g. {"left hemipelvis": mask}
+    removed: dict[str, Any] = field(default_factory=dict)  # e.g. {"femoral head": RemovedPart}
+    kept_state: Any = None  # what the workspace keeps of this edit (a `Separation`), or None
 
 
 @dataclass(frozen=True)
@@ -43,14 +45,15 @@ class EditTool:
     summary: Callable[[dict[str, Any]], dict[str, Any]] | None = None  # what the case history keeps
     record: bool = True  # False: not a step of the case history (undo, redo)
     label: Callable[[dict[str, Any]], str] | None = None  # a title that depends on the parameters
+    long: bool = False  # True: run(labelmap, task=..., **params) reports progress and honours cancel
 
     def title_for(self, params: dict[str, Any]) -> str:
         """The title of one use ("Erase" for the brush with paint=False)."""
         return self.label(params) if self.label is not None else self.title
 
-    def apply(self, labelmap: LabelMap, **params: Any) -> EditResult:
-        """Apply the tool to `labelmap` with `params`; returns what it did."""
-        out = self.run(labelmap, **params)
+    def apply(self, labelmap: LabelMap, task: Task | None = None, **params: Any) -> EditResult:
+        """Apply the tool to `labelmap` with `params` (a long tool reports to `task`); what it did."""
+        out = self.run(labelmap, task=task, **params) if self.long else self.run(labelmap, **params)
         if isinstance(out, EditResult):
             return out
         return EditResult(self.name, out, self.message(params, out))
@@ -124,6 +127,18 @@ def _side(labelmap: LabelMap, side: str, at_cursor: bool, cursor_mm) -> float:
     from acetadesk.segmentation.sides import keep_side
 
     return keep_side(labelmap, side, float(cursor_mm[0]) if at_cursor else None)
+
+
+def _separate(labelmap: LabelMap, side: str, task: Task | None = None) -> EditResult:
+    from acetadesk.workspace.separation import run_separate
+
+    return run_separate(labelmap, side, task)
+
+
+def _take_back(labelmap: LabelMap, part: str, separation) -> int:
+    from acetadesk.workspace.separation import run_take_back
+
+    return run_take_back(labelmap, part, separation)
 
 
 def _undo(labelmap: LabelMap) -> str | None:
@@ -219,6 +234,26 @@ TOOLS: dict[str, EditTool] = {
                 "plane_x_mm": float(p["cursor_mm"][0]) if p["at_cursor"] else None,
             },
             label=lambda p: f"Keep {p.get('side', '')} side",
+        ),
+        EditTool(
+            "separate",
+            "Separate hemipelvis",
+            "Keep one hemipelvis with all its fragments; the femoral head, sacrum and other side go.",
+            _separate,
+            lambda p, n: f"Kept the {p['side']} hemipelvis ({n:,} voxels)",
+            parameters={"side": None},  # None: not chosen yet (the workspace offers a preset)
+            label=lambda p: f"Separate the {p.get('side') or ''} hemipelvis",
+            long=True,
+        ),
+        EditTool(
+            "take_back",
+            "Take back",
+            "Add a part the separation removed back to the segmentation.",
+            _take_back,
+            lambda p, n: f"Took back the {p['part']} ({n:,} voxels)",
+            context=lambda ws: {"separation": ws.separation},
+            summary=lambda p: {"part": p["part"]},
+            label=lambda p: f"Take back the {p.get('part', '')}",
         ),
         EditTool("undo", "Undo", "Undo the last edit.", _undo, lambda p, d: f"Undid: {d}", record=False),
         EditTool(

@@ -93,10 +93,10 @@ def test_a_tool_can_return_named_removed_parts_as_one_undo_step(ws, monkeypatch)
         labelmap.set_mask(mask, f"Separate: keep the {keep}")
         return EditResult("separate", 64, "Kept the large cube", removed=parts)
 
-    tool = EditTool("separate", "Separate", "Split the pieces.", split, lambda p, v: "", parameters={})
-    monkeypatch.setitem(TOOLS, "separate", tool)
+    tool = EditTool("split", "Split", "Split the pieces.", split, lambda p, v: "", parameters={})
+    monkeypatch.setitem(TOOLS, "split", tool)  # not "separate": that one is real
     ws.edit("threshold", lower_hu=500, upper_hu=BONE_UPPER_HU)
-    r = ws.edit("separate", keep="large cube")
+    r = ws.edit("split", keep="large cube")
     assert r.removed["small cube"].sum() == 8 and ws.labelmap.voxel_count == 64
     ws.edit("undo")
     assert ws.labelmap.voxel_count == 72  # the separation was one step

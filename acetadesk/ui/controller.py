@@ -36,6 +36,7 @@ from acetadesk.workspace.tools import tool_title
 log = logging.getLogger(__name__)
 
 AUTOSAVE_DELAY_MS = 800
+KEPT = "__kept__"  # a separation job's surface of the kept segmentation (shown at once)
 WARM_UP_DELAY_MS = 4000  # after the first paint (the bundle shows its window in about 3 s); a load
 # that is already running imports them itself
 
@@ -70,6 +71,7 @@ class Controller(QObject):
     status = Signal(str)
     caseChanged = Signal()
     stepDone = Signal(str)  # a workflow step finished: 'load', 'segment', 'filter', ...
+    partsChanged = Signal()  # the separation's removed parts (or their take-backs) changed
     saved = Signal(str)
 
     def __init__(self, parent: QObject | None = None) -> None:
@@ -82,6 +84,7 @@ class Controller(QObject):
         self.host.forward_to(self)
         self.ui_state_provider: Callable[[], dict] | None = None  # the window's splitters and tabs
         self.sample_seed_mm: np.ndarray | None = None
+        self._parts_shown: list[tuple[str, bool]] = []  # the separation's parts the views show
         self.lock = case_mod.SessionLock()
         self._autosave_timer = QTimer(self, singleShot=True, interval=AUTOSAVE_DELAY_MS)
         self._autosave_timer.timeout.connect(self.autosave)
@@ -95,6 +98,13 @@ class Controller(QObject):
 
     def _mask_edited(self, _labelmap: LabelMap) -> None:
         self.maskChanged.emit()
+        self._parts_maybe_changed()
+
+    def _parts_maybe_changed(self) -> None:
+        shown = [(p.name, taken) for p, taken in self.ws.removed_parts()]
+        if shown != getattr(self, "_parts_shown", []):
+            self._parts_shown = shown
+            self.partsChanged.emit()
 
     # --- jobs -----------------------------------------------------------------------------------
     @property
@@ -183,6 +193,7 @@ class Controller(QObject):
         self.ws.new_case(volume, path, series_uid, started)
         self.ws.labelmap.subscribe(weak_callback(self._mask_edited))  # type: ignore[union-attr]
         self._emit_all()
+        self._parts_maybe_changed()
         if volume.warnings:
             self.info.emit("CT loaded with warnings", "\n".join(volume.warnings))
         self.status.emit(f"CT loaded: {ws_work.describe_grid(volume)}")
@@ -205,6 +216,7 @@ class Controller(QObject):
         r.labelmap.subscribe(weak_callback(self._mask_edited))
         self.lock.update(self.ws.case_folder)
         self._emit_all()
+        self._parts_maybe_changed()
         for warning in self.ws.warnings:
             self.failed.emit("Opening the case", warning, "")
         self.status.emit(f"Opened {r.opened.case.label}")
@@ -323,14 +335,31 @@ class Controller(QObject):
         if astuple(self.ws.display) != display:  # the threshold moves the sliders to what it applies
             self.displayChanged.emit()
 
+        volume = self.ws.volume
+
+        def job(task: Task):
+            result = planned.run(task)
+            if result.removed and volume is not None:  # shown at once in 3D, in their own colours
+                result.kept_state.surfaces = ws_work.part_surfaces(result.removed, volume, task)
+                lm = planned.labelmap
+                result.kept_state.surfaces[KEPT] = (ws_work.kept_surface(lm, volume), lm.revision)
+            return result
+
         def done(result) -> None:
             self.ws.record_edit(planned, result)
+            kept = result.kept_state.surfaces.pop(KEPT, None) if result.removed else None
+            lm = planned.labelmap
+            if kept is not None and self.ws.labelmap is lm and kept[1] == lm.revision:
+                self.ws.surface_preview, self.ws.surface_revision = kept
+            self._parts_maybe_changed()
+            if result.removed:
+                self.surfaceChanged.emit()
             self.status.emit(result.message or f"{planned.title}: done")
             self.stepDone.emit("segment")
             self.preview.schedule()
             self.schedule_autosave()
 
-        return self.run_job(planned.title, lambda task: planned.run(), done)
+        return self.run_job(planned.title, job, done)
 
     def undo(self) -> None:
         """Undo the last edit (Ctrl+Z)."""
@@ -341,6 +370,14 @@ class Controller(QObject):
         """Redo the last undone edit (Ctrl+Y)."""
         if self.ws.labelmap is not None and self.ws.labelmap.can_redo and not self.working:
             self.edit("redo")
+
+    def separate(self, side: str) -> Job | None:
+        """Keep the `side` hemipelvis (one undo step); the removed parts are listed to take back."""
+        return self.edit("separate", side=side)
+
+    def take_back(self, part: str) -> Job | None:
+        """Add a part the separation removed back to the segmentation (one undo step)."""
+        return self.edit("take_back", part=part)
 
     def pick_piece_3d(self, point_mm, view_direction) -> None:
         """A click on the segmentation in the 3D view with the keep or remove tool: that piece."""

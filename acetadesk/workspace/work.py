@@ -98,6 +98,25 @@ def make_shell(
     return MadeShell(models, sections, res["report"], files)
 
 
+def part_surfaces(parts: dict[str, Any], volume: Volume, task: Task) -> dict[str, Any]:
+    """Coarse 3D surfaces of a separation's removed parts, by name (progress only: the label map
+    has already changed, so a cancel here would leave it changed without its parts shown)."""
+    from acetadesk.segmentation.preview import preview_surface
+
+    out = {}
+    for n, (name, part) in enumerate(parts.items()):
+        task.progress("3D view of the removed parts", n / max(len(parts), 1))
+        out[name] = preview_surface(part.mask, volume)
+    return out
+
+
+def kept_surface(labelmap: LabelMap, volume: Volume):
+    """The coarse 3D surface of the segmentation as it is now."""
+    from acetadesk.segmentation.preview import preview_surface
+
+    return preview_surface(np.array(labelmap.mask), volume)
+
+
 def sections_for(shell, volume: Volume):
     """Section tables of the shell for the three slice normals (None without a shell)."""
     if shell is None:

@@ -12,6 +12,7 @@ from PySide6.QtWidgets import (
     QGridLayout,
     QLabel,
     QListWidget,
+    QPushButton,
     QRadioButton,
     QVBoxLayout,
     QWidget,
@@ -70,6 +71,33 @@ class SegmentPanel(QWidget):
         )
         self.apply.clicked.connect(self._apply_threshold)
         bl.addWidget(row(self.preview, self.apply))
+        lay.addWidget(box)
+
+        box, bl = group(
+            "Separate (one click)",
+            "Keep one hemipelvis with all its fragments; the femoral head, sacrum and other side go",
+        )
+        self.side_right = QRadioButton("Patient's right")
+        self.side_left = QRadioButton("Patient's left")
+        self.side_right.setObjectName("separate_side_right")
+        self.side_left.setObjectName("separate_side_left")
+        self.side_right.setChecked(True)
+        self.side_right.toggled.connect(self._side_chosen)
+        bl.addWidget(row(self.side_right, self.side_left, stretch=True))
+        self.separate = button(
+            "Separate the right hemipelvis",
+            "Keep this hemipelvis; the removed parts show faint in 3D and can be taken back (one undo step)",
+            name="button_separate",
+        )
+        self.separate.clicked.connect(self._separate)
+        bl.addWidget(self.separate)
+        self.parts_box = QWidget()
+        self.parts_box.setObjectName("separation_parts")
+        self.parts_layout = QVBoxLayout(self.parts_box)
+        self.parts_layout.setContentsMargins(0, 0, 0, 0)
+        self.parts_layout.setSpacing(2)
+        self.part_rows: dict[str, tuple[QLabel, QPushButton]] = {}
+        bl.addWidget(self.parts_box)
         lay.addWidget(box)
 
         box, bl = group("Pieces (islands)", "Pieces touching only at an edge or corner stay apart")
@@ -176,6 +204,8 @@ class SegmentPanel(QWidget):
         controller.busyChanged.connect(self.refresh)
         controller.caseChanged.connect(self._mirror_threshold)
         controller.caseChanged.connect(self.refresh_parameters)
+        controller.volumeChanged.connect(self.refresh_parameters)
+        controller.partsChanged.connect(self.refresh_parts)
 
     # --- the tools' settings live in the workspace; these widgets mirror them ---------------------
     def _parameters_edited(self, *_args) -> None:
@@ -185,8 +215,41 @@ class SegmentPanel(QWidget):
         c.set_tool_parameters("small_islands", min_mm3=float(self.min_mm3.value()))
         c.set_tool_parameters("side", at_cursor=self.at_cursor.isChecked())
 
+    def _chosen_side(self) -> str:
+        return "left" if self.side_left.isChecked() else "right"
+
+    def _side_chosen(self, *_args) -> None:
+        self.separate.setText(f"Separate the {self._chosen_side()} hemipelvis")
+
+    def _separate(self) -> None:
+        self.c.separate(self._chosen_side())  # the choice is saved with the case
+
+    def refresh_parts(self) -> None:
+        """The separation's removed parts, each with its volume and "Take back" (or taken back)."""
+        while self.parts_layout.count():
+            item = self.parts_layout.takeAt(0)
+            if item.widget() is not None:
+                item.widget().deleteLater()
+        self.part_rows = {}
+        for part, taken in self.c.ws.removed_parts():
+            text = QLabel(f"{part.describe()} {'taken back' if taken else 'removed'}")
+            text.setObjectName(f"separated_{part.label}")
+            back = button("Take back", f"Add the {part.name} back to the segmentation (one undo step)")
+            back.setObjectName(f"take_back_{part.label}")
+            back.setProperty("taken", taken)
+            back.setEnabled(not taken and not self.c.working)
+            back.clicked.connect(lambda _on=False, name=part.name: self.c.take_back(name))
+            self.parts_layout.addWidget(row(text, back, stretch=True))
+            self.part_rows[part.name] = (text, back)
+
     def refresh_parameters(self) -> None:
         """Show the tools' settings of the open case (a reopened case brings its own)."""
+        side = self.c.ws.separation_side()
+        for widget, on in ((self.side_right, side == "right"), (self.side_left, side == "left")):
+            widget.blockSignals(True)
+            widget.setChecked(on)
+            widget.blockSignals(False)
+        self._side_chosen()
         p = self.c.tool_parameters
         for widget, value in (
             (self.radius, p["brush"]["radius_mm"]),
@@ -271,6 +334,9 @@ class SegmentPanel(QWidget):
         self.undo.setEnabled(bool(lm and lm.can_undo) and not busy)
         self.redo.setEnabled(bool(lm and lm.can_redo) and not busy)
         self.apply.setEnabled(lm is not None and not busy)
+        self.separate.setEnabled(bool(lm and lm.voxel_count) and not busy)
+        for _text, back in self.part_rows.values():
+            back.setEnabled(not busy and back.property("taken") is not True)
         if lm is None:
             return
         self.history.clear()

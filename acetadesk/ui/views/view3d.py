@@ -18,6 +18,7 @@ STALE = (0.55, 0.55, 0.55)
 CLICK_SLOP_PX = 4  # a press and release closer than this is a click, not a drag
 CT_BONE = (0.74, 0.72, 0.67)  # the unsegmented CT: greyer than the segmentation
 BED = (0.35, 0.45, 0.6)
+REMOVED_OPACITY = 0.25  # a separation's removed parts: visible, clearly not the model
 
 
 def _shading(mesh) -> dict:
@@ -64,6 +65,8 @@ class View3D(QWidget):
         self._refresh_timer.timeout.connect(self.refresh_case)
         controller.surfaceChanged.connect(self._refresh_timer.start)
         controller.modelsChanged.connect(self._refresh_timer.start)
+        controller.partsChanged.connect(self._refresh_timer.start)
+        self._part_actors: list[str] = []
         controller.volumeChanged.connect(self._new_volume)
         # the crop box as a box to drag in 3D while the crop tool is on, the same box as on the slices
         self._box_widget = None
@@ -94,8 +97,9 @@ class View3D(QWidget):
         p.remove_actor("segmentation", render=False)
         p.remove_actor("shell", render=False)
         p.remove_actor("ct_preview", render=False)
-        for name in ("bed", "build", "placed", "validated"):
+        for name in ("bed", "build", "placed", "validated", *self._part_actors):
             p.remove_actor(name, render=False)
+        self._part_actors = self._show_removed_parts() if shell is None else []
         if seg is not None and seg.n_points:
             p.add_mesh(
                 seg,
@@ -140,6 +144,30 @@ class View3D(QWidget):
             self._camera_set = True
         self._shown = shown
         p.render()
+
+    def _show_removed_parts(self) -> list[str]:
+        """What the separation removed (and was not taken back): faint, each in its own colour,
+        drawn as a see-through skin so that it never reads as part of the model."""
+        from acetadesk.workspace.separation import PART_COLOURS
+
+        sep = self.c.ws.separation
+        names = []
+        for part, taken in self.c.ws.removed_parts():
+            mesh = sep.surfaces.get(part.name) if sep is not None else None
+            if taken or mesh is None or not mesh.n_points:
+                continue
+            name = f"removed_{part.label}"
+            self.plotter.add_mesh(
+                mesh,
+                color=PART_COLOURS.get(part.label, STALE),
+                opacity=REMOVED_OPACITY,
+                name=name,
+                smooth_shading=True,
+                reset_camera=False,
+                render=False,
+            )
+            names.append(name)
+        return names
 
     def _set_hint(self, what: str) -> None:
         """The line at the top left: what the view shows (when it needs saying) and how to move it."""

@@ -228,8 +228,9 @@ class SegmentPanel(QWidget):
         """The separation's removed parts, each with its volume and "Take back" (or taken back)."""
         while self.parts_layout.count():
             item = self.parts_layout.takeAt(0)
-            if item.widget() is not None:
-                item.widget().deleteLater()
+            old = item.widget() if item is not None else None
+            if old is not None:
+                old.deleteLater()
         self.part_rows = {}
         for part, taken in self.c.ws.removed_parts():
             text = QLabel(f"{part.describe()} {'taken back' if taken else 'removed'}")
@@ -245,10 +246,10 @@ class SegmentPanel(QWidget):
     def refresh_parameters(self) -> None:
         """Show the tools' settings of the open case (a reopened case brings its own)."""
         side = self.c.ws.separation_side()
-        for widget, on in ((self.side_right, side == "right"), (self.side_left, side == "left")):
-            widget.blockSignals(True)
-            widget.setChecked(on)
-            widget.blockSignals(False)
+        for radio, on in ((self.side_right, side == "right"), (self.side_left, side == "left")):
+            radio.blockSignals(True)
+            radio.setChecked(on)
+            radio.blockSignals(False)
         self._side_chosen()
         p = self.c.tool_parameters
         for widget, value in (

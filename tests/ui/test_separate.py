@@ -38,8 +38,10 @@ def test_separate_lists_the_removed_parts_takes_one_back_and_undoes(window, sepa
     thresholded = np.array(c.labelmap.mask)
 
     d.qtbot.mouseClick(panel.findChild(QRadioButton, "separate_side_left"), Qt.MouseButton.LeftButton)
-    d.qtbot.mouseClick(panel.findChild(QRadioButton, "separate_side_right"), Qt.MouseButton.LeftButton)
     button = panel.findChild(QPushButton, "button_separate")
+    assert button.text() == "Separate the left hemipelvis"
+    assert c.tool_parameters["separate"]["side"] == "left"  # the choice is saved with the case
+    d.qtbot.mouseClick(panel.findChild(QRadioButton, "separate_side_right"), Qt.MouseButton.LeftButton)
     assert button.text() == "Separate the right hemipelvis"
     d.qtbot.mouseClick(button, Qt.MouseButton.LeftButton)
     d.wait(lambda: not c.busy and bool(panel.part_rows), 120, "the separation")

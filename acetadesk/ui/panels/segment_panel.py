@@ -219,6 +219,10 @@ class SegmentPanel(QWidget):
         return "left" if self.side_left.isChecked() else "right"
 
     def _side_chosen(self, *_args) -> None:
+        self._show_side()
+        self.c.set_tool_parameters("separate", side=self._chosen_side())  # saved with the case
+
+    def _show_side(self) -> None:
         self.separate.setText(f"Separate the {self._chosen_side()} hemipelvis")
 
     def _separate(self) -> None:
@@ -250,7 +254,7 @@ class SegmentPanel(QWidget):
             radio.blockSignals(True)
             radio.setChecked(on)
             radio.blockSignals(False)
-        self._side_chosen()
+        self._show_side()
         p = self.c.tool_parameters
         for widget, value in (
             (self.radius, p["brush"]["radius_mm"]),

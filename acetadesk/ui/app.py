@@ -25,7 +25,8 @@ def log_file() -> Path:
 
 
 def setup_logging() -> None:
-    """Log warnings and errors of the session to `log_file()` (rotated at 2 MB)."""
+    """Log warnings and errors of the session to `log_file()` (rotated at 2 MB); the libraries'
+    loggers and warnings (pydicom, ITK...) go there too, never to the terminal."""
     global _handler
     if _handler is not None:
         return
@@ -36,6 +37,9 @@ def setup_logging() -> None:
     _handler.setLevel(logging.INFO)
     logging.getLogger("acetadesk").addHandler(_handler)
     logging.getLogger("acetadesk").setLevel(logging.INFO)
+    from acetadesk.library_logs import route_library_logs
+
+    route_library_logs(_handler)
 
 
 def _excepthook(kind, value, tb) -> None:

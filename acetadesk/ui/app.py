@@ -3,43 +3,25 @@
 from __future__ import annotations
 
 import logging
-import logging.handlers
 import sys
 import traceback
-from pathlib import Path
 
 from PySide6.QtCore import QTimer
 from PySide6.QtWidgets import QApplication
 
-from acetadesk.paths import user_data_dir
+from acetadesk import logs
+from acetadesk.logs import log_file
 from acetadesk.ui import gc_guard
 
-_handler: logging.Handler | None = None
+__all__ = ["log_file", "make_app", "open_main_window", "run", "run_monitor", "setup_logging"]
 
-
-def log_file() -> Path:
-    """The program's log (no patient data is ever logged)."""
-    folder = user_data_dir() / "logs"
-    folder.mkdir(parents=True, exist_ok=True)
-    return folder / "acetadesk-ui.log"
+_handler: logging.Handler | None = None  # the window's log file handler, once set up
 
 
 def setup_logging() -> None:
-    """Log warnings and errors of the session to `log_file()` (rotated at 2 MB); the libraries'
-    loggers and warnings (pydicom, ITK...) go there too, never to the terminal."""
+    """Log the session (and the libraries' records) to `log_file()`: `acetadesk.logs`."""
     global _handler
-    if _handler is not None:
-        return
-    _handler = logging.handlers.RotatingFileHandler(
-        log_file(), maxBytes=2_000_000, backupCount=3, encoding="utf-8"
-    )
-    _handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
-    _handler.setLevel(logging.INFO)
-    logging.getLogger("acetadesk").addHandler(_handler)
-    logging.getLogger("acetadesk").setLevel(logging.INFO)
-    from acetadesk.library_logs import route_library_logs
-
-    route_library_logs(_handler)
+    _handler = logs.setup_logging("acetadesk-ui")
 
 
 def _excepthook(kind, value, tb) -> None:

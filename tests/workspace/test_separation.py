@@ -115,3 +115,5 @@ def test_the_side_preset_is_the_last_choice_else_the_crosshairs_side():
     assert ws.separation_side() == "right"
     ws.set_tool_parameters("separate", side="left")
     assert ws.separation_side() == "left"
+    payload = ws.save_payload()  # saved with the case like the other tools' settings
+    assert payload.case.ui_state["tool_parameters"]["separate"] == {"side": "left"}

@@ -256,7 +256,9 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     from acetadesk.printing.simulator import SimulatedUM2, SimulatorConfig
 
     # fast clock and a fast wire (the real UM2+ runs at 250000 baud): the job's 25k lines take seconds
-    SimulatedUM2(SimulatorConfig(time_scale=0.0002, baudrate=4_000_000, reset_time_s=0.05), name="uiworkflow")
+    sim = SimulatedUM2(
+        SimulatorConfig(time_scale=0.0002, baudrate=4_000_000, reset_time_s=0.05), name="uiworkflow"
+    )
     pp.port.setEditText(SIMULATED_PRINTER)
     qtbot.mouseClick(pp.connect, Qt.MouseButton.LeftButton)
     d.wait(lambda: pr.printer_state == "ready", 30, "the printer to connect")
@@ -268,12 +270,16 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     d.wait(lambda: pr.job_progress is not None and pr.job_progress.lines_acked > 200, 60, "progress")
     qtbot.mouseClick(room.pause, Qt.MouseButton.LeftButton)
     d.wait(lambda: pr.printer_state == "paused", 30, "the pause")
-    assert room.resume.isEnabled() and not room.pause.isEnabled()
+    d.wait(lambda: room.resume.isEnabled() and not room.pause.isEnabled(), 10, "the room's buttons")
     w.go_to("room")
     assert w.center.currentWidget() is room
+
     # The plot shows the heating up to the latest reading, not just the first one.
-    hot = [x[1] for x in pr.temperature_log if x[1] is not None]
-    assert len(hot) >= 2 and max(hot) > min(hot) + 5  # heating up from room temperature
+    def heating() -> bool:  # heating up from room temperature (a reading every few seconds)
+        hot = [x[1] for x in pr.temperature_log if x[1] is not None]
+        return len(hot) >= 2 and max(hot) > min(hot) + 5
+
+    d.wait(heating, 60, "the plot to show the heating up")
 
     def plotted_latest() -> bool:
         ys = room.hotend.getData()[1]
@@ -282,9 +288,18 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
 
     d.wait(plotted_latest, 5, "the plot to catch up")
     d.shot("10_print_room_paused")
-    at_pause = pr.job_progress.lines_acked
-    qtbot.wait(300)
-    assert pr.job_progress.lines_acked <= at_pause + 8  # nothing of the job while paused (only parking)
+
+    def job_lines() -> int:  # what the printer ran of the job (temperature polls aside)
+        return sum(1 for c in sim.job_commands() if c != "M105")
+
+    def polls() -> int:
+        return sum(1 for _n, c in sim.executed if c == "M105")
+
+    at_pause, acked, polled = job_lines(), pr.job_progress.lines_acked, polls()
+    # the window goes on polling temperatures while paused: two more polls prove time went by ...
+    d.wait(lambda: polls() >= polled + 2, 30, "two temperature polls while paused")
+    assert job_lines() == at_pause  # ... and no job line was sent meanwhile
+    assert pr.job_progress.lines_acked == acked
     qtbot.mouseClick(room.resume, Qt.MouseButton.LeftButton)
     d.wait(lambda: pr.printer_state == "printing", 30, "the resume")
     ended: list[str] = []

@@ -117,3 +117,17 @@ def test_the_side_preset_is_the_last_choice_else_the_crosshairs_side():
     assert ws.separation_side() == "left"
     payload = ws.save_payload()  # saved with the case like the other tools' settings
     assert payload.case.ui_state["tool_parameters"]["separate"] == {"side": "left"}
+
+
+def test_a_cancelled_separation_changes_nothing(ws):
+    from acetadesk.errors import Cancelled
+    from acetadesk.progress import Task
+
+    stages: list[str] = []
+    task = Task(progress=lambda stage, f: stages.append(stage))
+    task.cancel.cancel()  # the user pressed Esc: the core stops at its first report
+    before = np.array(ws.labelmap.mask)
+    steps = len(ws.labelmap.history())
+    with pytest.raises(Cancelled):
+        ws.plan_edit("separate", side="right").run(task)
+    assert stages and np.array_equal(ws.labelmap.mask, before) and len(ws.labelmap.history()) == steps

@@ -13,6 +13,8 @@ demo: setup
 test: setup
 	$(BIN)/ruff check acetadesk tests bench scripts packaging
 	$(BIN)/ruff format --check acetadesk tests bench scripts packaging
+	$(BIN)/lint-imports
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
 
 test-fast: setup
@@ -24,6 +26,8 @@ lock: setup
 lint: setup
 	$(BIN)/ruff check acetadesk tests bench scripts packaging
 	$(BIN)/ruff format --check acetadesk tests bench scripts packaging
+	$(BIN)/lint-imports
+	$(BIN)/mypy
 
 bench: setup
 	$(BIN)/python bench/run_all.py

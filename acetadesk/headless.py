@@ -9,6 +9,7 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyvista as pv
@@ -49,6 +50,8 @@ class PipelineOutcome:
     segmented: pv.PolyData
     result: FilterResult
     timings_s: dict[str, float] = field(default_factory=dict)
+    separation: Any = None
+    """The `SeparationResult` when a side was separated (`SegmentationOptions.side`), else None."""
 
 
 def _missing_label_message(labels: np.ndarray, wanted: int) -> str:
@@ -63,8 +66,9 @@ def _missing_label_message(labels: np.ndarray, wanted: int) -> str:
     )
 
 
-def segment(volume: Volume, options: SegmentationOptions, task: Task | None = None) -> LabelMap:
-    """Threshold (or take a label volume), crop, then keep the seed's piece or all large pieces."""
+def segment(volume: Volume, options: SegmentationOptions, task: Task | None = None) -> tuple[LabelMap, Any]:
+    """Threshold (or take a label volume), crop, separate a side, then keep the seed's piece or all
+    large pieces; returns the label map and the `SeparationResult` (None when no side was asked)."""
     task = task or Task()
     labelmap = LabelMap(volume)
     task.report("segment", 0.0)
@@ -92,17 +96,18 @@ def segment(volume: Volume, options: SegmentationOptions, task: Task | None = No
     if options.crop_mm is not None:
         crop.crop_to_box(labelmap, options.crop_mm)
     task.report("segment", 0.5)
+    separation = None
     if options.side is not None and options.seed_mm is None and options.mask is None:
         from acetadesk.segmentation.separate import apply_separation, separate_hemipelvis
 
-        labelmap.separation = separate_hemipelvis(volume, labelmap.mask, options.side, task=task)
-        apply_separation(labelmap, labelmap.separation)
+        separation = separate_hemipelvis(volume, labelmap.mask, options.side, task=task)
+        apply_separation(labelmap, separation)
     if options.seed_mm is not None:  # one piece is kept: no small islands are left to remove
         islands.keep_island_at(labelmap, np.asarray(options.seed_mm, dtype=float))
     elif options.min_island_mm3 > 0:
         islands.remove_small_islands(labelmap, options.min_island_mm3)
     task.report("segment", 1.0)
-    return labelmap
+    return labelmap, separation
 
 
 def run_pipeline(
@@ -112,7 +117,7 @@ def run_pipeline(
     task = task or Task()
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    labelmap = segment(volume, options, task)
+    labelmap, separation = segment(volume, options, task)
     timings["segmentation"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     segmented = extract_surface(labelmap.mask, volume)
@@ -124,7 +129,7 @@ def run_pipeline(
     t0 = time.perf_counter()
     result = SurfaceFilter(parameters).run(segmented, task)
     timings["filter"] = time.perf_counter() - t0
-    return PipelineOutcome(labelmap, segmented, result, timings)
+    return PipelineOutcome(labelmap, segmented, result, timings, separation)
 
 
 def write_outputs(
@@ -151,7 +156,7 @@ def write_outputs(
         "acetadesk_version": __version__,
         "source": source,
         "segmentation": {
-            "separation": sep.report() if (sep := getattr(outcome.labelmap, "separation", None)) else None,
+            "separation": outcome.separation.report() if outcome.separation is not None else None,
             "voxels": outcome.labelmap.voxel_count,
             "volume_mm3": round(outcome.labelmap.volume_mm3, 1),
             "edits": outcome.labelmap.history(),

@@ -272,8 +272,8 @@ def cmd_filter(args: argparse.Namespace) -> int:
         Path(args.intermediates) if args.intermediates else None,
     )
     if not args.quiet:
-        if (separation := getattr(outcome.labelmap, "separation", None)) is not None:
-            print(f"separation: {separation.summary()}")
+        if outcome.separation is not None:
+            print(f"separation: {outcome.separation.summary()}")
         print(_summary(report))
         print(f"wrote {out}")
     return 0

@@ -17,6 +17,7 @@ import numpy as np
 from acetadesk.errors import SegmentationError
 from acetadesk.progress import Task
 from acetadesk.segmentation.labelmap import Change, LabelMap
+from acetadesk.workspace.edit_result import EditResult
 
 SIDES = ("right", "left")
 DISPLAY_NAMES = {2: "femoral head", 3: "sacrum/spine", 4: "other hemipelvis", 5: "other (table, metal)"}
@@ -82,7 +83,6 @@ class Separation:
 def run_separate(labelmap: LabelMap, side: str, task: Task | None = None):
     """Keep the `side` hemipelvis as one undo step; an EditResult with the removed parts."""
     from acetadesk.segmentation.separate import apply_separation, separate_hemipelvis
-    from acetadesk.workspace.tools import EditResult
 
     if side not in SIDES:
         raise SegmentationError(f"Choose the side to keep (left or right), not {side!r}.")

@@ -18,17 +18,7 @@ import numpy as np
 
 from acetadesk.progress import Task
 from acetadesk.segmentation.labelmap import LabelMap
-
-
-@dataclass
-class EditResult:
-    """What one edit did: its figure, a sentence for the user, and named parts it took out."""
-
-    tool: str
-    value: Any = None
-    message: str = ""
-    removed: dict[str, Any] = field(default_factory=dict)  # e.g. {"femoral head": RemovedPart}
-    kept_state: Any = None  # what the workspace keeps of this edit (a `Separation`), or None
+from acetadesk.workspace.edit_result import EditResult
 
 
 @dataclass(frozen=True)

@@ -101,7 +101,7 @@ def make_shell(
 def part_surfaces(parts: dict[str, Any], volume: Volume, task: Task) -> dict[str, Any]:
     """Coarse 3D surfaces of a separation's removed parts, by name (progress only: the label map
     has already changed, so a cancel here would leave it changed without its parts shown)."""
-    from acetadesk.segmentation.preview import preview_surface
+    from acetadesk.surface.preview import preview_surface
 
     out = {}
     for n, (name, part) in enumerate(parts.items()):
@@ -112,7 +112,7 @@ def part_surfaces(parts: dict[str, Any], volume: Volume, task: Task) -> dict[str
 
 def kept_surface(labelmap: LabelMap, volume: Volume):
     """The coarse 3D surface of the segmentation as it is now."""
-    from acetadesk.segmentation.preview import preview_surface
+    from acetadesk.surface.preview import preview_surface
 
     return preview_surface(np.array(labelmap.mask), volume)
 

@@ -8,10 +8,9 @@ file); long work shows in the status bar with its stage and a Cancel button.
 from __future__ import annotations
 
 import logging
-import time
 from pathlib import Path
 
-from PySide6.QtCore import QCoreApplication, QDateTime, Qt
+from PySide6.QtCore import QDateTime, Qt
 from PySide6.QtGui import QAction, QKeySequence, QShortcut
 from PySide6.QtWidgets import (
     QFileDialog,
@@ -745,11 +744,7 @@ class MainWindow(QMainWindow):
             ):
                 e.ignore()
                 return
-            self.printing.cancel_print()
-            deadline = time.monotonic() + 10
-            while self.printing.printing and time.monotonic() < deadline:
-                QCoreApplication.processEvents()
-                time.sleep(0.02)
+            self.printing.cancel_and_wait()
         self._closing_ok = True
         self.save_settings()
         try:

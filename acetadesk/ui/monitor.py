@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
-from PySide6.QtCore import QCoreApplication
 from PySide6.QtWidgets import QMainWindow, QMessageBox
 
 from acetadesk.ui.panels.printroom_panel import PrintRoomPanel
@@ -43,11 +40,7 @@ class MonitorWindow(QMainWindow):
             ):
                 e.ignore()
                 return
-            self.printing.cancel_print()
-            deadline = time.monotonic() + 10
-            while self.printing.printing and time.monotonic() < deadline:
-                QCoreApplication.processEvents()
-                time.sleep(0.02)
+            self.printing.cancel_and_wait()
         if self.own:
             self.printing.shutdown()
         super().closeEvent(e)

@@ -507,6 +507,16 @@ class PrintController(QObject):
             self.session.schedule_autosave()
         self.jobsChanged.emit()
 
+    def cancel_and_wait(self, timeout_s: float = 10.0) -> None:
+        """Cancel the print safely and keep the window alive until it has stopped (before closing)."""
+        from PySide6.QtCore import QCoreApplication
+
+        self.cancel_print()
+        deadline = time.monotonic() + timeout_s
+        while self.printing and time.monotonic() < deadline:
+            QCoreApplication.processEvents()
+            time.sleep(0.02)
+
     def pause(self) -> None:
         """Pause the print (head parked, heaters on)."""
         self._control("pause")

@@ -112,7 +112,8 @@ class SeparationResult:
 
 
 def _factors(spacing_zyx: tuple[float, float, float]) -> tuple[int, int, int]:
-    return tuple(max(1, round(WORKING_SPACING_MM / s)) for s in spacing_zyx)  # type: ignore[return-value]
+    # 1 mm stays 1 mm (a 1.5 mm joint must stay visible); 0.75-0.9 mm go to two voxels
+    return tuple(max(1, int(WORKING_SPACING_MM / s + 0.25)) for s in spacing_zyx)  # type: ignore[return-value]
 
 
 def _pool(array: np.ndarray, f: tuple[int, int, int], how: str) -> np.ndarray:

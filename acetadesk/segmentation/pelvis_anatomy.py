@@ -18,7 +18,7 @@ SYMMETRY_MIN_SCORE = 0.45
 """Overlap of the bone with its mirror image below which the image is taken to hold one side only."""
 BILATERAL_BALANCE = 0.7
 """The shorter half of a whole pelvis reaches at least this share as far from the midline."""
-HEAD_MIN_RADIUS_MM = 18.0
+HEAD_MIN_RADIUS_MM = 17.0
 HEAD_MAX_RADIUS_MM = 34.0
 HEAD_MIN_SOLID_MM = 12.0
 """A femoral head (marrow filled) is at least this deep at its centre."""

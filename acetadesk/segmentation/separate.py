@@ -51,6 +51,8 @@ METAL_NEAR_HIP_MM = 40.0
 MIN_HEMIPELVIS_CM3 = 20.0
 DENSITY_LOW_HU, DENSITY_HIGH_HU = 250.0, 1000.0
 DENSITY_WEIGHT_MM = 4.0
+MARROW_HU = 100.0
+"""Cancellous bone of a femoral head counts as bone when the head is looked for, even below the threshold."""
 """How much dense (cortical) bone counts against thin bone in the watershed relief, in mm of depth."""
 
 
@@ -177,7 +179,11 @@ def separate_hemipelvis(
     bone = _pool(m_crop, f, "mean") >= 0.5
     metal = _pool(metal_crop, f, "max") if metal_crop.any() else np.zeros_like(bone)
     bone &= ~metal
-    density = np.clip((_pool(ct_crop, f, "mean") - DENSITY_LOW_HU) / (DENSITY_HIGH_HU - DENSITY_LOW_HU), 0, 1)
+    mean_hu = _pool(ct_crop, f, "mean")
+    density = np.clip((mean_hu - DENSITY_LOW_HU) / (DENSITY_HIGH_HU - DENSITY_LOW_HU), 0, 1)
+    # the femoral head's marrow is often below the bone threshold: look for the head in all bone
+    marrow = (mean_hu >= MARROW_HU) & ~metal
+    del mean_hu
     timings["prepare"] = time.perf_counter() - t0
     task.report("separate", 0.15)
 
@@ -204,9 +210,9 @@ def separate_hemipelvis(
     task.report("separate", 0.3)
 
     t0 = time.perf_counter()
-    markers, heads = _markers(bone, spacing, midline, side, seed_work)
+    markers, heads = _markers(bone, marrow, spacing, midline, side, seed_work)
     if not midline.bilateral:
-        _check_lone_side(heads.get(side), side)
+        _check_lone_side(bone, spacing, heads.get(side), side)
     timings["landmarks"] = time.perf_counter() - t0
     task.report("separate", 0.5)
 
@@ -277,11 +283,17 @@ def _check_pelvis(bone: np.ndarray, spacing: np.ndarray, midline: Midline, side:
             )
 
 
-def _check_lone_side(head: FemoralHead | None, side: str) -> None:
-    """With one hemipelvis in view, refuse the other side: its cup faces the midline it lies away from."""
+def _check_lone_side(bone: np.ndarray, spacing: np.ndarray, head: FemoralHead | None, side: str) -> None:
+    """With one hemipelvis in view, refuse the other side: its ilium and sacrum lie medial of the hip."""
     if head is None:
-        return  # no cup to tell by: trust the user's side
-    lone = "right" if head.dome_zyx[2] > 0 else "left"  # the cup's dome points medially
+        return  # no hip to tell by: trust the user's side
+    above = bone.copy()
+    above[: int(head.centre_zyx[0]) + 1] = False
+    above &= ~_ball(bone.shape, head.centre_zyx, spacing, head.split_radius_mm + 15.0)
+    if not above.any():
+        return
+    medial_x = float(np.argwhere(above)[:, 2].mean())
+    lone = "right" if medial_x > head.centre_zyx[2] else "left"
     if lone != side:
         raise SegmentationError(
             f"this CT holds only a {lone} hemipelvis: there is nothing to keep on the {side} side; "
@@ -306,10 +318,11 @@ def _lateral_mm(shape, spacing, midline: Midline, side: str) -> np.ndarray:
     return x if side == "left" else -x
 
 
-def _markers(bone, spacing, midline: Midline, side: str, seed_work):
+def _markers(bone, marrow, spacing, midline: Midline, side: str, seed_work):
     """Marker image (uint8 labels 1-4 on the working grid) and the femoral heads found per side."""
     markers = np.zeros(bone.shape, dtype=np.uint8)
-    solid = solid_bone_edt(bone, spacing)
+    head_bone = bone | marrow
+    solid = solid_bone_edt(head_bone, spacing)
     z_mm = np.arange(bone.shape[0]) * spacing[0]
     y_idx = np.flatnonzero(bone.any(axis=(0, 2)))
     y_lo, y_hi = y_idx[0], y_idx[-1]
@@ -318,7 +331,7 @@ def _markers(bone, spacing, midline: Midline, side: str, seed_work):
     for s in sides:
         lat = _lateral_mm(bone.shape, spacing, midline, s)[None, None, :]
         region = np.broadcast_to(lat > 45.0, bone.shape)
-        head = find_femoral_head(bone, solid, spacing, region)
+        head = find_femoral_head(head_bone, solid, spacing, region)
         heads[s] = head
         label = HEMIPELVIS if s == side else OTHER_HEMIPELVIS
         ilium = bone & (lat > ILIUM_MIN_LATERAL_MM)
@@ -331,8 +344,15 @@ def _markers(bone, spacing, midline: Midline, side: str, seed_work):
         else:
             reach = float(lat[0, 0][bone.any(axis=(0, 1)) & (lat[0, 0] > 0)].max(initial=0.0))
             ilium &= lat > max(ILIUM_MIN_LATERAL_MM, 0.6 * reach)
+        if head is not None and midline.bilateral:  # the pubis beside the symphysis, in front
+            cz = head.centre_zyx[0] * spacing[0]
+            level = ((z_mm > cz - head.radius_mm - 40.0) & (z_mm < cz + 10.0))[:, None, None]
+            ys = np.flatnonzero((bone & level).any(axis=(0, 2)))
+            front = (np.arange(bone.shape[1]) < ys[0] + 0.3 * (ys[-1] - ys[0]))[None, :, None]
+            pubis = bone & front & level & (lat > 6.0) & (lat < 35.0)
+            markers[pubis & (markers == 0)] = label
         ilium = ndimage.binary_erosion(ilium, iterations=1) | (ilium & ~ndimage.binary_erosion(bone))
-        markers[ilium & (markers == 0)] = label
+        markers[_largest_pieces(ilium) & (markers == 0)] = label
     # the sacrum: bone on the midline, behind the anterior third (the pubis lies in front)
     lat = _lateral_mm(bone.shape, spacing, midline, side)[None, None, :]
     if midline.bilateral:
@@ -355,6 +375,18 @@ def _markers(bone, spacing, midline: Midline, side: str, seed_work):
         ball = _ball(bone.shape, seed_work, spacing, 4.0) & bone
         markers[ball] = HEMIPELVIS
     return markers, heads
+
+
+def _largest_pieces(mask: np.ndarray, share: float = 0.3) -> np.ndarray:
+    """The largest piece of `mask` and those at least `share` of its size (the ilium, not a rib)."""
+    lab, n = ndimage.label(mask)
+    if n <= 1:
+        return mask
+    sizes = np.bincount(lab.ravel())
+    sizes[0] = 0
+    keep = sizes >= share * sizes.max()
+    keep[0] = False
+    return keep[lab]
 
 
 def _flood(
@@ -417,11 +449,24 @@ def _assign_loose_pieces(bone: np.ndarray, labels: np.ndarray, spacing: np.ndarr
     ids = np.unique(pieces[loose])
     where = ndimage.minimum_position(dist, pieces, ids)
     lookup = np.zeros(n + 1, dtype=np.uint8)
-    for pid, pos in zip(ids, where, strict=True):  # each loose piece goes whole to its nearest bone
-        lookup[pid] = nearest[pos] if dist[pos] <= FAR_PIECE_MM else OTHER
+    # a hemipelvis has nothing above its crest: loose pieces up there are ribs or calcifications
+    top = {lab: _top_slice(anchored & (labels == lab)) for lab in (HEMIPELVIS, OTHER_HEMIPELVIS)}
+    bottom = ndimage.minimum(np.arange(bone.shape[0])[:, None, None] * np.ones_like(pieces), pieces, ids)
+    for pid, pos, low in zip(
+        ids, where, bottom, strict=True
+    ):  # each loose piece goes whole to its nearest bone
+        lab = int(nearest[pos]) if dist[pos] <= FAR_PIECE_MM else OTHER
+        if lab in top and low > top[lab]:
+            lab = OTHER
+        lookup[pid] = lab
     out = labels.copy()
     out[loose] = lookup[pieces[loose]]
     return out
+
+
+def _top_slice(mask: np.ndarray) -> int:
+    rows = np.flatnonzero(mask.any(axis=(1, 2)))
+    return int(rows[-1]) if rows.size else -1
 
 
 def _favour_hemipelvis(labels: np.ndarray) -> np.ndarray:

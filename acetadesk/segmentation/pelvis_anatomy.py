@@ -65,15 +65,14 @@ def find_midline(bone: np.ndarray, spacing_zyx: np.ndarray) -> Midline:
         return Midline(nx / 2.0, 0.0, False)
     lo, hi = cols[0], cols[-1]
     total = float(coarse.sum())
-    best, best_s = 0.0, lo + hi
+    # overlap with the mirror about every plane at once: a correlation along x (by FFT)
+    n = 2 * nx
+    spectrum = (np.fft.rfft(coarse, n=n, axis=2) * np.fft.rfft(tolerant, n=n, axis=2)).sum(axis=(0, 1))
+    overlap = np.fft.irfft(spectrum, n=n)
     span = hi - lo
-    for s in range(int(lo + hi - 0.6 * span), int(lo + hi + 0.6 * span) + 1):
-        x = np.arange(max(0, s - nx + 1), min(nx, s + 1))
-        if x.size == 0:
-            continue
-        score = float((coarse[:, :, x] * tolerant[:, :, s - x]).sum())
-        if score > best:
-            best, best_s = score, s
+    first, last = max(0, int(lo + hi - 0.6 * span)), min(n - 1, int(lo + hi + 0.6 * span))
+    best_s = first + int(np.argmax(overlap[first : last + 1]))
+    best = float(overlap[best_s])
     symmetry = best / max(total, 1.0)
     x0 = best_s / 2.0
     # both halves must reach as far out: a lone hemipelvis mirrors onto itself about its own cup
@@ -207,7 +206,7 @@ def find_femoral_head(
     dome /= np.linalg.norm(dome) + 1e-9
     angles = np.degrees(np.arccos(np.clip(dirs[gap] @ dome, -1, 1)))
     coverage = float(np.percentile(angles, 95)) + 8.0
-    return FemoralHead(centre_idx, float(radius), split, dome, min(coverage, 110.0), share)
+    return FemoralHead(centre_idx, float(radius), split, dome, min(coverage, 100.0), share)
 
 
 def solid_bone_edt(bone: np.ndarray, spacing_zyx: np.ndarray) -> np.ndarray:

@@ -51,6 +51,7 @@ METAL_NEAR_HIP_MM = 40.0
 MIN_HEMIPELVIS_CM3 = 20.0
 DENSITY_LOW_HU, DENSITY_HIGH_HU = 250.0, 1000.0
 DENSITY_WEIGHT_MM = 4.0
+NECK_CONE_DEG = 30.0
 MARROW_HU = 100.0
 """Cancellous bone of a femoral head counts as bone when the head is looked for, even below the threshold."""
 """How much dense (cortical) bone counts against thin bone in the watershed relief, in mm of depth."""
@@ -340,7 +341,7 @@ def _markers(bone, marrow, spacing, midline: Midline, side: str, seed_work):
             cz = c[0] * spacing[0]
             ilium &= (z_mm > cz + head.split_radius_mm + 6.0)[:, None, None]
             core = bone & _ball(bone.shape, c, spacing, head.radius_mm - 1.5 * spacing.max())
-            markers[core] = FEMUR  # the neck and shaft are flooded from the head
+            markers[core | _neck(bone, spacing, head)] = FEMUR
         else:
             reach = float(lat[0, 0][bone.any(axis=(0, 1)) & (lat[0, 0] > 0)].max(initial=0.0))
             ilium &= lat > max(ILIUM_MIN_LATERAL_MM, 0.6 * reach)
@@ -375,6 +376,20 @@ def _markers(bone, marrow, spacing, midline: Midline, side: str, seed_work):
         ball = _ball(bone.shape, seed_work, spacing, 4.0) & bone
         markers[ball] = HEMIPELVIS
     return markers, heads
+
+
+def _neck(bone: np.ndarray, spacing: np.ndarray, head: FemoralHead) -> np.ndarray:
+    """Bone just outside the head, opposite the cup's dome: the femoral neck (a femur marker beyond
+    the joint ridge, so the neck is never reached from the pelvis first)."""
+    c = head.centre_zyx * spacing
+    zz, yy, xx = (np.arange(n) * s - cc for n, s, cc in zip(bone.shape, spacing, c, strict=True))
+    r = np.sqrt(zz[:, None, None] ** 2 + yy[None, :, None] ** 2 + xx[None, None, :] ** 2)
+    d = head.dome_zyx
+    cosang = -(zz[:, None, None] * d[0] + yy[None, :, None] * d[1] + xx[None, None, :] * d[2]) / np.maximum(
+        r, 1e-6
+    )
+    shell = (r > head.split_radius_mm + 4.0) & (r < head.split_radius_mm + 20.0)
+    return bone & shell & (cosang > np.cos(np.radians(NECK_CONE_DEG)))
 
 
 def _largest_pieces(mask: np.ndarray, share: float = 0.3) -> np.ndarray:

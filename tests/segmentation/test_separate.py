@@ -172,7 +172,12 @@ def test_real_abdomen_pelvis_ct(shared_data: Path, side: str) -> None:
     vol = _read(shared_data / "totalseg-example" / "example_ct.nii.gz")
     mask = vol.array >= LOWER_HU
     result = separate_hemipelvis(vol, mask, side)
-    assert 100 < result.part(HEMIPELVIS).volume_cm3 < 400
+    assert 100 < result.part(HEMIPELVIS).volume_cm3 < 250
+    assert result.femoral_head_mm is not None  # the head in its cup was found and removed
+    head = np.asarray(result.femoral_head_mm[:3])
+    assert (head[0] > 0) == (side == "left")
+    assert 17 <= result.femoral_head_mm[3] <= 30
+    assert result.part(FEMUR).volume_cm3 > 40
     assert result.part(SACRUM).volume_cm3 > 80
     assert result.part(OTHER_HEMIPELVIS).volume_cm3 > 100
     assert (result.labels[vol.array > 2500] == OTHER).all()

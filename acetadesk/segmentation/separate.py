@@ -219,7 +219,7 @@ def separate_hemipelvis(
 
     t0 = time.perf_counter()
     labels = _flood(bone, density, spacing, markers, heads)
-    labels = _assign_loose_pieces(bone, labels, spacing)
+    labels = _assign_loose_pieces(bone, labels, markers, spacing)
     labels = _favour_hemipelvis(labels)
     timings["watershed"] = time.perf_counter() - t0
     task.report("separate", 0.8)
@@ -443,14 +443,17 @@ def _joint_ridge(shape, spacing, head: FemoralHead) -> np.ndarray:
     return np.where(band, 40.0, -np.inf).astype(np.float32)
 
 
-def _assign_loose_pieces(bone: np.ndarray, labels: np.ndarray, spacing: np.ndarray) -> np.ndarray:
-    """Pieces no marker reached go to the nearest labelled bone; far ones are 'other'."""
+def _assign_loose_pieces(
+    bone: np.ndarray, labels: np.ndarray, markers: np.ndarray, spacing: np.ndarray
+) -> np.ndarray:
+    """Pieces of bone without a marker go whole to the nearest marked bone; far ones are 'other'.
+
+    (The watershed floods across the air too; a loose piece is judged by distance instead.)"""
     pieces, n = ndimage.label(bone)
     if n == 0:
         return labels
     has_marker = np.zeros(n + 1, dtype=bool)
-    reached = labels > 0
-    has_marker[np.unique(pieces[reached])] = True
+    has_marker[np.unique(pieces[markers > 0])] = True
     has_marker[0] = False
     loose = bone & ~has_marker[pieces]
     if not loose.any():

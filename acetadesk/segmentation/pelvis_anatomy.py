@@ -51,6 +51,9 @@ class FemoralHead:
     coverage_deg: float
     """Angle from `dome_zyx` within which the cup covers the head."""
     gap_share: float
+    cup_centre_zyx: np.ndarray | None = None
+    """Centre (working indices) and radius (mm) of the cup's surface, fitted where a joint space shows."""
+    cup_radius_mm: float = 0.0
 
 
 def find_midline(bone: np.ndarray, spacing_zyx: np.ndarray) -> Midline:
@@ -202,11 +205,36 @@ def find_femoral_head(
         return None
     widths = entry_r[gap] - exit_r[gap]
     split = radius + 0.5 * float(np.median(widths))
-    dome = dirs[gap].mean(axis=0)
-    dome /= np.linalg.norm(dome) + 1e-9
+    dome = _towards_cup(bone, c, spacing, split)
+    if dome is None:
+        return None
     angles = np.degrees(np.arccos(np.clip(dirs[gap] @ dome, -1, 1)))
     coverage = float(np.percentile(angles, 95)) + 8.0
-    return FemoralHead(centre_idx, float(radius), split, dome, min(coverage, 100.0), share)
+    cup_pts = c + entry_r[gap, None] * dirs[gap]
+    cup_c, cup_r = _fit_sphere(cup_pts)
+    if np.linalg.norm(cup_c - c) > 8.0 or not (radius < cup_r < radius + 8.0):
+        cup_c, cup_r = c, split + 0.5 * float(np.median(widths))
+    return FemoralHead(
+        centre_idx, float(radius), split, dome, min(coverage, 100.0), share, cup_c / spacing, float(cup_r)
+    )
+
+
+def _towards_cup(
+    bone: np.ndarray, c_mm: np.ndarray, spacing: np.ndarray, split_mm: float
+) -> np.ndarray | None:
+    """Unit vector from the head's centre to the cup: the mean direction of the bone just outside the
+    head (the cup's shell holds far more bone than the neck does)."""
+    reach = split_mm + 15.0
+    lo = np.maximum(np.floor((c_mm - reach) / spacing).astype(int), 0)
+    hi = np.minimum(np.ceil((c_mm + reach) / spacing).astype(int) + 1, np.asarray(bone.shape))
+    sub = bone[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
+    pts = (np.argwhere(sub) + lo) * spacing - c_mm
+    r = np.linalg.norm(pts, axis=1)
+    shell = (r > split_mm + 1.0) & (r < reach)
+    if shell.sum() < 10:
+        return None
+    v = (pts[shell] / r[shell, None]).mean(axis=0)
+    return v / (np.linalg.norm(v) + 1e-9)
 
 
 def solid_bone_edt(bone: np.ndarray, spacing_zyx: np.ndarray) -> np.ndarray:

@@ -218,7 +218,7 @@ def separate_hemipelvis(
     task.report("separate", 0.5)
 
     t0 = time.perf_counter()
-    labels = _flood(bone, density, spacing, markers, heads)
+    labels = _flood(bone, density, spacing, markers, heads, side)
     labels = _assign_loose_pieces(bone, labels, markers, spacing)
     labels = _favour_hemipelvis(labels)
     timings["watershed"] = time.perf_counter() - t0
@@ -341,6 +341,9 @@ def _markers(bone, marrow, spacing, midline: Midline, side: str, seed_work):
             cz = c[0] * spacing[0]
             ilium &= (z_mm > cz + head.split_radius_mm + 6.0)[:, None, None]
             core = bone & _ball(bone.shape, c, spacing, head.radius_mm - 1.5 * spacing.max())
+            if head.cup_centre_zyx is not None:  # and inside the cup, clear of the joint ridge
+                inner = head.cup_radius_mm - max(1.5 * spacing.max(), head.cup_radius_mm - head.radius_mm)
+                core &= _ball(bone.shape, head.cup_centre_zyx, spacing, inner - spacing.max())
             markers[core | _neck(bone, spacing, head)] = FEMUR
         else:
             reach = float(lat[0, 0][bone.any(axis=(0, 1)) & (lat[0, 0] > 0)].max(initial=0.0))
@@ -405,7 +408,7 @@ def _largest_pieces(mask: np.ndarray, share: float = 0.3) -> np.ndarray:
 
 
 def _flood(
-    bone: np.ndarray, density: np.ndarray, spacing: np.ndarray, markers: np.ndarray, heads: dict
+    bone: np.ndarray, density: np.ndarray, spacing: np.ndarray, markers: np.ndarray, heads: dict, side: str
 ) -> np.ndarray:
     """Marker-based watershed of the bone's distance map and density, with a ridge on each joint sphere.
 
@@ -414,10 +417,13 @@ def _flood(
     dist = ndimage.distance_transform_edt(bone, sampling=spacing).astype(np.float32)
     relief = -np.minimum(dist, 12.0) - DENSITY_WEIGHT_MM * density
     relief[~bone] = 50.0
-    for head in heads.values():
+    bands = []
+    for s, head in heads.items():
         if head is None:
             continue
-        relief = np.maximum(relief, _joint_ridge(bone.shape, spacing, head))
+        band, inside = _joint_band(bone.shape, spacing, head)
+        relief[band] = np.maximum(relief[band], 40.0)
+        bands.append((band, inside, HEMIPELVIS if s == side else OTHER_HEMIPELVIS))
     img = sitk.GetImageFromArray(relief)
     img.SetSpacing(tuple(float(s) for s in spacing[::-1]))
     mk = sitk.GetImageFromArray(markers)
@@ -425,22 +431,33 @@ def _flood(
     ws = sitk.MorphologicalWatershedFromMarkers(img, mk, markWatershedLine=False, fullyConnected=False)
     labels = sitk.GetArrayFromImage(ws).astype(np.uint8)
     labels[~bone] = 0
+    for band, inside, pelvis in bands:  # on the ridge itself the cup's sphere decides
+        contested = band & ((labels == FEMUR) | (labels == pelvis))
+        labels[contested & inside] = FEMUR
+        labels[contested & ~inside] = pelvis
     return labels
 
 
-def _joint_ridge(shape, spacing, head: FemoralHead) -> np.ndarray:
-    """High relief on the sphere between head and cup, over the part of the head the cup covers."""
-    c = head.centre_zyx * spacing
+def _joint_band(shape, spacing, head: FemoralHead) -> tuple[np.ndarray, np.ndarray]:
+    """The shell across the cup's surface, over the part of the head the cup covers, and which of
+    its voxels lie inside the cup's sphere (femur side).
+
+    Where the head is pushed onto the cup (no joint space), the cup's sphere still says where the
+    pelvis begins."""
+    centre = head.centre_zyx if head.cup_centre_zyx is None else head.cup_centre_zyx
+    c = centre * spacing
     zz, yy, xx = (np.arange(n) * s - cc for n, s, cc in zip(shape, spacing, c, strict=True))
     r = np.sqrt(zz[:, None, None] ** 2 + yy[None, :, None] ** 2 + xx[None, None, :] ** 2)
-    cosang = (
-        zz[:, None, None] * head.dome_zyx[0]
-        + yy[None, :, None] * head.dome_zyx[1]
-        + xx[None, None, :] * head.dome_zyx[2]
-    ) / np.maximum(r, 1e-6)
-    half = max(0.75 * float(spacing.max()), 0.5 * (head.split_radius_mm - head.radius_mm))
-    band = (np.abs(r - head.split_radius_mm) <= half) & (cosang >= np.cos(np.radians(head.coverage_deg)))
-    return np.where(band, 40.0, -np.inf).astype(np.float32)
+    d = head.dome_zyx
+    cosang = (zz[:, None, None] * d[0] + yy[None, :, None] * d[1] + xx[None, None, :] * d[2]) / np.maximum(
+        r, 1e-6
+    )
+    thick = max(1.5 * float(spacing.max()), head.cup_radius_mm - head.radius_mm)
+    outer = head.cup_radius_mm if head.cup_radius_mm > 0 else head.split_radius_mm + 0.5 * thick
+    band = (np.abs(r - outer) <= 0.5 * thick + 0.5 * float(spacing.max())) & (
+        cosang >= np.cos(np.radians(head.coverage_deg))
+    )
+    return band, r < outer
 
 
 def _assign_loose_pieces(

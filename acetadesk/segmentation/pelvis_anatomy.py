@@ -149,7 +149,11 @@ def _mode_radius(runs, step: float) -> float:
 
 
 def find_femoral_head(
-    bone: np.ndarray, solid_edt_mm: np.ndarray, spacing_zyx: np.ndarray, region: np.ndarray
+    bone: np.ndarray,
+    solid_edt_mm: np.ndarray,
+    spacing_zyx: np.ndarray,
+    region: np.ndarray,
+    medial_x: float = 1.0,
 ) -> FemoralHead | None:
     """The femoral head inside `region`: the thickest bone there, kept only if a joint space surrounds it.
 
@@ -205,9 +209,7 @@ def find_femoral_head(
         return None
     widths = entry_r[gap] - exit_r[gap]
     split = radius + 0.5 * float(np.median(widths))
-    dome = _towards_cup(bone, c, spacing, split)
-    if dome is None:
-        return None
+    dome = _dome(dirs[gap], _towards_cup(bone, c, spacing, split), medial_x)
     angles = np.degrees(np.arccos(np.clip(dirs[gap] @ dome, -1, 1)))
     coverage = float(np.percentile(angles, 95)) + 8.0
     cup_pts = c + entry_r[gap, None] * dirs[gap]
@@ -217,6 +219,24 @@ def find_femoral_head(
     return FemoralHead(
         centre_idx, float(radius), split, dome, min(coverage, 100.0), share, cup_c / spacing, float(cup_r)
     )
+
+
+DOME_PRIOR_ZYX = np.array([0.65, 0.2, 0.73])
+"""The cup's dome seen from the head: superior, a little posterior, medial (x sign per side)."""
+DOME_MAX_OFF_DEG = 50.0
+
+
+def _dome(gap_dirs: np.ndarray, mass_dir: np.ndarray | None, medial_x: float) -> np.ndarray:
+    """The direction of the cup's dome: from the rays that cross the joint space, else from the
+    bone around the head, else the anatomical prior; each must agree with the prior."""
+    prior = DOME_PRIOR_ZYX * np.array([1.0, 1.0, medial_x])
+    prior /= np.linalg.norm(prior)
+    rays = gap_dirs.mean(axis=0)
+    rays /= np.linalg.norm(rays) + 1e-9
+    for v in (rays, mass_dir):
+        if v is not None and np.degrees(np.arccos(np.clip(v @ prior, -1, 1))) <= DOME_MAX_OFF_DEG:
+            return v
+    return prior
 
 
 def _towards_cup(

@@ -332,7 +332,7 @@ def _markers(bone, marrow, spacing, midline: Midline, side: str, seed_work):
     for s in sides:
         lat = _lateral_mm(bone.shape, spacing, midline, s)[None, None, :]
         region = np.broadcast_to(lat > 45.0, bone.shape)
-        head = find_femoral_head(head_bone, solid, spacing, region)
+        head = find_femoral_head(head_bone, solid, spacing, region, medial_x=1.0 if s == "right" else -1.0)
         heads[s] = head
         label = HEMIPELVIS if s == side else OTHER_HEMIPELVIS
         ilium = bone & (lat > ILIUM_MIN_LATERAL_MM)

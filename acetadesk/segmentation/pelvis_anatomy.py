@@ -18,7 +18,7 @@ SYMMETRY_MIN_SCORE = 0.45
 """Overlap of the bone with its mirror image below which the image is taken to hold one side only."""
 BILATERAL_BALANCE = 0.7
 """The shorter half of a whole pelvis reaches at least this share as far from the midline."""
-HEAD_MIN_RADIUS_MM = 18.0
+HEAD_MIN_RADIUS_MM = 17.0
 HEAD_MAX_RADIUS_MM = 34.0
 HEAD_MIN_SOLID_MM = 12.0
 """A femoral head (marrow filled) is at least this deep at its centre."""
@@ -51,6 +51,9 @@ class FemoralHead:
     coverage_deg: float
     """Angle from `dome_zyx` within which the cup covers the head."""
     gap_share: float
+    cup_centre_zyx: np.ndarray | None = None
+    """Centre (working indices) and radius (mm) of the cup's surface, fitted where a joint space shows."""
+    cup_radius_mm: float = 0.0
 
 
 def find_midline(bone: np.ndarray, spacing_zyx: np.ndarray) -> Midline:
@@ -65,15 +68,14 @@ def find_midline(bone: np.ndarray, spacing_zyx: np.ndarray) -> Midline:
         return Midline(nx / 2.0, 0.0, False)
     lo, hi = cols[0], cols[-1]
     total = float(coarse.sum())
-    best, best_s = 0.0, lo + hi
+    # overlap with the mirror about every plane at once: a correlation along x (by FFT)
+    n = 2 * nx
+    spectrum = (np.fft.rfft(coarse, n=n, axis=2) * np.fft.rfft(tolerant, n=n, axis=2)).sum(axis=(0, 1))
+    overlap = np.fft.irfft(spectrum, n=n)
     span = hi - lo
-    for s in range(int(lo + hi - 0.6 * span), int(lo + hi + 0.6 * span) + 1):
-        x = np.arange(max(0, s - nx + 1), min(nx, s + 1))
-        if x.size == 0:
-            continue
-        score = float((coarse[:, :, x] * tolerant[:, :, s - x]).sum())
-        if score > best:
-            best, best_s = score, s
+    first, last = max(0, int(lo + hi - 0.6 * span)), min(n - 1, int(lo + hi + 0.6 * span))
+    best_s = first + int(np.argmax(overlap[first : last + 1]))
+    best = float(overlap[best_s])
     symmetry = best / max(total, 1.0)
     x0 = best_s / 2.0
     # both halves must reach as far out: a lone hemipelvis mirrors onto itself about its own cup
@@ -147,7 +149,11 @@ def _mode_radius(runs, step: float) -> float:
 
 
 def find_femoral_head(
-    bone: np.ndarray, solid_edt_mm: np.ndarray, spacing_zyx: np.ndarray, region: np.ndarray
+    bone: np.ndarray,
+    solid_edt_mm: np.ndarray,
+    spacing_zyx: np.ndarray,
+    region: np.ndarray,
+    medial_x: float = 1.0,
 ) -> FemoralHead | None:
     """The femoral head inside `region`: the thickest bone there, kept only if a joint space surrounds it.
 
@@ -203,11 +209,52 @@ def find_femoral_head(
         return None
     widths = entry_r[gap] - exit_r[gap]
     split = radius + 0.5 * float(np.median(widths))
-    dome = dirs[gap].mean(axis=0)
-    dome /= np.linalg.norm(dome) + 1e-9
+    dome = _dome(dirs[gap], _towards_cup(bone, c, spacing, split), medial_x)
     angles = np.degrees(np.arccos(np.clip(dirs[gap] @ dome, -1, 1)))
     coverage = float(np.percentile(angles, 95)) + 8.0
-    return FemoralHead(centre_idx, float(radius), split, dome, min(coverage, 110.0), share)
+    cup_pts = c + entry_r[gap, None] * dirs[gap]
+    cup_c, cup_r = _fit_sphere(cup_pts)
+    if np.linalg.norm(cup_c - c) > 8.0 or not (radius < cup_r < radius + 8.0):
+        cup_c, cup_r = c, split + 0.5 * float(np.median(widths))
+    return FemoralHead(
+        centre_idx, float(radius), split, dome, min(coverage, 100.0), share, cup_c / spacing, float(cup_r)
+    )
+
+
+DOME_PRIOR_ZYX = np.array([0.65, 0.2, 0.73])
+"""The cup's dome seen from the head: superior, a little posterior, medial (x sign per side)."""
+DOME_MAX_OFF_DEG = 50.0
+
+
+def _dome(gap_dirs: np.ndarray, mass_dir: np.ndarray | None, medial_x: float) -> np.ndarray:
+    """The direction of the cup's dome: from the rays that cross the joint space, else from the
+    bone around the head, else the anatomical prior; each must agree with the prior."""
+    prior = DOME_PRIOR_ZYX * np.array([1.0, 1.0, medial_x])
+    prior /= np.linalg.norm(prior)
+    rays = gap_dirs.mean(axis=0)
+    rays /= np.linalg.norm(rays) + 1e-9
+    for v in (rays, mass_dir):
+        if v is not None and np.degrees(np.arccos(np.clip(v @ prior, -1, 1))) <= DOME_MAX_OFF_DEG:
+            return v
+    return prior
+
+
+def _towards_cup(
+    bone: np.ndarray, c_mm: np.ndarray, spacing: np.ndarray, split_mm: float
+) -> np.ndarray | None:
+    """Unit vector from the head's centre to the cup: the mean direction of the bone just outside the
+    head (the cup's shell holds far more bone than the neck does)."""
+    reach = split_mm + 15.0
+    lo = np.maximum(np.floor((c_mm - reach) / spacing).astype(int), 0)
+    hi = np.minimum(np.ceil((c_mm + reach) / spacing).astype(int) + 1, np.asarray(bone.shape))
+    sub = bone[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
+    pts = (np.argwhere(sub) + lo) * spacing - c_mm
+    r = np.linalg.norm(pts, axis=1)
+    shell = (r > split_mm + 1.0) & (r < reach)
+    if shell.sum() < 10:
+        return None
+    v = (pts[shell] / r[shell, None]).mean(axis=0)
+    return v / (np.linalg.norm(v) + 1e-9)
 
 
 def solid_bone_edt(bone: np.ndarray, spacing_zyx: np.ndarray) -> np.ndarray:

@@ -51,6 +51,9 @@ METAL_NEAR_HIP_MM = 40.0
 MIN_HEMIPELVIS_CM3 = 20.0
 DENSITY_LOW_HU, DENSITY_HIGH_HU = 250.0, 1000.0
 DENSITY_WEIGHT_MM = 4.0
+NECK_CONE_DEG = 30.0
+MARROW_HU = 100.0
+"""Cancellous bone of a femoral head counts as bone when the head is looked for, even below the threshold."""
 """How much dense (cortical) bone counts against thin bone in the watershed relief, in mm of depth."""
 
 
@@ -112,7 +115,8 @@ class SeparationResult:
 
 
 def _factors(spacing_zyx: tuple[float, float, float]) -> tuple[int, int, int]:
-    return tuple(max(1, round(WORKING_SPACING_MM / s)) for s in spacing_zyx)  # type: ignore[return-value]
+    # 1 mm stays 1 mm (a 1.5 mm joint must stay visible); 0.75-0.9 mm go to two voxels
+    return tuple(max(1, int(WORKING_SPACING_MM / s + 0.25)) for s in spacing_zyx)  # type: ignore[return-value]
 
 
 def _pool(array: np.ndarray, f: tuple[int, int, int], how: str) -> np.ndarray:
@@ -176,7 +180,11 @@ def separate_hemipelvis(
     bone = _pool(m_crop, f, "mean") >= 0.5
     metal = _pool(metal_crop, f, "max") if metal_crop.any() else np.zeros_like(bone)
     bone &= ~metal
-    density = np.clip((_pool(ct_crop, f, "mean") - DENSITY_LOW_HU) / (DENSITY_HIGH_HU - DENSITY_LOW_HU), 0, 1)
+    mean_hu = _pool(ct_crop, f, "mean")
+    density = np.clip((mean_hu - DENSITY_LOW_HU) / (DENSITY_HIGH_HU - DENSITY_LOW_HU), 0, 1)
+    # the femoral head's marrow is often below the bone threshold: look for the head in all bone
+    marrow = (mean_hu >= MARROW_HU) & ~metal
+    del mean_hu
     timings["prepare"] = time.perf_counter() - t0
     task.report("separate", 0.15)
 
@@ -203,15 +211,15 @@ def separate_hemipelvis(
     task.report("separate", 0.3)
 
     t0 = time.perf_counter()
-    markers, heads = _markers(bone, spacing, midline, side, seed_work)
+    markers, heads = _markers(bone, marrow, spacing, midline, side, seed_work)
     if not midline.bilateral:
-        _check_lone_side(heads.get(side), side)
+        _check_lone_side(bone, spacing, heads.get(side), side)
     timings["landmarks"] = time.perf_counter() - t0
     task.report("separate", 0.5)
 
     t0 = time.perf_counter()
-    labels = _flood(bone, density, spacing, markers, heads)
-    labels = _assign_loose_pieces(bone, labels, spacing)
+    labels = _flood(bone, density, spacing, markers, heads, side)
+    labels = _assign_loose_pieces(bone, labels, markers, spacing)
     labels = _favour_hemipelvis(labels)
     timings["watershed"] = time.perf_counter() - t0
     task.report("separate", 0.8)
@@ -276,11 +284,17 @@ def _check_pelvis(bone: np.ndarray, spacing: np.ndarray, midline: Midline, side:
             )
 
 
-def _check_lone_side(head: FemoralHead | None, side: str) -> None:
-    """With one hemipelvis in view, refuse the other side: its cup faces the midline it lies away from."""
+def _check_lone_side(bone: np.ndarray, spacing: np.ndarray, head: FemoralHead | None, side: str) -> None:
+    """With one hemipelvis in view, refuse the other side: its ilium and sacrum lie medial of the hip."""
     if head is None:
-        return  # no cup to tell by: trust the user's side
-    lone = "right" if head.dome_zyx[2] > 0 else "left"  # the cup's dome points medially
+        return  # no hip to tell by: trust the user's side
+    above = bone.copy()
+    above[: int(head.centre_zyx[0]) + 1] = False
+    above &= ~_ball(bone.shape, head.centre_zyx, spacing, head.split_radius_mm + 15.0)
+    if not above.any():
+        return
+    medial_x = float(np.argwhere(above)[:, 2].mean())
+    lone = "right" if medial_x > head.centre_zyx[2] else "left"
     if lone != side:
         raise SegmentationError(
             f"this CT holds only a {lone} hemipelvis: there is nothing to keep on the {side} side; "
@@ -305,10 +319,11 @@ def _lateral_mm(shape, spacing, midline: Midline, side: str) -> np.ndarray:
     return x if side == "left" else -x
 
 
-def _markers(bone, spacing, midline: Midline, side: str, seed_work):
+def _markers(bone, marrow, spacing, midline: Midline, side: str, seed_work):
     """Marker image (uint8 labels 1-4 on the working grid) and the femoral heads found per side."""
     markers = np.zeros(bone.shape, dtype=np.uint8)
-    solid = solid_bone_edt(bone, spacing)
+    head_bone = bone | marrow
+    solid = solid_bone_edt(head_bone, spacing)
     z_mm = np.arange(bone.shape[0]) * spacing[0]
     y_idx = np.flatnonzero(bone.any(axis=(0, 2)))
     y_lo, y_hi = y_idx[0], y_idx[-1]
@@ -317,7 +332,7 @@ def _markers(bone, spacing, midline: Midline, side: str, seed_work):
     for s in sides:
         lat = _lateral_mm(bone.shape, spacing, midline, s)[None, None, :]
         region = np.broadcast_to(lat > 45.0, bone.shape)
-        head = find_femoral_head(bone, solid, spacing, region)
+        head = find_femoral_head(head_bone, solid, spacing, region, medial_x=1.0 if s == "right" else -1.0)
         heads[s] = head
         label = HEMIPELVIS if s == side else OTHER_HEMIPELVIS
         ilium = bone & (lat > ILIUM_MIN_LATERAL_MM)
@@ -326,12 +341,22 @@ def _markers(bone, spacing, midline: Midline, side: str, seed_work):
             cz = c[0] * spacing[0]
             ilium &= (z_mm > cz + head.split_radius_mm + 6.0)[:, None, None]
             core = bone & _ball(bone.shape, c, spacing, head.radius_mm - 1.5 * spacing.max())
-            markers[core] = FEMUR  # the neck and shaft are flooded from the head
+            if head.cup_centre_zyx is not None:  # and inside the cup, clear of the joint ridge
+                inner = head.cup_radius_mm - max(1.5 * spacing.max(), head.cup_radius_mm - head.radius_mm)
+                core &= _ball(bone.shape, head.cup_centre_zyx, spacing, inner - spacing.max())
+            markers[core | _neck(bone, spacing, head)] = FEMUR
         else:
             reach = float(lat[0, 0][bone.any(axis=(0, 1)) & (lat[0, 0] > 0)].max(initial=0.0))
             ilium &= lat > max(ILIUM_MIN_LATERAL_MM, 0.6 * reach)
+        if head is not None and midline.bilateral:  # the pubis beside the symphysis, in front
+            cz = head.centre_zyx[0] * spacing[0]
+            level = ((z_mm > cz - head.radius_mm - 40.0) & (z_mm < cz + 10.0))[:, None, None]
+            ys = np.flatnonzero((bone & level).any(axis=(0, 2)))
+            front = (np.arange(bone.shape[1]) < ys[0] + 0.3 * (ys[-1] - ys[0]))[None, :, None]
+            pubis = bone & front & level & (lat > 6.0) & (lat < 35.0)
+            markers[pubis & (markers == 0)] = label
         ilium = ndimage.binary_erosion(ilium, iterations=1) | (ilium & ~ndimage.binary_erosion(bone))
-        markers[ilium & (markers == 0)] = label
+        markers[_largest_pieces(ilium) & (markers == 0)] = label
     # the sacrum: bone on the midline, behind the anterior third (the pubis lies in front)
     lat = _lateral_mm(bone.shape, spacing, midline, side)[None, None, :]
     if midline.bilateral:
@@ -356,8 +381,34 @@ def _markers(bone, spacing, midline: Midline, side: str, seed_work):
     return markers, heads
 
 
+def _neck(bone: np.ndarray, spacing: np.ndarray, head: FemoralHead) -> np.ndarray:
+    """Bone just outside the head, opposite the cup's dome: the femoral neck (a femur marker beyond
+    the joint ridge, so the neck is never reached from the pelvis first)."""
+    c = head.centre_zyx * spacing
+    zz, yy, xx = (np.arange(n) * s - cc for n, s, cc in zip(bone.shape, spacing, c, strict=True))
+    r = np.sqrt(zz[:, None, None] ** 2 + yy[None, :, None] ** 2 + xx[None, None, :] ** 2)
+    d = head.dome_zyx
+    cosang = -(zz[:, None, None] * d[0] + yy[None, :, None] * d[1] + xx[None, None, :] * d[2]) / np.maximum(
+        r, 1e-6
+    )
+    shell = (r > head.split_radius_mm + 4.0) & (r < head.split_radius_mm + 20.0)
+    return bone & shell & (cosang > np.cos(np.radians(NECK_CONE_DEG)))
+
+
+def _largest_pieces(mask: np.ndarray, share: float = 0.3) -> np.ndarray:
+    """The largest piece of `mask` and those at least `share` of its size (the ilium, not a rib)."""
+    lab, n = ndimage.label(mask)
+    if n <= 1:
+        return mask
+    sizes = np.bincount(lab.ravel())
+    sizes[0] = 0
+    keep = sizes >= share * sizes.max()
+    keep[0] = False
+    return keep[lab]
+
+
 def _flood(
-    bone: np.ndarray, density: np.ndarray, spacing: np.ndarray, markers: np.ndarray, heads: dict
+    bone: np.ndarray, density: np.ndarray, spacing: np.ndarray, markers: np.ndarray, heads: dict, side: str
 ) -> np.ndarray:
     """Marker-based watershed of the bone's distance map and density, with a ridge on each joint sphere.
 
@@ -366,10 +417,13 @@ def _flood(
     dist = ndimage.distance_transform_edt(bone, sampling=spacing).astype(np.float32)
     relief = -np.minimum(dist, 12.0) - DENSITY_WEIGHT_MM * density
     relief[~bone] = 50.0
-    for head in heads.values():
+    bands = []
+    for s, head in heads.items():
         if head is None:
             continue
-        relief = np.maximum(relief, _joint_ridge(bone.shape, spacing, head))
+        band, inside = _joint_band(bone.shape, spacing, head)
+        relief[band] = np.maximum(relief[band], 40.0)
+        bands.append((band, inside, HEMIPELVIS if s == side else OTHER_HEMIPELVIS))
     img = sitk.GetImageFromArray(relief)
     img.SetSpacing(tuple(float(s) for s in spacing[::-1]))
     mk = sitk.GetImageFromArray(markers)
@@ -377,32 +431,46 @@ def _flood(
     ws = sitk.MorphologicalWatershedFromMarkers(img, mk, markWatershedLine=False, fullyConnected=False)
     labels = sitk.GetArrayFromImage(ws).astype(np.uint8)
     labels[~bone] = 0
+    for band, inside, pelvis in bands:  # on the ridge itself the cup's sphere decides
+        contested = band & ((labels == FEMUR) | (labels == pelvis))
+        labels[contested & inside] = FEMUR
+        labels[contested & ~inside] = pelvis
     return labels
 
 
-def _joint_ridge(shape, spacing, head: FemoralHead) -> np.ndarray:
-    """High relief on the sphere between head and cup, over the part of the head the cup covers."""
-    c = head.centre_zyx * spacing
+def _joint_band(shape, spacing, head: FemoralHead) -> tuple[np.ndarray, np.ndarray]:
+    """The shell across the cup's surface, over the part of the head the cup covers, and which of
+    its voxels lie inside the cup's sphere (femur side).
+
+    Where the head is pushed onto the cup (no joint space), the cup's sphere still says where the
+    pelvis begins."""
+    centre = head.centre_zyx if head.cup_centre_zyx is None else head.cup_centre_zyx
+    c = centre * spacing
     zz, yy, xx = (np.arange(n) * s - cc for n, s, cc in zip(shape, spacing, c, strict=True))
     r = np.sqrt(zz[:, None, None] ** 2 + yy[None, :, None] ** 2 + xx[None, None, :] ** 2)
-    cosang = (
-        zz[:, None, None] * head.dome_zyx[0]
-        + yy[None, :, None] * head.dome_zyx[1]
-        + xx[None, None, :] * head.dome_zyx[2]
-    ) / np.maximum(r, 1e-6)
-    half = max(0.75 * float(spacing.max()), 0.5 * (head.split_radius_mm - head.radius_mm))
-    band = (np.abs(r - head.split_radius_mm) <= half) & (cosang >= np.cos(np.radians(head.coverage_deg)))
-    return np.where(band, 40.0, -np.inf).astype(np.float32)
+    d = head.dome_zyx
+    cosang = (zz[:, None, None] * d[0] + yy[None, :, None] * d[1] + xx[None, None, :] * d[2]) / np.maximum(
+        r, 1e-6
+    )
+    thick = max(1.5 * float(spacing.max()), head.cup_radius_mm - head.radius_mm)
+    outer = head.cup_radius_mm if head.cup_radius_mm > 0 else head.split_radius_mm + 0.5 * thick
+    band = (np.abs(r - outer) <= 0.5 * thick + 0.5 * float(spacing.max())) & (
+        cosang >= np.cos(np.radians(head.coverage_deg))
+    )
+    return band, r < outer
 
 
-def _assign_loose_pieces(bone: np.ndarray, labels: np.ndarray, spacing: np.ndarray) -> np.ndarray:
-    """Pieces no marker reached go to the nearest labelled bone; far ones are 'other'."""
+def _assign_loose_pieces(
+    bone: np.ndarray, labels: np.ndarray, markers: np.ndarray, spacing: np.ndarray
+) -> np.ndarray:
+    """Pieces of bone without a marker go whole to the nearest marked bone; far ones are 'other'.
+
+    (The watershed floods across the air too; a loose piece is judged by distance instead.)"""
     pieces, n = ndimage.label(bone)
     if n == 0:
         return labels
     has_marker = np.zeros(n + 1, dtype=bool)
-    reached = labels > 0
-    has_marker[np.unique(pieces[reached])] = True
+    has_marker[np.unique(pieces[markers > 0])] = True
     has_marker[0] = False
     loose = bone & ~has_marker[pieces]
     if not loose.any():
@@ -416,11 +484,24 @@ def _assign_loose_pieces(bone: np.ndarray, labels: np.ndarray, spacing: np.ndarr
     ids = np.unique(pieces[loose])
     where = ndimage.minimum_position(dist, pieces, ids)
     lookup = np.zeros(n + 1, dtype=np.uint8)
-    for pid, pos in zip(ids, where, strict=True):  # each loose piece goes whole to its nearest bone
-        lookup[pid] = nearest[pos] if dist[pos] <= FAR_PIECE_MM else OTHER
+    # a hemipelvis has nothing above its crest: loose pieces up there are ribs or calcifications
+    top = {lab: _top_slice(anchored & (labels == lab)) for lab in (HEMIPELVIS, OTHER_HEMIPELVIS)}
+    bottom = ndimage.minimum(np.arange(bone.shape[0])[:, None, None] * np.ones_like(pieces), pieces, ids)
+    for pid, pos, low in zip(
+        ids, where, bottom, strict=True
+    ):  # each loose piece goes whole to its nearest bone
+        lab = int(nearest[pos]) if dist[pos] <= FAR_PIECE_MM else OTHER
+        if lab in top and low > top[lab]:
+            lab = OTHER
+        lookup[pid] = lab
     out = labels.copy()
     out[loose] = lookup[pieces[loose]]
     return out
+
+
+def _top_slice(mask: np.ndarray) -> int:
+    rows = np.flatnonzero(mask.any(axis=(1, 2)))
+    return int(rows[-1]) if rows.size else -1
 
 
 def _favour_hemipelvis(labels: np.ndarray) -> np.ndarray:

@@ -52,6 +52,9 @@ PHANTOM_SHOTS = (
 )
 REAL_CT_SHOTS = ("01_load", "02_segment_threshold")
 SIMULATED_PRINTER = "shots"
+ESTIMATE_TIMEOUT_S = 3 * 3600
+"""CuraEngine slices several poses of the shell and the solid segmentation at full size: on a loaded
+2-core machine that took more than an hour (measured: over 60 min, cut off)."""
 
 
 def save_small(image: Image.Image, path: Path) -> None:
@@ -180,12 +183,11 @@ def scan_of_print(shell, folder: Path) -> Path:
     return path
 
 
-def phantom_case(s: Shooter, work: Path, sample: Path) -> None:
-    """Every step on the sample case at its real size."""
+def phantom_case(s: Shooter, work: Path, sample: Path, with_print: bool = True) -> None:
+    """Every step on the sample case at its real size (without Print and Print room: no CuraEngine)."""
     import numpy as np
 
     from acetadesk.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, PhantomGeometry
-    from acetadesk.printing.simulator import SimulatedUM2, SimulatorConfig
 
     c, w = s.c, s.w
     load_and_segment(s, sample, SAMPLE_LOWER_HU)
@@ -206,16 +208,32 @@ def phantom_case(s: Shooter, work: Path, sample: Path) -> None:
     s.pump(1.0)
     s.shot("03_filter_verification")
 
+    if with_print:
+        print_steps(s)
+    w.go_to("validate")
+    panel = w.panels["validate"]
+    panel.path.setText(str(scan_of_print(c.models["shell"], work)))
+    panel.run.click()
+    s.wait(lambda: not c.busy and panel.result is not None, 900, "the validation")
+    s.pump(1.0)
+    s.shot("06_validate")
+
+
+def print_steps(s: Shooter) -> None:
+    """Print: the estimate and the bed; Print room: a job under way on the simulated printer."""
+    from acetadesk.printing.simulator import SimulatedUM2, SimulatorConfig
+
+    w = s.w
     w.go_to("print")
     pp, pr = w.panels["print"], w.printing
     pp.estimate.click()
-    s.wait(lambda: not pr.busy and bool(pr.estimates), 3600, "CuraEngine: shell and segmentation")
+    s.wait(lambda: not pr.busy and bool(pr.estimates), ESTIMATE_TIMEOUT_S, "CuraEngine: both models")
     pp.bed.click()
     s.wait(lambda: w.view3d.plotter.actors.get("placed") is not None, 60, "the shell on the bed")
     s.shot("04_print_estimate_bed")
 
     pp.slice.click()
-    s.wait(lambda: not pr.busy and pr.sliced is not None, 3600, "CuraEngine: the shell's G-code")
+    s.wait(lambda: not pr.busy and pr.sliced is not None, ESTIMATE_TIMEOUT_S, "CuraEngine: G-code")
     # a printer that heats and moves 20 times faster than the real one, on a fast simulated wire
     fast = SimulatorConfig(time_scale=0.05, baudrate=4_000_000, reset_time_s=0.05)
     SimulatedUM2(fast, name=SIMULATED_PRINTER)
@@ -231,14 +249,6 @@ def phantom_case(s: Shooter, work: Path, sample: Path) -> None:
     s.shot("05_print_room")
     pr.cancel_print()
     s.wait(lambda: not pr.printing, 60, "the print to be cancelled")
-
-    w.go_to("validate")
-    panel = w.panels["validate"]
-    panel.path.setText(str(scan_of_print(c.models["shell"], work)))
-    panel.run.click()
-    s.wait(lambda: not c.busy and panel.result is not None, 900, "the validation")
-    s.pump(1.0)
-    s.shot("06_validate")
 
 
 def start_display() -> object | None:
@@ -259,6 +269,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ct", type=Path, help="a real CT instead of the sample case: Load and Segment only")
     parser.add_argument("--lower-hu", type=float, default=250.0, help="threshold for --ct (default 250)")
     parser.add_argument("--from-tests", action="store_true", help="copy the GUI tests' pictures instead")
+    parser.add_argument(
+        "--no-print", action="store_true", help="skip Print and Print room (CuraEngine at full size is slow)"
+    )
     args = parser.parse_args(argv)
     if args.from_tests:
         return copy_from_tests(args.out)
@@ -287,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.ct is not None:
             load_and_segment(shooter, args.ct, args.lower_hu)
         else:
-            phantom_case(shooter, work, sample)
+            phantom_case(shooter, work, sample, with_print=not args.no_print)
     except (TimeoutError, RuntimeError) as exc:
         print(f"update_screenshots: {exc}", file=sys.stderr)
         return 1

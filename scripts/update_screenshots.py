@@ -170,12 +170,15 @@ def load_and_segment(s: Shooter, path: Path, lower_hu: float) -> None:
 
 
 def scan_of_print(shell, folder: Path) -> Path:
-    """A simulated surface scan of the printed shell: moved 2 mm, turned 3 degrees, 0.1 mm noise."""
+    """A simulated surface scan of the printed shell: 0.6% larger (as a print that did not shrink as
+    the profile expects: up to about 0.6 mm at the ends, so the map has colours), 0.1 mm noise,
+    moved 2 mm and turned 3 degrees."""
     import numpy as np
 
     scan = shell.copy()
     rng = np.random.default_rng(4)
-    scan.points = scan.points + rng.normal(0, 0.1, scan.points.shape)
+    centre = np.asarray(scan.center)
+    scan.points = centre + (scan.points - centre) * 1.006 + rng.normal(0, 0.1, scan.points.shape)
     scan.rotate_z(3.0, point=scan.center, inplace=True)
     scan.translate((2.0, 0.0, 0.0), inplace=True)
     path = folder / "scan_of_print.stl"
@@ -215,6 +218,15 @@ def phantom_case(s: Shooter, work: Path, sample: Path, with_print: bool = True) 
     panel.path.setText(str(scan_of_print(c.models["shell"], work)))
     panel.run.click()
     s.wait(lambda: not c.busy and panel.result is not None, 900, "the validation")
+    from PySide6.QtWidgets import QScrollArea
+
+    scroll = panel.hist.parent()
+    while scroll is not None and not isinstance(scroll, QScrollArea):
+        scroll = scroll.parent()
+    if scroll is not None:  # the numbers and the histogram, at the panel's foot
+        s.pump(0.5)
+        bar = scroll.verticalScrollBar()
+        bar.setValue(bar.maximum())
     s.pump(1.0)
     s.shot("06_validate")
 

@@ -138,14 +138,19 @@ class LoadPanel(QWidget):
             if s.pixel_spacing:
                 step = f" x {s.slice_step:.2f}" if s.slice_step else ""
                 spacing = f"{s.pixel_spacing[0]:.2f} x {s.pixel_spacing[1]:.2f}{step}"
-            state = "usable" if s.is_volume else f"refused: {s.reason}"
+            if s.is_ct_volume:
+                state = "usable"
+            elif s.is_volume:  # readable, but not in Hounsfield units: loaded only when chosen
+                state = f"not used: {s.not_ct_reason}"
+            else:
+                state = f"refused: {s.reason}"
             description = s.description or "(no description)"
             summary = f"{s.modality or '?'}, {description}, {s.n_images} images, {spacing or '?'} mm: {state}"
             for col, text in enumerate((s.modality or "?", state, str(s.n_images), spacing, description)):
                 item = QTableWidgetItem(text)
                 item.setToolTip(summary)
                 self.series.setItem(r, col, item)
-        usable = [i for i, s in enumerate(series) if s.is_volume]
+        usable = [i for i, s in enumerate(series) if s.is_ct_volume]
         if usable:
             self.series.selectRow(usable[0])
 

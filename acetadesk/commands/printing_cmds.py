@@ -129,7 +129,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     meshes = _check_inputs(args.models, profile, overrides)
     results = []
     cache = EstimateCache()
-    with _sigterm_as_interrupt(), JobRecord() as record:
+    with _stop_as_interrupt() as stop, JobRecord() as record:
         for model, mesh in zip(args.models, meshes, strict=True):
             job = record.start(
                 "estimate",
@@ -139,7 +139,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
                 settings={**profile.settings, **overrides},
             )
             try:
-                task = Task(progress=_progress_printer(not args.json and sys.stderr.isatty()))
+                task = Task(progress=stop.guard(_progress_printer(not args.json and sys.stderr.isatty())))
                 est = estimate_model(
                     mesh,
                     profile,
@@ -150,6 +150,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
                     model_name=Path(model).name,
                     cache=cache,
                 )
+                stop.check()  # a stop swallowed on the way is not a finished estimate
             except BaseException as exc:
                 record.finish(job, "cancelled" if isinstance(exc, KeyboardInterrupt) else "failed", str(exc))
                 raise
@@ -202,7 +203,7 @@ def cmd_slice(args: argparse.Namespace) -> int:
     if args.out.is_dir():
         raise PrintingError(f"--out {args.out} is a folder; give the G-code file to write")
     (mesh,) = _check_inputs([args.model], profile, overrides, args.flavor)
-    with _sigterm_as_interrupt(), JobRecord() as record:
+    with _stop_as_interrupt() as stop, JobRecord() as record:
         job = record.start(
             "slice",
             args.case,
@@ -219,8 +220,9 @@ def cmd_slice(args: argparse.Namespace) -> int:
                 flavor=args.flavor,
                 orientation=orientation,
                 model_name=Path(args.model).name,
-                task=Task(progress=_progress_printer(sys.stderr.isatty())),
+                task=Task(progress=stop.guard(_progress_printer(sys.stderr.isatty()))),
             )
+            stop.check()  # a stop swallowed on the way is not a finished slice
         except BaseException as exc:
             record.finish(job, "cancelled" if isinstance(exc, KeyboardInterrupt) else "failed", str(exc))
             raise
@@ -348,22 +350,53 @@ def _progress_line(format_duration):
     return show
 
 
+class _StopRequest:
+    """Whether SIGTERM or Ctrl+C came while a command worked.
+
+    The signal raises `KeyboardInterrupt` wherever the main thread is, and a library may swallow it
+    there (trimesh catches ``BaseException`` in places); so the request is also remembered, raised
+    again at the next progress report and checked before the work is recorded as a success.
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def check(self) -> None:
+        """Raise `KeyboardInterrupt` if a stop was asked for."""
+        if self.signum is not None:
+            raise KeyboardInterrupt
+
+    def guard(self, progress):
+        """``progress`` that first honours a stop request (one a library swallowed, too)."""
+
+        def report(stage: str, fraction: float) -> None:
+            self.check()
+            progress(stage, fraction)
+
+        return report
+
+
 @contextlib.contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM stops the work as Ctrl+C does: the engine is stopped, working folders are removed
-    and the job is recorded as cancelled (Python's default would end at once, leaving them)."""
+def _stop_as_interrupt() -> Iterator[_StopRequest]:
+    """SIGTERM and Ctrl+C stop the work as `KeyboardInterrupt`: the engine is stopped, working
+    folders are removed and the job is recorded as cancelled (Python's default for SIGTERM would end
+    at once, leaving them). Call the request's ``check()`` before recording success."""
+    stop = _StopRequest()
 
     def interrupt(signum, frame) -> None:
+        stop.signum = signum
         raise KeyboardInterrupt
 
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "SIGTERM"):
-        yield
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
         return
-    previous = signal.signal(signal.SIGTERM, interrupt)
+    wanted = [signal.SIGINT] + ([signal.SIGTERM] if hasattr(signal, "SIGTERM") else [])
+    previous = {sig: signal.signal(sig, interrupt) for sig in wanted}
     try:
-        yield
+        yield stop
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 @contextlib.contextmanager

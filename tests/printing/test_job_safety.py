@@ -14,6 +14,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -304,15 +305,37 @@ def test_sigterm_stops_the_print_safely_and_is_recorded_as_cancelled(tmp_path):
 
 
 # ------------------------------------------------------------------------- a killed slice cleans up
-def _slice_proc(model: Path, out: Path, tmpdir: Path) -> subprocess.Popen:
+def _slice_proc(model: Path, out: Path, tmpdir: Path, engine: Path) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "acetadesk", "slice", str(model), "--out", str(out), "--case", "2024-032"],
         cwd=REPO,
-        env={**os.environ, "PYTHONPATH": str(REPO), "TMPDIR": str(tmpdir)},
+        env={
+            **os.environ,
+            "PYTHONPATH": str(REPO),
+            "TMPDIR": str(tmpdir),
+            "ACETADESK_CURAENGINE": str(engine),
+        },
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
+
+
+@pytest.fixture
+def held_engine(engine, tmp_path) -> Path:
+    """CuraEngine that, asked to slice, waits until its caller is gone: the slice cannot finish
+    before the test's signal, however loaded the machine (``help``, the version, goes straight on)."""
+    script = tmp_path / "held-curaengine"
+    script.write_text(
+        "#!/bin/sh\n"
+        'if [ "$1" = slice ]; then\n'
+        '  while kill -0 "$PPID" 2>/dev/null; do sleep 0.05; done\n'
+        "  exit 1\n"
+        "fi\n"
+        f'exec "{engine}" "$@"\n'
+    )
+    script.chmod(0o755)
+    return script
 
 
 def _leftovers(out_dir: Path, tmpdir: Path) -> list[str]:
@@ -327,25 +350,63 @@ def _wait_for_work(out_dir: Path, proc: subprocess.Popen) -> None:
 
 
 @pytest.mark.parametrize("how", ["SIGTERM", "SIGKILL"])
-def test_a_killed_slice_leaves_no_working_files(engine, small_box_stl, tmp_path, how):
+def test_a_killed_slice_leaves_no_working_files(held_engine, small_box_stl, tmp_path, how):
     out_dir, tmpdir = tmp_path / "out", tmp_path / "tmp"
     out_dir.mkdir()
     tmpdir.mkdir()
-    proc = _slice_proc(small_box_stl, out_dir / "box.gcode", tmpdir)
+    proc = _slice_proc(small_box_stl, out_dir / "box.gcode", tmpdir, held_engine)
     _wait_for_work(out_dir, proc)
     proc.send_signal(getattr(signal, how))
     _, err = proc.communicate(timeout=60)
     if how == "SIGTERM":  # stopped like Ctrl+C: its own working folders are gone at once
         assert proc.returncode == 130, err
         assert _leftovers(out_dir, tmpdir) == [], err
+        assert not (out_dir / "box.gcode").exists()
         return
+    assert proc.returncode == -signal.SIGKILL
     assert _leftovers(out_dir, tmpdir)  # nothing can clean up after kill -9 ...
-    again = _slice_proc(small_box_stl, out_dir / "box.gcode", tmpdir)
+    again = _slice_proc(small_box_stl, out_dir / "box.gcode", tmpdir, held_engine)
     _wait_for_work(out_dir, again)
     assert not list(out_dir.glob(f"acetadesk-orient-{proc.pid}-*"))
     again.send_signal(signal.SIGTERM)
-    again.communicate(timeout=60)
+    _, err = again.communicate(timeout=60)
+    assert again.returncode == 130, err
     assert _leftovers(out_dir, tmpdir) == []  # ... so the next slice removes what the dead one left
+
+
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGINT"])
+def test_a_stop_a_library_swallows_is_still_not_a_finished_slice(
+    engine, small_box_stl, tmp_path, monkeypatch, capsys, how
+):
+    """The signal's `KeyboardInterrupt` may land in code that catches ``BaseException`` (trimesh
+    does, e.g. ``Trimesh.centroid``); the slice must still stop and not report success."""
+    from acetadesk.printing import slicer
+
+    out_dir, tmpdir = tmp_path / "out", tmp_path / "tmp"
+    out_dir.mkdir()
+    tmpdir.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmpdir))
+    place, swallowed = slicer.place_on_plate, []
+
+    def place_with_a_stop_swallowed(*args, **kwargs):
+        try:
+            signal.raise_signal(getattr(signal, how))  # during the orientation trials
+        except BaseException as exc:  # what a library that catches everything does
+            swallowed.append(exc)
+        return place(*args, **kwargs)
+
+    monkeypatch.setattr(slicer, "place_on_plate", place_with_a_stop_swallowed)
+    handler_before = signal.getsignal(getattr(signal, how))
+    case = f"2024-033-{how}"
+    assert main(["slice", str(small_box_stl), "--out", str(out_dir / "box.gcode"), "--case", case]) == 130
+    assert swallowed and isinstance(swallowed[0], KeyboardInterrupt)  # the stop really was swallowed
+    assert "interrupted" in capsys.readouterr().err
+    assert _leftovers(out_dir, tmpdir) == []
+    assert not (out_dir / "box.gcode").exists()
+    with JobRecord() as record:
+        mine = [j for j in record.list(0) if j["case_label"] == case]
+    assert [j["outcome"] for j in mine] == ["cancelled"]
+    assert signal.getsignal(getattr(signal, how)) is handler_before  # the command's handler is gone
 
 
 # ------------------------------------------------------ transmission errors in any firmware's words

@@ -281,11 +281,13 @@ def cmd_print(args: argparse.Namespace) -> int:
             )
         connection = PrinterConnection(args.port, args.baud)
         stopped_by: list[int] = []
+        requested_early: list[int] = []
         streaming = threading.Event()
 
         def on_stop_signal(signum, frame) -> None:
             # Ctrl+C, and SIGTERM (logout, `timeout`, a service stop) the same way: a safe stop
             if not streaming.is_set():
+                requested_early.append(signum)  # remembered: a library may swallow what follows
                 raise KeyboardInterrupt  # nothing is printing yet: stop here
             if stopped_by:
                 print("\nemergency stop (M112)", file=sys.stderr)
@@ -313,6 +315,8 @@ def cmd_print(args: argparse.Namespace) -> int:
                     )
                     raise
                 streaming.set()
+                if requested_early and not stopped_by:  # a stop swallowed before the job started
+                    on_stop_signal(requested_early[0], None)
                 while outcome is None:
                     outcome = connection.wait(0.5)
             finally:

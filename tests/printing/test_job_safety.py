@@ -304,6 +304,32 @@ def test_sigterm_stops_the_print_safely_and_is_recorded_as_cancelled(tmp_path):
     assert mine["outcome"] == "cancelled"  # not "interrupted (crash or power loss)"
 
 
+def test_a_stop_swallowed_while_connecting_still_cancels_the_print(tmp_path, monkeypatch, capsys):
+    """A SIGTERM whose `KeyboardInterrupt` a library catches before the job streams (here during the
+    connection) must not let the whole job print and end "finished"."""
+    sim = SimulatedUM2(SimulatorConfig(**FAST))
+    job = write_job(tmp_path / "j.gcode", moves=400, heat=False)
+    connect, swallowed = PrinterConnection.connect, []
+
+    def connect_with_a_stop_swallowed(self, *args, **kwargs):
+        try:
+            signal.raise_signal(signal.SIGTERM)
+        except BaseException as exc:  # what a library that catches everything does
+            swallowed.append(exc)
+        return connect(self, *args, **kwargs)
+
+    monkeypatch.setattr(PrinterConnection, "connect", connect_with_a_stop_swallowed)
+    handler_before = signal.getsignal(signal.SIGTERM)
+    assert main(["print", str(job), "--port", sim.url, "--case", "2024-034"]) == 128 + signal.SIGTERM
+    assert swallowed and isinstance(swallowed[0], KeyboardInterrupt)  # the stop really was swallowed
+    assert "cancelled" in capsys.readouterr().err
+    assert_safe_stop(sim)
+    with JobRecord() as record:
+        mine = [j for j in record.list(0) if j["case_label"] == "2024-034"]
+    assert [j["outcome"] for j in mine] == ["cancelled"]
+    assert signal.getsignal(signal.SIGTERM) is handler_before
+
+
 # ------------------------------------------------------------------------- a killed slice cleans up
 def _slice_proc(model: Path, out: Path, tmpdir: Path, engine: Path) -> subprocess.Popen:
     return subprocess.Popen(
@@ -378,8 +404,9 @@ def test_a_killed_slice_leaves_no_working_files(held_engine, small_box_stl, tmp_
 def test_a_stop_a_library_swallows_is_still_not_a_finished_slice(
     engine, small_box_stl, tmp_path, monkeypatch, capsys, how
 ):
-    """The signal's `KeyboardInterrupt` may land in code that catches ``BaseException`` (trimesh
-    does, e.g. ``Trimesh.centroid``); the slice must still stop and not report success."""
+    """The signal's `KeyboardInterrupt` may land in code that catches ``BaseException``: trimesh's
+    ``graph.connected_components`` then tries its next graph engine, which is where a SIGTERM sent
+    during the orientation trials was seen to vanish. The slice must still stop, not succeed."""
     from acetadesk.printing import slicer
 
     out_dir, tmpdir = tmp_path / "out", tmp_path / "tmp"

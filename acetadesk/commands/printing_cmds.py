@@ -224,6 +224,8 @@ def cmd_slice(args: argparse.Namespace) -> int:
             )
             stop.check()  # a stop swallowed on the way is not a finished slice
         except BaseException as exc:
+            if isinstance(exc, KeyboardInterrupt):
+                _remove_own_work(args.out.parent)
             record.finish(job, "cancelled" if isinstance(exc, KeyboardInterrupt) else "failed", str(exc))
             raise
         est = estimate_from_slice(result, profile)
@@ -352,6 +354,20 @@ def _progress_line(format_duration):
             print(f"\n{event.kind}: {event.message}", file=sys.stderr)
 
     return show
+
+
+def _remove_own_work(*folders: Path) -> None:
+    """Remove this process's slice working folders from ``folders`` and the temporary folder: a stop
+    that comes just after one was made, before its ``with`` could clean it up, would leave it."""
+    import shutil
+    import tempfile
+
+    from acetadesk.printing.slicer import work_prefix
+
+    for folder in (*folders, Path(tempfile.gettempdir())):
+        for kind in ("orient", "slice", "estimate"):
+            for entry in Path(folder).glob(f"{work_prefix(kind)}*"):
+                shutil.rmtree(entry, ignore_errors=True)
 
 
 class _StopRequest:

@@ -436,6 +436,29 @@ def test_a_stop_a_library_swallows_is_still_not_a_finished_slice(
     assert signal.getsignal(getattr(signal, how)) is handler_before  # the command's handler is gone
 
 
+def test_a_stop_just_after_a_working_folder_is_made_leaves_none(engine, small_box_stl, tmp_path, monkeypatch):
+    """SIGTERM right after the trials' folder exists, before its ``with`` block can clean it up."""
+    out_dir, tmpdir = tmp_path / "out", tmp_path / "tmp"
+    out_dir.mkdir()
+    tmpdir.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmpdir))
+    mkdtemp, made = tempfile.mkdtemp, []
+
+    def mkdtemp_then_a_stop(*args, **kwargs):
+        path = mkdtemp(*args, **kwargs)
+        if Path(path).name.startswith("acetadesk-orient-") and not made:
+            made.append(path)
+            signal.raise_signal(signal.SIGTERM)
+        return path
+
+    monkeypatch.setattr(tempfile, "mkdtemp", mkdtemp_then_a_stop)
+    assert (
+        main(["slice", str(small_box_stl), "--out", str(out_dir / "box.gcode"), "--case", "2024-035"]) == 130
+    )
+    assert made  # the stop came with the folder made
+    assert _leftovers(out_dir, tmpdir) == []
+
+
 # ------------------------------------------------------ transmission errors in any firmware's words
 @pytest.mark.parametrize(
     "wording",

@@ -130,7 +130,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     meshes = _check_inputs(args.models, profile, overrides)
     results = []
     cache = EstimateCache()
-    with _sigterm_as_interrupt(), JobRecord() as record:
+    with _stop_as_interrupt() as stop, JobRecord() as record:
         for model, mesh in zip(args.models, meshes, strict=True):
             job = record.start(
                 "estimate",
@@ -140,7 +140,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
                 settings={**profile.settings, **overrides},
             )
             try:
-                task = Task(progress=_progress_printer(not args.json and sys.stderr.isatty()))
+                task = Task(progress=stop.guard(_progress_printer(not args.json and sys.stderr.isatty())))
                 est = estimate_model(
                     mesh,
                     profile,
@@ -151,6 +151,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
                     model_name=Path(model).name,
                     cache=cache,
                 )
+                stop.check()  # a stop swallowed on the way is not a finished estimate
             except BaseException as exc:
                 record.finish(job, "cancelled" if isinstance(exc, KeyboardInterrupt) else "failed", str(exc))
                 raise
@@ -204,7 +205,7 @@ def cmd_slice(args: argparse.Namespace) -> int:
         raise PrintingError(f"--out {args.out} is a folder; give the G-code file to write")
     check_writable(args.out, "--out")  # a missing or unwritable folder is said before the slicing
     (mesh,) = _check_inputs([args.model], profile, overrides, args.flavor)
-    with _sigterm_as_interrupt(), JobRecord() as record:
+    with _stop_as_interrupt() as stop, JobRecord() as record:
         job = record.start(
             "slice",
             args.case,
@@ -221,9 +222,12 @@ def cmd_slice(args: argparse.Namespace) -> int:
                 flavor=args.flavor,
                 orientation=orientation,
                 model_name=Path(args.model).name,
-                task=Task(progress=_progress_printer(sys.stderr.isatty())),
+                task=Task(progress=stop.guard(_progress_printer(sys.stderr.isatty()))),
             )
+            stop.check()  # a stop swallowed on the way is not a finished slice
         except BaseException as exc:
+            if isinstance(exc, KeyboardInterrupt):
+                _remove_own_work(args.out.parent)
             record.finish(job, "cancelled" if isinstance(exc, KeyboardInterrupt) else "failed", str(exc))
             raise
         est = estimate_from_slice(result, profile)
@@ -281,11 +285,13 @@ def cmd_print(args: argparse.Namespace) -> int:
             )
         connection = PrinterConnection(args.port, args.baud)
         stopped_by: list[int] = []
+        requested_early: list[int] = []
         streaming = threading.Event()
 
         def on_stop_signal(signum, frame) -> None:
             # Ctrl+C, and SIGTERM (logout, `timeout`, a service stop) the same way: a safe stop
             if not streaming.is_set():
+                requested_early.append(signum)  # remembered: a library may swallow what follows
                 raise KeyboardInterrupt  # nothing is printing yet: stop here
             if stopped_by:
                 print("\nemergency stop (M112)", file=sys.stderr)
@@ -313,6 +319,8 @@ def cmd_print(args: argparse.Namespace) -> int:
                     )
                     raise
                 streaming.set()
+                if requested_early and not stopped_by:  # a stop swallowed before the job started
+                    on_stop_signal(requested_early[0], None)
                 while outcome is None:
                     outcome = connection.wait(0.5)
             finally:
@@ -350,22 +358,67 @@ def _progress_line(format_duration):
     return show
 
 
+def _remove_own_work(*folders: Path) -> None:
+    """Remove this process's slice working folders from ``folders`` and the temporary folder: a stop
+    that comes just after one was made, before its ``with`` could clean it up, would leave it."""
+    import shutil
+    import tempfile
+
+    from acetadesk.printing.slicer import work_prefix
+
+    for folder in (*folders, Path(tempfile.gettempdir())):
+        for kind in ("orient", "slice", "estimate"):
+            for entry in Path(folder).glob(f"{work_prefix(kind)}*"):
+                shutil.rmtree(entry, ignore_errors=True)
+
+
+class _StopRequest:
+    """Whether SIGTERM or Ctrl+C came while a command worked.
+
+    The signal raises `KeyboardInterrupt` wherever the main thread is, and a library may swallow it
+    there (trimesh catches ``BaseException`` in places); so the request is also remembered, raised
+    again at the next progress report and checked before the work is recorded as a success.
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def check(self) -> None:
+        """Raise `KeyboardInterrupt` if a stop was asked for."""
+        if self.signum is not None:
+            raise KeyboardInterrupt
+
+    def guard(self, progress):
+        """``progress`` that first honours a stop request (one a library swallowed, too)."""
+
+        def report(stage: str, fraction: float) -> None:
+            self.check()
+            progress(stage, fraction)
+
+        return report
+
+
 @contextlib.contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM stops the work as Ctrl+C does: the engine is stopped, working folders are removed
-    and the job is recorded as cancelled (Python's default would end at once, leaving them)."""
+def _stop_as_interrupt() -> Iterator[_StopRequest]:
+    """SIGTERM and Ctrl+C stop the work as `KeyboardInterrupt`: the engine is stopped, working
+    folders are removed and the job is recorded as cancelled (Python's default for SIGTERM would end
+    at once, leaving them). Call the request's ``check()`` before recording success."""
+    stop = _StopRequest()
 
     def interrupt(signum, frame) -> None:
+        stop.signum = signum
         raise KeyboardInterrupt
 
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "SIGTERM"):
-        yield
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
         return
-    previous = signal.signal(signal.SIGTERM, interrupt)
+    wanted = [signal.SIGINT] + ([signal.SIGTERM] if hasattr(signal, "SIGTERM") else [])
+    previous = {sig: signal.signal(sig, interrupt) for sig in wanted}
     try:
-        yield
+        yield stop
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 @contextlib.contextmanager

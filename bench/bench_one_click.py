@@ -6,7 +6,8 @@
 The real main window (under Xvfb) opens a whole-pelvis CT (default: the TotalSegmentator example,
 abdomen and pelvis with both femoral heads in their cups). Loading is not timed: the clock starts with
 the CT on screen in the View step. Then the user's clicks, each a real mouse click (QTest) on the real
-widget: Next to Segment, (for the left side: "Patient's left"), Apply threshold (its 250 HU default),
+widget: Next to Segment, Apply threshold (its 250 HU default), "Patient's right/left" when the side the
+window preset (the side the fracture is on, or the last one chosen) is not the one wanted,
 "Separate the right/left hemipelvis", Next to Filter, "Make the shell" (the paper's parameters).
 Each step's wall time runs from its click until its result is drawn (the thresholded bone or the
 separated hemipelvis in 3D, the shell actor in the 3D view); the user's own thinking time between
@@ -146,6 +147,7 @@ def run_side(ct: Path, side: str, out: Path) -> dict:
     """Load `ct` (not timed), then click from the View step to the shell in 3D for `side`."""
     from PySide6.QtWidgets import QPushButton, QRadioButton
 
+    os.environ["ACETADESK_HOME"] = tempfile.mkdtemp(prefix="acetadesk_home_")  # each run a first start
     b = Bench()
     w, c = b.w, b.c
     try:
@@ -159,21 +161,27 @@ def run_side(ct: Path, side: str, out: Path) -> dict:
         filt = w.panels["filter"]
         t0 = time.monotonic()
         b.click(w.next, "Next: Segment", lambda: w.step == "segment")
-        if side == "left":
-            radio = seg.findChild(QRadioButton, "separate_side_left")
-            b.click(radio, "Patient's left", lambda: seg.separate.text() == "Separate the left hemipelvis")
         if seg.lower.value() != 250:
             raise RuntimeError(f"the lower threshold's default is {seg.lower.value()} HU, not 250 HU")
         apply = seg.findChild(QPushButton, "button_apply_threshold")
         thresholded_drawn = lambda: b.drawn() and "Threshold" in c.labelmap.history()[-1]  # noqa: E731
         b.click(apply, "Apply threshold (250 HU)", thresholded_drawn)
         thresholded = c.labelmap.voxel_count
+        wanted = f"Separate the {side} hemipelvis"
+        preset = seg.separate.text()
+        radio = seg.findChild(QRadioButton, f"separate_side_{side}")
+        if not radio.isChecked():  # the window presets a side (the one the fracture is on): change it
+            b.click(radio, f"Patient's {side} (preset: {preset!r})", lambda: seg.separate.text() == wanted)
+        if seg.separate.text() != wanted:
+            raise RuntimeError(f"the button says {seg.separate.text()!r}, not {wanted!r}")
         separate = seg.findChild(QPushButton, "button_separate")
         b.click(
             separate,
-            f"Separate the {side} hemipelvis",
+            wanted,
             lambda: b.drawn() and bool(seg.part_rows) and c.ws.separation is not None,
         )
+        if c.labelmap.history()[-1] != wanted:
+            raise RuntimeError(f"the last edit is {c.labelmap.history()[-1]!r}, not {wanted!r}")
         parts = {n: p.volume_cm3 for n, p in c.ws.separation.parts.items()}
         kept = c.labelmap.voxel_count
         b.click(w.next, "Next: Filter", lambda: w.step == "filter")
@@ -215,7 +223,6 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_one_click_"))
     out.mkdir(parents=True, exist_ok=True)
-    os.environ["ACETADESK_HOME"] = tempfile.mkdtemp(prefix="acetadesk_home_")  # a first start
     print(f"load average before: {load_average()}", flush=True)
     results = []
     for ct in cts:

@@ -6,7 +6,6 @@ import json
 import re
 import subprocess
 import sys
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +15,7 @@ import SimpleITK as sitk
 from acetadesk.cli import main
 from acetadesk.imaging.volume import Volume
 from acetadesk.surface.mesh import read_mesh
+from tests.unprivileged import as_nobody
 
 
 @pytest.fixture(scope="module")
@@ -269,7 +269,7 @@ def test_an_unwritable_out_folder_is_said_before_the_filter_runs(
     locked = tmp_path / "locked"
     locked.mkdir()
     locked.chmod(0o555)
-    with _unprivileged(tmp_path, monkeypatch):
+    with as_nobody(tmp_path, monkeypatch):
         user = current_user()
         status = main(["filter", str(small_ct[0]), "--out", str(locked / "shell.stl"), "-q"])
     err = capsys.readouterr().err
@@ -385,35 +385,3 @@ def test_a_label_not_in_the_mask_names_the_labels_present(small_ct, tmp_path, ca
     assert capsys.readouterr().err == (
         "acetadesk: label 99 is not in the mask (labels present: 3); give one of those with --label\n"
     )
-
-
-@contextmanager
-def _unprivileged(tmp_path, monkeypatch):
-    """Run as `nobody` when we are root (root may write anywhere, whatever the mode)."""
-    import os
-
-    if os.geteuid() != 0:
-        yield
-        return
-    import acetadesk.headless
-    import acetadesk.imaging.load
-    import acetadesk.segmentation.crop  # noqa: F401
-    from acetadesk.cli import _route_library_logs, build_parser
-
-    build_parser()
-    _route_library_logs()
-    for parent in (tmp_path, *tmp_path.parents):
-        if str(parent) in ("/", "/tmp"):
-            break
-        parent.chmod(parent.stat().st_mode | 0o755)
-    home = tmp_path / "home"
-    home.mkdir(exist_ok=True)
-    home.chmod(0o777)
-    monkeypatch.setenv("ACETADESK_HOME", str(home))
-    os.setegid(65534)
-    os.seteuid(65534)
-    try:
-        yield
-    finally:
-        os.seteuid(0)
-        os.setegid(0)

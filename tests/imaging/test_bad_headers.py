@@ -7,7 +7,6 @@ import os
 import struct
 import subprocess
 import sys
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +20,7 @@ from acetadesk.imaging.dicom_write import write_dicom_series
 from acetadesk.imaging.files import read_volume_file
 from acetadesk.imaging.load import load_ct
 from acetadesk.imaging.volume import Volume
+from tests.unprivileged import as_nobody
 
 REPO = Path(__file__).resolve().parents[2]
 BAD_SPACINGS = [0.0, float("nan"), -1.0, float("inf")]
@@ -163,37 +163,6 @@ def test_rle_series_declaring_60000_pixels_square_is_refused_at_discovery(tmp_pa
     assert "Traceback" not in capfd.readouterr().err
 
 
-@contextmanager
-def _as_nobody(tmp_path: Path, monkeypatch):
-    """Run as the unprivileged user `nobody` (root reads every file, whatever its mode)."""
-    if os.geteuid() != 0:
-        yield
-        return
-    import acetadesk.headless
-    import acetadesk.imaging.load
-    import acetadesk.segmentation.crop  # noqa: F401
-    from acetadesk.cli import _route_library_logs, build_parser
-
-    build_parser()
-    _route_library_logs()
-
-    for parent in (tmp_path, *tmp_path.parents):  # pytest's own folders are root's alone
-        if str(parent) in ("/", "/tmp"):
-            break
-        parent.chmod(parent.stat().st_mode | 0o755)
-    home = tmp_path / "home"
-    home.mkdir(exist_ok=True)
-    home.chmod(0o777)
-    monkeypatch.setenv("ACETADESK_HOME", str(home))
-    os.setegid(65534)
-    os.seteuid(65534)
-    try:
-        yield
-    finally:
-        os.seteuid(0)
-        os.setegid(0)
-
-
 def _series_readable_by_all(tmp_path: Path) -> list[Path]:
     files = _series(tmp_path)
     for p in (tmp_path, tmp_path / "dcm", *files):
@@ -211,7 +180,7 @@ def test_an_unreadable_slice_is_permission_denied_naming_file_and_user(tmp_path,
         ["series", str(tmp_path / "dcm")],
         ["filter", str(tmp_path / "dcm"), "--out", str(tmp_path / "home" / "x.stl")],
     ):
-        with _as_nobody(tmp_path, monkeypatch):
+        with as_nobody(tmp_path, monkeypatch):
             user = current_user()
             status = main(command)
         err = capsys.readouterr().err.strip().splitlines()
@@ -228,7 +197,7 @@ def test_an_unreadable_folder_is_permission_denied_not_empty(tmp_path, monkeypat
     tmp_path.chmod(0o755)
     _series(folder)
     folder.chmod(0o000)
-    with _as_nobody(tmp_path, monkeypatch):
+    with as_nobody(tmp_path, monkeypatch):
         status = main(["filter", str(folder), "--out", str(tmp_path / "home" / "x.stl")])
     err = capsys.readouterr().err
     assert status == 2 and "Permission denied" in err and "empty" not in err

@@ -330,11 +330,12 @@ def test_a_click_on_a_piece_in_3d_removes_it(loaded, monkeypatch):
                     break
     assert target is not None, "no smaller piece is visible in the 3D view"
     label, x, y = target
-    queued: list[str] = []  # every job the session starts from here on
+    queued: list[str] = []  # every edit job the session starts from here on
     run_job = c.run_job
 
     def counting(name, *args, **kwargs):
-        queued.append(name)
+        if name != "Saving the case":  # an autosave of earlier edits may come at any time
+            queued.append(name)
         return run_job(name, *args, **kwargs)
 
     monkeypatch.setattr(c, "run_job", counting)

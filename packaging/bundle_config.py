@@ -150,6 +150,15 @@ EXCLUDED_MODULES = [
     "PyQt6",
     "PySide2",
     "shiboken2",
+    # development tools of the venv: pyvista imports its mypy plugin whenever mypy can be found,
+    # and a half-collected mypy (its compiled mypyc module missing) stops the program at start-up
+    "mypy",
+    "mypyc",
+    "mypy_extensions",
+    "importlinter",
+    "grimp",
+    "pytest",
+    "_pytest",
     # optional imports of our dependencies that the program never reaches
     "tkinter",
     "_tkinter",

@@ -159,6 +159,8 @@ EXCLUDED_MODULES = [
     "grimp",
     "pytest",
     "_pytest",
+    "yaml",  # PyYAML: the tests of the Windows workflow read it; optional in trimesh
+    "_yaml",
     # optional imports of our dependencies that the program never reaches
     "tkinter",
     "_tkinter",
@@ -205,6 +207,8 @@ EXCLUDED_MODULES = [
     "docutils",
     "pytest",
     "_pytest",
+    "yaml",  # PyYAML: the tests of the Windows workflow read it; optional in trimesh
+    "_yaml",
     "setuptools",
     "pip",
     "wheel",

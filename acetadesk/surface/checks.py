@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -75,55 +76,48 @@ def count_self_intersections(points: np.ndarray, faces: np.ndarray, edges: np.nd
     uniq = edge_counts(faces)[0] if edges is None else edges
     pts = points - points.mean(axis=0)  # centred, so float32 keeps ~1e-5 mm precision
     a = pts[uniq[:, 0]]
-    b = pts[uniq[:, 1]]
-    d = b - a
-    length = np.linalg.norm(d, axis=1)
+    d = pts[uniq[:, 1]] - a
+    length = np.sqrt(np.einsum("ij,ij->i", d, d))
     # stay clear of the end points by more than float32 rounding; shorter edges cannot be tested
     margin = np.maximum(1e-3 * length, 2e-4)
     ok = length > 3 * margin
-    a, d, length, margin = a[ok], d[ok], length[ok], margin[ok]
+    if not ok.all():
+        a, d, length, margin, uniq = a[ok], d[ok], length[ok], margin[ok], uniq[ok]
+    d /= length[:, None]  # the unit directions, in place
+    a += margin[:, None] * d  # the rays' starts, in place
+    remaining = length - 2 * margin
     scene = rtcs.EmbreeScene()
     TriangleMesh(scene, pts.astype(np.float32), faces.astype(np.uint32))
-    fn = np.cross(pts[faces[:, 1]] - pts[faces[:, 0]], pts[faces[:, 2]] - pts[faces[:, 0]])
-    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
-    edges = uniq[ok]
-    dirs = d / length[:, None]
-    start = a + margin[:, None] * dirs
-    remaining = length - 2 * margin
+    start, dirs = a.astype(np.float32), d.astype(np.float32)
     # a cheap any-hit pass first: most edges touch nothing and need no closer look
-    blocked = run_rays(
-        scene, start.astype(np.float32), dirs.astype(np.float32), remaining.astype(np.float32), "OCCLUDED"
-    )
+    blocked = run_rays(scene, start, dirs, remaining.astype(np.float32), "OCCLUDED")
     live = np.flatnonzero(np.asarray(blocked) >= 0)
+    start, dirs, remaining, edges = start[live], d[live], remaining[live], uniq[live]
     crossings = 0
     for _ in range(4):  # a contact or grazing hit can hide a crossing behind it: look past it
-        if live.size == 0:
+        if len(start) == 0:
             break
         out = run_rays(
-            scene,
-            start[live].astype(np.float32),
-            dirs[live].astype(np.float32),
-            remaining[live].astype(np.float32),
-            "INTERSECT",
-            output=True,
+            scene, start, dirs.astype(np.float32), remaining.astype(np.float32), "INTERSECT", output=True
         )
         tri = np.asarray(out["primID"]).astype(np.int64)
         t = np.asarray(out["tfar"], dtype=np.float64)
         hit = tri >= 0
-        live, tri, t = live[hit], tri[hit], t[hit]
+        start, dirs, remaining = start[hit], dirs[hit], remaining[hit]
+        edges, tri, t = edges[hit], tri[hit], t[hit]
         ftri = faces[tri]
-        e = edges[live]
-        touches = np.any((ftri == e[:, :1]) | (ftri == e[:, 1:]), axis=1)
+        touches = np.any((ftri == edges[:, :1]) | (ftri == edges[:, 1:]), axis=1)
         # a ray lying in the triangle's plane is a grazing contact, not a crossing
-        grazing = np.abs(np.einsum("ij,ij->i", dirs[live], fn[tri])) < 1e-6
+        fp = pts[ftri]
+        fn = np.cross(fp[:, 1] - fp[:, 0], fp[:, 2] - fp[:, 0])
+        fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
+        grazing = np.abs(np.einsum("ij,ij->i", dirs, fn)) < 1e-6
         real = ~touches & ~grazing
         crossings += int(np.count_nonzero(real))
-        live, t = live[~real], t[~real]
         step = t + 1e-4
-        start[live] += step[:, None] * dirs[live]
-        remaining[live] -= step
-        keep = remaining[live] > 0
-        live = live[keep]
+        go = ~real & (remaining - step > 0)
+        start = (start[go] + (step[go, None] * dirs[go])).astype(np.float32)
+        dirs, remaining, edges = dirs[go], remaining[go] - step[go], edges[go]
     return crossings
 
 
@@ -141,21 +135,23 @@ def check_shell(mesh: pv.PolyData, self_intersections: bool = True) -> ShellChec
     ks = key[order]
     starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
     run = np.diff(np.r_[starts, len(ks)])
-    n_boundary = int(np.count_nonzero(run == 1))
-    n_nonmanifold_e = int(np.count_nonzero(run > 2))
-    pair = starts[run == 2]
-    p, q = order[pair], order[pair + 1]  # the two face edges of every properly shared edge
-    oriented = bool(np.all(e[p, 0] != e[q, 0])) and n_nonmanifold_e == 0
-    if n_boundary == 0 and oriented:
-        nm_vertices = _pinched_vertices_oriented(f, len(pts), p, q)
-    else:
-        nm_vertices = _nonmanifold_vertices_from_pairs(f, len(pts), p, q)
-    n_comp = _face_components(nf, p % nf, q % nf)
-    vol = signed_volume(pts, f)
-    inter = 0
-    if self_intersections:
-        edges = e[order[starts]]
-        inter = count_self_intersections(pts, f, edges)
+    with ThreadPoolExecutor(1) as pool:
+        # the rays (embree, mostly off the GIL) run while the topology is counted (numpy)
+        crossings = (
+            pool.submit(count_self_intersections, pts, f, e[order[starts]]) if self_intersections else None
+        )
+        n_boundary = int(np.count_nonzero(run == 1))
+        n_nonmanifold_e = int(np.count_nonzero(run > 2))
+        pair = starts[run == 2]
+        p, q = order[pair], order[pair + 1]  # the two face edges of every properly shared edge
+        oriented = bool(np.all(e[p, 0] != e[q, 0])) and n_nonmanifold_e == 0
+        if n_boundary == 0 and oriented:
+            nm_vertices = _pinched_vertices_oriented(f, len(pts), p, q)
+        else:
+            nm_vertices = _nonmanifold_vertices_from_pairs(f, len(pts), p, q)
+        n_comp = _face_components(nf, p % nf, q % nf)
+        vol = signed_volume(pts, f)
+        inter = crossings.result() if crossings is not None else 0
     return ShellChecks(
         watertight=n_boundary == 0 and n_nonmanifold_e == 0,
         manifold=n_nonmanifold_e == 0 and nm_vertices == 0,

@@ -30,7 +30,7 @@ from acetadesk.surface.checks import ShellChecks, check_shell
 from acetadesk.surface.mesh import mesh_stats
 from acetadesk.surface.projection import ProjectionStats, project_into_cavities
 from acetadesk.surface.prune import PruneStats, prune_and_snap
-from acetadesk.surface.queries import ClosestPoints, RayCaster
+from acetadesk.surface.queries import ClosestPoints, NearestVertices, RayCaster
 from acetadesk.surface.remesh import remesh
 from acetadesk.surface.shrinkwrap import shrink
 from acetadesk.surface.solidify import solidify
@@ -162,19 +162,6 @@ def peak_memory_mb() -> float:
         return psutil.Process().memory_info().peak_wset / 2**20
 
 
-def cluster_decimate(mesh: pv.PolyData, spacing_mm: float) -> pv.PolyData:
-    """A coarse copy of a mesh by vertex clustering (VTK's quadric clustering), for rough queries."""
-    import vtk
-
-    q = vtk.vtkQuadricClustering()
-    q.SetInputData(mesh)
-    q.AutoAdjustNumberOfDivisionsOff()
-    q.SetDivisionSpacing(spacing_mm, spacing_mm, spacing_mm)
-    q.Update()
-    out = pv.wrap(q.GetOutput())
-    return out if out.n_cells else mesh
-
-
 def enclosing_sphere(mesh: pv.PolyData, clearance_mm: float, edge_mm: float) -> pv.PolyData:
     """An icosphere around the mesh's bounding box, `clearance_mm` clear of it."""
     b = np.asarray(mesh.bounds).reshape(3, 2)
@@ -226,14 +213,21 @@ class SurfaceFilter:
         finish()
 
         report, finish = stage("envelope")
-        # the envelope keeps O = 15 mm from M: a coarse copy of M answers its queries as well,
-        # and the start sphere needs only a few vertices (the first remesh evens them out)
-        coarse = ClosestPoints(cluster_decimate(segmented, p.envelope_resolution_mm / 2))
+        # the envelope keeps O = 15 mm from M: M's nearest vertex (within half an edge of the
+        # closest point) answers its far queries at once; the first shrinks from the start sphere
+        # only need to land roughly, so they ask a thinned set of vertices (4 mm, then 2 mm cells)
         s = enclosing_sphere(segmented, p.offset_mm + 5.0, 4 * p.envelope_resolution_mm)
         for i in range(p.iterations_before):
             if i > 0:
                 s = remesh(s, p.envelope_resolution_mm)
-            s = shrink(s, coarse if p.offset_mm > 0 else target, p.offset_mm)
+            if p.offset_mm > 0:
+                last = i == p.iterations_before - 1
+                near: ClosestPoints | NearestVertices = NearestVertices(
+                    segmented, 0.0 if last else 2.0 ** (2 - i) * p.envelope_resolution_mm / 2
+                )
+            else:
+                near = target
+            s = shrink(s, near, p.offset_mm)
             report((i + 1) / max(1, p.iterations_before))
         inter["envelope"] = s
         finish()

@@ -53,6 +53,39 @@ class ClosestPoints:
         return self.query(points)[0]
 
 
+class NearestVertices:
+    """Nearest vertex of a fixed mesh (scipy's k-d tree, all cores), for queries far from M.
+
+    The envelope at offset O needs M's closest point only to within a fraction of O: the nearest
+    vertex is within half an edge of it, where an exact closest-triangle search from far away
+    visits many boxes. With `cell_mm`, one vertex per cell of that size is kept (a coarser, faster
+    answer, to within the cell's half-diagonal), for the first shrinks from the start sphere.
+    """
+
+    def __init__(self, mesh: pv.PolyData, cell_mm: float = 0.0) -> None:
+        from scipy.spatial import cKDTree
+
+        vertices = np.ascontiguousarray(mesh.points, dtype=np.float64)
+        if cell_mm > 0 and len(vertices):
+            cells = np.floor((vertices - vertices.min(axis=0)) / cell_mm).astype(np.int64)
+            _, first = np.unique(cells, axis=0, return_index=True)
+            vertices = vertices[np.sort(first)]
+        self.vertices = vertices
+        self._tree = cKDTree(self.vertices)
+
+    def query(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(distance, nearest vertex, vertex index) for every row of `points`."""
+        pts = np.ascontiguousarray(points, dtype=np.float64)
+        if len(pts) == 0:
+            return np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
+        dist, idx = self._tree.query(pts, k=1, workers=-1)
+        return np.asarray(dist), self.vertices[idx], np.asarray(idx, dtype=np.int64)
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance from every row of `points` to the nearest vertex."""
+        return self.query(points)[0]
+
+
 PARALLEL_RAYS = 200_000
 """Batches at least this large are split over the cores (embreex releases the GIL)."""
 

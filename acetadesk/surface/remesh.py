@@ -152,15 +152,30 @@ def _crossings_of(
     return hit, x
 
 
+def label_pieces(mask: np.ndarray) -> tuple[np.ndarray, int]:
+    """`ndimage.label` (6-connected) into 16-bit labels when they suffice: half the memory traffic."""
+    try:
+        return ndimage.label(mask, output=np.uint16)
+    except RuntimeError:  # more pieces than 16 bits can number
+        return ndimage.label(mask)
+
+
 def outer_solid(mask: np.ndarray) -> np.ndarray:
     """The largest piece of a voxel mask with its internal voids filled: one outer envelope."""
-    labels, n = ndimage.label(mask)
+    mask = mask.astype(bool, copy=False)
+    labels, n = label_pieces(mask)
     if n > 1:
         sizes = np.bincount(labels.ravel())
         sizes[0] = 0
         mask = labels == int(sizes.argmax())
-    outside, _ = ndimage.label(~mask.astype(bool))
+    del labels
+    outside, _ = label_pieces(~mask)
     return outside != outside[0, 0, 0]  # the grid's margin is outside: everything else is filled
+
+
+BLUR_TRUNCATE = 3.0
+"""Gaussian kernel radius in sigmas: at the remesh's 0.7 voxels, 2 voxels each side (5 taps), whose
+next tap would weigh 6e-5 of the sum: the iso-surface moves by less than 1e-4 voxel without it."""
 
 
 def contour_grid(field: np.ndarray, origin: np.ndarray, spacing_mm: float, level: float) -> pv.PolyData:
@@ -183,7 +198,7 @@ def remesh(mesh: pv.PolyData, spacing_mm: float, smoothing_voxels: float = 0.7) 
     mask = outer_solid(mask)
     field = mask.astype(np.float32)
     if smoothing_voxels > 0:
-        field = ndimage.gaussian_filter(field, smoothing_voxels, mode="constant")
+        field = ndimage.gaussian_filter(field, smoothing_voxels, mode="constant", truncate=BLUR_TRUNCATE)
     out = contour_grid(field, origin, spacing_mm, 0.5)
     if out.n_points == 0:
         raise FilterError("remeshing produced no surface; the segmentation may be too thin")

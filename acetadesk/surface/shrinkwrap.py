@@ -6,12 +6,15 @@ import numpy as np
 import pyvista as pv
 
 from acetadesk.surface.mesh import make_mesh
-from acetadesk.surface.queries import ClosestPoints
+from acetadesk.surface.queries import ClosestPoints, NearestVertices
 from acetadesk.surface.topology import faces_of
 
 
 def shrink(
-    surface: pv.PolyData, target: ClosestPoints, offset_mm: float, distances: list[np.ndarray] | None = None
+    surface: pv.PolyData,
+    target: ClosestPoints | NearestVertices,
+    offset_mm: float,
+    distances: list[np.ndarray] | None = None,
 ) -> pv.PolyData:
     """Move each vertex s to m - O * dir (m its closest point on M, dir the unit vector s -> m).
 

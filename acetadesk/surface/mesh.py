@@ -14,7 +14,7 @@ from scipy import ndimage
 
 from acetadesk.errors import MeshError, SegmentationError
 from acetadesk.imaging.volume import Volume
-from acetadesk.surface.topology import compact, component_labels, faces_of, signed_volume
+from acetadesk.surface.topology import compact, component_labels, face_volumes6, faces_of, signed_volume
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".3mf", ".vtp", ".vtk")
 
@@ -157,10 +157,7 @@ def drop_tiny_components(mesh: pv.PolyData, min_volume_mm3: float) -> tuple[pv.P
     f = faces_of(mesh)
     labels = component_labels(f, len(pts))
     face_label = labels[f[:, 0]]
-    a, b, c = (pts[f[:, i]] for i in range(3))
-    vol = np.bincount(
-        face_label, weights=np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0, minlength=labels.max() + 1
-    )
+    vol = np.bincount(face_label, weights=face_volumes6(pts, f) / 6.0, minlength=labels.max() + 1)
     keep_label = np.abs(vol) >= min_volume_mm3
     keep = keep_label[face_label]
     present = np.bincount(face_label, minlength=len(keep_label)) > 0

@@ -27,6 +27,7 @@ import pyvista as pv
 
 from acetadesk.errors import MeshError
 from acetadesk.files_atomic import atomic_write_with, may_read, permission_message
+from acetadesk.surface.topology import signed_volume
 
 TRIMESH_SUFFIXES = (".3mf", ".off", ".glb", ".gltf")
 READ_SUFFIXES = (".stl", ".obj", ".ply", ".vtp", ".vtk", *TRIMESH_SUFFIXES)
@@ -200,8 +201,7 @@ def check_model_geometry(
             f"(size {' x '.join(f'{e:.3g}' for e in extent)} mm); export the solid model, in mm."
         )
     if require_volume and _is_closed(faces):
-        a, b, c = (points[faces[:, i]] for i in range(3))
-        volume = abs(float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum()) / 6.0)
+        volume = abs(signed_volume(points, faces))
         if volume < MIN_VOLUME_MM3:
             raise MeshError(
                 f"{name} has no printable volume ({volume:.3g} mm3 enclosed, size "

@@ -213,21 +213,13 @@ class SurfaceFilter:
         finish()
 
         report, finish = stage("envelope")
-        # the envelope keeps O = 15 mm from M: M's nearest vertex (within half an edge of the
-        # closest point) answers its far queries at once; the first shrinks from the start sphere
-        # only need to land roughly, so they ask a thinned set of vertices (4 mm, then 2 mm cells)
+        # the envelope keeps O = 15 mm from M (see `_envelope_target`); the start sphere needs
+        # only a few vertices (the first remesh evens them out)
         s = enclosing_sphere(segmented, p.offset_mm + 5.0, 4 * p.envelope_resolution_mm)
         for i in range(p.iterations_before):
             if i > 0:
                 s = remesh(s, p.envelope_resolution_mm)
-            if p.offset_mm > 0:
-                last = i == p.iterations_before - 1
-                near: ClosestPoints | NearestVertices = NearestVertices(
-                    segmented, 0.0 if last else 2.0 ** (2 - i) * p.envelope_resolution_mm / 2
-                )
-            else:
-                near = target
-            s = shrink(s, near, p.offset_mm)
+            s = shrink(s, _envelope_target(segmented, target, p, i), p.offset_mm)
             report((i + 1) / max(1, p.iterations_before))
         inter["envelope"] = s
         finish()
@@ -261,6 +253,9 @@ class SurfaceFilter:
         report(0.5)
         surface, prune_stats = prune_and_snap(s, target, rays, p.gap_mm, p.resolution_mm, p.min_opening_mm)
         inter["pruned"] = surface
+        # M's search structures and the remeshed surface are done with: free them before the
+        # shell's grid is allocated (the peak of a large case is in solidify and the checks)
+        del target, rays, s
         finish()
 
         report, finish = stage("solidify")
@@ -295,6 +290,22 @@ class SurfaceFilter:
             checks=checks,
             peak_memory_mb=peak_memory_mb(),
         )
+
+
+def _envelope_target(
+    segmented: pv.PolyData, exact: ClosestPoints, p: FilterParameters, iteration: int
+) -> ClosestPoints | NearestVertices:
+    """What the envelope's shrink number `iteration` asks for M's closest points.
+
+    At offset O, M's nearest vertex (within half an edge of the closest point) answers at once
+    where an exact search from far away visits many boxes; the first shrinks from the start
+    sphere only need to land roughly, so they ask one vertex per 4 mm, then per 2 mm cell.
+    """
+    if p.offset_mm <= 0:
+        return exact
+    if iteration == p.iterations_before - 1:
+        return NearestVertices(segmented)
+    return NearestVertices(segmented, 2.0 ** (2 - iteration) * p.envelope_resolution_mm / 2)
 
 
 def _check_settling(distances: np.ndarray, iteration: int, p: FilterParameters) -> None:

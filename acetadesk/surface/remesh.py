@@ -11,7 +11,7 @@ from scipy import ndimage
 
 from acetadesk.errors import FilterError
 from acetadesk.surface.mesh import make_mesh, orient_outward
-from acetadesk.surface.topology import faces_of
+from acetadesk.surface.topology import face_normals, faces_of
 
 MAX_REMESH_VOXELS = 400_000_000
 
@@ -209,7 +209,7 @@ def vertex_normals(mesh: pv.PolyData) -> np.ndarray:
     """Area-weighted unit vertex normals (outward for an outward-oriented mesh)."""
     pts = np.asarray(mesh.points, dtype=float)
     f = faces_of(mesh)
-    fn = np.cross(pts[f[:, 1]] - pts[f[:, 0]], pts[f[:, 2]] - pts[f[:, 0]])  # length = 2 * area
+    fn = face_normals(pts, f)  # length = 2 * area
     idx = f.ravel()
     vn = np.stack(
         [np.bincount(idx, weights=np.repeat(fn[:, c], 3), minlength=len(pts)) for c in range(3)], axis=1

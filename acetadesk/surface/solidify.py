@@ -21,7 +21,7 @@ from acetadesk.errors import FilterError
 from acetadesk.progress import Task
 from acetadesk.surface.mesh import drop_tiny_components
 from acetadesk.surface.remesh import MAX_REMESH_VOXELS, contour_grid, vertex_normals
-from acetadesk.surface.topology import boundary_edges, faces_of
+from acetadesk.surface.topology import boundary_edges, face_normals, faces_of
 
 MIN_PIECE_MM3 = 0.5  # closed specks smaller than this are marching-cubes noise, not bone
 BLOCK = 2  # voxels per block edge when finding the narrow band around the surface
@@ -32,7 +32,6 @@ def rim_directions(points: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
     be = boundary_edges(faces)
     if len(be) == 0:
         return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
-    fn = np.cross(points[faces[:, 1]] - points[faces[:, 0]], points[faces[:, 2]] - points[faces[:, 0]])
     # the face that owns each boundary edge: look the directed edge up among the face edges
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     n = np.int64(len(points))
@@ -41,7 +40,7 @@ def rim_directions(points: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
     pos = np.searchsorted(key[order], be[:, 0] * n + be[:, 1])
     owner = order[pos] % len(faces)
     edge_vec = points[be[:, 1]] - points[be[:, 0]]
-    out = np.cross(edge_vec, fn[owner])
+    out = np.cross(edge_vec, face_normals(points, faces[owner]))
     out /= np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
     acc = np.zeros_like(points)
     for c in range(3):

@@ -24,7 +24,7 @@ from acetadesk.errors import FilterError
 from acetadesk.surface.mesh import make_mesh
 from acetadesk.surface.queries import ClosestPoints, RayCaster
 from acetadesk.surface.remesh import vertex_normals
-from acetadesk.surface.topology import compact, face_pieces, faces_of
+from acetadesk.surface.topology import compact, face_normals, face_pieces, faces_of
 
 MIN_PIECE_FACES = 30
 
@@ -112,15 +112,23 @@ def prune_and_snap(
         )
     far = spans_gap(pts, vertex_normals(surface), dist, rays, gap_mm)
     stats.vertices_pruned = int(far.sum())
-    removed = np.any(far[all_faces], axis=1)
+    removed = far[all_faces[:, 0]] | far[all_faces[:, 1]] | far[all_faces[:, 2]]
     snapped = closest
-    p = snapped[all_faces]
-    lengths = np.linalg.norm(p - np.roll(p, -1, axis=1), axis=2)
-    suspect = np.argwhere((lengths > 2 * resolution_mm) & ~removed[:, None])
+    # edge lengths after the snap, slot k running from corner k to corner k + 1 (column by column)
+    squared = np.zeros((len(all_faces), 3))
+    for c in range(3):
+        x = snapped[:, c]
+        x0, x1, x2 = x[all_faces[:, 0]], x[all_faces[:, 1]], x[all_faces[:, 2]]
+        squared[:, 0] += (x1 - x0) ** 2
+        squared[:, 1] += (x2 - x1) ** 2
+        squared[:, 2] += (x0 - x2) ** 2
+    suspect = np.argwhere((squared > (2 * resolution_mm) ** 2) & ~removed[:, None])
     if len(suspect):
         fa, slot = suspect[:, 0], suspect[:, 1]
-        mid = 0.5 * (p[fa, slot] + p[fa, (slot + 1) % 3])
-        fn = np.cross(p[fa, 1] - p[fa, 0], p[fa, 2] - p[fa, 0])
+        p = snapped[all_faces[fa]]
+        rows = np.arange(len(fa))
+        mid = 0.5 * (p[rows, slot] + p[rows, (slot + 1) % 3])
+        fn = face_normals(snapped, all_faces[fa])
         fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-12)
         bridging = np.zeros(len(all_faces), dtype=bool)
         bridging[fa[spans_gap(mid, fn, target.distance(mid), rays, gap_mm)]] = True

@@ -73,10 +73,11 @@ def row_crossings(
     if len(faces) == 0:
         return np.zeros(0, dtype=np.int64), np.zeros(0)
     yz = points[:, 1:] - origin[1:]  # rows at j h, k h
-    tri = yz[faces]  # (F, 3, 2)
+    c0, c1, c2 = yz[faces[:, 0]], yz[faces[:, 1]], yz[faces[:, 2]]
     # widened by a hair: a row on the shadow's border is decided by the exact test, not by rounding
-    lo = np.ceil(tri.min(axis=1) / h - 1e-7).astype(np.int64)
-    hi = np.floor(tri.max(axis=1) / h + 1e-7).astype(np.int64)
+    # (np.minimum of the corners: reducing a length-3 axis with .min(axis=1) is several times slower)
+    lo = np.ceil(np.minimum(np.minimum(c0, c1), c2) / h - 1e-7).astype(np.int64)
+    hi = np.floor(np.maximum(np.maximum(c0, c1), c2) / h + 1e-7).astype(np.int64)
     lo = np.maximum(lo, 0)
     hi = np.minimum(hi, [ny - 1, nz - 1])
     nj = np.maximum(hi[:, 0] - lo[:, 0] + 1, 0)

@@ -87,8 +87,13 @@ def solidify(
     offs = np.stack(
         np.meshgrid(np.arange(BLOCK), np.arange(BLOCK), np.arange(BLOCK), indexing="ij"), axis=-1
     ).reshape(-1, 3)
-    field = np.full(tuple(dims[::-1]), 1.0, dtype=np.float32)
+    # the field is stored negated (inside positive, as contour_grid wants): far away it is -1
+    field = np.full(tuple(dims[::-1]), -1.0, dtype=np.float32)
+    flat_field = field.reshape(-1)
+    stride = np.array([dims[1] * dims[0], dims[0], 1], dtype=np.int64)  # (z, y, x) -> flat index
     tree = cKDTree(pts)
+    # keep the iso-surface off the grid points: vertices on neighbouring edges then never coincide
+    tiny = 0.02 * h
     chunk = max(1, 2_000_000 // len(offs))
     for start in range(0, len(blocks), chunk):
         zyx = (blocks[start : start + chunk, None, :] * BLOCK + offs[None]).reshape(-1, 3)
@@ -104,13 +109,10 @@ def solidify(
         if on_rim.any():
             r = np.einsum("ij,ij->i", rel[on_rim], rim_dir[r_id[on_rim]])
             g[on_rim] = np.maximum(g[on_rim], r)
-        field[zyx[:, 0], zyx[:, 1], zyx[:, 2]] = g
+        close = np.abs(g) < tiny
+        g[close] = np.where(g[close] < 0, -tiny, tiny)
+        flat_field[zyx @ stride] = -g
         task.report("solidify", 0.2 + 0.6 * min(1.0, (start + chunk) / len(blocks)))
-    # keep the iso-surface off the grid points: vertices on neighbouring edges then never coincide
-    tiny = 0.02 * h
-    close = np.abs(field) < tiny
-    field[close] = np.where(field[close] < 0, -tiny, tiny)
-    np.negative(field, out=field)  # inside positive, in place: the grid is the largest array here
     shell = contour_grid(field, lo, h, 0.0)
     del field
     if shell.n_points == 0:

@@ -23,6 +23,13 @@ def _scaled(task: Task, start: float, end: float, prefix: str) -> Task:
     return Task(progress, task.cancel)
 
 
+FIRST_ESTIMATE_POSES = 1
+"""Poses the window's first estimate slices: the geometrically best one, shown at once."""
+
+REFINED_POSES = 3
+"""Poses tried in all by the background refinement (the first one is not sliced again)."""
+
+
 def chosen_rotation(estimate_json: dict[str, Any]) -> np.ndarray | None:
     """The rotation of the orientation an automatic estimate chose (None when it had no candidates)."""
     for cand in estimate_json.get("orientation_candidates") or []:
@@ -82,13 +89,14 @@ def estimate_case(
     models: dict[str, str],
     profile_id: str | None,
     out_dir: str,
-    top_k: int = 3,
+    top_k: int = FIRST_ESTIMATE_POSES,
     place: bool = True,
 ) -> dict[str, Any]:
     """Estimate each model (automatic orientation) and place the shell on the bed as chosen.
 
     Estimates are cached by model geometry and settings, so re-estimating a model costs nothing;
-    without `place` (the unfiltered comparison, run after the shell) nothing is placed.
+    without `place` (the unfiltered comparison, run after the shell) nothing is placed. A big model
+    is estimated on a decimated copy (`printing.estimate_copy`); a copy's G-code is never kept.
     """
     from acetadesk.printing.estimate import EstimateCache, estimate_model
     from acetadesk.printing.placement import ModelTooLarge
@@ -133,6 +141,46 @@ def estimate_case(
     )
     task.report("done", 1.0)
     return {"estimates": estimates, "refusals": refusals, "placement": placement}
+
+
+def refine_pose(
+    task: Task,
+    model: str,
+    name: str,
+    profile_id: str | None,
+    out_dir: str,
+    known: dict[str, Any],
+    top_k: int = REFINED_POSES,
+) -> dict[str, Any]:
+    """Try the next poses of a model whose first estimate (``known``) sliced only the best-ranked one.
+
+    The known pose is not sliced again. Returns the refined estimate, whether its pose differs from
+    the known one (``changed``) and then the new placement on the bed (else None).
+    """
+    from acetadesk.printing.estimate import EstimateCache, estimate_model
+    from acetadesk.printing.profiles import get_profile
+
+    profile = get_profile(profile_id)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    est = estimate_model(
+        model,
+        profile,
+        orientation="auto",
+        task=_scaled(task, 0.0, 0.95, "other poses"),
+        top_k=top_k,
+        model_name=f"{name}.stl",
+        cache=EstimateCache(),
+        known=[known],
+    ).to_json()
+    before, after = chosen_rotation(known), chosen_rotation(est)
+    changed = after is not None and (before is None or not np.allclose(before, after, atol=1e-4))
+    placement = None
+    if changed:
+        assert after is not None
+        placement = place_model(model, profile_id, after.tolist(), str(out / f"{name}_placed_refined.stl"))
+    task.report("done", 1.0)
+    return {"estimate": est, "changed": changed, "placement": placement}
 
 
 def slice_for_print(

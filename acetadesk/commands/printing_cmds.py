@@ -25,6 +25,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     est.add_argument("--json", action="store_true", help="a JSON list, one object per model")
     _common(est)
     est.add_argument("--price-per-kg", type=float, help="filament price per kg (default: the profile's)")
+    est.add_argument(
+        "--full-mesh",
+        action="store_true",
+        help="slice every triangle of a big model (default: a decimated copy above 200 k triangles)",
+    )
     est.set_defaults(func=cmd_estimate)
 
     sl = subparsers.add_parser("slice", help="slice a model into G-code with CuraEngine")
@@ -150,6 +155,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
                     task=task,
                     model_name=Path(model).name,
                     cache=cache,
+                    copy=not args.full_mesh,
                 )
                 stop.check()  # a stop swallowed on the way is not a finished estimate
             except BaseException as exc:
@@ -181,7 +187,8 @@ def _print_estimate(e, first=None) -> None:
     print(
         f"{e.model}: {format_duration(e.print_time_s)} ({e.print_time_s:.0f} s), "
         f"{e.filament_mm / 1000:.2f} m = {e.filament_g:.0f} g, {e.cost:.2f} {e.currency} "
-        f"at {e.price_per_kg:g} {e.currency}/kg{support}; {e.orientation}",
+        f"at {e.price_per_kg:g} {e.currency}/kg{support}; {e.orientation}"
+        + (f"; {e.copy_note}" if e.sliced_copy else ""),
         flush=True,
     )
     if first is not None:

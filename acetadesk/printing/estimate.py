@@ -12,13 +12,23 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from acetadesk.printing.estimate_copy import COPY_ABOVE_FACES, COPY_FACES, copy_note, estimate_copy
 from acetadesk.printing.profiles import PrinterProfile, get_profile, load_preferences
-from acetadesk.printing.slicer import SliceResult, slice_model, work_prefix
+from acetadesk.printing.slicer import (
+    KnownPoses,
+    SliceResult,
+    load_mesh,
+    model_warnings,
+    slice_model,
+    work_prefix,
+)
 from acetadesk.progress import Task
 
 
@@ -41,7 +51,11 @@ class Estimate:
     settings: dict[str, Any] = field(default_factory=dict)
     orientation_candidates: list[dict[str, Any]] = field(default_factory=list)
     triangles: int | None = None
+    """Triangles sliced: the model's, or its copy's (`sliced_copy`)."""
     warnings: list[str] = field(default_factory=list)  # what is wrong with the model (open edges...)
+    sliced_copy: dict[str, Any] | None = None
+    """A big model is estimated on a decimated copy (`estimate_copy`): the model's and the copy's
+    triangles and the copy's measured deviation in mm; None when the model itself was sliced."""
 
     def to_json(self) -> dict[str, Any]:
         """Plain data (the CLI's ``--json`` objects)."""
@@ -52,6 +66,11 @@ class Estimate:
         out["filament_g"] = round(self.filament_g, 2)
         out["cost"] = round(self.cost, 2)
         return out
+
+    @property
+    def copy_note(self) -> str:
+        """``estimated on a 140 k-triangle copy ...`` ("" when the model itself was sliced)."""
+        return copy_note(self.sliced_copy)
 
 
 def filament_grams(filament_mm: float, diameter_mm: float, density_g_cm3: float) -> float:
@@ -87,7 +106,7 @@ def estimate_from_slice(
     )
 
 
-ESTIMATE_CACHE_VERSION = 1
+ESTIMATE_CACHE_VERSION = 2
 """Bumped when the slicing or the figures change, so that older cached estimates are not used."""
 
 
@@ -99,8 +118,6 @@ def model_digest(model: Any) -> str:
             for block in iter(lambda: fh.read(1 << 20), b""):
                 h.update(block)
         return h.hexdigest()
-    import numpy as np
-
     points = model.vertices if hasattr(model, "vertices") else model.points  # trimesh or pyvista
     h.update(np.ascontiguousarray(points, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(model.faces, dtype=np.int64).tobytes())
@@ -171,11 +188,17 @@ def estimate_model(
     top_k: int = 2,
     model_name: str | None = None,
     cache: EstimateCache | None = None,
+    copy: bool = True,
+    known: Sequence[Mapping[str, Any]] | None = None,
 ) -> Estimate:
     """Slice ``model`` (a file or mesh) and return its estimate; the G-code is kept only if asked.
 
-    With a `cache` and a named orientation ("auto", "paper"...), an estimate of the same geometry
-    under the same settings is taken from it without slicing (then no G-code is written).
+    With ``copy``, a model of more than `COPY_ABOVE_FACES` triangles is estimated on a decimated
+    copy (`estimate_copy`; the estimate's ``sliced_copy`` says so); its G-code is then never kept,
+    so that nothing can print a copy. With a `cache` and a named orientation ("auto", "paper"...),
+    an estimate of the same geometry under the same settings is taken from it without slicing (then
+    no G-code is written). ``known``: earlier estimates (`Estimate.to_json`) of this model under
+    these settings; their chosen poses are not sliced again ("auto" only).
     """
     profile = profile or get_profile()
     if price_per_kg is None:
@@ -190,6 +213,7 @@ def estimate_model(
             top_k=top_k,
             price_per_kg=price_per_kg,
             model_name=model_name,
+            copy=[COPY_ABOVE_FACES, COPY_FACES] if copy else None,
         )
         hit = cache.get(key)
         if hit is not None:
@@ -197,11 +221,49 @@ def estimate_model(
                 task.report("cached estimate", 1.0)
             return hit
     estimate = _slice_and_estimate(
-        model, profile, overrides, price_per_kg, orientation, task, keep_gcode, threads, top_k, model_name
+        model,
+        profile,
+        overrides,
+        price_per_kg,
+        orientation,
+        task,
+        keep_gcode,
+        threads,
+        top_k,
+        model_name,
+        copy,
+        _known_poses(known, profile),
     )
     if cache is not None and key is not None:
         cache.put(key, estimate)
     return estimate
+
+
+def _known_poses(known: Sequence[Mapping[str, Any]] | None, profile: PrinterProfile) -> KnownPoses:
+    """Each earlier estimate's chosen pose and its figures, as `slicer.choose_orientation` takes them."""
+    out = []
+    diameter = profile.material.diameter_mm
+    for est in known or ():
+        chosen = [c for c in est.get("orientation_candidates") or [] if c.get("chosen")]
+        if not chosen or est.get("triangles") is None:
+            continue
+        result = SliceResult(
+            model=str(est["model"]),
+            gcode_path=None,
+            print_time_s=float(est["print_time_s"]),
+            filament_mm=float(est["filament_mm"]),
+            filament_mm3=float(est["filament_mm"]) * math.pi * (diameter / 2) ** 2,
+            layer_count=est.get("layer_count"),
+            flavor=str((est.get("settings") or {}).get("machine_gcode_flavor", "")),
+            orientation=str(est.get("orientation", "")),
+            size_mm=tuple(float(v) for v in est["size_mm"]),  # type: ignore[arg-type]
+            engine_seconds=0.0,
+            engine_version="",
+            support_filament_mm=est.get("support_filament_mm"),
+            triangles=int(est["triangles"]),
+        )
+        out.append((np.asarray(chosen[0]["rotation"], dtype=float), result))
+    return out
 
 
 def _slice_and_estimate(
@@ -215,11 +277,27 @@ def _slice_and_estimate(
     threads: int | None,
     top_k: int,
     model_name: str | None,
+    copy: bool,
+    known: KnownPoses,
 ) -> Estimate:
+    name = model_name or (Path(model).name if isinstance(model, str | os.PathLike) else "model")
+    sliced: Any = model
+    record = None
+    warnings = None
+    if copy:
+        mesh = load_mesh(model)
+        if task is not None and len(mesh.faces) > COPY_ABOVE_FACES:
+            task.report("a lighter copy to estimate on", 0.0)
+        chosen = estimate_copy(mesh, COPY_ABOVE_FACES, COPY_FACES)
+        if chosen.is_copy:
+            warnings = model_warnings(mesh)  # the model's own, not the copy's
+            sliced, record, keep_gcode = chosen.mesh, chosen.record(), None
+        else:
+            sliced = mesh
     with tempfile.TemporaryDirectory(prefix=work_prefix("estimate")) as tmp:
         out = keep_gcode or Path(tmp) / "estimate.gcode"
         result = slice_model(
-            model,
+            sliced,
             out,
             profile,
             overrides,
@@ -227,9 +305,14 @@ def _slice_and_estimate(
             task=task,
             threads=threads,
             top_k=top_k,
-            model_name=model_name,
+            model_name=name,
+            known=known if orientation == "auto" else None,
         )
-        return estimate_from_slice(result, profile, price_per_kg)
+        if warnings is not None:
+            result.warnings = warnings
+        estimate = estimate_from_slice(result, profile, price_per_kg)
+        estimate.sliced_copy = record
+        return estimate
 
 
 def reduction_percent(reference_s: float, other_s: float) -> float:

@@ -12,8 +12,8 @@ import os
 import re
 import shutil
 import tempfile
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -58,7 +58,8 @@ class SliceResult:
     """One sliced model: where the G-code is and the engine's real figures."""
 
     model: str
-    gcode_path: Path
+    gcode_path: Path | None
+    """None for a pose an estimate already knew (`choose_orientation`'s ``known``): not sliced again."""
     print_time_s: float
     filament_mm: float
     filament_mm3: float
@@ -330,6 +331,22 @@ def better_pose(a: OrientationReport, b: OrientationReport) -> bool:
     return ta < tb
 
 
+KnownPoses = Sequence[tuple[np.ndarray, SliceResult]]
+"""Poses of a mesh already sliced with the same settings: (rotation, the engine's figures)."""
+
+SAME_ROTATION_ATOL = 1e-4
+"""Rotations whose entries differ by less than this are the same pose (ranks are rounded to 1e-6)."""
+
+
+def known_result(known: KnownPoses | None, rotation: np.ndarray, triangles: int) -> SliceResult | None:
+    """The figures of a pose already sliced on a mesh of as many triangles (None when unknown)."""
+    for rot, result in known or ():
+        same = np.allclose(np.asarray(rot, dtype=float), rotation, atol=SAME_ROTATION_ATOL)
+        if same and result.triangles == triangles:
+            return result
+    return None
+
+
 def choose_orientation(
     mesh: trimesh.Trimesh,
     profile: PrinterProfile,
@@ -340,10 +357,13 @@ def choose_orientation(
     engine: Path | None = None,
     threads: int | None = None,
     workdir: Path | None = None,
+    known: KnownPoses | None = None,
 ) -> tuple[Orientation, list[OrientationReport], SliceResult | None]:
     """Try resting poses (`rank_orientations`); slice the ``top_k`` best with a clean cup; keep the
     fastest (ties: less support). With ``workdir`` the winner's slice is kept there and returned
-    (so it need not be sliced again), else the third item is None."""
+    (so it need not be sliced again), else the third item is None. A pose in ``known`` (sliced
+    before with these settings) is not sliced again: its figures are used, and when it wins the
+    returned result is that known one (no G-code)."""
     task = task or Task()
     ranked = rank_orientations(mesh, profile, resolved, task=_scaled(task, 0.0, 0.2))
     volume = build_volume(profile, resolved)
@@ -358,24 +378,29 @@ def choose_orientation(
                 0.2 + 0.8 * (i + 1) / len(trial),
                 f"placement {i + 1}/{len(trial)}: ",
             )
-            placed = place_on_plate(mesh, orientation, volume)
-            result = slice_placed(
-                placed,
-                folder / f"orientation-{i}.gcode",
-                resolved,
-                model_name="trial",
-                task=sub,
-                engine=engine,
-                threads=threads,
-            )
+            result = known_result(known, np.asarray(orientation.rotation), len(mesh.faces))
+            if result is None:
+                placed = place_on_plate(mesh, orientation, volume)
+                result = slice_placed(
+                    placed,
+                    folder / f"orientation-{i}.gcode",
+                    resolved,
+                    model_name="trial",
+                    task=sub,
+                    engine=engine,
+                    threads=threads,
+                )
+            else:
+                result = replace(result, orientation=orientation.label)
+                sub.report("known from the first estimate", 1.0)
             report.print_time_s = result.print_time_s
             report.support_filament_mm = round(result.support_filament_mm or 0.0, 1)
             report.filament_mm = round(result.filament_mm, 1)
             if best is None or better_pose(report, best[1]):
-                if best is not None:
+                if best is not None and best[2].gcode_path is not None:
                     best[2].gcode_path.unlink(missing_ok=True)
                 best = (orientation, report, result)
-            else:
+            elif result.gcode_path is not None:
                 result.gcode_path.unlink(missing_ok=True)
         assert best is not None
         best[1].chosen = True
@@ -430,12 +455,15 @@ def slice_model(
     threads: int | None = None,
     top_k: int = 2,
     model_name: str | None = None,
+    known: KnownPoses | None = None,
 ) -> SliceResult:
     """Slice a model into ``out`` with a profile (default: Ultimaker 2+, paper settings).
 
     ``orientation``: None or ``"asis"`` keeps the model as loaded (laid on the plate and centred),
     ``"auto"`` tries resting poses and keeps the fastest with a clean cup (`choose_orientation`),
     ``"paper"`` is the paper's pose (`placement.paper_orientation`), an `Orientation` is a manual choice.
+    ``known`` (estimates only, with ``"auto"``): poses sliced before are not sliced again; when one
+    of them wins, nothing is written to ``out`` and the result's ``gcode_path`` is None.
     Raises `ModelTooLarge` with the overflow when it does not fit, `Cancelled` when cancelled.
     """
     task = task or Task()
@@ -461,11 +489,13 @@ def slice_model(
                 engine=engine,
                 threads=threads,
                 workdir=Path(work),
+                known=known,
             )
             assert kept is not None
-            with atomic_output(out) as partial:  # the winner's slice is the result: no second slice
-                os.replace(kept.gcode_path, partial)
-        kept.gcode_path = out
+            if kept.gcode_path is not None:
+                with atomic_output(out) as partial:  # the winner's slice is the result: no second slice
+                    os.replace(kept.gcode_path, partial)
+                kept.gcode_path = out
         kept.model = name
         kept.settings = {
             **profile.settings,

@@ -64,6 +64,7 @@ class PrintController(QObject):
     status = Signal(str)
     busyChanged = Signal(bool)
     comparisonProgress = Signal(float)  # the unfiltered estimate running in the background; -1 when none
+    poseProgress = Signal(float)  # the shell's other poses tried in the background; -1 when none
 
     def __init__(self, session=None, parent: QObject | None = None) -> None:
         super().__init__(parent)
@@ -74,6 +75,7 @@ class PrintController(QObject):
         # the unfiltered comparison runs apart: it never holds up slicing or sending
         self.comparison_jobs = JobRunner(serial=True, parent=self)
         self.comparison_job: Job | None = None
+        self.pose_job: Job | None = None
         self._estimate_round = 0  # a comparison finishing after a newer estimate began is dropped
         self.profile_id: str | None = None
         self.estimates: dict[str, dict] = {}
@@ -137,8 +139,8 @@ class PrintController(QObject):
         case = self.session.case if self.session is not None else None
         return record_label(case.label if case is not None else "case")
 
-    def _model_files(self) -> dict[str, str]:
-        """The shell and the unfiltered segmentation as STL files."""
+    def _model_files(self, folder: Path | None = None) -> dict[str, str]:
+        """The shell and the unfiltered segmentation as STL files (in the scratch folder or `folder`)."""
         from acetadesk.surface.mesh import write_mesh
 
         s = self.session
@@ -147,18 +149,20 @@ class PrintController(QObject):
         out = {}
         for name in ("shell", "segmentation"):
             if name in s.models:
-                path = self.host.folder / f"{name}.stl"
+                path = Path(folder or self.host.folder) / f"{name}.stl"
                 write_mesh(s.models[name], path)
                 out[name] = str(path)
         return out
 
     # --- estimate, placement, slice ---------------------------------------------------------------
     def estimate(self) -> None:
-        """Estimate the shell (and place it), then the unfiltered segmentation in the background."""
+        """Estimate the shell on its best-ranked pose (and place it); then, in the background, its
+        other poses (`_refine_pose`) and the unfiltered segmentation (`_estimate_comparison`)."""
         from acetadesk.processes import run_in_process
 
-        try:
-            models = self._model_files()
+        out = tempfile.mkdtemp(prefix="estimate-", dir=self.host.folder)
+        try:  # this estimate's own files: the background jobs read them while a slice writes its own
+            models = self._model_files(Path(out))
         except AcetaDeskError as exc:
             self.failed.emit("Estimate", str(exc), "")
             return
@@ -166,7 +170,6 @@ class PrintController(QObject):
         self._estimate_round += 1
         compare = {k: v for k, v in models.items() if k == "segmentation" and len(models) > 1}
         models = {k: v for k, v in models.items() if k not in compare}
-        out = tempfile.mkdtemp(prefix="estimate-", dir=self.host.folder)
         profile_id = self.profile_id
         started = time.time()
 
@@ -200,11 +203,79 @@ class PrintController(QObject):
             if self.refusals:
                 self.failed.emit("Estimate", " ".join(self.refusals.values()), "")
             else:
-                self.status.emit("Shell estimate ready" if compare else "Estimates ready")
+                from acetadesk.printing.estimate_copy import copy_note
+
+                note = self.estimates.get("shell", {}).get("sliced_copy")
+                self.status.emit(
+                    "Shell estimate ready"
+                    + (f" ({copy_note(note)})" if note else "")
+                    + "; trying its other poses in the background"
+                )
+            if "shell" in self.estimates:
+                self._refine_pose(models["shell"], out, profile_id)
             if compare:
                 self._estimate_comparison(compare, out, profile_id)
 
         self._run("Estimate", job, done)
+
+    def _keep_case_estimates(self) -> None:
+        if self.session is not None and self.session.case is not None:
+            self.session.case.estimates = {
+                k: {kk: vv for kk, vv in v.items() if kk != "settings"} for k, v in self.estimates.items()
+            }
+            self.session.schedule_autosave()
+
+    def _refine_pose(self, model: str, out: str, profile_id: str | None) -> None:
+        """The shell's next poses in the background (the first one's slice is reused); a faster one
+        replaces the estimate and the placement. A slice made before keeps the pose known then."""
+        from acetadesk.printing.estimate import format_duration
+        from acetadesk.processes import run_in_process
+
+        round_ = self._estimate_round
+        known = dict(self.estimates["shell"])
+
+        def job(task: Task) -> dict:
+            return run_in_process(
+                "acetadesk.app_tasks:refine_pose",
+                task,
+                model=model,
+                name="shell",
+                profile_id=profile_id,
+                out_dir=out,
+                known=known,
+            )
+
+        def done(res: dict) -> None:
+            self.poseProgress.emit(-1.0)
+            if round_ != self._estimate_round:
+                return
+            before = self.estimates.get("shell", known)
+            self.estimates["shell"] = res["estimate"]
+            self._keep_case_estimates()
+            if res["changed"]:
+                self._set_placement(res["placement"])
+                text = (
+                    f"Faster pose found: {format_duration(before['print_time_s'])} -> "
+                    f"{format_duration(res['estimate']['print_time_s'])} ({res['estimate']['orientation']})"
+                )
+                if self.sliced is not None:
+                    text += "; the G-code sliced before keeps the earlier pose: slice again to use it"
+                self.status.emit(text)
+            else:
+                self.status.emit("Other poses tried: the first one stays the fastest")
+            self.estimatesChanged.emit()
+
+        refine = self.host.run(
+            "Other poses",
+            job,
+            done,
+            runner=self.comparison_jobs,
+            quiet=True,
+            on_fail=lambda: self.poseProgress.emit(-1.0),
+        )
+        refine.signals.progress.connect(lambda _st, f: self.poseProgress.emit(f))
+        self.pose_job = refine
+        self.poseProgress.emit(0.0)
 
     def _estimate_comparison(self, models: dict[str, str], out: str, profile_id: str | None) -> None:
         """The unfiltered segmentation's estimate, after the shell's, in the background."""
@@ -228,11 +299,7 @@ class PrintController(QObject):
                 return
             self.estimates.update(res["estimates"])
             self.refusals.update(res["refusals"])
-            if self.session is not None and self.session.case is not None:
-                self.session.case.estimates = {
-                    k: {kk: vv for kk, vv in v.items() if kk != "settings"} for k, v in self.estimates.items()
-                }
-                self.session.schedule_autosave()
+            self._keep_case_estimates()
             self.estimatesChanged.emit()
             self.status.emit("Estimates ready")
 
@@ -253,6 +320,7 @@ class PrintController(QObject):
         if self.comparison_jobs.busy:  # queued or running
             self.comparison_jobs.cancel_all()
             self.comparisonProgress.emit(-1.0)
+            self.poseProgress.emit(-1.0)
 
     def _set_placement(self, placement: dict) -> None:
         import pyvista as pv
@@ -284,6 +352,7 @@ class PrintController(QObject):
         if self.placement is not None and not self.placement["fits"]:
             self.failed.emit("Slice", self.placement["message"], "")
             return
+        # the pose known now: a faster one the background finds later is for the next slice
         rot = chosen_rotation(self.estimates.get("shell", {}))
         rotation = None if rot is None else rot.tolist()
         label = self._label()

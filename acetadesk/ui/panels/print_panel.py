@@ -61,6 +61,11 @@ class PrintPanel(QWidget):
         self.reduction.setObjectName("reduction_label")
         self.reduction.setStyleSheet("font-weight: bold;")
         bl.addWidget(self.reduction)
+        self.estimate_note = QLabel("")  # how the shell was estimated (a copy), other poses being tried
+        self.estimate_note.setWordWrap(True)
+        self.estimate_note.setObjectName("estimate_note")
+        bl.addWidget(self.estimate_note)
+        self._pose_fraction = -1.0
         self.chart = pg.PlotWidget(background="w")
         self.chart.setObjectName("estimate_chart")
         self.chart.setMaximumHeight(150)
@@ -152,6 +157,7 @@ class PrintPanel(QWidget):
         printing.printerState.connect(self._printer_state)
         printing.busyChanged.connect(lambda _b: self.refresh())
         printing.comparisonProgress.connect(self._comparison_progress)
+        printing.poseProgress.connect(self._pose_progress)
         printing.printerProgress.connect(lambda _p: self._ready_text())
         if printing.session is not None:
             printing.session.modelsChanged.connect(self.refresh)
@@ -217,6 +223,22 @@ class PrintPanel(QWidget):
             return
         self.table.setItem(0, 1, QTableWidgetItem(f"estimating… {100 * fraction:.0f}%"))
 
+    def _pose_progress(self, fraction: float) -> None:
+        """The shell's other poses, tried in the background after its first estimate."""
+        self._pose_fraction = fraction
+        self._note_text()
+
+    def _note_text(self) -> None:
+        from acetadesk.printing.estimate_copy import copy_note
+
+        parts = []
+        note = copy_note(self.p.estimates.get("shell", {}).get("sliced_copy"))
+        if note:
+            parts.append(f"Shell {note}.")
+        if self._pose_fraction >= 0:
+            parts.append(f"Trying the shell's other poses… {100 * self._pose_fraction:.0f}%")
+        self.estimate_note.setText(" ".join(parts))
+
     def refresh(self) -> None:
         """Mirror the printing state."""
         p = self.p
@@ -281,4 +303,5 @@ class PrintPanel(QWidget):
         else:
             self.fit.setText("Does not fit: " + pl["message"])
             self.fit.setStyleSheet("color: #c00; font-weight: bold;")
+        self._note_text()
         self._ready_text()

@@ -1,6 +1,6 @@
 """Estimates of big models slice a decimated copy; the print's slice the model; known poses are reused.
 
-The engine is replaced by `fake_engine` (monkeypatched `slicer.slice_placed`): it records what it
+The engine is replaced by `FakeEngine` (monkeypatched `slicer.slice_placed`): it records what it
 was given to slice (triangles, pose height) and answers a print time from the pose, so that engine
 runs can be counted and the fastest pose is known in advance.
 """
@@ -18,40 +18,11 @@ from acetadesk.printing import estimate as estimate_mod
 from acetadesk.printing import slicer
 from acetadesk.printing.estimate import EstimateCache, estimate_model, model_digest
 from acetadesk.printing.estimate_copy import copy_note, deviation_mm, estimate_copy
-from acetadesk.printing.slicer import SliceResult
 
 from .conftest import box
+from .fake_engine import FakeEngine
 
 SPHERE_FACES = 20_480  # trimesh's icosphere, 5 subdivisions
-
-
-class FakeEngine:
-    """Stands in for `slicer.slice_placed`: writes a G-code stub, answers a time from the pose height."""
-
-    def __init__(self, seconds_for_height) -> None:
-        self.seconds_for_height = seconds_for_height
-        self.runs: list[dict] = []
-
-    def __call__(self, placed, out, resolved, *, model_name, task=None, **_kw) -> SliceResult:
-        height = float(placed.size_mm[2])
-        self.runs.append({"triangles": len(placed.mesh.faces), "height": round(height, 3)})
-        Path(out).parent.mkdir(parents=True, exist_ok=True)
-        Path(out).write_text(";FLAVOR:Marlin\n")
-        return SliceResult(
-            model=model_name,
-            gcode_path=Path(out),
-            print_time_s=float(self.seconds_for_height(height)),
-            filament_mm=1000.0 + height,
-            filament_mm3=(1000.0 + height) * 6.4,
-            layer_count=int(height / 0.2),
-            flavor="marlin",
-            orientation=placed.orientation.label,
-            size_mm=placed.size_mm,
-            engine_seconds=0.1,
-            engine_version="fake",
-            support_filament_mm=0.0,
-            triangles=len(placed.mesh.faces),
-        )
 
 
 @pytest.fixture

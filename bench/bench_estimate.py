@@ -1,12 +1,18 @@
-"""Benchmark the window's estimate: click to the shell's estimate, then the unfiltered comparison.
+"""Benchmark the window's estimate: click to the shell's estimate, its other poses, the comparison, the cache.
 
     .venv/bin/python bench/bench_estimate.py SHELL.stl SEGMENTATION.stl
 
-Runs what the "Estimate" button runs (`app_tasks.estimate_case`, the shell alone with its
-placement, then the segmentation in the background job) and prints the wall time of each, the CPU
-time of the slicing engine (children's user + sys) and the load average. A third run of the shell
-shows what a re-estimate costs (the cache). Issue 13's goal: the shell's estimate within 60 s.
-Uses a fresh cache folder (ACETADESK_ESTIMATE_CACHE in a temporary folder) so the first runs slice.
+Runs what the "Estimate" button runs, in the same order and the same way: the window writes both
+models as STL (`PrintController._model_files`, on the UI thread), runs `app_tasks.estimate_case`
+on the shell alone in a child process (`processes.run_in_process`: its best-ranked pose, on the
+estimate copy, and its placement) and reads the placed mesh for the bed view: that is "click to
+the shell's estimate on screen". Then what the background jobs run, each in its child process:
+`app_tasks.refine_pose` (the shell's next poses, the first one not sliced again) and
+`estimate_case` on the unfiltered segmentation. Prints the wall time of each, the CPU time of
+the processes (children's user + sys: the engine, decimation, placement), the load average and
+the triangles sliced. A last run of both shell phases shows what a re-estimate costs (the cache).
+Issue 13's goal: the shell's estimate within 60 s of the click. Uses a fresh cache folder
+(ACETADESK_ESTIMATE_CACHE in a temporary folder) so the first runs slice.
 """
 
 from __future__ import annotations
@@ -16,7 +22,9 @@ import resource
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 
 def _children_cpu() -> float:
@@ -24,36 +32,93 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def timed(label: str, models: dict[str, str], out: str, place: bool) -> dict:
-    """One estimate_case call, timed."""
-    from acetadesk.app_tasks import estimate_case
-    from acetadesk.progress import Task
+def _line(label: str, name: str, est: dict[str, Any], wall: float, cpu: float) -> str:
+    from acetadesk.printing.estimate import format_duration
+    from acetadesk.printing.estimate_copy import copy_note
 
+    sliced = [c for c in est.get("orientation_candidates") or [] if c.get("print_time_s") is not None]
+    note = copy_note(est.get("sliced_copy")) or f"{est.get('triangles')} triangles (the model itself)"
+    return (
+        f"{label}: {name} {format_duration(est['print_time_s'])} ({est['print_time_s']:.0f} s) print, "
+        f"{len(sliced)} pose(s) known, chosen: {est['orientation']}; {wall:.1f} s wall, "
+        f"{cpu:.1f} s CPU of the processes, load {os.getloadavg()[0]:.1f}; {note}"
+    )
+
+
+def timed(label: str, run: Callable[[], dict]) -> tuple[dict, float]:
+    """Run one phase; print its line(s); return its result and wall time."""
     w, c = time.perf_counter(), _children_cpu()
-    res = estimate_case(Task(), models, None, out, place=place)
+    res = run()
     wall, cpu = time.perf_counter() - w, _children_cpu() - c
-    for name, est in res["estimates"].items():
-        print(
-            f"{label}: {name} {est['print_time_s'] / 3600:.2f} h print, estimated in {wall:.1f} s wall "
-            f"({cpu:.1f} s engine CPU; load {os.getloadavg()[0]:.1f}); {est.get('triangles')} triangles",
-            flush=True,
-        )
-    for name, why in res["refusals"].items():
+    if "estimate" in res:  # refine_pose
+        print(_line(label, "shell", res["estimate"], wall, cpu), flush=True)
+        print(f"{label}: the pose {'changed' if res['changed'] else 'stayed'}", flush=True)
+    for name, est in res.get("estimates", {}).items():
+        print(_line(label, name, est, wall, cpu), flush=True)
+    for name, why in res.get("refusals", {}).items():
         print(f"{label}: {name} refused: {why}", flush=True)
-    return res
+    return res, wall
 
 
 def main(argv: list[str]) -> int:
     if len(argv) < 3:
         print(__doc__)
         return 2
-    shell, segmentation = (str(Path(a).resolve()) for a in argv[1:3])
+    import pyvista as pv
+
+    from acetadesk.processes import run_in_process
+    from acetadesk.surface.mesh import read_mesh, write_mesh
+
+    in_memory = {"shell": read_mesh(argv[1]), "segmentation": read_mesh(argv[2])}  # as in the window
+    print(f"load average at the start: {' '.join(f'{v:.1f}' for v in os.getloadavg())}", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["ACETADESK_ESTIMATE_CACHE"] = str(Path(tmp) / "cache")
         out = str(Path(tmp) / "out")
-        timed("click to the shell's estimate", {"shell": shell}, out, True)
-        timed("unfiltered comparison (background)", {"segmentation": segmentation}, out, False)
-        timed("re-estimate of the shell (cached)", {"shell": shell}, out, True)
+        files = {name: str(Path(tmp) / f"{name}.stl") for name in in_memory}
+
+        def first() -> dict:
+            for name, mesh in in_memory.items():  # the UI thread writes both before the job starts
+                write_mesh(mesh, files[name])
+            res = run_in_process(
+                "acetadesk.app_tasks:estimate_case",
+                models={"shell": files["shell"]},
+                profile_id=None,
+                out_dir=out,
+            )
+            pv.read(res["placement"]["placed"])  # the bed view's mesh
+            return res
+
+        def refine(known: dict) -> Callable[[], dict]:
+            return lambda: run_in_process(
+                "acetadesk.app_tasks:refine_pose",
+                model=files["shell"],
+                name="shell",
+                profile_id=None,
+                out_dir=out,
+                known=known,
+            )
+
+        res, t_first = timed("click to the shell's estimate on screen", first)
+        known = res["estimates"]["shell"]
+        _, t_refine = timed("background 1: the shell's other poses", refine(known))
+        _, t_compare = timed(
+            "background 2: unfiltered comparison",
+            lambda: run_in_process(
+                "acetadesk.app_tasks:estimate_case",
+                models={"segmentation": files["segmentation"]},
+                profile_id=None,
+                out_dir=out,
+                place=False,
+            ),
+        )
+        print(
+            f"click to the shell's estimate {t_first:.1f} s; other poses {t_refine:.1f} s more; "
+            f"comparison {t_compare:.1f} s more; everything {t_first + t_refine + t_compare:.1f} s",
+            flush=True,
+        )
+        res, _ = timed("re-estimate of the shell (cached)", first)
+        timed("re-estimate, other poses (cached)", refine(res["estimates"]["shell"]))
+    print(f"load average at the end: {' '.join(f'{v:.1f}' for v in os.getloadavg())}", flush=True)
     return 0
 
 

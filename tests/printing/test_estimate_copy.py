@@ -178,3 +178,21 @@ def test_refine_pose_moves_the_model_on_the_bed_only_when_a_faster_pose_wins(
     assert Path(res["placement"]["placed"]).is_file()
     again = refine_pose(Task(), model, "shell", paper_profile.id, out, known=res["estimate"])
     assert len(fake.runs) == 3 and not again["changed"] and again["placement"] is None  # cached
+
+
+def test_the_cli_line_says_when_a_model_was_estimated_on_a_copy(
+    monkeypatch, small_budget, sphere_stl, tmp_path, capsys
+):
+    from acetadesk.cli import main
+
+    monkeypatch.setenv("ACETADESK_ESTIMATE_CACHE", str(tmp_path / "cache"))
+    small = tmp_path / "small.stl"
+    trimesh.creation.icosphere(subdivisions=3, radius=10.0).export(small)
+    fake = _pose_engine(monkeypatch, lambda h: 3600.0)
+    assert main(["estimate", str(sphere_stl), str(small), "--orient", "asis"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    big_line = next(line for line in lines if line.startswith("sphere.stl:"))
+    small_line = next(line for line in lines if line.startswith("small.stl:"))
+    assert "4 k-triangle copy (of 20 k)" in big_line and "copy" not in small_line
+    assert main(["estimate", str(sphere_stl), "--orient", "asis", "--full-mesh"]) == 0
+    assert "copy" not in capsys.readouterr().out and fake.runs[-1]["triangles"] == SPHERE_FACES

@@ -38,42 +38,41 @@ def chosen_rotation(estimate_json: dict[str, Any]) -> np.ndarray | None:
     return None
 
 
-def place_model(model: str, profile_id: str | None, rotation: list | None, out: str) -> dict[str, Any]:
-    """Place a model on the bed as it will print; writes a display copy of the placed mesh to `out` (VTP).
+def place_model(
+    model: Any, profile_id: str | None, rotation: list | None, out: str, display: Any = None
+) -> dict[str, Any]:
+    """Place a model (a file or a loaded mesh) on the bed as it will print; writes a display copy of
+    the placed mesh to `out`: ``display`` when given (a light copy of the model, e.g. the estimate's),
+    else one made here.
 
-    Returns the build volume, the model's size, whether it fits and, if not, the refusal text.
+    Returns the build volume, the model's size, whether it fits and, if not, the refusal text. A model
+    that does not fit is shown anyway, centred, so that the user sees by how much.
     """
-    from acetadesk.printing.placement import ModelTooLarge, Orientation, place_on_plate
     from acetadesk.printing.profiles import get_profile
     from acetadesk.printing.slicer import build_volume, load_mesh
+    from acetadesk.surface.filter_job import display_copy
+    from acetadesk.surface.mesh import make_mesh, with_normals, write_mesh
 
     profile = get_profile(profile_id)
     volume = build_volume(profile, profile.resolve())
     mesh = load_mesh(model)
-    orientation = Orientation(np.asarray(rotation, float), "chosen") if rotation is not None else None
-    try:
-        placed = place_on_plate(mesh, orientation, volume)
-        fits, message, placed_mesh = True, "", placed.mesh
-        size = placed.size_mm
-    except ModelTooLarge as exc:  # show it anyway, centred, so the user sees by how much
-        fits, message = False, str(exc)
-        placed_mesh = mesh.copy()
-        if orientation is not None:
-            placed_mesh.apply_transform(orientation.matrix4())
-        lo, hi = placed_mesh.bounds
-        placed_mesh.apply_translation(
-            [volume.width_mm / 2 - (lo[0] + hi[0]) / 2, volume.depth_mm / 2 - (lo[1] + hi[1]) / 2, -lo[2]]
-        )
-        x, y, z = (float(v) for v in hi - lo)
-        size = (x, y, z)
+    rot = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float)
+    turned = np.asarray(mesh.vertices) @ rot.T  # the fit is judged on the model itself, never a copy
+    lo, hi = turned.min(axis=0), turned.max(axis=0)
+    x, y, z = (float(v) for v in hi - lo)
+    size = (x, y, z)
+    fits = volume.fits(size)
+    message = "" if fits else str(volume.refusal(size))
+    # lowest point on the plate, footprint centred; the bed view's origin is the plate's corner
+    middle = (lo + hi) / 2
+    shift = np.array([volume.width_mm / 2 - middle[0], volume.depth_mm / 2 - middle[1], -lo[2]])
+    if display is None:
+        light = display_copy(make_mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)))
+        points, faces = np.asarray(light.points), np.asarray(light.faces).reshape(-1, 4)[:, 1:]
     else:
-        # the placement centres the footprint on x = y = 0; the bed view's origin is the corner
-        placed_mesh.apply_translation([volume.width_mm / 2, volume.depth_mm / 2, 0.0])
-    from acetadesk.surface.filter_job import display_copy
-    from acetadesk.surface.mesh import make_mesh, with_normals, write_mesh
-
-    shown = make_mesh(np.asarray(placed_mesh.vertices), np.asarray(placed_mesh.faces))
-    write_mesh(with_normals(display_copy(shown)), out)  # for the bed view only: light, shaded
+        points, faces = np.asarray(display.vertices), np.asarray(display.faces)
+    shown = make_mesh(points @ rot.T + shift, faces)
+    write_mesh(with_normals(shown), out)  # for the bed view only: light, shaded
     return {
         "placed": out,
         "fits": fits,
@@ -99,8 +98,10 @@ def estimate_case(
     is estimated on a decimated copy (`printing.estimate_copy`); a copy's G-code is never kept.
     """
     from acetadesk.printing.estimate import EstimateCache, estimate_model
+    from acetadesk.printing.estimate_copy import estimate_copy
     from acetadesk.printing.placement import ModelTooLarge
     from acetadesk.printing.profiles import get_profile
+    from acetadesk.printing.slicer import load_mesh
 
     profile = get_profile(profile_id)
     out = Path(out_dir)
@@ -109,11 +110,17 @@ def estimate_case(
     refusals: dict[str, str] = {}
     cache = EstimateCache()
     names = list(models)
+    shell = "shell" if "shell" in models else names[0]
+    meshes: dict[str, Any] = {}
+    copies: dict[str, Any] = {}
     for i, name in enumerate(names):
         sub = _scaled(task, i / len(names), (i + 1) / len(names), name)
+        meshes[name] = load_mesh(models[name])  # read once: estimated, then placed
+        if place and name == shell:  # its copy is also the bed view's mesh (even from the cache)
+            copies[name] = estimate_copy(meshes[name])
         try:
             est = estimate_model(
-                models[name],
+                meshes[name],
                 profile,
                 orientation="auto",
                 task=sub,
@@ -121,6 +128,7 @@ def estimate_case(
                 keep_gcode=out / f"{name}.gcode",
                 model_name=f"{name}.stl",
                 cache=cache,
+                copy=copies.get(name, True),
             )
         except ModelTooLarge as exc:
             refusals[name] = str(exc)
@@ -131,13 +139,14 @@ def estimate_case(
     if not place:
         task.report("done", 1.0)
         return {"estimates": estimates, "refusals": refusals, "placement": None}
-    shell = "shell" if "shell" in models else names[0]
     rotation = chosen_rotation(estimates.get(shell, {}))
+    light = copies.get(shell)
     placement = place_model(
-        models[shell],
+        meshes[shell],
         profile_id,
         None if rotation is None else rotation.tolist(),
         str(out / f"{shell}_placed.stl"),
+        display=light.mesh if light is not None and light.is_copy else None,
     )
     task.report("done", 1.0)
     return {"estimates": estimates, "refusals": refusals, "placement": placement}
@@ -158,13 +167,17 @@ def refine_pose(
     the known one (``changed``) and then the new placement on the bed (else None).
     """
     from acetadesk.printing.estimate import EstimateCache, estimate_model
+    from acetadesk.printing.estimate_copy import estimate_copy
     from acetadesk.printing.profiles import get_profile
+    from acetadesk.printing.slicer import load_mesh
 
     profile = get_profile(profile_id)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    mesh = load_mesh(model)
+    light = estimate_copy(mesh)
     est = estimate_model(
-        model,
+        mesh,
         profile,
         orientation="auto",
         task=_scaled(task, 0.0, 0.95, "other poses"),
@@ -172,13 +185,20 @@ def refine_pose(
         model_name=f"{name}.stl",
         cache=EstimateCache(),
         known=[known],
+        copy=light,
     ).to_json()
     before, after = chosen_rotation(known), chosen_rotation(est)
     changed = after is not None and (before is None or not np.allclose(before, after, atol=1e-4))
     placement = None
     if changed:
         assert after is not None
-        placement = place_model(model, profile_id, after.tolist(), str(out / f"{name}_placed_refined.stl"))
+        placement = place_model(
+            mesh,
+            profile_id,
+            after.tolist(),
+            str(out / f"{name}_placed_refined.stl"),
+            display=light.mesh if light.is_copy else None,
+        )
     task.report("done", 1.0)
     return {"estimate": est, "changed": changed, "placement": placement}
 

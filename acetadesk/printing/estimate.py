@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from acetadesk.printing.estimate_copy import COPY_ABOVE_FACES, COPY_FACES, copy_note, estimate_copy
+from acetadesk.printing.estimate_copy import EstimateCopy, copy_budget, copy_note, estimate_copy
 from acetadesk.printing.profiles import PrinterProfile, get_profile, load_preferences
 from acetadesk.printing.slicer import (
     KnownPoses,
@@ -188,13 +188,14 @@ def estimate_model(
     top_k: int = 2,
     model_name: str | None = None,
     cache: EstimateCache | None = None,
-    copy: bool = True,
+    copy: bool | EstimateCopy = True,
     known: Sequence[Mapping[str, Any]] | None = None,
 ) -> Estimate:
     """Slice ``model`` (a file or mesh) and return its estimate; the G-code is kept only if asked.
 
-    With ``copy``, a model of more than `COPY_ABOVE_FACES` triangles is estimated on a decimated
-    copy (`estimate_copy`; the estimate's ``sliced_copy`` says so); its G-code is then never kept,
+    With ``copy``, a model of more than `estimate_copy.COPY_ABOVE_FACES` triangles is estimated on a decimated
+    copy (`estimate_copy`, or the `EstimateCopy` of ``model`` given as ``copy``; the estimate's
+    ``sliced_copy`` says so); its G-code is then never kept,
     so that nothing can print a copy. With a `cache` and a named orientation ("auto", "paper"...),
     an estimate of the same geometry under the same settings is taken from it without slicing (then
     no G-code is written). ``known``: earlier estimates (`Estimate.to_json`) of this model under
@@ -213,7 +214,7 @@ def estimate_model(
             top_k=top_k,
             price_per_kg=price_per_kg,
             model_name=model_name,
-            copy=[COPY_ABOVE_FACES, COPY_FACES] if copy else None,
+            copy=list(copy_budget()) if copy is not False else None,
         )
         hit = cache.get(key)
         if hit is not None:
@@ -277,18 +278,21 @@ def _slice_and_estimate(
     threads: int | None,
     top_k: int,
     model_name: str | None,
-    copy: bool,
+    copy: bool | EstimateCopy,
     known: KnownPoses,
 ) -> Estimate:
     name = model_name or (Path(model).name if isinstance(model, str | os.PathLike) else "model")
     sliced: Any = model
     record = None
     warnings = None
-    if copy:
+    if copy is not False:
         mesh = load_mesh(model)
-        if task is not None and len(mesh.faces) > COPY_ABOVE_FACES:
-            task.report("a lighter copy to estimate on", 0.0)
-        chosen = estimate_copy(mesh, COPY_ABOVE_FACES, COPY_FACES)
+        if isinstance(copy, EstimateCopy):
+            chosen = copy
+        else:
+            if task is not None and len(mesh.faces) > copy_budget()[0]:
+                task.report("a lighter copy to estimate on", 0.0)
+            chosen = estimate_copy(mesh)
         if chosen.is_copy:
             warnings = model_warnings(mesh)  # the model's own, not the copy's
             sliced, record, keep_gcode = chosen.mesh, chosen.record(), None

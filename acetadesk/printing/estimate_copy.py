@@ -105,11 +105,19 @@ def deviation_mm(
     return float(d.mean()), float(np.percentile(d, 99)), float(d.max())
 
 
+def copy_budget() -> tuple[int, int]:
+    """(`COPY_ABOVE_FACES`, `COPY_FACES`) as they are now: part of an estimate's cache key."""
+    return COPY_ABOVE_FACES, COPY_FACES
+
+
 def estimate_copy(
-    mesh: trimesh.Trimesh, above_faces: int = COPY_ABOVE_FACES, faces: int = COPY_FACES
+    mesh: trimesh.Trimesh, above_faces: int | None = None, faces: int | None = None
 ) -> EstimateCopy:
     """The mesh to slice for an estimate: ``mesh`` itself up to ``above_faces`` triangles, else a
-    decimated copy of about ``faces`` triangles with its measured deviation."""
+    decimated copy of about ``faces`` triangles with its measured deviation (defaults: the budget)."""
+    default_above, default_faces = copy_budget()
+    above_faces = default_above if above_faces is None else above_faces
+    faces = default_faces if faces is None else faces
     n = len(mesh.faces)
     if n <= above_faces:
         return EstimateCopy(mesh, n)

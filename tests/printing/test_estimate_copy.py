@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from acetadesk.printing import estimate as estimate_mod
+from acetadesk.printing import estimate_copy as estimate_copy_mod
 from acetadesk.printing import slicer
 from acetadesk.printing.estimate import EstimateCache, estimate_model, model_digest
 from acetadesk.printing.estimate_copy import copy_note, deviation_mm, estimate_copy
@@ -28,8 +28,8 @@ SPHERE_FACES = 20_480  # trimesh's icosphere, 5 subdivisions
 @pytest.fixture
 def small_budget(monkeypatch):
     """A copy above 10 k triangles, of 4 k: the behaviour of the 200 k / 140 k budget on a small sphere."""
-    monkeypatch.setattr(estimate_mod, "COPY_ABOVE_FACES", 10_000)
-    monkeypatch.setattr(estimate_mod, "COPY_FACES", 4_000)
+    monkeypatch.setattr(estimate_copy_mod, "COPY_ABOVE_FACES", 10_000)
+    monkeypatch.setattr(estimate_copy_mod, "COPY_FACES", 4_000)
 
 
 @pytest.fixture
@@ -196,3 +196,24 @@ def test_the_cli_line_says_when_a_model_was_estimated_on_a_copy(
     assert "4 k-triangle copy (of 20 k)" in big_line and "copy" not in small_line
     assert main(["estimate", str(sphere_stl), "--orient", "asis", "--full-mesh"]) == 0
     assert "copy" not in capsys.readouterr().out and fake.runs[-1]["triangles"] == SPHERE_FACES
+
+
+def test_the_bed_shows_the_copy_but_the_fit_is_judged_on_the_model(
+    monkeypatch, small_budget, sphere_stl, tmp_path
+):
+    import pyvista as pv
+
+    from acetadesk.app_tasks import chosen_rotation, estimate_case
+    from acetadesk.progress import Task
+
+    monkeypatch.setenv("ACETADESK_ESTIMATE_CACHE", str(tmp_path / "cache"))
+    fake = _pose_engine(monkeypatch, lambda h: 3600.0)
+    res = estimate_case(Task(), {"shell": str(sphere_stl)}, None, str(tmp_path / "out"))
+    est, placement = res["estimates"]["shell"], res["placement"]
+    assert fake.runs[0]["triangles"] == est["triangles"] <= 4_000 and "gcode" not in est
+    shown = pv.read(placement["placed"])
+    assert shown.n_cells == est["triangles"]  # the estimate's copy, not a second decimation
+    full = trimesh.load(sphere_stl)
+    turned = np.asarray(full.vertices) @ chosen_rotation(est).T
+    assert placement["size_mm"] == pytest.approx(list(np.ptp(turned, axis=0)), abs=1e-6)
+    assert shown.bounds[4] == pytest.approx(0.0, abs=0.05)  # standing on the plate

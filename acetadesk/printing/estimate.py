@@ -193,13 +193,13 @@ def estimate_model(
 ) -> Estimate:
     """Slice ``model`` (a file or mesh) and return its estimate; the G-code is kept only if asked.
 
-    With ``copy``, a model of more than `estimate_copy.COPY_ABOVE_FACES` triangles is estimated on a decimated
-    copy (`estimate_copy`, or the `EstimateCopy` of ``model`` given as ``copy``; the estimate's
-    ``sliced_copy`` says so); its G-code is then never kept,
-    so that nothing can print a copy. With a `cache` and a named orientation ("auto", "paper"...),
-    an estimate of the same geometry under the same settings is taken from it without slicing (then
-    no G-code is written). ``known``: earlier estimates (`Estimate.to_json`) of this model under
-    these settings; their chosen poses are not sliced again ("auto" only).
+    With ``copy``, a model of more than `estimate_copy.COPY_ABOVE_FACES` triangles is estimated on
+    a decimated copy (`estimate_copy`, or the `EstimateCopy` of ``model`` given as ``copy``; the
+    estimate's ``sliced_copy`` says so); its G-code is then never kept, so that nothing can print a
+    copy. With a `cache` and a named orientation ("auto", "paper"...), an estimate of the same
+    geometry under the same settings is taken from it without slicing (then no G-code is written).
+    ``known``: earlier estimates (`Estimate.to_json`) of this model under these settings; their
+    chosen poses are not sliced again ("auto" only).
     """
     profile = profile or get_profile()
     if price_per_kg is None:

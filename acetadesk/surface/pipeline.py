@@ -242,7 +242,15 @@ class SurfaceFilter:
         for i in range(p.iterations_after):
             s = remesh(s, p.working_resolution_mm)
             moved: list[np.ndarray] = []
-            s = shrink(s, target, 0.0, moved)
+            # the first shrink after the projection starts up to O from M, where an exact search is
+            # slow: one vertex of M per cell of the working resolution answers it (the following
+            # shrinks, exact, settle the surface as before)
+            first = (
+                NearestVertices(segmented, p.working_resolution_mm)
+                if i == 0 and i < p.iterations_after - 1
+                else target
+            )
+            s = shrink(s, first, 0.0, moved)
             _check_settling(moved[0], i, p)
             report((i + 1) / p.iterations_after)
         inter["wrapped"] = s

@@ -68,7 +68,9 @@ class NearestVertices:
         vertices = np.ascontiguousarray(mesh.points, dtype=np.float64)
         if cell_mm > 0 and len(vertices):
             cells = np.floor((vertices - vertices.min(axis=0)) / cell_mm).astype(np.int64)
-            _, first = np.unique(cells, axis=0, return_index=True)
+            span = cells.max(axis=0) + 1
+            key = (cells[:, 2] * span[1] + cells[:, 1]) * span[0] + cells[:, 0]  # one number per cell
+            _, first = np.unique(key, return_index=True)
             vertices = vertices[np.sort(first)]
         self.vertices = vertices
         self._tree = cKDTree(self.vertices)

@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import pyvista as pv
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components
 
 from acetadesk.surface.queries import run_rays
@@ -177,27 +177,25 @@ def _pinched_vertices_oriented(faces: np.ndarray, n_points: int, p: np.ndarray, 
     """Pinched vertices of a closed, consistently oriented mesh, by counting fans around each vertex.
 
     Around a vertex, "next corner" (across the twin of the edge leaving the vertex) is a permutation
-    of its corners; each cycle is one fan. Cycles are found by pointer jumping (a few vectorised
-    passes), so this is much cheaper than a graph search over all corners.
+    of its corners; each cycle is one fan. The cycles are the permutation graph's components (one
+    pass of scipy's graph search); as many fans as used vertices means one fan each, the rule.
     """
     nf = len(faces)
-    twin = np.empty(3 * nf, dtype=np.int64)
+    m = 3 * nf
+    twin = np.empty(m, dtype=np.int64)
     twin[p] = q
     twin[q] = p
-    i = np.arange(3 * nf)  # face-edge index: slot block i // nf, face i % nf
-    corner_of = 3 * (i % nf) + i // nf
-    j = twin
-    nxt = np.empty(3 * nf, dtype=np.int64)
-    nxt[corner_of] = 3 * (j % nf) + (j // nf + 1) % 3
-    rep = np.arange(3 * nf)
-    for _ in range(64):
-        new = np.minimum(rep, rep[nxt])
-        nxt = nxt[nxt]
-        if np.array_equal(new, rep) and np.array_equal(new, new[nxt]):
-            break
-        rep = new
-    heads = np.flatnonzero(rep == np.arange(3 * nf))
-    fans = np.bincount(faces.ravel()[heads], minlength=n_points)
+    i = np.arange(m)  # face-edge index: slot block i // nf, face i % nf
+    nxt = np.empty(m, dtype=np.int64)
+    nxt[3 * (i % nf) + i // nf] = 3 * (twin % nf) + (twin // nf + 1) % 3
+    del twin, i
+    graph = csr_matrix((np.ones(m, dtype=np.int8), nxt, np.arange(m + 1)), shape=(m, m))
+    n_fans, fan = connected_components(graph, directed=True, connection="weak")
+    corner_vertex = faces.ravel().astype(np.int64)
+    used = np.count_nonzero(np.bincount(corner_vertex, minlength=n_points))
+    if n_fans == used:
+        return 0
+    fans = np.bincount(np.unique(corner_vertex * n_fans + fan) // n_fans, minlength=n_points)
     return int(np.count_nonzero(fans > 1))
 
 

@@ -30,7 +30,7 @@ from acetadesk.surface.checks import ShellChecks, check_shell
 from acetadesk.surface.mesh import mesh_stats
 from acetadesk.surface.projection import ProjectionStats, project_into_cavities
 from acetadesk.surface.prune import PruneStats, prune_and_snap
-from acetadesk.surface.queries import ClosestPoints, NearestVertices, RayCaster
+from acetadesk.surface.queries import ClosestPoints, NearestVertices
 from acetadesk.surface.remesh import remesh
 from acetadesk.surface.shrinkwrap import shrink
 from acetadesk.surface.solidify import solidify
@@ -208,7 +208,7 @@ class SurfaceFilter:
 
         report, finish = stage("prepare")
         target = ClosestPoints(segmented)
-        rays = RayCaster(segmented)
+        rays = target  # its AABB tree casts the filter's rays too (`ClosestPoints.first_hit`)
         report(1.0)
         finish()
 

@@ -20,7 +20,7 @@ import pyvista as pv
 import vtk
 
 from acetadesk.surface.mesh import make_mesh
-from acetadesk.surface.queries import ClosestPoints, RayCaster
+from acetadesk.surface.queries import ClosestPoints, RayQueries
 from acetadesk.surface.remesh import vertex_normals
 from acetadesk.surface.topology import edge_counts, faces_of
 
@@ -57,7 +57,7 @@ def subdivide_long_edges(surface: pv.PolyData, max_edge_mm: float) -> pv.PolyDat
 
 def project_into_cavities(
     surface: pv.PolyData,
-    rays: RayCaster,
+    rays: RayQueries,
     edge_threshold_mm: float,
     subdivide_edge_mm: float,
     projection_min_mm: float,

@@ -22,7 +22,7 @@ import pyvista as pv
 
 from acetadesk.errors import FilterError
 from acetadesk.surface.mesh import make_mesh
-from acetadesk.surface.queries import ClosestPoints, RayCaster
+from acetadesk.surface.queries import ClosestPoints, RayQueries
 from acetadesk.surface.remesh import vertex_normals
 from acetadesk.surface.topology import compact, face_normals, face_pieces, faces_of
 
@@ -53,7 +53,7 @@ def drop_small_pieces(faces: np.ndarray, n_points: int, min_faces: int) -> tuple
 
 
 def spans_gap(
-    points: np.ndarray, normals: np.ndarray, dist: np.ndarray, rays: RayCaster, gap_mm: float
+    points: np.ndarray, normals: np.ndarray, dist: np.ndarray, rays: RayQueries, gap_mm: float
 ) -> np.ndarray:
     """The pruning rule: G or more from M, or G/2 from M over bone at least G deep along -normal."""
     far = dist >= gap_mm
@@ -87,7 +87,7 @@ def _small_openings(
 def prune_and_snap(
     surface: pv.PolyData,
     target: ClosestPoints,
-    rays: RayCaster,
+    rays: RayQueries,
     gap_mm: float,
     resolution_mm: float,
     min_opening_mm: float = 3.0,

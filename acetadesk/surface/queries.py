@@ -1,4 +1,4 @@
-"""Batched geometric queries against a triangle mesh: closest points (libigl AABB) and rays (Embree).
+"""Batched geometric queries on a triangle mesh: closest points and rays (libigl), rays in bulk (Embree).
 
 Both take (N, 3) arrays and answer in compiled code: nothing here loops over points in Python.
 """
@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 from concurrent.futures import ThreadPoolExecutor
+from typing import Protocol
 
 import numpy as np
 import pyvista as pv
@@ -51,6 +52,40 @@ class ClosestPoints:
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Unsigned distance from every row of `points` to the mesh."""
         return self.query(points)[0]
+
+    def first_hit(
+        self, origins: np.ndarray, directions: np.ndarray, max_distance: float | np.ndarray = np.inf
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(distance to the first hit or inf, triangle index or -1) along unit `directions`.
+
+        The same AABB tree answers rays (libigl): for the filter's few thousand rays on M this
+        saves building an Embree scene of M (0.3 s for a hemipelvis, and its memory); `RayCaster`
+        remains the tool for millions of rays.
+        """
+        n = len(origins)
+        if n == 0:
+            return np.zeros(0), np.zeros(0, dtype=np.int64)
+        limit = np.broadcast_to(np.asarray(max_distance, dtype=np.float64), (n,))
+        longest = float(limit.max())
+        prim, t, _ = self._tree.intersect_ray_first(
+            self.vertices,
+            self.faces,
+            np.ascontiguousarray(origins, dtype=np.float64),
+            np.ascontiguousarray(directions, dtype=np.float64),
+            longest if np.isfinite(longest) else np.inf,
+        )
+        prim = np.asarray(prim, dtype=np.int64).ravel()
+        t = np.asarray(t, dtype=np.float64).ravel()
+        hit = (prim >= 0) & (t <= limit)
+        return np.where(hit, t, np.inf), np.where(hit, prim, -1)
+
+
+class RayQueries(Protocol):
+    """What casts rays on M: `ClosestPoints` (libigl, few rays) or `RayCaster` (Embree, many)."""
+
+    def first_hit(
+        self, origins: np.ndarray, directions: np.ndarray, max_distance: float | np.ndarray = np.inf
+    ) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 class NearestVertices:

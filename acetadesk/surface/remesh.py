@@ -154,11 +154,15 @@ def _crossings_of(
 
 
 def label_pieces(mask: np.ndarray) -> tuple[np.ndarray, int]:
-    """`ndimage.label` (6-connected) into 16-bit labels when they suffice: half the memory traffic."""
-    try:
-        return ndimage.label(mask, output=np.uint16)
-    except RuntimeError:  # more pieces than 16 bits can number
-        return ndimage.label(mask)
+    """6-connected pieces of a voxel mask: (labels, count), 0 outside the mask.
+
+    cc3d (connected-components-3d) rather than `scipy.ndimage.label`: the same labelling, 1.7-4
+    times faster on the remesh's grids, which makes it the largest single cost of the filter.
+    """
+    import cc3d
+
+    labels, n = cc3d.connected_components(mask, connectivity=6, return_N=True)
+    return labels, int(n)
 
 
 def outer_solid(mask: np.ndarray) -> np.ndarray:

@@ -75,31 +75,30 @@ def count_self_intersections(points: np.ndarray, faces: np.ndarray, edges: np.nd
         return 0
     uniq = edge_counts(faces)[0] if edges is None else edges
     pts = points - points.mean(axis=0)  # centred, so float32 keeps ~1e-5 mm precision
-    a = pts[uniq[:, 0]]
-    d = pts[uniq[:, 1]] - a
-    length = np.sqrt(np.einsum("ij,ij->i", d, d))
+    p32 = pts.astype(np.float32)  # what Embree works in: the rays are made in it too (half the memory)
+    start = p32[uniq[:, 0]]
+    dirs = p32[uniq[:, 1]] - start
+    length = np.sqrt(np.einsum("ij,ij->i", dirs, dirs))
     # stay clear of the end points by more than float32 rounding; shorter edges cannot be tested
-    margin = np.maximum(1e-3 * length, 2e-4)
+    margin = np.maximum(np.float32(1e-3) * length, np.float32(2e-4))
     ok = length > 3 * margin
     if not ok.all():
-        a, d, length, margin, uniq = a[ok], d[ok], length[ok], margin[ok], uniq[ok]
-    d /= length[:, None]  # the unit directions, in place
-    a += margin[:, None] * d  # the rays' starts, in place
+        start, dirs, length, margin, uniq = start[ok], dirs[ok], length[ok], margin[ok], uniq[ok]
+    dirs /= length[:, None]  # the unit directions, in place
+    start += margin[:, None] * dirs  # the rays' starts, in place
     remaining = length - 2 * margin
+    del length, margin
     scene = rtcs.EmbreeScene()
-    TriangleMesh(scene, pts.astype(np.float32), faces.astype(np.uint32))
-    start, dirs = a.astype(np.float32), d.astype(np.float32)
+    TriangleMesh(scene, p32, faces.astype(np.uint32))
     # a cheap any-hit pass first: most edges touch nothing and need no closer look
-    blocked = run_rays(scene, start, dirs, remaining.astype(np.float32), "OCCLUDED")
+    blocked = run_rays(scene, start, dirs, remaining, "OCCLUDED")
     live = np.flatnonzero(np.asarray(blocked) >= 0)
-    start, dirs, remaining, edges = start[live], d[live], remaining[live], uniq[live]
+    start, dirs, remaining, edges = start[live], dirs[live], remaining[live], uniq[live]
     crossings = 0
     for _ in range(4):  # a contact or grazing hit can hide a crossing behind it: look past it
         if len(start) == 0:
             break
-        out = run_rays(
-            scene, start, dirs.astype(np.float32), remaining.astype(np.float32), "INTERSECT", output=True
-        )
+        out = run_rays(scene, start, dirs, remaining, "INTERSECT", output=True)
         tri = np.asarray(out["primID"]).astype(np.int64)
         t = np.asarray(out["tfar"], dtype=np.float64)
         hit = tri >= 0
@@ -111,12 +110,12 @@ def count_self_intersections(points: np.ndarray, faces: np.ndarray, edges: np.nd
         fp = pts[ftri]
         fn = np.cross(fp[:, 1] - fp[:, 0], fp[:, 2] - fp[:, 0])
         fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
-        grazing = np.abs(np.einsum("ij,ij->i", dirs, fn)) < 1e-6
+        grazing = np.abs(np.einsum("ij,ij->i", dirs.astype(np.float64), fn)) < 1e-6
         real = ~touches & ~grazing
         crossings += int(np.count_nonzero(real))
-        step = t + 1e-4
+        step = (t + 1e-4).astype(np.float32)
         go = ~real & (remaining - step > 0)
-        start = (start[go] + (step[go, None] * dirs[go])).astype(np.float32)
+        start = start[go] + step[go, None] * dirs[go]
         dirs, remaining, edges = dirs[go], remaining[go] - step[go], edges[go]
     return crossings
 
@@ -128,13 +127,18 @@ def check_shell(mesh: pv.PolyData, self_intersections: bool = True) -> ShellChec
     if len(f) == 0:
         return ShellChecks(False, False, False, False, 0, 0, 0, 0, 0, 0.0)
     nf = len(f)
+    vol = signed_volume(pts, f)  # first: its temporaries are gone before the big arrays below
+    if len(pts) < 2**31:  # 32-bit vertex numbers: half the memory of the edge arrays
+        f = f.astype(np.int32)
     e = face_edges(f)
     n = np.int64(len(pts))
-    key = np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1])
+    key = np.minimum(e[:, 0], e[:, 1]).astype(np.int64) * n + np.maximum(e[:, 0], e[:, 1])
     order = np.argsort(key, kind="stable")
     ks = key[order]
+    del key
     starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
     run = np.diff(np.r_[starts, len(ks)])
+    del ks
     with ThreadPoolExecutor(1) as pool:
         # the rays (embree, mostly off the GIL) run while the topology is counted (numpy)
         crossings = (
@@ -150,7 +154,6 @@ def check_shell(mesh: pv.PolyData, self_intersections: bool = True) -> ShellChec
         else:
             nm_vertices = _nonmanifold_vertices_from_pairs(f, len(pts), p, q)
         n_comp = _face_components(nf, p % nf, q % nf)
-        vol = signed_volume(pts, f)
         inter = crossings.result() if crossings is not None else 0
     return ShellChecks(
         watertight=n_boundary == 0 and n_nonmanifold_e == 0,
@@ -182,20 +185,22 @@ def _pinched_vertices_oriented(faces: np.ndarray, n_points: int, p: np.ndarray, 
     """
     nf = len(faces)
     m = 3 * nf
-    twin = np.empty(m, dtype=np.int64)
+    index: type[np.signedinteger] = np.int32 if m < 2**31 else np.int64  # scipy's graphs keep 32 bits
+    twin: np.ndarray = np.empty(m, dtype=index)
     twin[p] = q
     twin[q] = p
-    i = np.arange(m)  # face-edge index: slot block i // nf, face i % nf
-    nxt = np.empty(m, dtype=np.int64)
+    i: np.ndarray = np.arange(m, dtype=index)  # face-edge index: slot block i // nf, face i % nf
+    nxt = np.empty(m, dtype=index)
     nxt[3 * (i % nf) + i // nf] = 3 * (twin % nf) + (twin // nf + 1) % 3
     del twin, i
-    graph = csr_matrix((np.ones(m, dtype=np.int8), nxt, np.arange(m + 1)), shape=(m, m))
+    graph = csr_matrix((np.ones(m, dtype=np.int8), nxt, np.arange(m + 1, dtype=index)), shape=(m, m))
     n_fans, fan = connected_components(graph, directed=True, connection="weak")
-    corner_vertex = faces.ravel().astype(np.int64)
+    del graph, nxt
+    corner_vertex = faces.ravel()
     used = np.count_nonzero(np.bincount(corner_vertex, minlength=n_points))
     if n_fans == used:
         return 0
-    fans = np.bincount(np.unique(corner_vertex * n_fans + fan) // n_fans, minlength=n_points)
+    fans = np.bincount(np.unique(corner_vertex.astype(np.int64) * n_fans + fan) // n_fans, minlength=n_points)
     return int(np.count_nonzero(fans > 1))
 
 

@@ -109,15 +109,15 @@ class FilterParameters:
 
 
 STAGES = ("prepare", "envelope", "projection", "shrinkwrap", "prune", "solidify", "checks")
-# each stage's share of the filter's time (001_RI at 250 HU, bench/bench_filter.py, 2026-12-14)
+# each stage's share of the filter's time (001_RI at 250 HU, bench/bench_filter.py, 2026-12-18)
 STAGE_WEIGHTS = {
-    "prepare": 0.03,
-    "envelope": 0.07,
-    "projection": 0.02,
-    "shrinkwrap": 0.22,
-    "prune": 0.17,
-    "solidify": 0.24,
-    "checks": 0.25,
+    "prepare": 0.07,
+    "envelope": 0.06,
+    "projection": 0.01,
+    "shrinkwrap": 0.23,
+    "prune": 0.18,
+    "solidify": 0.23,
+    "checks": 0.22,
 }
 
 

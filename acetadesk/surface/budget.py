@@ -4,8 +4,9 @@ The filter's work grows with the voxel grids its remeshes and the solidify lay o
 (each the bounding box of the model at one resolution) and with the size of the segmented mesh.
 Both are known before the first stage, so a model that would take more than `MAX_FILTER_S` (or more
 memory than `MAX_FILTER_MB`) is refused with its size and what to crop, instead of running for an
-hour. The rates are fitted to 001_RI's stage times on a quiet 2-core machine (about 19 s for its
-34 M-voxel final grid; bench/bench_filter.py), so the estimate is of wall time there.
+hour. The rates are fitted to 001_RI's stage times on a quiet 2-core machine (about 10 s for its
+34 M-voxel final grid, 2026-12-18; 19 s before that day's speed-ups; bench/bench_filter.py), so the
+estimate is of wall time there.
 """
 
 from __future__ import annotations
@@ -21,12 +22,12 @@ MAX_FILTER_S = 120.0
 MAX_FILTER_MB = 2048.0
 """Most memory the filter's grids may take."""
 
-S_PER_COARSE_VOXEL = 0.16e-6
+S_PER_COARSE_VOXEL = 0.085e-6
 """One remesh voxel at the envelope or working resolution (scan conversion, blur, contour, wrap)."""
-S_PER_FINE_VOXEL = 0.39e-6
+S_PER_FINE_VOXEL = 0.2e-6
 """One voxel of the final remesh plus the solidify grid and the checks of the shell it gives."""
-S_PER_INPUT_FACE = 1.0e-6
-"""One face of the segmented mesh (search trees, the envelope's coarse copy)."""
+S_PER_INPUT_FACE = 0.55e-6
+"""One face of the segmented mesh (its search tree, the envelope's k-d tree)."""
 BYTES_PER_FINE_VOXEL = 14.0
 """Peak bytes per voxel of the final remesh's grid (mask, two labellings, blurred field)."""
 BYTES_PER_SHELL_VOXEL = 5.0

@@ -239,7 +239,10 @@ def print_steps(s: Shooter) -> None:
     w.go_to("print")
     pp, pr = w.panels["print"], w.printing
     pp.estimate.click()
-    s.wait(lambda: not pr.busy and bool(pr.estimates), ESTIMATE_TIMEOUT_S, "CuraEngine: both models")
+    s.wait(lambda: not pr.busy and bool(pr.estimates), ESTIMATE_TIMEOUT_S, "CuraEngine: the shell")
+    # the other poses and the unfiltered comparison follow in the background: the table shows both
+    both = lambda: "segmentation" in pr.estimates and not pr.comparison_jobs.busy  # noqa: E731
+    s.wait(both, ESTIMATE_TIMEOUT_S, "CuraEngine: other poses and the unfiltered model")
     pp.bed.click()
     s.wait(lambda: w.view3d.plotter.actors.get("placed") is not None, 60, "the shell on the bed")
     s.shot("04_print_estimate_bed")

@@ -53,8 +53,8 @@ PHANTOM_SHOTS = (
 REAL_CT_SHOTS = ("01_load", "02_segment_threshold")
 SIMULATED_PRINTER = "shots"
 ESTIMATE_TIMEOUT_S = 3 * 3600
-"""CuraEngine slices several poses of the shell and the solid segmentation at full size: on a loaded
-2-core machine that took more than an hour (measured: over 60 min, cut off)."""
+"""A bound, not a wait: on a quiet 2-core machine the sample case's shell estimate took 51 s, the other
+poses and the unfiltered comparison 217 s more (2026-12-18); a loaded machine takes several times that."""
 
 
 def save_small(image: Image.Image, path: Path) -> None:
@@ -196,10 +196,11 @@ def phantom_case(s: Shooter, work: Path, sample: Path, with_print: bool = True) 
     load_and_segment(s, sample, SAMPLE_LOWER_HU)
     seg = w.panels["segment"]
     seg.lower.spin.setValue(int(SAMPLE_LOWER_HU))
-    c.apply_threshold(SAMPLE_LOWER_HU, 3071)
+    c.edit("threshold", lower_hu=SAMPLE_LOWER_HU, upper_hu=3071)
     s.wait(lambda: not c.busy and c.labelmap.voxel_count > 0, 120, "the threshold")
-    c.keep_island(SAMPLE_SEED_MM)  # the hemipelvis, without the femoral head
-    s.wait(lambda: not c.busy and c.labelmap.history()[-1] == "Keep island", 120, "keep the hemipelvis")
+    before = c.labelmap.voxel_count
+    c.edit("keep_island", point_mm=SAMPLE_SEED_MM)  # the hemipelvis, without the femoral head
+    s.wait(lambda: not c.busy and c.labelmap.voxel_count < before, 120, "keep the hemipelvis")
 
     w.go_to("filter")
     fp = w.panels["filter"]
@@ -258,8 +259,9 @@ def print_steps(s: Shooter) -> None:
     pp.send.click()
     s.wait(lambda: pr.printer_state == "printing", 30, "the print to start")
     w.go_to("room")
-    under_way = lambda: pr.job_progress is not None and pr.job_progress.lines_acked > 3000  # noqa: E731
-    s.wait(under_way, 300, "the print to be under way")
+    # some layers laid (the simulated printer moves 20 times faster): the plot, the layer, the percentage
+    under_way = lambda: pr.job_progress is not None and (pr.job_progress.layer or 0) >= 8  # noqa: E731
+    s.wait(under_way, 600, "the print to be under way")
     s.pump(1.5)
     s.shot("05_print_room")
     pr.cancel_print()

@@ -201,9 +201,12 @@ def remesh(mesh: pv.PolyData, spacing_mm: float, smoothing_voxels: float = 0.7) 
     if not mask.any():
         raise FilterError("the surface has collapsed to nothing while filtering; check the segmentation")
     mask = outer_solid(mask)
-    field = mask.astype(np.float32)
-    if smoothing_voxels > 0:
-        field = ndimage.gaussian_filter(field, smoothing_voxels, mode="constant", truncate=BLUR_TRUNCATE)
+    if smoothing_voxels > 0:  # read as bytes, written as float32: no float copy of the mask first
+        field = ndimage.gaussian_filter(
+            mask.view(np.uint8), smoothing_voxels, mode="constant", truncate=BLUR_TRUNCATE, output=np.float32
+        )
+    else:
+        field = mask.astype(np.float32)
     out = contour_grid(field, origin, spacing_mm, 0.5)
     if out.n_points == 0:
         raise FilterError("remeshing produced no surface; the segmentation may be too thin")

@@ -10,7 +10,7 @@ import pyvista as pv
 from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components
 
-from acetadesk.surface.queries import run_rays
+from acetadesk.surface.embree_scene import EmbreeTriangles
 from acetadesk.surface.topology import edge_counts, face_edges, faces_of, signed_volume
 
 
@@ -68,9 +68,6 @@ def count_self_intersections(points: np.ndarray, faces: np.ndarray, edges: np.nd
     Two non-coplanar triangles intersect only if an edge of one crosses the other, so casting every
     edge as a short ray (embree, batched) finds every intersection.
     """
-    from embreex import rtcore_scene as rtcs
-    from embreex.mesh_construction import TriangleMesh
-
     if len(faces) == 0:
         return 0
     uniq = edge_counts(faces)[0] if edges is None else edges
@@ -88,19 +85,15 @@ def count_self_intersections(points: np.ndarray, faces: np.ndarray, edges: np.nd
     start += margin[:, None] * dirs  # the rays' starts, in place
     remaining = length - 2 * margin
     del length, margin
-    scene = rtcs.EmbreeScene()
-    TriangleMesh(scene, p32, faces.astype(np.uint32))
+    scene = EmbreeTriangles(p32, faces)
     # a cheap any-hit pass first: most edges touch nothing and need no closer look
-    blocked = run_rays(scene, start, dirs, remaining, "OCCLUDED")
-    live = np.flatnonzero(np.asarray(blocked) >= 0)
+    live = np.flatnonzero(scene.occluded(start, dirs, remaining))
     start, dirs, remaining, edges = start[live], dirs[live], remaining[live], uniq[live]
     crossings = 0
     for _ in range(4):  # a contact or grazing hit can hide a crossing behind it: look past it
         if len(start) == 0:
             break
-        out = run_rays(scene, start, dirs, remaining, "INTERSECT", output=True)
-        tri = np.asarray(out["primID"]).astype(np.int64)
-        t = np.asarray(out["tfar"], dtype=np.float64)
+        tri, t = scene.intersect(start, dirs, remaining)
         hit = tri >= 0
         start, dirs, remaining = start[hit], dirs[hit], remaining[hit]
         edges, tri, t = edges[hit], tri[hit], t[hit]

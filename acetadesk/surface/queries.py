@@ -125,46 +125,16 @@ class NearestVertices:
         return self.query(points)[0]
 
 
-PARALLEL_RAYS = 200_000
-"""Batches at least this large are split over the cores (embreex releases the GIL)."""
-
-
-def run_rays(
-    scene, origins: np.ndarray, directions: np.ndarray, tfar: np.ndarray, query: str, output: bool = False
-):
-    """Cast a batch on an Embree scene, split over the cores when it is large.
-
-    Returns what `EmbreeScene.run` returns: an int array (hit primitive or -1) or, with
-    `output`, a dict of arrays.
-    """
-    n = len(origins)
-    workers = min(os.cpu_count() or 1, 8)
-    if n < PARALLEL_RAYS or workers == 1:
-        return scene.run(origins, directions, dists=tfar.copy(), query=query, output=output)
-    parts = np.array_split(np.arange(n), workers)
-
-    def one(idx: np.ndarray):
-        return scene.run(origins[idx], directions[idx], dists=tfar[idx].copy(), query=query, output=output)
-
-    with ThreadPoolExecutor(workers) as pool:
-        results = list(pool.map(one, parts))
-    if not output:
-        return np.concatenate([np.asarray(r) for r in results])
-    return {k: np.concatenate([np.asarray(r[k]) for r in results]) for k in results[0]}
-
-
 class RayCaster:
-    """First hits of many rays on a fixed mesh (Embree through embreex)."""
+    """First hits of many rays on a fixed mesh (Embree, in packets: `EmbreeTriangles`)."""
 
     def __init__(self, mesh: pv.PolyData) -> None:
-        from embreex import rtcore_scene as rtcs
-        from embreex.mesh_construction import TriangleMesh
+        from acetadesk.surface.embree_scene import EmbreeTriangles
 
         pts = np.asarray(mesh.points, dtype=np.float64)
-        self._scene = rtcs.EmbreeScene()
         # Embree works in float32: shift to the mesh centre so large patient coordinates keep precision
         self._shift = pts.mean(axis=0) if len(pts) else np.zeros(3)
-        TriangleMesh(self._scene, (pts - self._shift).astype(np.float32), faces_of(mesh).astype(np.uint32))
+        self._scene = EmbreeTriangles((pts - self._shift).astype(np.float32), faces_of(mesh))
 
     def first_hit(
         self, origins: np.ndarray, directions: np.ndarray, max_distance: float | np.ndarray = np.inf
@@ -177,8 +147,5 @@ class RayCaster:
         d = np.asarray(directions, dtype=np.float32)
         tfar = np.broadcast_to(np.asarray(max_distance, dtype=np.float64), (n,))
         tfar = np.where(np.isfinite(tfar), tfar, 1e30).astype(np.float32)
-        out = run_rays(self._scene, o, d, tfar, "INTERSECT", output=True)
-        prim = np.asarray(out["primID"]).astype(np.int64)
-        t = np.asarray(out["tfar"], dtype=np.float64)
-        dist = np.where(prim >= 0, t, np.inf)
+        prim, dist = self._scene.intersect(o, d, tfar)
         return dist, prim

@@ -11,7 +11,7 @@ from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components
 
 from acetadesk.surface.embree_scene import EmbreeTriangles
-from acetadesk.surface.topology import edge_counts, face_edges, faces_of, signed_volume
+from acetadesk.surface.topology import edge_counts, face_edges, faces_of, signed_volume, sorted_edge_keys
 
 
 @dataclass
@@ -124,11 +124,7 @@ def check_shell(mesh: pv.PolyData, self_intersections: bool = True) -> ShellChec
     if len(pts) < 2**31:  # 32-bit vertex numbers: half the memory of the edge arrays
         f = f.astype(np.int32)
     e = face_edges(f)
-    n = np.int64(len(pts))
-    key = np.minimum(e[:, 0], e[:, 1]).astype(np.int64) * n + np.maximum(e[:, 0], e[:, 1])
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    del key
+    ks, order = sorted_edge_keys(f)
     starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
     run = np.diff(np.r_[starts, len(ks)])
     del ks

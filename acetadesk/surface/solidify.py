@@ -21,7 +21,7 @@ from acetadesk.errors import FilterError
 from acetadesk.progress import Task
 from acetadesk.surface.mesh import drop_tiny_components
 from acetadesk.surface.remesh import MAX_REMESH_VOXELS, contour_grid, vertex_normals
-from acetadesk.surface.topology import boundary_edges, face_normals, faces_of
+from acetadesk.surface.topology import boundary_slots, face_edges, face_normals, faces_of
 
 MIN_PIECE_MM3 = 0.5  # closed specks smaller than this are marching-cubes noise, not bone
 BLOCK = 2  # voxels per block edge when finding the narrow band around the surface
@@ -29,16 +29,11 @@ BLOCK = 2  # voxels per block edge when finding the narrow band around the surfa
 
 def rim_directions(points: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rim vertices of an open surface and, for each, the in-plane unit direction out of the surface."""
-    be = boundary_edges(faces)
-    if len(be) == 0:
+    slots = boundary_slots(faces)
+    if len(slots) == 0:
         return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
-    # the face that owns each boundary edge: look the directed edge up among the face edges
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    n = np.int64(len(points))
-    key = e[:, 0] * n + e[:, 1]
-    order = np.argsort(key)
-    pos = np.searchsorted(key[order], be[:, 0] * n + be[:, 1])
-    owner = order[pos] % len(faces)
+    be = face_edges(faces)[slots]
+    owner = slots % len(faces)  # the face whose edge it is: slot k of face_edges is face k mod F
     edge_vec = points[be[:, 1]] - points[be[:, 0]]
     out = np.cross(edge_vec, face_normals(points, faces[owner]))
     out /= np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
@@ -91,16 +86,19 @@ def solidify(
     field = np.full(tuple(dims[::-1]), -1.0, dtype=np.float32)
     flat_field = field.reshape(-1)
     stride = np.array([dims[1] * dims[0], dims[0], 1], dtype=np.int64)  # (z, y, x) -> flat index
+    offs_flat = offs @ stride
     tree = cKDTree(pts)
     # keep the iso-surface off the grid points: vertices on neighbouring edges then never coincide
     tiny = 0.02 * h
     chunk = max(1, 2_000_000 // len(offs))
     for start in range(0, len(blocks), chunk):
-        zyx = (blocks[start : start + chunk, None, :] * BLOCK + offs[None]).reshape(-1, 3)
-        x = lo + zyx[:, ::-1] * h
+        corner = blocks[start : start + chunk] * BLOCK
+        x = (lo + (corner[:, None, ::-1] + offs[None, :, ::-1]) * h).reshape(-1, 3)
         dist, idx = tree.query(x, k=1, distance_upper_bound=reach, workers=-1)
         near = np.isfinite(dist)
-        zyx, x, idx = zyx[near], x[near], idx[near]
+        # flat grid indices of the points kept: block corner plus offset, no (N, 3) index rows
+        flat = ((corner @ stride)[:, None] + offs_flat[None]).reshape(-1)[near]
+        x, idx = x[near], idx[near]
         rel = x - pts[idx]
         f = np.einsum("ij,ij->i", rel, normals[idx])
         g = np.maximum(f, -thickness_mm - f)
@@ -111,7 +109,7 @@ def solidify(
             g[on_rim] = np.maximum(g[on_rim], r)
         close = np.abs(g) < tiny
         g[close] = np.where(g[close] < 0, -tiny, tiny)
-        flat_field[zyx @ stride] = -g
+        flat_field[flat] = -g
         task.report("solidify", 0.2 + 0.6 * min(1.0, (start + chunk) / len(blocks)))
     shell = contour_grid(field, lo, h, 0.0)
     del field

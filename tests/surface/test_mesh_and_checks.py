@@ -107,3 +107,21 @@ def test_points_inside():
     sphere = pv.Icosphere(radius=10.0, nsub=4)
     inside = points_inside(sphere, np.array([[0, 0, 0], [9.0, 0, 0], [11.0, 0, 0]]))
     assert inside.tolist() == [True, True, False]
+
+
+@pytest.mark.parametrize("offset", [0, 2**31])  # packed-key sort, and the argsort for huge indices
+def test_edge_counts_match_a_plain_unique(offset):
+    from acetadesk.surface.topology import boundary_edges, edge_counts, face_edges
+
+    s = pv.Icosphere(radius=5.0, nsub=3)
+    f = faces_of(s)
+    f = f[np.random.default_rng(1).random(len(f)) > 0.1] + offset  # holes: boundary edges too
+    e = face_edges(f)
+    n = np.int64(f.max()) + 1
+    key = np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1])
+    ukey, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    uniq, got_counts, got_inverse = edge_counts(f)
+    assert np.array_equal(uniq, np.stack([ukey // n, ukey % n], axis=1))
+    assert np.array_equal(got_counts, counts) and np.array_equal(got_inverse, inverse.ravel())
+    assert np.array_equal(boundary_edges(f), e[counts[inverse.ravel()] == 1])
+    assert (counts == 1).any()

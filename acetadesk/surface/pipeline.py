@@ -242,11 +242,13 @@ class SurfaceFilter:
         for i in range(p.iterations_after):
             s = remesh(s, p.working_resolution_mm)
             moved: list[np.ndarray] = []
-            # the first shrink after the projection starts up to O from M, where an exact search is
-            # slow: one vertex of M per cell of the working resolution answers it (the following
-            # shrinks, exact, settle the surface as before)
+            # the first shrink after the projection starts up to O from M, where a search is slow
+            # (the candidates within O grow as O^2): one vertex of M per cell of twice the working
+            # resolution answers it, as the envelope's 2 mm cells do; the following shrinks, exact,
+            # settle the surface (0.12% of the shell's vertices end up more than 0.1 mm elsewhere
+            # than with 1 mm cells, which took 0.3-0.5 s longer on 001_RI)
             first = (
-                NearestVertices(segmented, p.working_resolution_mm)
+                NearestVertices(segmented, 2 * p.working_resolution_mm)
                 if i == 0 and i < p.iterations_after - 1
                 else target
             )

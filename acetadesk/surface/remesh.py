@@ -10,7 +10,7 @@ import pyvista as pv
 from scipy import ndimage
 
 from acetadesk.errors import FilterError
-from acetadesk.surface.mesh import make_mesh, orient_outward
+from acetadesk.surface.mesh import make_mesh
 from acetadesk.surface.topology import face_normals, faces_of
 
 MAX_REMESH_VOXELS = 400_000_000
@@ -192,7 +192,9 @@ def contour_grid(field: np.ndarray, origin: np.ndarray, spacing_mm: float, level
     )
     if surf.n_points == 0:
         return surf
-    return orient_outward(make_mesh(np.asarray(surf.points), faces_of(surf)))
+    # VTK winds every triangle so that its normal points down the field, out of the region above
+    # `level` (the inside): the surface faces outward without a volume check (tested)
+    return make_mesh(np.asarray(surf.points), faces_of(surf))
 
 
 def remesh(mesh: pv.PolyData, spacing_mm: float, smoothing_voxels: float = 0.7) -> pv.PolyData:

@@ -93,3 +93,25 @@ def test_the_filter_refuses_a_too_costly_model_before_any_work():
         SurfaceFilter(FilterParameters()).run(big, Task(lambda s, f: stages.append(s)))
     assert stages == []  # not one stage started
     assert time.perf_counter() - start < 5.0
+
+
+@pytest.mark.parametrize("level", [0.0, 0.5])
+def test_contour_faces_out_of_the_region_above_the_level(level):
+    """A hollow ball: the outer side faces away from the centre, the cavity's side towards it."""
+    from acetadesk.surface.remesh import contour_grid
+    from acetadesk.surface.topology import face_normals, signed_volume
+
+    h = 0.5
+    ax = np.arange(-12.0, 12.0 + h / 2, h)
+    z, y, x = np.meshgrid(ax, ax, ax, indexing="ij")
+    r = np.sqrt(x**2 + y**2 + z**2)
+    # above the level for 5.1 < r < 9.9 (radii off the grid: no triangle of zero area)
+    field = (level + np.minimum(9.9 - r, r - 5.1)).astype(np.float32)
+    shell = contour_grid(field, np.array([ax[0]] * 3), h, level)
+    pts, f = np.asarray(shell.points), faces_of(shell)
+    centre = pts[f].mean(axis=1)
+    radial = np.einsum("ij,ij->i", face_normals(pts, f), centre) / np.linalg.norm(centre, axis=1)
+    outer = np.linalg.norm(centre, axis=1) > 7.5
+    assert outer.any() and (~outer).any()
+    assert np.all(radial[outer] > 0) and np.all(radial[~outer] < 0)
+    assert signed_volume(pts, f) == pytest.approx(4 / 3 * np.pi * (9.9**3 - 5.1**3), rel=0.02)

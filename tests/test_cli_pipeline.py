@@ -282,21 +282,21 @@ def test_an_interrupted_write_keeps_the_previous_file_and_leaves_no_part(
     small_ct, tmp_path, monkeypatch, cached_pipeline
 ):
     """kill -9 or Ctrl+C in the middle of writing the STL: the earlier good shell stays as it was."""
-    import pyvista as pv
+    import acetadesk.surface.mesh as mesh_module
 
     out = tmp_path / "shell.stl"
     previous = b"solid previous\nendsolid previous\n"
     out.write_bytes(previous)
-    real_save = pv.PolyData.save
+    real_write = mesh_module.write_mesh
 
-    def save_half_then_die(self, filename, *args, **kwargs):
-        real_save(self, filename, *args, **kwargs)
+    def write_half_then_die(mesh, filename):
+        real_write(mesh, filename)
         data = Path(filename).read_bytes()
         with open(filename, "wb") as fh:
             fh.write(data[: len(data) // 2])
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(pv.PolyData, "save", save_half_then_die)
+    monkeypatch.setattr(mesh_module, "write_mesh", write_half_then_die)
     assert main(["filter", str(small_ct[0]), "--out", str(out), "-q"]) == 130
     assert out.read_bytes() == previous
     assert _no_temp_files(tmp_path) == []

@@ -1,14 +1,18 @@
 """The filter as one job on files: mask in, segmented model, shell and a light display copy out.
 
 The desktop app runs this in a child process (`acetadesk.processes.run_in_process`) so that the
-window stays responsive; the mask travels as a bit-packed file, the meshes come back as files.
+window stays responsive; the mask travels as a bit-packed file, the meshes come back as files: the
+models the case keeps (STL, VTP) and, for the window, the same meshes as plain arrays
+(`models.npz`), which load without parsing or merging an STL's repeated vertices.
 """
 
 from __future__ import annotations
 
 import json
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -55,6 +59,34 @@ def read_mask(path: Path) -> tuple[np.ndarray, Volume]:
     return mask, ref
 
 
+STL_MODELS = ("segmentation", "shell")
+"""The models the case keeps as STL, whose files hold float32 coordinates."""
+
+
+def write_model_arrays(path: Path, models: dict) -> Path:
+    """The models' points and triangles in one uncompressed .npz, as their files hold them."""
+    from acetadesk.surface.topology import faces_of
+
+    arrays: dict[str, Any] = {}
+    for name, mesh in models.items():
+        points = np.asarray(mesh.points)
+        # the STL files hold float32: hand the window those coordinates, not finer ones
+        arrays[f"{name}_points"] = points.astype(np.float32 if name in STL_MODELS else np.float64)
+        faces = faces_of(mesh)
+        arrays[f"{name}_faces"] = faces.astype(np.int32 if len(points) < 2**31 else np.int64)
+    np.savez(path, **arrays)
+    return path
+
+
+def read_model_arrays(path: Path) -> dict:
+    """The models written by `write_model_arrays`, as triangle meshes in mm."""
+    from acetadesk.surface.mesh import make_mesh
+
+    with np.load(path, allow_pickle=False) as d:
+        names = [k[: -len("_points")] for k in d.files if k.endswith("_points")]
+        return {n: make_mesh(d[f"{n}_points"].astype(np.float64), d[f"{n}_faces"]) for n in names}
+
+
 def display_copy(mesh, max_faces: int = DISPLAY_MAX_FACES):
     """The mesh reduced for display to about `max_faces` triangles (unchanged when smaller).
 
@@ -97,9 +129,15 @@ def run_filter_job(task: Task, mask_file: str, out_dir: str, parameters: dict) -
         check_filter_memory(segmented.bounds, params)  # before the filter allocates its grids
     result = SurfaceFilter(params, keep_intermediates=False).run(segmented, task)
     task.report("saving", 0.0)
-    write_mesh(result.shell, out / "shell.stl")
-    write_mesh(result.surface, out / "surface.vtp")
-    write_mesh(with_normals(display_copy(result.shell)), out / "shell_display.vtp")
+    with ThreadPoolExecutor(1) as pool:
+        # the display copy (fast-simplification, off the GIL) is made while the files are written:
+        # 2.2 s for both against 3.1 s one after the other on 001_RI's shell
+        display = pool.submit(display_copy, result.shell)
+        write_mesh(result.shell, out / "shell.stl")
+        write_mesh(result.surface, out / "surface.vtp")
+        models = {"segmentation": segmented, "shell": result.shell, "surface": result.surface}
+        write_model_arrays(out / "models.npz", models)
+        write_mesh(with_normals(display.result()), out / "shell_display.vtp")
     report = result.report()
     report["total_s"] = round(time.perf_counter() - t0, 2)
     (out / "report.json").write_text(json.dumps(report, indent=1))
@@ -109,5 +147,6 @@ def run_filter_job(task: Task, mask_file: str, out_dir: str, parameters: dict) -
         "shell": str(out / "shell.stl"),
         "surface": str(out / "surface.vtp"),
         "display": str(out / "shell_display.vtp"),
+        "arrays": str(out / "models.npz"),
         "report": report,
     }

@@ -113,8 +113,12 @@ def write_mesh(mesh: pv.PolyData, path: str | Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".3mf":
         to_trimesh(mesh).export(path)
-    elif suffix == ".stl":
-        mesh.save(path, binary=True)
+    elif suffix == ".stl":  # trimesh writes the records with numpy: 0.55 s for 1.4 M triangles, VTK 1.0 s
+        from trimesh.exchange.stl import export_stl
+
+        path.write_bytes(export_stl(to_trimesh(mesh)))
+    elif suffix == ".vtp":  # LZ4: 0.32 s for a 0.7 M-triangle surface, zlib 0.98 s (22 and 14 MB)
+        mesh.save(path, compression="lz4")
     else:
         mesh.save(path)
     return path

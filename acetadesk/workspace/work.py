@@ -75,7 +75,7 @@ def make_shell(
     """Run the surface filter on `mask` in a child process (files under `work`); read its models."""
     from acetadesk.processes import run_in_process
     from acetadesk.progress import staged
-    from acetadesk.surface.filter_job import JOB_STAGE_WEIGHTS, write_mask
+    from acetadesk.surface.filter_job import JOB_STAGE_WEIGHTS, read_model_arrays, write_mask
     from acetadesk.surface.mesh import read_mesh
 
     out = Path(tempfile.mkdtemp(prefix="filter-", dir=work))
@@ -90,7 +90,7 @@ def make_shell(
         parameters=params.as_dict(),
     )
     task.report("loading the shell", 0.0)
-    models = {k: read_mesh(res[k]) for k in (*MODEL_NAMES, "display")}
+    models = {**read_model_arrays(Path(res["arrays"])), "display": read_mesh(res["display"])}
     files = {k: Path(res[k]) for k in MODEL_NAMES}
     task.report("loading the shell", 0.6)
     sections = sections_for(models["shell"], volume)

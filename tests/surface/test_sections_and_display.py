@@ -7,6 +7,7 @@ import pytest
 import pyvista as pv
 
 from acetadesk.surface.sections import MeshSections
+from acetadesk.surface.topology import faces_of
 
 
 def test_sphere_section_is_a_circle():
@@ -46,3 +47,20 @@ def test_display_copy_keeps_the_two_sides_of_a_thin_shell_apart():
     r = np.linalg.norm(np.asarray(small.points), axis=1)
     assert np.all((np.abs(r - 20.0) < 0.25) | (np.abs(r - 19.2) < 0.25)), np.sort(r)[[0, -1]]
     assert np.count_nonzero(np.abs(r - 19.2) < 0.25) > 1000  # the inner side is still there
+
+
+def test_model_arrays_hand_the_window_what_the_files_hold(tmp_path):
+    from acetadesk.surface.filter_job import read_model_arrays, write_model_arrays
+    from acetadesk.surface.mesh import read_mesh, write_mesh
+
+    shell = pv.Icosphere(radius=10.123456789, nsub=3).translate((100.1, -50.3, 700.7))
+    surface = pv.Icosphere(radius=3.0, nsub=2)
+    back = read_model_arrays(write_model_arrays(tmp_path / "m.npz", {"shell": shell, "surface": surface}))
+    assert set(back) == {"shell", "surface"}
+    assert np.array_equal(faces_of(back["shell"]), faces_of(shell))
+    # the shell as its STL holds it (float32), the surface exactly
+    from_stl = read_mesh(write_mesh(shell, tmp_path / "shell.stl"))
+    ours, theirs = np.asarray(back["shell"].points), np.asarray(from_stl.points)
+    assert np.array_equal(np.sort(ours, axis=0), np.sort(theirs, axis=0))
+    assert not np.array_equal(np.asarray(back["shell"].points), np.asarray(shell.points))
+    assert np.array_equal(np.asarray(back["surface"].points), np.asarray(surface.points))

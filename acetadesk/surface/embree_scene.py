@@ -35,6 +35,9 @@ _DEVICE_VERSION = 0  # RTC_DEVICE_PROPERTY_VERSION
 _NATIVE_WIDTHS = ((16, 34), (8, 33), (4, 32))  # RTC_DEVICE_PROPERTY_NATIVE_RAY{16,8,4}_SUPPORTED
 _LAYOUT_VERSIONS = range(40300, 50000)  # 4.3+: RTCHitN carries instPrimID (RTC_GEOMETRY_INSTANCE_ARRAY)
 
+BATCH_RAYS = 262_144
+"""Rays packed at a time: 22 MB of packets, reused, instead of 84 bytes per ray for all at once."""
+
 _lock = threading.Lock()
 
 
@@ -209,9 +212,13 @@ class EmbreeTriangles:
         n = len(origins)
         if n == 0:
             return np.zeros(0, dtype=bool)
-        lanes, valid = self._packets(origins, directions, tfar)
-        self._cast(self._embree.occluded, lanes, valid)
-        return np.isneginf(lanes[:, _TFAR].reshape(-1)[:n])  # Embree sets tfar to -inf on a hit
+        hit = np.empty(n, dtype=bool)
+        for lo in range(0, n, BATCH_RAYS):
+            hi = min(n, lo + BATCH_RAYS)
+            lanes, valid = self._packets(origins[lo:hi], directions[lo:hi], tfar[lo:hi])
+            self._cast(self._embree.occluded, lanes, valid)
+            hit[lo:hi] = np.isneginf(lanes[:, _TFAR].reshape(-1)[: hi - lo])  # tfar is -inf on a hit
+        return hit
 
     def intersect(
         self, origins: np.ndarray, directions: np.ndarray, tfar: np.ndarray
@@ -220,10 +227,14 @@ class EmbreeTriangles:
         n = len(origins)
         if n == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
-        lanes, valid = self._packets(origins, directions, tfar)
-        self._cast(self._embree.intersect, lanes, valid)
-        ints = lanes.view(np.uint32)
-        hit = ints[:, _GEOM].reshape(-1)[:n] != _INVALID_ID
-        prim = np.where(hit, ints[:, _PRIM].reshape(-1)[:n].astype(np.int64), -1)
-        dist = np.where(hit, lanes[:, _TFAR].reshape(-1)[:n].astype(np.float64), np.inf)
+        prim = np.empty(n, dtype=np.int64)
+        dist = np.empty(n)
+        for lo in range(0, n, BATCH_RAYS):
+            hi = min(n, lo + BATCH_RAYS)
+            lanes, valid = self._packets(origins[lo:hi], directions[lo:hi], tfar[lo:hi])
+            self._cast(self._embree.intersect, lanes, valid)
+            ints = lanes.view(np.uint32)
+            hit = ints[:, _GEOM].reshape(-1)[: hi - lo] != _INVALID_ID
+            prim[lo:hi] = np.where(hit, ints[:, _PRIM].reshape(-1)[: hi - lo].astype(np.int64), -1)
+            dist[lo:hi] = np.where(hit, lanes[:, _TFAR].reshape(-1)[: hi - lo], np.inf)
         return prim, dist

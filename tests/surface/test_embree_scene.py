@@ -80,3 +80,17 @@ def test_self_intersections_are_found_and_a_clean_mesh_has_none():
     assert count_self_intersections(pts, f) == 0
     both = make_mesh(np.vstack([pts, pts + np.array([5.0, 0, 0])]), np.vstack([f, f + len(pts)]))
     assert count_self_intersections(np.asarray(both.points), faces_of(both)) > 0
+
+
+def test_batches_give_the_rays_of_one_cast(monkeypatch):
+    import acetadesk.surface.embree_scene as embree_scene
+
+    mesh = sphere()
+    scene = EmbreeTriangles(np.asarray(mesh.points, np.float32), faces_of(mesh))
+    o, d = random_rays(1003, seed=5)
+    limit = np.full(len(o), 12.0)
+    whole = scene.intersect(o, d, limit), scene.occluded(o, d, limit)
+    monkeypatch.setattr(embree_scene, "BATCH_RAYS", 100)  # ten batches and a part batch
+    (prim, dist), occ = scene.intersect(o, d, limit), scene.occluded(o, d, limit)
+    assert np.array_equal(prim, whole[0][0]) and np.array_equal(dist, whole[0][1])
+    assert np.array_equal(occ, whole[1]) and occ.any() and not occ.all()

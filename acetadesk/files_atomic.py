@@ -150,8 +150,39 @@ def _fsync_folder(folder: Path) -> None:
 
 
 def temp_path_for(path: Path) -> Path:
-    """A fresh hidden name beside `path`, keeping its suffixes (writers choose the format by them)."""
-    return path.with_name(f"{TEMP_PREFIX}{uuid.uuid4().hex[:8]}-{path.name}")
+    """A fresh hidden name beside `path`, keeping its suffixes (writers choose the format by them).
+
+    The name carries the writing process's id, so that a later write of the same file can tell
+    a part left by a process that was killed outright (`remove_stale_temps`).
+    """
+    return path.with_name(f"{TEMP_PREFIX}{os.getpid()}-{uuid.uuid4().hex[:8]}-{path.name}")
+
+
+def remove_stale_temps(path: Path) -> list[Path]:
+    """Remove the partial files of `path` whose writing process no longer runs; return them.
+
+    kill -9 (or a power cut) leaves the hidden temporary file of an interrupted write; the next
+    write of the same file clears it. A part whose process still runs is another writer's: kept.
+    """
+    import psutil
+
+    removed: list[Path] = []
+    try:
+        candidates = list(path.parent.glob(f"{TEMP_PREFIX}*-{path.name}"))
+    except OSError:
+        return removed
+    for part in candidates:
+        pid_text, _, rest = part.name[len(TEMP_PREFIX) :].partition("-")
+        if not pid_text.isdigit() or rest[9:] != path.name or int(pid_text) == os.getpid():
+            continue
+        if psutil.pid_exists(int(pid_text)):
+            continue
+        try:
+            part.unlink()
+            removed.append(part)
+        except OSError:
+            pass  # not ours to remove (another user's folder): harmless, it stays
+    return removed
 
 
 @contextmanager
@@ -162,6 +193,7 @@ def atomic_output(path: str | os.PathLike[str]) -> Iterator[Path]:
     OSErrors (disk full, permission denied) become ExportError with one sentence.
     """
     path = Path(path)
+    remove_stale_temps(path)
     tmp = temp_path_for(path)
     try:
         yield tmp

@@ -385,3 +385,24 @@ def test_a_label_not_in_the_mask_names_the_labels_present(small_ct, tmp_path, ca
     assert capsys.readouterr().err == (
         "acetadesk: label 99 is not in the mask (labels present: 3); give one of those with --label\n"
     )
+
+
+def test_the_part_left_by_a_killed_writer_is_cleared_by_the_next_write(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from acetadesk.files_atomic import TEMP_PREFIX, atomic_write
+
+    target = tmp_path / "shell.stl"
+    dead = subprocess.Popen([sys.executable, "-c", ""])
+    dead.wait()  # a process id that no longer runs
+    stale = tmp_path / f"{TEMP_PREFIX}{dead.pid}-0123abcd-shell.stl"
+    stale.write_bytes(b"half a file")
+    alive = tmp_path / f"{TEMP_PREFIX}{os.getpid()}-89abcdef-shell.stl"  # this process: a writer
+    alive.write_bytes(b"being written")
+    other = tmp_path / f"{TEMP_PREFIX}{dead.pid}-0123abcd-report.json"  # another file's part
+    other.write_bytes(b"{")
+    atomic_write(target, b"solid new\nendsolid new\n")
+    assert target.read_bytes() == b"solid new\nendsolid new\n"
+    assert not stale.exists() and alive.exists() and other.exists()

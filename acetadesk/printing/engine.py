@@ -223,6 +223,28 @@ def _read_output(stream, lines: queue.Queue) -> None:
     lines.put(None)
 
 
+@lru_cache(maxsize=1)
+def orphan_guard() -> tuple[str, ...]:
+    """A prefix that makes the engine die with the process that started it (Linux's `setpriv`).
+
+    A slicing process killed outright (kill -9, a crash, the window killed by the desktop) runs no
+    clean-up of its own: without this its CuraEngine went on slicing for minutes at full load.
+    `setpriv --pdeathsig KILL` asks the kernel to kill the engine when its parent thread dies. It
+    is used only if it is there and works here (a probe, once); otherwise the engine runs as before.
+    """
+    if not sys.platform.startswith("linux"):
+        return ()
+    setpriv = shutil.which("setpriv")
+    if setpriv is None:
+        return ()
+    prefix = (setpriv, "--pdeathsig", "KILL", "--")
+    try:
+        probe = subprocess.run([*prefix, shutil.which("true") or "/bin/true"], capture_output=True, timeout=9)
+    except (OSError, subprocess.SubprocessError):
+        return ()
+    return prefix if probe.returncode == 0 else ()
+
+
 def run_engine(
     engine: Path,
     arguments: list[str],
@@ -236,9 +258,11 @@ def run_engine(
     `Cancelled` propagates.
     """
     task = task or Task()
-    cmd = [str(engine), "slice", "-v", "-p", *arguments]
+    cmd = [*orphan_guard(), str(engine), "slice", "-v", "-p", *arguments]
     started = time.monotonic()
     creationflags = getattr(subprocess, "CREATE_NO_WINDOW", 0) if sys.platform == "win32" else 0
+    if cmd[0] != str(engine) and not os.access(engine, os.X_OK):  # setpriv starts, the engine would not
+        raise EngineMissing(f"cannot start {engine}: it is not an executable file. {HOW_TO_GET}")
     try:
         proc = subprocess.Popen(
             cmd,

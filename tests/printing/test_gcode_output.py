@@ -14,7 +14,8 @@ import pytest
 
 from acetadesk.cli import main
 from acetadesk.errors import Cancelled
-from acetadesk.files_atomic import TEMP_PREFIX
+from acetadesk.files_atomic import TEMP_PREFIX, atomic_write
+from acetadesk.printing import engine as engine_mod
 from acetadesk.printing.gcode import summarize
 from acetadesk.printing.slicer import slice_model
 from acetadesk.progress import CancelToken, Task
@@ -91,10 +92,27 @@ def test_a_killed_slice_leaves_the_previous_file_intact(engine, tmp_path, how):
         time.sleep(0.02)
     proc.send_signal(getattr(signal, how))
     _, err = proc.communicate(timeout=60)
-    for orphan in psutil.process_iter(["cmdline"]):  # kill -9 leaves the engine running: end it
-        if str(out_dir) in " ".join(orphan.info["cmdline"] or []):
-            orphan.kill()
+
+    def engines() -> list:
+        return [
+            p
+            for p in psutil.process_iter(["cmdline", "status"])
+            if str(out_dir) in " ".join(p.info["cmdline"] or []) and p.info["status"] != psutil.STATUS_ZOMBIE
+        ]
+
+    deadline = time.monotonic() + 10
+    while engines() and time.monotonic() < deadline:  # kill -9: the kernel ends the engine too
+        time.sleep(0.05)
+    left = engines()
+    for orphan in left:
+        orphan.kill()
+    if engine_mod.orphan_guard():
+        assert left == [], "the engine outlived the slicing process"
     assert proc.returncode != 0, err
     assert out.read_text() == PREVIOUS
     if how == "SIGTERM":  # stopped like Ctrl+C: the partial file is removed too
         assert sorted(p.name for p in out_dir.iterdir()) == ["job.gcode"], err
+    else:  # the part the killed process left is cleared by the next write of the same file
+        assert list(out_dir.glob(f"{TEMP_PREFIX}*job.gcode"))
+        atomic_write(out, PREVIOUS)
+        assert sorted(p.name for p in out_dir.iterdir()) == ["job.gcode"]

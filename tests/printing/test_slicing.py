@@ -264,3 +264,49 @@ def test_auto_orientation_keeps_the_faster_pose_and_reports_both(engine, paper_p
     assert all("support_volume_mm3" in c for c in auto.orientation_candidates)
     tried = [c for c in auto.orientation_candidates if c["print_time_s"] is not None]
     assert len(tried) == 2
+
+
+ORPHAN_SCRIPT = """
+import sys
+from pathlib import Path
+from acetadesk.printing.engine import run_engine
+run_engine(Path(sys.argv[1]), [])
+"""
+
+
+@pytest.mark.skipif(not engine_mod.orphan_guard(), reason="needs Linux's setpriv --pdeathsig")
+def test_an_engine_dies_with_the_slicing_process_killed_outright(tmp_path):
+    """kill -9 of the process that slices: its engine must not slice on for minutes by itself."""
+    import signal
+    import sys
+    import time
+
+    pid_file = tmp_path / "engine.pid"
+    fake = tmp_path / "CuraEngine"
+    fake.write_text(f"#!/bin/sh\necho $$ > {pid_file}\nexec sleep 120\n")
+    fake.chmod(0o755)
+    slicer = subprocess.Popen([sys.executable, "-c", ORPHAN_SCRIPT, str(fake)])
+    try:
+        deadline = time.monotonic() + 30
+        while not (pid_file.exists() and pid_file.read_text().strip()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        engine_pid = int(pid_file.read_text())
+        os.kill(engine_pid, 0)  # it runs
+        slicer.send_signal(signal.SIGKILL)
+        slicer.wait(timeout=10)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            try:
+                os.kill(engine_pid, 0)
+            except ProcessLookupError:
+                break
+            # a zombie until init reaps it counts as gone
+            if Path(f"/proc/{engine_pid}/stat").read_text().split()[2] == "Z":
+                break
+            time.sleep(0.05)
+        else:
+            os.kill(engine_pid, signal.SIGKILL)
+            pytest.fail("the engine outlived the process that started it")
+    finally:
+        if slicer.poll() is None:
+            slicer.kill()

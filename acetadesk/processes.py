@@ -78,7 +78,30 @@ def _lower_priority() -> None:
         pass
 
 
+PARENT_GONE_EXIT = 3
+"""A child's exit status when it stopped because the process that started it was gone."""
+
+
+def _exit_with_parent() -> None:
+    """End this child at once when the process that started it is gone (killed, crashed).
+
+    A window killed outright runs no clean-up: its filter or slicing child would otherwise work
+    on for seconds to minutes (and a CuraEngine under it) for nobody. The parent's sentinel
+    becomes ready when the parent ends, so this waits without polling.
+    """
+    parent = mp.parent_process()
+    if parent is None:
+        return
+
+    def watch() -> None:
+        parent.join()
+        os._exit(PARENT_GONE_EXIT)
+
+    threading.Thread(target=watch, daemon=True, name="acetadesk-parent-watch").start()
+
+
 def _child(target: str, kwargs: dict, out: Any, cancel_event: Any) -> None:
+    _exit_with_parent()
     _lower_priority()
     last_at, last_stage = 0.0, ""
 

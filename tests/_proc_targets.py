@@ -37,3 +37,11 @@ def user_error(task: Task) -> None:
 def crash(task: Task) -> None:
     """Fail with a bug."""
     raise ZeroDivisionError("division by zero")
+
+
+def sleep_with_pid_file(task: Task, pid_file: str) -> None:
+    """Write the child's pid, then sleep long (its parent is killed meanwhile)."""
+    from pathlib import Path
+
+    Path(pid_file).write_text(str(os.getpid()))
+    time.sleep(120)

@@ -59,3 +59,40 @@ def test_staged_progress_is_a_fraction_of_the_whole_that_never_goes_back():
     task.report("a", 0.5)  # a late report of an earlier stage does not move the bar back
     task.report("b", 1.0)
     assert seen == [("a", 0.0), ("a", 0.25), ("b", 0.625), ("elsewhere", 0.625), ("a", 0.625), ("b", 1.0)]
+
+
+PARENT_SCRIPT = """
+import sys
+sys.path.insert(0, sys.argv[2])
+from acetadesk.processes import run_in_process
+run_in_process("tests._proc_targets:sleep_with_pid_file", pid_file=sys.argv[1])
+"""
+
+
+def test_a_child_ends_when_its_parent_is_killed_outright(tmp_path):
+    """kill -9 of the window: its background job must not work on for nobody."""
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import psutil
+
+    pid_file = tmp_path / "child.pid"
+    repo = str(Path(__file__).resolve().parent.parent)
+    parent = subprocess.Popen([sys.executable, "-c", PARENT_SCRIPT, str(pid_file), repo], cwd=repo)
+    try:
+        deadline = time.monotonic() + 60
+        while not (pid_file.exists() and pid_file.read_text()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        child = psutil.Process(int(pid_file.read_text()))
+        parent.send_signal(signal.SIGKILL)
+        parent.wait(timeout=10)
+        try:
+            child.wait(timeout=10)
+        except psutil.TimeoutExpired:
+            child.kill()
+            pytest.fail("the child outlived its parent")
+    finally:
+        if parent.poll() is None:
+            parent.kill()

@@ -14,12 +14,16 @@ from __future__ import annotations
 import errno
 import getpass
 import os
+import time
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 from acetadesk.errors import ExportError
+
+STALE_PART_S = 60.0
+"""A partial file untouched this long, whose writer no longer runs here, is left over: removed."""
 
 TEMP_PREFIX = ".acetadesk-tmp-"
 """Temporary files beside a target start with this (hidden on Unix; easy to recognise and remove)."""
@@ -162,7 +166,8 @@ def remove_stale_temps(path: Path) -> list[Path]:
     """Remove the partial files of `path` whose writing process no longer runs; return them.
 
     kill -9 (or a power cut) leaves the hidden temporary file of an interrupted write; the next
-    write of the same file clears it. A part whose process still runs is another writer's: kept.
+    write of the same file clears it. A part whose process still runs is another writer's, and one
+    written to in the last `STALE_PART_S` may be another machine's: both are kept.
     """
     import psutil
 
@@ -178,6 +183,8 @@ def remove_stale_temps(path: Path) -> list[Path]:
         if psutil.pid_exists(int(pid_text)):
             continue
         try:
+            if time.time() - part.stat().st_mtime < STALE_PART_S:
+                continue  # perhaps a writer on another machine (a shared folder) still at work
             part.unlink()
             removed.append(part)
         except OSError:

@@ -391,6 +391,7 @@ def test_the_part_left_by_a_killed_writer_is_cleared_by_the_next_write(tmp_path)
     import os
     import subprocess
     import sys
+    import time
 
     from acetadesk.files_atomic import TEMP_PREFIX, atomic_write
 
@@ -403,6 +404,11 @@ def test_the_part_left_by_a_killed_writer_is_cleared_by_the_next_write(tmp_path)
     alive.write_bytes(b"being written")
     other = tmp_path / f"{TEMP_PREFIX}{dead.pid}-0123abcd-report.json"  # another file's part
     other.write_bytes(b"{")
+    atomic_write(target, b"solid 1\nendsolid 1\n")
+    assert stale.exists()  # just written: perhaps a writer elsewhere on a shared folder
+    long_ago = time.time() - 3600
+    for part in (stale, alive, other):
+        os.utime(part, (long_ago, long_ago))
     atomic_write(target, b"solid new\nendsolid new\n")
     assert target.read_bytes() == b"solid new\nendsolid new\n"
     assert not stale.exists() and alive.exists() and other.exists()

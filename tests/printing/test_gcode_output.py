@@ -113,6 +113,9 @@ def test_a_killed_slice_leaves_the_previous_file_intact(engine, tmp_path, how):
     if how == "SIGTERM":  # stopped like Ctrl+C: the partial file is removed too
         assert sorted(p.name for p in out_dir.iterdir()) == ["job.gcode"], err
     else:  # the part the killed process left is cleared by the next write of the same file
-        assert list(out_dir.glob(f"{TEMP_PREFIX}*job.gcode"))
+        parts = list(out_dir.glob(f"{TEMP_PREFIX}*job.gcode"))
+        assert parts
+        for part in parts:  # as if a minute had passed
+            os.utime(part, (time.time() - 120, time.time() - 120))
         atomic_write(out, PREVIOUS)
         assert sorted(p.name for p in out_dir.iterdir()) == ["job.gcode"]

@@ -49,7 +49,8 @@ def test_the_monitor_lists_jobs_and_stops_the_printer(qtbot, tmp_path, screensho
         qtbot.mouseClick(panel.stop, Qt.MouseButton.LeftButton)
         qtbot.waitUntil(lambda: pr.printer_state == "error", timeout=10000)
         assert pr.connection.wait(5).outcome == "emergency-stop"
-        assert not panel.pause.isEnabled() and not panel.cancel.isEnabled()
+        # the panel follows the state on its next refresh, a moment after the controller
+        qtbot.waitUntil(lambda: not panel.pause.isEnabled() and not panel.cancel.isEnabled(), timeout=5000)
     finally:
         mon.close()
 

@@ -1,4 +1,4 @@
-"""Long printing tasks of the desktop app, run in a child process (`acetadesk.processes`), no Qt.
+"""Long printing tasks of the desktop app, run in a child process (`acetadesk.base.processes`), no Qt.
 
 They chain the printing package's own functions (estimate, placement, slicing) and return small,
 picklable results: JSON estimates and file paths. The placed model is written to a file so the
@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from acetadesk.errors import PrintingError
-from acetadesk.progress import Task
+from acetadesk.base.errors import PrintingError
+from acetadesk.base.progress import Task
 
 
 def _scaled(task: Task, start: float, end: float, prefix: str) -> Task:

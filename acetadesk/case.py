@@ -37,9 +37,9 @@ from typing import Any
 
 import numpy as np
 
-from acetadesk.errors import CaseError
+from acetadesk.base.errors import CaseError
+from acetadesk.base.paths import user_data_dir
 from acetadesk.imaging.volume import PatientInfo, Volume
-from acetadesk.paths import user_data_dir
 from acetadesk.segmentation.labelmap import Change, LabelMap, pack_mask
 
 CASE_SUFFIX = ".acetacase"

@@ -8,7 +8,7 @@ import logging
 import os
 import sys
 
-from acetadesk.errors import AcetaDeskError
+from acetadesk.base.errors import AcetaDeskError
 
 SIGPIPE_STATUS = 141
 """Exit status when stdout's reader closed early: 128 + SIGPIPE (13), what a shell reports for
@@ -99,7 +99,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def cli_log_file():
     """The command line's log file (library messages; no patient data), or None if unwritable."""
-    from acetadesk.paths import user_data_dir
+    from acetadesk.base.paths import user_data_dir
 
     try:
         folder = user_data_dir() / "logs"
@@ -115,7 +115,7 @@ _library_handler: logging.Handler | None = None
 def _route_library_logs() -> None:
     """pydicom's and ITK's messages go to the log file, never to the user's terminal."""
     global _library_handler
-    from acetadesk.library_logs import route_library_logs
+    from acetadesk.base.library_logs import route_library_logs
 
     if _library_handler is None:
         path = cli_log_file()

@@ -15,10 +15,10 @@ import numpy as np
 import pyvista as pv
 
 from acetadesk import __version__
-from acetadesk.errors import SegmentationError
-from acetadesk.files_atomic import atomic_write
+from acetadesk.base.errors import SegmentationError
+from acetadesk.base.files_atomic import atomic_write
+from acetadesk.base.progress import Task
 from acetadesk.imaging.volume import Volume
-from acetadesk.progress import Task
 from acetadesk.segmentation import crop, islands
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.segmentation.threshold import BONE_LOWER_HU, threshold_mask

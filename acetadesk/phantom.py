@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
+from acetadesk.base.paths import user_data_dir
+from acetadesk.base.progress import Task
 from acetadesk.imaging.volume import PatientInfo, Volume
-from acetadesk.paths import user_data_dir
-from acetadesk.progress import Task
 
 SAMPLE_LOWER_HU = 250.0
 PHANTOM_VERSION = "5"

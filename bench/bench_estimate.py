@@ -66,7 +66,7 @@ def main(argv: list[str]) -> int:
         return 2
     import pyvista as pv
 
-    from acetadesk.processes import run_in_process
+    from acetadesk.base.processes import run_in_process
     from acetadesk.surface.mesh import read_mesh, write_mesh
 
     in_memory = {"shell": read_mesh(argv[1]), "segmentation": read_mesh(argv[2])}  # as in the window

@@ -68,9 +68,9 @@ def run_case(case: str) -> dict:
     """Run one case in this process and return its measurements."""
     import numpy as np
 
+    from acetadesk.base.progress import Task
     from acetadesk.headless import SegmentationOptions, run_pipeline
     from acetadesk.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, make_phantom
-    from acetadesk.progress import Task
     from acetadesk.surface.pipeline import FilterParameters, peak_memory_mb
 
     t0 = time.perf_counter()

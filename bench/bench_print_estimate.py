@@ -31,7 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from acetadesk.paths import shared_data_dir
+from acetadesk.base.paths import shared_data_dir
 from acetadesk.printing import engine as engine_mod
 from acetadesk.printing.estimate import filament_grams, format_duration
 from acetadesk.printing.placement import (

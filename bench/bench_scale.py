@@ -78,7 +78,7 @@ def run_case(name: str) -> dict:
     """Measure one case in this process."""
     import numpy as np
 
-    from acetadesk.errors import FilterError
+    from acetadesk.base.errors import FilterError
     from acetadesk.surface.budget import filter_cost
     from acetadesk.surface.pipeline import FilterParameters, SurfaceFilter, peak_memory_mb
     from acetadesk.surface.remesh import voxelize

@@ -21,9 +21,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from acetadesk.base.progress import Task
 from acetadesk.printing.profiles import get_profile
 from acetadesk.printing.slicer import load_mesh, slice_model
-from acetadesk.progress import Task
 
 
 def default_model(folder: Path) -> Path:

@@ -204,7 +204,7 @@ def bench_preview_latency(moves: int = 40) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     """Run both figures and print them as JSON."""
-    from acetadesk.paths import shared_data_dir
+    from acetadesk.base.paths import shared_data_dir
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ct", type=Path, default=shared_data_dir() / "pelvic-fracture-001" / "001_RI.nii.gz")

@@ -69,7 +69,7 @@ def windows_version_tuple(version: str) -> tuple[int, int, int, int]:
 
 HIDDEN_IMPORTS = [
     # subcommand modules are imported by name in acetadesk.cli, the child-process targets by
-    # "module:function" strings in acetadesk.processes; neither is visible to the import scan
+    # "module:function" strings in acetadesk.base.processes; neither is visible to the import scan
     "acetadesk.commands.series_cmd",
     "acetadesk.commands.pipeline_cmds",
     "acetadesk.commands.printing_cmds",

@@ -1,7 +1,7 @@
 """The bundle's entry point: `acetadesk.cli.main`, after what a frozen program must do first.
 
 - `multiprocessing.freeze_support()`: the filter and the slicer's geometry run in spawned child
-  processes (`acetadesk.processes`); in a bundle a child is the program itself started with
+  processes (`acetadesk.base.processes`); in a bundle a child is the program itself started with
   ``--multiprocessing-fork``, which this call turns into the child's work.
 - Qt binding for pyvistaqt (qtpy): PySide6, the only one bundled.
 - The windowed Windows executable (``AcetaDesk.exe``, started from the Start menu or by opening a
@@ -93,7 +93,7 @@ JPEG, JPEG-LS, RLE) and print its size, spacing and HU range; exit 0 when it loa
 
 def load_check(path: str) -> int:
     """Load one CT with the bundle's readers and decoders; print what was read."""
-    from acetadesk.errors import AcetaDeskError
+    from acetadesk.base.errors import AcetaDeskError
     from acetadesk.imaging.load import load_ct
 
     try:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import os
 import time
 
-from acetadesk.errors import SegmentationError
-from acetadesk.progress import Task
+from acetadesk.base.errors import SegmentationError
+from acetadesk.base.progress import Task
 
 
 def count(task: Task, n: int) -> dict:

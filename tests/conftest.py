@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from acetadesk.paths import shared_data_dir
+from acetadesk.base.paths import shared_data_dir
 
 ARTIFACTS = Path(__file__).resolve().parent / "_artifacts"
 

@@ -13,8 +13,8 @@ import pytest
 import pyvista as pv
 
 from acetadesk import case as case_mod
+from acetadesk.base.errors import CaseError
 from acetadesk.case import Case, CtReference, open_case, recoverable_sessions, save_case
-from acetadesk.errors import CaseError
 from acetadesk.imaging.files import write_volume_file
 from acetadesk.imaging.volume import PatientInfo, Volume
 from acetadesk.segmentation.brush import brush_stroke

@@ -264,7 +264,7 @@ def test_an_unwritable_out_folder_is_said_before_the_filter_runs(
 ):
     import os
 
-    from acetadesk.files_atomic import current_user
+    from acetadesk.base.files_atomic import current_user
 
     locked = tmp_path / "locked"
     locked.mkdir()
@@ -393,7 +393,7 @@ def test_the_part_left_by_a_killed_writer_is_cleared_by_the_next_write(tmp_path)
     import sys
     import time
 
-    from acetadesk.files_atomic import TEMP_PREFIX, atomic_write
+    from acetadesk.base.files_atomic import TEMP_PREFIX, atomic_write
 
     target = tmp_path / "shell.stl"
     dead = subprocess.Popen([sys.executable, "-c", ""])

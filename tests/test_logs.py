@@ -1,4 +1,4 @@
-"""The program's log file set-up, without Qt (`acetadesk.logs`): once per process, libraries included."""
+"""The program's log file set-up, without Qt (`acetadesk.base.logs`): once per process, libraries included."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import uuid
 
 
 def test_setup_logging_writes_the_programs_and_the_libraries_records_once():
-    from acetadesk import logs
+    from acetadesk.base import logs
 
     handler = logs.setup_logging()
     assert logs.setup_logging() is handler  # once per process
@@ -23,5 +23,5 @@ def test_setup_logging_writes_the_programs_and_the_libraries_records_once():
 
 
 def test_the_log_set_up_imports_no_qt():
-    code = "import sys, acetadesk.logs; sys.exit(any(m.startswith('PySide6') for m in sys.modules))"
+    code = "import sys, acetadesk.base.logs; sys.exit(any(m.startswith('PySide6') for m in sys.modules))"
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0

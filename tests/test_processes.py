@@ -7,9 +7,9 @@ import time
 
 import pytest
 
-from acetadesk.errors import Cancelled, SegmentationError
-from acetadesk.processes import BackgroundCrash, run_in_process
-from acetadesk.progress import Task
+from acetadesk.base.errors import Cancelled, SegmentationError
+from acetadesk.base.processes import BackgroundCrash, run_in_process
+from acetadesk.base.progress import Task
 
 TARGETS = "tests._proc_targets"
 
@@ -48,7 +48,7 @@ def test_process_errors_come_back_readable():
 
 
 def test_staged_progress_is_a_fraction_of_the_whole_that_never_goes_back():
-    from acetadesk.progress import staged
+    from acetadesk.base.progress import staged
 
     seen = []
     task = staged(Task(lambda stage, f: seen.append((stage, round(f, 3)))), {"a": 1.0, "b": 3.0})
@@ -64,7 +64,7 @@ def test_staged_progress_is_a_fraction_of_the_whole_that_never_goes_back():
 PARENT_SCRIPT = """
 import sys
 sys.path.insert(0, sys.argv[2])
-from acetadesk.processes import run_in_process
+from acetadesk.base.processes import run_in_process
 run_in_process("tests._proc_targets:sleep_with_pid_file", pid_file=sys.argv[1])
 """
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from acetadesk.errors import AcetaDeskError
+from acetadesk.base.errors import AcetaDeskError
 
 
 def register(subparsers) -> None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from acetadesk.errors import AcetaDeskError
+from acetadesk.base.errors import AcetaDeskError
 
 
 def shown(value: float) -> str:

@@ -9,10 +9,10 @@ import sys
 import time
 from pathlib import Path
 
+from acetadesk.base.errors import AcetaDeskError, FilterError, LoadError, MeshError
+from acetadesk.base.progress import Task
 from acetadesk.commands.checks import finite, not_negative, shown
-from acetadesk.errors import AcetaDeskError, FilterError, LoadError, MeshError
 from acetadesk.headless import SegmentationOptions, run_pipeline, write_outputs
-from acetadesk.progress import Task
 from acetadesk.surface.mesh import MESH_SUFFIXES
 from acetadesk.surface.pipeline import FilterParameters
 
@@ -213,7 +213,7 @@ def _check_outputs(args: argparse.Namespace) -> None:
     `--out` must not scatter folders. `--intermediates` names a folder, which is created inside
     an existing one.
     """
-    from acetadesk.files_atomic import check_writable
+    from acetadesk.base.files_atomic import check_writable
 
     targets = [("--out", args.out), ("--segmented-out", args.segmented_out), ("--report", args.report)]
     for option, target in targets:

@@ -13,9 +13,9 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+from acetadesk.base.errors import PrintingError
+from acetadesk.base.files_atomic import check_writable
 from acetadesk.commands.checks import not_negative, positive
-from acetadesk.errors import PrintingError
-from acetadesk.files_atomic import check_writable
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -123,10 +123,10 @@ def _check_inputs(models: list[Path], profile, overrides: dict, flavor: str | No
 
 def cmd_estimate(args: argparse.Namespace) -> int:
     """``acetadesk estimate MODEL [MORE ...] [--json]``."""
+    from acetadesk.base.progress import Task
     from acetadesk.printing.estimate import EstimateCache, estimate_model, reduction_percent
     from acetadesk.printing.jobs import JobRecord
     from acetadesk.printing.profiles import get_profile, parse_assignments
-    from acetadesk.progress import Task
 
     not_negative("--price-per-kg", args.price_per_kg)
     profile = get_profile(args.profile)
@@ -199,11 +199,11 @@ def _print_estimate(e, first=None) -> None:
 
 def cmd_slice(args: argparse.Namespace) -> int:
     """``acetadesk slice MODEL --out FILE.gcode [--flavor marlin|ultigcode] [--set KEY=VALUE ...]``."""
+    from acetadesk.base.progress import Task
     from acetadesk.printing.estimate import estimate_from_slice, format_duration
     from acetadesk.printing.jobs import JobRecord
     from acetadesk.printing.profiles import get_profile, parse_assignments
     from acetadesk.printing.slicer import slice_model
-    from acetadesk.progress import Task
 
     profile = get_profile(args.profile)
     overrides = parse_assignments(args.set)

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from acetadesk.base.errors import AcetaDeskError, ExportError
 from acetadesk.commands.checks import finite, shown
-from acetadesk.errors import AcetaDeskError, ExportError
 
 LABEL_SUFFIXES = (".nii.gz", ".nii", ".nrrd", ".mha", ".mhd")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from acetadesk.errors import LoadError
+from acetadesk.base.errors import LoadError
 from acetadesk.imaging.dicom import SeriesInfo, scan_folder
 
 
@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
         )
     scan = scan_folder(folder)
     if scan.denied:
-        from acetadesk.files_atomic import permission_message
+        from acetadesk.base.files_atomic import permission_message
 
         more = f" (and {len(scan.denied) - 1} more)" if len(scan.denied) > 1 else ""
         raise LoadError(permission_message(scan.denied[0]) + more)

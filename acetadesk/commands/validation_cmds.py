@@ -9,9 +9,9 @@ import math
 import sys
 from pathlib import Path
 
+from acetadesk.base.errors import ValidationError
+from acetadesk.base.progress import Task
 from acetadesk.commands.checks import finite, positive, shown
-from acetadesk.errors import ValidationError
-from acetadesk.progress import Task
 
 log = logging.getLogger(__name__)
 
@@ -222,7 +222,7 @@ def run_validate(args: argparse.Namespace) -> int:
 
 def _check_report_folder(folder: str, option: str) -> None:
     """The report folder can be written (created inside an existing folder): said before the work."""
-    from acetadesk.files_atomic import check_writable
+    from acetadesk.base.files_atomic import check_writable
 
     path = Path(folder).expanduser()
     check_writable(path / "report.html", option, create_folder=path.parent.is_dir())

@@ -20,8 +20,9 @@ import numpy as np
 import pydicom
 from pydicom.uid import UID
 
-from acetadesk.errors import Cancelled, LoadError
-from acetadesk.files_atomic import may_read
+from acetadesk.base.errors import Cancelled, LoadError
+from acetadesk.base.files_atomic import may_read
+from acetadesk.base.progress import Task
 from acetadesk.imaging.dicom_header import SliceHeader, has_preamble, looks_like_dicom, read_header
 from acetadesk.imaging.geometry import (
     StackGeometry,
@@ -32,7 +33,6 @@ from acetadesk.imaging.geometry import (
 )
 from acetadesk.imaging.resample import regular_grid
 from acetadesk.imaging.volume import PatientInfo, Volume
-from acetadesk.progress import Task
 
 log = logging.getLogger(__name__)
 
@@ -336,8 +336,8 @@ def _series_from_headers(headers: list[SliceHeader], patient: PatientInfo) -> li
 
 def _too_large(headers: Sequence[SliceHeader]) -> str:
     """Why a stack's declared size cannot be read on this machine now, or ''."""
+    from acetadesk.base.memory_budget import budget_bytes, gib
     from acetadesk.imaging.volume_headers import READ_COPIES
-    from acetadesk.memory_budget import budget_bytes, gib
 
     h0 = headers[0]
     per_slice = h0.rows * h0.columns
@@ -385,7 +385,7 @@ def _read_pixels(header: SliceHeader, info: SeriesInfo) -> np.ndarray:
         ds = pydicom.dcmread(header.path, force=not has_preamble(header.path))
         pixels = ds.pixel_array
     except PermissionError as exc:
-        from acetadesk.files_atomic import permission_message
+        from acetadesk.base.files_atomic import permission_message
 
         raise LoadError(permission_message(header.path)) from exc
     except MemoryError as exc:

@@ -23,9 +23,9 @@ from pydicom.uid import (
 from pydicom.valuerep import format_number_as_ds
 
 from acetadesk import __version__
-from acetadesk.errors import ExportError
+from acetadesk.base.errors import ExportError
+from acetadesk.base.progress import Task
 from acetadesk.imaging.volume import PatientInfo, Volume
-from acetadesk.progress import Task
 
 FILE_PATTERN = "CT{:05d}.dcm"
 ANONYMOUS = "ANONYMOUS"

@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 import SimpleITK as sitk
 
-from acetadesk.errors import ExportError, LoadError
-from acetadesk.files_atomic import atomic_output, may_read, permission_message
+from acetadesk.base.errors import ExportError, LoadError
+from acetadesk.base.files_atomic import atomic_output, may_read, permission_message
+from acetadesk.base.library_logs import quiet_itk
 from acetadesk.imaging.volume import Volume
 from acetadesk.imaging.volume_headers import check_declared_volume, check_spacing
-from acetadesk.library_logs import quiet_itk
 
 log = logging.getLogger(__name__)
 

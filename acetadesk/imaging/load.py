@@ -6,13 +6,13 @@ import logging
 import os
 from pathlib import Path
 
-from acetadesk.errors import LoadError
-from acetadesk.files_atomic import may_read, permission_message
+from acetadesk.base.errors import LoadError
+from acetadesk.base.files_atomic import may_read, permission_message
+from acetadesk.base.progress import Task
 from acetadesk.imaging.dicom import DicomScan, SeriesInfo, read_series, scan_folder
 from acetadesk.imaging.dicom_header import read_header
 from acetadesk.imaging.files import read_volume_file, volume_suffix
 from acetadesk.imaging.volume import Volume
-from acetadesk.progress import Task
 
 log = logging.getLogger(__name__)
 

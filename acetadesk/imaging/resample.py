@@ -15,8 +15,8 @@ import math
 import numpy as np
 from scipy import ndimage
 
+from acetadesk.base.progress import Task
 from acetadesk.imaging.geometry import StackGeometry
-from acetadesk.progress import Task
 
 STAGE = "Resampling slices"
 

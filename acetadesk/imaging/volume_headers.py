@@ -17,9 +17,9 @@ import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
-from acetadesk.errors import LoadError
-from acetadesk.files_atomic import may_read, permission_message
-from acetadesk.memory_budget import budget_bytes, gib
+from acetadesk.base.errors import LoadError
+from acetadesk.base.files_atomic import may_read, permission_message
+from acetadesk.base.memory_budget import budget_bytes, gib
 
 AXES = ("x (i, columns)", "y (j, rows)", "z (k, slices)")
 

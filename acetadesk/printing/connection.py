@@ -21,7 +21,7 @@ from typing import Any
 
 import serial
 
-from acetadesk.errors import PrintingError
+from acetadesk.base.errors import PrintingError
 from acetadesk.printing.gcode import job_source, sanitize_command
 from acetadesk.printing.gcode_check import JobCheck, check_print_file
 from acetadesk.printing.handshake import HandshakeError, LineReader, handshake

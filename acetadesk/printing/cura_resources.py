@@ -27,8 +27,8 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
-from acetadesk.errors import PrintingError
-from acetadesk.paths import resources_dir, user_data_dir
+from acetadesk.base.errors import PrintingError
+from acetadesk.base.paths import resources_dir, user_data_dir
 
 ENV_VAR = "ACETADESK_CURA_RESOURCES"
 """Environment variable naming a Cura ``resources`` folder to use instead of the installed one."""

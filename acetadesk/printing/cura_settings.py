@@ -31,7 +31,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from acetadesk.errors import PrintingError
+from acetadesk.base.errors import PrintingError
 
 
 class SettingsError(PrintingError):

@@ -24,10 +24,10 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
-from acetadesk.errors import PrintingError
-from acetadesk.files_atomic import atomic_output
+from acetadesk.base.errors import PrintingError
+from acetadesk.base.files_atomic import atomic_output
+from acetadesk.base.progress import Task
 from acetadesk.printing.cura_settings import ResolvedSettings, engine_string
-from acetadesk.progress import Task
 
 log = logging.getLogger(__name__)
 

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from acetadesk.base.progress import Task
 from acetadesk.printing.estimate_copy import EstimateCopy, copy_budget, copy_note, estimate_copy
 from acetadesk.printing.profiles import PrinterProfile, get_profile, load_preferences
 from acetadesk.printing.slicer import (
@@ -29,7 +30,6 @@ from acetadesk.printing.slicer import (
     slice_model,
     work_prefix,
 )
-from acetadesk.progress import Task
 
 
 @dataclass
@@ -135,7 +135,7 @@ class EstimateCache:
         if folder is None and os.environ.get(CACHE_FOLDER_ENV):
             folder = Path(os.environ[CACHE_FOLDER_ENV])
         if folder is None:
-            from acetadesk.paths import user_data_dir
+            from acetadesk.base.paths import user_data_dir
 
             folder = user_data_dir() / "estimates"
         self.folder = Path(folder)

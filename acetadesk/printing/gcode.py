@@ -14,7 +14,7 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from acetadesk.errors import PrintingError
+from acetadesk.base.errors import PrintingError
 
 MAX_LINE_CHARS = 95
 """Marlin's MAX_CMD_SIZE is 96 including the terminating zero: longer lines are cut in two."""

@@ -7,7 +7,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from acetadesk.errors import PrintingError
+from acetadesk.base.errors import PrintingError
 from acetadesk.printing.gcode import frame, reset_line_numbers
 from acetadesk.printing.marlin import FirmwareInfo, LineKind, classify_line, parse_firmware
 

@@ -22,8 +22,8 @@ from typing import Any
 
 import psutil
 
-from acetadesk.errors import PrintingError
-from acetadesk.paths import user_data_dir
+from acetadesk.base.errors import PrintingError
+from acetadesk.base.paths import user_data_dir
 
 SCHEMA_VERSION = 1
 BUSY_TIMEOUT_S: float = 10.0

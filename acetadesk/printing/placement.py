@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-from acetadesk.errors import PrintingError
+from acetadesk.base.errors import PrintingError
 
 SUPPORT_LINE_DIRECTION_XY = (0.0, 1.0)
 """CuraEngine 4.13 lays support lines along Y for support_infill_angles = [] (checked on a slice)."""

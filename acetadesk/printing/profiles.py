@@ -17,8 +17,8 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from acetadesk.errors import PrintingError
-from acetadesk.paths import resources_dir, user_config_dir
+from acetadesk.base.errors import PrintingError
+from acetadesk.base.paths import resources_dir, user_config_dir
 from acetadesk.printing.cura_resources import find_cura_resources
 from acetadesk.printing.cura_settings import (
     DefinitionTree,

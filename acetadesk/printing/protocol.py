@@ -31,7 +31,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-from acetadesk.errors import PrintingError
+from acetadesk.base.errors import PrintingError
 from acetadesk.printing import head_moves
 from acetadesk.printing.gcode import JobLine, frame
 from acetadesk.printing.head_moves import SAFE_STOP_COMMANDS, ModalState, ParkedHead

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import psutil
 
-from acetadesk.errors import PrintingError
+from acetadesk.base.errors import PrintingError
 from acetadesk.printing.gcode import dos_name
 from acetadesk.printing.gcode_check import JobCheck, check_print_file
 from acetadesk.printing.jobs import file_sha256

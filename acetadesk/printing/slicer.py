@@ -21,8 +21,9 @@ import numpy as np
 import psutil
 import trimesh
 
-from acetadesk.errors import MeshError, PrintingError
-from acetadesk.files_atomic import atomic_output
+from acetadesk.base.errors import MeshError, PrintingError
+from acetadesk.base.files_atomic import atomic_output
+from acetadesk.base.progress import Task
 from acetadesk.printing import engine as engine_mod
 from acetadesk.printing.cura_settings import ResolvedSettings
 from acetadesk.printing.gcode import feature_extrusion_mm, summarize
@@ -41,7 +42,6 @@ from acetadesk.printing.placement import (
     score_geometry,
 )
 from acetadesk.printing.profiles import PrinterProfile, get_profile
-from acetadesk.progress import Task
 from acetadesk.surface.mesh_files import READ_SUFFIXES, check_model_geometry, read_model_trimesh
 
 log = logging.getLogger(__name__)

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from acetadesk.errors import SegmentationError
+from acetadesk.base.errors import SegmentationError
 from acetadesk.segmentation.labelmap import LabelMap
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from acetadesk.errors import SegmentationError
+from acetadesk.base.errors import SegmentationError
 from acetadesk.segmentation.labelmap import LabelMap
 
 FACE_CONNECTIVITY = ndimage.generate_binary_structure(3, 1)

@@ -19,9 +19,9 @@ import numpy as np
 import SimpleITK as sitk
 from scipy import ndimage
 
-from acetadesk.errors import SegmentationError
+from acetadesk.base.errors import SegmentationError
+from acetadesk.base.progress import Task
 from acetadesk.imaging.volume import Volume
-from acetadesk.progress import Task
 from acetadesk.segmentation.pelvis_anatomy import (
     FemoralHead,
     Midline,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from acetadesk.errors import SegmentationError
+from acetadesk.base.errors import SegmentationError
 from acetadesk.imaging.volume import Volume
 from acetadesk.segmentation.labelmap import LabelMap
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from acetadesk.errors import FilterError
+from acetadesk.base.errors import FilterError
 
 MAX_FILTER_S = 120.0
 """Longest filter the program starts on a 2-core machine (the issue's bound: two minutes)."""

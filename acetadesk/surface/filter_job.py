@@ -1,6 +1,6 @@
 """The filter as one job on files: mask in, segmented model, shell and a light display copy out.
 
-The desktop app runs this in a child process (`acetadesk.processes.run_in_process`) so that the
+The desktop app runs this in a child process (`acetadesk.base.processes.run_in_process`) so that the
 window stays responsive; the mask travels as a bit-packed file, the meshes come back as files: the
 models the case keeps (STL, VTP) and, for the window, the same meshes as plain arrays
 (`models.npz`), which load without parsing or merging an STL's repeated vertices.
@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from acetadesk.base.progress import Task
 from acetadesk.imaging.volume import Volume
-from acetadesk.progress import Task
 from acetadesk.segmentation.labelmap import pack_mask
 from acetadesk.surface.pipeline import STAGE_WEIGHTS
 

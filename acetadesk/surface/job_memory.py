@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from acetadesk.errors import FilterError
-from acetadesk.memory_budget import budget_bytes, gib
+from acetadesk.base.errors import FilterError
+from acetadesk.base.memory_budget import budget_bytes, gib
 from acetadesk.surface.pipeline import FilterParameters
 
 BYTES_PER_GRID_VOXEL = 16

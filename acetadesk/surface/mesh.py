@@ -12,7 +12,7 @@ import numpy as np
 import pyvista as pv
 from scipy import ndimage
 
-from acetadesk.errors import MeshError, SegmentationError
+from acetadesk.base.errors import MeshError, SegmentationError
 from acetadesk.imaging.volume import Volume
 from acetadesk.surface.topology import compact, component_labels, face_volumes6, faces_of, signed_volume
 

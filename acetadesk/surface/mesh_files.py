@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 import pyvista as pv
 
-from acetadesk.errors import MeshError
-from acetadesk.files_atomic import atomic_write_with, may_read, permission_message
+from acetadesk.base.errors import MeshError
+from acetadesk.base.files_atomic import atomic_write_with, may_read, permission_message
 from acetadesk.surface.topology import signed_volume
 
 TRIMESH_SUFFIXES = (".3mf", ".off", ".glb", ".gltf")

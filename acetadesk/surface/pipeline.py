@@ -23,8 +23,8 @@ from dataclasses import asdict, dataclass, field, fields
 import numpy as np
 import pyvista as pv
 
-from acetadesk.errors import FilterError
-from acetadesk.progress import Task
+from acetadesk.base.errors import FilterError
+from acetadesk.base.progress import Task
 from acetadesk.surface.budget import check_budget
 from acetadesk.surface.checks import ShellChecks, check_shell
 from acetadesk.surface.mesh import mesh_stats

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyvista as pv
 
-from acetadesk.errors import FilterError
+from acetadesk.base.errors import FilterError
 from acetadesk.surface.mesh import make_mesh
 from acetadesk.surface.queries import ClosestPoints, RayQueries
 from acetadesk.surface.remesh import vertex_normals

@@ -9,7 +9,7 @@ import numpy as np
 import pyvista as pv
 from scipy import ndimage
 
-from acetadesk.errors import FilterError
+from acetadesk.base.errors import FilterError
 from acetadesk.surface.mesh import make_mesh
 from acetadesk.surface.topology import face_normals, faces_of
 

@@ -17,8 +17,8 @@ import pyvista as pv
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from acetadesk.errors import FilterError
-from acetadesk.progress import Task
+from acetadesk.base.errors import FilterError
+from acetadesk.base.progress import Task
 from acetadesk.surface.mesh import drop_tiny_components
 from acetadesk.surface.remesh import MAX_REMESH_VOXELS, contour_grid, vertex_normals
 from acetadesk.surface.topology import boundary_slots, face_edges, face_normals, faces_of

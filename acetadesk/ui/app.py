@@ -9,8 +9,8 @@ import traceback
 from PySide6.QtCore import QTimer
 from PySide6.QtWidgets import QApplication
 
-from acetadesk import logs
-from acetadesk.logs import log_file
+from acetadesk.base import logs
+from acetadesk.base.logs import log_file
 from acetadesk.ui import gc_guard
 
 __all__ = ["log_file", "make_app", "open_main_window", "run", "run_monitor", "setup_logging"]
@@ -19,7 +19,7 @@ _handler: logging.Handler | None = None  # the window's log file handler, once s
 
 
 def setup_logging() -> None:
-    """Log the session (and the libraries' records) to `log_file()`: `acetadesk.logs`."""
+    """Log the session (and the libraries' records) to `log_file()`: `acetadesk.base.logs`."""
     global _handler
     _handler = logs.setup_logging("acetadesk-ui")
 
@@ -49,7 +49,7 @@ def _check_display() -> None:
         return
     if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
         return
-    from acetadesk.errors import AcetaDeskError
+    from acetadesk.base.errors import AcetaDeskError
 
     raise AcetaDeskError(
         "no display to open the window on (DISPLAY is not set): run AcetaDesk on the desktop, or "

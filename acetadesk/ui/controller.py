@@ -21,10 +21,10 @@ import numpy as np
 from PySide6.QtCore import QObject, QTimer, Signal
 
 from acetadesk import case as case_mod
-from acetadesk.errors import AcetaDeskError
+from acetadesk.base.errors import AcetaDeskError
+from acetadesk.base.progress import Task
 from acetadesk.imaging.slices import WINDOW_PRESETS
 from acetadesk.imaging.volume import Volume
-from acetadesk.progress import Task
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.surface.pipeline import FilterParameters
 from acetadesk.ui.previews import Previews

@@ -674,7 +674,7 @@ class MainWindow(QMainWindow):
         """A readable message in the window; a bug's traceback goes to the log file, not the dialog."""
         text = message
         if details:
-            from acetadesk.logs import log_file
+            from acetadesk.base.logs import log_file
 
             text += f"\n\nDetails for the developers are in {log_file()}."
         self._message(QMessageBox.Icon.Warning, title, text)

@@ -20,8 +20,8 @@ from typing import Any
 
 from PySide6.QtCore import QObject, QTimer, Signal
 
-from acetadesk.errors import AcetaDeskError
-from acetadesk.progress import Task
+from acetadesk.base.errors import AcetaDeskError
+from acetadesk.base.progress import Task
 from acetadesk.ui.workers import Job, JobHost, JobRunner
 
 log = logging.getLogger(__name__)
@@ -158,7 +158,7 @@ class PrintController(QObject):
     def estimate(self) -> None:
         """Estimate the shell on its best-ranked pose (and place it); then, in the background, its
         other poses (`_refine_pose`) and the unfiltered segmentation (`_estimate_comparison`)."""
-        from acetadesk.processes import run_in_process
+        from acetadesk.base.processes import run_in_process
 
         out = tempfile.mkdtemp(prefix="estimate-", dir=self.host.folder)
         try:  # this estimate's own files: the background jobs read them while a slice writes its own
@@ -228,8 +228,8 @@ class PrintController(QObject):
     def _refine_pose(self, model: str, out: str, profile_id: str | None) -> None:
         """The shell's next poses in the background (the first one's slice is reused); a faster one
         replaces the estimate and the placement. A slice made before keeps the pose known then."""
+        from acetadesk.base.processes import run_in_process
         from acetadesk.printing.estimate import format_duration
-        from acetadesk.processes import run_in_process
 
         round_ = self._estimate_round
         known = dict(self.estimates["shell"])
@@ -279,7 +279,7 @@ class PrintController(QObject):
 
     def _estimate_comparison(self, models: dict[str, str], out: str, profile_id: str | None) -> None:
         """The unfiltered segmentation's estimate, after the shell's, in the background."""
-        from acetadesk.processes import run_in_process
+        from acetadesk.base.processes import run_in_process
 
         round_ = self._estimate_round
 
@@ -342,7 +342,7 @@ class PrintController(QObject):
     def slice(self, flavor: str = "marlin") -> None:
         """Slice the shell for printing (Marlin for USB, UltiGCode for the printer's own SD menu)."""
         from acetadesk.app_tasks import chosen_rotation
-        from acetadesk.processes import run_in_process
+        from acetadesk.base.processes import run_in_process
 
         try:
             model = self._model_files()["shell"]

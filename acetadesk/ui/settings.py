@@ -11,7 +11,7 @@ from typing import Any
 
 from PySide6.QtCore import QByteArray, QSettings
 
-from acetadesk.paths import user_config_dir
+from acetadesk.base.paths import user_config_dir
 
 MAX_RECENT = 8
 

@@ -1,4 +1,4 @@
-"""The Validate tab's long tasks, run in a child process (`acetadesk.processes`); no Qt here.
+"""The Validate tab's long tasks, run in a child process (`acetadesk.base.processes`); no Qt here.
 
 `load_printed_surface`: the printed model as the validation sees it (a CT thresholded with the PLA
 band and filtered with the case's parameters, or a surface scan as it is), written to a VTP with
@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from acetadesk.progress import Task
+from acetadesk.base.progress import Task
 
 
 def _with_normals(pd):

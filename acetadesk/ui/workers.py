@@ -3,7 +3,7 @@
 A `Job` wraps a core function `fn(task) -> result`; it runs on a `QThreadPool` and reports
 through Qt signals, which Qt delivers on the UI thread. Progress is throttled so that a chatty
 core function cannot flood the event loop. Work that holds the GIL for long (the filter, slicing)
-goes through `acetadesk.processes.run_in_process` inside the job, so the UI thread is never
+goes through `acetadesk.base.processes.run_in_process` inside the job, so the UI thread is never
 starved. A job's `fn` must not touch widgets. `JobHost` is how a window starts jobs (a serial
 queue, user-facing progress/failure/cancel signals, a scratch folder); a finished job drops its
 closures (`Job.release`) so that it leaves no reference cycle holding Qt objects behind.
@@ -25,8 +25,8 @@ from typing import Any
 
 from PySide6.QtCore import QObject, QRunnable, QThreadPool, Signal
 
-from acetadesk.errors import AcetaDeskError, Cancelled
-from acetadesk.progress import Task
+from acetadesk.base.errors import AcetaDeskError, Cancelled
+from acetadesk.base.progress import Task
 
 log = logging.getLogger(__name__)
 

@@ -9,7 +9,7 @@ import numpy as np
 import pyvista as pv
 import scipy.sparse as sp
 
-from acetadesk.errors import MeshError
+from acetadesk.base.errors import MeshError
 
 MESH_SUFFIXES = (".stl", ".ply", ".obj", ".vtp", ".vtk")
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from acetadesk.errors import ValidationError
+from acetadesk.base.errors import ValidationError
 from acetadesk.validation.geometry import apply_matrix
 from acetadesk.validation.landmarks import Landmarks, read_landmarks, write_landmarks_json
 from acetadesk.validation.registration import MIN_LANDMARK_PAIRS, check_landmarks

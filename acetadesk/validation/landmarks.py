@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from acetadesk.errors import ValidationError
+from acetadesk.base.errors import ValidationError
 
 _RAS_TO_LPS = np.array([-1.0, -1.0, 1.0])
 _UNITS_TO_MM = {"mm": 1.0, "um": 1e-3, "cm": 10.0, "m": 1000.0}

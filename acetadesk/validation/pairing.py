@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from acetadesk.errors import ValidationError
+from acetadesk.base.errors import ValidationError
 from acetadesk.validation.closest import SurfaceLocator
 from acetadesk.validation.geometry import TriangleMesh, apply_matrix
 

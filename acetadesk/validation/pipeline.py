@@ -14,9 +14,9 @@ from typing import Any
 import numpy as np
 import pyvista as pv
 
-from acetadesk.errors import ValidationError
+from acetadesk.base.errors import ValidationError
+from acetadesk.base.progress import Task
 from acetadesk.imaging.volume import Volume
-from acetadesk.progress import Task
 from acetadesk.validation.closest import SurfaceLocator
 from acetadesk.validation.distance import (
     DEFAULT_MIN_FRACTION_WITHIN,

@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from acetadesk.errors import ValidationError
-from acetadesk.progress import Task
+from acetadesk.base.errors import ValidationError
+from acetadesk.base.progress import Task
 from acetadesk.validation.closest import SurfaceLocator
 from acetadesk.validation.geometry import TriangleMesh, apply_matrix
 

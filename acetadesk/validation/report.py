@@ -11,8 +11,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from acetadesk import __version__
-from acetadesk.errors import ValidationError
-from acetadesk.files_atomic import atomic_write, atomic_write_with
+from acetadesk.base.errors import ValidationError
+from acetadesk.base.files_atomic import atomic_write, atomic_write_with
 from acetadesk.surface.mesh_files import write_model
 from acetadesk.validation.pipeline import ValidationResult
 from acetadesk.validation.render import distance_views_png, histogram_png

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from acetadesk.errors import SegmentationError
-from acetadesk.progress import Task
+from acetadesk.base.errors import SegmentationError
+from acetadesk.base.progress import Task
 from acetadesk.segmentation.labelmap import Change, LabelMap
 from acetadesk.workspace.edit_result import EditResult
 

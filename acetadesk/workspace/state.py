@@ -18,10 +18,10 @@ from typing import Any
 import numpy as np
 
 from acetadesk import case as case_mod
-from acetadesk.errors import AcetaDeskError, SegmentationError
+from acetadesk.base.errors import AcetaDeskError, SegmentationError
+from acetadesk.base.progress import Task
 from acetadesk.imaging.slices import VIEWS, WINDOW_PRESETS, SliceGeometry
 from acetadesk.imaging.volume import Volume
-from acetadesk.progress import Task
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.segmentation.threshold import BONE_LOWER_HU, BONE_UPPER_HU
 from acetadesk.surface.pipeline import FilterParameters

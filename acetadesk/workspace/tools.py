@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from acetadesk.progress import Task
+from acetadesk.base.progress import Task
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.workspace.edit_result import EditResult
 

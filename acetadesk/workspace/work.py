@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 
 from acetadesk import case as case_mod
+from acetadesk.base.progress import Task
 from acetadesk.imaging.slices import VIEWS, SliceGeometry
 from acetadesk.imaging.volume import Volume
-from acetadesk.progress import Task
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.surface.pipeline import FilterParameters
 from acetadesk.workspace.state import MODEL_NAMES
@@ -73,8 +73,8 @@ def make_shell(
     mask: np.ndarray, volume: Volume, params: FilterParameters, work: Path, task: Task
 ) -> MadeShell:
     """Run the surface filter on `mask` in a child process (files under `work`); read its models."""
-    from acetadesk.processes import run_in_process
-    from acetadesk.progress import staged
+    from acetadesk.base.processes import run_in_process
+    from acetadesk.base.progress import staged
     from acetadesk.surface.filter_job import JOB_STAGE_WEIGHTS, read_model_arrays, write_mask
     from acetadesk.surface.mesh import read_mesh
 

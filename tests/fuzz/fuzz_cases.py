@@ -305,7 +305,7 @@ def _stl_case(source: Path, target: Path, rng: random.Random) -> Case:
 
 def open_case(case: Case) -> tuple[str, str]:
     """Open one case as the program does; ("ok" | "refused" | "crash", detail)."""
-    from acetadesk.errors import AcetaDeskError
+    from acetadesk.base.errors import AcetaDeskError
 
     try:
         if case.kind == "stl":
@@ -350,8 +350,8 @@ def worker(connection, budget_bytes: int, stderr_path: str) -> None:
     """Answer cases sent over `connection` until None arrives; stderr goes to `stderr_path`."""
     fd = os.open(stderr_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
     os.dup2(fd, 2)
+    from acetadesk.base.memory_budget import BUDGET_ENV
     from acetadesk.cli import _route_library_logs
-    from acetadesk.memory_budget import BUDGET_ENV
 
     os.environ[BUDGET_ENV] = str(budget_bytes // 2**20)  # a small machine: huge headers must be refused
     _route_library_logs()

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from acetadesk.paths import shared_data_dir
+from acetadesk.base.paths import shared_data_dir
 from tests.fuzz.fuzz_cases import make_cases, seed_inputs, worker
 
 CASES = int(os.environ.get("FUZZ_CASES", "300"))

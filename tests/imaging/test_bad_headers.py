@@ -14,7 +14,7 @@ import pydicom
 import pytest
 import SimpleITK as sitk
 
-from acetadesk.errors import LoadError
+from acetadesk.base.errors import LoadError
 from acetadesk.imaging.dicom import scan_folder
 from acetadesk.imaging.dicom_write import write_dicom_series
 from acetadesk.imaging.files import read_volume_file
@@ -171,8 +171,8 @@ def _series_readable_by_all(tmp_path: Path) -> list[Path]:
 
 
 def test_an_unreadable_slice_is_permission_denied_naming_file_and_user(tmp_path, monkeypatch, capsys):
+    from acetadesk.base.files_atomic import current_user
     from acetadesk.cli import main
-    from acetadesk.files_atomic import current_user
 
     files = _series_readable_by_all(tmp_path)
     files[2].chmod(0o000)

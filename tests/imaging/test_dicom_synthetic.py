@@ -15,11 +15,11 @@ import SimpleITK as sitk
 from pydicom.dataset import Dataset, FileMetaDataset
 from pydicom.uid import ExplicitVRLittleEndian, JPEG2000Lossless, generate_uid
 
-from acetadesk.errors import Cancelled, LoadError
+from acetadesk.base.errors import Cancelled, LoadError
+from acetadesk.base.progress import CancelToken, Task
 from acetadesk.imaging.dicom import AIR_HU, discover_series, read_series, scan_folder
 from acetadesk.imaging.load import load_ct
 from acetadesk.imaging.volume import Volume
-from acetadesk.progress import CancelToken, Task
 
 from .conftest import PATIENT, make_volume, rotation
 

@@ -7,7 +7,7 @@ import pydicom
 import pytest
 from pydicom.dataset import Dataset
 
-from acetadesk.errors import ExportError
+from acetadesk.base.errors import ExportError
 from acetadesk.imaging.dicom_write import ANONYMOUS, deidentify, write_dicom_series
 from acetadesk.imaging.load import load_ct
 from acetadesk.imaging.volume import Volume

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import SimpleITK as sitk
 
-from acetadesk.errors import ExportError, LoadError
+from acetadesk.base.errors import ExportError, LoadError
 from acetadesk.imaging.files import read_volume_file, write_volume_file
 from acetadesk.imaging.load import load_ct
 from acetadesk.imaging.volume import Volume

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pydicom
 import pytest
 
-from acetadesk.errors import LoadError
+from acetadesk.base.errors import LoadError
 from acetadesk.imaging.load import load_ct
 
 from .conftest import make_volume

@@ -13,7 +13,7 @@ import SimpleITK as sitk
 from pydicom.uid import JPEG2000Lossless
 from scipy import ndimage
 
-from acetadesk.errors import LoadError
+from acetadesk.base.errors import LoadError
 from acetadesk.imaging.dicom import discover_series, read_series, scan_folder
 from acetadesk.imaging.files import read_volume_file
 from acetadesk.imaging.load import load_ct

@@ -6,8 +6,8 @@ import pydicom
 import pytest
 from pydicom.uid import MRImageStorage, PositronEmissionTomographyImageStorage
 
+from acetadesk.base.errors import LoadError
 from acetadesk.cli import main
-from acetadesk.errors import LoadError
 from acetadesk.imaging.load import load_ct
 
 from .conftest import PATIENT, make_volume

@@ -110,7 +110,7 @@ def test_bundle_layout_constants_match_the_finders(cfg) -> None:
     from acetadesk.printing import engine
 
     assert cfg.ENGINE_DIRNAME == engine.BUNDLE_ENGINE_DIR
-    assert cfg.CURA_RESOURCES_REL == "resources/cura"  # acetadesk.paths.resources_dir() / "cura"
+    assert cfg.CURA_RESOURCES_REL == "resources/cura"  # acetadesk.base.paths.resources_dir() / "cura"
     spec = (PACKAGING / "acetadesk.spec").read_text(encoding="utf-8")
     assert "contents_directory=cfg.CONTENTS_DIRNAME" in spec
 

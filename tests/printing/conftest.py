@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from acetadesk.errors import PrintingError
+from acetadesk.base.errors import PrintingError
 
 
 @pytest.fixture(scope="session")

@@ -12,13 +12,13 @@ from pathlib import Path
 import psutil
 import pytest
 
+from acetadesk.base.errors import Cancelled
+from acetadesk.base.files_atomic import TEMP_PREFIX, atomic_write
+from acetadesk.base.progress import CancelToken, Task
 from acetadesk.cli import main
-from acetadesk.errors import Cancelled
-from acetadesk.files_atomic import TEMP_PREFIX, atomic_write
 from acetadesk.printing import engine as engine_mod
 from acetadesk.printing.gcode import summarize
 from acetadesk.printing.slicer import slice_model
-from acetadesk.progress import CancelToken, Task
 
 from .conftest import box
 from .test_jobs_cli import _job_ids

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 import pyvista as pv
 
+from acetadesk.base.errors import MeshError
 from acetadesk.cli import main
-from acetadesk.errors import MeshError
 from acetadesk.printing.slicer import load_mesh
 from acetadesk.surface.mesh_files import STL_RECORD
 

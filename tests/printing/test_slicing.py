@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from acetadesk.errors import Cancelled
+from acetadesk.base.errors import Cancelled
+from acetadesk.base.progress import CancelToken, Task
 from acetadesk.printing import engine as engine_mod
 from acetadesk.printing.gcode import feature_extrusion_mm, summarize
 from acetadesk.printing.placement import ModelTooLarge, Orientation, rotation_from_euler_deg
 from acetadesk.printing.slicer import slice_model
-from acetadesk.progress import CancelToken, Task
 
 from .conftest import box, mushroom, open_shell_box
 

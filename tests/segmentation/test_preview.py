@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from acetadesk.errors import SegmentationError
+from acetadesk.base.errors import SegmentationError
 from acetadesk.imaging.slices import SliceGeometry
 from acetadesk.imaging.volume import Volume
 from acetadesk.segmentation.preview import block_reduce_any, outline, threshold_slice

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from acetadesk.errors import SegmentationError
+from acetadesk.base.errors import SegmentationError
 from acetadesk.imaging.volume import Volume
 from acetadesk.phantom import PhantomGeometry, PhantomSpec, make_phantom, phantom_parts
 from acetadesk.segmentation.labelmap import LabelMap

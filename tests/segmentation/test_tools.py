@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from acetadesk.errors import SegmentationError
+from acetadesk.base.errors import SegmentationError
 from acetadesk.imaging.volume import Volume
 from acetadesk.segmentation import brush, crop, islands, scissors, sides, threshold
 from acetadesk.segmentation.labelmap import LabelMap

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import pyvista as pv
 
-from acetadesk.errors import MeshError, SegmentationError
+from acetadesk.base.errors import MeshError, SegmentationError
 from acetadesk.imaging.volume import Volume
 from acetadesk.surface.checks import check_shell
 from acetadesk.surface.mesh import (

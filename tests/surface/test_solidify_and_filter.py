@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import pyvista as pv
 
-from acetadesk.errors import Cancelled, FilterError
-from acetadesk.progress import CancelToken, Task
+from acetadesk.base.errors import Cancelled, FilterError
+from acetadesk.base.progress import CancelToken, Task
 from acetadesk.surface.checks import check_shell
 from acetadesk.surface.mesh import faces_of, make_mesh, mesh_stats
 from acetadesk.surface.pipeline import FilterParameters, SurfaceFilter

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import pyvista as pv
 
-from acetadesk.errors import FilterError
+from acetadesk.base.errors import FilterError
 from acetadesk.surface.budget import MAX_FILTER_S, filter_cost
 from acetadesk.surface.mesh import make_mesh, points_inside
 from acetadesk.surface.pipeline import FilterParameters, SurfaceFilter
@@ -86,7 +86,7 @@ def test_the_cost_of_a_hemipelvis_is_accepted_and_a_whole_chest_refused():
 def test_the_filter_refuses_a_too_costly_model_before_any_work():
     big = pv.Box(bounds=(0, 340, 0, 250, 0, 320)).triangulate()
     stages: list[str] = []
-    from acetadesk.progress import Task
+    from acetadesk.base.progress import Task
 
     start = time.perf_counter()
     with pytest.raises(FilterError, match="crop it to the hemipelvis"):

@@ -13,8 +13,8 @@ from types import SimpleNamespace
 
 import pytest
 
+from acetadesk.base.progress import Task
 from acetadesk.printing import slicer
-from acetadesk.progress import Task
 
 from ..printing.fake_engine import FakeEngine
 
@@ -39,7 +39,7 @@ def _wait(qtbot, condition, timeout_s: float, what: str) -> None:
 def test_the_shell_is_shown_first_then_a_faster_pose_then_the_comparison(qtbot, monkeypatch, tmp_path):
     import pyvista as pv
 
-    import acetadesk.processes as processes
+    import acetadesk.base.processes as processes
     from acetadesk.ui.print_controller import PrintController
 
     monkeypatch.setenv("ACETADESK_ESTIMATE_CACHE", str(tmp_path / "cache"))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pyvista as pv
 
-from acetadesk.progress import Task
+from acetadesk.base.progress import Task
 from acetadesk.validation.geometry import apply_matrix
 from acetadesk.validation.synthetic import cup_shell, printed_ct
 from tests.validation.conftest import motion, motion_error

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
+from acetadesk.base.errors import MeshError
 from acetadesk.cli import main
-from acetadesk.errors import MeshError
 from acetadesk.validation.geometry import apply_matrix
 from acetadesk.validation.landmarks import Landmarks, write_landmarks_json
 

@@ -10,7 +10,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from acetadesk.errors import ValidationError
+from acetadesk.base.errors import ValidationError
 from acetadesk.validation.landmark_set import (
     PAIR_COLOURS,
     LandmarkSet,

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from acetadesk.errors import ValidationError
+from acetadesk.base.errors import ValidationError
 from acetadesk.validation.landmarks import (
     Landmarks,
     pair_landmarks,

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import pyvista as pv
 
+from acetadesk.base.errors import MeshError
 from acetadesk.cli import main
-from acetadesk.errors import MeshError
 
 
 def _cube(size_mm: float, centre=(0.0, 0.0, 0.0)) -> pv.PolyData:

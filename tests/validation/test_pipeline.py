@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from acetadesk.progress import Task
+from acetadesk.base.progress import Task
 from acetadesk.validation.geometry import TriangleMesh, apply_matrix
 from acetadesk.validation.pipeline import ValidationSettings, validate
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from acetadesk.errors import Cancelled, ValidationError
-from acetadesk.progress import Task
+from acetadesk.base.errors import Cancelled, ValidationError
+from acetadesk.base.progress import Task
 from acetadesk.validation.closest import SurfaceLocator
 from acetadesk.validation.geometry import TriangleMesh, apply_matrix
 from acetadesk.validation.registration import (

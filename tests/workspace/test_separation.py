@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from acetadesk.errors import SegmentationError
+from acetadesk.base.errors import SegmentationError
 from acetadesk.imaging.volume import Volume
 from acetadesk.phantom import PhantomGeometry, PhantomSpec, make_phantom, phantom_parts
 from acetadesk.workspace import Workspace
@@ -120,8 +120,8 @@ def test_the_side_preset_is_the_last_choice_else_the_crosshairs_side():
 
 
 def test_a_cancelled_separation_changes_nothing(ws):
-    from acetadesk.errors import Cancelled
-    from acetadesk.progress import Task
+    from acetadesk.base.errors import Cancelled
+    from acetadesk.base.progress import Task
 
     stages: list[str] = []
     task = Task(progress=lambda stage, f: stages.append(stage))

@@ -8,9 +8,9 @@ import time
 import numpy as np
 import pytest
 
-from acetadesk.errors import AcetaDeskError
+from acetadesk.base.errors import AcetaDeskError
+from acetadesk.base.progress import Task
 from acetadesk.imaging.volume import PatientInfo, Volume
-from acetadesk.progress import Task
 from acetadesk.segmentation.threshold import BONE_LOWER_HU, BONE_UPPER_HU
 from acetadesk.workspace import TOOLS, EditResult, EditTool, ValidationState, Workspace
 from acetadesk.workspace.work import read_case

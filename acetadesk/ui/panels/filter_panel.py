@@ -19,7 +19,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from acetadesk.errors import AcetaDeskError
+from acetadesk.base.errors import AcetaDeskError
 from acetadesk.surface.pipeline import FilterParameters
 from acetadesk.ui.widgets import Collapsible, button, group, note, row
 

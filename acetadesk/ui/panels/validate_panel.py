@@ -347,7 +347,7 @@ class ValidatePanel(QWidget):
         printed = self._printed_path("Load the printed model")
         if printed is None or self._running:
             return
-        from acetadesk.processes import run_in_process
+        from acetadesk.base.processes import run_in_process
 
         c = self.c
         out = str(c.host.scratch("printed", ".vtp"))
@@ -431,7 +431,7 @@ class ValidatePanel(QWidget):
 
     def import_landmarks(self, side: str, path: str | Path) -> None:
         """Read one model's landmarks from a file (JSON, .fcsv, .mrk.json)."""
-        from acetadesk.errors import AcetaDeskError
+        from acetadesk.base.errors import AcetaDeskError
 
         try:
             n = self.landmarks.import_file(side, path)
@@ -450,7 +450,7 @@ class ValidatePanel(QWidget):
 
     def export_landmarks(self, side: str, path: str | Path) -> None:
         """Write one model's landmarks; the name's ending chooses .mrk.json, .fcsv or JSON."""
-        from acetadesk.errors import AcetaDeskError
+        from acetadesk.base.errors import AcetaDeskError
 
         try:
             skipped = self.landmarks.export_file(side, path)
@@ -511,7 +511,7 @@ class ValidatePanel(QWidget):
     # --- registration -------------------------------------------------------------------------------
     def register_with_landmarks(self) -> None:
         """Register with the landmark pairs (refined by ICP when ticked) and measure."""
-        from acetadesk.errors import AcetaDeskError
+        from acetadesk.base.errors import AcetaDeskError
 
         title = "Register with landmarks"
         try:
@@ -548,7 +548,7 @@ class ValidatePanel(QWidget):
 
     def _run(self, pairs: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Register (landmark pairs, or automatically when None) and measure, off the UI thread."""
-        from acetadesk.processes import run_in_process
+        from acetadesk.base.processes import run_in_process
 
         c = self.c
         if pairs is not None and not isinstance(pairs, tuple):

@@ -6,13 +6,16 @@ import os
 import sys
 from pathlib import Path
 
+_REPOSITORY = Path(__file__).resolve().parents[2]
+"""The source checkout this package lies in (acetadesk/base/paths.py -> the repository root)."""
+
 
 def resources_dir() -> Path:
     """The read-only `resources/` folder (next to the package, or inside a PyInstaller bundle)."""
     bundle = getattr(sys, "_MEIPASS", None)
     if bundle:
         return Path(bundle) / "resources"
-    return Path(__file__).resolve().parent.parent / "resources"
+    return _REPOSITORY / "resources"
 
 
 def _home_override() -> Path | None:
@@ -44,4 +47,4 @@ def user_config_dir() -> Path:
 
 def shared_data_dir() -> Path:
     """`../shared/data` beside the repository (test data; absent in a user's clone)."""
-    return Path(__file__).resolve().parent.parent.parent / "shared" / "data"
+    return _REPOSITORY.parent / "shared" / "data"

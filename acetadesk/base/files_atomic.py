@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from acetadesk.errors import ExportError
+from acetadesk.base.errors import ExportError
 
 STALE_PART_S = 60.0
 """A partial file untouched this long, whose writer no longer runs here, is left over: removed."""

@@ -11,7 +11,7 @@ import logging
 import logging.handlers
 from pathlib import Path
 
-from acetadesk.paths import user_data_dir
+from acetadesk.base.paths import user_data_dir
 
 LOG_MAX_BYTES = 2_000_000
 LOG_BACKUPS = 3
@@ -40,7 +40,7 @@ def setup_logging(name: str = "acetadesk-ui", level: int = logging.INFO) -> logg
     handler.setLevel(level)
     logging.getLogger("acetadesk").addHandler(handler)
     logging.getLogger("acetadesk").setLevel(level)
-    from acetadesk.library_logs import route_library_logs
+    from acetadesk.base.library_logs import route_library_logs
 
     route_library_logs(handler)
     _handlers[name] = handler

@@ -6,7 +6,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from acetadesk.errors import Cancelled
+from acetadesk.base.errors import Cancelled
 
 ProgressCallback = Callable[[str, float], None]
 """Called with a stage name and the fraction (0..1) of that stage done."""

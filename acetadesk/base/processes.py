@@ -23,8 +23,8 @@ import traceback
 from collections.abc import Iterator
 from typing import Any
 
-from acetadesk.errors import AcetaDeskError, Cancelled
-from acetadesk.progress import CancelToken, Task
+from acetadesk.base.errors import AcetaDeskError, Cancelled
+from acetadesk.base.progress import CancelToken, Task
 
 CANCEL_GRACE_S = 3.0
 """After asking a child to cancel, wait this long for it to stop by itself before killing it."""

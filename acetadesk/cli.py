@@ -82,12 +82,12 @@ def main(argv: list[str] | None = None) -> int:
 def _run(args: argparse.Namespace) -> int:
     """The command the arguments name; its exit status."""
     if args.version:
-        from acetadesk.about import version_report
+        from acetadesk.tasks.about import version_report
 
         print(version_report())
         return 0
     if args.self_test:
-        from acetadesk.selftest import run_self_test
+        from acetadesk.commands.selftest import run_self_test
 
         return run_self_test()
     if args.command is None:

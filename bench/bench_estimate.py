@@ -3,11 +3,11 @@
     .venv/bin/python bench/bench_estimate.py SHELL.stl SEGMENTATION.stl
 
 Runs what the "Estimate" button runs, in the same order and the same way: the window writes both
-models as STL (`PrintController._model_files`, on the UI thread), runs `app_tasks.estimate_case`
+models as STL (`PrintController._model_files`, on the UI thread), runs `tasks.print_tasks.estimate_case`
 on the shell alone in a child process (`processes.run_in_process`: its best-ranked pose, on the
 estimate copy, and its placement) and reads the placed mesh for the bed view: that is "click to
 the shell's estimate on screen". Then what the background jobs run, each in its child process:
-`app_tasks.refine_pose` (the shell's next poses, the first one not sliced again) and
+`tasks.print_tasks.refine_pose` (the shell's next poses, the first one not sliced again) and
 `estimate_case` on the unfiltered segmentation. Prints the wall time of each, the CPU time of
 the processes (children's user + sys: the engine, decimation, placement), the load average and
 the triangles sliced. A last run of both shell phases shows what a re-estimate costs (the cache).
@@ -68,6 +68,7 @@ def main(argv: list[str]) -> int:
 
     from acetadesk.base.processes import run_in_process
     from acetadesk.surface.mesh import read_mesh, write_mesh
+    from acetadesk.tasks import print_tasks
 
     in_memory = {"shell": read_mesh(argv[1]), "segmentation": read_mesh(argv[2])}  # as in the window
     print(f"load average at the start: {' '.join(f'{v:.1f}' for v in os.getloadavg())}", flush=True)
@@ -80,7 +81,7 @@ def main(argv: list[str]) -> int:
             for name, mesh in in_memory.items():  # the UI thread writes both before the job starts
                 write_mesh(mesh, files[name])
             res = run_in_process(
-                "acetadesk.app_tasks:estimate_case",
+                print_tasks.estimate_case,
                 models={"shell": files["shell"]},
                 profile_id=None,
                 out_dir=out,
@@ -90,7 +91,7 @@ def main(argv: list[str]) -> int:
 
         def refine(known: dict) -> Callable[[], dict]:
             return lambda: run_in_process(
-                "acetadesk.app_tasks:refine_pose",
+                print_tasks.refine_pose,
                 model=files["shell"],
                 name="shell",
                 profile_id=None,
@@ -104,7 +105,7 @@ def main(argv: list[str]) -> int:
         _, t_compare = timed(
             "background 2: unfiltered comparison",
             lambda: run_in_process(
-                "acetadesk.app_tasks:estimate_case",
+                print_tasks.estimate_case,
                 models={"segmentation": files["segmentation"]},
                 profile_id=None,
                 out_dir=out,

@@ -26,7 +26,7 @@ BIG = HERE.parent / "out" / "bench" / "phantom_512x512x600.nii.gz"
 def make_big() -> None:
     """The phantom on a 512 x 512 x 600 grid (0.5 mm, 256 x 256 x 300 mm), as a NIfTI file."""
     from acetadesk.imaging.files import write_volume_file
-    from acetadesk.phantom import PhantomSpec, make_phantom
+    from acetadesk.sample.phantom import PhantomSpec, make_phantom
 
     spec = PhantomSpec(
         spacing=(0.5, 0.5, 0.5), x_range=(-200.0, 56.0), y_range=(-128.0, 128.0), z_range=(-150.0, 150.0)
@@ -69,9 +69,9 @@ def run_case(case: str) -> dict:
     import numpy as np
 
     from acetadesk.base.progress import Task
-    from acetadesk.headless import SegmentationOptions, run_pipeline
-    from acetadesk.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, make_phantom
+    from acetadesk.sample.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, make_phantom
     from acetadesk.surface.pipeline import FilterParameters, peak_memory_mb
+    from acetadesk.tasks.headless import SegmentationOptions, run_pipeline
 
     t0 = time.perf_counter()
     if case == "real":

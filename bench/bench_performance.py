@@ -28,7 +28,7 @@ def _shell_and_segmentation(folder: Path) -> tuple[Path, Path] | None:
         return None
     code = (
         "import sys; from acetadesk.imaging.files import read_volume_file;"
-        "from acetadesk.headless import SegmentationOptions, run_pipeline;"
+        "from acetadesk.tasks.headless import SegmentationOptions, run_pipeline;"
         "from acetadesk.surface.pipeline import FilterParameters;"
         "from acetadesk.surface.mesh import write_mesh;"
         f"o = run_pipeline(read_volume_file({str(REAL)!r}), SegmentationOptions(lower_hu=250.0), "

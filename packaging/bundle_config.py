@@ -68,8 +68,7 @@ def windows_version_tuple(version: str) -> tuple[int, int, int, int]:
 # Python side
 
 HIDDEN_IMPORTS = [
-    # subcommand modules are imported by name in acetadesk.cli, the child-process targets by
-    # "module:function" strings in acetadesk.base.processes; neither is visible to the import scan
+    # subcommand modules are imported by name in acetadesk.cli: not visible to the import scan
     "acetadesk.commands.series_cmd",
     "acetadesk.commands.pipeline_cmds",
     "acetadesk.commands.printing_cmds",
@@ -97,7 +96,7 @@ HIDDEN_IMPORTS = [
 
 METADATA_DISTRIBUTIONS = [
     # importlib.metadata is asked at run time: entry points (pylibjpeg's plugins) or versions
-    # (acetadesk.about, qtpy, pyvista, trimesh, scooby)
+    # (acetadesk.tasks.about, qtpy, pyvista, trimesh, scooby)
     "acetadesk",
     "pylibjpeg",
     "pylibjpeg-openjpeg",

@@ -190,7 +190,7 @@ def phantom_case(s: Shooter, work: Path, sample: Path, with_print: bool = True) 
     """Every step on the sample case at its real size (without Print and Print room: no CuraEngine)."""
     import numpy as np
 
-    from acetadesk.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, PhantomGeometry
+    from acetadesk.sample.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, PhantomGeometry
 
     c, w = s.c, s.w
     load_and_segment(s, sample, SAMPLE_LOWER_HU)
@@ -296,8 +296,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"no such CT: {args.ct}", file=sys.stderr)
         return 1
 
-    from acetadesk.phantom import sample_case_dir
     from acetadesk.printing import cura_resources
+    from acetadesk.sample.phantom import sample_case_dir
 
     sample = None if args.ct is not None else sample_case_dir()  # the user's cached copy, made once
     try:

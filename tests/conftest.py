@@ -42,7 +42,7 @@ def artifacts_dir() -> Path:
 @pytest.fixture(scope="session")
 def sample_case(_isolated_home: None) -> Path:
     """The bundled sample case (phantom DICOM series), generated once per test session."""
-    from acetadesk.phantom import sample_case_dir
+    from acetadesk.sample.phantom import sample_case_dir
 
     return sample_case_dir()
 

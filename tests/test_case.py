@@ -165,12 +165,12 @@ def test_an_interrupted_save_keeps_the_previous_manifest(tmp_path, monkeypatch):
         raise OSError(28, "No space left on device")
 
     case.label = "Case G renamed"
-    monkeypatch.setattr(case_mod.os, "replace", boom)
-    with pytest.raises(CaseError, match="No space left"):
+    monkeypatch.setattr(os, "replace", boom)
+    with pytest.raises(CaseError, match="disk is full"):
         save_case(folder, case)
     monkeypatch.undo()
     assert open_case(folder).case.label == "Case G"
-    assert not [p for p in folder.iterdir() if p.name.startswith(".tmp-")]
+    assert not [p for p in folder.iterdir() if p.name.startswith((".tmp-", ".acetadesk-tmp-"))]
 
 
 def test_a_model_written_already_is_copied_into_the_case(tmp_path):

@@ -208,9 +208,9 @@ def test_min_opening_option_reaches_the_parameters_and_help_matches_the_checks()
 @pytest.fixture(scope="module")
 def outcome(small_ct):
     """One real pipeline outcome on the small CT, handed to the commands below instead of a rerun."""
-    from acetadesk.headless import SegmentationOptions, run_pipeline
     from acetadesk.imaging.load import load_ct
     from acetadesk.surface.pipeline import FilterParameters
+    from acetadesk.tasks.headless import SegmentationOptions, run_pipeline
 
     params = FilterParameters(resolution_mm=1.0, gap_mm=1.0, iterations_before=2, iterations_after=3)
     return run_pipeline(load_ct(small_ct[0]), SegmentationOptions(lower_hu=250.0), params)

@@ -46,3 +46,22 @@ def test_every_core_module_imports_without_qt():
     # `acetadesk gui` without Qt is a one-line message, not a traceback
     assert "GUI_EXIT 2" in lines
     assert "needs Qt (PySide6)" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_the_no_qt_contract_names_every_package_but_ui():
+    """One forbidden-Qt contract covers all of acetadesk but ui: a new package must join it."""
+    import tomllib
+    from pathlib import Path
+
+    import acetadesk
+
+    root = Path(acetadesk.__file__).parent
+    config = tomllib.loads((root.parent / "pyproject.toml").read_text(encoding="utf-8"))
+    contract = next(
+        c for c in config["tool"]["importlinter"]["contracts"] if c["name"] == "The core never imports Qt"
+    )
+    packages = {f"acetadesk.{p.name}" for p in root.iterdir() if (p / "__init__.py").is_file()}
+    assert set(contract["source_modules"]) == (packages - {"acetadesk.ui"}) | {"acetadesk.cli"}
+    # the root holds only packages, __init__, __main__ and cli
+    modules = {p.name for p in root.glob("*.py")}
+    assert modules == {"__init__.py", "__main__.py", "cli.py"}

@@ -10,13 +10,12 @@ import pytest
 from acetadesk.base.errors import Cancelled, SegmentationError
 from acetadesk.base.processes import BackgroundCrash, run_in_process
 from acetadesk.base.progress import Task
-
-TARGETS = "tests._proc_targets"
+from tests import _proc_targets
 
 
 def test_process_runs_with_progress():
     seen = []
-    out = run_in_process(f"{TARGETS}:count", Task(lambda s, f: seen.append((s, f))), n=5)
+    out = run_in_process(_proc_targets.count, Task(lambda s, f: seen.append((s, f))), n=5)
     assert out["n"] == 5 and out["pid"] != os.getpid()
     assert seen[-1] == ("counting", 1.0)
 
@@ -26,7 +25,7 @@ def test_process_cancel_stops_the_child():
     task.progress = lambda s, f: task.cancel.cancel()
     t0 = time.monotonic()
     with pytest.raises(Cancelled):
-        run_in_process(f"{TARGETS}:loop_until_cancelled", task)
+        run_in_process(_proc_targets.loop_until_cancelled, task)
     assert time.monotonic() - t0 < 20
 
 
@@ -35,15 +34,15 @@ def test_process_that_ignores_cancel_is_killed():
     task.progress = lambda s, f: task.cancel.cancel()
     t0 = time.monotonic()
     with pytest.raises(Cancelled):
-        run_in_process(f"{TARGETS}:ignore_cancel", task, grace_s=0.5)
+        run_in_process(_proc_targets.ignore_cancel, task, grace_s=0.5)
     assert time.monotonic() - t0 < 20
 
 
 def test_process_errors_come_back_readable():
     with pytest.raises(SegmentationError, match="threshold the CT first"):
-        run_in_process(f"{TARGETS}:user_error")
+        run_in_process(_proc_targets.user_error)
     with pytest.raises(BackgroundCrash, match="ZeroDivisionError") as info:
-        run_in_process(f"{TARGETS}:crash")
+        run_in_process(_proc_targets.crash)
     assert "Traceback" in info.value.details
 
 
@@ -65,7 +64,8 @@ PARENT_SCRIPT = """
 import sys
 sys.path.insert(0, sys.argv[2])
 from acetadesk.base.processes import run_in_process
-run_in_process("tests._proc_targets:sleep_with_pid_file", pid_file=sys.argv[1])
+from tests._proc_targets import sleep_with_pid_file
+run_in_process(sleep_with_pid_file, pid_file=sys.argv[1])
 """
 
 

@@ -13,9 +13,6 @@ def as_nobody(tmp_path: Path, monkeypatch):
     if os.geteuid() != 0:
         yield
         return
-    import acetadesk.headless
-    import acetadesk.imaging.load
-    import acetadesk.segmentation.crop  # noqa: F401
     from acetadesk.cli import _route_library_logs, build_parser
 
     build_parser()

@@ -5,14 +5,15 @@ time inside C code that holds Python's GIL (VTK, libigl, qhull); in a thread tha
 window for as long. A child process keeps the caller's event loop free, and a cancelled child that
 does not stop at its next progress check is killed after a grace period.
 
-The function is named as ``"package.module:function"``; it is called as ``fn(task=Task, **kwargs)``
-in the child and must return something small and picklable (paths, dicts, dataclasses).
+The function is passed itself (a module-level function: the child imports its module to find it,
+so the import contracts, mypy and the bundle's import scan all see it); it is called as
+``fn(task=Task, **kwargs)`` in the child and must return something small and picklable (paths,
+dicts, dataclasses).
 """
 
 from __future__ import annotations
 
 import contextlib
-import importlib
 import multiprocessing as mp
 import os
 import queue
@@ -20,7 +21,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 from acetadesk.base.errors import AcetaDeskError, Cancelled
@@ -41,8 +42,8 @@ def _main_not_reimported() -> Iterator[None]:
     """Keep a spawned child from re-running the parent's main script.
 
     Spawn re-imports a script's ``__main__`` in the child (to find pickled functions), which
-    re-runs a script without an ``if __name__ == "__main__"`` guard. Our targets are named by
-    module, so the child never needs the script: hide its path while the child starts.
+    re-runs a script without an ``if __name__ == "__main__"`` guard. Our targets live in modules
+    (`_check_target`), so the child never needs the script: hide its path while the child starts.
     """
     main = sys.modules.get("__main__")
     path = getattr(main, "__file__", None)
@@ -100,7 +101,17 @@ def _exit_with_parent() -> None:
     threading.Thread(target=watch, daemon=True, name="acetadesk-parent-watch").start()
 
 
-def _child(target: str, kwargs: dict, out: Any, cancel_event: Any) -> None:
+def _check_target(target: Callable[..., Any]) -> None:
+    """A child finds its function by module and name: refuse what it could not find."""
+    module = getattr(target, "__module__", None)
+    qualname = getattr(target, "__qualname__", "")
+    if not callable(target) or module in (None, "__main__") or "<" in qualname or "." in qualname:
+        raise TypeError(
+            f"run_in_process needs a module-level function of an importable module, not {target!r}"
+        )
+
+
+def _child(target: Callable[..., Any], kwargs: dict, out: Any, cancel_event: Any) -> None:
     _exit_with_parent()
     _lower_priority()
     last_at, last_stage = 0.0, ""
@@ -114,9 +125,7 @@ def _child(target: str, kwargs: dict, out: Any, cancel_event: Any) -> None:
 
     task = Task(progress, CancelToken(_event=cancel_event))
     try:
-        module, name = target.split(":")
-        fn = getattr(importlib.import_module(module), name)
-        out.put(("result", fn(task=task, **kwargs)))
+        out.put(("result", target(task=task, **kwargs)))
     except AcetaDeskError as exc:
         try:
             out.put(("error", exc))
@@ -127,7 +136,7 @@ def _child(target: str, kwargs: dict, out: Any, cancel_event: Any) -> None:
 
 
 def run_in_process(
-    target: str, task: Task | None = None, grace_s: float = CANCEL_GRACE_S, **kwargs: Any
+    target: Callable[..., Any], task: Task | None = None, grace_s: float = CANCEL_GRACE_S, **kwargs: Any
 ) -> Any:
     """Call ``target(task=..., **kwargs)`` in a fresh child process and return its result.
 
@@ -135,6 +144,7 @@ def run_in_process(
     child. Raises what the child raised (AcetaDeskError subclasses), `Cancelled`, or
     `BackgroundCrash` when the child failed unexpectedly (its traceback goes to ``.details``).
     """
+    _check_target(target)
     task = task or Task()
     ctx = mp.get_context("spawn")
     messages = ctx.Queue()
@@ -143,7 +153,7 @@ def run_in_process(
         target=_child,
         args=(target, kwargs, messages, cancel_event),
         daemon=True,
-        name=f"acetadesk:{target.rsplit(':', 1)[-1]}",
+        name=f"acetadesk:{target.__name__}",
     )
     with _main_not_reimported():
         proc.start()

@@ -12,9 +12,9 @@ from pathlib import Path
 from acetadesk.base.errors import AcetaDeskError, FilterError, LoadError, MeshError
 from acetadesk.base.progress import Task
 from acetadesk.commands.checks import finite, not_negative, shown
-from acetadesk.headless import SegmentationOptions, run_pipeline, write_outputs
 from acetadesk.surface.mesh import MESH_SUFFIXES
 from acetadesk.surface.pipeline import FilterParameters
+from acetadesk.tasks.headless import SegmentationOptions, run_pipeline, write_outputs
 
 # CLI option -> FilterParameters field
 PARAMETER_OPTIONS = {
@@ -282,7 +282,7 @@ def cmd_filter(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     """The whole pipeline on the bundled sample case."""
     from acetadesk.imaging.load import load_ct
-    from acetadesk.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, sample_case_dir
+    from acetadesk.sample.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, sample_case_dir
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

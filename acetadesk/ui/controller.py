@@ -179,7 +179,7 @@ class Controller(QObject):
 
     def open_sample(self) -> None:
         """Open the bundled sample case (generated on first use)."""
-        from acetadesk import phantom
+        from acetadesk.sample import phantom
 
         def opened(folder: Path) -> None:
             self.sample_seed_mm = np.asarray(phantom.SAMPLE_SEED_MM, dtype=float)

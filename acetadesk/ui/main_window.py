@@ -646,7 +646,7 @@ class MainWindow(QMainWindow):
 
     def about(self) -> None:
         """Versions of the program and its libraries."""
-        from acetadesk.about import version_report
+        from acetadesk.tasks.about import version_report
 
         self.show_info(
             "About AcetaDesk",

@@ -1,6 +1,6 @@
 """Printing state of the window: estimates, placement on the bed, slicing, the printer and its jobs.
 
-Slicing runs CuraEngine in a child process (`acetadesk.app_tasks`); the printer connection is the
+Slicing runs CuraEngine in a child process (`acetadesk.tasks.print_tasks`); the printer connection is the
 printing package's `PrinterConnection`, whose events arrive on its sender thread and are turned
 into Qt signals here (Qt queues them to the UI thread). The job record is the shared SQLite file,
 so the print-room monitor shows the same jobs.
@@ -22,6 +22,7 @@ from PySide6.QtCore import QObject, QTimer, Signal
 
 from acetadesk.base.errors import AcetaDeskError
 from acetadesk.base.progress import Task
+from acetadesk.tasks import print_tasks
 from acetadesk.ui.workers import Job, JobHost, JobRunner
 
 log = logging.getLogger(__name__)
@@ -175,7 +176,11 @@ class PrintController(QObject):
 
         def job(task: Task) -> dict:
             return run_in_process(
-                "acetadesk.app_tasks:estimate_case", task, models=models, profile_id=profile_id, out_dir=out
+                print_tasks.estimate_case,
+                task,
+                models=models,
+                profile_id=profile_id,
+                out_dir=out,
             )
 
         def done(res: dict) -> None:
@@ -236,7 +241,7 @@ class PrintController(QObject):
 
         def job(task: Task) -> dict:
             return run_in_process(
-                "acetadesk.app_tasks:refine_pose",
+                print_tasks.refine_pose,
                 task,
                 model=model,
                 name="shell",
@@ -285,7 +290,7 @@ class PrintController(QObject):
 
         def job(task: Task) -> dict:
             return run_in_process(
-                "acetadesk.app_tasks:estimate_case",
+                print_tasks.estimate_case,
                 task,
                 models=models,
                 profile_id=profile_id,
@@ -341,8 +346,8 @@ class PrintController(QObject):
 
     def slice(self, flavor: str = "marlin") -> None:
         """Slice the shell for printing (Marlin for USB, UltiGCode for the printer's own SD menu)."""
-        from acetadesk.app_tasks import chosen_rotation
         from acetadesk.base.processes import run_in_process
+        from acetadesk.tasks.print_tasks import chosen_rotation
 
         try:
             model = self._model_files()["shell"]
@@ -362,7 +367,7 @@ class PrintController(QObject):
 
         def job(task: Task) -> dict:
             res = run_in_process(
-                "acetadesk.app_tasks:slice_for_print",
+                print_tasks.slice_for_print,
                 task,
                 model=model,
                 out=out,

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from acetadesk import case as case_mod
-from acetadesk.base.errors import AcetaDeskError, SegmentationError
+from acetadesk.base.errors import AcetaDeskError, CaseError, SegmentationError
 from acetadesk.base.progress import Task
 from acetadesk.imaging.slices import VIEWS, WINDOW_PRESETS, SliceGeometry
 from acetadesk.imaging.volume import Volume
@@ -269,7 +269,7 @@ class Workspace:
         """Resolve an edit's parameters: given ones (remembered), then saved settings, then context."""
         t = tool(name)
         if self.labelmap is None:
-            raise case_mod.CaseError("Load a CT first.")
+            raise CaseError("Load a CT first.")
         settings = self.tool_parameters.get(name)
         if settings is not None:
             settings.update({k: v for k, v in params.items() if k in settings})
@@ -281,7 +281,7 @@ class Workspace:
         if name == "separate" and resolved.get("side") is None:
             resolved["side"] = self.separation_side()
         if name == "crop" and resolved.get("box_mm") is None:
-            raise case_mod.CaseError("There is no crop box: load a CT first.")
+            raise CaseError("There is no crop box: load a CT first.")
         return PlannedEdit(t, resolved, self.labelmap)
 
     def record_edit(self, edit: PlannedEdit, result: EditResult) -> None:
@@ -394,7 +394,7 @@ class Workspace:
     def save_payload(self, include_patient: bool = False, ui_state: dict | None = None) -> SavePayload:
         """Gather what a save writes into the case (view state, parameters, validation) now."""
         if self.case is None or self.volume is None:
-            raise case_mod.CaseError("There is no case to save: load a CT first.")
+            raise CaseError("There is no case to save: load a CT first.")
         case = self.case
         lm = self.labelmap
         changed = lm if (lm is not None and lm.revision != self.saved_revision) else None

@@ -75,15 +75,15 @@ def make_shell(
     """Run the surface filter on `mask` in a child process (files under `work`); read its models."""
     from acetadesk.base.processes import run_in_process
     from acetadesk.base.progress import staged
-    from acetadesk.surface.filter_job import JOB_STAGE_WEIGHTS, read_model_arrays, write_mask
     from acetadesk.surface.mesh import read_mesh
+    from acetadesk.tasks.filter_task import JOB_STAGE_WEIGHTS, read_model_arrays, run_filter_job, write_mask
 
     out = Path(tempfile.mkdtemp(prefix="filter-", dir=work))
     task = staged(task, JOB_STAGE_WEIGHTS)  # one bar over the whole job, never going back
     task.report("preparing", 0.0)
     mask_file = write_mask(out / "mask.npz", mask, volume)
     res = run_in_process(
-        "acetadesk.surface.filter_job:run_filter_job",
+        run_filter_job,
         task,
         mask_file=str(mask_file),
         out_dir=str(out / "result"),

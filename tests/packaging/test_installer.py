@@ -121,7 +121,7 @@ def test_bundle_layout_constants_match_the_finders(cfg) -> None:
 
 def test_version_comes_from_the_package(cfg) -> None:
     import acetadesk
-    from acetadesk.about import versions
+    from acetadesk.tasks.about import versions
 
     assert cfg.read_version() == acetadesk.__version__ == versions()["AcetaDesk"]
 

@@ -88,8 +88,8 @@ def test_software_opengl_choice(setting, remote, mesa, expected) -> None:
 
 
 def test_quick_self_test_region_holds_its_seed_in_bone() -> None:
-    from acetadesk.phantom import PhantomGeometry
-    from acetadesk.selftest import QUICK_HALF_SIZE_MM, quick_region
+    from acetadesk.commands.selftest import QUICK_HALF_SIZE_MM, quick_region
+    from acetadesk.sample.phantom import PhantomGeometry
 
     box, seed = quick_region()
     lo, hi = np.array(box[0::2]), np.array(box[1::2])

@@ -105,8 +105,8 @@ def test_the_cache_keeps_estimates_on_a_copy_apart_from_full_ones(
 
 
 def test_the_print_slice_always_slices_the_whole_model(monkeypatch, small_budget, sphere_stl, tmp_path):
-    from acetadesk.app_tasks import slice_for_print
     from acetadesk.base.progress import Task
+    from acetadesk.tasks.print_tasks import slice_for_print
 
     fake = _pose_engine(monkeypatch, lambda h: 3600.0)
     slice_for_print(Task(), str(sphere_stl), str(tmp_path / "p.gcode"), None, "marlin", np.eye(3).tolist())
@@ -163,8 +163,8 @@ def test_a_known_pose_of_another_mesh_is_sliced(monkeypatch, paper_profile, tmp_
 def test_refine_pose_moves_the_model_on_the_bed_only_when_a_faster_pose_wins(
     monkeypatch, paper_profile, tmp_path
 ):
-    from acetadesk.app_tasks import estimate_case, refine_pose
     from acetadesk.base.progress import Task
+    from acetadesk.tasks.print_tasks import estimate_case, refine_pose
 
     monkeypatch.setenv("ACETADESK_ESTIMATE_CACHE", str(tmp_path / "cache"))
     fake = _pose_engine(monkeypatch, lambda h: 1000.0 + 10.0 * abs(h - 40.0))
@@ -203,8 +203,8 @@ def test_the_bed_shows_the_copy_but_the_fit_is_judged_on_the_model(
 ):
     import pyvista as pv
 
-    from acetadesk.app_tasks import chosen_rotation, estimate_case
     from acetadesk.base.progress import Task
+    from acetadesk.tasks.print_tasks import chosen_rotation, estimate_case
 
     monkeypatch.setenv("ACETADESK_ESTIMATE_CACHE", str(tmp_path / "cache"))
     fake = _pose_engine(monkeypatch, lambda h: 3600.0)

@@ -9,7 +9,7 @@ import pytest
 import pyvista as pv
 from scipy.spatial import cKDTree
 
-from acetadesk.phantom import PhantomGeometry
+from acetadesk.sample.phantom import PhantomGeometry
 from acetadesk.surface.mesh import faces_of, points_inside, read_mesh
 from acetadesk.surface.pipeline import FilterParameters, SurfaceFilter
 from acetadesk.surface.queries import ClosestPoints, RayCaster

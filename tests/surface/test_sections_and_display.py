@@ -26,7 +26,7 @@ def test_sphere_section_is_a_circle():
 
 
 def test_display_copy_reduces_a_large_mesh_in_place():
-    from acetadesk.surface.filter_job import display_copy
+    from acetadesk.tasks.filter_task import display_copy
 
     sphere = pv.Sphere(radius=20, theta_resolution=300, phi_resolution=300)
     small = display_copy(sphere, max_faces=20_000)
@@ -37,7 +37,7 @@ def test_display_copy_reduces_a_large_mesh_in_place():
 
 def test_display_copy_keeps_the_two_sides_of_a_thin_shell_apart():
     """Reducing a 0.8 mm shell for display must not fuse its outer and inner side (a pitted look)."""
-    from acetadesk.surface.filter_job import display_copy
+    from acetadesk.tasks.filter_task import display_copy
 
     outer = pv.Sphere(radius=20.0, theta_resolution=200, phi_resolution=200)
     inner = pv.Sphere(radius=19.2, theta_resolution=200, phi_resolution=200).flip_faces()
@@ -50,8 +50,8 @@ def test_display_copy_keeps_the_two_sides_of_a_thin_shell_apart():
 
 
 def test_model_arrays_hand_the_window_what_the_files_hold(tmp_path):
-    from acetadesk.surface.filter_job import read_model_arrays, write_model_arrays
     from acetadesk.surface.mesh import read_mesh, write_mesh
+    from acetadesk.tasks.filter_task import read_model_arrays, write_model_arrays
 
     shell = pv.Icosphere(radius=10.123456789, nsub=3).translate((100.1, -50.3, 700.7))
     surface = pv.Icosphere(radius=3.0, nsub=2)

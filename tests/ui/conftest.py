@@ -47,7 +47,7 @@ def _normal_collector_after_gui_tests():
 @pytest.fixture(scope="session")
 def phantom_dicom(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The project's synthetic fractured hemipelvis as a DICOM series, at 1.5 mm to keep tests fast."""
-    from acetadesk.phantom import PhantomSpec, write_phantom_case
+    from acetadesk.sample.phantom import PhantomSpec, write_phantom_case
 
     folder = tmp_path_factory.mktemp("phantom_dicom")
     return write_phantom_case(folder, PhantomSpec(spacing=PHANTOM_SPACING_MM))
@@ -195,7 +195,7 @@ def window(qtbot, screenshot_dir):
 @pytest.fixture
 def loaded(window, phantom_dicom):
     """The main window with the phantom loaded and thresholded at the sample's 250 HU."""
-    from acetadesk.phantom import SAMPLE_LOWER_HU
+    from acetadesk.sample.phantom import SAMPLE_LOWER_HU
     from acetadesk.segmentation.threshold import BONE_UPPER_HU
 
     c = window.c

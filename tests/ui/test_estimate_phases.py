@@ -1,13 +1,12 @@
 """The window's estimate in two phases: the shell's best-ranked pose first, then in the background its
 other poses (a faster one moves it on the bed) and the unfiltered segmentation.
 
-The real `PrintController` and `app_tasks` run; the child process is run inline and CuraEngine is
+The real `PrintController` and `tasks.print_tasks` run; the child process is run inline and CuraEngine is
 replaced by a fake (`tests/printing/fake_engine.py`) whose times make the third pose the fastest.
 """
 
 from __future__ import annotations
 
-import importlib
 import time
 from types import SimpleNamespace
 
@@ -21,9 +20,8 @@ from ..printing.fake_engine import FakeEngine
 pytestmark = [pytest.mark.gui]
 
 
-def _inline(target: str, task: Task | None = None, **kwargs):
-    module, name = target.split(":")
-    return getattr(importlib.import_module(module), name)(task=task or Task(), **kwargs)
+def _inline(target, task: Task | None = None, **kwargs):
+    return target(task=task or Task(), **kwargs)
 
 
 def _wait(qtbot, condition, timeout_s: float, what: str) -> None:

@@ -39,7 +39,7 @@ def test_the_command_line_keeps_the_automatic_collector():
     code = (
         "import gc, acetadesk.cli as cli\n"
         "cli.main(['--version'])\n"
-        "import acetadesk.headless\n"
+        "import acetadesk.tasks.headless\n"
         "assert gc.isenabled(), 'the CLI switched the collector off'\n"
         "print('enabled')\n"
     )

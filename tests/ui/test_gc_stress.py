@@ -52,7 +52,7 @@ def _allocate(stop: threading.Event) -> None:
 @pytest.fixture(scope="module")
 def coarse_dicom(tmp_path_factory: pytest.TempPathFactory):
     """The phantom as a small DICOM series (about 60 slices)."""
-    from acetadesk.phantom import PhantomSpec, write_phantom_case
+    from acetadesk.sample.phantom import PhantomSpec, write_phantom_case
 
     return write_phantom_case(tmp_path_factory.mktemp("coarse"), PhantomSpec(spacing=COARSE_SPACING_MM))
 

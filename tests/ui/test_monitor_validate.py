@@ -7,7 +7,7 @@ import pytest
 from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QPushButton
 
-from acetadesk.phantom import SAMPLE_SEED_MM, PhantomGeometry
+from acetadesk.sample.phantom import SAMPLE_SEED_MM, PhantomGeometry
 
 from .conftest import fast_filter_parameters
 from .test_window import write_job

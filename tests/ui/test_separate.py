@@ -15,7 +15,7 @@ from tests.ui.conftest import PHANTOM_SPACING_MM
 @pytest.fixture(scope="module")
 def separable_dicom(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The sample phantom at 1.5 mm with a 3 mm cartilage gap (a 2.5 mm gap closes at 1.5 mm voxels)."""
-    from acetadesk.phantom import PhantomGeometry, PhantomSpec, write_phantom_case
+    from acetadesk.sample.phantom import PhantomGeometry, PhantomSpec, write_phantom_case
 
     folder = tmp_path_factory.mktemp("separable_dicom")
     spec = PhantomSpec(spacing=PHANTOM_SPACING_MM, geometry=PhantomGeometry(head_radius=25.0))
@@ -24,7 +24,7 @@ def separable_dicom(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.mark.timeout(240)
 def test_separate_lists_the_removed_parts_takes_one_back_and_undoes(window, separable_dicom, monkeypatch):
-    import acetadesk.phantom as phantom
+    import acetadesk.sample.phantom as phantom
     from acetadesk.segmentation.threshold import BONE_UPPER_HU
 
     monkeypatch.setattr(phantom, "sample_case_dir", lambda task=None: separable_dicom)

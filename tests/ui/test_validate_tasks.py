@@ -17,7 +17,7 @@ MOTION = motion((0.2, 0.9, -0.3), 20.0, (-4.0, 6.0, 2.5))
 
 def test_a_ct_of_the_print_is_segmented_filtered_and_written_for_the_views(tmp_path):
     from acetadesk.imaging.files import write_volume_file
-    from acetadesk.ui.validate_tasks import load_printed_surface
+    from acetadesk.tasks.validate_tasks import load_printed_surface
 
     # a thick-walled cup, so that the coarse test parameters of the filter keep it
     ct = printed_ct(cup_shell(thickness_mm=3.0), spacing_mm=0.6, seed=1)
@@ -35,7 +35,7 @@ def test_a_ct_of_the_print_is_segmented_filtered_and_written_for_the_views(tmp_p
 
 
 def test_validate_in_tab_with_landmarks_loads_the_scan_and_writes_the_report(tmp_path):
-    from acetadesk.ui.validate_tasks import validate_in_tab
+    from acetadesk.tasks.validate_tasks import validate_in_tab
 
     plan = cup_shell()
     planned = tmp_path / "planned.stl"

@@ -15,7 +15,7 @@ from PySide6.QtGui import QMouseEvent
 from PySide6.QtWidgets import QApplication, QPushButton, QToolButton
 
 from acetadesk import case as case_mod
-from acetadesk.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM
+from acetadesk.sample.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM
 
 from .conftest import close_window, open_window
 
@@ -237,7 +237,7 @@ def test_a_crashed_session_is_offered_for_recovery(window, phantom_dicom, tmp_pa
 
 @pytest.mark.timeout(90)
 def test_the_sample_case_is_one_click_away(window, phantom_dicom, monkeypatch):
-    import acetadesk.phantom as phantom
+    import acetadesk.sample.phantom as phantom
 
     calls = []
     monkeypatch.setattr(phantom, "sample_case_dir", lambda task=None: calls.append(1) or phantom_dicom)
@@ -454,7 +454,7 @@ def test_dropping_a_dicom_folder_opens_it(window, phantom_dicom):
 
 @pytest.mark.timeout(90)
 def test_gui_sample_opens_the_window_on_the_sample_case(qtbot, phantom_dicom, monkeypatch):
-    import acetadesk.phantom as phantom
+    import acetadesk.sample.phantom as phantom
     from acetadesk.ui.app import open_main_window
 
     monkeypatch.setattr(phantom, "sample_case_dir", lambda task=None: phantom_dicom)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from PySide6.QtCore import QPoint, Qt
 
-from acetadesk.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, PhantomGeometry
+from acetadesk.sample.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, PhantomGeometry
 from acetadesk.segmentation.threshold import threshold_mask
 
 from .conftest import fast_filter_parameters

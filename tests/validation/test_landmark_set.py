@@ -141,7 +141,7 @@ def test_tab_tasks_import_without_qt():
                 if name.split(".")[0] in ("PySide6", "shiboken6", "pyvistaqt", "pyqtgraph"):
                     raise ImportError(name + " is blocked")
         sys.meta_path.insert(0, NoQt())
-        import acetadesk.ui.validate_tasks, acetadesk.validation.landmark_set
+        import acetadesk.tasks.validate_tasks, acetadesk.validation.landmark_set
         print("OK")
     """)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

@@ -13,7 +13,7 @@ import pytest
 
 from acetadesk.base.errors import SegmentationError
 from acetadesk.imaging.volume import Volume
-from acetadesk.phantom import PhantomGeometry, PhantomSpec, make_phantom, phantom_parts
+from acetadesk.sample.phantom import PhantomGeometry, PhantomSpec, make_phantom, phantom_parts
 from acetadesk.workspace import Workspace
 
 LOWER_HU = 250.0

@@ -7,7 +7,7 @@ landmarks" (optionally refined by ICP), or "Align automatically" (principal axes
 result: the paper's Table 2 numbers, pass/fail against a tolerance, the histogram, per-pair
 landmark residuals, the planned shell coloured by distance (with a colour bar) and the registered
 models overlaid, and the HTML report. Landmarks import from and export to JSON, Slicer .fcsv and
-.mrk.json. All work runs in a child process (`ui.validate_tasks`) with progress and cancel; the
+.mrk.json. All work runs in a child process (`tasks.validate_tasks`) with progress and cancel; the
 landmark pairs are `acetadesk.validation.landmark_set.LandmarkSet` (Qt-free).
 """
 
@@ -36,6 +36,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from acetadesk.tasks import validate_tasks
 from acetadesk.ui.widgets import button, group, note, row
 
 SUMMARY = (
@@ -49,7 +50,6 @@ SUMMARY = (
 )
 LANDMARK_FILTER = "Landmarks (*.json *.mrk.json *.fcsv);;All files (*)"
 EXPORT_FILTER = "Slicer markups (*.mrk.json);;Slicer fiducials (*.fcsv);;JSON points (*.json)"
-TASKS = "acetadesk.ui.validate_tasks"
 COLUMNS = ("#", "Planned shell (mm)", "Printed model (mm)", "Residual")
 
 
@@ -357,7 +357,7 @@ class ValidatePanel(QWidget):
             import pyvista as pv
 
             info = run_in_process(
-                f"{TASKS}:load_printed_surface", task, printed=printed, filter_parameters=params, out=out
+                validate_tasks.load_printed_surface, task, printed=printed, filter_parameters=params, out=out
             )
             return info, pv.read(info["surface"])  # read here, not on the UI thread
 
@@ -580,7 +580,7 @@ class ValidatePanel(QWidget):
 
             write_planned()  # a big shell's STL takes a moment: not on the UI thread
             res = run_in_process(
-                f"{TASKS}:validate_in_tab",
+                validate_tasks.validate_in_tab,
                 task,
                 planned=planned,
                 printed=printed,

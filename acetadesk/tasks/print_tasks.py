@@ -50,8 +50,8 @@ def place_model(
     """
     from acetadesk.printing.profiles import get_profile
     from acetadesk.printing.slicer import build_volume, load_mesh
-    from acetadesk.surface.filter_job import display_copy
     from acetadesk.surface.mesh import make_mesh, with_normals, write_mesh
+    from acetadesk.tasks.filter_task import display_copy
 
     profile = get_profile(profile_id)
     volume = build_volume(profile, profile.resolve())

@@ -30,7 +30,7 @@ QUICK_HALF_SIZE_MM = 25.0
 
 def quick_region() -> tuple[tuple[float, ...], tuple[float, float, float]]:
     """Crop box and seed of the quick self-test: a 50 mm cube around the cup floor, seeded in its cortex."""
-    from acetadesk.phantom import PhantomGeometry
+    from acetadesk.sample.phantom import PhantomGeometry
 
     g = PhantomGeometry()
     centre = g.cup_centre - 10.0 * g.cup_axis
@@ -45,7 +45,7 @@ def run_self_test(quick: bool | None = None) -> int:
     """Run every step; print what happened; return the exit status."""
     import os
 
-    from acetadesk.about import version_report
+    from acetadesk.tasks.about import version_report
 
     if quick is None:
         quick = os.environ.get(QUICK_ENV, "").strip().lower() == "quick"
@@ -57,14 +57,14 @@ def run_self_test(quick: bool | None = None) -> int:
             flush=True,
         )
     try:
-        from acetadesk.headless import SegmentationOptions, run_pipeline
         from acetadesk.imaging.load import load_ct
-        from acetadesk.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, sample_case_dir
         from acetadesk.printing.cura_resources import find_cura_resources
         from acetadesk.printing.engine import find_engine
         from acetadesk.printing.slicer import slice_model
+        from acetadesk.sample.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, sample_case_dir
         from acetadesk.surface.mesh import write_mesh
         from acetadesk.surface.pipeline import FilterParameters
+        from acetadesk.tasks.headless import SegmentationOptions, run_pipeline
 
         t = _step("sample case")
         volume = load_ct(sample_case_dir())

@@ -1,0 +1,1 @@
+"""The bundled sample case: a synthetic fractured right hemipelvis and its analytic truth."""

@@ -33,8 +33,8 @@ def _children_cpu() -> float:
 
 
 def _line(label: str, name: str, est: dict[str, Any], wall: float, cpu: float) -> str:
-    from acetadesk.printing.estimate import format_duration
-    from acetadesk.printing.estimate_copy import copy_note
+    from acetadesk.printing.slicing.estimate import format_duration
+    from acetadesk.printing.slicing.estimate_copy import copy_note
 
     sliced = [c for c in est.get("orientation_candidates") or [] if c.get("print_time_s") is not None]
     note = copy_note(est.get("sliced_copy")) or f"{est.get('triangles')} triangles (the model itself)"

@@ -32,9 +32,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from acetadesk.base.paths import shared_data_dir
-from acetadesk.printing import engine as engine_mod
-from acetadesk.printing.estimate import filament_grams, format_duration
-from acetadesk.printing.placement import (
+from acetadesk.printing.slicing import engine as engine_mod
+from acetadesk.printing.slicing.estimate import filament_grams, format_duration
+from acetadesk.printing.slicing.placement import (
     Orientation,
     find_cup,
     fit_by_turning,
@@ -42,8 +42,8 @@ from acetadesk.printing.placement import (
     place_on_plate,
     score_geometry,
 )
-from acetadesk.printing.profiles import get_profile, parse_assignments
-from acetadesk.printing.slicer import (
+from acetadesk.printing.slicing.profiles import get_profile, parse_assignments
+from acetadesk.printing.slicing.slicer import (
     OrientationReport,
     _support_geometry,
     better_pose,

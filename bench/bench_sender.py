@@ -22,10 +22,10 @@ import psutil
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from acetadesk.printing.connection import PrinterConnection, SenderSettings
 from acetadesk.printing.gcode import iter_job_lines
 from acetadesk.printing.gcode_check import check_print_file
 from acetadesk.printing.simulator import SimulatedUM2, SimulatorConfig
+from acetadesk.printing.usb.connection import PrinterConnection, SenderSettings
 
 
 def generate(path: Path, lines: int) -> Path:

@@ -22,8 +22,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from acetadesk.base.progress import Task
-from acetadesk.printing.profiles import get_profile
-from acetadesk.printing.slicer import load_mesh, slice_model
+from acetadesk.printing.slicing.profiles import get_profile
+from acetadesk.printing.slicing.slicer import load_mesh, slice_model
 
 
 def default_model(folder: Path) -> Path:

@@ -39,9 +39,9 @@ MESA_DIRNAME = "mesa"
 BUNDLE_DIRNAME = APP_NAME
 CONTENTS_DIRNAME = "_internal"
 ENGINE_DIRNAME = "engine"
-"""`<bundle>/_internal/engine/CuraEngine`: where `acetadesk.printing.engine.bundled_engine` looks."""
+"""`<bundle>/_internal/engine/CuraEngine`: where `acetadesk.printing.slicing.engine.bundled_engine` looks."""
 CURA_RESOURCES_REL = "resources/cura"
-"""Below `_internal/`: where `acetadesk.printing.cura_resources.candidate_dirs` looks in a bundle."""
+"""Below `_internal/`: where `acetadesk.printing.slicing.cura_resources.candidate_dirs` looks in a bundle."""
 
 
 def read_version(init: Path | None = None) -> str:

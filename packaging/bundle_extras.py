@@ -166,7 +166,7 @@ def add_cura_resources(dest: Path) -> Path:
     data folder); installed from the two pinned Debian packages if there is none.
     """
     sys.path.insert(0, str(cfg.ROOT))
-    from acetadesk.printing import cura_resources as cr
+    from acetadesk.printing.slicing import cura_resources as cr
 
     try:
         source = cr.find_cura_resources()

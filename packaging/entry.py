@@ -69,7 +69,7 @@ def import_check() -> int:
     names = ["acetadesk"] + [m.name for m in pkgutil.walk_packages(acetadesk.__path__, "acetadesk.")]
     failed = 0
     for name in names:
-        if name == "acetadesk.__main__":
+        if name.endswith(".__main__"):  # running it would start a program
             continue
         try:
             importlib.import_module(name)

@@ -35,6 +35,6 @@ if [ ! -f .venv/.installed ] || [ pyproject.toml -nt .venv/.installed ] || [ con
 fi
 
 # Cura's Ultimaker 2+ definitions and materials, without Cura itself (which would pull in Qt5).
-.venv/bin/python -m acetadesk.printing.cura_resources --install || \
+.venv/bin/python -m acetadesk.printing.slicing.cura_resources --install || \
   echo "setup: Cura definitions not installed; slicing will say how to get them"
 echo "setup: done (.venv/bin/acetadesk)"

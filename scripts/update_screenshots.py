@@ -296,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"no such CT: {args.ct}", file=sys.stderr)
         return 1
 
-    from acetadesk.printing import cura_resources
+    from acetadesk.printing.slicing import cura_resources
     from acetadesk.sample.phantom import sample_case_dir
 
     sample = None if args.ct is not None else sample_case_dir()  # the user's cached copy, made once

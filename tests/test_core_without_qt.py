@@ -20,8 +20,8 @@ BLOCKER = textwrap.dedent("""
     import acetadesk
     failed, imported = [], 0
     for info in pkgutil.walk_packages(acetadesk.__path__, "acetadesk."):
-        if info.name.startswith("acetadesk.ui") or info.name == "acetadesk.__main__":
-            continue  # the Qt layer; and __main__ would run the program
+        if info.name.startswith("acetadesk.ui") or info.name.endswith(".__main__"):
+            continue  # the Qt layer; and a __main__ would run its program
         try:
             __import__(info.name)
             imported += 1

@@ -92,9 +92,9 @@ jobs:
 
       - name: Cura definitions from the same release
         run: |
-          python -m acetadesk.printing.cura_resources --install --from "$env:CURA_RESOURCES_DIR"
+          python -m acetadesk.printing.slicing.cura_resources --install --from "$env:CURA_RESOURCES_DIR"
           if ($LASTEXITCODE -ne 0) { exit 1 }
-          python -m acetadesk.printing.cura_resources
+          python -m acetadesk.printing.slicing.cura_resources
 
       - name: Unpack Mesa (its x64 folder holds opengl32.dll)
         run: |

@@ -81,7 +81,7 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def _orientation(text: str):
-    from acetadesk.printing.placement import Orientation, rotation_from_euler_deg
+    from acetadesk.printing.slicing.placement import Orientation, rotation_from_euler_deg
 
     if text in ("auto", "asis", "paper"):
         return text
@@ -114,7 +114,7 @@ def _check_inputs(models: list[Path], profile, overrides: dict, flavor: str | No
     an unknown --set key) is then refused with exit status 2 and leaves no failed job in the print
     room; the meshes read are what gets sliced.
     """
-    from acetadesk.printing.slicer import load_mesh
+    from acetadesk.printing.slicing.slicer import load_mesh
 
     meshes = [load_mesh(m) for m in models]
     profile.resolve(overrides, flavor)
@@ -124,9 +124,9 @@ def _check_inputs(models: list[Path], profile, overrides: dict, flavor: str | No
 def cmd_estimate(args: argparse.Namespace) -> int:
     """``acetadesk estimate MODEL [MORE ...] [--json]``."""
     from acetadesk.base.progress import Task
-    from acetadesk.printing.estimate import EstimateCache, estimate_model, reduction_percent
     from acetadesk.printing.jobs import JobRecord
-    from acetadesk.printing.profiles import get_profile, parse_assignments
+    from acetadesk.printing.slicing.estimate import EstimateCache, estimate_model, reduction_percent
+    from acetadesk.printing.slicing.profiles import get_profile, parse_assignments
 
     not_negative("--price-per-kg", args.price_per_kg)
     profile = get_profile(args.profile)
@@ -181,7 +181,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
 
 def _print_estimate(e, first=None) -> None:
     """One model's estimate line, and how it compares with the first model's."""
-    from acetadesk.printing.estimate import format_duration, reduction_percent
+    from acetadesk.printing.slicing.estimate import format_duration, reduction_percent
 
     support = f", support {e.support_filament_mm / 1000:.2f} m" if e.support_filament_mm else ""
     print(
@@ -200,10 +200,10 @@ def _print_estimate(e, first=None) -> None:
 def cmd_slice(args: argparse.Namespace) -> int:
     """``acetadesk slice MODEL --out FILE.gcode [--flavor marlin|ultigcode] [--set KEY=VALUE ...]``."""
     from acetadesk.base.progress import Task
-    from acetadesk.printing.estimate import estimate_from_slice, format_duration
     from acetadesk.printing.jobs import JobRecord
-    from acetadesk.printing.profiles import get_profile, parse_assignments
-    from acetadesk.printing.slicer import slice_model
+    from acetadesk.printing.slicing.estimate import estimate_from_slice, format_duration
+    from acetadesk.printing.slicing.profiles import get_profile, parse_assignments
+    from acetadesk.printing.slicing.slicer import slice_model
 
     profile = get_profile(args.profile)
     overrides = parse_assignments(args.set)
@@ -255,11 +255,11 @@ def cmd_slice(args: argparse.Namespace) -> int:
 def cmd_print(args: argparse.Namespace) -> int:
     """``acetadesk print FILE.gcode --port PORT [--baud 250000]``: 0 only when every line was acknowledged."""
     from acetadesk.printing import simulator
-    from acetadesk.printing.connection import PrinterBusy, PrinterConnection, list_ports
-    from acetadesk.printing.estimate import format_duration
     from acetadesk.printing.gcode_check import check_print_file
     from acetadesk.printing.jobs import JobRecord, PrintJobRecorder
     from acetadesk.printing.sdcard import write_to_card
+    from acetadesk.printing.slicing.estimate import format_duration
+    from acetadesk.printing.usb.connection import PrinterBusy, PrinterConnection, list_ports
 
     simulator.register()  # --port um2sim://NAME: the simulated printer (for demos and tests)
     positive("--baud", args.baud)
@@ -371,7 +371,7 @@ def _remove_own_work(*folders: Path) -> None:
     import shutil
     import tempfile
 
-    from acetadesk.printing.slicer import work_prefix
+    from acetadesk.printing.slicing.slicer import work_prefix
 
     for folder in (*folders, Path(tempfile.gettempdir())):
         for kind in ("orient", "slice", "estimate"):

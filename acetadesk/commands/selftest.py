@@ -58,9 +58,9 @@ def run_self_test(quick: bool | None = None) -> int:
         )
     try:
         from acetadesk.imaging.load import load_ct
-        from acetadesk.printing.cura_resources import find_cura_resources
-        from acetadesk.printing.engine import find_engine
-        from acetadesk.printing.slicer import slice_model
+        from acetadesk.printing.slicing.cura_resources import find_cura_resources
+        from acetadesk.printing.slicing.engine import find_engine
+        from acetadesk.printing.slicing.slicer import slice_model
         from acetadesk.sample.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, sample_case_dir
         from acetadesk.surface.mesh import write_mesh
         from acetadesk.surface.pipeline import FilterParameters

@@ -33,7 +33,7 @@ def versions() -> dict[str, str]:
     for name in ("numpy", "pyvista", "pydicom", "trimesh"):
         out[name] = _dist_version(name)
     try:
-        from acetadesk.printing.engine import engine_version
+        from acetadesk.printing.slicing.engine import engine_version
 
         out["CuraEngine"] = engine_version()
     except Exception as exc:  # the engine is optional for the report

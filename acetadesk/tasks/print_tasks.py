@@ -48,8 +48,8 @@ def place_model(
     Returns the build volume, the model's size, whether it fits and, if not, the refusal text. A model
     that does not fit is shown anyway, centred, so that the user sees by how much.
     """
-    from acetadesk.printing.profiles import get_profile
-    from acetadesk.printing.slicer import build_volume, load_mesh
+    from acetadesk.printing.slicing.profiles import get_profile
+    from acetadesk.printing.slicing.slicer import build_volume, load_mesh
     from acetadesk.surface.mesh import make_mesh, with_normals, write_mesh
     from acetadesk.tasks.filter_task import display_copy
 
@@ -97,11 +97,11 @@ def estimate_case(
     without `place` (the unfiltered comparison, run after the shell) nothing is placed. A big model
     is estimated on a decimated copy (`printing.estimate_copy`); a copy's G-code is never kept.
     """
-    from acetadesk.printing.estimate import EstimateCache, estimate_model
-    from acetadesk.printing.estimate_copy import estimate_copy
-    from acetadesk.printing.placement import ModelTooLarge
-    from acetadesk.printing.profiles import get_profile
-    from acetadesk.printing.slicer import load_mesh
+    from acetadesk.printing.slicing.estimate import EstimateCache, estimate_model
+    from acetadesk.printing.slicing.estimate_copy import estimate_copy
+    from acetadesk.printing.slicing.placement import ModelTooLarge
+    from acetadesk.printing.slicing.profiles import get_profile
+    from acetadesk.printing.slicing.slicer import load_mesh
 
     profile = get_profile(profile_id)
     out = Path(out_dir)
@@ -166,10 +166,10 @@ def refine_pose(
     The known pose is not sliced again. Returns the refined estimate, whether its pose differs from
     the known one (``changed``) and then the new placement on the bed (else None).
     """
-    from acetadesk.printing.estimate import EstimateCache, estimate_model
-    from acetadesk.printing.estimate_copy import estimate_copy
-    from acetadesk.printing.profiles import get_profile
-    from acetadesk.printing.slicer import load_mesh
+    from acetadesk.printing.slicing.estimate import EstimateCache, estimate_model
+    from acetadesk.printing.slicing.estimate_copy import estimate_copy
+    from acetadesk.printing.slicing.profiles import get_profile
+    from acetadesk.printing.slicing.slicer import load_mesh
 
     profile = get_profile(profile_id)
     out = Path(out_dir)
@@ -207,9 +207,9 @@ def slice_for_print(
     task: Task, model: str, out: str, profile_id: str | None, flavor: str, rotation: list | None
 ) -> dict[str, Any]:
     """Slice the model for printing in the chosen orientation and flavour; returns the figures."""
-    from acetadesk.printing.placement import Orientation
-    from acetadesk.printing.profiles import get_profile
-    from acetadesk.printing.slicer import slice_model
+    from acetadesk.printing.slicing.placement import Orientation
+    from acetadesk.printing.slicing.profiles import get_profile
+    from acetadesk.printing.slicing.slicer import slice_model
 
     if flavor not in ("marlin", "ultigcode"):
         raise PrintingError(f"unknown G-code flavour {flavor!r}; use marlin (USB) or ultigcode (SD card)")

@@ -208,7 +208,7 @@ class PrintController(QObject):
             if self.refusals:
                 self.failed.emit("Estimate", " ".join(self.refusals.values()), "")
             else:
-                from acetadesk.printing.estimate_copy import copy_note
+                from acetadesk.printing.slicing.estimate_copy import copy_note
 
                 note = self.estimates.get("shell", {}).get("sliced_copy")
                 self.status.emit(
@@ -234,7 +234,7 @@ class PrintController(QObject):
         """The shell's next poses in the background (the first one's slice is reused); a faster one
         replaces the estimate and the placement. A slice made before keeps the pose known then."""
         from acetadesk.base.processes import run_in_process
-        from acetadesk.printing.estimate import format_duration
+        from acetadesk.printing.slicing.estimate import format_duration
 
         round_ = self._estimate_round
         known = dict(self.estimates["shell"])
@@ -336,7 +336,7 @@ class PrintController(QObject):
 
     def reduction_percent(self) -> float | None:
         """How much less time the shell takes than the unfiltered segmentation."""
-        from acetadesk.printing.estimate import reduction_percent
+        from acetadesk.printing.slicing.estimate import reduction_percent
 
         if "shell" in self.estimates and "segmentation" in self.estimates:
             return reduction_percent(
@@ -481,13 +481,13 @@ class PrintController(QObject):
 
     def ports(self) -> list[tuple[str, str]]:
         """(device, description) of the serial ports, likely printers first."""
-        from acetadesk.printing.connection import list_ports
+        from acetadesk.printing.usb.connection import list_ports
 
         return [(p.device, p.description) for p in list_ports()]
 
     def connect_printer(self, port: str, settings=None) -> None:
         """Open the port (the board resets), handshake, and follow the printer's events."""
-        from acetadesk.printing.connection import PrinterConnection
+        from acetadesk.printing.usb.connection import PrinterConnection
 
         if self.printing:  # closing the port would cancel the print and block while it parks
             self.failed.emit(

@@ -79,7 +79,7 @@ def test_iss_sources_exist_in_the_built_bundle(bundle) -> None:
 
 def test_iss_sources_come_from_files_the_build_copies(cfg) -> None:
     """Without a bundle: each installer source maps to what the build copies into that place."""
-    from acetadesk.printing import cura_resources
+    from acetadesk.printing.slicing import cura_resources
 
     origins = {
         "acetadesk": PACKAGING / "entry.py",
@@ -107,7 +107,7 @@ def test_iss_sources_come_from_files_the_build_copies(cfg) -> None:
 
 def test_bundle_layout_constants_match_the_finders(cfg) -> None:
     """The folders the build fills are the ones the program searches inside a bundle."""
-    from acetadesk.printing import engine
+    from acetadesk.printing.slicing import engine
 
     assert cfg.ENGINE_DIRNAME == engine.BUNDLE_ENGINE_DIR
     assert cfg.CURA_RESOURCES_REL == "resources/cura"  # acetadesk.base.paths.resources_dir() / "cura"

@@ -30,7 +30,7 @@ def fake_bundle(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
 
 @pytest.mark.skipif(sys.platform == "win32", reason="shell-script stand-in for the engine")
 def test_bundled_engine_comes_before_path(fake_bundle: Path) -> None:
-    from acetadesk.printing import engine
+    from acetadesk.printing.slicing import engine
 
     assert engine.bundled_engine() == fake_bundle / "engine" / "CuraEngine"
     assert engine.find_engine() == fake_bundle / "engine" / "CuraEngine"
@@ -38,7 +38,7 @@ def test_bundled_engine_comes_before_path(fake_bundle: Path) -> None:
 
 @pytest.mark.skipif(sys.platform == "win32", reason="shell-script stand-in for the engine")
 def test_an_explicit_engine_still_wins(fake_bundle: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from acetadesk.printing import engine
+    from acetadesk.printing.slicing import engine
 
     other = fake_bundle / "other"
     other.write_text("#!/bin/sh\n")
@@ -48,14 +48,14 @@ def test_an_explicit_engine_still_wins(fake_bundle: Path, monkeypatch: pytest.Mo
 
 
 def test_no_bundle_no_bundled_engine(monkeypatch: pytest.MonkeyPatch) -> None:
-    from acetadesk.printing import engine
+    from acetadesk.printing.slicing import engine
 
     monkeypatch.delattr(sys, "_MEIPASS", raising=False)
     assert engine.bundled_engine() is None
 
 
 def test_bundle_cura_resources_are_searched(fake_bundle: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from acetadesk.printing import cura_resources
+    from acetadesk.printing.slicing import cura_resources
 
     monkeypatch.delenv("ACETADESK_CURA_RESOURCES", raising=False)
     assert fake_bundle / "resources" / "cura" in cura_resources.candidate_dirs()

@@ -15,7 +15,7 @@ from acetadesk.base.errors import PrintingError
 @pytest.fixture(scope="session")
 def cura_resources() -> Path:
     """Cura's definitions (installed by scripts/setup.sh), or skip."""
-    from acetadesk.printing.cura_resources import find_cura_resources
+    from acetadesk.printing.slicing.cura_resources import find_cura_resources
 
     try:
         return find_cura_resources()
@@ -26,7 +26,7 @@ def cura_resources() -> Path:
 @pytest.fixture(scope="session")
 def engine(cura_resources: Path) -> Path:
     """The CuraEngine executable, or skip."""
-    from acetadesk.printing.engine import find_engine
+    from acetadesk.printing.slicing.engine import find_engine
 
     try:
         return find_engine()
@@ -37,7 +37,7 @@ def engine(cura_resources: Path) -> Path:
 @pytest.fixture(scope="session")
 def paper_profile(cura_resources: Path):
     """The shipped 'Ultimaker 2+ (paper settings)' profile."""
-    from acetadesk.printing.profiles import get_profile
+    from acetadesk.printing.slicing.profiles import get_profile
 
     return get_profile("ultimaker2_plus_paper")
 

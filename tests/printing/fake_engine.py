@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from acetadesk.printing.slicer import SliceResult
+from acetadesk.printing.slicing.slicer import SliceResult
 
 
 class FakeEngine:

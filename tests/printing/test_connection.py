@@ -9,16 +9,16 @@ from pathlib import Path
 import pytest
 import serial
 
-from acetadesk.printing.connection import (
+from acetadesk.printing.gcode import GcodeError, checksum, frame, iter_job_lines
+from acetadesk.printing.jobs import JobRecord, PrintJobRecorder
+from acetadesk.printing.simulator import SimulatedUM2, SimulatorConfig
+from acetadesk.printing.usb.connection import (
     PrinterConnection,
     PrinterConnectionError,
     SenderSettings,
     classify_line,
     parse_temperatures,
 )
-from acetadesk.printing.gcode import GcodeError, checksum, frame, iter_job_lines
-from acetadesk.printing.jobs import JobRecord, PrintJobRecorder
-from acetadesk.printing.simulator import SimulatedUM2, SimulatorConfig
 
 FAST = {"time_scale": 0.001, "reset_time_s": 0.05}
 

@@ -6,8 +6,9 @@ import math
 
 import pytest
 
-from acetadesk.printing.cura_settings import DefinitionTree, Formula, SettingsError
-from acetadesk.printing.profiles import parse_assignments
+from acetadesk.printing.slicing.cura_definitions import DefinitionTree
+from acetadesk.printing.slicing.cura_formula import Formula, SettingsError
+from acetadesk.printing.slicing.profiles import parse_assignments
 
 LW = 0.4  # the shipped profile's line width (the nozzle's); Cura's UM2+ quality would give 0.35
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from acetadesk.printing.estimate import EstimateCache, estimate_model, model_digest
+from acetadesk.printing.slicing.estimate import EstimateCache, estimate_model, model_digest
 
 from .conftest import box
 

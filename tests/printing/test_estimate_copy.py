@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from acetadesk.printing import estimate_copy as estimate_copy_mod
-from acetadesk.printing import slicer
-from acetadesk.printing.estimate import EstimateCache, estimate_model, model_digest
-from acetadesk.printing.estimate_copy import copy_note, deviation_mm, estimate_copy
+from acetadesk.printing.slicing import estimate_copy as estimate_copy_mod
+from acetadesk.printing.slicing import slicer
+from acetadesk.printing.slicing.estimate import EstimateCache, estimate_model, model_digest
+from acetadesk.printing.slicing.estimate_copy import copy_note, deviation_mm, estimate_copy
 
 from .conftest import box
 from .fake_engine import FakeEngine

@@ -70,7 +70,7 @@ def test_comments_after_the_end_mark_are_fine_and_ultigcode_goes_to_the_card(tmp
 
 
 def test_a_slice_of_curaengine_passes(engine, small_box_stl, tmp_path):
-    from acetadesk.printing.slicer import slice_model
+    from acetadesk.printing.slicing.slicer import slice_model
 
     result = slice_model(small_box_stl, tmp_path / "box.gcode", orientation="asis")
     checked = check_print_file(result.gcode_path)

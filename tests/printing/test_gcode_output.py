@@ -16,9 +16,9 @@ from acetadesk.base.errors import Cancelled
 from acetadesk.base.files_atomic import TEMP_PREFIX, atomic_write
 from acetadesk.base.progress import CancelToken, Task
 from acetadesk.cli import main
-from acetadesk.printing import engine as engine_mod
 from acetadesk.printing.gcode import summarize
-from acetadesk.printing.slicer import slice_model
+from acetadesk.printing.slicing import engine as engine_mod
+from acetadesk.printing.slicing.slicer import slice_model
 
 from .conftest import box
 from .test_jobs_cli import _job_ids

@@ -22,10 +22,11 @@ from pathlib import Path
 import pytest
 
 from acetadesk.cli import main
-from acetadesk.printing.connection import PrinterConnection
 from acetadesk.printing.gcode_check import IncompleteJob
 from acetadesk.printing.jobs import JobRecord, PrintJobRecorder
-from acetadesk.printing.simulator import SimulatedUM2, SimulatorConfig, serve_tcp
+from acetadesk.printing.simulator import SimulatedUM2, SimulatorConfig
+from acetadesk.printing.simulator.serving import serve_tcp
+from acetadesk.printing.usb.connection import PrinterConnection
 
 from .test_connection import FAST, settings, write_job
 
@@ -407,7 +408,7 @@ def test_a_stop_a_library_swallows_is_still_not_a_finished_slice(
     """The signal's `KeyboardInterrupt` may land in code that catches ``BaseException``: trimesh's
     ``graph.connected_components`` then tries its next graph engine, which is where a SIGTERM sent
     during the orientation trials was seen to vanish. The slice must still stop, not succeed."""
-    from acetadesk.printing import slicer
+    from acetadesk.printing.slicing import slicer
 
     out_dir, tmpdir = tmp_path / "out", tmp_path / "tmp"
     out_dir.mkdir()

@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from acetadesk.cli import main
-from acetadesk.printing.connection import SAFE_STOP_COMMANDS
 from acetadesk.printing.gcode import dos_name, iter_job_lines, sanitize_command, summarize
 from acetadesk.printing.jobs import JobRecord, JobRecordError
 from acetadesk.printing.sdcard import SDCardError, write_to_card
 from acetadesk.printing.simulator import SimulatedUM2, SimulatorConfig
+from acetadesk.printing.usb.connection import SAFE_STOP_COMMANDS
 
 from .conftest import box, open_shell_box
 from .test_connection import write_job

@@ -15,7 +15,7 @@ import pyvista as pv
 
 from acetadesk.base.errors import MeshError
 from acetadesk.cli import main
-from acetadesk.printing.slicer import load_mesh
+from acetadesk.printing.slicing.slicer import load_mesh
 from acetadesk.surface.mesh_files import STL_RECORD
 
 from .conftest import box

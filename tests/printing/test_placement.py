@@ -9,8 +9,8 @@ import manifold3d
 import numpy as np
 import pytest
 
-from acetadesk.printing import profiles as profiles_mod
-from acetadesk.printing.placement import (
+from acetadesk.printing.slicing import profiles as profiles_mod
+from acetadesk.printing.slicing.placement import (
     PAPER_POSE_LABEL,
     Orientation,
     find_cup,
@@ -19,7 +19,7 @@ from acetadesk.printing.placement import (
     score_geometry,
     wing_axis,
 )
-from acetadesk.printing.slicer import build_volume, rank_orientations, slice_model
+from acetadesk.printing.slicing.slicer import build_volume, rank_orientations, slice_model
 
 from .conftest import box, to_trimesh
 

@@ -10,9 +10,9 @@ import re
 
 import pytest
 
-from acetadesk.printing.connection import SenderSettings
 from acetadesk.printing.gcode import JobLine
-from acetadesk.printing.head_moves import (
+from acetadesk.printing.usb.connection import SenderSettings
+from acetadesk.printing.usb.head_moves import (
     SAFE_STOP_COMMANDS,
     ModalState,
     ParkedHead,
@@ -20,9 +20,9 @@ from acetadesk.printing.head_moves import (
     park_moves,
     resume_moves,
 )
-from acetadesk.printing.job_progress import JobClock, JobProgress
-from acetadesk.printing.marlin import LineKind, classify_line, parse_position
-from acetadesk.printing.protocol import SAFE_STOP_BYTES, PrinterBusy, PrinterProtocol, PrinterState
+from acetadesk.printing.usb.job_progress import JobClock, JobProgress
+from acetadesk.printing.usb.marlin import LineKind, classify_line, parse_position
+from acetadesk.printing.usb.protocol import SAFE_STOP_BYTES, PrinterBusy, PrinterProtocol, PrinterState
 
 FRAME = re.compile(r"N(\d+) (.*)\*(\d+)$")
 

@@ -14,10 +14,10 @@ import trimesh
 
 from acetadesk.base.errors import Cancelled
 from acetadesk.base.progress import CancelToken, Task
-from acetadesk.printing import engine as engine_mod
 from acetadesk.printing.gcode import feature_extrusion_mm, summarize
-from acetadesk.printing.placement import ModelTooLarge, Orientation, rotation_from_euler_deg
-from acetadesk.printing.slicer import slice_model
+from acetadesk.printing.slicing import engine as engine_mod
+from acetadesk.printing.slicing.placement import ModelTooLarge, Orientation, rotation_from_euler_deg
+from acetadesk.printing.slicing.slicer import slice_model
 
 from .conftest import box, mushroom, open_shell_box
 
@@ -269,7 +269,7 @@ def test_auto_orientation_keeps_the_faster_pose_and_reports_both(engine, paper_p
 ORPHAN_SCRIPT = """
 import sys
 from pathlib import Path
-from acetadesk.printing.engine import run_engine
+from acetadesk.printing.slicing.engine import run_engine
 run_engine(Path(sys.argv[1]), [])
 """
 

@@ -13,7 +13,7 @@ from types import SimpleNamespace
 import pytest
 
 from acetadesk.base.progress import Task
-from acetadesk.printing import slicer
+from acetadesk.printing.slicing import slicer
 
 from ..printing.fake_engine import FakeEngine
 

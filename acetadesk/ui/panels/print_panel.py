@@ -28,7 +28,7 @@ ROWS = ("Print time", "Filament", "Weight", "Material cost", "Layers")
 
 
 def _duration(seconds: float) -> str:
-    from acetadesk.printing.estimate import format_duration
+    from acetadesk.printing.slicing.estimate import format_duration
 
     return format_duration(seconds)
 
@@ -229,7 +229,7 @@ class PrintPanel(QWidget):
         self._note_text()
 
     def _note_text(self) -> None:
-        from acetadesk.printing.estimate_copy import copy_note
+        from acetadesk.printing.slicing.estimate_copy import copy_note
 
         parts = []
         note = copy_note(self.p.estimates.get("shell", {}).get("sliced_copy"))

@@ -24,10 +24,10 @@ import trimesh
 from acetadesk.base.errors import MeshError, PrintingError
 from acetadesk.base.files_atomic import atomic_output
 from acetadesk.base.progress import Task
-from acetadesk.printing import engine as engine_mod
-from acetadesk.printing.cura_settings import ResolvedSettings
 from acetadesk.printing.gcode import feature_extrusion_mm, summarize
-from acetadesk.printing.placement import (
+from acetadesk.printing.slicing import engine as engine_mod
+from acetadesk.printing.slicing.cura_resolver import ResolvedSettings
+from acetadesk.printing.slicing.placement import (
     CUP_CLEAN_MM2,
     BuildVolume,
     Cup,
@@ -41,7 +41,7 @@ from acetadesk.printing.placement import (
     place_on_plate,
     score_geometry,
 )
-from acetadesk.printing.profiles import PrinterProfile, get_profile
+from acetadesk.printing.slicing.profiles import PrinterProfile, get_profile
 from acetadesk.surface.mesh_files import READ_SUFFIXES, check_model_geometry, read_model_trimesh
 
 log = logging.getLogger(__name__)

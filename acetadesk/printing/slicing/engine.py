@@ -27,7 +27,7 @@ from pathlib import Path
 from acetadesk.base.errors import PrintingError
 from acetadesk.base.files_atomic import atomic_output
 from acetadesk.base.progress import Task
-from acetadesk.printing.cura_settings import ResolvedSettings, engine_string
+from acetadesk.printing.slicing.cura_resolver import ResolvedSettings, engine_string
 
 log = logging.getLogger(__name__)
 
@@ -100,7 +100,7 @@ def find_engine(explicit: str | os.PathLike[str] | None = None) -> Path:
             return path
         raise EngineMissing(f"{ENGINE_ENV}={env} is not an executable; fix or unset it. {HOW_TO_GET}")
     try:
-        from acetadesk.printing.profiles import load_preferences
+        from acetadesk.printing.slicing.profiles import load_preferences
 
         preferred = load_preferences().curaengine_path
     except PrintingError:

@@ -9,7 +9,7 @@ from typing import Any
 
 from acetadesk.base.errors import PrintingError
 from acetadesk.printing.gcode import frame, reset_line_numbers
-from acetadesk.printing.marlin import FirmwareInfo, LineKind, classify_line, parse_firmware
+from acetadesk.printing.usb.marlin import FirmwareInfo, LineKind, classify_line, parse_firmware
 
 START_QUIET_S = 0.3
 """After ``start`` the firmware prints a few more lines; they pass during this quiet time."""

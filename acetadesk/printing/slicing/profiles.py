@@ -19,19 +19,21 @@ from typing import Any
 
 from acetadesk.base.errors import PrintingError
 from acetadesk.base.paths import resources_dir, user_config_dir
-from acetadesk.printing.cura_resources import find_cura_resources
-from acetadesk.printing.cura_settings import (
+from acetadesk.printing.slicing.cura_definitions import (
     DefinitionTree,
     Material,
-    ResolvedSettings,
-    SettingResolver,
-    SettingsError,
     convert_value,
-    expand_gcode_tokens,
     read_inst_cfg,
     read_material,
+)
+from acetadesk.printing.slicing.cura_formula import SettingsError
+from acetadesk.printing.slicing.cura_resolver import (
+    ResolvedSettings,
+    SettingResolver,
+    expand_gcode_tokens,
     unknown_setting_message,
 )
+from acetadesk.printing.slicing.cura_resources import find_cura_resources
 
 DEFAULT_PROFILE_ID = "ultimaker2_plus_paper"
 PROFILE_SCHEMA = 1
@@ -401,7 +403,7 @@ def resolve_profile(
         if not path.is_file():
             raise ProfileError(
                 f"profile {profile.id}: {rel} is not in {resources}; reinstall Cura's "
-                "definitions (python -m acetadesk.printing.cura_resources --install --force)"
+                "definitions (python -m acetadesk.printing.slicing.cura_resources --install --force)"
             )
         return read_inst_cfg(path)
 

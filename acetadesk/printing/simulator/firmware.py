@@ -1,5 +1,9 @@
 """A simulated Ultimaker 2+ (Ultimaker2Marlin) on the far end of a serial line, for tests and benches.
 
+Long because: one state machine (receive buffer, command buffer, planner, heaters, SD card) and its
+command table (a ``_gcode_<CMD>`` method per command, as OctoPrint's virtual printer has), which
+reads and changes that state everywhere; split in two, each half would reach into the other's privates.
+
 It behaves as the firmware does where a host can get it wrong:
 
 - a 128-byte receive buffer that silently drops bytes when full, filled at the line's baud rate;
@@ -20,151 +24,31 @@ or TCP port: ``python -m acetadesk.printing.simulator --pty`` / ``--tcp 5555``.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import itertools
 import math
-import os
 import re
-import socket
-import sys
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import ClassVar, NamedTuple
-from urllib.parse import parse_qs, urlsplit
+from typing import ClassVar
 
-import serial
-from serial.serialutil import PortNotOpenError, SerialBase, SerialException
+from serial.serialutil import SerialException
 
-FIRMWARE_IDENTITY = (
-    "FIRMWARE_NAME:Marlin Ultimaker2; Sprinter/grbl mashup for gen6 "
-    "FIRMWARE_URL:https://github.com/Ultimaker/Ultimaker2Marlin PROTOCOL_VERSION:1.0 "
-    "MACHINE_TYPE:Ultimaker2+ (simulated) EXTRUDER_COUNT:1"
+from acetadesk.printing.simulator.config import (
+    FIRMWARE_IDENTITY,
+    MAX_CMD_SIZE,
+    Executed,
+    SimulatorConfig,
+    _Chunk,
+    _Command,
+    _Heat,
+    _Heater,
+    _Move,
+    _Upload,
+    _Wait,
 )
-MAX_CMD_SIZE = 96
-
-
-@dataclass
-class SimulatorConfig:
-    """How the simulated printer behaves; the fault sets hold line numbers (the ``N`` of a line)."""
-
-    rx_buffer_bytes: int = 128
-    command_buffer: int = 4
-    planner_blocks: int = 16
-    baudrate: int = 250000
-    reply_latency_s: float = 0.0
-    """Added before every reply reaches the host (USB and firmware turn-around)."""
-    time_scale: float = 1.0
-    """Real seconds per simulated second for moves, homing, heating, dwell and the reset."""
-    move_time_s: float | None = None
-    """Fixed duration of every move; None computes it from distance and feed rate."""
-    home_time_s: float = 6.0
-    hotend_rate_c_s: float = 4.0
-    bed_rate_c_s: float = 0.6
-    ambient_c: float = 21.0
-    reset_time_s: float = 1.8
-    checksum_errors: set[int] = field(default_factory=set)
-    checksum_error_line: str = "Error:checksum mismatch, Last Line: {last}"
-    """How the firmware words a bad checksum (``{last}``: the last good line); families differ."""
-    corrupt_always: set[int] = field(default_factory=set)
-    """Lines whose checksum fails every time (a link that cannot carry them)."""
-    lost_oks: set[int] = field(default_factory=set)
-    disconnect_at: int | None = None
-    reconnectable: bool = False
-    """After ``disconnect_at`` the port can be opened again (a cable pulled and plugged back)."""
-    firmware_error_at: int | None = None
-    firmware_error_lines: tuple[str, ...] = (
-        "Error:0",
-        ": Extruder switched off. MINTEMP triggered !",
-        "Error:Printer halted. kill() called!",
-    )
-    reset_at: int | None = None
-    sd_files: dict[str, list[str]] = field(default_factory=dict)
-    record_executed: bool = True
-    """Keep every executed command in `executed` (off for million-line benches: count and digest only)."""
-
-
-class Executed(NamedTuple):
-    """A command the firmware carried out: its line number (None: unnumbered or from the card)."""
-
-    number: int | None
-    command: str
-
-
-@dataclass
-class _Chunk:
-    """Bytes on the wire, arriving at ``at`` (monotonic seconds)."""
-
-    at: float
-    data: bytes
-
-
-@dataclass(frozen=True)
-class _Command:
-    n: int | None
-    text: str
-    args: dict[str, float]
-    from_sd: bool
-
-
-@dataclass
-class _Move:
-    """A move waiting for room in the planner (acknowledged when queued)."""
-
-    n: int | None
-    duration_s: float
-    from_sd: bool
-
-
-@dataclass
-class _Wait:
-    """A command that waits for the planner to empty, then ``duration_s`` more (G28, G4, M400)."""
-
-    n: int | None
-    duration_s: float
-    until: float | None
-    from_sd: bool
-
-
-@dataclass
-class _Heat:
-    """M109/M190: waiting for a heater, with a status line every simulated second."""
-
-    n: int | None
-    which: str
-    last_report: float
-    from_sd: bool
-
-
-@dataclass
-class _Upload:
-    """A file being written to the card (M28 ... M29)."""
-
-    name: str
-    lines: list[str]
-
-
-@dataclass
-class _Heater:
-    current: float
-    target: float = 0.0
-    rate: float = 1.0
-    at: float = 0.0
-    ambient: float = 21.0
-
-    def update(self, now_sim: float) -> float:
-        dt = max(0.0, now_sim - self.at)
-        self.at = now_sim
-        goal = max(self.target, self.ambient)
-        step = self.rate * dt
-        if self.current < goal:
-            self.current = min(goal, self.current + step)
-        else:
-            self.current = max(goal, self.current - step)
-        return self.current
 
 
 class SimulatedUM2:
@@ -631,10 +515,6 @@ class SimulatedUM2:
     def _gcode_accept(self, c: _Command) -> None:  # understood, nothing to simulate
         self._done(c)
 
-    def _done(self, c: _Command) -> None:
-        if not c.from_sd:
-            self._ok(c.n)
-
     _HANDLERS: ClassVar[dict[str, Callable[[SimulatedUM2, _Command], None]]] = {
         "G0": _gcode_move,
         "G1": _gcode_move,
@@ -666,6 +546,10 @@ class SimulatedUM2:
         **dict.fromkeys(("M106", "M107", "M117", "G21", "M18", "M42", "M280", "M999", "T0"), _gcode_accept),
     }
     """What the firmware does with each command it knows; others are answered 'Unknown command'."""
+
+    def _done(self, c: _Command) -> None:
+        if not c.from_sd:
+            self._ok(c.n)
 
     def _ok_temp(self, n: int | None, line: str) -> None:
         if n is not None and n in self.config.lost_oks and n not in self._injected_lost:
@@ -761,198 +645,3 @@ class SimulatedUM2:
     def job_commands(self) -> list[str]:
         """The commands executed that carried a line number (what the host sent and the printer ran)."""
         return [cmd for n, cmd in self.executed if n is not None]
-
-
-class SimSerial(SerialBase):
-    """pyserial's side of the simulator: ``serial.serial_for_url('um2sim://NAME?option=value')``.
-
-    Options (for a printer made from the URL): ``time_scale``, ``latency_ms``, ``move_ms``,
-    ``checksum_errors``, ``lost_oks`` (comma-separated line numbers), ``disconnect_at``,
-    ``firmware_error_at``, ``reset_at``.
-    """
-
-    BAUDRATES = (115200, 250000)
-
-    def __init__(self, *args, **kwargs) -> None:
-        self.sim: SimulatedUM2 | None = None
-        super().__init__(*args, **kwargs)
-
-    def open(self) -> None:
-        if self.is_open:  # type: ignore[has-type]  # pyserial sets it in SerialBase.__init__
-            raise SerialException("port already open")
-        if self._port is None:
-            raise SerialException("port must be configured first")
-        self.sim = _printer_for_url(self._port)
-        self.sim.attach()
-        self.is_open = True
-
-    def close(self) -> None:
-        if self.is_open and self.sim is not None:
-            self.sim.detach()
-        self.is_open = False
-
-    def _reconfigure_port(self) -> None:
-        pass
-
-    @property
-    def in_waiting(self) -> int:
-        if not self.is_open or self.sim is None:
-            raise PortNotOpenError()
-        return self.sim.host_in_waiting()
-
-    def read(self, size: int = 1) -> bytes:
-        if not self.is_open or self.sim is None:
-            raise PortNotOpenError()
-        return self.sim.host_read(size, self._timeout)
-
-    def write(self, data: bytes) -> int:
-        if not self.is_open or self.sim is None:
-            raise PortNotOpenError()
-        self.sim.host_write(bytes(data))
-        return len(data)
-
-    def reset_input_buffer(self) -> None:
-        if self.sim is not None:
-            self.sim.clear_replies()
-
-    def reset_output_buffer(self) -> None:
-        pass
-
-
-def _ints(values: list[str]) -> set[int]:
-    return {int(v) for part in values for v in part.split(",") if v.strip()}
-
-
-def _printer_for_url(url: str) -> SimulatedUM2:
-    parts = urlsplit(url)
-    if parts.scheme != "um2sim":
-        raise SerialException(f"expected um2sim://NAME, got {url!r}")
-    name = parts.netloc or parts.path.strip("/") or "default"
-    if name in SimulatedUM2.registry and not parts.query:
-        return SimulatedUM2.registry[name]
-    q = parse_qs(parts.query)
-    cfg = SimulatorConfig()
-    if "time_scale" in q:
-        cfg.time_scale = float(q["time_scale"][0])
-    if "latency_ms" in q:
-        cfg.reply_latency_s = float(q["latency_ms"][0]) / 1000.0
-    if "move_ms" in q:
-        cfg.move_time_s = float(q["move_ms"][0]) / 1000.0
-    cfg.checksum_errors = _ints(q.get("checksum_errors", []))
-    cfg.lost_oks = _ints(q.get("lost_oks", []))
-    for key in ("disconnect_at", "firmware_error_at", "reset_at"):
-        if key in q:
-            setattr(cfg, key, int(q[key][0]))
-    if name in SimulatedUM2.registry:
-        SimulatedUM2.registry[name].config = cfg
-        return SimulatedUM2.registry[name]
-    return SimulatedUM2(cfg, name=name)
-
-
-def register() -> None:
-    """Make ``um2sim://`` known to ``serial.serial_for_url`` (the CLI, the tests and the desktop
-    app's start-up call it; importing the connection does not)."""
-    package = "acetadesk.printing"
-    if package not in serial.protocol_handler_packages:
-        serial.protocol_handler_packages.append(package)
-
-
-register_url_handler = register
-"""The former name of `register`."""
-
-
-# ------------------------------------------------------------------------------------------
-# Serving the simulator to other programs
-
-
-def _pump(sim: SimulatedUM2, read_host, write_host, stop: threading.Event) -> None:
-    def upstream() -> None:
-        while not stop.is_set():
-            data = read_host()
-            if data is None:
-                stop.set()
-                return
-            if data:
-                sim.host_write(data)
-
-    threading.Thread(target=upstream, daemon=True).start()
-    while not stop.is_set():
-        data = sim.host_read(4096, 0.05)
-        if data:
-            write_host(data)
-
-
-def serve_pty(sim: SimulatedUM2) -> None:
-    """Serve the printer on a pseudo-terminal (POSIX) and print its path; runs until interrupted."""
-    import pty
-    import tty
-
-    master, slave = pty.openpty()
-    tty.setraw(slave)
-    print(os.ttyname(slave), flush=True)
-    sim.attach()
-    stop = threading.Event()
-
-    def read_host() -> bytes:
-        import select
-
-        ready, _, _ = select.select([master], [], [], 0.05)
-        return os.read(master, 4096) if ready else b""
-
-    _pump(sim, read_host, lambda d: os.write(master, d), stop)
-
-
-def serve_tcp(sim: SimulatedUM2, port: int, host: str = "127.0.0.1") -> None:
-    """Serve the printer on TCP for ``socket://host:port``; each connection resets the board."""
-    server = socket.create_server((host, port))
-    print(f"socket://{host}:{server.getsockname()[1]}", flush=True)
-    while True:
-        conn, _ = server.accept()
-        conn.settimeout(0.05)
-        sim.attach()
-        stop = threading.Event()
-
-        def read_host(conn=conn) -> bytes | None:
-            try:
-                data = conn.recv(4096)
-                return data if data else None
-            except TimeoutError:
-                return b""
-            except OSError:
-                return None
-
-        try:
-            _pump(sim, read_host, conn.sendall, stop)
-        except OSError:
-            pass
-        finally:
-            conn.close()
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m acetadesk.printing.simulator --pty | --tcp PORT [--time-scale S]``."""
-    parser = argparse.ArgumentParser(description="A simulated Ultimaker 2+ on a serial line")
-    group = parser.add_mutually_exclusive_group(required=True)
-    group.add_argument("--pty", action="store_true", help="serve on a pseudo-terminal")
-    group.add_argument("--tcp", type=int, metavar="PORT", help="serve on TCP (0: any free port)")
-    parser.add_argument(
-        "--time-scale",
-        type=float,
-        default=1.0,
-        help="real seconds per simulated second (0.01 = 100 x faster)",
-    )
-    parser.add_argument("--latency-ms", type=float, default=0.0)
-    args = parser.parse_args(argv)
-    sim = SimulatedUM2(SimulatorConfig(time_scale=args.time_scale, reply_latency_s=args.latency_ms / 1000.0))
-    try:
-        if args.pty:
-            serve_pty(sim)
-        else:
-            serve_tcp(sim, args.tcp)
-    except KeyboardInterrupt:
-        pass
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 
 from acetadesk.base.progress import Task
-from acetadesk.printing.estimate_copy import EstimateCopy, copy_budget, copy_note, estimate_copy
-from acetadesk.printing.profiles import PrinterProfile, get_profile, load_preferences
-from acetadesk.printing.slicer import (
+from acetadesk.printing.slicing.estimate_copy import EstimateCopy, copy_budget, copy_note, estimate_copy
+from acetadesk.printing.slicing.profiles import PrinterProfile, get_profile, load_preferences
+from acetadesk.printing.slicing.slicer import (
     KnownPoses,
     SliceResult,
     load_mesh,

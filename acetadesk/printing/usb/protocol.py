@@ -32,11 +32,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from acetadesk.base.errors import PrintingError
-from acetadesk.printing import head_moves
 from acetadesk.printing.gcode import JobLine, frame
-from acetadesk.printing.head_moves import SAFE_STOP_COMMANDS, ModalState, ParkedHead
-from acetadesk.printing.job_progress import JobClock, JobProgress
-from acetadesk.printing.marlin import (
+from acetadesk.printing.usb import head_moves
+from acetadesk.printing.usb.head_moves import SAFE_STOP_COMMANDS, ModalState, ParkedHead
+from acetadesk.printing.usb.job_progress import JobClock, JobProgress
+from acetadesk.printing.usb.marlin import (
     LineKind,
     Temperatures,
     classify_line,
@@ -45,7 +45,7 @@ from acetadesk.printing.marlin import (
     parse_temperatures,
     resend_number,
 )
-from acetadesk.printing.sender_settings import SenderSettings
+from acetadesk.printing.usb.sender_settings import SenderSettings
 
 log = logging.getLogger(__name__)
 

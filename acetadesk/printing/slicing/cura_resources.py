@@ -5,7 +5,7 @@ Debian's ``cura`` package would drag in Qt5 and the whole Cura application, so w
 resource files out of the two ``.deb`` archives. The archives are read with the standard library
 (``ar`` + ``tar.xz``), so the same code works on machines without ``dpkg``.
 
-Run ``python -m acetadesk.printing.cura_resources --install`` once (setup does it).
+Run ``python -m acetadesk.printing.slicing.cura_resources --install`` once (setup does it).
 """
 
 from __future__ import annotations
@@ -116,7 +116,7 @@ def find_cura_resources() -> Path:
             return path
     raise CuraResourcesMissing(
         "Cura's printer definitions are not installed: run "
-        "`python -m acetadesk.printing.cura_resources --install` (downloads about 26 MB once), "
+        "`python -m acetadesk.printing.slicing.cura_resources --install` (downloads about 26 MB once), "
         f"or set {ENV_VAR} to the resources folder of an installed Cura 4.13"
     )
 
@@ -208,7 +208,7 @@ def _download_direct(folder: Path) -> list[Path]:
         except (urllib.error.URLError, OSError, TimeoutError) as exc:
             raise PrintingError(
                 f"could not download Cura's definitions from {url} ({exc}). Connect to the internet "
-                "and run `python -m acetadesk.printing.cura_resources --install` again, or download "
+                "and run `python -m acetadesk.printing.slicing.cura_resources --install` again, or download "
                 f"{pkg.file_name} elsewhere and pass it with --from"
             ) from exc
         out = folder / pkg.file_name
@@ -285,7 +285,7 @@ def install(target: Path | None = None, sources: list[Path] | None = None) -> Pa
 def main(argv: list[str] | None = None) -> int:
     """Command line: ``--install [--from FILE ...] [--target DIR]`` or ``--where``."""
     parser = argparse.ArgumentParser(
-        prog="python -m acetadesk.printing.cura_resources", description=__doc__.splitlines()[0]
+        prog="python -m acetadesk.printing.slicing.cura_resources", description=__doc__.splitlines()[0]
     )
     parser.add_argument("--install", action="store_true", help="install Cura's definitions")
     parser.add_argument(

@@ -24,19 +24,19 @@ import serial
 from acetadesk.base.errors import PrintingError
 from acetadesk.printing.gcode import job_source, sanitize_command
 from acetadesk.printing.gcode_check import JobCheck, check_print_file
-from acetadesk.printing.handshake import HandshakeError, LineReader, handshake
-from acetadesk.printing.head_moves import SAFE_STOP_COMMANDS
-from acetadesk.printing.job_progress import JobProgress
-from acetadesk.printing.marlin import (
+from acetadesk.printing.usb.handshake import HandshakeError, LineReader, handshake
+from acetadesk.printing.usb.head_moves import SAFE_STOP_COMMANDS
+from acetadesk.printing.usb.job_progress import JobProgress
+from acetadesk.printing.usb.marlin import (
     FirmwareInfo,
     Temperatures,
     classify_line,
     parse_firmware,
     parse_temperatures,
 )
-from acetadesk.printing.ports import PortInfo, list_ports
-from acetadesk.printing.power import SleepInhibitor
-from acetadesk.printing.protocol import (
+from acetadesk.printing.usb.ports import PortInfo, list_ports
+from acetadesk.printing.usb.power import SleepInhibitor
+from acetadesk.printing.usb.protocol import (
     SAFE_STOP_BYTES,
     JobOutcome,
     PrinterBusy,
@@ -44,7 +44,7 @@ from acetadesk.printing.protocol import (
     PrinterProtocol,
     PrinterState,
 )
-from acetadesk.printing.sender_settings import SenderSettings
+from acetadesk.printing.usb.sender_settings import SenderSettings
 
 __all__ = [
     "SAFE_STOP_COMMANDS",

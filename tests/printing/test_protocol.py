@@ -153,12 +153,16 @@ def test_an_error_followed_by_resend_is_a_transmission_error_whatever_its_words(
 
 def test_a_resend_of_the_issue_line_100_is_recovered():
     s = Script().start(150)
-    for _ in range(200):
-        if s.p.progress.lines_sent >= 110:
+    acked = 0
+    for _ in range(200):  # the printer runs lines 1-99; 100 and the lines after it are in flight
+        for n, _c in s.sent():
+            if n is not None and n < 100:
+                s.reply("ok")
+                acked = n
+        if acked == 99:
             break
-        for _ in s.sent():
-            s.reply("ok")
     s.sent()
+    assert s.p.lines_in_flight > 1
     s.reply("Error: Missing checksum", "Resend: 100", "ok")
     s.tick(0.1)
     assert s.sent()[0][0] == 100

@@ -91,6 +91,8 @@ class SimulatedUM2:
         with self._cv:
             if self.disconnected and not self.config.reconnectable:
                 raise SerialException(f"could not open port {self.url}: device not present")
+            if self.connected:
+                raise SerialException(f"could not open port {self.url}: it is in use by another connection")
             self.disconnected = False
             self._reset_state()
             self.connected = True
@@ -100,6 +102,14 @@ class SimulatedUM2:
                 self._stop = False
                 self._thread = threading.Thread(target=self._run, daemon=True, name=f"{self.name}-fw")
                 self._thread.start()
+            self._cv.notify_all()
+
+    def reset_board(self) -> None:
+        """The board restarts (DTR pulsed): what it was doing stops, heaters off, then ``start``."""
+        with self._cv:
+            self._reset_state()
+            self._booted = False
+            self._boot_until = self._now() + self.config.reset_time_s * self.config.time_scale
             self._cv.notify_all()
 
     def detach(self) -> None:
@@ -174,8 +184,12 @@ class SimulatedUM2:
         self._relative = False
         self._relative_e = False
         ambient = self.config.ambient_c
-        self._hotend = _Heater(ambient, rate=self.config.hotend_rate_c_s, ambient=ambient)
-        self._bed = _Heater(ambient, rate=self.config.bed_rate_c_s, ambient=ambient)
+        # a restart switches the heaters off; they cool from where they are
+        heaters: tuple[_Heater, _Heater] | None = getattr(self, "_heaters", None)
+        hot, bed = (h.update(self._sim_now()) for h in heaters) if heaters else (ambient, ambient)
+        self._hotend = _Heater(hot, rate=self.config.hotend_rate_c_s, at=self._sim_now(), ambient=ambient)
+        self._bed = _Heater(bed, rate=self.config.bed_rate_c_s, at=self._sim_now(), ambient=ambient)
+        self._heaters = (self._hotend, self._bed)
         self._saving: _Upload | None = None
         self._sd_print: deque[str] | None = None
         self._sd_name = ""

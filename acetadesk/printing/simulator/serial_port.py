@@ -42,6 +42,11 @@ class SimSerial(SerialBase):
     def _reconfigure_port(self) -> None:
         pass
 
+    def _update_dtr_state(self) -> None:
+        # DTR low resets the board, as the UM2's USB chip does to its controller
+        if self.is_open and self.sim is not None and not self._dtr_state:
+            self.sim.reset_board()
+
     @property
     def in_waiting(self) -> int:
         if not self.is_open or self.sim is None:

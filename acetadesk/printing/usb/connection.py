@@ -67,6 +67,17 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+_in_use: dict[str, PrinterConnection] = {}
+_in_use_lock = threading.Lock()
+
+
+def port_key(port: str) -> str:
+    """What names one device: a simulated printer by its name (its options aside), else the port."""
+    port = port.strip()
+    if port.lower().startswith("um2sim://"):
+        return "um2sim://" + port[len("um2sim://") :].split("?", 1)[0].strip("/").lower()
+    return port
+
 
 class PrinterConnectionError(PrintingError):
     """The printer cannot be reached, stopped answering, or the link is unreliable."""
@@ -178,11 +189,13 @@ class PrinterConnection:
         """Open the port, wait for the board's reset, reset line numbers, read M115, start the sender."""
         if self._thread is not None:
             raise PrinterBusy("already connected")
+        self._hold_port()
         self.protocol.connecting(f"connecting to {self.port}")
         self._flush()
         try:
             self._ser = self._open()
         except (serial.SerialException, OSError, ValueError) as exc:
+            self._release_port()
             self.protocol.disconnected(str(exc))
             self._flush()
             raise PrinterConnectionError(
@@ -196,6 +209,7 @@ class PrinterConnection:
             self.firmware = handshake(reader, self.settings.handshake_timeout_s, where)
         except BaseException as exc:
             self._close_port()
+            self._release_port()
             self.protocol.disconnected("the handshake failed")
             self._flush()
             if isinstance(exc, HandshakeError):
@@ -211,10 +225,36 @@ class PrinterConnection:
     def _message(self, line: str) -> None:
         self._emit(PrinterEvent("message", line))
 
+    def _hold_port(self) -> None:
+        """One connection per printer in this program: two readers of one port would each take
+        half of the printer's replies (issue 19: every resend and timeout of the window came from a
+        second Connect on the same port)."""
+        key = port_key(self.port)
+        with _in_use_lock:
+            holder = _in_use.get(key)
+            if holder is not None and holder is not self:
+                raise PrinterBusy(
+                    f"{self.port} is already connected in this program: use that connection, or "
+                    "disconnect it first"
+                )
+            _in_use[key] = self
+
+    def _release_port(self) -> None:
+        with _in_use_lock:
+            if _in_use.get(port_key(self.port)) is self:
+                del _in_use[port_key(self.port)]
+
     def _open(self) -> Any:
         s = self.settings
+        options: dict[str, Any] = {}
+        if self._factory is serial.serial_for_url:
+            options["exclusive"] = True  # POSIX: a lock, so that no other program reads it too
         return self._factory(
-            self.port, baudrate=s.baudrate, timeout=s.read_timeout_s, write_timeout=s.write_timeout_s
+            self.port,
+            baudrate=s.baudrate,
+            timeout=s.read_timeout_s,
+            write_timeout=s.write_timeout_s,
+            **options,
         )
 
     def close(self) -> None:
@@ -234,6 +274,7 @@ class PrinterConnection:
         with contextlib.suppress(serial.SerialException, OSError):
             self._flush()
         self._close_port()
+        self._release_port()
         self.protocol.disconnected("closed")
         self._flush()
 
@@ -345,6 +386,8 @@ class PrinterConnection:
                     self._requests.get_nowait()()
                 protocol.tick(time.monotonic())
                 self._flush()
+                if protocol.reset_wanted:
+                    self._pulse_reset()
             except (serial.SerialException, OSError) as exc:
                 self._disconnected(exc)
                 return
@@ -354,6 +397,19 @@ class PrinterConnection:
                 with contextlib.suppress(serial.SerialException, OSError):
                     self._flush()
                 return
+
+    def _pulse_reset(self) -> None:
+        """Reset the board as the protocol asked: DTR low, then high (what opening the port does to
+        an Ultimaker 2+). A port without DTR (a network bridge) ignores it; the protocol then finds
+        no ``start`` and falls back."""
+        try:
+            self._ser.dtr = False
+            time.sleep(self.settings.reset_pulse_s)
+            self._ser.dtr = True
+        except (AttributeError, ValueError, NotImplementedError) as exc:
+            log.warning("cannot reset the printer through %s: %s", self.port, exc)
+        self.protocol.reset_pulsed(time.monotonic())
+        self._flush()
 
     def _disconnected(self, exc: BaseException) -> None:
         self._close_port()

@@ -82,6 +82,11 @@ def classify_line(line: str) -> LineKind:
     return LineKind.INFO
 
 
+def command_head(command: str) -> str:
+    """The G/M code of a command, upper case (``M109`` of ``m109 S200``; "" for an empty one)."""
+    return command.split(None, 1)[0].upper() if command.strip() else ""
+
+
 def is_fatal_words(line: str) -> bool:
     """True when ``line`` names a firmware fault (MINTEMP, kill(), ...)."""
     low = line.lower()

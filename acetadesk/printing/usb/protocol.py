@@ -14,12 +14,23 @@ runs once and in order; the bookkeeping only governs flow:
 - ``ok`` acknowledges the oldest line in flight; the ``ok`` that follows ``Resend:`` does not;
 - an ``ok T:...`` (the reply to M105) proves every line before that M105 is done (a lost ``ok``);
 - ``Resend: n``: the firmware flushed its buffer; lines from ``n`` on are sent again after a short
-  quiet time; the same request repeated meanwhile (stale lines draining) is ignored;
+  quiet time; the same request repeated meanwhile (stale lines draining) is ignored, and so is a
+  request for a line the printer has already shown it has (a reply to an older line, never a reason
+  to send lines it ran again);
 - an ``Error:`` line followed by ``Resend:`` is a transmission error, whatever its words; an
   ``Error:`` without a resend, or one naming a fault (MINTEMP, kill()), stops the job;
-- silence longer than the timeout of the commands in flight re-sends the oldest line;
+- silence longer than the timeout of the commands in flight re-sends the oldest line; any line is a
+  sign of life (the ``T:... E:0 W:?`` lines of a heat-up, ``busy:``), so a heat-up is never silence;
+- the firmware reads nothing while it heats up (M109/M190) or homes: a cancel then resets the board
+  (`reset_wanted`: the driver pulses DTR, which restarts an Ultimaker 2+ with its heaters, fan and
+  motors off), as does a cancel that has not ended in ``cancel_reset_after_s`` and an emergency stop
+  the firmware did not confirm; after the board's ``start`` the line numbers are reset (``N0 M110``);
 - a job is finished only when the final M105 is answered (every line acknowledged), after which
   heaters, fan and motors are switched off; every other way a job ends switches them off too.
+
+Long because: one state machine (flow control, resends, timeouts, pause, resume, cancel, the board
+reset) whose parts all read and change the same queue of lines in flight and its history; split in
+two, each half would reach into the other's privates.
 """
 
 from __future__ import annotations
@@ -32,7 +43,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from acetadesk.base.errors import PrintingError
-from acetadesk.printing.gcode import JobLine, frame
+from acetadesk.printing.gcode import JobLine, frame, reset_line_numbers
 from acetadesk.printing.usb import head_moves
 from acetadesk.printing.usb.head_moves import SAFE_STOP_COMMANDS, ModalState, ParkedHead
 from acetadesk.printing.usb.job_progress import JobClock, JobProgress
@@ -40,6 +51,7 @@ from acetadesk.printing.usb.marlin import (
     LineKind,
     Temperatures,
     classify_line,
+    command_head,
     is_fatal_words,
     parse_position,
     parse_temperatures,
@@ -112,6 +124,29 @@ class _Sent:
     resends: int = 0
 
 
+HEAT_WAITS = ("M109", "M190", "M116")
+"""Commands during which the firmware waits for a heater and reads nothing else (Marlin 1.x)."""
+
+START_QUIET_S = 0.3
+"""After the board's ``start`` it prints a few more lines; the line numbers are reset after this."""
+
+
+@dataclass
+class _Reset:
+    """A board reset the protocol asked for (a DTR pulse), and where it stands."""
+
+    reason: str
+    """``cancel``, ``emergency`` or ``fault``: what to finish once the board is back."""
+    why: str
+    pulse_at: float
+    """When to pulse (an emergency stop first gives M112 a moment to be confirmed)."""
+    pulsed_at: float | None = None
+    started_at: float | None = None
+    """When the board said ``start``."""
+    numbered: bool = False
+    """``N0 M110 N0`` sent: its ``ok`` completes the reset."""
+
+
 @dataclass
 class _Fault:
     """A firmware error being collected (its explaining lines arrive during a grace time)."""
@@ -170,6 +205,11 @@ class PrinterProtocol:
         self._modes = ModalState()
         self._clock = JobClock(self.progress, now)
         self._framed: _Sent | None = None
+        self._printer_has = 0
+        """The highest line number the printer has shown it received (an ``ok``, a ``Resend:``)."""
+        self._reset: _Reset | None = None
+        self._reset_failed = False
+        self._cancel_started: float | None = None
 
     # ------------------------------------------------------------------------------ I/O ends
     def data_to_send(self) -> bytes:
@@ -209,11 +249,28 @@ class PrinterProtocol:
         """Lines sent and not yet acknowledged."""
         return len(self._inflight)
 
+    @property
+    def reset_wanted(self) -> bool:
+        """True when the driver should reset the board now (pulse DTR) and then call `reset_pulsed`."""
+        r = self._reset
+        return r is not None and r.pulsed_at is None and self._now >= r.pulse_at
+
+    @property
+    def resetting(self) -> bool:
+        """True from a reset's request until the board is back with its line numbers reset."""
+        return self._reset is not None
+
+    @property
+    def heating_up(self) -> bool:
+        """True while the firmware waits for a heater (M109/M190): it reads nothing else meanwhile."""
+        return bool(self._inflight) and command_head(self._inflight[0].command) in HEAT_WAITS
+
     # ---------------------------------------------------------------------------- connection
     def connected(self, next_number: int, now: float) -> None:
         """The handshake is done (line numbers reset, M115 read): ready for jobs."""
         self._now = now
         self._next_number = next_number
+        self._printer_has = next_number - 1
         self._last_rx = now
         self._set_state(PrinterState.READY)
 
@@ -224,6 +281,7 @@ class PrinterProtocol:
     def disconnected(self, reason: str, after: str | None = None) -> None:
         """The port is gone; ``after`` says what was done about a running job (reconnected?)."""
         p = self.progress
+        self._reset = None
         if self._job is not None or self.state in JOB_STATES:
             where = f" at line {p.lines_acked} of {p.lines_total}" if self._job is not None else ""
             self._end_job(
@@ -347,11 +405,14 @@ class PrinterProtocol:
         self._pump()
 
     def cancel(self, now: float) -> None:
-        """Stop the job safely: heaters and fan off, head parked, motors off."""
+        """Stop the job safely: heaters and fan off, head parked, motors off. During a heat-up (the
+        firmware reads nothing until it is hot) the board is reset instead, which stops it at once."""
         self._now = now
-        if self._job is None:
+        if self._job is None or self.state == PrinterState.CANCELLING:
             return
+        heating = self.heating_up
         self._set_state(PrinterState.CANCELLING)
+        self._cancel_started = now
         self._job_done_reading = True  # no more job lines
         self._pending_job = None
         self._control.clear()
@@ -365,29 +426,129 @@ class PrinterProtocol:
                 self._set_state(PrinterState.READY, "upload cancelled")
 
             self._after_drain = upload_cancelled
+        elif heating:
+            self._request_reset(
+                "cancel", "the printer reads nothing while it heats up: resetting it to stop at once"
+            )
         else:
-            for cmd in head_moves.cancel_moves(self.settings):
-                self._control.append((cmd, "control"))
-
-            def cancelled() -> None:
-                self._end_job("cancelled", "cancelled: heaters and fan off, head parked, motors off")
-                self._set_state(PrinterState.READY, "job cancelled")
-
-            self._after_drain = cancelled
+            self._queue_cancel_moves()
         self._pump()
 
+    def _queue_cancel_moves(self) -> None:
+        for cmd in head_moves.cancel_moves(self.settings):
+            self._control.append((cmd, "control"))
+
+        def cancelled() -> None:
+            self._end_job("cancelled", "cancelled: heaters and fan off, head parked, motors off")
+            self._set_state(PrinterState.READY, "job cancelled")
+
+        self._after_drain = cancelled
+
     def emergency_stop(self, now: float) -> None:
-        """M112 now, unnumbered, past the queue: the firmware halts (it must be reset afterwards)."""
+        """M112 now, unnumbered, past the queue: the firmware halts (it must be reset afterwards).
+        A firmware busy heating up reads nothing, M112 included: unless it confirms the halt at once,
+        the board is reset (heaters, fan and motors off)."""
         self._now = now
+        heating = self.heating_up
         self._out += b"M112\n"  # Marlin acts on it as soon as it reads it
         self._control.clear()
         self._drop_inflight()
         self._resend_from = None
+        self._after_drain = None
         self._end_job(
             "emergency-stop",
             "emergency stop (M112): the printer halted; switch it off and on before using it again",
         )
         self._set_state(PrinterState.ERROR, "emergency stop")
+        if self._job_upload is None:
+            delay = 0.0 if heating else self.settings.estop_confirm_s
+            self._request_reset("emergency", "the printer did not confirm the emergency stop", delay)
+
+    # ------------------------------------------------------------------------------ board reset
+    def _request_reset(self, reason: str, why: str, delay: float = 0.0) -> None:
+        if self._reset is None or self._reset.reason == "emergency":
+            self._reset = _Reset(reason, why, self._now + delay)
+            log.warning("%s", why)
+
+    def reset_pulsed(self, now: float) -> None:
+        """The driver pulsed DTR (the board restarts, and says ``start`` when it is back)."""
+        self._now = now
+        if self._reset is not None:
+            self._reset.pulsed_at = now
+            self._emit("message", f"resetting the printer: {self._reset.why}")
+
+    def _board_started(self) -> None:
+        """The board restarted as asked: what was in flight is gone, its heaters are off."""
+        r = self._reset
+        assert r is not None
+        r.started_at = self._now
+        self._inflight.clear()
+        self._inflight_bytes = 0
+        self._history.clear()
+        self._control.clear()
+        self._resend_from = None
+        self._skip_ok = False
+        self._fault = None
+        self._sync_sent = None
+        self._after_drain = None
+        self._timeouts = 0
+        off = Temperatures(hotend_target=0.0, bed_target=0.0, at=self._now)
+        self._set_temperatures(off)
+
+    def _number_after_reset(self) -> None:
+        r = self._reset
+        assert r is not None
+        r.numbered = True
+        entry = _Sent(
+            0,
+            (reset_line_numbers() + "\n").encode(),
+            "M110 N0",
+            "reset",
+            None,
+            self.settings.default_timeout_s,
+        )
+        self._next_number = 1
+        self._printer_has = 0
+        self._history.clear()
+        self._history.append(entry)
+        self._transmit(entry, resend=False)
+        self.progress.lines_sent -= 1  # not a line of the job
+
+    def _reset_done(self) -> None:
+        """The board is back and numbered from 1: finish what asked for the reset."""
+        r, self._reset = self._reset, None
+        assert r is not None
+        self._history.clear()
+        if r.reason == "cancel":
+            self._end_job(
+                "cancelled",
+                "cancelled: the printer was reset to stop at once (it was heating up); heaters, fan "
+                "and motors are off, the head was not parked",
+            )
+            self._set_state(PrinterState.READY, "job cancelled (the printer was reset)")
+        elif r.reason == "emergency":
+            self._emit(
+                "state",
+                "emergency stop: the printer was reset (heaters, fan and motors off); check it, then "
+                "connect again",
+                self.state.value,
+            )
+        else:
+            self._emit("state", "the printer was reset (heaters, fan and motors off)", self.state.value)
+
+    def _reset_timed_out(self) -> None:
+        """No ``start`` after the pulse: this port cannot reset the board (a network bridge, a
+        board without auto-reset). Fall back to the numbered stop, which runs once it reads again."""
+        r, self._reset = self._reset, None
+        assert r is not None
+        self._reset_failed = True
+        message = (
+            "the printer could not be reset from here; it stops as soon as it reads again (after "
+            "its heat-up): switch it off to stop it now"
+        )
+        self._emit("error", message)
+        if r.reason == "cancel" and self._job is not None:
+            self._queue_cancel_moves()
 
     # ----------------------------------------------------------------------------- receiving
     def _handle_line(self, line: str) -> None:
@@ -395,6 +556,18 @@ class PrinterProtocol:
         kind = classify_line(line)
         if kind != LineKind.OK or len(line) > 2:
             self._emit("message", line)
+        if kind in (LineKind.TEMPERATURE, LineKind.BUSY):
+            self._timeouts = 0  # a heat-up's report, "busy: processing": alive, only slow
+        r = self._reset
+        if r is not None:
+            if r.pulsed_at is not None and not r.numbered:
+                if kind == LineKind.START and r.started_at is None:
+                    self._board_started()
+                    return
+                if r.started_at is not None:
+                    return  # what the board prints while it starts
+            elif r.reason == "emergency" and r.pulsed_at is None and kind == LineKind.FATAL:
+                self._reset = None  # the firmware read M112 and halted: no reset needed
         if self._fault is not None:
             if kind == LineKind.RESEND and self._fault.soft:
                 # "Error:<any words>" then "Resend:": the line was garbled on the way; recover
@@ -442,8 +615,11 @@ class PrinterProtocol:
     def _pop(self) -> _Sent:
         entry = self._inflight.popleft()
         self._inflight_bytes -= len(entry.data)
+        self._printer_has = max(self._printer_has, entry.number)
         if entry.job_line is not None:
             self._clock.line_done(entry.job_line, self._now)
+        if entry.origin == "reset" and self._reset is not None:
+            self._reset_done()
         return entry
 
     def _drop_inflight(self, from_number: int | None = None) -> None:
@@ -479,6 +655,16 @@ class PrinterProtocol:
 
     def _on_resend(self, number: int) -> None:
         now = self._now
+        if number <= self._printer_has:
+            # The printer asks for the line after the last one it has; it has shown it has a later
+            # one, so this answers an older line (a copy sent after a timeout, a reply delayed on
+            # the wire): sending lines it already ran again would only draw more of these.
+            log.info(
+                "ignored a stale resend request for line %d: the printer has every line up to %d",
+                number,
+                self._printer_has,
+            )
+            return
         if self._after_timeout:
             # After a timeout we re-sent lines the firmware may already have run (their ok was
             # lost or slow): it rejects those copies and names the line it wants. Everything
@@ -490,6 +676,7 @@ class PrinterProtocol:
                     self._send_sync()  # a fresh M105 proves the end
         if self._resend_from == number and now < self._resend_not_before:
             return  # a repeat from stale lines already on the wire
+        self._printer_has = max(self._printer_has, number - 1)
         if number >= self._next_number:
             if self._resend_from is not None and self._resend_from >= number:
                 self._resend_from = None
@@ -549,7 +736,11 @@ class PrinterProtocol:
         return self._framed
 
     def _pump(self) -> None:
-        if self._fault is not None or self.state in (PrinterState.DISCONNECTED, PrinterState.CONNECTING):
+        if (
+            self._fault is not None
+            or self._reset is not None
+            or self.state in (PrinterState.DISCONNECTED, PrinterState.CONNECTING)
+        ):
             return
         if self._resend_from is not None:
             if self._now < self._resend_not_before:
@@ -625,6 +816,23 @@ class PrinterProtocol:
         if self._fault is not None:
             if now >= self._fault.until:
                 self._finish_fault()
+            return
+        r = self._reset
+        if r is not None and not r.numbered:
+            if r.pulsed_at is not None and r.started_at is None and now - r.pulsed_at > s.reset_wait_s:
+                self._reset_timed_out()
+            elif r.started_at is not None and now - r.started_at >= START_QUIET_S:
+                self._number_after_reset()
+            return
+        if (
+            self.state == PrinterState.CANCELLING
+            and self._reset is None
+            and not self._reset_failed
+            and self._job_upload is None
+            and self._cancel_started is not None
+            and now - self._cancel_started > s.cancel_reset_after_s
+        ):
+            self._request_reset("cancel", f"the cancel did not end in {s.cancel_reset_after_s:.0f} s")
             return
         if self._inflight:
             limit = max(e.timeout_s for e in self._inflight)
@@ -704,6 +912,7 @@ class PrinterProtocol:
         assert fault is not None
         reason = " / ".join(dict.fromkeys(fault.lines))[:500]
         self._emit("error", reason)
+        heating = self.heating_up
         self._drop_inflight()
         self._resend_from = None
         self._control.clear()
@@ -712,6 +921,9 @@ class PrinterProtocol:
         if self._job is not None or self.state in JOB_STATES:
             self._end_job("failed", f"the printer reported an error and the job was stopped: {reason}")
         self._set_state(PrinterState.ERROR, reason)
+        if heating and not any(is_fatal_words(line) for line in fault.lines):
+            # a firmware still heating up reads none of the stop: restart it (heaters off)
+            self._request_reset("fault", "the printer was heating up when it failed")
 
     # -------------------------------------------------------------------------------- events
     def _emit(self, kind: str, message: str = "", data: Any = None) -> None:

@@ -18,7 +18,13 @@ class SenderSettings:
     """Granularity of the sender's loop (a blocking read returns as soon as a byte arrives)."""
     write_timeout_s: float = 5.0
     reset_wait_s: float = 4.0
-    """Opening the port resets the board; wait this long for its ``start``."""
+    """Opening the port (or a DTR pulse) resets the board; wait this long for its ``start``."""
+    cancel_reset_after_s: float = 8.0
+    """A cancel not ended after this long resets the board (heaters, fan and motors off at once)."""
+    estop_confirm_s: float = 1.0
+    """After M112, how long to wait for the firmware's halt before resetting the board instead."""
+    reset_pulse_s: float = 0.1
+    """How long DTR is held low to reset the board (an Ultimaker 2+ restarts on its falling edge)."""
     handshake_timeout_s: float = 5.0
     move_timeout_s: float = 60.0
     """G0-G3 are acknowledged when queued; with a full planner that waits for a move to finish."""

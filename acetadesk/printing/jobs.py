@@ -272,22 +272,27 @@ def _as_dict(row: sqlite3.Row) -> dict[str, Any]:
 
 
 class PrintJobRecorder:
-    """Follows a `PrinterConnection` and writes a print job's progress and outcome to the record."""
+    """Follows a `PrinterConnection` and writes a print job's progress and outcome to the record;
+    after its job's end it writes nothing more (the next job on the connection has its own)."""
 
-    HEARTBEAT_S: float = 10.0
-    """How often progress is written while printing."""
+    HEARTBEAT_S: float = 2.0
+    """How often progress is written while printing (the print room shows the record's figures)."""
 
     def __init__(self, record: JobRecord, job_id: int) -> None:
         self.record = record
         self.job_id = job_id
         self._last = 0.0
+        self.done = False
 
     def __call__(self, event: Any) -> None:
+        if self.done:
+            return
         if event.kind == "progress" and time.monotonic() - self._last >= self.HEARTBEAT_S:
             self._last = time.monotonic()
             p = event.data
             self.record.update(self.job_id, lines_acked=p.lines_acked, resends=p.resends)
         elif event.kind == "job-ended":
+            self.done = True
             outcome = event.data
             p = outcome.progress
             self.record.finish(

@@ -97,12 +97,14 @@ def estimate_case(
     without `place` (the unfiltered comparison, run after the shell) nothing is placed. A big model
     is estimated on a decimated copy (`printing.estimate_copy`); a copy's G-code is never kept.
     """
+    from acetadesk.printing.slicing.cura_resources import ensure_cura_resources
     from acetadesk.printing.slicing.estimate import EstimateCache, estimate_model
     from acetadesk.printing.slicing.estimate_copy import estimate_copy
     from acetadesk.printing.slicing.placement import ModelTooLarge
     from acetadesk.printing.slicing.profiles import get_profile
     from acetadesk.printing.slicing.slicer import load_mesh
 
+    ensure_cura_resources(lambda text: task.report(text, 0.0))  # a new user's first estimate
     profile = get_profile(profile_id)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -207,12 +209,14 @@ def slice_for_print(
     task: Task, model: str, out: str, profile_id: str | None, flavor: str, rotation: list | None
 ) -> dict[str, Any]:
     """Slice the model for printing in the chosen orientation and flavour; returns the figures."""
+    from acetadesk.printing.slicing.cura_resources import ensure_cura_resources
     from acetadesk.printing.slicing.placement import Orientation
     from acetadesk.printing.slicing.profiles import get_profile
     from acetadesk.printing.slicing.slicer import slice_model
 
     if flavor not in ("marlin", "ultigcode"):
         raise PrintingError(f"unknown G-code flavour {flavor!r}; use marlin (USB) or ultigcode (SD card)")
+    ensure_cura_resources(lambda text: task.report(text, 0.0))
     profile = get_profile(profile_id)
     orientation = Orientation(np.asarray(rotation, float), "chosen") if rotation is not None else "auto"
     result = slice_model(

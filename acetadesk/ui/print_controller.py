@@ -1,9 +1,9 @@
 """Printing state of the window: estimates, placement on the bed, slicing, the printer and its jobs.
 
-Slicing runs CuraEngine in a child process (`acetadesk.tasks.print_tasks`); the printer connection is the
-printing package's `PrinterConnection`, whose events arrive on its sender thread and are turned
-into Qt signals here (Qt queues them to the UI thread). The job record is the shared SQLite file,
-so the print-room monitor shows the same jobs.
+Slicing runs CuraEngine in a child process (`acetadesk.tasks.print_tasks`); the printer half (one
+`PrinterConnection`, its events on the UI thread, the Qt-free `PrintRoom` state the panels show)
+is `printer_controls.PrinterControls`. The job record is the shared SQLite file, so the print-room
+monitor shows the same jobs.
 """
 
 from __future__ import annotations
@@ -13,22 +13,18 @@ import logging
 import re
 import tempfile
 import time
-from collections import deque
 from datetime import datetime, timedelta
 from pathlib import Path
-from typing import Any
 
 from PySide6.QtCore import QObject, QTimer, Signal
 
 from acetadesk.base.errors import AcetaDeskError
 from acetadesk.base.progress import Task
 from acetadesk.tasks import print_tasks
+from acetadesk.ui.printer_controls import PrinterControls
 from acetadesk.ui.workers import Job, JobHost, JobRunner
 
 log = logging.getLogger(__name__)
-
-TEMPERATURE_HISTORY = 900  # samples kept for the plot (15 min at one per second)
-ACTIVE_STATES = ("printing", "pausing", "paused", "resuming", "cancelling")
 
 
 def record_label(label: str) -> str:
@@ -49,7 +45,7 @@ def default_target(now: datetime | None = None, hour: int = 7, minute: int = 30)
     return target if target - now > timedelta(hours=8) else target + timedelta(days=1)
 
 
-class PrintController(QObject):
+class PrintController(PrinterControls, QObject):
     """Estimates, bed, slicing, printer connection and job list for the window and the monitor."""
 
     estimatesChanged = Signal()
@@ -66,6 +62,7 @@ class PrintController(QObject):
     busyChanged = Signal(bool)
     comparisonProgress = Signal(float)  # the unfiltered estimate running in the background; -1 when none
     poseProgress = Signal(float)  # the shell's other poses tried in the background; -1 when none
+    printerEvent = Signal(object, object)  # (connection, event) from its sender thread, queued
 
     def __init__(self, session=None, parent: QObject | None = None) -> None:
         super().__init__(parent)
@@ -85,21 +82,15 @@ class PrintController(QObject):
         self.placed_mesh = None
         self.sliced: dict | None = None
         self.target_time: datetime = default_target()
-        self.connection = None
-        self.port = ""
-        self.printer_state = "disconnected"
-        self.firmware = ""
-        self.job_progress = None
-        self.temperature_log: deque[tuple[float, float | None, float | None]] = deque(
-            maxlen=TEMPERATURE_HISTORY
-        )
-        self.job_id: int | None = None
-        self.job_started: datetime | None = None
         self._record = None
-        self._unsubscribe = None
+        self._init_printer(JobRunner(serial=True, parent=self))
         self._refresh = QTimer(self, interval=2000)
-        self._refresh.timeout.connect(self.jobsChanged.emit)
+        self._refresh.timeout.connect(self._refresh_jobs)
         self._refresh.start()
+
+    def _refresh_jobs(self) -> None:
+        self.check_record()
+        self.jobsChanged.emit()
 
     # --- jobs --------------------------------------------------------------------------------------
     @property
@@ -430,13 +421,6 @@ class PrintController(QObject):
             return float(self.estimates["shell"]["print_time_s"])
         return None
 
-    def expected_ready(self) -> datetime | None:
-        """When the model will be ready: the running job's ETA, else if started now."""
-        if self.printing and self.job_progress is not None and self.job_progress.eta_s is not None:
-            return datetime.now() + timedelta(seconds=self.job_progress.eta_s)
-        t = self.print_time_s()
-        return ready_at(t) if t is not None else None
-
     def save_to_card(self, drive: str | Path) -> None:
         """Write the sliced G-code to an SD card (8.3 name)."""
         from acetadesk.printing.sdcard import write_to_card
@@ -473,172 +457,6 @@ class PrintController(QObject):
             ),
         )
 
-    # --- printer ------------------------------------------------------------------------------------
-    @property
-    def printing(self) -> bool:
-        """True while a job runs on the connected printer (also paused)."""
-        return self.printer_state in ACTIVE_STATES
-
-    def ports(self) -> list[tuple[str, str]]:
-        """(device, description) of the serial ports, likely printers first."""
-        from acetadesk.printing.usb.connection import list_ports
-
-        return [(p.device, p.description) for p in list_ports()]
-
-    def connect_printer(self, port: str, settings=None) -> None:
-        """Open the port (the board resets), handshake, and follow the printer's events."""
-        from acetadesk.printing.usb.connection import PrinterConnection
-
-        if self.printing:  # closing the port would cancel the print and block while it parks
-            self.failed.emit(
-                "Connect", f"A print is running on {self.port}: stop it in the Print room first.", ""
-            )
-            return
-        if self.connection is not None:
-            self.disconnect_printer()
-        conn = PrinterConnection(port, settings=settings)
-        self._unsubscribe = conn.subscribe(self._event)
-        self.port = port
-
-        def job(task: Task):
-            return conn.connect()
-
-        def done(firmware) -> None:
-            self.connection = conn
-            self.firmware = firmware.name
-            self.printer_state = conn.state
-            self.printerState.emit(conn.state, f"connected: {firmware.name}")
-
-        def failed(*_a) -> None:
-            if self._unsubscribe:
-                self._unsubscribe()
-
-        j = self._run("Connecting to the printer", job, done)
-        j.signals.failed.connect(failed)
-
-    def disconnect_printer(self) -> None:
-        """Close the connection (an unfinished job is not cancelled: ask first)."""
-        if self.connection is not None:
-            self.connection.close()
-            if self._unsubscribe:
-                self._unsubscribe()
-            self.connection = None
-        self.printer_state = "disconnected"
-        self.printerState.emit("disconnected", "disconnected")
-
-    def send_to_printer(self) -> None:
-        """Check the sliced G-code is a complete job (off the UI thread), then start printing it."""
-        from acetadesk.printing.gcode_check import check_print_file
-
-        if self.connection is None:
-            self.failed.emit("Print", "Connect to the printer first (choose its port).", "")
-            return
-        if not self.sliced:
-            self.failed.emit("Print", "Slice the shell first.", "")
-            return
-        gcode = Path(self.sliced["gcode"])
-        # Reading a 30 MB file takes seconds: never on the UI thread. Nothing is recorded and no
-        # line is sent until the whole file has proved to be a complete job.
-        self._run(
-            "Print", lambda task: check_print_file(gcode), lambda checked: self._start_print(gcode, checked)
-        )
-
-    def _start_print(self, gcode: Path, checked) -> None:
-        from acetadesk.printing.jobs import PrintJobRecorder
-
-        if self.connection is None:
-            self.failed.emit("Print", "The printer was disconnected before the print could start.", "")
-            return
-        jid: int | None = None
-        try:
-            jid = self.record.start(
-                "print",
-                self._label(),
-                gcode=gcode,
-                printer=self.sliced.get("printer", "") if self.sliced else "",
-                port=self.port,
-                estimate={"print_time_s": self.sliced["print_time_s"]} if self.sliced else {},
-            )
-            self.job_id = jid
-            self.connection.subscribe(PrintJobRecorder(_own_record(), jid))
-            self.connection.start_job(gcode, checked=checked)
-        except AcetaDeskError as exc:
-            if jid is not None:  # recorded, but not one line sent: not "running" nor "interrupted"
-                self.record.finish(jid, "failed", str(exc))
-            self.failed.emit("Print", str(exc), "")
-            return
-        self.job_started = datetime.now()
-        self.temperature_log.clear()
-        if self.session is not None and self.session.case is not None:
-            self.session.case.jobs.append(
-                {
-                    "kind": "print",
-                    "job_id": jid,
-                    "port": self.port,
-                    "started": self.job_started.isoformat(timespec="seconds"),
-                }
-            )
-            self.session.schedule_autosave()
-        self.jobsChanged.emit()
-
-    def cancel_and_wait(self, timeout_s: float = 10.0) -> None:
-        """Cancel the print safely and keep the window alive until it has stopped (before closing)."""
-        from PySide6.QtCore import QCoreApplication
-
-        self.cancel_print()
-        deadline = time.monotonic() + timeout_s
-        while self.printing and time.monotonic() < deadline:
-            QCoreApplication.processEvents()
-            time.sleep(0.02)
-
-    def pause(self) -> None:
-        """Pause the print (head parked, heaters on)."""
-        self._control("pause")
-
-    def resume(self) -> None:
-        """Resume the paused print."""
-        self._control("resume")
-
-    def cancel_print(self) -> None:
-        """Stop the print safely (heaters and fan off, head parked, motors off)."""
-        self._control("cancel")
-
-    def emergency_stop(self) -> None:
-        """M112: the printer halts at once."""
-        self._control("emergency_stop")
-
-    def _control(self, what: str) -> None:
-        if self.connection is None:
-            self.failed.emit("Printer", "No printer is connected.", "")
-            return
-        try:
-            getattr(self.connection, what)()
-        except AcetaDeskError as exc:
-            self.failed.emit("Printer", str(exc), "")
-
-    def _event(self, event) -> None:
-        """Runs on the printer's sender thread: only emit signals."""
-        kind = event.kind
-        if kind == "state":
-            if event.data == "ready" and self.connection is None:
-                return  # the handshake is done; done() below announces "ready" once it is usable
-            self.printer_state = event.data
-            self.printerState.emit(event.data, event.message)
-        elif kind == "progress":
-            self.job_progress = event.data
-            self.printerProgress.emit(event.data)
-        elif kind == "temperature":
-            t = event.data
-            self.temperature_log.append((time.time(), t.hotend, t.bed))
-            self.temperatures.emit()
-        elif kind == "job-ended":
-            out = event.data
-            self.job_progress = out.progress
-            self.jobEnded.emit(out.outcome, out.message)
-            self.jobsChanged.emit()
-        elif kind == "error":
-            self.status.emit(f"Printer: {event.message}")
-
     def shutdown(self) -> None:
         """Stop slicing and close the printer connection."""
         self._refresh.stop()
@@ -646,31 +464,9 @@ class PrintController(QObject):
         self.jobs.cancel_all()
         self.jobs.wait(20000)  # the scratch folder goes last, after the connection is closed
         self.comparison_jobs.wait(20000)
-        if self.connection is not None:
-            self.connection.close()
-            self.connection = None
+        self.printer_jobs.wait(20000)
+        self.close_printer()
         if self._record is not None:
             self._record.close()
             self._record = None
         self.host.shutdown(0)
-
-    def job_summary(self) -> dict[str, Any]:
-        """What the print-room view shows about the running job."""
-        p = self.job_progress
-        return {
-            "state": self.printer_state,
-            "port": self.port,
-            "firmware": self.firmware,
-            "fraction": p.fraction if p else 0.0,
-            "layer": p.layer if p else None,
-            "layers": p.layer_count if p else None,
-            "eta_s": p.eta_s if p else None,
-            "resends_per_1000": p.resends_per_1000 if p else 0.0,
-            "elapsed_s": p.elapsed_s if p else 0.0,
-        }
-
-
-def _own_record():
-    from acetadesk.printing.jobs import JobRecord
-
-    return JobRecord()

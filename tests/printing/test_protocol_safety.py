@@ -127,16 +127,25 @@ def test_cancel_during_a_heat_up_resets_the_board_and_ends_cancelled():
 
 
 def test_a_cancel_that_does_not_end_resets_the_board_after_its_limit():
-    s = Script(cancel_reset_after_s=8.0).start(60)
+    s = Script(cancel_reset_after_s=7.0).start(60)
     for _ in s.sent():
         s.reply("ok")
+    s.sent()  # (the job lines the oks made room for)
     s.p.cancel(s.now)
     assert not s.p.reset_wanted
-    s.sent()
-    s.tick(7.9)  # the printer answers nothing (a long move, a homing)
+    stop = numbered(s)
+    assert stop[0] == "M104 S0"  # heaters off first (as the window lets them go)
+    s.tick(6.9)  # the printer answers nothing (a long move, a homing)
     assert not s.p.reset_wanted
     s.tick(0.2)
     assert s.p.reset_wanted
+    s.p.reset_pulsed(s.now)
+    s.reply("start", dt=1.0)
+    s.tick(0.4)
+    s.sent()
+    s.reply("ok")
+    (out,) = s.ended()
+    assert out.outcome == "cancelled" and "had not ended after 7 s" in out.message
 
 
 def test_a_board_that_does_not_restart_falls_back_to_the_numbered_stop():

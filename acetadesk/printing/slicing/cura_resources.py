@@ -5,12 +5,16 @@ Debian's ``cura`` package would drag in Qt5 and the whole Cura application, so w
 resource files out of the two ``.deb`` archives. The archives are read with the standard library
 (``ar`` + ``tar.xz``), so the same code works on machines without ``dpkg``.
 
-Run ``python -m acetadesk.printing.slicing.cura_resources --install`` once (setup does it).
+They are per user (in the user's data folder). The first estimate or slice of a user who has none
+installs them itself (`ensure_cura_resources`): from an installed Cura, the package files apt has
+kept, or the two pinned packages downloaded once; a bundle ships its own copy and needs none of
+that. ``python -m acetadesk.printing.slicing.cura_resources --install`` does the same by hand.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import io
 import json
@@ -23,7 +27,7 @@ import tarfile
 import tempfile
 import urllib.error
 import urllib.request
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
@@ -35,6 +39,9 @@ ENV_VAR = "ACETADESK_CURA_RESOURCES"
 
 SYSTEM_LOCATIONS = (Path("/usr/share/cura/resources"), Path("/usr/local/share/cura/resources"))
 """Where a system-wide Cura installation keeps its resources (Linux)."""
+
+PACKAGE_CACHES = (Path("/var/cache/apt/archives"),)
+"""Where the pinned ``.deb`` files may already lie (apt keeps what it downloaded)."""
 
 RESOURCE_FOLDERS = ("definitions", "extruders", "variants", "quality", "materials")
 """The only parts of Cura's resources the slicer needs (no meshes, images, translations, QML)."""
@@ -119,6 +126,67 @@ def find_cura_resources() -> Path:
         "`python -m acetadesk.printing.slicing.cura_resources --install` (downloads about 26 MB once), "
         f"or set {ENV_VAR} to the resources folder of an installed Cura 4.13"
     )
+
+
+def ensure_cura_resources(report: Callable[[str], None] | None = None) -> Path:
+    """The Cura resources folder to slice with, installed for this user first if there is none.
+
+    Installs from an installed Cura, the pinned ``.deb`` files where apt keeps them, or a download
+    of those (about 26 MB, once); ``report`` is told before it starts. Raises `CuraResourcesMissing`
+    saying what to do when none of that works (offline, no Cura), and never installs over an
+    explicit ``ACETADESK_CURA_RESOURCES``.
+    """
+    try:
+        return find_cura_resources()
+    except CuraResourcesMissing:
+        if os.environ.get(ENV_VAR):
+            raise
+    target = user_data_dir() / "cura"
+    with _install_lock(target.parent / "cura-install.lock"):
+        if is_resources_dir(target):  # another process installed them meanwhile
+            return target
+        if report is not None:
+            report("installing Cura's printer definitions (once for this user)")
+        try:
+            return install(target, _found_packages() or None)
+        except PrintingError as exc:
+            raise CuraResourcesMissing(
+                f"Cura's printer definitions are not installed and could not be installed now: {exc}"
+            ) from exc
+
+
+def _found_packages() -> list[Path]:
+    """The two pinned ``.deb`` files where apt keeps what it downloaded (both, or none)."""
+    for folder in PACKAGE_CACHES:
+        files = [folder / p.file_name for p in PACKAGES]
+        if all(f.is_file() for f in files):
+            return files
+    return []
+
+
+@contextlib.contextmanager
+def _install_lock(path: Path) -> Iterator[None]:
+    """One installer at a time per user (two estimates starting at once wait for each other)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("a+b") as fh:
+        try:
+            import fcntl
+        except ImportError:  # Windows: one byte locked with msvcrt
+            import msvcrt
+
+            fh.seek(0)
+            msvcrt.locking(fh.fileno(), msvcrt.LK_LOCK, 1)  # type: ignore[attr-defined]
+            try:
+                yield
+            finally:
+                fh.seek(0)
+                msvcrt.locking(fh.fileno(), msvcrt.LK_UNLCK, 1)  # type: ignore[attr-defined]
+            return
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
 
 def _ar_members(data: bytes) -> Iterator[tuple[str, bytes]]:

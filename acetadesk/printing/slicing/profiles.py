@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import shutil
 from collections.abc import Mapping
@@ -33,7 +34,9 @@ from acetadesk.printing.slicing.cura_resolver import (
     expand_gcode_tokens,
     unknown_setting_message,
 )
-from acetadesk.printing.slicing.cura_resources import find_cura_resources
+from acetadesk.printing.slicing.cura_resources import ensure_cura_resources
+
+log = logging.getLogger(__name__)
 
 DEFAULT_PROFILE_ID = "ultimaker2_plus_paper"
 PROFILE_SCHEMA = 1
@@ -359,7 +362,7 @@ def resolve_profile(
     """Stack ``overrides`` and the profile's settings over Cura's quality, material, nozzle and
     definition, evaluate every formula, and apply what Cura's front end adds before slicing
     (start/end G-code tokens, whether the engine must heat before the start G-code)."""
-    resources = resources or find_cura_resources()
+    resources = resources or ensure_cura_resources(lambda text: log.info("%s", text))
     base = profile.cura
     definition = _definition(base.definition, resources)
     extruder_id = base.extruder or definition.metadata.get("machine_extruder_trains", {}).get("0")

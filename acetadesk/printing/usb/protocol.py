@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import enum
 import logging
+import re
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -427,9 +428,7 @@ class PrinterProtocol:
 
             self._after_drain = upload_cancelled
         elif heating:
-            self._request_reset(
-                "cancel", "the printer reads nothing while it heats up: resetting it to stop at once"
-            )
+            self._request_reset("cancel", "it was heating up, and reads nothing until it is hot")
         else:
             self._queue_cancel_moves()
         self._pump()
@@ -462,13 +461,14 @@ class PrinterProtocol:
         self._set_state(PrinterState.ERROR, "emergency stop")
         if self._job_upload is None:
             delay = 0.0 if heating else self.settings.estop_confirm_s
-            self._request_reset("emergency", "the printer did not confirm the emergency stop", delay)
+            why = "it was heating up and could not read M112" if heating else "it did not confirm M112"
+            self._request_reset("emergency", why, delay)
 
     # ------------------------------------------------------------------------------ board reset
     def _request_reset(self, reason: str, why: str, delay: float = 0.0) -> None:
         if self._reset is None or self._reset.reason == "emergency":
             self._reset = _Reset(reason, why, self._now + delay)
-            log.warning("%s", why)
+            log.warning("resetting the printer: %s", why)
 
     def reset_pulsed(self, now: float) -> None:
         """The driver pulsed DTR (the board restarts, and says ``start`` when it is back)."""
@@ -522,8 +522,8 @@ class PrinterProtocol:
         if r.reason == "cancel":
             self._end_job(
                 "cancelled",
-                "cancelled: the printer was reset to stop at once (it was heating up); heaters, fan "
-                "and motors are off, the head was not parked",
+                f"cancelled: heaters, fan and motors off (the printer was reset to stop at once: "
+                f"{r.why}; the head was not parked)",
             )
             self._set_state(PrinterState.READY, "job cancelled (the printer was reset)")
         elif r.reason == "emergency":
@@ -607,6 +607,22 @@ class PrinterProtocol:
         elif kind == LineKind.POSITION and self._position_waiter is not None:
             waiter, self._position_waiter = self._position_waiter, None
             waiter(parse_position(line))
+
+    def _note_target(self, command: str) -> None:
+        """A heater's new target as it is sent (the reports of a heat-up carry none)."""
+        head = command_head(command)
+        if head not in ("M104", "M109", "M140", "M190"):
+            return
+        m = re.search(r"\b[SR](-?\d+(?:\.\d+)?)", command)
+        target = float(m.group(1)) if m else 0.0 if head in ("M104", "M140") else None
+        if target is None:
+            return
+        hot = head in ("M104", "M109")
+        t = Temperatures(
+            hotend_target=target if hot else None, bed_target=None if hot else target, at=self._now
+        )
+        self.temperatures = self.temperatures.merged(t)
+        self._emit("temperature", "", Temperatures(**vars(self.temperatures)))
 
     def _set_temperatures(self, temps: Temperatures) -> None:
         self.temperatures = self.temperatures.merged(temps)
@@ -778,6 +794,7 @@ class PrinterProtocol:
             self._history.append(entry)
             if entry.origin == "sync":
                 self._sync_sent = entry
+            self._note_target(entry.command)
             self._next_number += 1
             if self.sent_hook is not None:
                 self.sent_hook(entry.number, entry.origin, entry.command)
@@ -832,7 +849,7 @@ class PrinterProtocol:
             and self._cancel_started is not None
             and now - self._cancel_started > s.cancel_reset_after_s
         ):
-            self._request_reset("cancel", f"the cancel did not end in {s.cancel_reset_after_s:.0f} s")
+            self._request_reset("cancel", f"the stop had not ended after {s.cancel_reset_after_s:.0f} s")
             return
         if self._inflight:
             limit = max(e.timeout_s for e in self._inflight)

@@ -19,7 +19,7 @@ class SenderSettings:
     write_timeout_s: float = 5.0
     reset_wait_s: float = 4.0
     """Opening the port (or a DTR pulse) resets the board; wait this long for its ``start``."""
-    cancel_reset_after_s: float = 8.0
+    cancel_reset_after_s: float = 7.0
     """A cancel not ended after this long resets the board (heaters, fan and motors off at once)."""
     estop_confirm_s: float = 1.0
     """After M112, how long to wait for the firmware's halt before resetting the board instead."""

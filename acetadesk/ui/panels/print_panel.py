@@ -22,6 +22,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from acetadesk.ui.status_label import StatusLabel
 from acetadesk.ui.widgets import button, group, note, row
 
 ROWS = ("Print time", "Filament", "Weight", "Material cost", "Layers")
@@ -56,14 +57,11 @@ class PrintPanel(QWidget):
         self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.Stretch)
         self.table.setMaximumHeight(170)
         bl.addWidget(self.table)
-        self.reduction = QLabel("")
-        self.reduction.setWordWrap(True)
-        self.reduction.setObjectName("reduction_label")
+        # Status lines keep their height whatever they say: the buttons below never move under the mouse.
+        self.reduction = StatusLabel(2, "reduction_label")
         self.reduction.setStyleSheet("font-weight: bold;")
         bl.addWidget(self.reduction)
-        self.estimate_note = QLabel("")  # how the shell was estimated (a copy), other poses being tried
-        self.estimate_note.setWordWrap(True)
-        self.estimate_note.setObjectName("estimate_note")
+        self.estimate_note = StatusLabel(2, "estimate_note")  # the copy estimated, other poses tried
         bl.addWidget(self.estimate_note)
         self._pose_fraction = -1.0
         self.chart = pg.PlotWidget(background="w")
@@ -84,9 +82,8 @@ class PrintPanel(QWidget):
         )
         self.bed.clicked.connect(self._show_bed)
         bl.addWidget(self.bed)
-        self.fit = QLabel("Estimate first to place the model.")
-        self.fit.setObjectName("fit_label")
-        self.fit.setWordWrap(True)
+        self.fit = StatusLabel(2, "fit_label")
+        self.fit.setText("Estimate first to place the model.")
         bl.addWidget(self.fit)
         lay.addWidget(box)
 
@@ -109,22 +106,22 @@ class PrintPanel(QWidget):
         self.target.setDateTime(QDateTime(printing.target_time))
         self.target.dateTimeChanged.connect(self._target_changed)
         bl.addWidget(row(QLabel("Needed by"), self.target))
-        self.ready = QLabel("")
-        self.ready.setWordWrap(True)
-        self.ready.setObjectName("ready_label")
+        self.ready = StatusLabel(2, "ready_label")
         self.ready.setStyleSheet("font-size: 14px; font-weight: bold;")
         bl.addWidget(self.ready)
 
         self.port = QComboBox()
         self.port.setObjectName("port_combo")
         self.port.setEditable(True)
-        self.port.setToolTip("The printer's USB port, or a pyserial URL (socket://host:port)")
+        self.port.setToolTip(
+            "The printer's USB port, a pyserial URL (socket://host:port), or the simulated printer"
+        )
         refresh = button("Ports", "List the serial ports again")
         refresh.clicked.connect(self.refresh_ports)
         self.connect = button(
             "Connect", "Open the port (the printer resets) and read its firmware", name="button_connect"
         )
-        self.connect.clicked.connect(lambda: printing.connect_printer(self.port.currentText().strip()))
+        self.connect.clicked.connect(lambda: printing.connect_printer(self.port.currentText()))
         bl.addWidget(self.port)
         bl.addWidget(row(refresh, self.connect))
         self.send = button(
@@ -138,9 +135,8 @@ class PrintPanel(QWidget):
         )
         self.sd.clicked.connect(self._save_sd)
         bl.addWidget(row(self.send, self.sd))
-        self.printer = QLabel("Printer: not connected")
-        self.printer.setObjectName("printer_label")
-        self.printer.setWordWrap(True)
+        self.printer = StatusLabel(3, "printer_label")
+        self.printer.setText("Printer: not connected")
         bl.addWidget(self.printer)
         bl.addWidget(
             note(
@@ -170,8 +166,8 @@ class PrintPanel(QWidget):
         current = self.port.currentText()
         self.port.clear()
         try:
-            for device, desc in self.p.ports():
-                self.port.addItem(f"{device}", device)
+            for label, desc in self.p.ports():
+                self.port.addItem(label)
                 self.port.setItemData(self.port.count() - 1, desc, 3)  # tooltip role
         except Exception as exc:  # listing ports must never break the panel
             self.p.status.emit(f"Cannot list serial ports: {exc}")
@@ -246,14 +242,14 @@ class PrintPanel(QWidget):
         has_shell = p.session is not None and "shell" in p.session.models
         self.estimate.setEnabled(has_shell and not busy)
         self.slice.setEnabled(has_shell and not busy)
-        self.send.setEnabled(
-            bool(p.sliced)
-            and p.connection is not None
-            and not p.printing
-            and p.sliced.get("flavor", "").lower().startswith(("marlin", "reprap"))
-        )
+        room = p.room
+        why_not = room.why_not_send(p.sliced)
+        self.send.setEnabled(why_not is None)
+        self.send.setToolTip(why_not or "Print over USB; the laptop must stay on and connected")
         self.sd.setEnabled(bool(p.sliced) and not busy)
-        self.connect.setText("Reconnect" if p.connection is not None else "Connect")
+        connect = "Connecting…" if room.connecting else "Reconnect" if room.connected else "Connect"
+        self.connect.setText(connect)
+        self.connect.setEnabled(not room.connecting and not room.job_active)
         for col, name in enumerate(("shell", "segmentation")):
             est = p.estimates.get(name)
             values = (

@@ -1,6 +1,8 @@
 """Step 6, Print room: every job of the record, the running job live, and the printer's controls.
 
-The same widget is the whole window of `acetadesk monitor` on the print-room computer.
+It shows the Qt-free `PrintRoom` (``printing.room``: state, job, texts, which controls apply) and
+forwards the buttons to the controller. The same widget is the whole window of `acetadesk monitor`
+on the print-room computer.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from acetadesk.ui.status_label import StatusLabel
 from acetadesk.ui.widgets import button, group, row
 
 PLOT_INTERVAL_S = 0.5
@@ -49,13 +52,6 @@ OUTCOME_COLOURS = {
 }
 
 
-def _clock(seconds: float | None) -> str:
-    if seconds is None:
-        return "–"
-    s = int(seconds)
-    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
-
-
 class PrintRoomPanel(QWidget):
     """The print room's dashboard."""
 
@@ -66,6 +62,9 @@ class PrintRoomPanel(QWidget):
         lay = QVBoxLayout(self)
 
         box, bl = group("Running job")
+        self.job = StatusLabel(2, "room_job")
+        self.job.setStyleSheet("font-weight: bold; font-size: 14px;")
+        bl.addWidget(self.job)
         grid = QGridLayout()
         self.labels = {}
         for i, (key, title) in enumerate(
@@ -110,10 +109,11 @@ class PrintRoomPanel(QWidget):
             self.port = QComboBox()
             self.port.setEditable(True)
             self.port.setObjectName("room_port")
-            for device, _desc in printing.ports():
-                self.port.addItem(device)
+            for label, desc in printing.ports():
+                self.port.addItem(label)
+                self.port.setItemData(self.port.count() - 1, desc, 3)  # tooltip role
             connect = button("Connect", "Connect to the printer on this port", name="room_connect")
-            connect.clicked.connect(lambda: printing.connect_printer(self.port.currentText().strip()))
+            connect.clicked.connect(lambda: printing.connect_printer(self.port.currentText()))
             bl.addWidget(row(QLabel("Port"), self.port, connect))
         lay.addWidget(box)
 
@@ -132,7 +132,7 @@ class PrintRoomPanel(QWidget):
         self.plot.setMouseEnabled(False, False)
         self.hotend = self.plot.plot([], [], pen=pg.mkPen("#d62728", width=2), name="hotend")
         self.bedcurve = self.plot.plot([], [], pen=pg.mkPen("#1f77b4", width=2), name="bed")
-        self.temps = QLabel("Hotend – · Bed –")
+        self.temps = QLabel("Hot end – · Bed –")
         self.temps.setObjectName("room_temps")
         bl.addWidget(self.plot)
         bl.addWidget(self.temps)
@@ -155,6 +155,7 @@ class PrintRoomPanel(QWidget):
         printing.printerProgress.connect(lambda *_: self.refresh_job())
         printing.temperatures.connect(self.refresh_temperatures)
         printing.jobsChanged.connect(self.refresh_jobs)
+        printing.jobsChanged.connect(self.refresh_job)  # the record's resends and lines
         printing.jobEnded.connect(lambda *_: (self.refresh_job(), self.refresh_jobs()))
         self._last_plot = 0.0
         # Readings arrive about once a second, bursts faster: redraw at most twice a second, but
@@ -166,41 +167,32 @@ class PrintRoomPanel(QWidget):
         self.refresh_jobs()
 
     def refresh_job(self) -> None:
-        """The running job's figures and which controls apply."""
-        s = self.p.job_summary()
-        state = s["state"]
-        firmware = s["firmware"].split(";")[0] if s["firmware"] and state != "disconnected" else ""
-        self.labels["state"].setText(f"{state} ({firmware})" if firmware else state)
-        layer = "–" if s["layer"] is None else str(s["layer"])
-        self.labels["layer"].setText(
-            f"{layer} of {s['layers']}" if s["layers"] and s["layer"] is not None else layer
-        )
-        self.labels["eta"].setText(_clock(s["eta_s"]))
-        ready = self.p.expected_ready() if self.p.printing else None
+        """The running job's figures and which controls apply, as the print room knows them."""
+        room = self.p.room
+        self.job.setText(room.job_text())
+        outcome = room.job.outcome if room.job is not None else None
+        colour = OUTCOME_COLOURS.get(outcome or ("running" if room.job_active else ""), "#000")
+        self.job.setStyleSheet(f"font-weight: bold; font-size: 14px; color: {colour};")
+        self.labels["state"].setText(room.state_text())
+        self.labels["state"].setToolTip(room.message)
+        self.labels["layer"].setText(room.layer_text())
+        self.labels["eta"].setText(room.eta_text())
+        ready = room.ready_at()
         self.labels["ready"].setText(f"{ready:%H:%M}" if ready else "–")
-        self.labels["elapsed"].setText(_clock(s["elapsed_s"]) if self.p.job_progress else "–")
-        health = s["resends_per_1000"]
-        self.labels["health"].setText(
-            "–"
-            if state == "disconnected"
-            else f"{health:.1f} resends / 1000 lines" + (" (unreliable link)" if health > 100 else "")
-        )
-        self.bar.setValue(int(s["fraction"] * 1000))
-        printing = self.p.printing
-        self.pause.setEnabled(state == "printing")
-        self.resume.setEnabled(state == "paused")
-        self.cancel.setEnabled(printing)
-        self.stop.setEnabled(self.p.connection is not None and state not in ("disconnected",))
+        self.labels["elapsed"].setText(room.elapsed_text())
+        self.labels["health"].setText(room.health_text())
+        self.bar.setValue(int(room.fraction * 1000))
+        self.pause.setEnabled(room.can_pause)
+        self.resume.setEnabled(room.can_resume)
+        self.cancel.setEnabled(room.can_cancel)
+        self.stop.setEnabled(room.can_emergency_stop)
+        self.temps.setText(room.temperature_text())
 
     def refresh_temperatures(self) -> None:
         """Update the label at once and the plot at most twice a second (the last reading always)."""
         now = time.time()
         log = list(self.p.temperature_log)
-        if log:
-            _, h, b = log[-1]
-            self.temps.setText(
-                f"Hotend {h if h is not None else '–'} °C · Bed {b if b is not None else '–'} °C"
-            )
+        self.temps.setText(self.p.room.temperature_text())
         if not log:
             return
         wait = PLOT_INTERVAL_S - (now - self._last_plot)

@@ -278,10 +278,11 @@ class PrintJobRecorder:
     HEARTBEAT_S: float = 2.0
     """How often progress is written while printing (the print room shows the record's figures)."""
 
-    def __init__(self, record: JobRecord, job_id: int) -> None:
+    def __init__(self, record: JobRecord, job_id: int, close_when_done: bool = False) -> None:
         self.record = record
         self.job_id = job_id
         self._last = 0.0
+        self._close = close_when_done
         self.done = False
 
     def __call__(self, event: Any) -> None:
@@ -303,3 +304,5 @@ class PrintJobRecorder:
                 lines_total=p.lines_total,
                 resends=p.resends,
             )
+            if self._close:
+                self.record.close()

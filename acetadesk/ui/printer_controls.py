@@ -230,8 +230,9 @@ class PrinterControls:
                 port=self.room.port,
                 estimate={"print_time_s": sliced["print_time_s"]} if sliced else {},
             )
-            recorder = PrintJobRecorder(JobRecord(), jid)
-            self._recorders.append(conn.subscribe(recorder))
+            for unsubscribe in self._recorders:  # the jobs before have ended: their recorders go
+                unsubscribe()
+            self._recorders = [conn.subscribe(PrintJobRecorder(JobRecord(), jid, close_when_done=True))]
             self.room.job_started(jid, gcode.name)
             conn.start_job(gcode, checked=checked)
         except AcetaDeskError as exc:

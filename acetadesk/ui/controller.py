@@ -29,9 +29,9 @@ from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.surface.pipeline import FilterParameters
 from acetadesk.ui.previews import Previews
 from acetadesk.ui.workers import Job, JobHost, weak_callback
-from acetadesk.workspace import Workspace
+from acetadesk.workspace import PlannedEdit, Workspace
 from acetadesk.workspace import work as ws_work
-from acetadesk.workspace.tools import tool_title
+from acetadesk.workspace.tools import TOOLS, Gesture, GestureInput, tool_title
 
 log = logging.getLogger(__name__)
 
@@ -334,7 +334,23 @@ class Controller(QObject):
             return None
         if astuple(self.ws.display) != display:  # the threshold moves the sliders to what it applies
             self.displayChanged.emit()
+        return self._run_edit(planned)
 
+    def gesture(self, tool: str, gesture: GestureInput) -> Job | None:
+        """A gesture on a view with a tool: its edit off the UI thread, or a change of the workspace."""
+        box = self.ws.crop_box
+        try:
+            planned = self.ws.plan_gesture(tool, gesture)
+        except AcetaDeskError as exc:
+            self.failed.emit(tool_title(tool), str(exc), "")
+            return None
+        if planned is None:
+            if self.ws.crop_box != box:
+                self.displayChanged.emit()
+            return None
+        return self._run_edit(planned)
+
+    def _run_edit(self, planned: PlannedEdit) -> Job:
         volume = self.ws.volume
 
         def job(task: Task):
@@ -364,12 +380,22 @@ class Controller(QObject):
     def undo(self) -> None:
         """Undo the last edit (Ctrl+Z)."""
         if self.ws.labelmap is not None and self.ws.labelmap.can_undo and not self.working:
-            self.edit("undo")
+            self._history_step("Undo", self.ws.undo)
 
     def redo(self) -> None:
         """Redo the last undone edit (Ctrl+Y)."""
         if self.ws.labelmap is not None and self.ws.labelmap.can_redo and not self.working:
-            self.edit("redo")
+            self._history_step("Redo", self.ws.redo)
+
+    def _history_step(self, title: str, step: Callable[[], Any]) -> None:
+        def done(result) -> None:
+            self._parts_maybe_changed()
+            self.status.emit(result.message)
+            self.stepDone.emit("segment")
+            self.preview.schedule()
+            self.schedule_autosave()
+
+        self.run_job(title, lambda _task: step(), done)
 
     def separate(self, side: str) -> Job | None:
         """Keep the `side` hemipelvis (one undo step); the removed parts are listed to take back."""
@@ -380,16 +406,17 @@ class Controller(QObject):
         return self.edit("take_back", part=part)
 
     def pick_piece_3d(self, point_mm, view_direction) -> None:
-        """A click on the segmentation in the 3D view with the keep or remove tool: that piece."""
+        """A click on the segmentation in the 3D view with a click tool that picks in 3D: there."""
         from acetadesk.segmentation.islands import first_segmented_along
 
-        if self.ws.labelmap is None or self.ws.tool not in ("keep", "remove"):
+        t = TOOLS.get(self.ws.tool)
+        if self.ws.labelmap is None or t is None or not (t.in_3d and t.gesture is Gesture.CLICK):
             return
         hit = first_segmented_along(self.ws.labelmap, point_mm, view_direction)
         if hit is None:
             self.status.emit("No segmented piece under the click in 3D; click on the bone")
             return
-        self.edit("keep_island" if self.ws.tool == "keep" else "remove_island", point_mm=hit)
+        self.gesture(t.name, GestureInput([hit], view_direction=view_direction))
 
     # --- filter -----------------------------------------------------------------------------------
     def set_filter_parameters(self, params: FilterParameters) -> None:

@@ -42,28 +42,14 @@ from acetadesk.ui.print_controller import PrintController
 from acetadesk.ui.settings import Settings, first_window_size
 from acetadesk.ui.views.slice_view import SliceView
 from acetadesk.ui.views.view3d import View3D
+from acetadesk.workspace.steps import NEXT, STEPS, action_gates, step_gate
+from acetadesk.workspace.tools import mouse_tools
 
 log = logging.getLogger(__name__)
 
-STEPS = (
-    ("load", "1  Load"),
-    ("view", "2  View"),
-    ("segment", "3  Segment"),
-    ("filter", "4  Filter"),
-    ("print", "5  Print"),
-    ("room", "6  Print room"),
-    ("validate", "7  Validate"),
-)
-NEXT = {"load": "view", "view": "segment", "segment": "filter", "filter": "print", "print": "room"}
-TOOL_KEYS = {
-    "N": "navigate",
-    "M": "measure",
-    "K": "keep",
-    "S": "scissors",
-    "P": "paint",
-    "E": "erase",
-    "C": "crop",
-}
+STEP_LABELS = {key: f"{i + 1}  {title}" for i, (key, title) in enumerate(STEPS)}
+"""The step list's rows: "1  Load" ... (the steps and their gates are the workspace's)."""
+VIEW_TOOL_KEYS = {"N": "navigate", "M": "measure"}  # the segmentation tools declare their own keys
 VOLUME_FILTER = "CT volumes (*.nii *.nii.gz *.nrrd *.nhdr *.mha *.mhd *.dcm);;All files (*)"
 
 
@@ -188,7 +174,9 @@ class MainWindow(QMainWindow):
                 f"step_{key}", f"Go to step {i + 1}", lambda _=False, k=key: self.go_to(k), f"Alt+{i + 1}"
             )
         self._tool_shortcuts = []
-        for key, tool in TOOL_KEYS.items():
+        keys = dict(VIEW_TOOL_KEYS)
+        keys.update({t.shortcut: t.name for t in mouse_tools() if t.shortcut})
+        for key, tool in keys.items():
             sc = QShortcut(QKeySequence(key), self)
             sc.activated.connect(lambda t=tool: c.set_tool(t))
             self._tool_shortcuts.append(sc)
@@ -215,7 +203,7 @@ class MainWindow(QMainWindow):
         m = self.menuBar().addMenu("&Steps")
         for key, title in STEPS:
             act = a[f"step_{key}"]
-            act.setText(title.split(maxsplit=1)[1])
+            act.setText(title)
             m.addAction(act)
         m.addSeparator()
         m.addAction(a["next"])
@@ -256,8 +244,8 @@ class MainWindow(QMainWindow):
         self.steps.setObjectName("step_list")
         self.steps.setMaximumWidth(150)
         self.steps.setStyleSheet("QListWidget { font-size: 13px; } QListWidget::item { padding: 8px; }")
-        for key, title in STEPS:
-            it = QListWidgetItem(title)
+        for key, _title in STEPS:
+            it = QListWidgetItem(STEP_LABELS[key])
             it.setData(Qt.ItemDataRole.UserRole, key)
             self.steps.addItem(it)
         self.steps.currentRowChanged.connect(lambda r: self.go_to(STEPS[r][0]) if r >= 0 else None)
@@ -361,6 +349,7 @@ class MainWindow(QMainWindow):
         c.volumeChanged.connect(self._enable_steps)
         c.maskChanged.connect(self._enable_steps)
         c.modelsChanged.connect(self._enable_steps)
+        c.caseChanged.connect(self._enable_steps)
         c.caseChanged.connect(self.update_title)
         c.saved.connect(self._saved)
         c.stepDone.connect(self._step_done)
@@ -389,7 +378,7 @@ class MainWindow(QMainWindow):
         d.level = s.get("display/level", d.level)
         d.lower_hu = s.get("threshold/lower_hu", d.lower_hu)
         d.upper_hu = s.get("threshold/upper_hu", d.upper_hu)
-        self.panels["segment"]._mirror_threshold()
+        self.panels["segment"].mirror_threshold()
         self.panels["view"].refresh()
         port = s.get("printer/port", "")
         if port:
@@ -459,48 +448,45 @@ class MainWindow(QMainWindow):
         return STEPS[self.panel_stack.currentIndex()][0]
 
     def step_enabled(self, key: str) -> bool:
-        """Whether a step can be entered now."""
-        c = self.c
-        if key in ("view", "segment"):
-            return c.volume is not None
-        if key == "filter":
-            return c.labelmap is not None and c.labelmap.voxel_count > 0
-        if key == "print":
-            return "shell" in c.models
-        if key == "validate":
-            return "shell" in c.models
-        return True
+        """Whether a step can be entered now (the workspace's rule)."""
+        return step_gate(self.c.ws, key).open
 
     def _enable_steps(self) -> None:
         for row, (key, _t) in enumerate(STEPS):
             it = self.steps.item(row)
-            enabled = self.step_enabled(key)
+            gate = step_gate(self.c.ws, key)
             flags = it.flags()
-            it.setFlags(flags | Qt.ItemFlag.ItemIsEnabled if enabled else flags & ~Qt.ItemFlag.ItemIsEnabled)
-            tips = {
-                "view": "Load a CT first",
-                "segment": "Load a CT first",
-                "filter": "Segment the bone first",
-                "print": "Make the shell first",
-                "validate": "Make the shell first",
-            }
-            it.setToolTip("" if enabled else tips.get(key, ""))
+            it.setFlags(
+                flags | Qt.ItemFlag.ItemIsEnabled if gate.open else flags & ~Qt.ItemFlag.ItemIsEnabled
+            )
+            it.setToolTip(gate.why)
         self._update_nav()
+        self._enable_actions()
+
+    def _enable_actions(self) -> None:
+        """The actions that need something the case may not have yet: enabled, or why not."""
+        for key, gate in action_gates(self.c.ws, self.c.working or self.printing.busy).items():
+            act = self.actions_[key]
+            act.setEnabled(gate.open)
+            act.setStatusTip(gate.why)
+            act.setToolTip(gate.why or act.text())
 
     def go_to(self, key: str) -> None:
-        """Show a step (if it can be entered now)."""
+        """Show a step (if it can be entered now; otherwise say what to do first)."""
         index = [k for k, _ in STEPS].index(key)
-        if not self.step_enabled(key):
+        gate = step_gate(self.c.ws, key)
+        if not gate.open:
             self.steps.blockSignals(True)
             self.steps.setCurrentRow(self.panel_stack.currentIndex())
             self.steps.blockSignals(False)
+            self.statusBar().showMessage(f"{dict(STEPS)[key]}: {gate.why}", 10000)
             return
         previous = self.step
         self.panel_stack.setCurrentIndex(index)
         self.steps.blockSignals(True)
         self.steps.setCurrentRow(index)
         self.steps.blockSignals(False)
-        self.step_title.setText(STEPS[index][1].split(maxsplit=1)[1])
+        self.step_title.setText(STEPS[index][1])
         has_views = self.center.count() > 2  # the Validate step's own 3D views
         self.center.setCurrentIndex(1 if key == "room" else 2 if key == "validate" and has_views else 0)
         if key != "segment" and self.c.display.preview:
@@ -508,7 +494,7 @@ class MainWindow(QMainWindow):
         if key not in ("segment", "view") and self.c.tool != "navigate":
             self.c.set_tool("navigate")
         if key == "print" and self.printing.placed_mesh is not None:
-            self.panels["print"]._show_bed()
+            self.panels["print"].refresh_bed()
         elif previous in ("print", "validate") and key not in ("print", "validate"):
             self.view3d.show_case()
         if key == "room":
@@ -521,8 +507,10 @@ class MainWindow(QMainWindow):
         titles = dict(STEPS)
         self.next.setVisible(nxt is not None)
         if nxt:
-            self.next.setText(f"Next: {titles[nxt].split(maxsplit=1)[1]} ›")
-            self.next.setEnabled(self.step_enabled(nxt))
+            gate = step_gate(self.c.ws, nxt)
+            self.next.setText(f"Next: {titles[nxt]} ›")
+            self.next.setEnabled(gate.open)
+            self.next.setToolTip(gate.why)
         self.back.setEnabled(self.panel_stack.currentIndex() > 0)
 
     def next_step(self) -> None:
@@ -667,8 +655,7 @@ class MainWindow(QMainWindow):
         if not working:
             self.job_bar.setValue(0)
             self.job_label.setText("")
-        for key in ("undo", "redo", "threshold", "filter", "estimate"):
-            self.actions_[key].setEnabled(not working)
+        self._enable_actions()
 
     def show_error(self, title: str, message: str, details: str = "") -> None:
         """A readable message in the window; a bug's traceback goes to the log file, not the dialog."""

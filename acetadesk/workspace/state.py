@@ -4,8 +4,9 @@ A `Workspace` holds the CT, the label map, the parameters of the filter and of e
 tool, the shell and its models, the crop box, the crosshair and what is stale. Its rules: the
 crosshair is clamped to the CT, the crop box is normalised, a new CT resets what belonged to the
 old one, a save gathers its payload here and a reopened case is restored here. Edits go through
-`edit(tool, **params)` (the table in `workspace.tools`). The Qt `Controller` runs these calls in
-jobs and turns their outcome into signals; the CLI and the tests call them directly.
+`edit(tool, **params)` (one module per tool in `workspace.tools`), `undo()` and `redo()`. The Qt
+`Controller` runs these calls in jobs and turns their outcome into signals; the CLI and the tests
+call them directly.
 """
 
 from __future__ import annotations
@@ -26,10 +27,19 @@ from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.segmentation.threshold import BONE_LOWER_HU, BONE_UPPER_HU
 from acetadesk.surface.pipeline import FilterParameters
 from acetadesk.workspace.separation import RemovedPart, Separation, preset_side
-from acetadesk.workspace.tools import EditResult, EditTool, default_parameters, tool
+from acetadesk.workspace.tools import (
+    TOOLS,
+    EditResult,
+    GestureInput,
+    Tool,
+    default_parameters,
+    mouse_tools,
+    tool,
+)
 from acetadesk.workspace.validation import ValidationState
+from acetadesk.workspace.validation_session import ValidationSession
 
-MOUSE_TOOLS = ("navigate", "measure", "keep", "remove", "scissors", "paint", "erase", "crop")
+VIEW_TOOLS = ("navigate", "measure")  # the views' own mouse modes; the rest are segmentation tools
 MODEL_NAMES = ("shell", "segmentation", "surface")  # the models a case keeps on disk
 Box = tuple[float, float, float, float, float, float]
 
@@ -57,7 +67,7 @@ SAVED_DISPLAY = ("window", "level", "lower_hu", "upper_hu")
 class PlannedEdit:
     """One edit with its parameters resolved (on the UI thread), ready to run (anywhere)."""
 
-    tool: EditTool
+    tool: Tool
     params: dict[str, Any]
     labelmap: LabelMap
     started: float = field(default_factory=time.time)
@@ -104,6 +114,7 @@ class Workspace:
         self.filter_parameters = FilterParameters()
         self.tool_parameters: dict[str, dict[str, Any]] = default_parameters()
         self.validation = ValidationState()
+        self.validating = ValidationSession(self.validation)
         self.tool = "navigate"  # the slice views' mouse tool
         self.volume: Volume | None = None
         self.ct_path: Path | None = None
@@ -150,6 +161,7 @@ class Workspace:
         self.ct_path, self.series_uid = Path(path), series_uid
         self.labelmap = LabelMap(volume)
         self.validation = ValidationState()
+        self.validating = ValidationSession(self.validation)
         self.case = case_mod.Case(
             label=case_mod.default_label(),
             ct=case_mod.CtReference.of(volume, path, series_uid),
@@ -201,8 +213,10 @@ class Workspace:
                 self.tool_parameters[name].update(known)
         try:
             self.validation = ValidationState.from_json(c.validation or {})
+            self.validating = ValidationSession(self.validation)
         except AcetaDeskError as exc:  # damaged landmarks: the rest of the case still opens
             self.validation = ValidationState.from_json({**(c.validation or {}), "landmarks": None})
+            self.validating = ValidationSession(self.validation)
             self.warnings.append(str(exc))
 
     # --- view state -----------------------------------------------------------------------------
@@ -249,14 +263,15 @@ class Workspace:
             setattr(self.display, k, v)
 
     def set_tool(self, name: str) -> None:
-        """The slice views' mouse tool."""
-        if name not in MOUSE_TOOLS:
-            raise ValueError(f"no mouse tool {name!r}; known: {', '.join(MOUSE_TOOLS)}")
+        """The views' mouse tool: navigate, measure, or a segmentation tool applied by a gesture."""
+        known = [*VIEW_TOOLS, *(t.name for t in mouse_tools())]
+        if name not in known:
+            raise ValueError(f"no mouse tool {name!r}; known: {', '.join(known)}")
         self.tool = name
 
     def set_tool_parameters(self, name: str, **values: Any) -> None:
-        """The user's settings of a segmentation tool (saved with the case)."""
-        known = self.tool_parameters.get(name)
+        """The user's settings of a segmentation tool (saved with the case; by tool or settings key)."""
+        known = self.tool_parameters.get(TOOLS[name].key if name in TOOLS else name)
         if known is None:
             raise ValueError(f"the tool {name!r} has no settings")
         unknown = set(values) - set(known)
@@ -270,19 +285,30 @@ class Workspace:
         t = tool(name)
         if self.labelmap is None:
             raise CaseError("Load a CT first.")
-        settings = self.tool_parameters.get(name)
+        settings = self.tool_parameters.get(t.key)
         if settings is not None:
             settings.update({k: v for k, v in params.items() if k in settings})
         resolved = {**(t.context(self) if t.context else {}), **(settings or {}), **params}
-        if name == "threshold":  # the sliders show what was applied; the preview gives way to it
-            self.display.lower_hu = float(resolved["lower_hu"])
-            self.display.upper_hu = float(resolved["upper_hu"])
-            self.display.preview = False
-        if name == "separate" and resolved.get("side") is None:
-            resolved["side"] = self.separation_side()
-        if name == "crop" and resolved.get("box_mm") is None:
-            raise CaseError("There is no crop box: load a CT first.")
+        if t.prepare is not None:
+            resolved = t.prepare(self, resolved)
         return PlannedEdit(t, resolved, self.labelmap)
+
+    def plan_gesture(self, name: str, gesture: GestureInput) -> PlannedEdit | None:
+        """What a gesture with a tool does: an edit to run, or None (it changed the workspace only)."""
+        params = tool(name).gesture_params(self, gesture)
+        return None if params is None else self.plan_edit(name, **params)
+
+    def undo(self) -> EditResult:
+        """Undo the last edit of the segmentation (not a step of the case history)."""
+        if self.labelmap is None or not self.labelmap.can_undo:
+            return EditResult("undo", None, "Nothing to undo")
+        return EditResult("undo", done := self.labelmap.undo(), f"Undid: {done}")
+
+    def redo(self) -> EditResult:
+        """Redo the last undone edit of the segmentation."""
+        if self.labelmap is None or not self.labelmap.can_redo:
+            return EditResult("redo", None, "Nothing to redo")
+        return EditResult("redo", done := self.labelmap.redo(), f"Redid: {done}")
 
     def record_edit(self, edit: PlannedEdit, result: EditResult) -> None:
         """Note a finished edit in the case history (undo and redo are not steps); a separation's

@@ -346,7 +346,7 @@ def test_a_click_on_a_piece_in_3d_removes_it(loaded, monkeypatch):
         iren.InvokeEvent(event)
     d.settle()  # the view hands a pick on with a 0 ms timer
     assert queued == []  # no edit was queued
-    c.set_tool("remove")
+    c.set_tool("remove_island")
     iren.SetEventInformation(x, y, 0, 0)
     iren.InvokeEvent("LeftButtonPressEvent")
     iren.SetEventInformation(x + 30, y, 0, 0)  # a drag turns the view and removes nothing
@@ -404,8 +404,11 @@ def test_steps_follow_what_exists_and_the_cli_knows_the_windows(window):
     for key in ("view", "segment", "filter", "print", "validate"):
         assert not w.step_enabled(key)
         assert not w.steps.item(rows[key]).flags() & Qt.ItemFlag.ItemIsEnabled  # greyed from the start
-    w.go_to("filter")  # refused: nothing to filter
+    w.go_to("filter")  # refused: nothing to filter, and the window says what to do first
     assert w.step == "load"
+    assert "Load a CT first" in w.statusBar().currentMessage()
+    assert not w.actions_["export_shell"].isEnabled()  # no shell to export yet
+    assert "Make the shell first" in w.actions_["export_shell"].statusTip()
     assert w.next.text() == "Next: View ›" and not w.next.isEnabled()
     assert w.actions_["undo"].shortcut().toString() == "Ctrl+Z"
     assert "Ctrl+Y" in [s.toString() for s in w.actions_["redo"].shortcuts()]
@@ -505,3 +508,24 @@ def test_without_a_display_the_window_says_what_to_do(tmp_path):
     assert run.returncode == 2
     assert run.stderr.strip().splitlines() == [run.stderr.strip()]  # one line
     assert "no display" in run.stderr and "xvfb-run" in run.stderr
+
+
+@pytest.mark.timeout(120)
+def test_a_tool_declared_only_in_the_core_gets_its_button_and_settings(loaded, qtbot):
+    """Fill holes has no code in ui/: "More tools" shows it from its declaration and applies it."""
+    from PySide6.QtWidgets import QDoubleSpinBox, QPushButton
+
+    d, w, c = loaded, loaded.w, loaded.c
+    w.go_to("segment")
+    seg = w.panels["segment"]
+    fill = seg.findChild(QPushButton, "button_fill_holes")
+    assert fill is not None and fill.text() == "Fill holes" and "closed cavities" in fill.toolTip()
+    spin = seg.generic["fill_holes"]["max_mm3"]
+    assert isinstance(spin, QDoubleSpinBox) and spin.suffix() == " mm³"
+    spin.setValue(0)  # every hole
+    assert c.tool_parameters["fill_holes"]["max_mm3"] == 0
+    before = c.labelmap.voxel_count
+    qtbot.mouseClick(fill, Qt.MouseButton.LeftButton)
+    d.wait(lambda: not c.busy and c.labelmap.history()[-1].startswith("Fill holes"), 30, "fill holes")
+    assert c.labelmap.voxel_count > before  # the phantom's marrow is a closed cavity at 250 HU
+    d.shot("segment_more_tools")

@@ -86,6 +86,8 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     sb = w.statusBar()
     assert sb.currentMessage().startswith("CT loaded")
     assert w.hover.width() < sb.width() * 0.6
+    w.actions_["step_filter"].trigger()  # Steps > Filter (Alt+4) before a threshold: it says why not
+    assert w.step == "view" and "Threshold the bone first" in sb.currentMessage()
     # the 3D view shows the CT's bone at once, named as not yet segmented: all of it (femur, sacrum)
     d.wait(lambda: w.view3d.plotter.actors.get("ct_preview") is not None, 30, "the CT in 3D")
     assert "not yet segmented" in w.view3d.hint.text()
@@ -145,8 +147,8 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     assert "not yet segmented" not in w.view3d.hint.text()
 
     c.set_cursor(SAMPLE_SEED_MM)
-    qtbot.mouseClick(seg.tool_buttons["keep"], Qt.MouseButton.LeftButton)
-    assert c.tool == "keep"
+    qtbot.mouseClick(seg.tool_buttons["keep_island"], Qt.MouseButton.LeftButton)
+    assert c.tool == "keep_island"
     qtbot.mouseClick(axial, Qt.MouseButton.LeftButton, pos=_point(axial, SAMPLE_SEED_MM))
     d.wait(lambda: not c.busy and c.labelmap.history()[-1] == "Keep island", 30, "keep island")
     kept = c.labelmap.voxel_count

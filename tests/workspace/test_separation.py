@@ -60,10 +60,10 @@ def test_separate_removes_the_femoral_head_and_sacrum_as_one_undo_step(ws, phant
     assert ws.case.record[-1].parameters["side"] == "right"
     assert ws.case.record[-1].result["removed_cm3"]["femoral head"] == pytest.approx(head.volume_cm3, abs=0.1)
 
-    ws.edit("undo")
+    ws.undo()
     assert np.array_equal(ws.labelmap.mask, before)
     assert ws.removed_parts() == []  # the list goes with the separation
-    ws.edit("redo")
+    ws.redo()
     assert [p.name for p, _ in ws.removed_parts()] == names
 
 
@@ -77,11 +77,11 @@ def test_taking_a_part_back_adds_its_voxels_as_one_undo_step(ws, phantom):
     assert added == int(head.sum()) > 5000
     assert (mask & (truth == FEMUR)).sum() > 5000
     assert np.array_equal(mask & ~head, separated)  # nothing else changed
-    assert dict((p.name, taken) for p, taken in ws.removed_parts()) == {
+    assert {p.name: taken for p, taken in ws.removed_parts()} == {
         "femoral head": True,
         "sacrum/spine": False,
     }
-    ws.edit("undo")
+    ws.undo()
     assert np.array_equal(ws.labelmap.mask, separated)
     assert not any(taken for _p, taken in ws.removed_parts())
 

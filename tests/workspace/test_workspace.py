@@ -12,7 +12,7 @@ from acetadesk.base.errors import AcetaDeskError
 from acetadesk.base.progress import Task
 from acetadesk.imaging.volume import PatientInfo, Volume
 from acetadesk.segmentation.threshold import BONE_LOWER_HU, BONE_UPPER_HU
-from acetadesk.workspace import TOOLS, EditResult, EditTool, ValidationState, Workspace
+from acetadesk.workspace import TOOLS, EditResult, Tool, ValidationState, Workspace
 from acetadesk.workspace.work import read_case
 
 
@@ -61,7 +61,7 @@ def test_edits_through_the_table_count_exact_voxels_and_are_one_undo_step_each(w
     ws.set_crop_box((0, 3.5, 0, 19, 0, 19))
     assert ws.edit("crop").value == 32  # the box from the workspace: x 4 and 5 go
     assert len(ws.labelmap.history()) == 3
-    assert ws.edit("undo").message.startswith("Undid") and ws.labelmap.voxel_count == 64
+    assert ws.undo().message.startswith("Undid") and ws.labelmap.voxel_count == 64
     steps = [r.parameters for r in ws.case.record if r.step == "segment"]
     assert [s["edit"] for s in steps] == ["Threshold", "Remove small islands", "Crop"]  # no undo
     assert steps[0]["lower_hu"] == 500 and steps[2]["box_mm"] == [0.0, 3.5, 0.0, 19.0, 0.0, 19.0]
@@ -71,7 +71,7 @@ def test_tool_settings_come_from_the_workspace_and_unknown_ones_are_refused(ws):
     ws.edit("threshold")  # the display's thresholds
     assert ws.labelmap.voxel_count == 72 and ws.display.lower_hu == BONE_LOWER_HU
     ws.set_tool_parameters("brush", radius_mm=1.0)
-    painted = ws.edit("brush", centres_mm=[(10.0, 10.0, 10.0)], paint=True)
+    painted = ws.edit("paint", centres_mm=[(10.0, 10.0, 10.0)])
     assert painted.value == 7  # a 1 mm ball at 1 mm spacing: the centre and its 6 neighbours
     assert ws.case.record[-1].parameters == {"edit": "Paint", "radius_mm": 1.0, "dabs": 1}
     with pytest.raises(ValueError, match="no setting"):
@@ -93,12 +93,12 @@ def test_a_tool_can_return_named_removed_parts_as_one_undo_step(ws, monkeypatch)
         labelmap.set_mask(mask, f"Separate: keep the {keep}")
         return EditResult("separate", 64, "Kept the large cube", removed=parts)
 
-    tool = EditTool("split", "Split", "Split the pieces.", split, lambda p, v: "", parameters={})
+    tool = Tool("split", "Split", "Split the pieces.", split, lambda p, v: "")
     monkeypatch.setitem(TOOLS, "split", tool)  # not "separate": that one is real
     ws.edit("threshold", lower_hu=500, upper_hu=BONE_UPPER_HU)
     r = ws.edit("split", keep="large cube")
     assert r.removed["small cube"].sum() == 8 and ws.labelmap.voxel_count == 64
-    ws.edit("undo")
+    ws.undo()
     assert ws.labelmap.voxel_count == 72  # the separation was one step
 
 
@@ -124,7 +124,7 @@ def test_the_save_payload_and_the_restore_keep_the_workspace(ws, tmp_path):
     assert (other.display.window, other.display.level) == (400.0, 40.0)
     assert np.allclose(other.cursor_mm, (3, 4, 5)) and other.display.lower_hu == 500
     assert other.tool_parameters["scissors"]["erase_inside"] is False
-    assert other.tool_parameters["brush"]["radius_mm"] == TOOLS["brush"].parameters["radius_mm"]
+    assert other.tool_parameters["brush"]["radius_mm"] == TOOLS["paint"].parameters["radius_mm"]
     assert other.validation.tolerance_mm == 0.5
     assert other.validation.landmarks.counts() == {"planned": 1, "printed": 0, "complete": 0}
     assert other.labelmap.voxel_count == 72 and other.warnings == []

@@ -82,7 +82,7 @@ class PrintPanel(QWidget):
         self.bed = button(
             "Show on the bed", "Show the shell on the printer's bed in the 3D view", name="button_show_bed"
         )
-        self.bed.clicked.connect(self._show_bed)
+        self.bed.clicked.connect(self.refresh_bed)
         bl.addWidget(self.bed)
         self.fit = QLabel("Estimate first to place the model.")
         self.fit.setObjectName("fit_label")
@@ -178,7 +178,8 @@ class PrintPanel(QWidget):
         if current:
             self.port.setEditText(current)
 
-    def _show_bed(self) -> None:
+    def refresh_bed(self) -> None:
+        """Show the placed model on the bed in the 3D view (once the estimate has placed it)."""
         if self.p.placed_mesh is not None:
             pl = self.p.placement
             self.show_bed(self.p.placed_mesh, tuple(pl["build_mm"]), pl["fits"])

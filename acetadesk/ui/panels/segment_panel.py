@@ -1,7 +1,10 @@
 """Step 3, Segment: threshold with a live preview, islands, scissors, brushes, crop box, side, undo.
 
-Each tool forwards to the controller, which runs the core's edit off the UI thread as one undo
-step. The threshold sliders only move the preview on the shown slices; "Apply" thresholds the CT.
+The buttons, tooltips and setting widgets come from the tools' own declarations
+(`acetadesk.workspace.tools`): the tools laid out here by hand have their familiar boxes, and any
+other tool gets a button and generic setting widgets in "More tools", so a new tool needs no code
+here. Each tool forwards to the controller, which runs the core's edit off the UI thread as one
+undo step. The threshold sliders only move the preview on the shown slices; "Apply" thresholds the CT.
 """
 
 from __future__ import annotations
@@ -14,24 +17,32 @@ from PySide6.QtWidgets import (
     QListWidget,
     QPushButton,
     QRadioButton,
+    QSpinBox,
     QVBoxLayout,
     QWidget,
 )
 
 from acetadesk.segmentation.threshold import BONE_LOWER_HU, BONE_UPPER_HU
 from acetadesk.ui.widgets import HuSlider, button, group, note, row
+from acetadesk.workspace.tools import TOOLS, Gesture, Setting, Tool
 
-TOOL_BUTTONS = {  # tool -> (text, tooltip)
-    "keep": ("Keep piece", "Click a piece on a slice or in the 3D view: keep only it (K)"),
-    "remove": ("Remove piece", "Click a piece on a slice or in the 3D view: remove it"),
-    "scissors": ("Scissors", "Drag a closed outline on a slice: cut through the whole volume (S)"),
-    "paint": ("Paint", "Drag on a slice to add to the segmentation (P)"),
-    "erase": ("Erase", "Drag on a slice to remove from the segmentation (E)"),
-    "crop": (
-        "Crop box",
-        "Drag a rectangle on a slice to set the box in that plane, or the box's handles in the 3D view (C)",
-    ),
-}
+LAID_OUT = frozenset(
+    {
+        "threshold",
+        "separate",
+        "take_back",
+        "keep_island",
+        "remove_island",
+        "small_islands",
+        "largest",
+        "scissors",
+        "paint",
+        "erase",
+        "crop",
+        "side",
+    }
+)
+"""The tools this panel places in boxes of their own; every other tool goes to "More tools"."""
 
 
 class SegmentPanel(QWidget):
@@ -101,14 +112,11 @@ class SegmentPanel(QWidget):
         lay.addWidget(box)
 
         box, bl = group("Pieces (islands)", "Pieces touching only at an edge or corner stay apart")
-        bl.addWidget(row(self._tool("keep"), self._tool("remove")))
-        self.min_mm3 = QDoubleSpinBox(decimals=0, minimum=1, maximum=1e6, value=1000, suffix=" mm³")
-        self.min_mm3.setToolTip("Pieces smaller than this are removed")
-        small = button(
-            "Remove smaller", "Remove every piece smaller than the size given", name="button_remove_small"
-        )
+        bl.addWidget(row(self._tool("keep_island"), self._tool("remove_island")))
+        self.min_mm3 = _setting_widget(TOOLS["small_islands"].settings["min_mm3"])
+        small = self._apply_button("small_islands", "button_remove_small")
         small.clicked.connect(self._remove_small)
-        largest = button("Keep largest", "Keep only the largest piece", name="button_keep_largest")
+        largest = self._apply_button("largest", "button_keep_largest")
         largest.clicked.connect(self._keep_largest)
         bl.addWidget(row(QLabel("Size"), self.min_mm3, small))
         bl.addWidget(largest)
@@ -130,8 +138,7 @@ class SegmentPanel(QWidget):
         lay.addWidget(box)
 
         box, bl = group("Brush")
-        self.radius = QDoubleSpinBox(decimals=1, minimum=0.5, maximum=30, value=3.0, suffix=" mm")
-        self.radius.setToolTip("Radius of the ball the brush paints or erases")
+        self.radius = _setting_widget(TOOLS["paint"].settings["radius_mm"])
         self.radius.valueChanged.connect(self._parameters_edited)
         bl.addWidget(row(self._tool("paint"), self._tool("erase"), QLabel("Radius"), self.radius))
         lay.addWidget(box)
@@ -194,6 +201,13 @@ class SegmentPanel(QWidget):
             )
         )
         lay.addWidget(box)
+        self.generic: dict[str, dict[str, QWidget]] = {}  # tool -> setting -> widget
+        more = [t for name, t in TOOLS.items() if name not in LAID_OUT]
+        if more:
+            box, bl = group("More tools")
+            for t in more:
+                bl.addWidget(self._generic_tool(t))
+            lay.addWidget(box)
         lay.addStretch(1)
 
         controller.maskChanged.connect(self.refresh)
@@ -202,7 +216,7 @@ class SegmentPanel(QWidget):
         controller.displayChanged.connect(self.refresh_box)
         controller.toolChanged.connect(self.refresh_tools)
         controller.busyChanged.connect(self.refresh)
-        controller.caseChanged.connect(self._mirror_threshold)
+        controller.caseChanged.connect(self.mirror_threshold)
         controller.caseChanged.connect(self.refresh_parameters)
         controller.volumeChanged.connect(self.refresh_parameters)
         controller.partsChanged.connect(self.refresh_parts)
@@ -214,6 +228,30 @@ class SegmentPanel(QWidget):
         c.set_tool_parameters("scissors", erase_inside=self.erase_inside.isChecked())
         c.set_tool_parameters("small_islands", min_mm3=float(self.min_mm3.value()))
         c.set_tool_parameters("side", at_cursor=self.at_cursor.isChecked())
+
+    # --- a tool laid out by its declaration alone ----------------------------------------------------
+    def _generic_tool(self, t: Tool) -> QWidget:
+        widgets = {name: _setting_widget(s) for name, s in t.settings.items()}
+        self.generic[t.name] = widgets
+        parts: list[QWidget] = []
+        for name, w in widgets.items():
+            s = t.settings[name]
+            if not isinstance(w, QCheckBox):
+                parts.append(QLabel(s.label))
+            parts.append(w)
+            signal = w.toggled if isinstance(w, QCheckBox) else w.valueChanged
+            signal.connect(lambda *_a, tool=t: self._generic_edited(tool))
+        if t.gesture is Gesture.BUTTON:
+            b = self._apply_button(t.name, f"button_{t.name}")
+            b.clicked.connect(lambda _on=False, name=t.name: self.c.edit(name))
+        else:
+            b = self._tool(t.name)
+        return row(b, *parts, stretch=True)
+
+    def _generic_edited(self, t: Tool) -> None:
+        values = {name: _widget_value(w) for name, w in self.generic[t.name].items()}
+        if values:
+            self.c.set_tool_parameters(t.key, **values)
 
     def _chosen_side(self) -> str:
         return "left" if self.side_left.isChecked() else "right"
@@ -263,6 +301,13 @@ class SegmentPanel(QWidget):
             widget.blockSignals(True)
             widget.setValue(float(value))
             widget.blockSignals(False)
+        for name, widgets in self.generic.items():
+            saved = p.get(TOOLS[name].key, {})
+            for setting, w in widgets.items():
+                if setting in saved:
+                    w.blockSignals(True)
+                    _set_widget_value(w, saved[setting])
+                    w.blockSignals(False)
         for widget, on in (
             (self.erase_inside, bool(p["scissors"]["erase_inside"])),
             (self.keep_inside, not p["scissors"]["erase_inside"]),
@@ -291,11 +336,17 @@ class SegmentPanel(QWidget):
         self.c.edit("side", side="right", at_cursor=self.at_cursor.isChecked())
 
     def _tool(self, tool: str):
-        text, tip = TOOL_BUTTONS[tool]
-        b = button(text, tip, checkable=True, name=f"tool_{tool}")
-        b.clicked.connect(lambda on, t=tool: self.c.set_tool(t if on else "navigate"))
+        """The checkable button that makes a gesture tool the mouse tool."""
+        t = TOOLS[tool]
+        b = button(t.button or t.title, t.tooltip, checkable=True, name=f"tool_{tool}")
+        b.clicked.connect(lambda on, name=tool: self.c.set_tool(name if on else "navigate"))
         self.tool_buttons[tool] = b
         return b
+
+    def _apply_button(self, tool: str, name: str) -> QPushButton:
+        """The button that applies a tool with its settings."""
+        t = TOOLS[tool]
+        return button(t.button or t.title, t.tooltip, name=name)
 
     def _threshold_moved(self, _v: int) -> None:
         lo, hi = self.lower.value(), self.upper.value()
@@ -303,7 +354,7 @@ class SegmentPanel(QWidget):
             self.preview.setChecked(True)  # moving a slider means: show me
         self.c.set_threshold(lo, hi)
 
-    def _mirror_threshold(self) -> None:
+    def mirror_threshold(self) -> None:
         d = self.c.display
         self.lower.set_value(int(d.lower_hu))
         self.upper.set_value(int(d.upper_hu))
@@ -351,4 +402,40 @@ class SegmentPanel(QWidget):
         self.count.setText(
             f"Segmentation: {n:,} voxels, {lm.volume_mm3 / 1000:.1f} cm³" if n else "Segmentation: empty"
         )
-        self._mirror_threshold()
+        self.mirror_threshold()
+
+
+def _setting_widget(s: Setting) -> QWidget:
+    """A widget for one tool setting: a check box, a whole-number or a decimal spin box."""
+    if isinstance(s.default, bool):
+        box = QCheckBox(s.label)
+        box.setChecked(s.default)
+        box.setToolTip(s.tip)
+        return box
+    spin: QSpinBox | QDoubleSpinBox
+    if isinstance(s.default, int):
+        spin = QSpinBox()
+        spin.setRange(int(s.minimum if s.minimum is not None else 0), int(s.maximum or 1_000_000))
+    else:
+        spin = QDoubleSpinBox(decimals=s.decimals)
+        spin.setRange(float(s.minimum if s.minimum is not None else -1e9), float(s.maximum or 1e9))
+    spin.setValue(s.default if s.default is not None else 0)
+    spin.setSuffix(s.suffix)
+    spin.setToolTip(s.tip)
+    return spin
+
+
+def _widget_value(w: QWidget):
+    if isinstance(w, QCheckBox):
+        return w.isChecked()
+    if isinstance(w, QSpinBox):
+        return int(w.value())
+    assert isinstance(w, QDoubleSpinBox)
+    return float(w.value())
+
+
+def _set_widget_value(w: QWidget, value) -> None:
+    if isinstance(w, QCheckBox):
+        w.setChecked(bool(value))
+    elif isinstance(w, QSpinBox | QDoubleSpinBox):
+        w.setValue(value)

@@ -2,8 +2,9 @@
 
 Mouse: wheel scrolls slices (Shift: 5 at a time), Ctrl+wheel zooms, right-drag sets window/level,
 middle-drag (or Shift+left-drag) pans, double-click fits the image. The left button does what the
-active tool says: move the crosshair, measure, keep or remove a piece, cut with the scissors,
-paint, erase, or draw the crop box. All image work comes from the core (`imaging.slices`,
+active tool says: move the crosshair, measure, or the gesture of a segmentation tool (a click, a
+stroke, a closed outline, a rectangle: `workspace.tools.Gesture`), which is handed to the controller
+with its points in patient mm. All image work comes from the core (`imaging.slices`,
 `segmentation.preview`, `surface.sections`); this widget only draws and forwards.
 """
 
@@ -16,6 +17,7 @@ from PySide6.QtWidgets import QSizePolicy, QWidget
 
 from acetadesk.imaging.slices import ORIENTATION_LABELS, window_to_uint8
 from acetadesk.segmentation.preview import outline, rgba, threshold_slice
+from acetadesk.workspace.tools import TOOLS, Gesture, GestureInput, Tool
 
 COLOURS = {
     "mask": (0, 190, 255),
@@ -24,6 +26,7 @@ COLOURS = {
     "section": QColor(255, 40, 40),
     "crosshair": QColor(120, 200, 255, 150),
     "tool": QColor(255, 230, 90),
+    "tool_removes": QColor(255, 120, 120),
     "text": QColor(235, 235, 235),
     "label": QColor(255, 200, 80),
 }
@@ -213,7 +216,7 @@ class SliceView(QWidget):
             self._draw_section(p, index)
         if c.display.show_crosshair:
             self._draw_crosshair(p)
-        if c.tool == "crop" and c.crop_box is not None:
+        if c.tool == "crop" and c.crop_box is not None:  # the box the crop tool draws and applies
             self._draw_crop(p, index)
         self._draw_tool(p, index)
         self._draw_text(p, index)
@@ -250,37 +253,48 @@ class SliceView(QWidget):
         p.setBrush(Qt.BrushStyle.NoBrush)
         p.drawRect(QRectF(QPointF(x.min(), y.min()), QPointF(x.max(), y.max())))
 
+    def _active(self) -> Tool | None:
+        """The segmentation tool the mouse applies (None: navigate or measure)."""
+        return TOOLS.get(self.c.tool)
+
+    def _brush_radius_mm(self, t: Tool) -> float | None:
+        """A stroke tool's ball radius, when it has one (the outline follows the mouse)."""
+        value = self.c.tool_parameters.get(t.key, {}).get("radius_mm")
+        return float(value) if value is not None else None
+
     def _draw_tool(self, p: QPainter, index: int) -> None:
-        tool = self.c.tool
-        if self._stroke and tool == "scissors":
-            pts = np.asarray(self._stroke)
-            x, y = self.to_widget(pts[:, 0], pts[:, 1])
-            p.setPen(QPen(COLOURS["tool"], 1.5))
-            p.setBrush(QColor(255, 230, 90, 50))
-            p.drawPolygon(QPolygonF([QPointF(a, b) for a, b in zip(x, y, strict=True)]))
-        if self._stroke and tool == "crop":
-            (c0, r0), (c1, r1) = self._stroke[0], self._stroke[-1]
-            x, y = self.to_widget(np.array([c0, c1]), np.array([r0, r1]))
-            p.setPen(QPen(COLOURS["tool"], 1.5))
-            p.setBrush(Qt.BrushStyle.NoBrush)
-            p.drawRect(QRectF(QPointF(x.min(), y.min()), QPointF(x.max(), y.max())))
-        if tool in ("paint", "erase") and (self._mouse is not None or self._stroke):
-            s, _, _ = self._scale()
-            r = self.c.tool_parameters["brush"]["radius_mm"] * s
-            p.setPen(QPen(COLOURS["tool"] if tool == "paint" else QColor(255, 120, 120), 1.2))
-            p.setBrush(Qt.BrushStyle.NoBrush)
-            if self._stroke:
+        t = self._active()
+        if t is not None:
+            colour = COLOURS["tool_removes" if t.removes else "tool"]
+            fill = QColor(colour)
+            fill.setAlpha(60)
+            if self._stroke and t.gesture is Gesture.OUTLINE:
                 pts = np.asarray(self._stroke)
                 x, y = self.to_widget(pts[:, 0], pts[:, 1])
-                path = QPainterPath()
-                for a, b in zip(x, y, strict=True):
-                    path.addEllipse(QPointF(a, b), r, r)
-                p.fillPath(
-                    path.simplified(),
-                    QColor(255, 230, 90, 70) if tool == "paint" else QColor(255, 80, 80, 70),
-                )
-            if self._mouse is not None:
-                p.drawEllipse(self._mouse, r, r)
+                p.setPen(QPen(colour, 1.5))
+                p.setBrush(fill)
+                p.drawPolygon(QPolygonF([QPointF(a, b) for a, b in zip(x, y, strict=True)]))
+            if self._stroke and t.gesture is Gesture.RECTANGLE:
+                (c0, r0), (c1, r1) = self._stroke[0], self._stroke[-1]
+                x, y = self.to_widget(np.array([c0, c1]), np.array([r0, r1]))
+                p.setPen(QPen(colour, 1.5))
+                p.setBrush(Qt.BrushStyle.NoBrush)
+                p.drawRect(QRectF(QPointF(x.min(), y.min()), QPointF(x.max(), y.max())))
+            radius = self._brush_radius_mm(t) if t.gesture is Gesture.STROKE else None
+            if radius is not None and (self._mouse is not None or self._stroke):
+                s, _, _ = self._scale()
+                r = radius * s
+                p.setPen(QPen(colour, 1.2))
+                p.setBrush(Qt.BrushStyle.NoBrush)
+                if self._stroke:
+                    pts = np.asarray(self._stroke)
+                    x, y = self.to_widget(pts[:, 0], pts[:, 1])
+                    path = QPainterPath()
+                    for a, b in zip(x, y, strict=True):
+                        path.addEllipse(QPointF(a, b), r, r)
+                    p.fillPath(path.simplified(), fill)
+                if self._mouse is not None:
+                    p.drawEllipse(self._mouse, r, r)
         if self.measure is not None and self.measure[0] == index:
             (c0, r0), (c1, r1) = self.measure[1], self.measure[2]
             x, y = self.to_widget(np.array([c0, c1]), np.array([r0, r1]))
@@ -369,14 +383,14 @@ class SliceView(QWidget):
             self._left_press(e.position())
 
     def _left_press(self, pos: QPointF) -> None:
-        tool = self.c.tool
+        tool, t = self.c.tool, self._active()
         col, row = self.to_image(pos)
         if tool == "navigate":
             self.c.set_cursor(self.mm_at(pos))
         elif tool == "measure":
             idx = self.c.slice_index(self.view)
             self.measure = (idx, (col, row), (col, row))
-        elif tool in ("scissors", "paint", "erase", "crop"):
+        elif t is not None and t.gesture is not Gesture.CLICK:
             self._stroke = [(col, row)]
         self.update()
 
@@ -396,19 +410,19 @@ class SliceView(QWidget):
         elif self._drag == "measure" and self.measure is not None:
             self.measure = (self.measure[0], self.measure[1], self.to_image(pos))
             self.update()
-        elif self._drag in ("scissors", "crop"):
-            self._stroke.append(self.to_image(pos))
-            self.update()
-        elif self._drag in ("paint", "erase"):
+        elif self._drag in TOOLS and self._stroke:
+            t = TOOLS[self._drag]
             col, row = self.to_image(pos)
-            last = self._stroke[-1]
-            g = self.geometry_
-            dist_mm = np.hypot((col - last[0]) * g.pixel_mm[0], (row - last[1]) * g.pixel_mm[1])
-            if dist_mm >= BRUSH_STEP_FRACTION * self.c.tool_parameters["brush"]["radius_mm"]:
+            if t.gesture is Gesture.STROKE:  # dabs a share of the radius apart
+                last, g = self._stroke[-1], self.geometry_
+                dist_mm = np.hypot((col - last[0]) * g.pixel_mm[0], (row - last[1]) * g.pixel_mm[1])
+                if dist_mm >= BRUSH_STEP_FRACTION * (self._brush_radius_mm(t) or 1.0):
+                    self._stroke.append((col, row))
+            else:
                 self._stroke.append((col, row))
             self.update()
-        elif self.c.tool in ("paint", "erase"):
-            self.update()
+        elif (t := self._active()) is not None and t.gesture is Gesture.STROKE:
+            self.update()  # the brush outline follows the mouse
 
     def mouseReleaseEvent(self, e) -> None:
         drag, self._drag = self._drag, None
@@ -417,35 +431,31 @@ class SliceView(QWidget):
         pos = e.position()
         stroke, self._stroke = self._stroke, []
         index = self.c.slice_index(self.view)
-        g, vol = self.geometry_, self.c.volume
         moved = (pos - self._press).manhattanLength() > 3
-        if drag == "keep" and not moved:
-            self.c.edit("keep_island", point_mm=self.mm_at(pos))
-        elif drag == "remove" and not moved:
-            self.c.edit("remove_island", point_mm=self.mm_at(pos))
-        elif drag == "scissors" and len(stroke) >= 3:
-            poly = [g.mm(vol, index, col, row) for col, row in stroke]
-            self.c.edit("scissors", polygon_mm=poly, view_direction=g.view_direction(vol))
-        elif drag in ("paint", "erase") and stroke:
-            self.c.edit(
-                "brush",
-                centres_mm=[g.mm(vol, index, col, row) for col, row in stroke],
-                paint=drag == "paint",
-            )
-        elif drag == "crop" and len(stroke) >= 2 and moved:
-            self._set_crop_from(stroke[0], stroke[-1], index)
+        t = TOOLS.get(drag)
+        if t is not None:
+            gesture = self._gesture(t, stroke, pos, moved, index)
+            if gesture is not None:
+                self.c.gesture(t.name, gesture)
         self.update()
 
-    def _set_crop_from(self, a: tuple[float, float], b: tuple[float, float], index: int) -> None:
-        """The dragged rectangle sets the crop box across this view's two in-plane axes."""
+    def _gesture(
+        self, t: Tool, stroke: list[tuple[float, float]], pos: QPointF, moved: bool, index: int
+    ) -> GestureInput | None:
+        """What the mouse did with a tool, in patient mm; None when it was not that tool's gesture."""
         g, vol = self.geometry_, self.c.volume
-        p0, p1 = g.mm(vol, index, *a), g.mm(vol, index, *b)
-        box = list(self.c.crop_box)
-        normal_axis = int(np.argmax(np.abs(g.plane(vol, index)[1])))
-        for axis in range(3):
-            if axis != normal_axis:
-                box[2 * axis], box[2 * axis + 1] = sorted((float(p0[axis]), float(p1[axis])))
-        self.c.set_crop_box(box)
+        direction = tuple(float(v) for v in g.view_direction(vol))
+        points = [g.mm(vol, index, col, row) for col, row in stroke]
+        if t.gesture is Gesture.CLICK:
+            return None if moved else GestureInput([self.mm_at(pos)], view_direction=direction)
+        if t.gesture is Gesture.STROKE:
+            return GestureInput(points, view_direction=direction) if points else None
+        if t.gesture is Gesture.OUTLINE:
+            return GestureInput(points, view_direction=direction) if len(points) >= 3 else None
+        if t.gesture is Gesture.RECTANGLE and len(points) >= 2 and moved:
+            normal_axis = int(np.argmax(np.abs(g.plane(vol, index)[1])))
+            return GestureInput([points[0], points[-1]], view_direction=direction, normal_axis=normal_axis)
+        return None
 
     def leaveEvent(self, _e) -> None:
         self._mouse = None

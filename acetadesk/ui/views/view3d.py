@@ -12,6 +12,8 @@ import pyvista as pv
 from PySide6.QtCore import QTimer, Signal
 from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
 
+from acetadesk.workspace.tools import TOOLS, Gesture
+
 BONE = (0.93, 0.89, 0.78)
 SHELL = (0.86, 0.36, 0.24)
 STALE = (0.55, 0.55, 0.55)
@@ -360,7 +362,8 @@ class View3D(QWidget):
         start, self._pressed_at = self._pressed_at, None
         if start is None or self._draw is not None or self.scene != "case":
             return
-        if self.c.tool not in ("keep", "remove"):
+        t = TOOLS.get(self.c.tool)
+        if t is None or not (t.in_3d and t.gesture is Gesture.CLICK):
             return
         x, y = iren.GetEventPosition()
         if abs(x - start[0]) + abs(y - start[1]) > CLICK_SLOP_PX:

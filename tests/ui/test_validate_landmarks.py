@@ -208,7 +208,7 @@ def test_landmarks_by_clicking_register_the_print(case, tmp_path):
     panel.path.setText(str(case.scan_path))
 
     panel.refine.setChecked(True)
-    panel.result = None
+    panel.session.result = None
     d.qtbot.mouseClick(panel.register, Qt.MouseButton.LeftButton)
     d.wait(lambda: not c.busy and panel.result is not None, 60, "the landmark + ICP registration")
     res = panel.result

@@ -7,14 +7,13 @@ landmarks" (optionally refined by ICP), or "Align automatically" (principal axes
 result: the paper's Table 2 numbers, pass/fail against a tolerance, the histogram, per-pair
 landmark residuals, the planned shell coloured by distance (with a colour bar) and the registered
 models overlaid, and the HTML report. Landmarks import from and export to JSON, Slicer .fcsv and
-.mrk.json. All work runs in a child process (`tasks.validate_tasks`) with progress and cancel; the
-landmark pairs are `acetadesk.validation.landmark_set.LandmarkSet` (Qt-free).
+.mrk.json. The work and its state are the workspace's (`workspace.validation_session`: the jobs
+it plans run in a child process with progress and cancel, it records the step in the case); this
+tab collects its widgets' values, starts the jobs and shows the outcome.
 """
 
 from __future__ import annotations
 
-import shutil
-import time
 from pathlib import Path
 
 import numpy as np
@@ -36,18 +35,10 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from acetadesk.tasks import validate_tasks
+from acetadesk.base.errors import AcetaDeskError
 from acetadesk.ui.widgets import button, group, note, row
+from acetadesk.workspace.validation_session import summary_lines
 
-SUMMARY = (
-    ("registration_rms_mm", "Registration RMS", "mm"),
-    ("n", "Vertices N", ""),
-    ("mad_mm", "MAD", "mm"),
-    ("std_mm", "STD", "mm"),
-    ("max_mm", "MAX", "mm"),
-    ("p95_mm", "95th percentile", "mm"),
-    ("within_tolerance", "Within tolerance", "%"),
-)
 LANDMARK_FILTER = "Landmarks (*.json *.mrk.json *.fcsv);;All files (*)"
 EXPORT_FILTER = "Slicer markups (*.mrk.json);;Slicer fiducials (*.fcsv);;JSON points (*.json)"
 COLUMNS = ("#", "Planned shell (mm)", "Printed model (mm)", "Residual")
@@ -70,14 +61,8 @@ class ValidatePanel(QWidget):
         self.c = controller
         self.show_validation = show_validation  # the main 3D view's distance colouring
         self.setObjectName("panel_validate")
-        self.result: dict | None = None
         self.views = ValidateViews()  # the window shows it in the centre during this step
-        self.printed_surface: dict | None = None  # what load_printed_surface returned
-        self.printed_path: str | None = None  # the path that surface came from
-        self._planned_file: tuple[int, Path] | None = None  # (id of the shell, its STL)
         self._planned_shown: int | None = None
-        self._residuals: list | None = None
-        self._residual_revision: int | None = None
         self._running = False
         self._restored_case: str | None = None  # the case whose saved landmarks are shown
         self._autosaved_revision = 0
@@ -247,9 +232,29 @@ class ValidatePanel(QWidget):
         return self.c.validation
 
     @property
+    def session(self):
+        """This sitting's work (`acetadesk.workspace.validation_session.ValidationSession`)."""
+        return self.c.ws.validating
+
+    @property
     def landmarks(self):
         """The landmark pairs being placed."""
         return self.state.landmarks
+
+    @property
+    def result(self) -> dict | None:
+        """The last validation's result (shown in this tab)."""
+        return self.session.result
+
+    @property
+    def printed_surface(self) -> dict | None:
+        """The printed model as loaded (what `load_printed_surface` returned), or None."""
+        return self.session.printed_surface
+
+    @property
+    def printed_path(self) -> str | None:
+        """The path the loaded printed model came from."""
+        return self.session.printed_path
 
     def _settings_edited(self, *_args) -> None:
         st = self.state
@@ -265,8 +270,6 @@ class ValidatePanel(QWidget):
         self._restored_case = case.case_id
         st = self.state
         self._autosaved_revision = st.landmarks.revision
-        self.result, self._residuals, self._residual_revision = None, None, None
-        self.printed_surface = None
         path = st.printed_path or ""
         for widget in (self.path, self.tolerance, self.refine):
             widget.blockSignals(True)
@@ -275,7 +278,6 @@ class ValidatePanel(QWidget):
         self.refine.setChecked(bool(st.refine))
         for widget in (self.path, self.tolerance, self.refine):
             widget.blockSignals(False)
-        self.printed_path = path or None  # loading it again keeps its landmarks
         last = st.last_result
         if last:
             ok = bool(last.get("passed"))
@@ -330,13 +332,6 @@ class ValidatePanel(QWidget):
         if path:
             self.path.setText(path)
 
-    def _printed_path(self, what: str) -> str | None:
-        printed = self.path.text().strip()
-        if not printed or not Path(printed).exists():
-            self.failed.emit(what, "Choose the printed model's CT or surface scan first.", "")
-            return None
-        return printed
-
     def _set_busy(self, busy: bool) -> None:
         self._running = busy
         for b in (self.load, self.register, self.run):
@@ -344,37 +339,26 @@ class ValidatePanel(QWidget):
 
     def load_printed(self) -> None:
         """Load the printed model (off the UI thread) and show it beside the plan for picking."""
-        printed = self._printed_path("Load the printed model")
-        if printed is None or self._running:
+        if self._running:
             return
-        from acetadesk.base.processes import run_in_process
-
         c = self.c
-        out = str(c.host.scratch("printed", ".vtp"))
-        params = c.filter_parameters.as_dict()
-
-        def job(task):
-            import pyvista as pv
-
-            info = run_in_process(
-                validate_tasks.load_printed_surface, task, printed=printed, filter_parameters=params, out=out
-            )
-            return info, pv.read(info["surface"])  # read here, not on the UI thread
-
+        try:
+            load = self.session.plan_load(self.path.text(), c.host.scratch, c.filter_parameters.as_dict())
+        except AcetaDeskError as exc:
+            self.failed.emit("Load the printed model", str(exc), "")
+            return
         self._set_busy(True)
         c.run_job(
             "Loading the printed model",
-            job,
-            lambda r: (self._set_busy(False), self._printed_loaded(printed, *r)),
+            load.run,
+            lambda r: (self._set_busy(False), self._printed_loaded(load.printed, *r)),
             on_fail=lambda: self._set_busy(False),
         )
 
     def _printed_loaded(self, printed: str, info: dict, mesh) -> None:
-        new = self.printed_path is not None and printed != self.printed_path
-        self.printed_surface, self.printed_path = info, printed
-        if new and self.landmarks.counts()["printed"]:
-            self.landmarks.clear("printed")
-            self.status.emit("Another printed model: its landmarks were cleared")
+        message = self.session.loaded(printed, info)
+        if message:
+            self.status.emit(message)
         kind = "CT, segmented and filtered" if info["source"] == "ct" else "surface scan"
         self.printed_info.setText(f"{info['name']}: {info['vertices']:,} vertices ({kind}).")
         self.views.clear_result()
@@ -431,8 +415,6 @@ class ValidatePanel(QWidget):
 
     def import_landmarks(self, side: str, path: str | Path) -> None:
         """Read one model's landmarks from a file (JSON, .fcsv, .mrk.json)."""
-        from acetadesk.base.errors import AcetaDeskError
-
         try:
             n = self.landmarks.import_file(side, path)
         except AcetaDeskError as exc:
@@ -450,8 +432,6 @@ class ValidatePanel(QWidget):
 
     def export_landmarks(self, side: str, path: str | Path) -> None:
         """Write one model's landmarks; the name's ending chooses .mrk.json, .fcsv or JSON."""
-        from acetadesk.base.errors import AcetaDeskError
-
         try:
             skipped = self.landmarks.export_file(side, path)
         except AcetaDeskError as exc:
@@ -473,8 +453,7 @@ class ValidatePanel(QWidget):
         if ls.revision != self._autosaved_revision:  # the pairs are the user's work: keep them
             self._autosaved_revision = ls.revision
             self.c.schedule_autosave()
-        current = self._residual_revision == ls.revision
-        res = self._residuals if current else None
+        res = self.session.current_residuals()
         self.table.setRowCount(len(ls))
         for r, pr in enumerate(ls.pairs):
             num = QTableWidgetItem(str(r + 1))
@@ -500,7 +479,7 @@ class ValidatePanel(QWidget):
             self.table.clearSelection()
         n = ls.counts()
         text = f"{n['complete']} complete pair(s); {n['planned']} on the plan, {n['printed']} on the print"
-        if self._residuals is not None and not current:
+        if self.session.residuals is not None and res is None:
             text += " · changed since the registration"
         self.counts.setText(text)
         self.delete.setEnabled(ls.selected is not None)
@@ -511,133 +490,42 @@ class ValidatePanel(QWidget):
     # --- registration -------------------------------------------------------------------------------
     def register_with_landmarks(self) -> None:
         """Register with the landmark pairs (refined by ICP when ticked) and measure."""
-        from acetadesk.base.errors import AcetaDeskError
-
-        title = "Register with landmarks"
         try:
-            pairs = self.landmarks.check()
+            pairs = self.session.landmark_pairs(self.path.text())
         except AcetaDeskError as exc:
-            self.failed.emit(title, str(exc), "")
-            return
-        if self.printed_path is not None and self.path.text().strip() != self.printed_path:
-            self.failed.emit(
-                title,
-                f"The landmarks were placed on {Path(self.printed_path).name}, not on the model "
-                "named now; press Load to show that one (its landmarks start afresh).",
-                "",
-            )
+            self.failed.emit("Register with landmarks", str(exc), "")
             return
         self._run(pairs)
 
-    def _planned_stl(self):
-        """The planned shell's STL for the child, and a writer to call off the UI thread if it is new."""
-        shell = self.c.models["shell"]
-        cached = self._planned_file
-        if cached is not None and cached[0] == id(shell) and cached[1].is_file():
-            return cached[1], lambda: None
-        path = self.c.host.scratch("planned_shell", ".stl")
-        self._planned_file = (id(shell), path)
-
-        def write() -> None:
-            from acetadesk.surface.mesh import write_mesh
-
-            if not path.is_file():
-                write_mesh(shell, path)
-
-        return path, write
-
     def _run(self, pairs: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Register (landmark pairs, or automatically when None) and measure, off the UI thread."""
-        from acetadesk.base.processes import run_in_process
-
         c = self.c
         if pairs is not None and not isinstance(pairs, tuple):
             pairs = None  # called from a button's clicked(bool)
-        if "shell" not in c.models or c.case is None:
-            self.failed.emit("Validate", "There is no planned shell: make the shell first.", "")
-            return
         if self._running:
             return
-        printed = self.path.text().strip()
-        surface = self.printed_surface if printed == self.printed_path else None
-        if surface is None and self._printed_path("Validate") is None:
+        try:
+            planned = self.session.plan_validation(c.ws, self.path.text(), c.host.scratch, pairs)
+        except AcetaDeskError as exc:
+            self.failed.emit("Validate", str(exc), "")
             return
-        planned, write_planned = self._planned_stl()
-        planned = str(planned)
-        report_dir = str(c.host.scratch("validation"))
-        surface_out = str(c.host.scratch("printed", ".vtp"))
-        tol = float(self.tolerance.value())
-        refine = self.refine.isChecked()
-        params = c.filter_parameters.as_dict()
-        label = c.case.label
-        revision = self.landmarks.revision
-        started = time.time()
-        lm_a = pairs[0].tolist() if pairs is not None else None
-        lm_b = pairs[1].tolist() if pairs is not None else None
-
-        def job(task):
-            import pyvista as pv
-
-            write_planned()  # a big shell's STL takes a moment: not on the UI thread
-            res = run_in_process(
-                validate_tasks.validate_in_tab,
-                task,
-                planned=planned,
-                printed=printed,
-                surface=surface,
-                landmarks_planned=lm_a,
-                landmarks_printed=lm_b,
-                refine=refine,
-                tolerance_mm=tol,
-                filter_parameters=params,
-                report_dir=report_dir,
-                case_label=label,
-                surface_out=surface_out,
-            )
-            # meshes are read here, off the UI thread: the distance-coloured shell (point data
-            # 'distance_mm', normals) and, when the job loaded the print, its surface
-            res["distance_polydata"] = pv.read(res["display_mesh"])
-            if surface is None:
-                res["printed_polydata"] = pv.read(res["surface"]["surface"])
-            return res
 
         def done(res: dict) -> None:
             self._set_busy(False)
             mesh = res.pop("distance_polydata")
             printed_mesh = res.pop("printed_polydata", None)
             if printed_mesh is not None:
-                self._printed_loaded(printed, res["surface"], printed_mesh)
-            self.result = res
-            s = res["summary"]
-            self.state.last_result = s
-            c.case.record_step(
-                "validate",
-                started,
-                {
-                    "tolerance_mm": tol,
-                    "printed": Path(printed).name,
-                    "method": s.get("method"),
-                    "landmark_pairs": 0 if pairs is None else len(pairs[0]),
-                    "refine": refine,
-                },
-                {k: s.get(k) for k in ("mad_mm", "max_mm", "registration_rms_mm", "passed")},
-            )
+                self._printed_loaded(planned.printed, res["surface"], printed_mesh)
+            self.session.finished(c.ws, planned, res)
             c.schedule_autosave()
-            matrix = np.asarray(res["matrix"], dtype=float)
-            if pairs is not None and revision == self.landmarks.revision:
-                self._residuals = self.landmarks.residuals(matrix)
-                self._residual_revision = revision
-            else:
-                self._residuals, self._residual_revision = None, None
             self.show_result(res)
-            lim = tol  # the colour runs out where the tolerance does
-            clim = (-lim, lim) if s.get("signed") else (0.0, lim)
-            self.views.show_result(mesh, clim, matrix)
+            clim = self.session.colour_range()
+            self.views.show_result(mesh, clim, np.asarray(res["matrix"], dtype=float))
             self.show_validation(mesh, clim)
             self._refresh_landmarks()
 
         self._set_busy(True)
-        c.run_job("Validation", job, done, on_fail=lambda: self._set_busy(False))
+        c.run_job("Validation", planned.run, done, on_fail=lambda: self._set_busy(False))
 
     def show_result(self, res: dict) -> None:
         """Show the numbers, the verdict and the histogram."""
@@ -645,30 +533,7 @@ class ValidatePanel(QWidget):
         ok = bool(s.get("passed"))
         self.verdict.setText(("PASS: " if ok else "FAIL: ") + str(s.get("verdict", "")))
         self.verdict.setStyleSheet(f"font-weight: bold; color: {'#1a7f37' if ok else '#c00'};")
-        lines = []
-        for key, title, unit in SUMMARY:
-            v = s.get(key)
-            if v is None:
-                continue
-            if unit == "%":
-                lines.append(f"{title}: {100 * float(v):.1f} %")
-            elif key == "n":
-                lines.append(f"{title}: {int(v):,}")
-            else:
-                lines.append(f"{title}: {float(v):.2f} {unit}")
-        lines.append(f"Method: {s.get('method', '')}")
-        reg = res.get("registration") or {}
-        if reg.get("n_landmarks"):
-            text = f"Landmarks: {reg['n_landmarks']} pairs, RMS {float(reg['landmark_rms_mm']):.2f} mm"
-            if reg.get("landmark_rms_final_mm") is not None:
-                text += f" ({float(reg['landmark_rms_final_mm']):.2f} mm after ICP)"
-            lines.append(text)
-        if "rotation_deg" in res:
-            t = np.asarray(res["matrix"], dtype=float)[:3, 3]
-            lines.append(
-                f"Print moved onto the plan: {float(res['rotation_deg']):.1f}° and "
-                f"({t[0]:.1f}, {t[1]:.1f}, {t[2]:.1f}) mm"
-            )
+        lines = summary_lines(res)
         self.numbers.setText("\n".join(lines))
         h = res["histogram"]
         self.hist.clear()
@@ -690,17 +555,14 @@ class ValidatePanel(QWidget):
 
     def save_report_to(self, folder: str | Path) -> Path | None:
         """Copy the report folder of the last validation into `folder`; returns the copy."""
-        if not self.result:
-            return None
-        src = Path(self.result.get("report_dir") or Path(self.result["report"]).parent)
         label = self.c.case.label if self.c.case is not None else "case"
-        dest = Path(folder) / f"validation-{label}-{time.strftime('%Y%m%d-%H%M%S')}"
         try:
-            shutil.copytree(src, dest)
-        except OSError as exc:
-            self.failed.emit("Save the report", f"Could not copy the report to {folder}: {exc}.", "")
+            dest = self.session.save_report(folder, label)
+        except AcetaDeskError as exc:
+            self.failed.emit("Save the report", str(exc), "")
             return None
-        self.status.emit(f"Report saved in {dest}")
+        if dest is not None:
+            self.status.emit(f"Report saved in {dest}")
         return dest
 
     def close_plotter(self) -> None:

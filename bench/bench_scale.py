@@ -37,10 +37,10 @@ def ribcage():
             a, b = 150.0 - 4.0 * abs(k - 6), 100.0 - 3.0 * abs(k - 6)
             pts = np.c_[side * a * np.sin(t), -b * np.cos(t) + 20.0, z + 6.0 * np.sin(2 * t)]
             parts.append(pv.Spline(pts, 120).tube(radius=2.5, n_sides=12, capping=True))
-    for k in range(17):  # vertebral bodies, apart from each other like discs leave them
-        parts.append(
-            pv.Cylinder(center=(0, 95.0, -150.0 + 17.0 * k), direction=(0, 0, 1), radius=18, height=13)
-        )
+    parts.extend(  # vertebral bodies, apart from each other like discs leave them
+        pv.Cylinder(center=(0, 95.0, -150.0 + 17.0 * k), direction=(0, 0, 1), radius=18, height=13)
+        for k in range(17)
+    )
     parts.append(pv.Box(bounds=(-12, 12, -90, -80, -60, 80)))
     mesh = pv.merge([p.triangulate() for p in parts]).clean()
     return mesh.triangulate()

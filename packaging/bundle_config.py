@@ -95,8 +95,8 @@ HIDDEN_IMPORTS = [
 """Imported by name at run time; `acetadesk.*` strings named in the source are added by the spec."""
 
 METADATA_DISTRIBUTIONS = [
-    # importlib.metadata is asked at run time: entry points (pylibjpeg's plugins) or versions
-    # (acetadesk.tasks.about, qtpy, pyvista, trimesh, scooby)
+    # importlib.metadata is asked at run time: entry points (pylibjpeg's plugins) or versions,
+    # which the about box, qtpy, pyvista, trimesh and scooby read
     "acetadesk",
     "pylibjpeg",
     "pylibjpeg-openjpeg",
@@ -352,7 +352,7 @@ def stock_vtk_order() -> list[str]:
     if spec is None or not spec.submodule_search_locations:
         raise RuntimeError("vtk is not installed")
     all_py = Path(next(iter(spec.submodule_search_locations))) / "all.py"
-    return re.findall(r"^from \.(vtk\w+) import \*", all_py.read_text(encoding="utf-8"), re.M)
+    return re.findall(r"^from \.(vtk\w+) import \*", all_py.read_text(encoding="utf-8"), re.MULTILINE)
 
 
 def vtk_modules() -> list[str]:

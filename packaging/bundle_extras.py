@@ -115,8 +115,7 @@ def prune_toc(binaries, datas):
     roots = [e for e in kept_bin if Path(_dest(e)).name not in only_dropped]
     needed = _closure(roots, by_name, cache)
     orphans = only_dropped - needed
-    for entry in dropped_bin:
-        DROPPED.append((_dest(entry), _drop(_dest(entry))))
+    DROPPED.extend((_dest(entry), _drop(_dest(entry))) for entry in dropped_bin)
     final_bin = []
     for entry in kept_bin:
         if Path(_dest(entry)).name in orphans:

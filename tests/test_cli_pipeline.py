@@ -138,8 +138,10 @@ def test_user_mistakes_give_one_line_and_exit_2(small_ct, tmp_path, args, messag
         (["--min-island", "-5"], "--min-island must not be negative (got -5)"),
         (
             ["--series", "5"],
-            "--series picks one series of a DICOM folder, but ct.nii.gz is a file "
-            "holding one volume: leave --series out",
+            (
+                "--series picks one series of a DICOM folder, but ct.nii.gz is a file "
+                "holding one volume: leave --series out"
+            ),
         ),
         (["--lower", "nan"], "--lower must be a finite number (got nan)"),
         (["--upper", "inf"], "--upper must be a finite number (got inf)"),

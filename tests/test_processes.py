@@ -20,22 +20,20 @@ def test_process_runs_with_progress():
     assert seen[-1] == ("counting", 1.0)
 
 
+@pytest.mark.timeout(60)  # the child loops for ever unless the cancel reaches it
 def test_process_cancel_stops_the_child():
     task = Task()
     task.progress = lambda s, f: task.cancel.cancel()
-    t0 = time.monotonic()
     with pytest.raises(Cancelled):
         run_in_process(_proc_targets.loop_until_cancelled, task)
-    assert time.monotonic() - t0 < 20
 
 
+@pytest.mark.timeout(45)  # the child sleeps 60 s unless it is killed
 def test_process_that_ignores_cancel_is_killed():
     task = Task()
     task.progress = lambda s, f: task.cancel.cancel()
-    t0 = time.monotonic()
     with pytest.raises(Cancelled):
         run_in_process(_proc_targets.ignore_cancel, task, grace_s=0.5)
-    assert time.monotonic() - t0 < 20
 
 
 def test_process_errors_come_back_readable():

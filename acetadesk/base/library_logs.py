@@ -123,5 +123,5 @@ def _install_warning_router() -> None:
         else:
             previous(message, category, filename, lineno, file, line)
 
-    show._acetadesk_router = True  # type: ignore[attr-defined]
+    show._acetadesk_router = True  # type: ignore[attr-defined]  # noqa: SLF001 (our own marker)
     warnings.showwarning = show

@@ -1,0 +1,1 @@
+"""The command line's subcommands: one module per command group, each with `register(subparsers)`."""

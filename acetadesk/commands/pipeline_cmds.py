@@ -170,11 +170,15 @@ def _summary(report: dict) -> str:
     return "\n".join(
         [
             f"segmented model: {seg['vertices']:,} vertices, {seg['volume_mm3'] / 1000:.1f} cm3",
-            f"shell: {shell['vertices']:,} vertices, {shell['volume_mm3'] / 1000:.1f} cm3 "
-            f"({100 * shell['volume_mm3'] / max(seg['volume_mm3'], 1e-9):.0f}% of the segmentation), "
-            f"T = {f['parameters']['thickness_mm']} mm",
-            f"checks: {'printable' if checks.get('printable') else 'FAILED'} (watertight, manifold, "
-            f"oriented, {checks.get('self_intersections', '?')} self-intersections)",
+            (
+                f"shell: {shell['vertices']:,} vertices, {shell['volume_mm3'] / 1000:.1f} cm3 "
+                f"({100 * shell['volume_mm3'] / max(seg['volume_mm3'], 1e-9):.0f}% of the segmentation), "
+                f"T = {f['parameters']['thickness_mm']} mm"
+            ),
+            (
+                f"checks: {'printable' if checks.get('printable') else 'FAILED'} (watertight, manifold, "
+                f"oriented, {checks.get('self_intersections', '?')} self-intersections)"
+            ),
             f"filter time: {sum(t.values()):.1f} s (" + ", ".join(f"{k} {v:.1f}" for k, v in t.items()) + ")",
             f"peak memory: {report['peak_memory_mb']:.0f} MB",
         ]

@@ -16,9 +16,6 @@ from pathlib import Path
 
 from acetadesk.base.errors import PrintingError
 
-MAX_LINE_CHARS = 95
-"""Marlin's MAX_CMD_SIZE is 96 including the terminating zero: longer lines are cut in two."""
-
 MESSAGE_COMMANDS = ("M117", "M118")
 """Commands whose argument is free text shown on the printer."""
 

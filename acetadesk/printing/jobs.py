@@ -146,8 +146,10 @@ class JobRecord:
                 "UPDATE jobs SET outcome='interrupted', ended_at=?, message=? WHERE id=?",
                 (
                     _now(),
-                    "the program ended while this job ran (crash or power loss); it was not "
-                    "resumed: check the printer and the print",
+                    (
+                        "the program ended while this job ran (crash or power loss); it was not "
+                        "resumed: check the printer and the print"
+                    ),
                     row["id"],
                 ),
             )

@@ -1,0 +1,1 @@
+"""The segmentation: a label map with undo, and the classical tools and separation that edit it."""

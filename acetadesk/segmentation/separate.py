@@ -32,9 +32,9 @@ from acetadesk.segmentation.pelvis_anatomy import (
 from acetadesk.segmentation.pelvis_frame import patient_frame
 
 HEMIPELVIS, FEMUR, SACRUM, OTHER_HEMIPELVIS, OTHER = 1, 2, 3, 4, 5
-PART_NAMES = {
+PART_NAMES = {  # the one vocabulary of the parts: the CLI, the report and the window use these
     HEMIPELVIS: "hemipelvis",
-    FEMUR: "femur",
+    FEMUR: "femoral head",
     SACRUM: "sacrum/spine",
     OTHER_HEMIPELVIS: "other hemipelvis",
     OTHER: "other (table, metal, calcifications)",
@@ -562,8 +562,10 @@ def _metal_warnings(metal: np.ndarray, head: FemoralHead | None, spacing: np.nda
         d = np.linalg.norm(pts - head.centre_zyx * spacing, axis=1).min() - head.radius_mm
         if d <= METAL_NEAR_HIP_MM:
             return [
-                f"metal (> {METAL_HU:g} HU) {max(d, 0):.0f} mm from the {side} femoral head: it is set "
-                "apart as 'other'; check the cup where its streaks fall"
+                (
+                    f"metal (> {METAL_HU:g} HU) {max(d, 0):.0f} mm from the {side} femoral head: it is set "
+                    "apart as 'other'; check the cup where its streaks fall"
+                )
             ]
     return [f"metal (> {METAL_HU:g} HU) found and set apart as 'other'"]
 

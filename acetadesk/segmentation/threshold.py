@@ -10,8 +10,6 @@ from acetadesk.segmentation.labelmap import LabelMap
 
 BONE_LOWER_HU = 250.0
 BONE_UPPER_HU = 3071.0
-PLA_LOWER_HU = -900.0  # a printed PLA model in a CT, as the paper segmented it
-PLA_UPPER_HU = -200.0
 
 
 def threshold_mask(volume: Volume, lower_hu: float, upper_hu: float | None = None) -> np.ndarray:

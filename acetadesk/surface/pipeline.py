@@ -108,7 +108,6 @@ class FilterParameters:
         return cls(**{k: v for k, v in data.items() if k in names})
 
 
-STAGES = ("prepare", "envelope", "projection", "shrinkwrap", "prune", "solidify", "checks")
 # each stage's share of the filter's time (001_RI at 250 HU, bench/bench_filter.py, 2026-12-18)
 STAGE_WEIGHTS = {
     "prepare": 0.07,

@@ -23,11 +23,14 @@ PARALLEL_QUERIES = 50_000
 class ClosestPoints:
     """Closest points on a fixed mesh, for many query points at once (libigl's AABB tree)."""
 
-    def __init__(self, mesh: pv.PolyData) -> None:
+    def __init__(self, mesh: pv.PolyData | None = None, *, vertices=None, faces=None) -> None:
+        """On a PolyData, or on plain (vertices (N, 3), triangles (M, 3)) arrays."""
         import igl
 
-        self.vertices = np.ascontiguousarray(mesh.points, dtype=np.float64)
-        self.faces = np.ascontiguousarray(faces_of(mesh), dtype=np.int64)
+        if mesh is not None:
+            vertices, faces = mesh.points, faces_of(mesh)
+        self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        self.faces = np.ascontiguousarray(faces, dtype=np.int64)
         self._tree = igl.AABB()
         self._tree.init(self.vertices, self.faces)
 

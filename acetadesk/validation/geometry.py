@@ -148,8 +148,3 @@ def load_mesh(path: str | Path) -> TriangleMesh:
         raise MeshError(f"{p.name}: unknown mesh format; use one of {', '.join(MESH_SUFFIXES)}.")
     points, faces = read_model_arrays(p)
     return TriangleMesh(points, faces).without_degenerate_faces()
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip()
-    return text.splitlines()[0] if text else type(exc).__name__

@@ -20,8 +20,6 @@ from acetadesk.segmentation.labelmap import Change, LabelMap
 from acetadesk.workspace.edit_result import EditResult
 
 SIDES = ("right", "left")
-DISPLAY_NAMES = {2: "femoral head", 3: "sacrum/spine", 4: "other hemipelvis", 5: "other (table, metal)"}
-"""What the window calls each removed part (labels of `acetadesk.segmentation.separate`)."""
 PART_COLOURS = {
     2: (0.30, 0.55, 0.95),  # femoral head: blue
     3: (0.35, 0.80, 0.45),  # sacrum: green
@@ -91,10 +89,7 @@ def run_separate(labelmap: LabelMap, side: str, task: Task | None = None):
     kept = apply_separation(labelmap, result)
     change = labelmap.changes()[-1] if labelmap.revision != before and labelmap.changes() else None
     parts = {
-        DISPLAY_NAMES.get(p.label, p.name): RemovedPart(
-            DISPLAY_NAMES.get(p.label, p.name), p.label, p.voxels, p.volume_cm3, result.labels
-        )
-        for p in result.removed()
+        p.name: RemovedPart(p.name, p.label, p.voxels, p.volume_cm3, result.labels) for p in result.removed()
     }
     gone = ", ".join(f"{p.describe()} removed" for p in parts.values()) or "nothing removed"
     message = f"Kept the {side} hemipelvis ({kept:,} voxels); {gone}"

@@ -11,8 +11,7 @@ from acetadesk.imaging.volume import Volume
 
 def _marked_volume(direction: np.ndarray) -> Volume:
     arr = np.zeros((10, 12, 14), dtype=np.int16)
-    vol = Volume(arr, (0.5, 0.7, 2.0), (100.0, 50.0, -20.0), direction)
-    return vol
+    return Volume(arr, (0.5, 0.7, 2.0), (100.0, 50.0, -20.0), direction)
 
 
 def _voxel_at_extreme(vol: Volume, axis: int, sign: float) -> tuple[int, int, int]:

@@ -26,7 +26,7 @@ WINDOWS_TO_LINUX = {
 
 
 def _defines(text: str) -> dict[str, str]:
-    return dict(re.findall(r'^#define\s+(\w+)\s+"([^"]*)"', text, re.M))
+    return dict(re.findall(r'^#define\s+(\w+)\s+"([^"]*)"', text, re.MULTILINE))
 
 
 def _expand(value: str, defines: dict[str, str]) -> str:

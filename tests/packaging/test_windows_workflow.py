@@ -87,7 +87,7 @@ def test_nothing_else_is_downloaded(steps) -> None:
         run = s.get("run", "")
         assert not re.search(r"https?://", run), f"{s.get('name')}: a download that is not pinned"
         downloader = r"\b(curl|wget|Invoke-WebRequest|iwr|Start-BitsTransfer|choco)\b"
-        assert not re.search(downloader, run, re.I), s.get("name")
+        assert not re.search(downloader, run, re.IGNORECASE), s.get("name")
 
 
 def test_the_build_runs_in_the_documented_order(steps) -> None:
@@ -121,7 +121,7 @@ def test_workflow_names_match_the_build_files(steps, cfg) -> None:
     assert "ACETADESK_CURA_WINDOWS_DIR=" in find_cura and "CURA_RESOURCES_DIR=" in find_cura
     iss = (PACKAGING / "windows" / "acetadesk.iss").read_text(encoding="utf-8")
     assert "OutputDir=..\\..\\dist" in iss
-    base = re.search(r"^OutputBaseFilename=(.+)$", iss, re.M).group(1).replace("{#AppVersion}", "*")
+    base = re.search(r"^OutputBaseFilename=(.+)$", iss, re.MULTILINE).group(1).replace("{#AppVersion}", "*")
     assert f"dist\\{base}.exe" in text
     upload = next(s for s in steps if s.get("uses", "").startswith("actions/upload-artifact@"))
     assert f"dist/{base}.exe" in upload["with"]["path"]

@@ -52,18 +52,18 @@ def wait_until(condition, timeout: float = 20.0, what: str = "the condition") ->
 
 
 def settings(**kw) -> SenderSettings:
-    base = dict(
-        reset_wait_s=2.0,
-        handshake_timeout_s=2.0,
-        move_timeout_s=1.0,
-        default_timeout_s=1.0,
-        home_timeout_s=2.0,
-        heat_timeout_s=1.0,
-        long_timeout_s=2.0,
-        temperature_interval_s=0.05,
-        progress_interval_s=0.02,
-        keep_awake=False,
-    )
+    base = {
+        "reset_wait_s": 2.0,
+        "handshake_timeout_s": 2.0,
+        "move_timeout_s": 1.0,
+        "default_timeout_s": 1.0,
+        "home_timeout_s": 2.0,
+        "heat_timeout_s": 1.0,
+        "long_timeout_s": 2.0,
+        "temperature_interval_s": 0.05,
+        "progress_interval_s": 0.02,
+        "keep_awake": False,
+    }
     base.update(kw)
     return SenderSettings(**base)
 
@@ -176,10 +176,9 @@ def test_simulator_drops_bytes_beyond_its_buffer_and_acks_moves_when_queued():
             assert got.strip() == b"ok"
             return time.monotonic() - t
 
-        t0 = time.monotonic()
         for line in lines[:16]:
             send_and_wait_ok(line)
-        assert time.monotonic() - t0 < 0.5  # 16 moves of 0.2 s acknowledged when queued
+        assert len(sim.job_commands()) < 16  # 16 moves acknowledged when queued, before they ran
         assert send_and_wait_ok(lines[16]) > 0.1  # planner full: the 17th waits for a move to end
         port.write(("\n".join(lines[17:]) + "\n").encode())  # > 128 bytes at once
         time.sleep(0.3)

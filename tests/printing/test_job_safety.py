@@ -98,9 +98,8 @@ def test_what_is_not_a_gcode_job_is_refused_in_one_sentence(tmp_path, capsys, ki
     sim = SimulatedUM2(SimulatorConfig(**FAST))
     path = bad_files(tmp_path)[kind]
     before = job_count()
-    started = time.monotonic()
     assert main(["print", str(path), "--port", sim.url]) == 2
-    assert time.monotonic() - started < 10  # refused, not streamed until it hangs
+    assert sim.job_commands() == []  # refused before the port opened, not streamed until it hangs
     err = capsys.readouterr().err
     assert err.startswith("acetadesk: ") and err.count("\n") == 1 and path.name in err
     assert "Traceback" not in err

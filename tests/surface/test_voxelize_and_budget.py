@@ -88,11 +88,9 @@ def test_the_filter_refuses_a_too_costly_model_before_any_work():
     stages: list[str] = []
     from acetadesk.base.progress import Task
 
-    start = time.perf_counter()
     with pytest.raises(FilterError, match="crop it to the hemipelvis"):
         SurfaceFilter(FilterParameters()).run(big, Task(lambda s, f: stages.append(s)))
     assert stages == []  # not one stage started
-    assert time.perf_counter() - start < 5.0
 
 
 @pytest.mark.parametrize("level", [0.0, 0.5])

@@ -14,8 +14,7 @@ import pytest
 
 from acetadesk.base.progress import Task
 from acetadesk.printing.slicing import slicer
-
-from ..printing.fake_engine import FakeEngine
+from tests.printing.fake_engine import FakeEngine
 
 pytestmark = [pytest.mark.gui]
 

@@ -21,8 +21,9 @@ def _binary_stl(path, triangles: np.ndarray, count: int | None = None) -> None:
     """A binary STL of (F, 3, 3) triangles whose header counts `count` (default: the truth)."""
     with open(path, "wb") as fh:
         fh.write(b"\0" * 80 + struct.pack("<I", len(triangles) if count is None else count))
-        for tri in triangles:
-            fh.write(struct.pack("<12fH", 0, 0, 0, *np.asarray(tri, np.float32).ravel(), 0))
+        fh.writelines(
+            struct.pack("<12fH", 0, 0, 0, *np.asarray(tri, np.float32).ravel(), 0) for tri in triangles
+        )
 
 
 def _degenerate(tmp_path, kind: str):

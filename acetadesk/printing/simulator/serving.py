@@ -61,7 +61,7 @@ def serve_tcp(sim: SimulatedUM2, port: int, host: str = "127.0.0.1") -> None:
         def read_host(conn=conn) -> bytes | None:
             try:
                 data = conn.recv(4096)
-                return data if data else None
+                return data or None
             except TimeoutError:
                 return b""
             except OSError:

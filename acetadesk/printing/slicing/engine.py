@@ -373,10 +373,8 @@ def fix_gcode_header(gcode: Path, run: EngineRun) -> None:
         in_header = True
         for line in src:
             if in_header:
-                if (
-                    line.startswith(";Generated with")
-                    or line.startswith(";LAYER")
-                    or (line.strip() and not line.startswith(";"))
+                if line.startswith((";Generated with", ";LAYER")) or (
+                    line.strip() and not line.startswith(";")
                 ):
                     in_header = False
                 elif line.startswith(";") and ":" in line:

@@ -256,13 +256,6 @@ def get_profile(profile_id: str | None = None) -> PrinterProfile:
     return profiles[wanted]
 
 
-def save_profile(profile: PrinterProfile) -> Path:
-    """Write a profile to the user's folder (the shipped file stays untouched)."""
-    path = user_profiles_dir() / f"{profile.id}.json"
-    path.write_text(json.dumps(profile.to_json(), indent=2) + "\n", encoding="utf-8")
-    return path
-
-
 # ------------------------------------------------------------------------------------------
 # Preferences of the printing subsystem
 
@@ -296,13 +289,6 @@ def load_preferences() -> PrintingPreferences:
         return PrintingPreferences(**{k: v for k, v in doc.items() if k in known})
     except (OSError, json.JSONDecodeError, TypeError) as exc:
         raise ProfileError(f"cannot read {path}: {exc}; fix or delete it") from exc
-
-
-def save_preferences(prefs: PrintingPreferences) -> Path:
-    """Store the printing preferences."""
-    path = preferences_path()
-    path.write_text(json.dumps(asdict(prefs), indent=2) + "\n", encoding="utf-8")
-    return path
 
 
 # ------------------------------------------------------------------------------------------

@@ -42,12 +42,9 @@ from acetadesk.printing.slicing.placement import (
     score_geometry,
 )
 from acetadesk.printing.slicing.profiles import PrinterProfile, get_profile
-from acetadesk.surface.mesh_files import READ_SUFFIXES, check_model_geometry, read_model_trimesh
+from acetadesk.surface.mesh_files import check_model_geometry, read_model_trimesh
 
 log = logging.getLogger(__name__)
-
-MODEL_SUFFIXES = READ_SUFFIXES
-"""Model files the slicer takes (CuraEngine 4.13 itself reads only STL: the placed mesh is written as one)."""
 
 TIME_TIE_FRACTION = 0.02
 """Orientations whose print times differ by less than this share tie; less support then wins."""
@@ -407,9 +404,6 @@ def choose_orientation(
         kept = best[2] if workdir is not None else None
     return best[0], [r for _, r in ranked], kept
 
-
-WORK_PREFIXES = ("acetadesk-orient-", "acetadesk-slice-", "acetadesk-estimate-")
-"""Working folders of a slice: beside the output (trial slices) and in the temporary folder (the model)."""
 
 _WORK_NAME = re.compile(r"acetadesk-(?:orient|slice|estimate)-(\d+)-")
 

@@ -1,0 +1,1 @@
+"""One panel per workflow step (the right-hand side of the window)."""

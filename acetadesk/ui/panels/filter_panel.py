@@ -31,8 +31,10 @@ PARAMETERS = {
         0,
         50,
         1,
-        "How far the first shrinkwrap stops from the bone; the envelope spans cavities such as "
-        "the acetabular cup (paper: 15 mm)",
+        (
+            "How far the first shrinkwrap stops from the bone; the envelope spans cavities such as "
+            "the acetabular cup (paper: 15 mm)"
+        ),
     ),
     "edge_threshold_mm": (
         "E_T: edge to project",
@@ -72,8 +74,10 @@ PARAMETERS = {
         0.1,
         20,
         0.1,
-        "A projected point is kept only if another lies this close: isolated hits "
-        "are rays that slipped into fissures (paper: 2 mm)",
+        (
+            "A projected point is kept only if another lies this close: isolated hits "
+            "are rays that slipped into fissures (paper: 2 mm)"
+        ),
     ),
     "gap_mm": (
         "G: gap to open",

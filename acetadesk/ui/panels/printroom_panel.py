@@ -190,7 +190,7 @@ class PrintRoomPanel(QWidget):
         self.pause.setEnabled(state == "printing")
         self.resume.setEnabled(state == "paused")
         self.cancel.setEnabled(printing)
-        self.stop.setEnabled(self.p.connection is not None and state not in ("disconnected",))
+        self.stop.setEnabled(self.p.connection is not None and state != "disconnected")
 
     def refresh_temperatures(self) -> None:
         """Update the label at once and the plot at most twice a second (the last reading always)."""

@@ -14,6 +14,9 @@ This widget only shows things and reports clicks (`picked`, `grabbed`, `dragged`
 `deleteRequested`); the landmarks themselves live in `acetadesk.validation.landmark_set`, edited by
 the Validate panel. The print is shown registered through an actor matrix (no mesh is transformed
 here). `close_plotter()` must be called before the window goes.
+
+Long because: one VTK interactor whose two renderers, markers, picking and drags share one state
+(the mode, the cameras, the pressed landmark); split, each half would reach into the other's.
 """
 
 from __future__ import annotations

@@ -722,16 +722,31 @@ class MainWindow(QMainWindow):
             self.c.open_path(urls[0])
             e.acceptProposedAction()
 
-    def closeEvent(self, e) -> None:
-        if self.printing.printing and not self._closing_ok:
+    def _may_close(self) -> bool:
+        """Ask before Quit ends a print or a running task (the filter, an estimate, a slice)."""
+        if self.printing.printing:
             if not self.confirm(
                 "A print is running",
                 "A print is running over USB from this computer. Closing stops sending: the "
                 "job is cancelled (heaters off, head parked).\n\nClose and cancel the print?",
             ):
-                e.ignore()
-                return
+                return False
             self.printing.cancel_and_wait()
+            return True
+        for host in (self.c.host, self.printing.host):
+            job = host.current
+            if host.working and job is not None and job.running:
+                return self.confirm(
+                    f"{job.name} is running",
+                    f"'{job.name}' has not finished. Quitting stops it; the case keeps what its "
+                    "last finished step made.\n\nQuit anyway?",
+                )
+        return True
+
+    def closeEvent(self, e) -> None:
+        if not self._closing_ok and not self._may_close():
+            e.ignore()
+            return
         self._closing_ok = True
         self.save_settings()
         try:

@@ -28,7 +28,7 @@ class StatusLabel(QLabel):
 
     def setText(self, text: str) -> None:
         self._full = text
-        self.setToolTip(text if text else "")
+        self.setToolTip(text or "")
         self._show()
 
     def changeEvent(self, e) -> None:
@@ -47,8 +47,9 @@ class StatusLabel(QLabel):
 
     def _fits(self, text: str, width: int) -> bool:
         flags = int(Qt.TextFlag.TextWordWrap)
-        rect = self.fontMetrics().boundingRect(QRect(0, 0, width, 100000), flags, text)
-        return rect.height() <= self.fontMetrics().lineSpacing() * self.lines
+        fm = self.fontMetrics()
+        rect = fm.boundingRect(QRect(0, 0, width, 100000), flags, text)
+        return rect.height() < (self.lines + 0.5) * fm.lineSpacing()  # whole lines, whatever leading
 
     def _show(self) -> None:
         self.ensurePolished()  # a style sheet's font counts

@@ -17,7 +17,10 @@ LONG = (
 def test_the_print_panels_buttons_do_not_move_as_its_status_grows(window):
     d, w = window, window.w
     pp, pr = w.panels["print"], w.printing
-    w.panel_stack.setCurrentWidget(w.panel_stack.widget([k for k, _ in w.STEPS].index("print")))
+    from acetadesk.workspace.steps import STEPS
+
+    # shown without a shell: the layout, not the step's gate, is under test
+    w.panel_stack.setCurrentIndex([k for k, _ in STEPS].index("print"))
     d.settle()
     buttons = [pp.estimate, pp.bed, pp.slice, pp.connect, pp.send, pp.sd]
 
@@ -29,10 +32,11 @@ def test_the_print_panels_buttons_do_not_move_as_its_status_grows(window):
         return out
 
     before = where()
+    pr.room.message = "connecting to um2sim://demo…; " + LONG
+    pr.printerState.emit("connecting", pr.room.message)  # (the panel refreshes its lines)
+    d.settle()
     for label in (pp.reduction, pp.estimate_note, pp.fit, pp.ready):
         label.setText(LONG)
-    pr.room.message = "connecting to um2sim://demo…; " + LONG
-    pr.printerState.emit("connecting", pr.room.message)
     d.settle()
     d.qtbot.wait(50)
     assert where() == before

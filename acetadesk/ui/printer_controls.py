@@ -295,13 +295,13 @@ class PrinterControls:
     def cancel_print(self) -> None:
         """Stop the print safely (heaters and fan off, head parked, motors off)."""
         if self.room.can_cancel:
-            self._control("cancel", "cancelling: switching heaters, fan and motors off…")
+            self._control("cancel", "cancel")
 
     def emergency_stop(self) -> None:
         """M112: the printer halts at once (reset if it does not read it)."""
-        self._control("emergency_stop", "EMERGENCY STOP sent (M112)")
+        self._control("emergency_stop", "emergency")
 
-    def _control(self, what: str, saying: str = "") -> None:
+    def _control(self, what: str, stop: str = "") -> None:
         if self.connection is None:
             self.failed.emit("Printer", "No printer is connected.", "")
             return
@@ -310,8 +310,8 @@ class PrinterControls:
         except AcetaDeskError as exc:
             self.failed.emit("Printer", str(exc), "")
             return
-        if saying:  # shown at once; the printer's own state follows within milliseconds
-            self.room.message = saying
+        if stop:  # shown at once; the printer's own state follows
+            self.room.stop_sent(stop)
             self._state_changed()
 
     def close_printer(self) -> None:

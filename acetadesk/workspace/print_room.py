@@ -83,6 +83,8 @@ class PrintRoom:
         self.connected = False
         self.job: RoomJob | None = None
         self.job_active = False
+        self.stopping = ""
+        """``cancel`` or ``emergency`` from the moment the user asked until the printer answered."""
         self.last_error = ""
         self.temperatures = Temperatures()
         self.temperature_log: deque[tuple[float, float | None, float | None]] = deque(
@@ -121,17 +123,17 @@ class PrintRoom:
     @property
     def can_pause(self) -> bool:
         """Pause applies now."""
-        return self.state == "printing"
+        return self.state == "printing" and not self.stopping
 
     @property
     def can_resume(self) -> bool:
         """Resume applies now."""
-        return self.state == "paused"
+        return self.state == "paused" and not self.stopping
 
     @property
     def can_cancel(self) -> bool:
         """Cancel applies now (not twice: a cancel under way shows as ``cancelling``)."""
-        return self.job_active and self.state != "cancelling"
+        return self.job_active and self.state != "cancelling" and not self.stopping
 
     @property
     def can_emergency_stop(self) -> bool:
@@ -139,12 +141,23 @@ class PrintRoom:
         return self.connected
 
     # ---------------------------------------------------------------------------- transitions
+    def stop_sent(self, kind: str) -> None:
+        """The user pressed Cancel (``cancel``) or EMERGENCY STOP (``emergency``): the room says so
+        at once and offers no other control; the printer's own answer follows."""
+        self.stopping = kind
+        self.message = (
+            "EMERGENCY STOP sent (M112): halting the printer…"
+            if kind == "emergency"
+            else "cancelling: switching heaters, fan and motors off…"
+        )
+
     def connect_started(self, port: str) -> None:
         """The controller is opening ``port`` (the printer resets and answers in a few seconds)."""
         self.port = port
         self.connecting = True
         self.connected = False
         self.firmware = ""
+        self.stopping = ""
         self.state = "connecting"
         self.message = f"connecting to {port}…"
 
@@ -191,6 +204,8 @@ class PrintRoom:
         if kind == "state":
             self.state = str(event.data)
             self.message = event.message or self.state
+            if self.state in ("disconnected", "error", "ready"):
+                self.stopping = ""  # the printer has answered
             if self.state == "disconnected":
                 self.connected = self.connecting = False
             elif self.state in ACTIVE_STATES and not self.job_active:
@@ -213,6 +228,7 @@ class PrintRoom:
             self.job.message = out.message
             self.job.ended = now
             self.job_active = False
+            self.stopping = ""
         elif kind == "error":
             self.last_error = event.message
         elif kind == "firmware":
@@ -247,6 +263,8 @@ class PrintRoom:
 
     def state_text(self) -> str:
         """The printer's state with its firmware's name (``printing (Marlin Ultimaker2)``)."""
+        if self.stopping == "emergency":
+            return "EMERGENCY STOP sent"
         name = self.firmware.split(";")[0].strip() if self.firmware and self.connected else ""
         return f"{self.state} ({name})" if name else self.state
 
@@ -256,11 +274,11 @@ class PrintRoom:
         if job is None:
             return "no job yet"
         if job.outcome is not None:
-            if not job.message or job.message.startswith(job.outcome):
+            if not job.message or job.message.startswith(job.outcome.replace("-", " ")):
                 return job.message or job.outcome
             return f"{job.outcome}: {job.message}"
-        if self.state == "cancelling":
-            return "cancelling: heaters, fan and motors are being switched off"
+        if self.stopping or self.state == "cancelling":
+            return self.message if self.stopping else "cancelling: heaters, fan and motors off…"
         if self.heating_up():
             return f"{self.state} {job.name}: heating up".strip()
         return f"{self.state} {job.name}".strip()

@@ -42,7 +42,7 @@ def test_cancel_during_the_heat_up_ends_within_seconds_with_the_heaters_off(heat
     assert outcome is not None, f"the cancel did not end in 10 s (state {conn.state})"
     assert outcome.outcome == "cancelled" and "reset" in outcome.message
     assert sim.heater_targets() == (0.0, 0.0) and took < 10.0
-    assert conn.state == "ready"
+    wait_until(lambda: conn.state == "ready", 5, "the printer numbered afresh")
     # the printer is numbered afresh and usable: a command goes through
     conn.send("M105")
     wait_until(lambda: any(c == "M105" for n, c in sim.executed[-3:] if n == 1), 5, "the M105")

@@ -110,16 +110,15 @@ def test_cancel_during_a_heat_up_resets_the_board_and_ends_cancelled():
     s.p.reset_pulsed(s.now)
     assert not s.p.reset_wanted and not s.ended()
     s.reply("T:21.0 E:0 B:31.0")  # a report on the wire before the restart
-    s.reply("start", "echo:Marlin 1.0.0", dt=1.8)
-    s.tick(0.1)
-    assert s.sent() == []  # the board is still printing its start-up lines
-    s.tick(0.3)
-    assert s.sent() == [(0, "M110 N0")]
-    assert reset_line_numbers().startswith("N0 M110 N0*")
-    s.reply("ok")
+    s.reply("start", dt=1.8)  # restarted: heaters, fan and motors off, the cancel has ended
     (out,) = s.ended()
     assert out.outcome == "cancelled" and "reset" in out.message and "heaters" in out.message
-    assert s.p.state == PrinterState.READY
+    assert s.sent() == [(0, "M110 N0")]  # numbered afresh at once
+    assert reset_line_numbers().startswith("N0 M110 N0*")
+    s.reply("echo:Marlin 1.0.0", "echo: Last Updated: 2016")  # its start-up lines pass
+    assert s.p.state == PrinterState.CANCELLING and s.p.resetting
+    s.reply("ok")
+    assert s.p.state == PrinterState.READY and not s.p.resetting
     assert (s.p.temperatures.hotend_target, s.p.temperatures.bed_target) == (0.0, 0.0)
     # numbered from 1 again: the next poll or job starts at line 1
     s.p.send("M105")
@@ -141,8 +140,7 @@ def test_a_cancel_that_does_not_end_resets_the_board_after_its_limit():
     assert s.p.reset_wanted
     s.p.reset_pulsed(s.now)
     s.reply("start", dt=1.0)
-    s.tick(0.4)
-    s.sent()
+    assert s.sent() == [(0, "M110 N0")]
     s.reply("ok")
     (out,) = s.ended()
     assert out.outcome == "cancelled" and "had not ended after 7 s" in out.message
@@ -174,7 +172,6 @@ def test_emergency_stop_during_a_heat_up_resets_the_board_at_once():
     assert s.p.reset_wanted  # M112 waits behind the heat-up in a firmware without an emergency parser
     s.p.reset_pulsed(s.now)
     s.reply("start", dt=1.8)
-    s.tick(0.4)
     assert s.sent() == [(0, "M110 N0")]
     s.reply("ok")
     assert s.p.state == PrinterState.ERROR and not s.p.resetting

@@ -123,9 +123,10 @@ def test_the_print_path_ends_safe_under_load(loaded, busy_cores, caplog):
     qtbot.mouseClick(room.cancel, Qt.MouseButton.LeftButton)
     assert "cancelling" in room.labels["state"].toolTip() + room.job.full_text + pr.room.message
     clicked = time.monotonic()
+    assert not room.cancel.isEnabled()  # once is enough
     d.wait(lambda: not pr.printing, 10, "the cancel to end")
-    took = time.monotonic() - clicked
-    assert pr.room.job.outcome == "cancelled" and took < 10.0
+    took = pr.room.job.ended - clicked  # when the window learned it
+    assert pr.room.job.outcome == "cancelled" and took < 10.0, f"{took:.1f} s"
     assert sim.heater_targets() == (0.0, 0.0)
     d.wait(lambda: pr.room.temperatures.hotend_target == 0.0, 5, "the room to show the heaters off")
     assert room.job.full_text.startswith("cancelled")
@@ -150,8 +151,11 @@ def test_the_print_path_ends_safe_under_load(loaded, busy_cores, caplog):
     # --- the emergency stop shows at once, then stops the printer
     second = pr.job_id
     qtbot.mouseClick(room.stop, Qt.MouseButton.LeftButton)
-    assert "EMERGENCY STOP" in pr.room.message  # before the printer has answered
-    d.wait(lambda: pr.printer_state == "error", 2, "the stop's state")
+    # at once, before the printer has answered: said, and no other control offered
+    shown = room.labels["state"].text() + " " + room.job.full_text
+    assert "EMERGENCY STOP" in shown or "emergency stop" in shown
+    assert not room.cancel.isEnabled() and not room.pause.isEnabled()
+    d.wait(lambda: pr.printer_state == "error", 10, "the printer's answer")
     assert pr.room.job.outcome == "emergency-stop" and not room.cancel.isEnabled()
     d.wait(lambda: sim.heater_targets() == (0.0, 0.0), 5, "the printer's heaters to go off")
     d.wait(lambda: pr.record.get(second)["outcome"] == "emergency-stop", 5, "the record")

@@ -131,6 +131,23 @@ def test_a_record_still_running_after_the_job_ended_is_to_be_finished():
     assert room.record_read({**row, "outcome": "cancelled"}, now=100.0) is None
 
 
+def test_a_stop_shows_at_once_and_leaves_no_other_control():
+    room = ready_room()
+    room.job_started(2, "case.gcode", now=0.0)
+    room.apply(state("printing"))
+    room.stop_sent("emergency")  # before the printer has answered
+    assert room.state_text() == "EMERGENCY STOP sent" and "M112" in room.job_text()
+    assert not (room.can_pause or room.can_cancel or room.can_resume) and room.can_emergency_stop
+    room.apply(state("error", "emergency stop"))
+    room.apply(ended("emergency-stop", "emergency stop (M112): the printer halted"))
+    assert room.state_text().startswith("error") and room.job_text().startswith("emergency stop")
+    room.connected_to("Marlin")
+    room.job_started(3, "case.gcode", now=1.0)
+    room.apply(state("printing"))
+    room.stop_sent("cancel")
+    assert not room.can_cancel and room.job_text().startswith("cancelling")
+
+
 def test_a_refused_start_is_not_a_running_job():
     room = ready_room()
     room.job_started(6, "case.gcode", now=0.0)

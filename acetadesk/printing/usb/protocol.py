@@ -24,7 +24,8 @@ runs once and in order; the bookkeeping only governs flow:
 - the firmware reads nothing while it heats up (M109/M190) or homes: a cancel then resets the board
   (`reset_wanted`: the driver pulses DTR, which restarts an Ultimaker 2+ with its heaters, fan and
   motors off), as does a cancel that has not ended in ``cancel_reset_after_s`` and an emergency stop
-  the firmware did not confirm; after the board's ``start`` the line numbers are reset (``N0 M110``);
+  the firmware did not confirm; the board's ``start`` ends the cancel, and the line numbers are reset
+  (``N0 M110``) at once;
 - a job is finished only when the final M105 is answered (every line acknowledged), after which
   heaters, fan and motors are switched off; every other way a job ends switches them off too.
 
@@ -127,9 +128,6 @@ class _Sent:
 
 HEAT_WAITS = ("M109", "M190", "M116")
 """Commands during which the firmware waits for a heater and reads nothing else (Marlin 1.x)."""
-
-START_QUIET_S = 0.3
-"""After the board's ``start`` it prints a few more lines; the line numbers are reset after this."""
 
 
 @dataclass
@@ -478,7 +476,8 @@ class PrinterProtocol:
             self._emit("message", f"resetting the printer: {self._reset.why}")
 
     def _board_started(self) -> None:
-        """The board restarted as asked: what was in flight is gone, its heaters are off."""
+        """The board restarted as asked: what was in flight is gone, its heaters, fan and motors are
+        off (a cancel has ended); its line numbers are reset at once (its start-up lines pass)."""
         r = self._reset
         assert r is not None
         r.started_at = self._now
@@ -494,6 +493,13 @@ class PrinterProtocol:
         self._timeouts = 0
         off = Temperatures(hotend_target=0.0, bed_target=0.0, at=self._now)
         self._set_temperatures(off)
+        if r.reason == "cancel":
+            self._end_job(
+                "cancelled",
+                f"cancelled: heaters, fan and motors off (the printer was reset to stop at once: "
+                f"{r.why}; the head was not parked)",
+            )
+        self._number_after_reset()
 
     def _number_after_reset(self) -> None:
         r = self._reset
@@ -520,11 +526,6 @@ class PrinterProtocol:
         assert r is not None
         self._history.clear()
         if r.reason == "cancel":
-            self._end_job(
-                "cancelled",
-                f"cancelled: heaters, fan and motors off (the printer was reset to stop at once: "
-                f"{r.why}; the head was not parked)",
-            )
             self._set_state(PrinterState.READY, "job cancelled (the printer was reset)")
         elif r.reason == "emergency":
             self._emit(
@@ -560,13 +561,12 @@ class PrinterProtocol:
             self._timeouts = 0  # a heat-up's report, "busy: processing": alive, only slow
         r = self._reset
         if r is not None:
-            if r.pulsed_at is not None and not r.numbered:
-                if kind == LineKind.START and r.started_at is None:
-                    self._board_started()
-                    return
-                if r.started_at is not None:
-                    return  # what the board prints while it starts
-            elif r.reason == "emergency" and r.pulsed_at is None and kind == LineKind.FATAL:
+            if r.pulsed_at is not None and r.started_at is None and kind == LineKind.START:
+                self._board_started()
+                return
+            if r.started_at is not None and kind != LineKind.OK:
+                return  # what the board prints while it starts
+            if r.reason == "emergency" and r.pulsed_at is None and kind == LineKind.FATAL:
                 self._reset = None  # the firmware read M112 and halted: no reset needed
         if self._fault is not None:
             if kind == LineKind.RESEND and self._fault.soft:
@@ -836,10 +836,8 @@ class PrinterProtocol:
             return
         r = self._reset
         if r is not None and not r.numbered:
-            if r.pulsed_at is not None and r.started_at is None and now - r.pulsed_at > s.reset_wait_s:
+            if r.pulsed_at is not None and now - r.pulsed_at > s.reset_wait_s:
                 self._reset_timed_out()
-            elif r.started_at is not None and now - r.started_at >= START_QUIET_S:
-                self._number_after_reset()
             return
         if (
             self.state == PrinterState.CANCELLING

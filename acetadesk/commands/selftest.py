@@ -58,7 +58,7 @@ def run_self_test(quick: bool | None = None) -> int:
         )
     try:
         from acetadesk.imaging.load import load_ct
-        from acetadesk.printing.slicing.cura_resources import find_cura_resources
+        from acetadesk.printing.slicing.cura_resources import ensure_cura_resources
         from acetadesk.printing.slicing.engine import find_engine
         from acetadesk.printing.slicing.slicer import slice_model
         from acetadesk.sample.phantom import SAMPLE_LOWER_HU, SAMPLE_SEED_MM, sample_case_dir
@@ -85,7 +85,7 @@ def run_self_test(quick: bool | None = None) -> int:
             return 1
         engine = find_engine()
         print(f"  slicing engine: {engine}")
-        print(f"  Cura definitions: {find_cura_resources()}")
+        print(f"  Cura definitions: {ensure_cura_resources(lambda text: print(f'  {text}', flush=True))}")
         t = _step("slicing with CuraEngine (Ultimaker 2+, paper settings)")
         with tempfile.TemporaryDirectory() as tmp:
             stl = write_mesh(outcome.result.shell, Path(tmp) / "shell.stl")

@@ -42,4 +42,4 @@ def test_the_print_panels_buttons_do_not_move_as_its_status_grows(window):
     assert where() == before
     assert pp.estimate_note.text().endswith("…") and pp.estimate_note.toolTip() == LONG
     assert pp.printer.full_text.startswith("Printer: connecting to um2sim://demo")
-    d.shot("20_print_panel_long_status")
+    d.shot("print_panel_long_status")

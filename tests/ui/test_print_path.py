@@ -133,7 +133,7 @@ def test_the_print_path_ends_safe_under_load(loaded, busy_cores, caplog):
     assert "heater off" in room.temps.text()
     assert not room.cancel.isEnabled() and pr.printer_state == "ready"
     d.wait(lambda: pr.record.get(job_id)["outcome"] == "cancelled", 5, "the record")
-    d.shot("19_print_room_cancelled")
+    d.shot("print_room_cancelled")
 
     # --- Send again: the layers and the time left move as the print moves
     w.go_to("print")

@@ -6,7 +6,10 @@ cd "$(dirname "$0")/.."
 
 APT_PACKAGES=(python3 python3-venv python3-dev cura-engine xvfb xauth libgl1 libegl1 libglu1-mesa
   libxkbcommon-x11-0 libxcb-cursor0 libxcb-icccm4 libxcb-keysyms1 libxcb-image0 libxcb-render-util0
-  libxcb-xinerama0 libxcb-shape0 libxcb-randr0 libxrender1 libxi6 libdbus-1-3 libfontconfig1 fonts-dejavu-core)
+  libxcb-xinerama0 libxcb-shape0 libxcb-randr0 libxrender1 libxi6 libdbus-1-3 libfontconfig1 fonts-dejavu-core
+  orthanc dcmtk)
+# orthanc and dcmtk are the independent DICOM peers of the PACS tests (tests/pacs): the tests start
+# their own Orthanc on loopback ports; the Debian service that the package installs is stopped.
 
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
@@ -17,6 +20,10 @@ if [ "${#missing[@]}" -gt 0 ]; then
     echo "setup: installing system packages: ${missing[*]}"
     apt-get update -qq
     DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+    if [[ " ${missing[*]} " == *" orthanc "* ]]; then  # installed just now: its service is not ours
+      service orthanc stop >/dev/null 2>&1 || true
+      update-rc.d orthanc disable >/dev/null 2>&1 || systemctl disable orthanc >/dev/null 2>&1 || true
+    fi
   else
     echo "setup: not root, so not installing: ${missing[*]}"
     echo "setup: ask an administrator for: sudo apt-get install ${missing[*]}"

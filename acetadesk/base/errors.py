@@ -39,3 +39,7 @@ class Cancelled(AcetaDeskError):
 
 class CaseError(AcetaDeskError):
     """A saved case could not be written, read or matched to its CT."""
+
+
+class PacsError(AcetaDeskError):
+    """A DICOM network operation failed (node unreachable, AE title refused, retrieve broken off)."""

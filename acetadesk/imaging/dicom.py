@@ -23,6 +23,7 @@ from pydicom.uid import UID
 from acetadesk.base.errors import Cancelled, LoadError
 from acetadesk.base.files_atomic import may_read
 from acetadesk.base.progress import Task
+from acetadesk.imaging import incomplete
 from acetadesk.imaging.dicom_header import SliceHeader, has_preamble, looks_like_dicom, read_header
 from acetadesk.imaging.geometry import (
     StackGeometry,
@@ -166,6 +167,8 @@ def scan_folder(
         if path.name.upper() == "DICOMDIR":
             scan.directory_files += 1
             continue
+        if path.name == incomplete.MARKER:
+            continue  # the mark of a series still arriving (checked per series below)
         if not may_read(path):
             scan.denied.append(path)
             continue
@@ -188,6 +191,7 @@ def scan_folder(
 
     for key, headers in groups.items():
         scan.series.extend(_series_from_headers(headers, patients[key]))
+    _refuse_incomplete(scan.series)
     scan.series.sort(
         key=lambda s: (s.series_number if s.series_number is not None else 1 << 30, s.description, s.uid)
     )  # stable: a series' parts in order
@@ -199,6 +203,17 @@ def scan_folder(
         len(scan.unreadable),
     )
     return scan
+
+
+def _refuse_incomplete(series: list[SeriesInfo]) -> None:
+    """A series with images in a folder marked incomplete (a retrieve that stopped) is refused."""
+    marked: dict[Path, bool] = {}
+    for s in series:
+        folders = {p.parent for p in s.files}
+        hit = next((f for f in sorted(folders) if marked.setdefault(f, incomplete.is_marked(f))), None)
+        if hit is not None:
+            s.is_volume = False
+            s.reason = incomplete.reason(hit, sum(1 for p in s.files if p.parent == hit))
 
 
 def discover_series(folder: str | os.PathLike[str], task: Task | None = None) -> list[SeriesInfo]:

@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "acetadesk.commands.separate_cmd",
     "acetadesk.commands.printing_cmds",
     "acetadesk.commands.validation_cmds",
+    "acetadesk.commands.pacs_cmds",
     "acetadesk.commands.app_cmds",
 )
 

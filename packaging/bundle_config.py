@@ -74,6 +74,7 @@ HIDDEN_IMPORTS = [
     "acetadesk.commands.pipeline_cmds",
     "acetadesk.commands.printing_cmds",
     "acetadesk.commands.validation_cmds",
+    "acetadesk.commands.pacs_cmds",
     "acetadesk.commands.app_cmds",
     "acetadesk.ui.app",
     # pydicom's decoders find the pylibjpeg plugin (JPEG 2000) through entry points, and GDCM

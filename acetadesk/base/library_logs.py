@@ -18,10 +18,20 @@ from contextlib import contextmanager
 
 log = logging.getLogger("acetadesk.itk")
 
-LIBRARY_LOGGERS = ("pydicom", "PIL", "trimesh", "pyvista")
+LIBRARY_LOGGERS = ("pydicom", "pynetdicom", "PIL", "trimesh", "pyvista")
 """Loggers of libraries whose messages go to the log file, never to the terminal."""
 
-LIBRARY_PATHS = ("pydicom", "SimpleITK", "pyvista", "vtkmodules", "trimesh", "PIL", "gdcm", "pylibjpeg")
+LIBRARY_PATHS = (
+    "pydicom",
+    "pynetdicom",
+    "SimpleITK",
+    "pyvista",
+    "vtkmodules",
+    "trimesh",
+    "PIL",
+    "gdcm",
+    "pylibjpeg",
+)
 """Python warnings raised inside these packages are logged, not printed ('End of file reached
 before delimiter' from pydicom on every damaged file)."""
 

@@ -43,7 +43,7 @@ from pynetdicom.sop_class import (  # type: ignore[attr-defined]
     Verification,
 )
 
-from acetadesk.base.errors import Cancelled, PacsError
+from acetadesk.base.errors import PacsError
 from acetadesk.base.progress import CancelToken
 from acetadesk.pacs.nodes import PacsNode, TlsFiles
 
@@ -227,18 +227,19 @@ def connect(
         threading.Thread(target=_watch, args=(assoc, cancel, stop), daemon=True, name="pacs-cancel").start()
     try:
         yield assoc
-    except Cancelled:
-        assoc.abort()
-        raise
-    finally:
+    except BaseException:  # an error, Cancel, Ctrl+C: the PACS is told at once, no release dance
         stop.set()
-        if assoc.is_established:
-            assoc.release()
-        if not assoc.is_released:
-            assoc.abort()
+        assoc.abort()
         ae.shutdown()
         if cancel is not None:
             cancel.check()  # a cancel that aborted the association is said as Cancelled
+        raise
+    stop.set()
+    if assoc.is_established:
+        assoc.release()
+    if not assoc.is_released:
+        assoc.abort()
+    ae.shutdown()
 
 
 def require_context(assoc: Association, abstract_syntax: str, node: PacsNode, what: str) -> None:

@@ -63,7 +63,7 @@ def test_addresses_are_host_colon_port():
 def test_damaged_settings_file_is_one_sentence(tmp_path):
     path = tmp_path / "pacs.json"
     path.write_text('{"our_ae": "A\\\\B"}')
-    with pytest.raises(PacsError, match="cannot be read .* fix or delete the file"):
+    with pytest.raises(PacsError, match=r"cannot be read .* fix or delete the file"):
         load_settings(path)
 
 
@@ -119,10 +119,8 @@ def test_a_series_marked_incomplete_is_refused_with_what_to_do(phantom_series, t
     with pytest.raises(LoadError) as exc:
         load_ct(folder)
     message = str(exc.value)
-    assert (
-        f"incomplete: its transfer from Test PACS (ORTHANC at 127.0.0.1:4242) stopped with 30 of {len(phantom_series)}"
-        in message
-    )
+    source = "Test PACS (ORTHANC at 127.0.0.1:4242)"
+    assert f"incomplete: its transfer from {source} stopped with 30 of {len(phantom_series)}" in message
     assert "retrieve it again" in message
     assert "\n" not in message
     from acetadesk.commands.series_cmd import format_listing

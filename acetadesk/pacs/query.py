@@ -30,6 +30,9 @@ DEFAULT_LIMIT = 200
 CANCEL_GRACE_S = 10.0
 """After C-CANCEL, how long the PACS may go on sending matches before the association is aborted."""
 
+QUICK_REFUSAL_S = 5.0
+"""A PACS that drops the association this soon after a request, without answering, refused it."""
+
 _DATE = re.compile(r"^(\d{8})?(-)?(\d{8})?$")
 _PENDING = (0xFF00, 0xFF01)
 
@@ -176,6 +179,22 @@ def _status_sentence(code: int, node: PacsNode, what: str) -> str:
     )
 
 
+def broken_off(assoc: Association, node: PacsNode, what: str, answered: bool, started: float) -> str:
+    """Why an operation got no answer: a PACS that ends the association at once after it was
+    accepted usually does not know our AE title for that service."""
+    if not answered and time.monotonic() - started < QUICK_REFUSAL_S:
+        ours = str(assoc.requestor.ae_title).strip()
+        return (
+            f"{node.label()} broke off the connection when asked for the {what}: a PACS does this for a "
+            f"calling AE title it does not know; ask its administrator to register {ours} (this computer), "
+            "or check our AE title."
+        )
+    return (
+        f"{node.label()} stopped answering during the {what} (after {time.monotonic() - started:.0f} s); "
+        "try again."
+    )
+
+
 _message_ids = itertools.count()
 
 
@@ -186,9 +205,10 @@ def matches(
     msg_id = next(_message_ids) % 65535 + 1
     found: list[Dataset] = []
     cancelled_at: float | None = None
+    started = time.monotonic()
     for status, identifier in assoc.send_c_find(query, FIND, msg_id=msg_id):
         if not status:
-            raise PacsError(f"{node.label()} stopped answering during the {what}; try again.")
+            raise PacsError(broken_off(assoc, node, what, bool(found), started))
         code = int(status.get("Status", 0xC000))
         if code in _PENDING:
             if cancelled_at is None and identifier is not None:

@@ -11,7 +11,9 @@ retrieve unless one already runs, see `receiver`).
 
 from __future__ import annotations
 
+import logging
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,8 +35,10 @@ from acetadesk.pacs.association import (
     storage_roles,
 )
 from acetadesk.pacs.nodes import PacsNode, TlsFiles
-from acetadesk.pacs.query import find_one_series, instances
+from acetadesk.pacs.query import broken_off, find_one_series, instances
 from acetadesk.pacs.store import SeriesStore, StoreOutcome, present_instances, private_folder, valid_uid
+
+log = logging.getLogger(__name__)
 
 DEFAULT_MAX_BYTES = 50 * 10**9
 """What one retrieve may write at most (a CT series is well under 2 GB)."""
@@ -142,11 +146,16 @@ def _identifier(study_uid: str, series_uid: str, missing: set[str] | None) -> Da
     return q
 
 
-def _run_retrieve(responses: Any, node: PacsNode, counter: _Counter, task: Task) -> tuple[int, int]:
+def _run_retrieve(
+    responses: Any, assoc: Any, node: PacsNode, counter: _Counter, task: Task, what: str
+) -> tuple[int, int]:
     """Follow the PACS's C-GET/C-MOVE responses to the end; (final status, failed sub-operations)."""
     failed = 0
+    started = time.monotonic()
     for status, _identifier in responses:
         if not status:
+            if not counter.new and not counter.duplicates:
+                raise PacsError(broken_off(assoc, node, what, False, started))
             done = counter.already + counter.new
             of = f" of {counter.total}" if counter.total else ""
             raise PacsError(
@@ -246,7 +255,9 @@ def retrieve_series(
         identifier = _identifier(series.study_uid, series_uid, missing)
         task.report(f"Retrieving from {node.name}: {counter.already} of {counter.total} images", 0.0)
         if method == "get":
-            code, failed = _run_retrieve(assoc.send_c_get(identifier, GET), node, counter, task)
+            code, failed = _run_retrieve(
+                assoc.send_c_get(identifier, GET), assoc, node, counter, task, "C-GET"
+            )
         else:
             code, failed = _move(
                 assoc, identifier, node, our_ae, our_host, our_port, receiver, store, counter, tls, task
@@ -264,6 +275,10 @@ def retrieve_series(
     )
     if complete:
         incomplete.clear(dest)
+    log.info(
+        "retrieved %d images of series …%s from %s (%d there before, complete: %s)",
+        counter.new, series_uid[-12:], node.label(), counter.already, complete,
+    )  # fmt: skip
     failed_total = max(failed, counter.refused)
     if not complete and counter.reasons:
         raise PacsError(
@@ -312,7 +327,9 @@ def _move(
         ).start()
     receiver.add_observer(counter)
     try:
-        return _run_retrieve(assoc.send_c_move(identifier, our_ae, MOVE), node, counter, task)
+        return _run_retrieve(
+            assoc.send_c_move(identifier, our_ae, MOVE), assoc, node, counter, task, "C-MOVE"
+        )
     finally:
         receiver.remove_observer(counter)
         if own is not None:

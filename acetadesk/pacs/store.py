@@ -63,6 +63,10 @@ def folder_size(folder: Path) -> int:
     return total
 
 
+def _size(n: int) -> str:
+    return f"{n / 1e9:.1f} GB" if n >= 1e9 else f"{n / 1e6:.1f} MB"
+
+
 @dataclass
 class StoreOutcome:
     """What `store` did with one image."""
@@ -105,7 +109,7 @@ class SeriesStore:
     def _room(self, size: int) -> str:
         if self.used_bytes + size > self.max_bytes:
             return (
-                f"the received images would exceed the limit of {self.max_bytes / 1e9:.1f} GB; "
+                f"the received images would exceed the limit of {_size(self.max_bytes)}; "
                 "delete received images that are done with, or raise the limit"
             )
         try:
@@ -113,7 +117,7 @@ class SeriesStore:
         except OSError:
             return ""
         if free - size < self.min_free_bytes:
-            return f"the disk of {self.root} is almost full ({free / 1e9:.2f} GB free)"
+            return f"the disk of {self.root} is almost full ({_size(free)} free)"
         return ""
 
     def store(self, sop_uid: str, series_uid: str, data: bytes) -> StoreOutcome:

@@ -137,3 +137,13 @@ def test_settings_never_hold_a_path_outside_the_config_folder(tmp_path, monkeypa
     from acetadesk.pacs.nodes import settings_path
 
     assert Path(settings_path()).parent == tmp_path / "config"
+
+
+def test_every_transfer_syntax_we_accept_is_one_the_loader_decodes():
+    from pydicom.pixels.decoders.base import get_decoder
+
+    from acetadesk.pacs.association import TRANSFER_SYNTAXES
+
+    for uid in TRANSFER_SYNTAXES:
+        if uid.is_compressed:
+            assert get_decoder(uid).is_available, f"no decoder for {uid.name}"

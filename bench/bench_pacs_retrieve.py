@@ -38,7 +38,7 @@ def make_series(folder: Path, images: int) -> list[Path]:
 
     from acetadesk.imaging.dicom_write import write_dicom_series
     from acetadesk.imaging.volume import Volume
-    from acetadesk.phantom import PhantomSpec, make_phantom
+    from acetadesk.sample.phantom import PhantomSpec, make_phantom
 
     small = make_phantom(PhantomSpec(spacing=(1.5, 1.5, 1.5)))
     k, j, i = small.array.shape

@@ -43,7 +43,7 @@ def needs_dcmtk() -> None:
 @pytest.fixture(scope="session")
 def phantom_series(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     """The phantom as a small uncompressed CT series (with its synthetic patient's name and ID)."""
-    from acetadesk.phantom import PhantomSpec, write_phantom_case
+    from acetadesk.sample.phantom import PhantomSpec, write_phantom_case
 
     folder = write_phantom_case(
         tmp_path_factory.mktemp("phantom3mm"), PhantomSpec(spacing=PHANTOM_SPACING_MM)

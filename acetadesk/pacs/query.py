@@ -142,7 +142,8 @@ class FindResult:
 
     def summary(self) -> str:
         """'3 studies, 7 series' plus what to do when the list was cut short."""
-        text = f"{len(self.studies)} studies, {len(self.series())} series"
+        n = len(self.studies)
+        text = f"{n} {'study' if n == 1 else 'studies'}, {len(self.series())} series"
         if self.truncated:
             text += (
                 f"; more than {self.limit} studies match, only the newest {self.limit} are listed: "
@@ -315,7 +316,8 @@ def find(
         studies = [_study(ds) for ds in found if _text(ds, "StudyInstanceUID")]
         studies.sort(key=lambda s: s.study_date, reverse=True)
         for i, study in enumerate(studies):
-            task.report(f"Listing the series of {len(studies)} studies", i / max(1, len(studies)))
+            n = len(studies)
+            task.report(f"Listing the series of {n} {'study' if n == 1 else 'studies'}", i / max(1, n))
             study.series = find_series_of(
                 assoc, node, study.study_uid, criteria.modality, Task(cancel=task.cancel)
             )

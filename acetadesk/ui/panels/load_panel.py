@@ -36,7 +36,7 @@ class LoadPanel(QWidget):
         lay = QVBoxLayout(self)
 
         box, bl = group("Open")
-        for key in ("open_folder", "open_file", "open_case", "open_sample"):
+        for key in ("open_folder", "open_pacs", "open_file", "open_case", "open_sample"):
             tb = QToolButton()
             tb.setDefaultAction(actions[key])
             tb.setToolButtonStyle(Qt.ToolButtonStyle.ToolButtonTextOnly)

@@ -134,7 +134,6 @@ def test_search_retrieve_open_and_received(window, pacs, phantom_dicom, screensh
     assert c.ct_path.parent == w.pacs_service.cache
     assert any(f"{images} of {images} images" in s for s in stages)  # per-image progress reached the end
     assert not window.errors(), window.errors()
-    window.go_to = None
     w.go_to("load")
     window.shot("pacs_retrieved_loaded")  # the Load step with its "From PACS..." button, the CT loaded
 

@@ -177,6 +177,8 @@ class LoadPanel(QWidget):
         i, j, k = vol.shape_ijk
         sx, sy, sz = vol.spacing
         source = self.c.ct_path.name if self.c.ct_path is not None else ""  # on screen only
+        if len(source) > 40:  # a retrieved series' folder is its UID: one long word the label cannot wrap
+            source = "…" + source[-24:]
         self.ct_info.setText(
             (f"{source}: " if source else "")
             + f"{i} x {j} x {k} voxels, {sx:.2f} x {sy:.2f} x {sz:.2f} mm"

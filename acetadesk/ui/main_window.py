@@ -31,6 +31,7 @@ from PySide6.QtWidgets import (
 
 from acetadesk import case as case_mod
 from acetadesk.ui.controller import Controller
+from acetadesk.ui.pacs.feature import PacsFeature
 from acetadesk.ui.panels.filter_panel import FilterPanel
 from acetadesk.ui.panels.load_panel import LoadPanel
 from acetadesk.ui.panels.print_panel import PrintPanel
@@ -97,8 +98,8 @@ class MainWindow(QMainWindow):
         self._connect()
         self._enable_steps()  # greyed until what they need exists, from the first paint on
         self._restore_settings()
-        self._pacs_service = self._pacs_dialog = None
-        self._start_pacs_listener()
+        self.pacs = PacsFeature(self)
+        self.pacs.start_listener_if_asked()
         self.go_to("load")
         self.update_title()
 
@@ -156,7 +157,7 @@ class MainWindow(QMainWindow):
         self._action(
             "open_pacs",
             "From PACS...",
-            self.open_pacs_dialog,
+            lambda: self.pacs.open_dialog(),
             "Ctrl+Shift+P",
             "Search the hospital's PACS and retrieve a CT series, or open what a scanner sent",
         )
@@ -574,33 +575,6 @@ class MainWindow(QMainWindow):
             self._remember_dir(folder)
             self.c.open_path(folder)
 
-    @property
-    def pacs_service(self):
-        """The PACS settings and listener of this window (made when first needed)."""
-        if self._pacs_service is None:
-            from acetadesk.ui.pacs.service import PacsService
-
-            self._pacs_service = PacsService(self)
-        return self._pacs_service
-
-    def _start_pacs_listener(self) -> None:
-        from acetadesk.pacs.nodes import settings_path
-
-        if settings_path().is_file():  # nothing set up, nothing to start
-            problem = self.pacs_service.start_with_window()
-            if problem:
-                self.statusBar().showMessage(f"The DICOM listener did not start: {problem}", 15000)
-
-    def open_pacs_dialog(self) -> None:
-        """Search the PACS and retrieve a series; what was received."""
-        if self._pacs_dialog is None:
-            from acetadesk.ui.pacs.dialog import PacsDialog
-
-            self._pacs_dialog = PacsDialog(self.c, self.pacs_service, self)
-        self._pacs_dialog.show()
-        self._pacs_dialog.raise_()
-        self._pacs_dialog.activateWindow()
-
     def open_file_dialog(self) -> None:
         """Choose a volume file."""
         path, _ = QFileDialog.getOpenFileName(self, "Open a CT file", self._dir(), VOLUME_FILTER)
@@ -788,10 +762,7 @@ class MainWindow(QMainWindow):
         except Exception as exc:  # closing must not fail; the autosave of the last step remains
             log.warning("final save failed: %s", exc)
         self.printing.shutdown()
-        if self._pacs_dialog is not None:
-            self._pacs_dialog.shutdown()
-        if self._pacs_service is not None:
-            self._pacs_service.shutdown()
+        self.pacs.shutdown()
         self.c.shutdown()
         if getattr(self, "_monitor", None) is not None:
             self._monitor.close()

@@ -93,7 +93,7 @@ def test_search_retrieve_open_and_received(window, pacs, phantom_dicom, screensh
 
     w, c = window.w, window.c
     w.actions_["open_pacs"].trigger()
-    dialog = w._pacs_dialog
+    dialog = w.pacs.dialog
     window.wait(lambda: dialog.isVisible(), 10, "the dialog")
     assert dialog.node.count() == 1 and "Hospital PACS" in dialog.node.currentText()
     dialog.fields["patient_id"].setText("ACETA-0001")
@@ -131,7 +131,7 @@ def test_search_retrieve_open_and_received(window, pacs, phantom_dicom, screensh
     window.wait(lambda: c.volume is not None and not c.busy, 90, "the retrieved CT to load")
     assert not dialog.isVisible()
     assert c.volume.shape_ijk[2] == images
-    assert c.ct_path.parent == w.pacs_service.cache
+    assert c.ct_path.parent == w.pacs.service.cache
     assert any(f"{images} of {images} images" in s for s in stages)  # per-image progress reached the end
     assert not window.errors(), window.errors()
     w.go_to("load")
@@ -143,14 +143,14 @@ def test_search_retrieve_open_and_received(window, pacs, phantom_dicom, screensh
     received = dialog.received
     assert received.table.rowCount() == 1  # the retrieved series is there
     received.listen.click()
-    window.wait(lambda: w.pacs_service.listening, 10, "the listener")
+    window.wait(lambda: w.pacs.service.listening, 10, "the listener")
     from pynetdicom import AE
     from pynetdicom.sop_class import CTImageStorage  # type: ignore[attr-defined]
 
     pushed = _other_patients_series(tmp_path / "scanner")
     sender = AE(ae_title=SCANNER)
     sender.add_requested_context(CTImageStorage)
-    assoc = sender.associate("127.0.0.1", w.pacs_service.listener.port, ae_title=OUR_AE)
+    assoc = sender.associate("127.0.0.1", w.pacs.service.listener.port, ae_title=OUR_AE)
     assert assoc.is_established
     for p in pushed:
         assert assoc.send_c_store(p).Status == 0
@@ -172,7 +172,7 @@ def test_search_retrieve_open_and_received(window, pacs, phantom_dicom, screensh
     assert received.table.rowCount() == 1 and received.table.item(0, 1).text() == "PHANTOM^HEMIPELVIS"
     assert "Deleted 1 series" in received.message.text()
     received.listen.click()
-    window.wait(lambda: not w.pacs_service.listening, 10, "the listener to stop")
+    window.wait(lambda: not w.pacs.service.listening, 10, "the listener to stop")
     dialog.hide()
 
 
@@ -182,7 +182,7 @@ def test_settings_dialog_tests_a_node_and_refuses_bad_values(window, pacs, scree
     from acetadesk.ui.pacs.settings_dialog import PacsSettingsDialog
 
     w = window.w
-    dialog = PacsSettingsDialog(w.pacs_service, w)
+    dialog = PacsSettingsDialog(w.pacs.service, w)
     dialog.show()
     dialog.nodes.selectRow(0)
     dialog.test.click()

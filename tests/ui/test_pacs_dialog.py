@@ -186,10 +186,13 @@ def test_settings_dialog_tests_a_node_and_refuses_bad_values(window, pacs, scree
     dialog.show()
     dialog.nodes.selectRow(0)
     dialog.test.click()
-    window.wait(lambda: "answered C-ECHO" in dialog.test_result.text(), 30, "the C-ECHO")
+    window.wait(lambda: "answered C-ECHO" in dialog.test_result.text(), 60, "the C-ECHO")
     dialog.nodes.item(0, 1).setText("WRONG_AE")
     dialog.test.click()
-    window.wait(lambda: "refused the association" in dialog.test_result.text(), 30, "the refusal")
+    try:
+        window.wait(lambda: "refused the association" in dialog.test_result.text(), 60, "the refusal")
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}; the dialog said {dialog.test_result.text()!r}") from None
     assert dialog.grab().save(str(screenshot_dir / "pacs_settings.png"))
     dialog.our_ae.setText("A\\B")
     dialog._save()

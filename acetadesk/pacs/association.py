@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import socket
 import threading
+import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, suppress
 from typing import Any
@@ -240,6 +241,41 @@ def connect(
     if not assoc.is_released:
         assoc.abort()
     ae.shutdown()
+
+
+PARKED_S = 0.02
+"""How long pynetdicom's reactor must stay paused to count as parked (its loop turns every 1 ms)."""
+
+
+def park_reactor(assoc: Association) -> None:
+    """Make sure pynetdicom's reactor thread is parked before the next request on `assoc`.
+
+    pynetdicom sends a request once its reactor *says* it is paused; right after an operation ends
+    the reactor may still be waking up, and then it takes the first answer of the next request off
+    the queue and drops it ("Received unexpected C-FIND service message", pynetdicom issue 875): a
+    study's series silently missing. So: stop it, and wait until it blocks on its checkpoint (a
+    waiter on the event's condition), or, where that cannot be seen, until it has been seen
+    running and then paused, or paused throughout `PARKED_S`.
+    """
+    checkpoint = getattr(assoc, "_reactor_checkpoint", None)
+    if checkpoint is None or not assoc.is_established:
+        return
+    checkpoint.clear()
+    waiters = getattr(getattr(checkpoint, "_cond", None), "_waiters", None)
+    seen_running = False
+    deadline = time.monotonic() + 1.0
+    paused_since = time.monotonic()
+    while time.monotonic() < deadline and assoc.is_established:
+        if waiters is not None:
+            if len(waiters):
+                return
+        else:
+            if not getattr(assoc, "_is_paused", True):
+                seen_running = True
+                paused_since = time.monotonic()
+            elif seen_running or time.monotonic() - paused_since >= PARKED_S:
+                return
+        time.sleep(0.0001)
 
 
 def require_context(assoc: Association, abstract_syntax: str, node: PacsNode, what: str) -> None:

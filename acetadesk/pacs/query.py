@@ -22,7 +22,7 @@ from pynetdicom.association import Association
 
 from acetadesk.base.errors import PacsError
 from acetadesk.base.progress import Task
-from acetadesk.pacs.association import FIND, VERIFICATION, connect, require_context
+from acetadesk.pacs.association import FIND, VERIFICATION, connect, park_reactor, require_context
 from acetadesk.pacs.nodes import PacsNode, TlsFiles
 
 DEFAULT_LIMIT = 200
@@ -206,6 +206,7 @@ def matches(
     msg_id = next(_message_ids) % 65535 + 1
     found: list[Dataset] = []
     cancelled_at: float | None = None
+    park_reactor(assoc)
     started = time.monotonic()
     for status, identifier in assoc.send_c_find(query, FIND, msg_id=msg_id):
         if not status:
@@ -368,6 +369,7 @@ def echo(node: PacsNode, our_ae: str, tls: TlsFiles | None = None, task: Task | 
     task = task or Task()
     with connect(node, our_ae, [build_context(VERIFICATION)], tls=tls, cancel=task.cancel) as assoc:
         require_context(assoc, VERIFICATION, node, "C-ECHO")
+        park_reactor(assoc)
         started = time.perf_counter()
         status = assoc.send_c_echo()
         took = (time.perf_counter() - started) * 1000.0

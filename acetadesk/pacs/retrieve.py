@@ -30,6 +30,7 @@ from acetadesk.pacs.association import (
     GET,
     MOVE,
     connect,
+    park_reactor,
     require_context,
     storage_contexts,
     storage_roles,
@@ -199,13 +200,15 @@ def retrieve_series(
     receiver: Any = None,
     tls: TlsFiles | None = None,
     max_bytes: int = DEFAULT_MAX_BYTES,
+    cap_root: Path | None = None,
     task: Task | None = None,
 ) -> RetrieveResult:
     """Fetch the series `series_uid` from `node` into `dest` (created); what is there is kept.
 
     `method` is "get" or "move" (default: the node's). For C-MOVE the images come to `our_ae` on
     `our_port`: `receiver` is a running listener whose store writes into `dest`, else one is
-    started for the retrieve (accepting only the PACS's own AE title).
+    started for the retrieve (accepting only the PACS's own AE title). At most `max_bytes` may be
+    in `cap_root` (default: `dest`) when an image is written.
     """
     task = task or Task()
     method = method or node.retrieve
@@ -215,7 +218,9 @@ def retrieve_series(
     if method == "move" and receiver is None and our_port is None:
         raise PacsError("C-MOVE needs our port (--our-port P): the PACS sends the images to it.")
     dest = _check_destination(dest)
-    store = SeriesStore(dest.parent, max_bytes, folder_for=lambda _uid: dest, only_series=series_uid)
+    # the cap counts `cap_root` (the window's whole received-images folder) or else `dest` alone: a
+    # user's --out parent is never walked, nor its permissions changed
+    store = SeriesStore(cap_root or dest, max_bytes, folder_for=lambda _uid: dest, only_series=series_uid)
     model = GET if method == "get" else MOVE
     contexts = [build_context(FIND), build_context(model)]
     if method == "get":
@@ -254,6 +259,7 @@ def retrieve_series(
             missing = None  # nothing here yet: ask for the whole series
         identifier = _identifier(series.study_uid, series_uid, missing)
         task.report(f"Retrieving from {node.name}: {counter.already} of {counter.total} images", 0.0)
+        park_reactor(assoc)
         if method == "get":
             code, failed = _run_retrieve(
                 assoc.send_c_get(identifier, GET), assoc, node, counter, task, "C-GET"

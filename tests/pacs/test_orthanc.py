@@ -116,7 +116,10 @@ def test_cli_echo_find_get(orthanc, phantom_series, tmp_path, capsys):
     assert status == 0 and rows[0]["series_uid"] in out and "PHANTOM" not in out  # names only if asked
     status, out, _ = _cli(capsys, "pacs", "find", address, "--ae", orthanc.aet, "--show-patient")
     assert "PHANTOM^HEMIPELVIS" in out
-    dest = tmp_path / "series"
+    parent = tmp_path / "cases"
+    parent.mkdir(mode=0o755)
+    parent.chmod(0o755)
+    dest = parent / "series"
     status, out, _ = _cli(
         capsys,
         "pacs",
@@ -131,6 +134,8 @@ def test_cli_echo_find_get(orthanc, phantom_series, tmp_path, capsys):
     )
     assert status == 0 and f"{len(phantom_series)} of {len(phantom_series)}, complete" in out
     assert len(list(dest.glob("*.dcm"))) == len(phantom_series)
+    assert stat.S_IMODE(dest.stat().st_mode) == 0o700  # the series folder is owner-only,
+    assert stat.S_IMODE(parent.stat().st_mode) == 0o755  # the user's own folder is left as it was
 
 
 def _one_sentence(err: str) -> str:
@@ -225,3 +230,23 @@ def test_a_pacs_that_refuses_c_get_to_us_is_said_so(needs_orthanc, tmp_path, our
         assert incomplete.is_marked(tmp_path / "x")
     finally:
         server.stop()
+
+
+@pytest.mark.slow
+def test_back_to_back_queries_on_one_association_lose_no_answer(orthanc, phantom_series):
+    """pynetdicom issue 875: a request sent while its reactor wakes loses its first answer (about
+    1 in 70 here without `park_reactor`); a search sends one series query per study in a row."""
+    from pynetdicom import build_context
+
+    from acetadesk.pacs.association import FIND, connect
+
+    node = node_of(orthanc)
+    import pydicom
+
+    study = str(pydicom.dcmread(phantom_series[0], stop_before_pixels=True).StudyInstanceUID)
+    counts = []
+    with connect(node, OUR_AE, [build_context(FIND)]) as assoc:
+        for _ in range(300):
+            found, _ = query.matches(assoc, query.series_query(study), node, 10, Task())
+            counts.append(len(found))
+    assert counts == [1] * 300

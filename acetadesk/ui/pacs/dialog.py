@@ -304,7 +304,7 @@ class PacsDialog(QDialog):
             return retrieve_series(
                 node, settings.our_ae, series.series_uid, dest, study_uid=series.study_uid,
                 method=node.retrieve, our_port=lis.port, our_host=lis.host, receiver=receiver, tls=tls,
-                max_bytes=int(lis.max_gb * 1e9), task=task,
+                max_bytes=int(lis.max_gb * 1e9), cap_root=self.service.cache, task=task,
             )  # fmt: skip
 
         self.summary.setText(f"Retrieving {series.description or 'the series'} from {node.name}...")

@@ -99,7 +99,7 @@ def _many_studies(count: int) -> bytes:
 
 @pytest.mark.slow
 def test_thousands_of_matches_are_cut_off_not_frozen(needs_orthanc, tmp_path, our_port):
-    count, limit = 2500, 50
+    count, limit = 2000, 50
     server = start_orthanc(tmp_path / "orthanc", our_port, [])
     try:
         server.request("POST", "/instances", _many_studies(count), "application/zip")

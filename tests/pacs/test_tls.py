@@ -29,7 +29,7 @@ def pki(tmp_path_factory) -> dict[str, Path]:
     if shutil.which("openssl") is None:
         pytest.skip("the openssl command is not installed")
     d = tmp_path_factory.mktemp("pki")
-    new_key = ["-newkey", "rsa:2048", "-nodes", "-keyout"]
+    new_key = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes", "-keyout"]
     for ca, title in (("ca", "AcetaDesk test CA"), ("other-ca", "Someone else's CA")):
         _openssl("req", "-x509", *new_key, str(d / f"{ca}.key"), "-out", str(d / f"{ca}.crt"), "-days", "2",
                  "-subj", f"/CN={title}")  # fmt: skip

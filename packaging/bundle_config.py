@@ -97,12 +97,13 @@ HIDDEN_IMPORTS = [
 
 METADATA_DISTRIBUTIONS = [
     # importlib.metadata is asked at run time: entry points (pylibjpeg's plugins) or versions
-    # (acetadesk.tasks.about, qtpy, pyvista, trimesh, scooby)
+    # (acetadesk.tasks.about, qtpy, pyvista, trimesh, scooby, pynetdicom)
     "acetadesk",
     "pylibjpeg",
     "pylibjpeg-openjpeg",
     "python-gdcm",
     "pydicom",
+    "pynetdicom",  # its __init__ asks importlib.metadata for its own version
     "numpy",
     "pyvista",
     "trimesh",

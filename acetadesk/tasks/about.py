@@ -30,7 +30,7 @@ def versions() -> dict[str, str]:
     except ImportError:
         out["SimpleITK"] = "not installed"
     out["Qt (PySide6)"] = _dist_version("PySide6-Essentials")
-    for name in ("numpy", "pyvista", "pydicom", "trimesh"):
+    for name in ("numpy", "pyvista", "pydicom", "pynetdicom", "trimesh"):
         out[name] = _dist_version(name)
     try:
         from acetadesk.printing.engine import engine_version

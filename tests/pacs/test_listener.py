@@ -209,3 +209,88 @@ def test_cli_listen_refuses_bad_input_in_one_sentence(tmp_path, capsys):
         assert main(["listen", *argv]) == 2
         err = capsys.readouterr().err
         assert words in err and len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize(
+    ("encoder", "propose", "syntax"),
+    [
+        ("dcmcjpeg", "-xs", "1.2.840.10008.1.2.4.70"),  # JPEG lossless, first-order prediction
+        ("dcmcjpls", "-xt", "1.2.840.10008.1.2.4.80"),  # JPEG-LS lossless
+        ("dcmcrle", "-xr", "1.2.840.10008.1.2.5"),  # RLE lossless
+    ],
+)
+def test_compressed_pushes_are_stored_as_sent_and_load_the_same(
+    needs_dcmtk, phantom_series, tmp_path, encoder, propose, syntax
+):
+    """dcmtk compresses the phantom (its own encoders) and pushes it in that syntax."""
+    import shutil as sh
+
+    import numpy as np
+    import pydicom
+
+    from acetadesk.imaging.load import load_ct
+
+    if sh.which(encoder) is None:
+        pytest.skip(f"{encoder} (dcmtk) is not installed")
+    files = []
+    (tmp_path / "compressed").mkdir()
+    for p in phantom_series[:12]:
+        out = tmp_path / "compressed" / p.name
+        subprocess.run([encoder, str(p), str(out)], check=True, capture_output=True, timeout=60)
+        files.append(out)
+    reports: list[ReceivedSeries] = []
+    listener = _listener(tmp_path / "received", reports)
+    try:
+        done = storescu(listener.port, files, options=(propose,))
+        assert done.returncode == 0, done.stderr
+        _wait(lambda: bool(reports))
+    finally:
+        listener.stop()
+    folder = reports[0].folder
+    stored = sorted(folder.glob("*.dcm"))
+    assert len(stored) == 12
+    assert {str(pydicom.dcmread(p, stop_before_pixels=True).file_meta.TransferSyntaxUID) for p in stored} == {
+        syntax
+    }
+    (tmp_path / "plain").mkdir()
+    for p in phantom_series[:12]:
+        (tmp_path / "plain" / p.name).write_bytes(p.read_bytes())
+    assert np.array_equal(load_ct(folder).array, load_ct(tmp_path / "plain").array)  # lossless, same HU
+
+
+def test_the_listener_logs_no_patient_even_at_debug(phantom_series, tmp_path, caplog, monkeypatch):
+    import logging
+
+    from pydicom.dataset import Dataset
+    from pynetdicom import AE
+    from pynetdicom.sop_class import (  # type: ignore[attr-defined]
+        CTImageStorage,
+        StudyRootQueryRetrieveInformationModelFind,
+    )
+
+    monkeypatch.setattr(logging.getLogger("pynetdicom"), "propagate", True)
+    caplog.set_level(logging.DEBUG)
+    caplog.set_level(logging.DEBUG, logger="pynetdicom")
+    reports: list[ReceivedSeries] = []
+    listener = _listener(tmp_path / "received", reports)
+    try:
+        sender = AE(ae_title=SCANNER)
+        sender.add_requested_context(CTImageStorage)
+        sender.add_requested_context(StudyRootQueryRetrieveInformationModelFind)
+        assoc = sender.associate("127.0.0.1", listener.port, ae_title=OUR_AE)
+        for path in phantom_series[:5]:
+            assert assoc.send_c_store(path).Status == 0
+        assoc.release()
+        _wait(lambda: bool(reports))  # the series is whole once its association ended: now it is found
+        assoc = sender.associate("127.0.0.1", listener.port, ae_title=OUR_AE)
+        q = Dataset()
+        q.QueryRetrieveLevel, q.PatientName, q.PatientID, q.StudyInstanceUID = "STUDY", "PHANTOM*", "", ""
+        model = StudyRootQueryRetrieveInformationModelFind
+        answers = [ident for _status, ident in assoc.send_c_find(q, model)]
+        assoc.release()
+    finally:
+        listener.stop()
+    assert any(a is not None and a.PatientID == PHANTOM_PATIENT[1] for a in answers)  # it was answered
+    assert "Received Store Request" in caplog.text or "C-STORE" in caplog.text  # pynetdicom did log
+    for secret in PHANTOM_PATIENT:
+        assert secret not in caplog.text

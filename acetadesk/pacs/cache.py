@@ -9,7 +9,6 @@ in the same folder). Listing reads one header per series (its patient for the sc
 from __future__ import annotations
 
 import logging
-import os
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -170,15 +169,3 @@ def delete_patient(root: Path | None, patient_id: str, patient_name: str | None 
         series += 1
     log.info("deleted %d received series (%d files) of one patient", series, files)
     return series, files
-
-
-def disk_use(root: Path | None = None) -> int:
-    """Bytes the cache holds."""
-    from acetadesk.pacs.store import folder_size
-
-    return folder_size(Path(root) if root is not None else cache_root())
-
-
-def is_series_folder(path: Path) -> bool:
-    """True for a folder directly under a cache root that holds images (used by the window)."""
-    return path.is_dir() and any(n.endswith(".dcm") for n in os.listdir(path))

@@ -13,7 +13,6 @@ import datetime as dt
 import itertools
 import re
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 from pydicom.dataset import Dataset
@@ -379,10 +378,3 @@ def echo(node: PacsNode, our_ae: str, tls: TlsFiles | None = None, task: Task | 
         if code != 0:
             raise PacsError(_status_sentence(code, node, "echo"))
     return took
-
-
-def iter_series(result: FindResult) -> Iterator[tuple[StudyMatch, SeriesMatch]]:
-    """(study, series) pairs in listing order."""
-    for st in result.studies:
-        for s in st.series:
-            yield st, s

@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from acetadesk.base.files_atomic import TEMP_PREFIX, atomic_output
+from acetadesk.base.files_atomic import atomic_output
 
 UID_PATTERN = re.compile(r"^[0-9]+(\.[0-9]+)*$")
 UID_MAX = 64
@@ -151,11 +151,3 @@ class SeriesStore:
                 self.used_bytes -= len(data)
             return StoreOutcome(OUT_OF_RESOURCES, reason=f"the image could not be written ({exc})")
         return StoreOutcome(SUCCESS, path, new=True)
-
-
-def leftover_parts(folder: Path) -> list[Path]:
-    """Partial files of interrupted writes in a series folder (removed by the next write there)."""
-    try:
-        return [folder / n for n in os.listdir(folder) if n.startswith(TEMP_PREFIX)]
-    except OSError:
-        return []

@@ -5,7 +5,6 @@ screen only."""
 from __future__ import annotations
 
 from collections.abc import Callable
-from pathlib import Path
 
 from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import (
@@ -171,7 +170,3 @@ class ReceivedTab(QWidget):
         what = f'"{series.description}"' if series.description else "a series"
         self.message.setText(f"Received {series.images} images of {what} from {series.calling_ae}{state}.")
         self.refresh()
-
-    def folder_of(self, row_index: int) -> Path:
-        """The folder of a listed series (tests)."""
-        return self.series[row_index].folder

@@ -323,6 +323,7 @@ def run_listen(args: argparse.Namespace) -> int:
             pass
     finally:
         listener.stop()
+        store.flush()
         for s, h in previous.items():
             signal.signal(s, h)
     print(f"listener stopped ({said[0] if said else 'stopped'})", flush=True)

@@ -21,7 +21,7 @@ import pydicom
 from pydicom.uid import UID
 
 from acetadesk.base.errors import Cancelled, LoadError
-from acetadesk.base.files_atomic import may_read
+from acetadesk.base.files_atomic import TEMP_PREFIX, may_read
 from acetadesk.base.progress import Task
 from acetadesk.imaging import incomplete
 from acetadesk.imaging.dicom_header import SliceHeader, has_preamble, looks_like_dicom, read_header
@@ -167,8 +167,8 @@ def scan_folder(
         if path.name.upper() == "DICOMDIR":
             scan.directory_files += 1
             continue
-        if path.name == incomplete.MARKER:
-            continue  # the mark of a series still arriving (checked per series below)
+        if path.name == incomplete.MARKER or path.name.startswith(TEMP_PREFIX):
+            continue  # the mark of a series still arriving (checked per series), a file being written
         if not may_read(path):
             scan.denied.append(path)
             continue

@@ -256,6 +256,12 @@ class Listener:
     def _finish(self, assoc: Any, complete: bool) -> None:
         with self._lock:
             arrivals = self._arrivals.pop(id(assoc), {})
+        if not arrivals:
+            return
+        failures = self.store.flush()  # every image durable under its name before a series is whole
+        if failures:
+            log.warning("%d received images could not be made durable: %s", len(failures), failures[0])
+            complete = False
         for uid, a in arrivals.items():
             if a.marked and complete and a.images and not a.refused:
                 incomplete.clear(a.folder)

@@ -227,54 +227,64 @@ def retrieve_series(
         contexts += storage_contexts(one_syntax_each=True)
     counter = _Counter(store, task, None, 0, node.name)
     handlers = [(evt.EVT_C_STORE, counter.on_store)] if method == "get" else []
-    with connect(
-        node,
-        our_ae,
-        contexts,
-        tls=tls,
-        roles=storage_roles() if method == "get" else (),
-        handlers=handlers,
-        cancel=task.cancel,
-    ) as assoc:
-        require_context(assoc, FIND, node, "C-FIND")
-        require_context(assoc, model, node, "C-GET" if method == "get" else "C-MOVE")
-        task.report(f"Asking {node.name} for the series", 0.0)
-        series = find_one_series(assoc, node, series_uid, study_uid, task)
-        listing = instances(assoc, node, series.study_uid, series_uid, task)
-        present = present_instances(dest)
-        if listing is not None:
-            wanted = {uid for uid, cls in listing.items() if not cls or cls in CT_STORAGE}
-            missing: set[str] | None = wanted - present
-            counter.total = len(wanted)
-            counter.already = len(wanted & present)
-        else:
-            wanted, missing = set(), None
-            counter.total = series.images
-            counter.already = len(present)
-        if missing is not None and not missing:
-            incomplete.clear(dest)
-            return RetrieveResult(dest, series_uid, counter.total, counter.already, 0, 0, 0, True)
-        incomplete.mark(dest, counter.total, node.label())
-        if missing is not None and missing == wanted:
-            missing = None  # nothing here yet: ask for the whole series
-        identifier = _identifier(series.study_uid, series_uid, missing)
-        task.report(f"Retrieving from {node.name}: {counter.already} of {counter.total} images", 0.0)
-        park_reactor(assoc)
-        if method == "get":
-            code, failed = _run_retrieve(
-                assoc.send_c_get(identifier, GET), assoc, node, counter, task, "C-GET"
-            )
-        else:
-            code, failed = _move(
-                assoc, identifier, node, our_ae, our_host, our_port, receiver, store, counter, tls, task
-            )
-        _final(code, node, "C-GET" if method == "get" else "C-MOVE")
-        if code == _CANCELLED:
-            raise Cancelled(
-                "Retrieve cancelled; the images that arrived are kept and the series is marked incomplete."
-            )
+    stores = [store] + ([receiver.store] if receiver is not None else [])
+    failures: list[str] = []
+    try:
+        with connect(
+            node,
+            our_ae,
+            contexts,
+            tls=tls,
+            roles=storage_roles() if method == "get" else (),
+            handlers=handlers,
+            cancel=task.cancel,
+        ) as assoc:
+            require_context(assoc, FIND, node, "C-FIND")
+            require_context(assoc, model, node, "C-GET" if method == "get" else "C-MOVE")
+            task.report(f"Asking {node.name} for the series", 0.0)
+            series = find_one_series(assoc, node, series_uid, study_uid, task)
+            listing = instances(assoc, node, series.study_uid, series_uid, task)
+            present = present_instances(dest)
+            if listing is not None:
+                wanted = {uid for uid, cls in listing.items() if not cls or cls in CT_STORAGE}
+                missing: set[str] | None = wanted - present
+                counter.total = len(wanted)
+                counter.already = len(wanted & present)
+            else:
+                wanted, missing = set(), None
+                counter.total = series.images
+                counter.already = len(present)
+            if missing is not None and not missing:
+                incomplete.clear(dest)
+                return RetrieveResult(dest, series_uid, counter.total, counter.already, 0, 0, 0, True)
+            incomplete.mark(dest, counter.total, node.label())
+            if missing is not None and missing == wanted:
+                missing = None  # nothing here yet: ask for the whole series
+            identifier = _identifier(series.study_uid, series_uid, missing)
+            task.report(f"Retrieving from {node.name}: {counter.already} of {counter.total} images", 0.0)
+            park_reactor(assoc)
+            if method == "get":
+                code, failed = _run_retrieve(
+                    assoc.send_c_get(identifier, GET), assoc, node, counter, task, "C-GET"
+                )
+            else:
+                code, failed = _move(
+                    assoc, identifier, node, our_ae, our_host, our_port, receiver, store, counter, tls, task
+                )
+            _final(code, node, "C-GET" if method == "get" else "C-MOVE")
+            if code == _CANCELLED:
+                raise Cancelled(
+                    "Retrieve cancelled; the images that arrived are kept and the series is marked "
+                    "incomplete."
+                )
+    finally:
+        for s in stores:  # what arrived is made durable, whatever happened (a resume counts on it)
+            failures += s.flush()
+    if failures:
+        counter.refused += len(failures)
+        counter.reasons += [f for f in failures if f not in counter.reasons]
     now = present_instances(dest)
-    complete = (
+    complete = not failures and (
         wanted <= now
         if listing is not None
         else failed == 0 and code == 0 and (series.images is None or len(now) >= series.images)

@@ -3,15 +3,23 @@
 Whatever sends them (a scanner pushing to the listener, a PACS answering our C-GET or C-MOVE),
 every image goes through `SeriesStore.store`: its UIDs are checked before they become file names
 (a UID is digits and dots; anything else could climb out of the folder), an image already there is
-not written again, the total size stays under the cap and the disk keeps some room, and the file is
-written beside its name and renamed into place (`base.files_atomic`), mode 0600 in 0700 folders.
-The stored bytes are the sender's own encoding: nothing is decoded or re-encoded.
+not written again, the total size stays under the cap and the disk keeps some room. The stored
+bytes are the sender's own encoding: nothing is decoded or re-encoded.
+
+Each image is written beside its name (`base.files_atomic.temp_path_for`, mode 0600 in 0700
+folders) while the sender waits; a background thread then makes it durable (fsync) and only then
+renames it into place, so the sender is not held up by the disk (an fsync costs 8-15 ms here,
+300 times a series) and a file under its final name always holds a whole image, even after a power
+cut. `flush()` waits for that and syncs the folders: callers flush before they declare a series
+whole (`imaging.incomplete.clear`). An interrupted write leaves only a hidden part, removed by a
+later write of the same file.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import queue
 import re
 import shutil
 import threading
@@ -19,7 +27,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from acetadesk.base.files_atomic import atomic_output
+from acetadesk.base.files_atomic import TEMP_PREFIX, remove_stale_temps, temp_path_for
 
 UID_PATTERN = re.compile(r"^[0-9]+(\.[0-9]+)*$")
 UID_MAX = 64
@@ -51,6 +59,20 @@ def present_instances(folder: Path) -> set[str]:
     except OSError:
         return set()
     return {n[:-4] for n in names if n.endswith(".dcm") and valid_uid(n[:-4])}
+
+
+def remove_stale_parts(folder: Path) -> None:
+    """Remove the hidden parts a killed writer left in a series folder (`files_atomic`'s rules:
+    its process is gone and the part is a minute old)."""
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return
+    for name in names:
+        if name.startswith(TEMP_PREFIX):
+            parts = name[len(TEMP_PREFIX) :].split("-", 2)  # pid, random, the file's own name
+            if len(parts) == 3:
+                remove_stale_temps(folder / parts[2])
 
 
 def folder_size(folder: Path) -> int:
@@ -99,6 +121,12 @@ class SeriesStore:
         self.only_series = only_series
         self._lock = threading.Lock()
         self.used_bytes = folder_size(self.root)
+        self._queue: queue.Queue[tuple[Path, Path, int]] = queue.Queue()
+        self._pending: set[Path] = set()  # written, not yet durable and renamed
+        self._synced_folders: set[Path] = set()
+        self._cleaned: set[Path] = set()
+        self._failures: list[str] = []
+        self._worker: threading.Thread | None = None
 
     def folder(self, series_uid: str) -> Path:
         """The folder of one series (not created)."""
@@ -133,21 +161,78 @@ class SeriesStore:
             )
         folder = self.folder(series_uid)
         path = folder / f"{sop_uid}.dcm"
-        if path.exists():
-            return StoreOutcome(SUCCESS, path, new=False)
         with self._lock:
+            if path in self._pending or path.exists():
+                return StoreOutcome(SUCCESS, path, new=False)
             full = self._room(len(data))
             if full:
                 return StoreOutcome(OUT_OF_RESOURCES, reason=full)
             self.used_bytes += len(data)  # reserved now, so that parallel senders share the cap
+            self._pending.add(path)
+        tmp = temp_path_for(path)
         try:
             private_folder(folder)
-            with atomic_output(path) as tmp:
-                fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-                with os.fdopen(fd, "wb") as fh:
-                    fh.write(data)
+            if folder not in self._cleaned:
+                self._cleaned.add(folder)
+                remove_stale_parts(folder)
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
         except Exception as exc:
+            tmp.unlink(missing_ok=True)
             with self._lock:
                 self.used_bytes -= len(data)
+                self._pending.discard(path)
             return StoreOutcome(OUT_OF_RESOURCES, reason=f"the image could not be written ({exc})")
+        self._queue.put((tmp, path, len(data)))
+        with self._lock:
+            if self._worker is None or not self._worker.is_alive():
+                self._worker = threading.Thread(target=self._make_durable, daemon=True, name="store-fsync")
+                self._worker.start()
         return StoreOutcome(SUCCESS, path, new=True)
+
+    def _make_durable(self) -> None:
+        """fsync each written image, then give it its name (a file of its own thread; ends when idle)."""
+        while True:
+            try:
+                tmp, path, size = self._queue.get(timeout=1.0)
+            except queue.Empty:
+                with self._lock:
+                    if self._queue.empty():
+                        self._worker = None
+                        return
+                continue
+            try:
+                fd = os.open(tmp, os.O_RDONLY)
+                try:
+                    os.fsync(fd)
+                finally:
+                    os.close(fd)
+                os.replace(tmp, path)
+                with self._lock:
+                    self._synced_folders.add(path.parent)
+            except OSError as exc:
+                tmp.unlink(missing_ok=True)
+                with self._lock:
+                    self.used_bytes -= size
+                    self._failures.append(f"{path.name} could not be made durable ({exc.strerror or exc})")
+            finally:
+                with self._lock:
+                    self._pending.discard(path)
+                self._queue.task_done()
+
+    def flush(self) -> list[str]:
+        """Wait until every image written so far is durable under its name, sync the folders;
+        the images that failed since the last flush (their reasons)."""
+        self._queue.join()
+        with self._lock:
+            folders, self._synced_folders = self._synced_folders, set()
+            failures, self._failures = self._failures, []
+        for folder in folders:
+            with contextlib.suppress(OSError):
+                fd = os.open(folder, os.O_RDONLY)
+                try:
+                    os.fsync(fd)
+                finally:
+                    os.close(fd)
+        return failures

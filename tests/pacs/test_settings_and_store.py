@@ -70,7 +70,9 @@ def test_damaged_settings_file_is_one_sentence(tmp_path):
 def test_store_writes_owner_only_and_never_twice(tmp_path):
     store = SeriesStore(tmp_path / "received", 10_000_000, min_free_bytes=0)
     first = store.store("1.2.3.4", "1.2.3", b"DICM" * 10)
-    again = store.store("1.2.3.4", "1.2.3", b"other bytes")
+    again = store.store("1.2.3.4", "1.2.3", b"other bytes")  # before it is durable, and after
+    assert store.flush() == []
+    assert store.store("1.2.3.4", "1.2.3", b"other bytes").new is False
     assert first.status == 0 and first.new and not again.new
     assert first.path.read_bytes() == b"DICM" * 10
     assert stat.S_IMODE(first.path.stat().st_mode) == 0o600
@@ -91,6 +93,7 @@ def test_store_keeps_under_its_cap(tmp_path):
     assert store.store("1.1", "1.9", b"x" * 100).status == 0
     assert store.store("1.2", "1.9", b"x" * 100).status == 0
     full = store.store("1.3", "1.9", b"x" * 100)
+    store.flush()
     assert full.status == OUT_OF_RESOURCES and "limit of" in full.reason
     assert sorted(present_instances(tmp_path / "received" / "1.9")) == ["1.1", "1.2"]
     # a new store over the same folder counts what is there already
@@ -147,3 +150,25 @@ def test_every_transfer_syntax_we_accept_is_one_the_loader_decodes():
     for uid in TRANSFER_SYNTAXES:
         if uid.is_compressed:
             assert get_decoder(uid).is_available, f"no decoder for {uid.name}"
+
+
+def test_a_killed_writers_part_is_neither_loaded_nor_kept(phantom_series, tmp_path):
+    import os
+    import time
+
+    from acetadesk.base.files_atomic import TEMP_PREFIX
+    from acetadesk.imaging.load import load_ct
+
+    folder = tmp_path / "received" / "1.2.3"
+    folder.mkdir(parents=True)
+    for p in phantom_series[:8]:
+        (folder / p.name).write_bytes(p.read_bytes())
+    part = folder / f"{TEMP_PREFIX}999999999-0badf00d-1.2.3.4.dcm"  # its writer (no such pid) was killed
+    part.write_bytes(phantom_series[8].read_bytes()[:3000])
+    old = time.time() - 3600
+    os.utime(part, (old, old))
+    assert load_ct(folder).shape_ijk[2] == 8  # the half image is not taken for a slice
+    store = SeriesStore(tmp_path / "received", 10**9, min_free_bytes=0)
+    assert store.store("1.2.3.5", "1.2.3", phantom_series[9].read_bytes()).new
+    assert store.flush() == []
+    assert not part.exists() and (folder / "1.2.3.5.dcm").is_file()

@@ -1,5 +1,6 @@
-"""C-FIND over the series the listener received, so a scanner's operator (or `findscu`) can check
-what arrived. Patient and study roots, PATIENT, STUDY and SERIES levels; single values, UID
+"""C-FIND over the series the listener received, so that a sender (or `findscu`) can check them.
+
+Patient and study roots, PATIENT, STUDY and SERIES levels; single values, UID
 lists, `*`/`?` wildcards and date ranges match as PS3.4 C.2.2.2 says; other keys are returned
 empty. Only calling AE titles the listener allows get this far.
 """
@@ -75,7 +76,7 @@ def answers(query: Dataset, root: Path) -> Iterator[Dataset]:
             if elem.keyword in ("QueryRetrieveLevel", "SpecificCharacterSet") or elem.keyword not in record:
                 continue
             wanted = "" if elem.value is None else str(elem.value)
-            if (elem.VR in ("UI",) and isinstance(elem.value, list | tuple)) or elem.VM > 1:
+            if elem.VM > 1:  # a list of UIDs (or values): any of them matches
                 wanted = "\\".join(str(v) for v in elem.value)
             if not _matches(wanted, record[elem.keyword], elem.VR):
                 ok = False

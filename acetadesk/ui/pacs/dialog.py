@@ -1,5 +1,7 @@
-""" "From PACS": search a PACS node, see its studies with their series, retrieve one with progress and
-Cancel, and open it as a folder is opened; the Received tab lists what was pushed to us.
+"""The "From PACS" dialog: search a PACS node, retrieve a series with progress and Cancel, open it.
+
+The results list the studies with their series; the series opens as a folder is opened; the
+Received tab lists what was pushed to us.
 
 Searches and retrieves run in the dialog's own job queue (`ui.workers.JobHost`), off the UI thread;
 the window's other work goes on meanwhile. A search keeps at most `SEARCH_LIMIT` studies and says

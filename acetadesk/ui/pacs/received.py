@@ -1,6 +1,7 @@
-"""The "Received" tab: the series a scanner or PACS pushed (and those retrieved), the listener's
-switch, Open, and "Delete this patient's images" for when the case is done. Patients are shown on
-screen only."""
+"""The "Received" tab: the series pushed to us (and those retrieved), Open, Delete, the listener.
+
+"Delete this patient's images" is for when the case is done. Patients are shown on screen only.
+"""
 
 from __future__ import annotations
 

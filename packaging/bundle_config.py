@@ -73,6 +73,7 @@ HIDDEN_IMPORTS = [
     "acetadesk.commands.pipeline_cmds",
     "acetadesk.commands.printing_cmds",
     "acetadesk.commands.validation_cmds",
+    "acetadesk.commands.pacs_cmds",
     "acetadesk.commands.app_cmds",
     "acetadesk.ui.app",
     # pydicom's decoders find the pylibjpeg plugin (JPEG 2000) through entry points, and GDCM
@@ -96,12 +97,13 @@ HIDDEN_IMPORTS = [
 
 METADATA_DISTRIBUTIONS = [
     # importlib.metadata is asked at run time: entry points (pylibjpeg's plugins) or versions,
-    # which the about box, qtpy, pyvista, trimesh and scooby read
+    # which the about box, qtpy, pyvista, trimesh, scooby and pynetdicom (at its import) read
     "acetadesk",
     "pylibjpeg",
     "pylibjpeg-openjpeg",
     "python-gdcm",
     "pydicom",
+    "pynetdicom",  # its __init__ asks importlib.metadata for its own version
     "numpy",
     "pyvista",
     "trimesh",

@@ -159,7 +159,8 @@ def test_window_never_overflows_while_the_planner_is_full(run_factory):
 
 
 def test_simulator_drops_bytes_beyond_its_buffer_and_acks_moves_when_queued():
-    sim = SimulatedUM2(SimulatorConfig(move_time_s=0.2, time_scale=1.0, reset_time_s=0.0))
+    # moves of 5 s: none can end while the test runs, whatever the machine's load
+    sim = SimulatedUM2(SimulatorConfig(move_time_s=5.0, time_scale=1.0, reset_time_s=0.0))
     port = serial.serial_for_url(sim.url, timeout=0.05)
     try:
         assert b"start" in port.read(200)
@@ -167,19 +168,17 @@ def test_simulator_drops_bytes_beyond_its_buffer_and_acks_moves_when_queued():
         assert b"ok" in port.read(10)
         lines = [frame(i, f"G1 X{i} F600") for i in range(1, 41)]
 
-        def send_and_wait_ok(line: str) -> float:
-            t = time.monotonic()
+        def reply_to(line: str, wait_s: float) -> bytes:
             port.write((line + "\n").encode())
-            got = b""
-            while b"ok" not in got and time.monotonic() - t < 2.0:
+            got, until = b"", time.monotonic() + wait_s
+            while b"ok" not in got and time.monotonic() < until:
                 got += port.read(3)
-            assert got.strip() == b"ok"
-            return time.monotonic() - t
+            return got.strip()
 
         for line in lines[:16]:
-            send_and_wait_ok(line)
-        assert len(sim.job_commands()) < 16  # 16 moves acknowledged when queued, before they ran
-        assert send_and_wait_ok(lines[16]) > 0.1  # planner full: the 17th waits for a move to end
+            assert reply_to(line, 10.0) == b"ok"
+        assert len(sim._planner) == 16  # 16 moves acknowledged when queued, none of them ended yet
+        assert reply_to(lines[16], 0.5) == b""  # planner full: the 17th waits for a move to end
         port.write(("\n".join(lines[17:]) + "\n").encode())  # > 128 bytes at once
         time.sleep(0.3)
         assert sim.dropped_bytes > 0

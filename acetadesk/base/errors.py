@@ -33,6 +33,10 @@ class ValidationError(AcetaDeskError):
     """A printed model could not be validated against the plan."""
 
 
+class ReductionError(AcetaDeskError):
+    """The mirror template or the virtual reduction cannot be made from this input."""
+
+
 class Cancelled(AcetaDeskError):
     """The user cancelled a long task; nothing was changed."""
 

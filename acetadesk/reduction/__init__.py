@@ -1,0 +1,1 @@
+"""Mirror template and virtual reduction: the healthy side mirrored as a guide, the fragments put back."""

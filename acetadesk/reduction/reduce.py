@@ -130,6 +130,11 @@ class Reduction:
         """The template's working surface where it lies."""
         return make_mesh(self.template_points, self.template_faces)
 
+    def order(self) -> list[int]:
+        """The labels in the order they were placed: the main fragment, then the larger first."""
+        main = min(f.label for f in self.fragments)
+        return [f.label for f in sorted(self.fragments, key=lambda f: (f.label != main, -f.voxels))]
+
     def matrices(self) -> dict[int, np.ndarray]:
         """Label to 4x4 matrix (CT position to reduced position)."""
         return {f.label: f.matrix for f in self.fragments}

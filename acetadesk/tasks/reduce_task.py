@@ -1,0 +1,122 @@
+"""The reduction as one job: CT and fragments in; the reduction, reduced model and mirror template out.
+
+`acetadesk reduce` calls `run_reduction` and `write_reduction_outputs`; the window runs
+`run_reduction_job` and `run_models_job` in a child process (`base/processes.run_in_process`).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from acetadesk import __version__
+from acetadesk.base.files_atomic import atomic_write
+from acetadesk.base.progress import Task, staged
+from acetadesk.imaging.volume import Volume
+from acetadesk.reduction.mirror import template_model
+from acetadesk.reduction.model import (
+    CLEARANCE_MM,
+    ReducedModel,
+    reduced_labels,
+    reduced_model,
+    template_shell,
+)
+from acetadesk.reduction.pipeline import CtReduction, reduce_ct
+from acetadesk.reduction.reduce import Reduction, part
+from acetadesk.reduction.report import reduction_report
+from acetadesk.surface.mesh_files import write_model
+from acetadesk.surface.pipeline import FilterParameters, FilterResult, peak_memory_mb
+
+STAGES = {"separate": 0.2, "symmetry": 0.1, "reduce": 0.2, "reduced model": 0.3, "mirror template": 0.2}
+
+
+@dataclass
+class ReductionOutcome:
+    """What one reduction produced."""
+
+    ct: CtReduction
+    model: ReducedModel | None = None
+    template: FilterResult | None = None
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+
+def make_models(
+    ct: Volume,
+    fragments: np.ndarray,
+    other: np.ndarray,
+    reduction: Reduction,
+    mode: str = "joined",
+    clearance_mm: float = CLEARANCE_MM,
+    parameters: FilterParameters | None = None,
+    template: bool = True,
+    task: Task | None = None,
+) -> tuple[ReducedModel, FilterResult | None, dict[str, float]]:
+    """The reduced model (fragments in their reduced positions) and the mirror template's shell."""
+    task = task or Task()
+    timings = {}
+    t0 = time.perf_counter()
+    reduced = reduced_labels(
+        fragments, ct, reduction.matrices(), reduction.order(), part(task, "reduced model", 0.0, 0.1)
+    )
+    model = reduced_model(reduced, mode, clearance_mm, parameters, part(task, "reduced model", 0.1, 1.0))
+    timings["reduced_model"] = time.perf_counter() - t0
+    shell = None
+    if template:
+        t0 = time.perf_counter()
+        m = template_model(other, ct, reduction.template_matrix)
+        shell = template_shell(m, parameters, part(task, "mirror template", 0.0, 1.0))
+        timings["mirror_template"] = time.perf_counter() - t0
+    return model, shell, timings
+
+
+def run_reduction(
+    ct: Volume,
+    fragments: np.ndarray,
+    side: str,
+    lower_hu: float,
+    mode: str = "joined",
+    clearance_mm: float = CLEARANCE_MM,
+    parameters: FilterParameters | None = None,
+    template: bool = True,
+    task: Task | None = None,
+) -> ReductionOutcome:
+    """Reduce the fragments onto the mirrored other side, then make the printable models."""
+    task = staged(task or Task(), STAGES)
+    t0 = time.perf_counter()
+    red = reduce_ct(ct, fragments, side, lower_hu, task)
+    model, shell, timings = make_models(
+        ct, red.fragments, red.other, red.reduction, mode, clearance_mm, parameters, template, task
+    )
+    timings = {**red.timings_s, **timings, "total": time.perf_counter() - t0}
+    return ReductionOutcome(red, model, shell, timings)
+
+
+def write_reduction_outputs(
+    outcome: ReductionOutcome, out: Path, template_out: Path | None, report_path: Path | None, source: dict
+) -> dict:
+    """Write the reduced model, the mirror template and the JSON report (each atomically)."""
+    if outcome.model is not None:
+        write_model(outcome.model.shell, out)
+    if template_out is not None and outcome.template is not None:
+        write_model(outcome.template.shell, template_out)
+    red = outcome.ct
+    report = {
+        "acetadesk_version": __version__,
+        "source": source,
+        "side": red.side,
+        "lower_hu": red.lower_hu,
+        **reduction_report(red.reduction),
+        "symmetry_residual_mm": round(red.symmetry_score_mm, 3),
+        "reduced_model": outcome.model.report() if outcome.model is not None else None,
+        "mirror_template": outcome.template.report()["checks"] if outcome.template is not None else None,
+        "timings_s": {k: round(v, 2) for k, v in outcome.timings_s.items()},
+        "peak_memory_mb": round(peak_memory_mb(), 1),
+        "outputs": {"reduced": str(out), "template": str(template_out) if template_out else None},
+    }
+    if report_path is not None:
+        atomic_write(report_path, json.dumps(report, indent=2))
+    return report

@@ -25,6 +25,7 @@ HERE = Path(__file__).resolve().parent
 BENCHES: dict[str, list[str]] = {
     "filter": ["bench_filter.py"],
     "validation": ["bench_validation.py"],
+    "reduction": ["bench_reduction.py", "--models"],
     "sender": ["bench_sender.py"],
     "slicing": ["bench_slicing.py"],
     "print_estimate": ["bench_print_estimate.py"],

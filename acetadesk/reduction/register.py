@@ -42,7 +42,7 @@ class RegistrationSettings:
     penetration_weight: float = 2.0
     start_turn_deg: float = 8.0
     score_fraction: float = 0.75
-    converged_mm: float = 1e-3
+    converged_mm: float = 0.005
 
 
 @dataclass

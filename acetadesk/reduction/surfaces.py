@@ -27,6 +27,8 @@ WORKING_SPACING_MM = 1.5
 POOL_SHARE = 0.35
 """A working voxel is bone when this share of its CT voxels is (thin iliac wing survives pooling)."""
 PAD_MM = 6.0
+FACING_MM = 15.0
+"""A vertex whose normal meets another fragment this close lies on a fracture surface."""
 
 
 def working_grid(masks: list[np.ndarray], volume: Volume, spacing_mm: float = WORKING_SPACING_MM):
@@ -94,11 +96,10 @@ class Solid:
     def of(cls, mask: np.ndarray, grid: Volume) -> Solid:
         """The solid of a working-grid mask, in its CT position."""
         sp = np.asarray(grid.spacing[::-1], dtype=float)
-        pad = np.pad(mask, 2)
-        inside = ndimage.distance_transform_edt(pad, sampling=sp)
-        outside = ndimage.distance_transform_edt(~pad, sampling=sp)
+        inside = ndimage.distance_transform_edt(np.pad(mask, 1), sampling=sp)[1:-1, 1:-1, 1:-1]
         half = 0.5 * float(sp.mean())
-        depth = np.where(pad, inside - half, half - outside)[2:-2, 2:-2, 2:-2].astype(np.float32)
+        # outside, only the sign matters (a point counts as inside beyond a positive tolerance)
+        depth = np.where(mask, inside - half, -half).astype(np.float32)
         grad = np.stack(np.gradient(depth, *sp)).astype(np.float32)
         return cls(grid, depth, grad, np.eye(4))
 
@@ -156,7 +157,9 @@ class Surface:
 
 def surface_of(mask: np.ndarray, grid: Volume) -> Surface:
     """The closed, outward surface of a working-grid mask with vertex normals."""
-    mesh = extract_surface(mask, grid.with_array(mask), smoothing_voxels=0.7)
+    # the blur alone puts the surface at sub-voxel positions; the windowed-sinc pass that smooths
+    # a CT's terraces (0.6 s a surface) changes nothing the fit can see at this spacing
+    mesh = extract_surface(mask, grid.with_array(mask), smoothing_voxels=0.7, passband=0.0)
     with_n = mesh.compute_normals(
         cell_normals=False,
         point_normals=True,
@@ -172,7 +175,8 @@ def fragment_surfaces(labels: np.ndarray, grid: Volume, contact_mm: float) -> di
     """One surface per fragment label of a working-grid label array (0 = no bone).
 
     The union is filled first and the filled voxels go to their nearest fragment, so a fragment's
-    surface is its share of the whole bone's outer surface plus its free fracture surfaces.
+    surface is its share of the whole bone's outer surface plus its free fracture surfaces. Each
+    fragment is worked on in its own box (reaching FACING_MM beyond it).
     """
     bone = labels > 0
     full = filled(bone)
@@ -180,19 +184,45 @@ def fragment_surfaces(labels: np.ndarray, grid: Volume, contact_mm: float) -> di
     lab = np.where(full, labels[tuple(idx)], 0).astype(labels.dtype)
     del idx
     spacing_kji = np.asarray(grid.spacing[::-1])
+    reach = np.ceil((FACING_MM + 2 * spacing_kji.max()) / spacing_kji).astype(int)
     out: dict[int, Surface] = {}
     present = [int(v) for v in np.unique(lab) if v > 0]
     for k in present:
-        surf = surface_of(lab == k, grid)
-        surf.solid = Solid.of(lab == k, grid)
-        others = full & (lab != k)
+        mine = lab == k
+        nz = [np.flatnonzero(mine.any(axis=a)) for a in ((1, 2), (0, 2), (0, 1))]
+        box = tuple(
+            slice(max(0, int(n[0]) - r), min(size, int(n[-1]) + 1 + r))
+            for n, r, size in zip(nz, reach, lab.shape, strict=True)
+        )
+        sub = sub_grid(grid, box, mine[box])
+        surf = surface_of(sub.array, sub)
+        surf.solid = Solid.of(sub.array, sub)
+        others = full[box] & (lab[box] != k)
         if others.any():
             dist = ndimage.distance_transform_edt(~others, sampling=spacing_kji)
-            kji = grid.physical_to_index(surf.points)[:, ::-1]
+            kji = sub.physical_to_index(surf.points)[:, ::-1]
             d = ndimage.map_coordinates(dist, kji.T, order=1, mode="nearest")
-            surf.fit = d > contact_mm
+            surf.fit = (d > contact_mm) & ~_facing(surf, others, sub)
         out[k] = surf
     return out
+
+
+def sub_grid(grid: Volume, box: tuple[slice, ...], array: np.ndarray) -> Volume:
+    """The part `box` (array index slices) of a grid, holding `array`."""
+    lo_ijk = np.array([b.start for b in box][::-1], dtype=float)
+    origin = grid.index_to_physical(lo_ijk)
+    return Volume(array, grid.spacing, (float(origin[0]), float(origin[1]), float(origin[2])), grid.direction.copy())
+
+
+def _facing(surf: Surface, others: np.ndarray, grid: Volume) -> np.ndarray:
+    """Vertices whose outward normal meets another fragment within FACING_MM: fracture surfaces
+    across a gap (the outer bone surface faces away from the other fragments)."""
+    step = 0.5 * min(grid.spacing)
+    hit = np.zeros(len(surf.points), dtype=bool)
+    for t in np.arange(step, FACING_MM + step / 2, step):
+        kji = grid.physical_to_index(surf.points + t * surf.normals)[:, ::-1]
+        hit |= ndimage.map_coordinates(others, kji.T, order=0, mode="constant", cval=0).astype(bool)
+    return hit
 
 
 class Target:

@@ -1,0 +1,60 @@
+"""The reduced model: fragments moved onto one grid, joined or kept apart by the clearance."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from acetadesk.base.errors import ReductionError
+from acetadesk.reduction import rigid
+from acetadesk.reduction.model import apart_labels, joined_mask, reduced_labels, reduced_model
+from acetadesk.reduction.synthetic import cut_by_planes
+from acetadesk.surface.pipeline import FilterParameters
+from tests.reduction.shapes import toy_bone
+
+
+@pytest.fixture(scope="module")
+def pieces():
+    mask, vol = toy_bone()
+    return cut_by_planes(mask, vol, [np.array([0.0, 1.0, 0.2])]), vol
+
+
+def _centre(labels, grid, k):
+    return grid.index_to_physical(np.argwhere(labels == k)[:, ::-1].astype(float)).mean(axis=0)
+
+
+def test_reduced_labels_move_each_fragment_by_its_matrix(pieces):
+    labels, vol = pieces
+    c1, c2 = _centre(labels, vol, 1), _centre(labels, vol, 2)
+    away = 12.0 * (c2 - c1) / np.linalg.norm(c2 - c1)  # moved off the other piece: no overlap
+    shift = rigid.motion(rigid.rotation(np.radians([0.0, 0.0, 6.0])), away, c2)
+    red = reduced_labels(labels, vol, {1: np.eye(4), 2: shift}, [1, 2])
+    for k, m in ((1, np.eye(4)), (2, shift)):
+        want = rigid.apply(m, _centre(labels, vol, k)[None])[0]
+        assert _centre(red.labels, red.grid, k) == pytest.approx(want, abs=0.3)
+        assert np.count_nonzero(red.labels == k) == pytest.approx(np.count_nonzero(labels == k), rel=0.03)
+
+
+def test_apart_keeps_the_clearance_and_joined_is_one_piece(pieces):
+    labels, vol = pieces
+    red = reduced_labels(labels, vol, {1: np.eye(4), 2: np.eye(4)}, [1, 2])
+    assert ndimage.label(joined_mask(red))[1] == 1
+    apart = apart_labels(red, 0.6)
+    sp = np.asarray(red.grid.spacing[::-1])
+    gap = ndimage.distance_transform_edt(apart != 1, sampling=sp)[apart == 2].min()
+    assert gap >= 0.6 + sp.max() - 1e-6  # voxel centres: the surfaces lie half a voxel further in
+    assert np.count_nonzero(apart == 1) == np.count_nonzero(red.labels == 1)  # the main one keeps all
+
+
+@pytest.mark.slow
+def test_apart_model_is_separate_printable_bodies(pieces):
+    labels, vol = pieces
+    red = reduced_labels(labels, vol, {1: np.eye(4), 2: np.eye(4)}, [1, 2])
+    params = FilterParameters(resolution_mm=1.0, shell_voxel_mm=0.5)
+    model = reduced_model(red, "apart", 0.6, params)
+    assert model.bodies == 2
+    assert model.min_gap_mm is not None and model.min_gap_mm >= 0.5
+    assert model.report()["printable"]
+    with pytest.raises(ReductionError, match="joined' or 'apart"):
+        reduced_model(red, "glued", 0.6, params)

@@ -100,7 +100,7 @@ class Solid:
         half = 0.5 * float(sp.mean())
         # outside, only the sign matters (a point counts as inside beyond a positive tolerance)
         depth = np.where(mask, inside - half, -half).astype(np.float32)
-        grad = np.stack(np.gradient(depth, *sp)).astype(np.float32)
+        grad = np.stack(list(np.gradient(depth, *sp))).astype(np.float32)
         return cls(grid, depth, grad, np.eye(4))
 
     def placed(self, matrix: np.ndarray) -> Solid:
@@ -211,7 +211,9 @@ def sub_grid(grid: Volume, box: tuple[slice, ...], array: np.ndarray) -> Volume:
     """The part `box` (array index slices) of a grid, holding `array`."""
     lo_ijk = np.array([b.start for b in box][::-1], dtype=float)
     origin = grid.index_to_physical(lo_ijk)
-    return Volume(array, grid.spacing, (float(origin[0]), float(origin[1]), float(origin[2])), grid.direction.copy())
+    return Volume(
+        array, grid.spacing, (float(origin[0]), float(origin[1]), float(origin[2])), grid.direction.copy()
+    )
 
 
 def _facing(surf: Surface, others: np.ndarray, grid: Volume) -> np.ndarray:

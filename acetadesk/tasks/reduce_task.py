@@ -44,6 +44,81 @@ class ReductionOutcome:
     timings_s: dict[str, float] = field(default_factory=dict)
 
 
+@dataclass
+class ReductionResult:
+    """What the window's reduction job hands back: the reduction and the files the models job needs."""
+
+    reduction: Reduction
+    symmetry_score_mm: float
+    timings_s: dict[str, float]
+    fragments_file: str
+    """The fragments at the threshold (labels on the CT grid, .npy)."""
+    other_file: str
+    """The other hemipelvis (bit-packed mask, `tasks.filter_task.write_mask`)."""
+
+
+def write_ct(path: Path, volume: Volume) -> Path:
+    """The CT's voxels (.npy beside a .json of its grid) for a child process."""
+    np.save(path.with_suffix(".npy"), volume.array)
+    grid = {"spacing": volume.spacing, "origin": volume.origin, "direction": volume.direction.tolist()}
+    path.with_suffix(".json").write_text(json.dumps(grid))
+    return path.with_suffix(".npy")
+
+
+def read_ct(path: str | Path) -> Volume:
+    """The CT written by `write_ct` (its voxels mapped from the file, not copied)."""
+    p = Path(path)
+    grid = json.loads(p.with_suffix(".json").read_text())
+    return Volume(np.load(p, mmap_mode="r"), grid["spacing"], grid["origin"], np.asarray(grid["direction"]))
+
+
+def run_reduction_job(
+    task: Task, ct_file: str, fragments_file: str, side: str, lower_hu: float, out_dir: str
+) -> ReductionResult:
+    """The window's reduction (a child process): separation, symmetry plane, registration."""
+    from acetadesk.tasks.filter_task import write_mask
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ct = read_ct(ct_file)
+    labels = np.load(fragments_file)
+    red = reduce_ct(
+        ct, labels, side, lower_hu, staged(task, {k: STAGES[k] for k in ("separate", "symmetry", "reduce")})
+    )
+    frag_file = out / "fragments_at_threshold.npy"
+    np.save(frag_file, red.fragments)
+    other_file = write_mask(out / "other_side.npz", red.other, ct)
+    timings = {**red.timings_s, **red.reduction.timings_s}
+    return ReductionResult(red.reduction, red.symmetry_score_mm, timings, str(frag_file), str(other_file))
+
+
+def run_models_job(
+    task: Task,
+    ct_file: str,
+    result: ReductionResult,
+    reduction: Reduction,
+    mode: str,
+    clearance_mm: float,
+    parameters: dict,
+    out: str,
+    template_out: str | None,
+) -> dict:
+    """The window's printable models (a child process): the reduced model and the mirror template."""
+    from acetadesk.tasks.filter_task import read_mask
+
+    ct = read_ct(ct_file)
+    fragments = np.load(result.fragments_file)
+    other, _ = read_mask(Path(result.other_file))
+    params = FilterParameters.from_dict(parameters)
+    model, shell, timings = make_models(
+        ct, fragments, other, reduction, mode, clearance_mm, params, template_out is not None, task
+    )
+    write_model(model.shell, Path(out))
+    if template_out is not None and shell is not None:
+        write_model(shell.shell, Path(template_out))
+    return {"model": model.report(), "timings_s": timings, "out": out, "template_out": template_out}
+
+
 def make_models(
     ct: Volume,
     fragments: np.ndarray,

@@ -70,6 +70,7 @@ def test_one_side_in_view_is_refused(capsys, shared_data: Path, tmp_path: Path):
         str(folder / "001_RI_mask.nii.gz"),
         "--out",
         str(tmp_path / "r.stl"),
+        "-q",
     )
     assert code == 2
     assert "no other hemipelvis in view" in err and len(err.splitlines()) == 1

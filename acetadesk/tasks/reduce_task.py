@@ -55,6 +55,8 @@ class ReductionResult:
     """The fragments at the threshold (labels on the CT grid, .npy)."""
     other_file: str
     """The other hemipelvis (bit-packed mask, `tasks.filter_task.write_mask`)."""
+    ct_file: str = ""
+    """The CT the job read (`write_ct`), for the models job."""
 
 
 def write_ct(path: Path, volume: Volume) -> Path:

@@ -72,6 +72,7 @@ class Controller(QObject):
     caseChanged = Signal()
     stepDone = Signal(str)  # a workflow step finished: 'load', 'segment', 'filter', ...
     partsChanged = Signal()  # the separation's removed parts (or their take-backs) changed
+    reductionChanged = Signal()  # the Reduce step's fragments, result or nudges changed
     saved = Signal(str)
 
     def __init__(self, parent: QObject | None = None) -> None:
@@ -457,6 +458,67 @@ class Controller(QObject):
             f"Exporting the {name}",
             lambda task: write_mesh(mesh, path),
             lambda p: self.status.emit(f"Wrote {p}"),
+        )
+
+    # --- reduce -----------------------------------------------------------------------------------
+    def open_fragments(self, path: str | Path) -> None:
+        """Read a fragment label file for the Reduce step (checked against the CT) in a job."""
+        vol = self.ws.volume
+        if vol is None:
+            self.failed.emit("Reduce", "Load a CT first.", "")
+            return
+        session = self.ws.reducing
+
+        def done(labels) -> None:
+            if self.ws.volume is vol:
+                session.fragments_opened(labels, path, vol)
+                self.reductionChanged.emit()
+
+        self.run_job("Reading the fragments", lambda task: session.read_fragments(path, vol), done)
+
+    def run_reduction(self) -> None:
+        """Register the fragments onto the mirrored other side, in a child process."""
+        from acetadesk.workspace import reduce_work
+
+        try:
+            inputs = reduce_work.ReductionInputs.of(self.ws)
+        except AcetaDeskError as exc:
+            self.failed.emit("Reduce", str(exc), "")
+            return
+        session, work = self.ws.reducing, self.host.folder
+
+        def done(result) -> None:
+            if self.ws.reducing is session:
+                session.take(result)
+                self.reductionChanged.emit()
+                self.status.emit(reduce_work.summary(result))
+                self.stepDone.emit("reduce")
+
+        self.run_job("Reduction", lambda task: reduce_work.reduce(inputs, work, task), done)
+
+    def nudge_fragment(self, label: int, axis: int, mm: float = 0.0, deg: float = 0.0) -> None:
+        """Shift or turn one fragment by hand; the table and the 3D view follow."""
+        self.ws.reducing.nudge(label, axis, mm, deg)
+        self.reductionChanged.emit()
+
+    def reset_nudge(self, label: int | None) -> None:
+        """Back to the computed motion of one fragment (or all)."""
+        self.ws.reducing.reset(label)
+        self.reductionChanged.emit()
+
+    def make_reduced_model(self, out: str | Path, template_out: str | Path | None) -> None:
+        """The printable reduced model (and the mirror template) through the surface filter, to files."""
+        from acetadesk.workspace import reduce_work
+
+        try:
+            inputs = reduce_work.ModelInputs.of(self.ws, out, template_out)
+        except AcetaDeskError as exc:
+            self.failed.emit("Reduced model", str(exc), "")
+            return
+        self.run_job(
+            "Reduced model",
+            lambda task: reduce_work.make_models(inputs, task),
+            lambda r: self.status.emit(reduce_work.models_summary(r)),
         )
 
 

@@ -1,7 +1,7 @@
 """The main window: workflow steps on the left, slices and 3D in the middle, the step's panel on the right.
 
-Steps: Load, View, Segment, Filter, Print, Print room, Validate, with a "Next" path for the usual
-case. Errors from the core arrive as readable messages (never a traceback; details go to the log
+Steps: Load, View, Segment, Filter, Reduce, Print, Print room, Validate, with a "Next" path for
+the usual case. Errors from the core arrive as readable messages (never a traceback; details go to the log
 file); long work shows in the status bar with its stage and a Cancel button.
 """
 
@@ -35,6 +35,7 @@ from acetadesk.ui.panels.filter_panel import FilterPanel
 from acetadesk.ui.panels.load_panel import LoadPanel
 from acetadesk.ui.panels.print_panel import PrintPanel
 from acetadesk.ui.panels.printroom_panel import PrintRoomPanel
+from acetadesk.ui.panels.reduce_panel import ReducePanel
 from acetadesk.ui.panels.segment_panel import SegmentPanel
 from acetadesk.ui.panels.validate_panel import ValidatePanel
 from acetadesk.ui.panels.view_panel import ViewPanel
@@ -154,6 +155,9 @@ class MainWindow(QMainWindow):
         self._action("threshold", "Apply threshold", lambda: c.edit("threshold"), "Ctrl+T")
         self._action("filter", "Make the shell", lambda: self.panels["filter"].run.click(), "Ctrl+R")
         self._action("estimate", "Estimate", self.printing.estimate, "Ctrl+E")
+        # the Reduce step's panel connects these to its work
+        self._action("reduce", "Reduce the fragments", lambda: None, None, "Register the fragments")
+        self._action("reduced_model", "Make the reduced model...", lambda: None, None, "The printable model")
         self._action("cancel", "Cancel the running task", self.escape, "Esc")
         self._action("next", "Next step", self.next_step, "Ctrl+Right")
         self._action("back", "Previous step", self.previous_step, "Ctrl+Left")
@@ -267,6 +271,7 @@ class MainWindow(QMainWindow):
             "view": ViewPanel(self.c, self.slices),
             "segment": SegmentPanel(self.c, self.start_3d_scissors),
             "filter": FilterPanel(self.c, self.actions_),
+            "reduce": ReducePanel(self.c, self.view3d, self.actions_),
             "print": PrintPanel(self.printing, self.view3d.show_bed),
             "room": room_info,
             "validate": ValidatePanel(self.c, self.view3d.show_validation),
@@ -495,7 +500,7 @@ class MainWindow(QMainWindow):
             self.c.set_tool("navigate")
         if key == "print" and self.printing.placed_mesh is not None:
             self.panels["print"].refresh_bed()
-        elif previous in ("print", "validate") and key not in ("print", "validate"):
+        elif previous in ("print", "validate", "reduce") and key not in ("print", "validate", "reduce"):
             self.view3d.show_case()
         if key == "room":
             self.room.refresh_jobs()

@@ -66,6 +66,8 @@ class ReductionSession:
     """'fragments' (one colour each) or 'deviation' (distance to the template)."""
     mode: str = "joined"
     clearance_mm: float = CLEARANCE_MM
+    ct_file: Path | None = None
+    """The CT written for the child processes (`reduce_work`), once per CT."""
     _closest: Any = None
 
     # --- the fragment file ---------------------------------------------------------------------

@@ -26,6 +26,7 @@ from acetadesk.imaging.volume import Volume
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.segmentation.threshold import BONE_LOWER_HU, BONE_UPPER_HU
 from acetadesk.surface.pipeline import FilterParameters
+from acetadesk.workspace.reduction import ReductionSession
 from acetadesk.workspace.separation import RemovedPart, Separation, preset_side
 from acetadesk.workspace.tools import (
     TOOLS,
@@ -136,6 +137,7 @@ class Workspace:
         self.unsaved_models: dict[str, Any] = {}  # meshes (or files) not yet in the case folder
         self.warnings: list[str] = []  # what the last restore could not take over (shown once)
         self.separation: Separation | None = None  # the last one-click separation (not saved)
+        self.reducing = ReductionSession()  # the Reduce step (not saved with the case yet)
 
     # --- a new CT, a reopened case -------------------------------------------------------------
     def _reset_for(self, volume: Volume) -> None:
@@ -153,6 +155,7 @@ class Workspace:
         self.filter_revision = None
         self.unsaved_models = {}
         self.separation = None
+        self.reducing = ReductionSession()
         self.crop_box = tuple(float(v) for v in volume.physical_bounds())  # type: ignore[assignment]
 
     def new_case(self, volume: Volume, path: Path, series_uid: str | None, started: float) -> None:

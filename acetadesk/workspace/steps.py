@@ -11,18 +11,28 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from acetadesk.workspace.reduction import OPEN_FRAGMENTS_FIRST, REDUCE_FIRST
+
 STEPS: tuple[tuple[str, str], ...] = (
     ("load", "Load"),
     ("view", "View"),
     ("segment", "Segment"),
     ("filter", "Filter"),
+    ("reduce", "Reduce"),
     ("print", "Print"),
     ("room", "Print room"),
     ("validate", "Validate"),
 )
 """The steps in their order: key and title."""
 
-NEXT = {"load": "view", "view": "segment", "segment": "filter", "filter": "print", "print": "room"}
+NEXT = {
+    "load": "view",
+    "view": "segment",
+    "segment": "filter",
+    "filter": "print",
+    "reduce": "print",
+    "print": "room",
+}
 """The usual path: the step the Next button goes to."""
 
 LOAD_FIRST = "Load a CT first: Open DICOM folder (Ctrl+O), a CT file, a case or the sample case."
@@ -43,7 +53,7 @@ OPEN = Gate(True)
 
 def step_gate(ws: Any, key: str) -> Gate:
     """Whether the step `key` can be entered now (`ws`: the `Workspace`)."""
-    if key in ("view", "segment"):
+    if key in ("view", "segment", "reduce"):
         return OPEN if ws.volume is not None else Gate(False, LOAD_FIRST)
     if key == "filter":
         return _segmentation_gate(ws)
@@ -62,6 +72,14 @@ def _segmentation_gate(ws: Any) -> Gate:
     return OPEN
 
 
+def _reduce_gate(ws: Any) -> Gate:
+    if ws.volume is None:
+        return Gate(False, LOAD_FIRST)
+    if ws.reducing.labels is None:
+        return Gate(False, OPEN_FRAGMENTS_FIRST)
+    return OPEN
+
+
 def action_gates(ws: Any, working: bool) -> dict[str, Gate]:
     """The menu actions that depend on the case, each with its gate (`working`: a job runs)."""
     busy = Gate(False, "Wait for the running task to finish (or cancel it with Esc).")
@@ -74,10 +92,12 @@ def action_gates(ws: Any, working: bool) -> dict[str, Gate]:
         "filter": _segmentation_gate(ws),
         "estimate": OPEN if "shell" in ws.models else Gate(False, SHELL_FIRST),
         "undo": OPEN if lm is not None and lm.can_undo else Gate(False, "Nothing to undo."),
+        "reduce": _reduce_gate(ws),
+        "reduced_model": OPEN if ws.reducing.result is not None else Gate(False, REDUCE_FIRST),
         "redo": OPEN if lm is not None and lm.can_redo else Gate(False, "Nothing to redo."),
     }
     if working:
-        for key in ("threshold", "filter", "estimate", "undo", "redo"):
+        for key in ("threshold", "filter", "estimate", "undo", "redo", "reduce", "reduced_model"):
             if gates[key].open:
                 gates[key] = busy
     return gates

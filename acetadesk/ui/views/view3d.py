@@ -21,6 +21,17 @@ CLICK_SLOP_PX = 4  # a press and release closer than this is a click, not a drag
 CT_BONE = (0.74, 0.72, 0.67)  # the unsegmented CT: greyer than the segmentation
 BED = (0.35, 0.45, 0.6)
 REMOVED_OPACITY = 0.25  # a separation's removed parts: visible, clearly not the model
+TEMPLATE = (0.55, 0.72, 0.9)  # the mirror template, a translucent blue under the fragments
+FRAGMENT_COLOURS = (
+    (0.9, 0.62, 0.0),
+    (0.34, 0.71, 0.91),
+    (0.0, 0.62, 0.45),
+    (0.8, 0.47, 0.65),
+    (0.94, 0.89, 0.26),
+    (0.0, 0.45, 0.7),
+    (0.84, 0.37, 0.0),
+)  # Okabe-Ito, by label
+DEVIATION_MM = 4.0  # the deviation colour map's top
 
 
 def _shading(mesh) -> dict:
@@ -256,8 +267,76 @@ class View3D(QWidget):
         )
         p.render()
 
+    def show_reduction(self, template, solid, ghosts, deviation: bool, frame: tuple | None) -> None:
+        """The Reduce step: the mirror template (translucent), the fragments `solid` ((label, mesh)
+        with 'deviation_mm'), coloured by fragment or by their distance to the template, and
+        `ghosts` (the other position, faint); `frame`: a direction to look from, fitting the scene."""
+        if self._closed:
+            return
+        self.scene = "reduce"
+        self.refresh_crop_box()
+        p = self.plotter
+        for name in (
+            "segmentation",
+            "shell",
+            "ct_preview",
+            "placed",
+            "bed",
+            "build",
+            "validated",
+            *self._part_actors,
+            *getattr(self, "_reduce_actors", []),
+        ):
+            p.remove_actor(name, render=False)
+        if p.scalar_bars:
+            p.remove_scalar_bar()
+        self._part_actors, actors = [], ["template"]
+        p.add_mesh(
+            template,
+            color=TEMPLATE,
+            opacity=0.22,
+            name="template",
+            smooth_shading=True,
+            reset_camera=False,
+            render=False,
+        )
+        for label, mesh in ghosts:
+            name = f"ghost_{label}"
+            p.add_mesh(
+                mesh,
+                color=FRAGMENT_COLOURS[(label - 1) % 7],
+                opacity=0.25,
+                name=name,
+                smooth_shading=True,
+                reset_camera=False,
+                render=False,
+            )
+            actors.append(name)
+        for label, mesh in solid:
+            name = f"fragment_{label}"
+            style = (
+                {
+                    "scalars": "deviation_mm",
+                    "cmap": "viridis",
+                    "clim": (0.0, DEVIATION_MM),
+                    "scalar_bar_args": {"title": "distance to the template (mm)"},
+                }
+                if deviation
+                else {"color": FRAGMENT_COLOURS[(label - 1) % 7]}
+            )
+            p.add_mesh(mesh, name=name, smooth_shading=True, reset_camera=False, render=False, **style)
+            actors.append(name)
+        self._reduce_actors = actors
+        self._set_hint("3D view: the mirror template in blue; the fragments reduced onto it")
+        if frame is not None:
+            self._place_camera(None, frame, (0.0, 0.0, 1.0))
+        p.render()
+
     def show_case(self) -> None:
         """Back to the segmentation and shell."""
+        for name in getattr(self, "_reduce_actors", []):
+            self.plotter.remove_actor(name, render=False)
+        self._reduce_actors = []
         self.scene = "case"
         self.refresh_crop_box()  # the crop box belongs to the case scene only
         self.plotter.remove_scalar_bar() if self.plotter.scalar_bars else None

@@ -50,7 +50,8 @@ def test_bad_input_is_one_sentence_and_exit_2(capsys, toy_files, fragments, extr
     if "--out" in extra:
         out = extra[extra.index("--out") + 1]
         extra = extra[: extra.index("--out")] + extra[extra.index("--out") + 2 :]
-    code, err = _run(capsys, str(toy_files["ct"]), "--side", "left", "--fragments", str(frag), "--out", out, *extra)
+    args = [str(toy_files["ct"]), "--side", "left", "--fragments", str(frag), "--out", out, *extra]
+    code, err = _run(capsys, *args)
     assert code == 2
     assert err.startswith("acetadesk: ") and words in err, err
     assert len(err.splitlines()) == 1

@@ -31,7 +31,13 @@ from acetadesk.workspace.reduction import AXES, NUDGE_DEG, NUDGE_MM
 
 FRAGMENT_FILTER = "Fragment labels (*.nii *.nii.gz *.nrrd *.mha *.mhd);;All files (*)"
 MODEL_FILTER = "STL (*.stl);;3MF (*.3mf);;OBJ (*.obj);;PLY (*.ply)"
-COLUMNS = ("Fragment", "Moved (mm)", "Turned (°)", "Template distance (mm)")
+COLUMNS = ("Fragment", "Moved mm", "Turned °", "Distance mm")
+COLUMN_TIPS = (
+    "",
+    "How far the fragment's centre moves from the CT to its reduced place",
+    "How far it turns",
+    "Mean distance of its outer surface to the mirror template, in the CT → reduced",
+)
 
 
 class ReducePanel(QWidget):
@@ -77,6 +83,8 @@ class ReducePanel(QWidget):
         self.table = QTableWidget(0, len(COLUMNS))
         self.table.setObjectName("reduce_table")
         self.table.setHorizontalHeaderLabels(COLUMNS)
+        for j, tip in enumerate(COLUMN_TIPS):
+            self.table.horizontalHeaderItem(j).setToolTip(tip)
         self.table.verticalHeader().setVisible(False)
         self.table.setSelectionBehavior(QTableWidget.SelectionBehavior.SelectRows)
         self.table.setSelectionMode(QTableWidget.SelectionMode.SingleSelection)

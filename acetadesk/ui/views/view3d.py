@@ -32,6 +32,7 @@ FRAGMENT_COLOURS = (
     (0.84, 0.37, 0.0),
 )  # Okabe-Ito, by label
 DEVIATION_MM = 4.0  # the deviation colour map's top
+BEFORE = (0.95, 0.3, 0.3)  # the fragments where the CT has them, a faint red ghost under the reduced ones
 
 
 def _shading(mesh) -> dict:
@@ -290,28 +291,30 @@ class View3D(QWidget):
             p.remove_actor(name, render=False)
         if p.scalar_bars:
             p.remove_scalar_bar()
-        self._part_actors, actors = [], ["template"]
-        p.add_mesh(
-            template,
-            color=TEMPLATE,
-            opacity=0.22,
-            name="template",
-            smooth_shading=True,
-            reset_camera=False,
-            render=False,
-        )
-        for label, mesh in ghosts:
-            name = f"ghost_{label}"
+        self._part_actors, actors = [], []
+        if not deviation:  # the colours say the distance to the template: it would only veil them
             p.add_mesh(
-                mesh,
-                color=FRAGMENT_COLOURS[(label - 1) % 7],
-                opacity=0.25,
-                name=name,
+                template,
+                color=TEMPLATE,
+                opacity=0.22,
+                name="template",
                 smooth_shading=True,
                 reset_camera=False,
                 render=False,
             )
-            actors.append(name)
+            actors.append("template")
+            for label, mesh in ghosts:
+                name = f"ghost_{label}"
+                p.add_mesh(
+                    mesh,
+                    color=BEFORE,
+                    opacity=0.35,
+                    name=name,
+                    smooth_shading=True,
+                    reset_camera=False,
+                    render=False,
+                )
+                actors.append(name)
         for label, mesh in solid:
             name = f"fragment_{label}"
             style = (
@@ -319,7 +322,13 @@ class View3D(QWidget):
                     "scalars": "deviation_mm",
                     "cmap": "viridis",
                     "clim": (0.0, DEVIATION_MM),
-                    "scalar_bar_args": {"title": "distance to the template (mm)"},
+                    "scalar_bar_args": {
+                        "title": "distance to the template (mm)",
+                        "title_font_size": 14,
+                        "label_font_size": 12,
+                        "n_labels": 5,
+                        "fmt": "%.0f",
+                    },
                 }
                 if deviation
                 else {"color": FRAGMENT_COLOURS[(label - 1) % 7]}
@@ -327,9 +336,15 @@ class View3D(QWidget):
             p.add_mesh(mesh, name=name, smooth_shading=True, reset_camera=False, render=False, **style)
             actors.append(name)
         self._reduce_actors = actors
-        self._set_hint("3D view: the mirror template in blue; the fragments reduced onto it")
+        self._set_hint(
+            "3D view: the fragments coloured by their distance to the mirror template"
+            if deviation
+            else "3D view: the mirror template in blue"
+            + (", the CT's positions in faint red" if ghosts else "")
+        )
         if frame is not None:
             self._place_camera(None, frame, (0.0, 0.0, 1.0))
+            self.plotter.renderer.GetActiveCamera().Zoom(1.15)
         p.render()
 
     def show_case(self) -> None:

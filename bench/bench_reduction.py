@@ -105,8 +105,8 @@ def real_case(models: bool) -> None:
     print(f"  symmetry plane {red.plane.report()}, mirrored bone to bone {red.symmetry_score_mm:.2f} mm")
     for f in red.reduction.fragments:
         print(
-            f"  {f.name} ({f.volume_cm3:.0f} cm3): residual {f.residual_before_mm:.2f} -> {f.residual_mm:.2f} mm;"
-            f" moved {f.translation_mm:.1f} mm, {f.rotation_deg:.1f} deg"
+            f"  {f.name} ({f.volume_cm3:.0f} cm3): residual {f.residual_before_mm:.2f} -> "
+            f"{f.residual_mm:.2f} mm; moved {f.translation_mm:.1f} mm, {f.rotation_deg:.1f} deg"
         )
     if models:
         with Peak() as p:

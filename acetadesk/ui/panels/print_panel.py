@@ -1,4 +1,4 @@
-"""Step 5, Print: estimates side by side (table and bar chart), the bed, slicing, USB or SD card.
+"""Step 6, Print: estimates side by side (table and bar chart), the bed, slicing, USB or SD card.
 
 The finish time is shown as a clock time against the surgeon's target (the next morning's
 surgery), which persists in the settings.

@@ -1,4 +1,4 @@
-"""Step 6, Print room: every job of the record, the running job live, and the printer's controls.
+"""Step 7, Print room: every job of the record, the running job live, and the printer's controls.
 
 The same widget is the whole window of `acetadesk monitor` on the print-room computer.
 """

@@ -1,4 +1,4 @@
-"""Step 7, Validate: compare the CT (or a surface scan) of the printed model with the planned shell.
+"""Step 8, Validate: compare the CT (or a surface scan) of the printed model with the planned shell.
 
 Load the printed model (a CT is thresholded with the PLA band and filtered with this case's
 parameters, as the paper did; a surface scan is used as it is), then either place landmark pairs

@@ -112,6 +112,48 @@ class FractureGap:
         return np.maximum(np.abs(along) - self.width_mm / 2, radial - self.radius_mm)
 
 
+@dataclass(frozen=True)
+class ContactFracture:
+    """A fracture through the whole bone along a plane: a gap of `gap_mm` everywhere except over a
+    contact patch (a disc of `patch_radius_mm` around `patch_centre`) where the fragments are
+    pressed together with no gap at all. The fragment beyond the plane (along `normal`) is `label`."""
+
+    name: str
+    centre: tuple[float, float, float]
+    normal: tuple[float, float, float]
+    gap_mm: float
+    patch_centre: tuple[float, float, float]
+    patch_radius_mm: float
+    label: int
+    within: ContactFracture | None = None
+    """When set, this fracture splits only the fragment beyond `within` (its gap stops there)."""
+
+    def side(self, p: np.ndarray) -> np.ndarray:
+        """Signed distance to the fracture plane (positive on the `label` side)."""
+        return (p - np.asarray(self.centre)) @ _unit(self.normal)
+
+    def sdf(self, p: np.ndarray) -> np.ndarray:
+        """Signed distance to the gap (negative inside it; the contact patch is no gap)."""
+        n = _unit(self.normal)
+        rel = p - np.asarray(self.patch_centre)
+        radial = np.linalg.norm(rel - (rel @ n)[..., None] * n, axis=-1)
+        gap = np.maximum(np.abs(self.side(p)) - self.gap_mm / 2, self.patch_radius_mm - radial)
+        return gap if self.within is None else np.maximum(gap, -self.within.side(p))
+
+
+def contact_fractures() -> tuple[ContactFracture, ...]:
+    """Two contact fractures giving three fragments: the iliac wing broken off above the hip
+    (fragment 2) and its posterior half broken off that (fragment 3), each pressed onto its
+    neighbour over a patch with a 1 mm gap elsewhere."""
+    wing = ContactFracture(
+        "iliac wing", (-70.0, 0.0, 46.0), (0.25, 0.1, 1.0), 1.0, (-68.0, 10.0, 46.4), 7.0, 2
+    )
+    posterior = ContactFracture(
+        "posterior wing", (-67.0, 15.0, 80.0), (0.0, 1.0, 0.1), 1.0, (-67.0, 15.0, 75.0), 5.0, 3, within=wing
+    )
+    return (wing, posterior)
+
+
 @dataclass
 class PhantomGeometry:
     """The analytic anatomy of the phantom (all distances in mm, LPS)."""
@@ -128,6 +170,8 @@ class PhantomGeometry:
     head_shift_mm: float = 0.0
     """How far the femoral head is pushed into the cup (towards its floor): more than the cartilage
     gap (cup_radius - head_radius) makes it touch the cup over a patch, as in a central fracture."""
+    contacts: tuple[ContactFracture, ...] = ()
+    """Fractures through the whole bone whose fragments touch over a patch (see `contact_fractures`)."""
 
     def __post_init__(self) -> None:
         c, a = self.cup_centre, self.cup_axis
@@ -169,9 +213,18 @@ class PhantomGeometry:
     def hemipelvis(self, p: np.ndarray) -> np.ndarray:
         """Signed distance-like field of the fractured hemipelvis (negative inside bone)."""
         bone = self.hemipelvis_intact(p)
-        for gap in self.gaps:
+        cuts: tuple[FractureGap | ContactFracture, ...] = (*self.gaps, *self.contacts)
+        for gap in cuts:
             bone = np.maximum(bone, -gap.sdf(p))
         return bone
+
+    def fragment_of(self, p: np.ndarray) -> np.ndarray:
+        """Fragment label of each point by the contact fractures' planes (1 = main fragment)."""
+        out = np.ones(p.shape[:-1], dtype=np.uint8)
+        for c in self.contacts:
+            parent = 1 if c.within is None else c.within.label
+            out = np.where((out == parent) & (c.side(p) > 0), np.uint8(c.label), out)
+        return out
 
     def femur(self, p: np.ndarray, hemipelvis: np.ndarray | None = None) -> np.ndarray:
         """The femoral head, neck and upper shaft, kept at least the cartilage gap from the pelvis."""
@@ -277,10 +330,30 @@ def phantom_parts(spec: PhantomSpec | None = None) -> np.ndarray:
         p = np.stack(np.broadcast_arrays(xx[None], yy[None], z[:, None, None]), axis=-1)
         intact = geo.hemipelvis_intact(p)
         hp = intact
-        for gap in geo.gaps:
+        cuts: tuple[FractureGap | ContactFracture, ...] = (*geo.gaps, *geo.contacts)
+        for gap in cuts:
             hp = np.maximum(hp, -gap.sdf(p))
         fields = np.stack([hp, geo.femur(p, intact), geo.sacrum(p, intact)])
         out[k0 : k0 + len(z)] = np.where(fields.min(axis=0) < 0, fields.argmin(axis=0) + 1, 0)
+    return out
+
+
+def phantom_fragments(spec: PhantomSpec | None = None) -> np.ndarray:
+    """Truth for fragment tests: uint8 [k, j, i], the hemipelvis' fragment label (0 elsewhere)."""
+    spec = spec or PhantomSpec()
+    geo = spec.geometry
+    sx, sy, sz = spec.spacing
+    xs = np.arange(spec.x_range[0], spec.x_range[1], sx)
+    ys = np.arange(spec.y_range[0], spec.y_range[1], sy)
+    zs = np.arange(spec.z_range[0], spec.z_range[1], sz)
+    parts = phantom_parts(spec)
+    out = np.zeros(parts.shape, dtype=np.uint8)
+    yy, xx = np.meshgrid(ys, xs, indexing="ij")
+    for k0 in range(0, len(zs), 16):
+        z = zs[k0 : k0 + 16]
+        p = np.stack(np.broadcast_arrays(xx[None], yy[None], z[:, None, None]), axis=-1)
+        sl = slice(k0, k0 + len(z))
+        out[sl] = np.where(parts[sl] == 1, geo.fragment_of(p), 0)
     return out
 
 
@@ -319,7 +392,8 @@ def make_phantom(spec: PhantomSpec | None = None, task: Task | None = None) -> V
         p = np.stack(np.broadcast_arrays(xx[None], yy[None], z[:, None, None]), axis=-1)
         hp_intact = geo.hemipelvis_intact(p)
         hp = hp_intact
-        for gap in geo.gaps:
+        cuts: tuple[FractureGap | ContactFracture, ...] = (*geo.gaps, *geo.contacts)
+        for gap in cuts:
             hp = np.maximum(hp, -gap.sdf(p))
         bone = np.minimum(np.minimum(hp, geo.femur(p, hp_intact)), geo.sacrum(p, hp_intact))
         hu = _tissue_hu(p, bone, geo, voxel, cancellous_field(a, b)).astype(np.float32)

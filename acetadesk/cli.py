@@ -19,6 +19,7 @@ COMMAND_MODULES = (
     "acetadesk.commands.series_cmd",
     "acetadesk.commands.pipeline_cmds",
     "acetadesk.commands.separate_cmd",
+    "acetadesk.commands.fragments_cmd",
     "acetadesk.commands.printing_cmds",
     "acetadesk.commands.validation_cmds",
     "acetadesk.commands.app_cmds",

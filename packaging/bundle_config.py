@@ -71,6 +71,8 @@ HIDDEN_IMPORTS = [
     # subcommand modules are imported by name in acetadesk.cli: not visible to the import scan
     "acetadesk.commands.series_cmd",
     "acetadesk.commands.pipeline_cmds",
+    "acetadesk.commands.separate_cmd",
+    "acetadesk.commands.fragments_cmd",
     "acetadesk.commands.printing_cmds",
     "acetadesk.commands.validation_cmds",
     "acetadesk.commands.app_cmds",

@@ -201,14 +201,20 @@ def _fmt(p) -> str:
 class FragmentSplitter:
     """The fragment analysis of one segmentation: build once, then split by seeds or propose."""
 
-    def __init__(self, volume: Volume, mask: np.ndarray, task: Task | None = None) -> None:
+    def __init__(
+        self, volume: Volume, mask: np.ndarray, task: Task | None = None, seeds_mm: list | None = None
+    ) -> None:
+        """Analyse `mask`; `seeds_mm` given here are checked to lie on the bone before the long part."""
         task = task or Task()
         check_mask(volume, mask)
+        check_seed_count(list(seeds_mm or []))
         t0 = time.perf_counter()
         self.volume = volume
         self.shape = mask.shape
         self.spacing_zyx: tuple[float, float, float] = tuple(float(s) for s in volume.spacing[::-1])  # type: ignore[assignment]
         box, crop, envelope = fg.build_envelope(mask)
+        for n, p in enumerate(seeds_mm or [], start=1):
+            self._snap(p, n, box, envelope.view(np.uint8))
         t_env = time.perf_counter() - t0
         task.report("fragments", 0.2)
         self.graph = fg.build_regions(box, crop, envelope, self.spacing_zyx, task, volume.array[box])
@@ -219,18 +225,20 @@ class FragmentSplitter:
     # --- seeds ---------------------------------------------------------------------------------
     def seed_region(self, point_mm, number: int = 1) -> int:
         """The region under seed `number`, the nearest one within SEED_SNAP_MM; refused off the bone."""
+        return self._snap(point_mm, number, self.graph.box, self.graph.regions)
+
+    def _snap(self, point_mm, number: int, box, labels: np.ndarray) -> int:
+        """The non-zero value of `labels` (a crop at `box`) at the seed or nearest to it."""
         k, j, i = seed_index(self.volume, point_mm, number)
-        box = self.graph.box
         local = (k - box[0].start, j - box[1].start, i - box[2].start)
-        regions = self.graph.regions
-        shape = regions.shape
-        if all(0 <= c < n for c, n in zip(local, shape, strict=True)) and regions[local]:
-            return int(regions[local])
+        shape = labels.shape
+        if all(0 <= c < n for c, n in zip(local, shape, strict=True)) and labels[local]:
+            return int(labels[local])
         reach = [int(np.ceil(SEED_SNAP_MM / s)) for s in self.spacing_zyx]
         lo = [max(0, c - r) for c, r in zip(local, reach, strict=True)]
         hi = [min(n, c + r + 1) for c, n, r in zip(local, shape, reach, strict=True)]
         if all(a < b for a, b in zip(lo, hi, strict=True)):
-            near = regions[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
+            near = labels[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
             hit = np.argwhere(near > 0)
             if hit.size:
                 d = np.linalg.norm(
@@ -322,7 +330,7 @@ def split_fragments(
         seed_index(volume, p, n)
     if not seeds_mm:
         raise SegmentationError("give one seed per fragment (or ask for a proposal)")
-    return FragmentSplitter(volume, mask, task).split(seeds_mm, task)
+    return FragmentSplitter(volume, mask, task, seeds_mm).split(seeds_mm, task)
 
 
 def propose_fragments(volume: Volume, mask: np.ndarray, task: Task | None = None) -> FragmentSet:

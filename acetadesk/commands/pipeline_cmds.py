@@ -237,6 +237,8 @@ def cmd_filter(args: argparse.Namespace) -> int:
     from acetadesk.segmentation.crop import parse_box
 
     params = parameters_from_args(args)
+    if args.fragments or args.clearance is not None:
+        return _filter_fragments(args, params)
     _check_segmentation_options(args)
     for target in (args.out, args.segmented_out):
         if target and Path(target).suffix.lower() not in MESH_SUFFIXES:
@@ -276,6 +278,62 @@ def cmd_filter(args: argparse.Namespace) -> int:
             print(f"separation: {outcome.separation.summary()}")
         print(_summary(report))
         print(f"wrote {out}")
+    return 0
+
+
+def _filter_fragments(args: argparse.Namespace, params: FilterParameters) -> int:
+    """`filter --fragments`: one shell per fragment, the bodies the clearance apart."""
+    import json
+
+    from acetadesk.base.files_atomic import atomic_write, check_writable
+    from acetadesk.imaging.load import load_ct
+    from acetadesk.segmentation.fragment_files import read_fragments
+    from acetadesk.surface.fragment_shells import (
+        DEFAULT_CLEARANCE_MM,
+        body_paths,
+        check_clearance,
+        filter_fragments,
+        write_fragment_models,
+    )
+
+    if not args.fragments:
+        raise AcetaDeskError(
+            "--clearance is the gap between fragment bodies: give --fragments FRAG.nii.gz too"
+        )
+    clearance = DEFAULT_CLEARANCE_MM if args.clearance is None else args.clearance
+    check_clearance(clearance)
+    for option in ("seed", "crop", "mask", "side", "segmented_out", "intermediates"):
+        if getattr(args, option):
+            raise AcetaDeskError(
+                f"--{option.replace('_', '-')} does not go with --fragments: the fragment labels are the bone"
+            )
+    out = Path(args.out)
+    if out.suffix.lower() not in (".stl", ".3mf"):
+        raise MeshError(f"cannot write {out.name} with --fragments: use .stl (and one per body) or .3mf")
+    check_writable(out, "--out")
+    if args.report:
+        check_writable(args.report, "--report")
+    volume = load_ct(args.input, series_uid=args.series)
+    fragments = read_fragments(args.fragments, volume)
+    shells = filter_fragments(fragments, volume, params, clearance, Task(_progress_printer(not args.quiet)))
+    written = write_fragment_models(shells, out)
+    report = {"fragments": fragments.table(), "shells": shells.report(), "outputs": [str(p) for p in written]}
+    if args.report:
+        atomic_write(args.report, json.dumps(report, indent=2))
+    if not args.quiet:
+        for b in shells.bodies:
+            checks = b.result.checks
+            ok = "printable" if checks is not None and checks.printable else "FAILED checks"
+            print(
+                f"{b.label} {b.name}: {b.shell.n_points:,} vertices, {ok}, "
+                f"{100 * b.own_area_share:.1f}% of its area over its own fragment"
+            )
+        if shells.gaps_mm:
+            print(f"bodies at least {shells.min_gap_mm:.2f} mm apart (clearance {clearance:g} mm)")
+        extra = (
+            "" if out.suffix.lower() == ".3mf" else f" and {len(body_paths(out, shells.bodies))} per fragment"
+        )
+        print(f"wrote {out}{extra}")
     return 0
 
 
@@ -332,6 +390,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--mask", help="label volume on the CT grid to use instead of thresholding")
     p.add_argument("--label", type=int, help="label value in --mask (default: any non-zero)")
+    p.add_argument(
+        "--fragments",
+        metavar="FRAG.nii.gz",
+        help="fragment labels (acetadesk fragments): one shell per fragment; --out .stl (one more per "
+        "fragment beside it) or .3mf (one named, coloured object per fragment)",
+    )
+    p.add_argument(
+        "--clearance",
+        type=float,
+        help="gap between fragment bodies, mm (default 0.4; CuraEngine fuses them below 0.05)",
+    )
     p.add_argument(
         "--intermediates",
         metavar="DIR",

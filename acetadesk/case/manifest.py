@@ -20,6 +20,8 @@ from acetadesk.imaging.volume import Volume
 CASE_SUFFIX = ".acetacase"
 MANIFEST = "case.json"
 SEGMENTATION = "segmentation.npz"
+FRAGMENTS = "fragments.nii.gz"
+"""The fracture fragments' labels (uint8 on the CT grid; their table is `Case.fragments`)."""
 EMBEDDED_CT = "ct.nrrd"
 SCHEMA = 1
 GEOMETRY_TOL_MM = 1e-3
@@ -92,6 +94,9 @@ class Case:
     jobs: list[dict[str, Any]] = field(default_factory=list)
     record: list[StepRecord] = field(default_factory=list)
     history: list[str] = field(default_factory=list)
+    fragments: dict[str, Any] = field(default_factory=dict)
+    """The fragment table (names, colours, seeds, volumes; `segmentation.fragments`) and whether
+    the labels were made from the saved segmentation ('stale')."""
     ui_state: dict[str, Any] = field(default_factory=dict)
     # the Validate step: landmark pairs, the printed model (path only when it names no patient),
     # tolerance, ICP refinement, the last result's numbers

@@ -13,7 +13,16 @@ from typing import Any
 from acetadesk.base.errors import CaseError, ExportError
 from acetadesk.base.files_atomic import atomic_write, atomic_write_with
 from acetadesk.case.identity import path_reveals_identity, patient_fields
-from acetadesk.case.manifest import CASE_SUFFIX, EMBEDDED_CT, MANIFEST, SEGMENTATION, Case, jsonable, now_iso
+from acetadesk.case.manifest import (
+    CASE_SUFFIX,
+    EMBEDDED_CT,
+    FRAGMENTS,
+    MANIFEST,
+    SEGMENTATION,
+    Case,
+    jsonable,
+    now_iso,
+)
 from acetadesk.case.segmentation_file import SavedSegmentation, read_segmentation, write_segmentation
 from acetadesk.imaging.volume import Volume
 from acetadesk.segmentation.labelmap import LabelMap
@@ -27,6 +36,8 @@ def save_case(
     *,
     ct_volume: Volume | None = None,
     include_patient: bool = False,
+    fragments: Any = None,
+    fragments_stale: bool = False,
 ) -> Path:
     """Write the case into `folder` (created if needed); returns the folder.
 
@@ -56,6 +67,8 @@ def save_case(
             case.history = labelmap.history()
         for name, mesh in (meshes or {}).items():
             _save_model(folder, case, name, mesh)
+        if fragments is not None and ct_volume is not None:
+            _save_fragments(folder, case, fragments, ct_volume, fragments_stale)
         case.patient = (
             patient_fields(ct_volume.patient)
             if include_patient and ct_volume is not None
@@ -72,6 +85,18 @@ def save_case(
             "you can write to, with free space"
         ) from exc
     return folder
+
+
+def _save_fragments(folder: Path, case: Case, fragments: Any, ct: Volume, stale: bool) -> None:
+    """The fragment labels beside the segmentation, their table in the manifest ('cleared': none)."""
+    from acetadesk.segmentation.fragment_files import write_fragments
+
+    if fragments == "cleared":
+        (folder / FRAGMENTS).unlink(missing_ok=True)
+        case.fragments = {}
+        return
+    write_fragments(fragments, ct, folder / FRAGMENTS, table=False)
+    case.fragments = {**fragments.report(), "file": FRAGMENTS, "stale": bool(stale)}
 
 
 def _write_embedded_ct(path: Path, volume: Volume) -> None:
@@ -141,6 +166,19 @@ class OpenedCase:
     def segmentation(self) -> SavedSegmentation | None:
         """The saved mask and history, or None."""
         return read_segmentation(self.folder / SEGMENTATION) if self.has_segmentation else None
+
+    def fragments(self, ct: Volume):
+        """The saved fragments (a `FragmentSet` with its table) for this CT, or None."""
+        from acetadesk.imaging.files import read_volume_file
+        from acetadesk.segmentation.fragment_files import fragments_from_labels
+
+        path = self.folder / FRAGMENTS
+        if not self.case.fragments or not path.is_file():
+            return None
+        labels = read_volume_file(path).array
+        if labels.shape != ct.array.shape:
+            raise CaseError("the saved fragments do not lie on this CT's grid; split the bone again")
+        return fragments_from_labels(labels, ct.voxel_volume_mm3, self.case.fragments)
 
     def model_path(self, name: str) -> Path | None:
         """The file of a saved model, or None."""

@@ -317,13 +317,11 @@ def read_3mf_objects(path: str | Path) -> list[dict]:
     for group in root.iterfind(".//c:basematerials", ns):
         for i, base in enumerate(group.findall("c:base", ns)):
             colours[(group.get("id"), str(i))] = base.get("displaycolor")
-    out = []
-    for obj in root.iterfind(".//c:resources/c:object", ns):
-        out.append(
-            {
-                "name": obj.get("name"),
-                "colour": colours.get((obj.get("pid"), obj.get("pindex"))),
-                "triangles": len(obj.findall(".//c:triangle", ns)),
-            }
-        )
-    return out
+    return [
+        {
+            "name": obj.get("name"),
+            "colour": colours.get((obj.get("pid"), obj.get("pindex"))),
+            "triangles": len(obj.findall(".//c:triangle", ns)),
+        }
+        for obj in root.iterfind(".//c:resources/c:object", ns)
+    ]

@@ -26,6 +26,7 @@ from acetadesk.imaging.volume import Volume
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.segmentation.threshold import BONE_LOWER_HU, BONE_UPPER_HU
 from acetadesk.surface.pipeline import FilterParameters
+from acetadesk.workspace.fragments import FragmentSession
 from acetadesk.workspace.separation import RemovedPart, Separation, preset_side
 from acetadesk.workspace.tools import (
     TOOLS,
@@ -93,6 +94,8 @@ class SavePayload:
     volume: Volume
     revision: int | None
     include_patient: bool
+    fragments: Any = None  # a FragmentSet, "cleared", or None (unchanged)
+    fragments_stale: bool = False
 
     def write(self) -> Path:
         """Write the case folder; returns it."""
@@ -103,6 +106,8 @@ class SavePayload:
             self.meshes,
             ct_volume=self.volume,
             include_patient=self.include_patient,
+            fragments=self.fragments,
+            fragments_stale=self.fragments_stale,
         )
 
 
@@ -136,6 +141,8 @@ class Workspace:
         self.unsaved_models: dict[str, Any] = {}  # meshes (or files) not yet in the case folder
         self.warnings: list[str] = []  # what the last restore could not take over (shown once)
         self.separation: Separation | None = None  # the last one-click separation (not saved)
+        self.fragments = FragmentSession()  # fracture fragments: seeds, labels, their own undo
+        self._saved_fragments: object = None  # the FragmentSet last saved (saved again when changed)
 
     # --- a new CT, a reopened case -------------------------------------------------------------
     def _reset_for(self, volume: Volume) -> None:
@@ -153,6 +160,8 @@ class Workspace:
         self.filter_revision = None
         self.unsaved_models = {}
         self.separation = None
+        self.fragments.clear()
+        self._saved_fragments = None
         self.crop_box = tuple(float(v) for v in volume.physical_bounds())  # type: ignore[assignment]
 
     def new_case(self, volume: Volume, path: Path, series_uid: str | None, started: float) -> None:
@@ -201,6 +210,14 @@ class Workspace:
         self.sections = sections
         self.surface_preview = surface
         self.surface_revision = labelmap.revision
+        try:
+            saved = opened.fragments(volume)
+        except AcetaDeskError as exc:
+            saved = None
+            self.warnings.append(str(exc))
+        stale = bool((c.fragments or {}).get("stale"))
+        self.fragments.restore(saved, None if stale else labelmap.revision)
+        self._saved_fragments = saved
         self.filter_parameters = FilterParameters.from_dict(c.filter_parameters or {})
         for name in SAVED_DISPLAY:
             setattr(self.display, name, float(st.get(name, getattr(self.display, name))))
@@ -436,6 +453,10 @@ class Workspace:
         )
         case.validation = self.validation.to_json(getattr(self.volume, "patient", None))
         case.filter_parameters = self.filter_parameters.as_dict()
+        current = self.fragments.fragments
+        fragments: Any = None
+        if current is not self._saved_fragments:
+            fragments = current if current is not None else "cleared"
         return SavePayload(
             folder=self.case_folder or case_mod.autosave_folder(case),
             case=case,
@@ -444,10 +465,14 @@ class Workspace:
             volume=self.volume,
             revision=lm.revision if lm is not None else None,
             include_patient=include_patient,
+            fragments=fragments,
+            fragments_stale=self.fragments.stale(lm),
         )
 
     def saved(self, payload: SavePayload) -> None:
         """A save finished: what it wrote is no longer unsaved."""
         self.saved_revision = payload.revision
+        if payload.fragments is not None:
+            self._saved_fragments = None if payload.fragments == "cleared" else payload.fragments
         for k in payload.meshes:
             self.unsaved_models.pop(k, None)

@@ -67,9 +67,10 @@ def test_001_li_deepest_point_seeds(li):
 def test_001_li_random_interior_seeds(li):
     vol, truth, bone, splitter = li
     rng = np.random.default_rng(20)
-    worst = []
-    for seeds in seeds_mm(vol, truth, (1, 3), rng, n=10):
-        worst.append(min(fragment_iou(splitter.split(seeds).labels, truth, bone, (1, 3))))
+    worst = [
+        min(fragment_iou(splitter.split(seeds).labels, truth, bone, (1, 3)))
+        for seeds in seeds_mm(vol, truth, (1, 3), rng, n=10)
+    ]
     print(f"001_LI random seeds: min {min(worst):.4f} mean {np.mean(worst):.4f}")
     assert min(worst) >= 0.9
 

@@ -72,6 +72,7 @@ class Controller(QObject):
     caseChanged = Signal()
     stepDone = Signal(str)  # a workflow step finished: 'load', 'segment', 'filter', ...
     partsChanged = Signal()  # the separation's removed parts (or their take-backs) changed
+    fragmentsChanged = Signal()  # the fracture fragments (ws.fragments) and their 3D surfaces changed
     saved = Signal(str)
 
     def __init__(self, parent: QObject | None = None) -> None:
@@ -85,6 +86,7 @@ class Controller(QObject):
         self.ui_state_provider: Callable[[], dict] | None = None  # the window's splitters and tabs
         self.sample_seed_mm: np.ndarray | None = None
         self._parts_shown: list[tuple[str, bool]] = []  # the separation's parts the views show
+        self.fragment_surfaces: dict[int, Any] = {}  # label -> coarse 3D surface of each fragment
         self.lock = case_mod.SessionLock()
         self._autosave_timer = QTimer(self, singleShot=True, interval=AUTOSAVE_DELAY_MS)
         self._autosave_timer.timeout.connect(self.autosave)

@@ -40,6 +40,7 @@ LAID_OUT = frozenset(
         "erase",
         "crop",
         "side",
+        "fragment_seed",
     }
 )
 """The tools this panel places in boxes of their own; every other tool goes to "More tools"."""
@@ -180,6 +181,11 @@ class SegmentPanel(QWidget):
         self.at_cursor.toggled.connect(self._parameters_edited)
         self.min_mm3.valueChanged.connect(self._parameters_edited)
         lay.addWidget(box)
+
+        from acetadesk.ui.panels.fragments_section import FragmentsSection
+
+        self.fragments = FragmentsSection(controller, self._tool("fragment_seed"))
+        lay.addWidget(self.fragments.box)
 
         box, bl = group("History")
         self.undo = button("Undo", "Undo the last edit (Ctrl+Z)", name="button_undo")

@@ -34,6 +34,18 @@ VIEW_TITLES = {"axial": "Axial", "coronal": "Coronal", "sagittal": "Sagittal"}
 BRUSH_STEP_FRACTION = 0.4  # dabs of a stroke lie this share of the radius apart
 
 
+def _fragment_rgba(fragments, labels2d: np.ndarray, mask2d: np.ndarray, display) -> np.ndarray:
+    """The slice's fragments in their colours (bone no fragment holds in the segmentation's)."""
+    lut = np.zeros((256, 4), dtype=np.uint8)
+    alpha = int(255 * min(1.0, display.mask_opacity + 0.2))
+    for f in fragments.fragments:
+        lut[f.label] = (*f.colour, alpha)
+    out = lut[labels2d]
+    rest = mask2d & (labels2d == 0)
+    out[rest] = (*COLOURS["mask"], int(255 * display.mask_opacity))
+    return np.ascontiguousarray(out)
+
+
 def _qimage(array: np.ndarray, fmt: QImage.Format) -> QImage:
     """A QImage owning a copy of a contiguous uint8 array (grey (h, w) or RGBA (h, w, 4))."""
     a = np.ascontiguousarray(array)
@@ -79,6 +91,7 @@ class SliceView(QWidget):
             controller.cursorChanged,
             controller.sectionsChanged,
             controller.toolChanged,
+            controller.fragmentsChanged,
         ):
             sig.connect(self.update)
         controller.volumeChanged.connect(self.reset_view)
@@ -149,6 +162,7 @@ class SliceView(QWidget):
             d.lower_hu if d.preview else None,
             d.upper_hu if d.preview else None,
             d.mask_opacity,
+            id(c.ws.fragments.fragments),
         )
         if self._overlay is not None and self._overlay[0] == key:
             return self._overlay[1]
@@ -166,6 +180,13 @@ class SliceView(QWidget):
                     col = COLOURS["outline"]
                     image = _qimage(
                         rgba(outline(m), (col.red(), col.green(), col.blue()), 255),
+                        QImage.Format.Format_RGBA8888,
+                    )
+                elif c.ws.fragments.fragments is not None:  # each fracture fragment in its colour
+                    image = _qimage(
+                        _fragment_rgba(
+                            c.ws.fragments.fragments, g.extract(c.ws.fragments.fragments.labels, index), m, d
+                        ),
                         QImage.Format.Format_RGBA8888,
                     )
                 else:

@@ -66,6 +66,7 @@ class View3D(QWidget):
         self._refresh_timer = QTimer(self, singleShot=True, interval=0)
         self._refresh_timer.timeout.connect(self.refresh_case)
         controller.surfaceChanged.connect(self._refresh_timer.start)
+        controller.fragmentsChanged.connect(self._refresh_timer.start)
         controller.modelsChanged.connect(self._refresh_timer.start)
         controller.partsChanged.connect(self._refresh_timer.start)
         self._part_actors: list[str] = []
@@ -102,7 +103,24 @@ class View3D(QWidget):
         for name in ("bed", "build", "placed", "validated", *self._part_actors):
             p.remove_actor(name, render=False)
         self._part_actors = self._show_removed_parts() if shell is None else []
-        if seg is not None and seg.n_points:
+        fragments = self.c.ws.fragments.fragments if shell is None else None
+        if fragments is not None and self.c.fragment_surfaces:  # each fracture fragment in its colour
+            for f in fragments.fragments:
+                mesh = self.c.fragment_surfaces.get(f.label)
+                if mesh is None or not mesh.n_points:
+                    continue
+                name = f"fragment_{f.label}"
+                p.add_mesh(
+                    mesh,
+                    color=tuple(v / 255 for v in f.colour),
+                    name=name,
+                    smooth_shading=True,
+                    reset_camera=False,
+                    render=False,
+                )
+                self._part_actors.append(name)
+        coloured = bool(fragments is not None and self.c.fragment_surfaces)
+        if seg is not None and seg.n_points and not coloured:
             p.add_mesh(
                 seg,
                 color=BONE,
@@ -113,7 +131,7 @@ class View3D(QWidget):
                 render=False,
             )
         ct = self.c.ct_preview
-        showing_ct = (seg is None or not seg.n_points) and shell is None and ct is not None
+        showing_ct = (seg is None or not seg.n_points) and shell is None and ct is not None and not coloured
         if showing_ct:
             # Before any segmentation: the CT's bone as it is (femoral head, sacrum and all), greyer
             # than the segmentation, so that it is not taken for it.

@@ -29,6 +29,7 @@ BENCHES: dict[str, list[str]] = {
     "slicing": ["bench_slicing.py"],
     "print_estimate": ["bench_print_estimate.py"],
     "ui": ["bench_ui_responsiveness.py"],
+    "fragments": ["bench_fragments.py"],
 }
 
 

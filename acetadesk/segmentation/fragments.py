@@ -13,6 +13,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from acetadesk.base.errors import SegmentationError
@@ -220,7 +222,7 @@ class FragmentSplitter:
         self.graph = fg.build_regions(box, crop, envelope, self.spacing_zyx, task, volume.array[box])
         self.graph.timings_s["envelope"] = t_env
         self.timings_s = dict(self.graph.timings_s)
-        self._nearest: tuple[np.ndarray, np.ndarray] | None = None
+        self._nearest: np.ndarray | None = None
 
     # --- seeds ---------------------------------------------------------------------------------
     def seed_region(self, point_mm, number: int = 1) -> int:
@@ -296,25 +298,56 @@ class FragmentSplitter:
         task.report("fragments", 1.0)
         return FragmentSet(labels, _table(labels, [None] * n, self._voxel_mm3()), "proposal", timings)
 
+    def _nearest_foreign(self) -> np.ndarray:
+        """For every region, the nearest region of another piece of the bone (made once): where the
+        voxels of a piece no seed reaches go."""
+        if self._nearest is not None:
+            return self._nearest
+        g = self.graph
+        n = g.n_regions + 1
+        adjacency = coo_matrix((np.ones(len(g.edge_a)), (g.edge_a, g.edge_b)), shape=(n, n))
+        _, piece = connected_components(adjacency, directed=False)
+        rim = g.regions * (g.envelope() & ~ndimage.binary_erosion(g.envelope(), fg.FACES))
+        at = np.argwhere(rim)
+        region_at = rim[tuple(at.T)]
+        scale = np.asarray(self.spacing_zyx)
+        nearest = np.arange(n)
+        sizes = np.bincount(piece[region_at], minlength=piece.max() + 1)
+        main = int(np.argmax(sizes))
+        others = piece[region_at] != main
+        if others.any():
+            tree = cKDTree(at[~others] * scale)  # the largest piece's rim
+            d, hit = tree.query(at[others] * scale)
+            best: dict[int, tuple[float, int]] = {}
+            for r, dist, h in zip(region_at[others].tolist(), d.tolist(), hit.tolist(), strict=True):
+                if r not in best or dist < best[r][0]:
+                    best[r] = (dist, int(region_at[~others][h]))
+            for r, (_d, target) in best.items():
+                nearest[r] = target
+        self._nearest = nearest
+        return nearest
+
     def _voxel_mm3(self) -> float:
         return float(np.prod(self.spacing_zyx))
 
     def _labels(self, groups: np.ndarray) -> np.ndarray:
         """Group labels per region onto the segmented voxels of the CT grid; bone no seed reached
-        goes to the nearest fragment."""
+        (a loose chip) goes whole to the fragment of the nearest other piece."""
         g = self.graph
-        crop = groups.astype(np.uint8)[g.regions]
+        groups = groups.astype(np.uint8)
+        if (groups[1:] == 0).any() and groups.any():
+            nearest = self._nearest_foreign()
+            for _ in range(len(groups)):  # follow "nearest other piece" until a fragment is reached
+                lost = np.flatnonzero(groups == 0)
+                lost = lost[lost > 0]
+                if lost.size == 0:
+                    break
+                found = groups[nearest[lost]]
+                if not found.any():
+                    break
+                groups[lost] = found
+        crop = groups[g.regions]
         crop[~g.mask] = 0
-        missing = g.mask & (crop == 0)
-        if missing.any() and (crop > 0).any():
-            labelled = crop > 0
-            rim = labelled & ~ndimage.binary_erosion(labelled, fg.FACES)
-            scale = np.asarray(self.spacing_zyx)
-            rim_at = np.argwhere(rim)
-            tree = cKDTree(rim_at * scale)
-            lost = np.argwhere(missing)
-            _, nearest = tree.query(lost * scale)
-            crop[tuple(lost.T)] = crop[tuple(rim_at[nearest].T)]
         full = np.zeros(self.shape, dtype=np.uint8)
         full[g.box] = crop
         return full

@@ -109,9 +109,7 @@ def clearance_bench() -> None:
             slice_model(str(stl), Path(tmp) / f"pair_{gap}.gcode")
             islands = layer_islands(Path(tmp) / f"pair_{gap}.gcode")
             per_layer = sorted(set(islands.values()))
-            print(
-            print(f"boxes {gap} mm apart: islands per layer {per_layer}, {len(islands)} layers")
-            )
+            print(print(f"boxes {gap} mm apart: islands per layer {per_layer}, {len(islands)} layers"))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     "acetadesk.commands.fragments_cmd",
     "acetadesk.commands.printing_cmds",
     "acetadesk.commands.validation_cmds",
+    "acetadesk.commands.pacs_cmds",
     "acetadesk.commands.app_cmds",
 )
 

@@ -31,6 +31,7 @@ from PySide6.QtWidgets import (
 
 from acetadesk import case as case_mod
 from acetadesk.ui.controller import Controller
+from acetadesk.ui.pacs.feature import PacsFeature
 from acetadesk.ui.panels.filter_panel import FilterPanel
 from acetadesk.ui.panels.load_panel import LoadPanel
 from acetadesk.ui.panels.print_panel import PrintPanel
@@ -83,6 +84,8 @@ class MainWindow(QMainWindow):
         self._connect()
         self._enable_steps()  # greyed until what they need exists, from the first paint on
         self._restore_settings()
+        self.pacs = PacsFeature(self)
+        self.pacs.start_listener_if_asked()
         self.go_to("load")
         self.update_title()
 
@@ -138,6 +141,13 @@ class MainWindow(QMainWindow):
             "A synthetic fractured hemipelvis (no real patient), to try every step",
         )
         self._action(
+            "open_pacs",
+            "From PACS...",
+            lambda: self.pacs.open_dialog(),
+            "Ctrl+Shift+P",
+            "Search the hospital's PACS and retrieve a CT series, or open what a scanner sent",
+        )
+        self._action(
             "save", "Save case", self.save, "Ctrl+S", "Save the case (it is also autosaved after every step)"
         )
         self._action("save_as", "Save case as...", self.save_as_dialog, "Ctrl+Shift+S")
@@ -184,7 +194,7 @@ class MainWindow(QMainWindow):
     def _make_menus(self) -> None:
         a = self.actions_
         m = self.menuBar().addMenu("&File")
-        for key in ("open_folder", "open_file", "open_case", "open_sample"):
+        for key in ("open_folder", "open_pacs", "open_file", "open_case", "open_sample"):
             m.addAction(a[key])
         self.recent_menu = m.addMenu("Recent")
         m.addSeparator()
@@ -739,6 +749,7 @@ class MainWindow(QMainWindow):
         except Exception as exc:  # closing must not fail; the autosave of the last step remains
             log.warning("final save failed: %s", exc)
         self.printing.shutdown()
+        self.pacs.shutdown()
         self.c.shutdown()
         if getattr(self, "_monitor", None) is not None:
             self._monitor.close()

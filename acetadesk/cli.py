@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "acetadesk.commands.pipeline_cmds",
     "acetadesk.commands.separate_cmd",
     "acetadesk.commands.reduce_cmd",
+    "acetadesk.commands.fragments_cmd",
     "acetadesk.commands.printing_cmds",
     "acetadesk.commands.validation_cmds",
     "acetadesk.commands.pacs_cmds",

@@ -72,6 +72,8 @@ HIDDEN_IMPORTS = [
     "acetadesk.commands.series_cmd",
     "acetadesk.commands.pipeline_cmds",
     "acetadesk.commands.reduce_cmd",
+    "acetadesk.commands.separate_cmd",
+    "acetadesk.commands.fragments_cmd",
     "acetadesk.commands.printing_cmds",
     "acetadesk.commands.validation_cmds",
     "acetadesk.commands.pacs_cmds",

@@ -73,6 +73,7 @@ class Controller(QObject):
     stepDone = Signal(str)  # a workflow step finished: 'load', 'segment', 'filter', ...
     partsChanged = Signal()  # the separation's removed parts (or their take-backs) changed
     reductionChanged = Signal()  # the Reduce step's fragments, result or nudges changed
+    fragmentsChanged = Signal()  # the fracture fragments (ws.fragments) and their 3D surfaces changed
     saved = Signal(str)
 
     def __init__(self, parent: QObject | None = None) -> None:
@@ -86,6 +87,7 @@ class Controller(QObject):
         self.ui_state_provider: Callable[[], dict] | None = None  # the window's splitters and tabs
         self.sample_seed_mm: np.ndarray | None = None
         self._parts_shown: list[tuple[str, bool]] = []  # the separation's parts the views show
+        self.fragment_surfaces: dict[int, Any] = {}  # label -> coarse 3D surface of each fragment
         self.lock = case_mod.SessionLock()
         self._autosave_timer = QTimer(self, singleShot=True, interval=AUTOSAVE_DELAY_MS)
         self._autosave_timer.timeout.connect(self.autosave)

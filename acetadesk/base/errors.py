@@ -33,9 +33,17 @@ class ValidationError(AcetaDeskError):
     """A printed model could not be validated against the plan."""
 
 
+class ReductionError(AcetaDeskError):
+    """The mirror template or the virtual reduction cannot be made from this input."""
+
+
 class Cancelled(AcetaDeskError):
     """The user cancelled a long task; nothing was changed."""
 
 
 class CaseError(AcetaDeskError):
     """A saved case could not be written, read or matched to its CT."""
+
+
+class PacsError(AcetaDeskError):
+    """A DICOM network operation failed (node unreachable, AE title refused, retrieve broken off)."""

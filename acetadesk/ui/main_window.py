@@ -1,7 +1,7 @@
 """The main window: workflow steps on the left, slices and 3D in the middle, the step's panel on the right.
 
-Steps: Load, View, Segment, Filter, Print, Print room, Validate, with a "Next" path for the usual
-case. Errors from the core arrive as readable messages (never a traceback; details go to the log
+Steps: Load, View, Segment, Filter, Reduce, Print, Print room, Validate, with a "Next" path for
+the usual case. Errors from the core arrive as readable messages (never a traceback; details go to the log
 file); long work shows in the status bar with its stage and a Cancel button.
 """
 
@@ -31,10 +31,12 @@ from PySide6.QtWidgets import (
 
 from acetadesk import case as case_mod
 from acetadesk.ui.controller import Controller
+from acetadesk.ui.pacs.feature import PacsFeature
 from acetadesk.ui.panels.filter_panel import FilterPanel
 from acetadesk.ui.panels.load_panel import LoadPanel
 from acetadesk.ui.panels.print_panel import PrintPanel
 from acetadesk.ui.panels.printroom_panel import PrintRoomPanel
+from acetadesk.ui.panels.reduce_panel import ReducePanel
 from acetadesk.ui.panels.segment_panel import SegmentPanel
 from acetadesk.ui.panels.validate_panel import ValidatePanel
 from acetadesk.ui.panels.view_panel import ViewPanel
@@ -83,6 +85,8 @@ class MainWindow(QMainWindow):
         self._connect()
         self._enable_steps()  # greyed until what they need exists, from the first paint on
         self._restore_settings()
+        self.pacs = PacsFeature(self)
+        self.pacs.start_listener_if_asked()
         self.go_to("load")
         self.update_title()
 
@@ -138,6 +142,13 @@ class MainWindow(QMainWindow):
             "A synthetic fractured hemipelvis (no real patient), to try every step",
         )
         self._action(
+            "open_pacs",
+            "From PACS...",
+            lambda: self.pacs.open_dialog(),
+            "Ctrl+Shift+P",
+            "Search the hospital's PACS and retrieve a CT series, or open what a scanner sent",
+        )
+        self._action(
             "save", "Save case", self.save, "Ctrl+S", "Save the case (it is also autosaved after every step)"
         )
         self._action("save_as", "Save case as...", self.save_as_dialog, "Ctrl+Shift+S")
@@ -154,6 +165,9 @@ class MainWindow(QMainWindow):
         self._action("threshold", "Apply threshold", lambda: c.edit("threshold"), "Ctrl+T")
         self._action("filter", "Make the shell", lambda: self.panels["filter"].run.click(), "Ctrl+R")
         self._action("estimate", "Estimate", self.printing.estimate, "Ctrl+E")
+        # the Reduce step's panel connects these to its work
+        self._action("reduce", "Reduce the fragments", lambda: None, None, "Register the fragments")
+        self._action("reduced_model", "Make the reduced model...", lambda: None, None, "The printable model")
         self._action("cancel", "Cancel the running task", self.escape, "Esc")
         self._action("next", "Next step", self.next_step, "Ctrl+Right")
         self._action("back", "Previous step", self.previous_step, "Ctrl+Left")
@@ -184,7 +198,7 @@ class MainWindow(QMainWindow):
     def _make_menus(self) -> None:
         a = self.actions_
         m = self.menuBar().addMenu("&File")
-        for key in ("open_folder", "open_file", "open_case", "open_sample"):
+        for key in ("open_folder", "open_pacs", "open_file", "open_case", "open_sample"):
             m.addAction(a[key])
         self.recent_menu = m.addMenu("Recent")
         m.addSeparator()
@@ -267,6 +281,7 @@ class MainWindow(QMainWindow):
             "view": ViewPanel(self.c, self.slices),
             "segment": SegmentPanel(self.c, self.start_3d_scissors),
             "filter": FilterPanel(self.c, self.actions_),
+            "reduce": ReducePanel(self.c, self.view3d, self.actions_),
             "print": PrintPanel(self.printing, self.view3d.show_bed),
             "room": room_info,
             "validate": ValidatePanel(self.c, self.view3d.show_validation),
@@ -495,7 +510,7 @@ class MainWindow(QMainWindow):
             self.c.set_tool("navigate")
         if key == "print" and self.printing.placed_mesh is not None:
             self.panels["print"].refresh_bed()
-        elif previous in ("print", "validate") and key not in ("print", "validate"):
+        elif previous in ("print", "validate", "reduce") and key not in ("print", "validate", "reduce"):
             self.view3d.show_case()
         if key == "room":
             self.room.refresh_jobs()
@@ -754,6 +769,7 @@ class MainWindow(QMainWindow):
         except Exception as exc:  # closing must not fail; the autosave of the last step remains
             log.warning("final save failed: %s", exc)
         self.printing.shutdown()
+        self.pacs.shutdown()
         self.c.shutdown()
         if getattr(self, "_monitor", None) is not None:
             self._monitor.close()

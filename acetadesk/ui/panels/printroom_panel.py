@@ -1,4 +1,4 @@
-"""Step 6, Print room: every job of the record, the running job live, and the printer's controls.
+"""Step 7, Print room: every job of the record, the running job live, and the printer's controls.
 
 It shows the Qt-free `PrintRoom` (``printing.room``: state, job, texts, which controls apply) and
 forwards the buttons to the controller. The same widget is the whole window of `acetadesk monitor`

@@ -162,23 +162,35 @@ def _progress_printer(enabled: bool):
 
 
 def _summary(report: dict) -> str:
+    from acetadesk.surface.coverage_text import coverage_advice, coverage_line
+
     f = report["filter"]
     seg = report["segmented_model"]
     shell = f["shell"]
     checks = f["checks"] or {}
     t = f["timings_s"]
-    return "\n".join(
+    coverage = report.get("coverage") or f.get("coverage")
+    advice = coverage_advice(coverage) if coverage else None
+    verdict = "printable" if checks.get("printable") else "FAILED"
+    if advice and checks.get("printable"):  # closed and manifold, but "printable" alone would mislead
+        verdict = "closed and printable, but it does NOT cover the whole bone (see below)"
+    lines = (
         [
             f"segmented model: {seg['vertices']:,} vertices, {seg['volume_mm3'] / 1000:.1f} cm3",
             f"shell: {shell['vertices']:,} vertices, {shell['volume_mm3'] / 1000:.1f} cm3 "
             f"({100 * shell['volume_mm3'] / max(seg['volume_mm3'], 1e-9):.0f}% of the segmentation), "
             f"T = {f['parameters']['thickness_mm']} mm",
-            f"checks: {'printable' if checks.get('printable') else 'FAILED'} (watertight, manifold, "
+            f"checks: {verdict} (watertight, manifold, "
             f"oriented, {checks.get('self_intersections', '?')} self-intersections)",
+        ]
+        + ([coverage_line(coverage)] if coverage else [])
+        + ([f"missing: {advice}"] if advice else [])
+        + [
             f"filter time: {sum(t.values()):.1f} s (" + ", ".join(f"{k} {v:.1f}" for k, v in t.items()) + ")",
             f"peak memory: {report['peak_memory_mb']:.0f} MB",
         ]
     )
+    return "\n".join(lines)
 
 
 def _source_kind(path: Path) -> str:

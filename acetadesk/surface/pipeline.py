@@ -25,8 +25,10 @@ import pyvista as pv
 
 from acetadesk.base.errors import FilterError
 from acetadesk.base.progress import Task
+from acetadesk.imaging.volume import Volume
 from acetadesk.surface.budget import check_budget
 from acetadesk.surface.checks import ShellChecks, check_shell
+from acetadesk.surface.coverage import Coverage, measure_coverage
 from acetadesk.surface.mesh import mesh_stats
 from acetadesk.surface.projection import ProjectionStats, project_into_cavities
 from acetadesk.surface.prune import PruneStats, prune_and_snap
@@ -108,7 +110,7 @@ class FilterParameters:
         return cls(**{k: v for k, v in data.items() if k in names})
 
 
-STAGES = ("prepare", "envelope", "projection", "shrinkwrap", "prune", "solidify", "checks")
+STAGES = ("prepare", "envelope", "projection", "shrinkwrap", "prune", "solidify", "checks", "coverage")
 # each stage's share of the filter's time (001_RI at 250 HU, bench/bench_filter.py, 2026-12-18)
 STAGE_WEIGHTS = {
     "prepare": 0.07,
@@ -118,6 +120,7 @@ STAGE_WEIGHTS = {
     "prune": 0.18,
     "solidify": 0.23,
     "checks": 0.22,
+    "coverage": 0.08,  # only when the segmentation's voxels are given (`SurfaceFilter.run(bone=...)`)
 }
 
 
@@ -135,6 +138,8 @@ class FilterResult:
     prune: PruneStats = field(default_factory=PruneStats)
     checks: ShellChecks | None = None
     peak_memory_mb: float = 0.0
+    coverage: Coverage | None = None
+    """How much of the segmentation's outer bone surface the shell covers (when its voxels were given)."""
 
     def report(self) -> dict:
         """A JSON-ready summary: parameters, stage timings, mesh statistics, checks."""
@@ -146,6 +151,7 @@ class FilterResult:
             "surface": mesh_stats(self.surface),
             "shell": mesh_stats(self.shell),
             "checks": self.checks.as_dict() if self.checks else None,
+            "coverage": self.coverage.as_dict() if self.coverage else None,
             "peak_memory_mb": round(self.peak_memory_mb, 1),
         }
 
@@ -178,11 +184,18 @@ class SurfaceFilter:
         self.parameters = parameters or FilterParameters()
         self.keep_intermediates = keep_intermediates
 
-    def run(self, segmented: pv.PolyData, task: Task | None = None, strict: bool = True) -> FilterResult:
+    def run(
+        self,
+        segmented: pv.PolyData,
+        task: Task | None = None,
+        strict: bool = True,
+        bone: tuple[np.ndarray, Volume] | None = None,
+    ) -> FilterResult:
         """Filter the closed surface M of a segmentation (LPS mm) into a printable shell.
 
         With `strict`, a shell that fails its checks raises FilterError; otherwise the result
-        carries the failed checks (for debugging).
+        carries the failed checks (for debugging). With `bone` (the segmentation's mask and its
+        grid), the result says how much of the bone's outer surface the shell covers, and where not.
         """
         p = self.parameters
         p.validate()
@@ -288,6 +301,13 @@ class SurfaceFilter:
                 + "; ".join(checks.failures())
                 + "); try a finer resolution, or report this case"
             )
+        coverage = None
+        if bone is not None:
+            report, finish = stage("coverage")
+            report(0.0)
+            coverage = measure_coverage(bone[0], bone[1], shell, segmented, surface)
+            report(1.0)
+            finish()
         return FilterResult(
             shell=shell,
             surface=surface,
@@ -299,6 +319,7 @@ class SurfaceFilter:
             prune=prune_stats,
             checks=checks,
             peak_memory_mb=peak_memory_mb(),
+            coverage=coverage,
         )
 
 

@@ -149,3 +149,127 @@ class RayCaster:
         tfar = np.where(np.isfinite(tfar), tfar, 1e30).astype(np.float32)
         prim, dist = self._scene.intersect(o, d, tfar)
         return dist, prim
+
+
+class SurfaceDistance:
+    """Distances to a fine, even mesh (a shell) from many points, cheap to build (0.1 s for 1.4 M faces
+    where libigl's AABB tree takes 1.9 s): the nearest vertex (a k-d tree), refined where asked to
+    the nearest of the triangles around the `REFINE_NEIGHBOURS` nearest vertices.
+
+    The nearest vertex is never nearer than the surface and at most `reach` (the longest edge over
+    sqrt 3: no point of a triangle is farther from all its corners) farther, so a distance can only
+    be wrong on the near side of a threshold by `reach`; `distance(points, band)` refines those.
+    """
+
+    REFINE_NEIGHBOURS = 8
+
+    def __init__(self, mesh: pv.PolyData) -> None:
+        from scipy.spatial import cKDTree
+
+        self.vertices = np.ascontiguousarray(mesh.points, dtype=np.float64)
+        self.faces = np.ascontiguousarray(faces_of(mesh), dtype=np.int64)
+        # unbalanced, uncompacted: half the build time; queries barely slower for an even mesh
+        self._tree = cKDTree(self.vertices, balanced_tree=False, compact_nodes=False)
+        self.reach = self._longest_edge() / np.sqrt(3.0)
+
+    def _longest_edge(self) -> float:
+        if len(self.faces) == 0:
+            return 0.0
+        longest = np.zeros(len(self.faces), dtype=np.float32)
+        for i, j in ((0, 1), (1, 2), (2, 0)):
+            sq = np.zeros(len(self.faces), dtype=np.float32)
+            for axis in range(3):
+                x = self.vertices[:, axis].astype(np.float32)
+                sq += (x[self.faces[:, i]] - x[self.faces[:, j]]) ** 2
+            np.maximum(longest, sq, out=longest)
+        return float(np.sqrt(longest.max())) * (1 + 1e-5)  # float32 rounding
+
+    def distance(self, points: np.ndarray, band: tuple[float, float] | None = None) -> np.ndarray:
+        """Distance of every point to the mesh: exact where it is in `band` (lo, hi), else to within
+        `reach` (never below the true one); everywhere exact without a band would be the slow path."""
+        pts = np.ascontiguousarray(points, dtype=np.float64)
+        if len(pts) == 0 or len(self.faces) == 0:
+            return np.full(len(pts), np.inf)
+        d, _ = self._tree.query(pts, k=1, workers=-1)
+        d = np.asarray(d, dtype=np.float64)
+        lo, hi = band if band is not None else (-np.inf, np.inf)
+        sel = np.flatnonzero((d > lo) & (d - self.reach <= hi))
+        if sel.size:
+            d[sel] = self._refined(pts[sel])
+        return d
+
+    def _refined(self, pts: np.ndarray) -> np.ndarray:
+        k = min(self.REFINE_NEIGHBOURS, len(self.vertices))
+        _, near = self._tree.query(pts, k=k, workers=-1)
+        near = np.asarray(near).reshape(len(pts), k)
+        # the triangles around those vertices, one (point, triangle) pair each: a vertex-to-face
+        # table of only the faces that touch one of them (a whole table costs 0.3 s on a shell)
+        wanted = np.zeros(len(self.vertices), dtype=bool)
+        wanted[near.ravel()] = True
+        faces = np.flatnonzero(wanted[self.faces].any(axis=1))
+        corners = self.faces[faces].ravel()
+        keep = wanted[corners]
+        corners, around = corners[keep], np.repeat(faces, 3)[keep]
+        order = np.argsort(corners, kind="stable")
+        corners, around = corners[order], around[order]
+        first = np.searchsorted(corners, np.arange(len(self.vertices) + 1))
+        vert = near.ravel()
+        start, count = first[vert], first[vert + 1] - first[vert]
+        owner = np.repeat(np.repeat(np.arange(len(pts), dtype=np.int64), k), count)
+        offset = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+        tri = around[np.repeat(start, count) + offset]
+        key = np.unique(owner * len(self.faces) + tri)
+        owner, tri = key // len(self.faces), key % len(self.faces)
+        v = self.vertices[self.faces[tri]]
+        d = np.sqrt(point_triangle_squared(pts[owner], v[:, 0], v[:, 1], v[:, 2]))
+        out = np.full(len(pts), np.inf)
+        np.minimum.at(out, owner, d)
+        return out
+
+
+def point_triangle_squared(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Squared distance from each point p to the triangle (a, b, c) of its row (Ericson's regions)."""
+
+    def dot(u: np.ndarray, w: np.ndarray) -> np.ndarray:
+        return np.einsum("ij,ij->i", u, w)
+
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = dot(ab, ap), dot(ac, ap)
+    bp, cp = p - b, p - c
+    d3, d4 = dot(ab, bp), dot(ac, bp)
+    d5, d6 = dot(ab, cp), dot(ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = va + vb + vc
+        v = np.where(denom != 0, vb / denom, 0.0)
+        w = np.where(denom != 0, vc / denom, 0.0)
+        q = a + ab * v[:, None] + ac * w[:, None]  # inside the face
+        cases = (
+            ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), "bc"),
+            ((vb <= 0) & (d2 >= 0) & (d6 <= 0), "ac"),
+            ((vc <= 0) & (d1 >= 0) & (d3 <= 0), "ab"),
+            ((d6 >= 0) & (d5 <= d6), "c"),
+            ((d3 >= 0) & (d4 <= d3), "b"),
+            ((d1 <= 0) & (d2 <= 0), "a"),
+        )
+        # applied from the last test of Ericson's order to the first, so that the first that holds wins
+        for m, region in cases:
+            if not m.any():
+                continue
+            if region == "a":
+                q[m] = a[m]
+            elif region == "b":
+                q[m] = b[m]
+            elif region == "c":
+                q[m] = c[m]
+            elif region == "ab":
+                t = d1[m] / (d1[m] - d3[m])
+                q[m] = a[m] + ab[m] * np.nan_to_num(t)[:, None]
+            elif region == "ac":
+                t = d2[m] / (d2[m] - d6[m])
+                q[m] = a[m] + ac[m] * np.nan_to_num(t)[:, None]
+            else:
+                t = (d4[m] - d3[m]) / ((d4[m] - d3[m]) + (d5[m] - d6[m]))
+                q[m] = b[m] + (c[m] - b[m]) * np.nan_to_num(t)[:, None]
+    r = p - q
+    return dot(r, r)

@@ -87,6 +87,39 @@ def read_model_arrays(path: Path) -> dict:
         return {n: make_mesh(d[f"{n}_points"].astype(np.float64), d[f"{n}_faces"]) for n in names}
 
 
+def write_coverage(path: Path, coverage) -> Path:
+    """What the window draws of a shell's coverage: the uncovered voxels' centres (and which lie
+    beyond 4 mm) for the slices, the part of M on them for the 3D view."""
+    from acetadesk.surface.topology import faces_of
+
+    patch = coverage.patch
+    np.savez(
+        path,
+        voxels_mm=np.asarray(coverage.uncovered_mm, dtype=np.float32),
+        far=np.asarray(coverage.uncovered_far, dtype=bool),
+        patch_points=np.asarray(patch.points if patch is not None else np.zeros((0, 3)), dtype=np.float32),
+        patch_faces=(faces_of(patch) if patch is not None and patch.n_points else np.zeros((0, 3))).astype(
+            np.int32
+        ),
+    )
+    return path
+
+
+def read_coverage(path: Path) -> dict:
+    """The window's coverage models from `write_coverage`: 'uncovered' (the part of M, a mesh) and
+    'uncovered_voxels' (points with a 'beyond_4mm' array)."""
+    import pyvista as pv
+
+    from acetadesk.surface.mesh import make_mesh
+
+    with np.load(path, allow_pickle=False) as d:
+        patch = make_mesh(d["patch_points"].astype(np.float64), d["patch_faces"])
+        voxels = pv.PolyData(d["voxels_mm"].astype(np.float64)) if len(d["voxels_mm"]) else pv.PolyData()
+        if voxels.n_points:
+            voxels.point_data["beyond_4mm"] = d["far"].astype(np.uint8)
+    return {"uncovered": patch, "uncovered_voxels": voxels}
+
+
 def display_copy(mesh, max_faces: int = DISPLAY_MAX_FACES):
     """The mesh reduced for display to about `max_faces` triangles (unchanged when smaller).
 
@@ -110,15 +143,16 @@ def display_copy(mesh, max_faces: int = DISPLAY_MAX_FACES):
 
 def run_filter_job(task: Task, mask_file: str, out_dir: str, parameters: dict) -> dict:
     """Extract the segmented model, run the surface filter, write the results; returns their files."""
-    from acetadesk.surface.mesh import extract_surface, with_normals, write_mesh
+    from acetadesk.surface.mesh import with_normals, write_mesh
     from acetadesk.surface.pipeline import FilterParameters, SurfaceFilter
+    from acetadesk.surface.segmented import segmented_model
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     task.report("segmented model", 0.0)
     mask, ref = read_mask(Path(mask_file))
-    segmented = extract_surface(mask, ref)
+    segmented = segmented_model(mask, ref)  # resampled first when the CT is coarse
     write_mesh(segmented, out / "segmentation.stl")
     task.report("segmented model", 1.0)
     params = FilterParameters.from_dict(parameters)
@@ -127,7 +161,7 @@ def run_filter_job(task: Task, mask_file: str, out_dir: str, parameters: dict) -
         from acetadesk.surface.job_memory import check_filter_memory
 
         check_filter_memory(segmented.bounds, params)  # before the filter allocates its grids
-    result = SurfaceFilter(params, keep_intermediates=False).run(segmented, task)
+    result = SurfaceFilter(params, keep_intermediates=False).run(segmented, task, bone=(mask, ref))
     task.report("saving", 0.0)
     with ThreadPoolExecutor(1) as pool:
         # the display copy (fast-simplification, off the GIL) is made while the files are written:
@@ -137,6 +171,8 @@ def run_filter_job(task: Task, mask_file: str, out_dir: str, parameters: dict) -
         write_mesh(result.surface, out / "surface.vtp")
         models = {"segmentation": segmented, "shell": result.shell, "surface": result.surface}
         write_model_arrays(out / "models.npz", models)
+        if result.coverage is not None:
+            write_coverage(out / "coverage.npz", result.coverage)
         write_mesh(with_normals(display.result()), out / "shell_display.vtp")
     report = result.report()
     report["total_s"] = round(time.perf_counter() - t0, 2)
@@ -148,5 +184,6 @@ def run_filter_job(task: Task, mask_file: str, out_dir: str, parameters: dict) -
         "surface": str(out / "surface.vtp"),
         "display": str(out / "shell_display.vtp"),
         "arrays": str(out / "models.npz"),
+        "coverage": str(out / "coverage.npz") if result.coverage is not None else None,
         "report": report,
     }

@@ -22,9 +22,10 @@ from acetadesk.imaging.volume import Volume
 from acetadesk.segmentation import crop, islands
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.segmentation.threshold import BONE_LOWER_HU, threshold_mask
-from acetadesk.surface.mesh import extract_surface, mesh_stats
+from acetadesk.surface.mesh import mesh_stats
 from acetadesk.surface.mesh_files import write_model
 from acetadesk.surface.pipeline import FilterParameters, FilterResult, SurfaceFilter, peak_memory_mb
+from acetadesk.surface.segmented import segmented_model
 
 
 @dataclass
@@ -120,14 +121,14 @@ def run_pipeline(
     labelmap, separation = segment(volume, options, task)
     timings["segmentation"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    segmented = extract_surface(labelmap.mask, volume)
+    segmented = segmented_model(labelmap.mask, volume)  # resampled first when the CT is coarse
     timings["mesh_extraction"] = time.perf_counter() - t0
     if segmented.n_points:
         from acetadesk.surface.job_memory import check_filter_memory
 
         check_filter_memory(segmented.bounds, parameters)
     t0 = time.perf_counter()
-    result = SurfaceFilter(parameters).run(segmented, task)
+    result = SurfaceFilter(parameters).run(segmented, task, bone=(labelmap.mask, volume))
     timings["filter"] = time.perf_counter() - t0
     return PipelineOutcome(labelmap, segmented, result, timings, separation)
 
@@ -164,6 +165,8 @@ def write_outputs(
         "segmented_model": mesh_stats(outcome.segmented),
         "timings_s": {k: round(v, 3) for k, v in outcome.timings_s.items()},
         "filter": outcome.result.report(),
+        # the segmentation's outer bone surface the shell does not cover (also under "filter")
+        "coverage": outcome.result.coverage.as_dict() if outcome.result.coverage else None,
         "outputs": {"shell": str(shell_path), "segmented": str(segmented_path) if segmented_path else None},
         "peak_memory_mb": round(peak_memory_mb(), 1),
     }

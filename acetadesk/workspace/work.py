@@ -76,7 +76,13 @@ def make_shell(
     from acetadesk.base.processes import run_in_process
     from acetadesk.base.progress import staged
     from acetadesk.surface.mesh import read_mesh
-    from acetadesk.tasks.filter_task import JOB_STAGE_WEIGHTS, read_model_arrays, run_filter_job, write_mask
+    from acetadesk.tasks.filter_task import (
+        JOB_STAGE_WEIGHTS,
+        read_coverage,
+        read_model_arrays,
+        run_filter_job,
+        write_mask,
+    )
 
     out = Path(tempfile.mkdtemp(prefix="filter-", dir=work))
     task = staged(task, JOB_STAGE_WEIGHTS)  # one bar over the whole job, never going back
@@ -91,6 +97,8 @@ def make_shell(
     )
     task.report("loading the shell", 0.0)
     models = {**read_model_arrays(Path(res["arrays"])), "display": read_mesh(res["display"])}
+    if res.get("coverage"):  # the uncovered voxels and the part of M on them: drawn, not saved
+        models.update(read_coverage(Path(res["coverage"])))
     files = {k: Path(res[k]) for k in MODEL_NAMES}
     task.report("loading the shell", 0.6)
     sections = sections_for(models["shell"], volume)

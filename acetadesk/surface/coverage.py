@@ -1,0 +1,378 @@
+"""Coverage: how much of the bone's outer surface the shell covers, and where it does not.
+
+A shell can be closed, manifold and printable and still miss part of the bone (a thin iliac wing on
+a coarse CT): the checks cannot see that, this measure does. Its definition (issue 19):
+- **outer bone voxels**: voxels of the segmentation next to the outside (6-neighbours), where the
+  outside is the background left after a morphological closing of the segmentation with a ball of
+  `CLOSING_MM` (3 mm) radius, less the cavities it then encloses. Marrow, pores and the inside of
+  narrow fracture gaps are therefore not "outer".
+- **uncovered**: an outer voxel whose centre lies farther than `UNCOVERED_MM` (2 mm) from the shell
+  (the closest point of its triangles); also counted beyond `FAR_MM` (4 mm).
+- **area**: each outer voxel's faces towards the outside, times 2/3 (a surface of random
+  orientation has 3/2 times its area in voxel faces): an estimate in mm2, not a measurement.
+
+Each uncovered voxel is also told apart by which side of the shell's outer surface it lies on:
+**inside** (below it: marrow walls reached through an opening in the cortex wider than the closing,
+which a shell of the outer surface cannot cover) or **outside** (beyond it: bone the shell left out,
+such as a thin wing on a coarse CT, or a piece apart from the rest).
+
+The closing is two Euclidean distance transforms of the segmentation's bounding box (the `edt`
+package: several times faster than scipy's, which is the fallback); the shell's distances are exact
+where they decide (`queries.SurfaceDistance`). Wording for people is in `coverage_text.py`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pyvista as pv
+from scipy import ndimage
+
+from acetadesk.imaging.volume import Volume
+from acetadesk.surface.segmented import PAPER_VOXEL_MM
+
+CLOSING_MM = 3.0
+"""Radius of the ball that closes the segmentation before its outside is taken."""
+UNCOVERED_MM = 2.0
+"""An outer voxel farther than this from the shell is uncovered."""
+FAR_MM = 4.0
+"""The second, coarser distance the report counts."""
+POOR_SHARE = 0.05
+"""Above this share of the outer surface uncovered (beyond 2 mm), the shell is not called printable
+without saying what is missing."""
+MIN_REGION_MM2 = 50.0
+"""Uncovered regions smaller than this (0.5 cm2) are counted, not listed."""
+MAX_REGIONS = 8
+"""The report lists at most this many regions, largest first."""
+AREA_FACTOR = 2.0 / 3.0
+"""True area per voxel-face area, averaged over orientations (E|n_x| + E|n_y| + E|n_z| = 3/2)."""
+
+
+@dataclass
+class UncoveredRegion:
+    """One connected piece of uncovered outer surface."""
+
+    centroid_mm: tuple[float, float, float]
+    area_mm2: float
+    far_area_mm2: float
+    max_distance_mm: float
+    where: str
+    inside_share: float = 0.0
+    """Share of its voxels below the shell's outer surface (inside the bone, behind an opening)."""
+
+    def as_dict(self) -> dict:
+        """Plain dict for reports."""
+        return {
+            "centroid_mm": [round(v, 1) for v in self.centroid_mm],
+            "area_mm2": round(self.area_mm2, 1),
+            "far_area_mm2": round(self.far_area_mm2, 1),
+            "max_distance_mm": round(self.max_distance_mm, 1),
+            "where": self.where,
+            "side": "inside" if self.inside_share > 0.5 else "outside",
+        }
+
+
+@dataclass
+class Coverage:
+    """The shell's coverage of the segmentation's outer bone surface."""
+
+    outer_voxels: int
+    uncovered_voxels: int
+    far_voxels: int
+    outer_area_mm2: float
+    uncovered_area_mm2: float
+    far_area_mm2: float
+    ct_voxel_mm: tuple[float, float, float]
+    inside_voxels: int = 0
+    """Uncovered voxels below the shell's outer surface (inside the bone, behind an opening)."""
+    inside_area_mm2: float = 0.0
+    regions: list[UncoveredRegion] = field(default_factory=list)
+    seconds: float = 0.0
+    uncovered_index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64), repr=False)
+    """Flat indices (C order, [k, j, i]) of the uncovered voxels on the CT grid: what the slices draw."""
+    far_index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64), repr=False)
+    """The same for the voxels beyond `FAR_MM`."""
+    uncovered_mm: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
+    """Centres (LPS mm) of the uncovered voxels, in the order of `uncovered_index`."""
+    uncovered_far: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool), repr=False)
+    """Which of them lie beyond `FAR_MM`."""
+    patch: pv.PolyData | None = field(default=None, repr=False)
+    """The part of the segmented model M on uncovered voxels (when M was given)."""
+
+    @property
+    def uncovered_share(self) -> float:
+        """Share (0..1) of the outer bone voxels farther than 2 mm from the shell."""
+        return self.uncovered_voxels / self.outer_voxels if self.outer_voxels else 0.0
+
+    @property
+    def far_share(self) -> float:
+        """Share (0..1) of the outer bone voxels farther than 4 mm from the shell."""
+        return self.far_voxels / self.outer_voxels if self.outer_voxels else 0.0
+
+    @property
+    def inside_share(self) -> float:
+        """Share (0..1) of the outer bone voxels uncovered inside the bone, behind an opening."""
+        return self.inside_voxels / self.outer_voxels if self.outer_voxels else 0.0
+
+    @property
+    def poor(self) -> bool:
+        """True when so much is uncovered that "printable" alone would mislead."""
+        return self.uncovered_share > POOR_SHARE
+
+    @property
+    def coarse_ct(self) -> bool:
+        """True when the CT's voxels are coarser than the paper asks for."""
+        return max(self.ct_voxel_mm) > PAPER_VOXEL_MM + 1e-6
+
+    def as_dict(self) -> dict:
+        """The report's `coverage` entry (`uncovered_share` is the share beyond 2 mm)."""
+        return {
+            "uncovered_share": round(self.uncovered_share, 4),
+            "uncovered_area_mm2": round(self.uncovered_area_mm2, 1),
+            "uncovered_share_beyond_4mm": round(self.far_share, 4),
+            "uncovered_area_beyond_4mm_mm2": round(self.far_area_mm2, 1),
+            "outer_area_mm2": round(self.outer_area_mm2, 1),
+            "outer_voxels": self.outer_voxels,
+            "uncovered_voxels": self.uncovered_voxels,
+            "uncovered_voxels_beyond_4mm": self.far_voxels,
+            "uncovered_inside_share": round(self.inside_share, 4),
+            "uncovered_inside_area_mm2": round(self.inside_area_mm2, 1),
+            "definition": (
+                f"outer bone voxels: segmentation next to the outside after a {CLOSING_MM:g} mm closing; "
+                f"uncovered: farther than {UNCOVERED_MM:g} mm from the shell"
+            ),
+            "ct_voxel_mm": [round(v, 3) for v in self.ct_voxel_mm],
+            "regions": [r.as_dict() for r in self.regions],
+            "poor": self.poor,
+            "seconds": round(self.seconds, 3),
+        }
+
+
+NEIGHBOURS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
+"""The six face neighbours, [k, j, i]."""
+
+
+def _exposed_area(idx: np.ndarray, outside: np.ndarray, spacing_kji: np.ndarray) -> np.ndarray:
+    """Area (mm2 of voxel faces) of each voxel `idx` ([k, j, i] rows) facing `outside`."""
+    face = np.array(
+        [spacing_kji[1] * spacing_kji[2], spacing_kji[0] * spacing_kji[2], spacing_kji[0] * spacing_kji[1]]
+    )
+    area = np.zeros(len(idx))
+    for step in NEIGHBOURS:
+        n = idx + step
+        area += outside[n[:, 0], n[:, 1], n[:, 2]] * face[int(np.flatnonzero(step)[0])]
+    return area
+
+
+def bone_box(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(first, last + 1) [k, j, i] of the mask's voxels, from its projections (no argwhere of a CT)."""
+    lo, hi = [], []
+    for axis in range(3):
+        other = tuple(a for a in range(3) if a != axis)
+        used = np.flatnonzero(mask.any(axis=other))
+        lo.append(int(used[0]))
+        hi.append(int(used[-1]) + 1)
+    return np.array(lo), np.array(hi)
+
+
+def outer_voxels(
+    mask: np.ndarray, spacing_kji: np.ndarray, closing_mm: float = CLOSING_MM
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(outer bone voxels, outside) on a crop of `mask`, and the crop's first voxel [k, j, i] in `mask`.
+
+    The crop is the segmentation's bounding box with a margin wider than the closing, so that its
+    border is outside (the crop may reach past the CT's edge: beyond it is outside too). The closing
+    is two distance transforms: the balls of `closing_mm` that fit in the background are centred
+    where the distance to bone exceeds it, and the background they sweep is what is left after the
+    closing.
+    """
+    first, last = bone_box(mask)
+    pad = np.ceil(closing_mm / spacing_kji).astype(int) + 2
+    lo, hi = first - pad, last + pad
+    sub = np.zeros(tuple(hi - lo), dtype=bool)
+    src_lo, src_hi = np.maximum(lo, 0), np.minimum(hi, mask.shape)
+    dst = tuple(slice(int(a - b), int(c - b)) for a, b, c in zip(src_lo, lo, src_hi, strict=True))
+    sub[dst] = mask[tuple(slice(int(a), int(c)) for a, c in zip(src_lo, src_hi, strict=True))]
+    tol = 1e-4 * closing_mm  # a voxel exactly `closing_mm` away belongs to the ball
+    away = distance_mm(~sub, spacing_kji) > closing_mm + tol
+    opened = distance_mm(~away, spacing_kji) <= closing_mm + tol
+    del away
+    outside = _border_component(opened)
+    del opened
+    outer = sub & ndimage.binary_dilation(outside)  # bone with a face neighbour outside
+    return outer, outside, lo
+
+
+def distance_mm(inside: np.ndarray, spacing_kji: np.ndarray) -> np.ndarray:
+    """Euclidean distance (mm, float32) of every True voxel's centre to the nearest False one's (0 on
+    False); no False voxel beyond the array's border is assumed."""
+    try:
+        import edt
+
+        return edt.edt(
+            np.ascontiguousarray(inside, dtype=np.uint8),
+            anisotropy=tuple(float(s) for s in spacing_kji),
+            black_border=False,
+            parallel=0,
+        )
+    except ImportError:  # pragma: no cover - edt is a dependency; scipy gives the same field
+        from scipy import ndimage
+
+        return ndimage.distance_transform_edt(inside, sampling=spacing_kji)
+
+
+def _border_component(free: np.ndarray) -> np.ndarray:
+    """The 6-connected piece of `free` that holds the corner voxel (the crop's border is in it)."""
+    from acetadesk.surface.remesh import label_pieces
+
+    labels, _ = label_pieces(free)
+    return labels == labels[0, 0, 0]
+
+
+def measure_coverage(
+    mask: np.ndarray,
+    reference: Volume,
+    shell: pv.PolyData,
+    segmented: pv.PolyData | None = None,
+    outer_surface: pv.PolyData | None = None,
+    closing_mm: float = CLOSING_MM,
+) -> Coverage:
+    """How much of the outer bone surface of `mask` (on `reference`'s grid) lies near the shell.
+
+    With the segmented model M (`segmented`), the result also holds the part of M that lies on
+    uncovered voxels (`patch`), for the 3D view; with the shell's open outer surface (the filter's
+    `surface`, outward), which uncovered voxels lie below it (inside the bone) and which beyond.
+    """
+    from acetadesk.surface.queries import SurfaceDistance
+
+    start = time.perf_counter()
+    spacing_kji = np.asarray(reference.spacing, dtype=float)[::-1]
+    voxel = tuple(float(s) for s in reference.spacing)
+    if not np.any(mask):
+        return Coverage(0, 0, 0, 0.0, 0.0, 0.0, voxel)  # type: ignore[arg-type]
+    outer, outside, lo = outer_voxels(np.asarray(mask, dtype=bool), spacing_kji, closing_mm)
+    idx = np.argwhere(outer)  # [k, j, i] in the crop (never on its border: that is outside)
+    area = _exposed_area(idx, outside, spacing_kji) * AREA_FACTOR
+    del outside
+    full = idx + lo
+    points = reference.index_to_physical(full[:, ::-1].astype(float))
+    # exact where it decides: between 2 mm and 4 mm (and the nearest-vertex answer is never short)
+    dist = SurfaceDistance(shell).distance(points, (UNCOVERED_MM, FAR_MM))
+    unc = dist > UNCOVERED_MM
+    far = dist > FAR_MM
+    flat = np.ravel_multi_index(tuple(full.T), mask.shape)
+    inside = None
+    if outer_surface is not None and outer_surface.n_points:
+        inside = np.zeros(len(points), dtype=bool)
+        inside[unc] = below_surface(outer_surface, points[unc])
+    regions = _regions(outer.shape, idx, unc, far, area, dist, points, inside)
+    cov = Coverage(
+        outer_voxels=len(idx),
+        uncovered_voxels=int(unc.sum()),
+        far_voxels=int(far.sum()),
+        outer_area_mm2=float(area.sum()),
+        uncovered_area_mm2=float(area[unc].sum()),
+        far_area_mm2=float(area[far].sum()),
+        ct_voxel_mm=voxel,  # type: ignore[arg-type]
+        regions=regions,
+        uncovered_index=flat[unc],
+        far_index=flat[far],
+        uncovered_mm=points[unc],
+        uncovered_far=far[unc],
+        inside_voxels=int(inside.sum()) if inside is not None else 0,
+        inside_area_mm2=float(area[inside].sum()) if inside is not None else 0.0,
+    )
+    if segmented is not None:
+        cov.patch = uncovered_patch(segmented, full[unc], reference)
+    cov.seconds = time.perf_counter() - start
+    return cov
+
+
+def below_surface(surface: pv.PolyData, points: np.ndarray) -> np.ndarray:
+    """True for the points below an open, outward surface: behind the tangent plane of its nearest vertex."""
+    from scipy.spatial import cKDTree
+
+    from acetadesk.surface.remesh import vertex_normals
+
+    if len(points) == 0:
+        return np.zeros(0, dtype=bool)
+    vertices = np.asarray(surface.points, dtype=float)
+    _, nearest = cKDTree(vertices, balanced_tree=False, compact_nodes=False).query(points, workers=-1)
+    normals = vertex_normals(surface)[nearest]
+    return np.einsum("ij,ij->i", points - vertices[nearest], normals) < 0
+
+
+def uncovered_patch(segmented: pv.PolyData, voxels_kji: np.ndarray, reference: Volume) -> pv.PolyData:
+    """The faces of M whose corners all lie in, or next to, an uncovered voxel (the 3D view's warning)."""
+    from acetadesk.surface.mesh import make_mesh
+    from acetadesk.surface.topology import compact, faces_of
+
+    faces = faces_of(segmented)
+    if len(voxels_kji) == 0 or len(faces) == 0:
+        return make_mesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64))
+    shape = np.asarray(reference.array.shape)
+    steps = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    near = (voxels_kji[:, None, :] + steps[None]).reshape(-1, 3)
+    near = near[np.all((near >= 0) & (near < shape), axis=1)]
+    flagged = np.unique(np.ravel_multi_index(tuple(near.T), tuple(shape)))
+    ijk = np.rint(reference.physical_to_index(np.asarray(segmented.points, dtype=float))).astype(np.int64)
+    kji = np.clip(ijk[:, ::-1], 0, shape - 1)
+    at = np.ravel_multi_index(tuple(kji.T), tuple(shape))
+    pos = np.clip(np.searchsorted(flagged, at), 0, len(flagged) - 1)
+    on = flagged[pos] == at
+    keep = on[faces].all(axis=1)
+    if not keep.any():
+        return make_mesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64))
+    return make_mesh(*compact(np.asarray(segmented.points, dtype=float), faces[keep]))
+
+
+def _regions(
+    shape: tuple[int, ...],
+    idx: np.ndarray,
+    unc: np.ndarray,
+    far: np.ndarray,
+    area: np.ndarray,
+    dist: np.ndarray,
+    points: np.ndarray,
+    inside: np.ndarray | None,
+) -> list[UncoveredRegion]:
+    """The uncovered voxels' 26-connected pieces over `MIN_REGION_MM2`, largest first (`inside`:
+    which uncovered voxels lie below the outer surface)."""
+    if not unc.any():
+        return []
+    import cc3d
+
+    from acetadesk.surface.coverage_text import where_words
+
+    grid = np.zeros(shape, dtype=bool)
+    u = idx[unc]
+    grid[u[:, 0], u[:, 1], u[:, 2]] = True
+    labels = cc3d.connected_components(grid, connectivity=26)
+    lab = labels[u[:, 0], u[:, 1], u[:, 2]].astype(np.int64)
+    del labels, grid
+    n = int(lab.max()) + 1
+    a = area[unc]
+    sizes = np.bincount(lab, weights=a, minlength=n)
+    far_sizes = np.bincount(lab, weights=a * far[unc], minlength=n)
+    order = [int(i) for i in np.argsort(-sizes) if i > 0 and sizes[i] >= MIN_REGION_MM2][:MAX_REGIONS]
+    p = points[unc]
+    d = dist[unc]
+    below = inside[unc] if inside is not None else np.zeros(len(p), dtype=bool)
+    bounds = np.stack([points.min(axis=0), points.max(axis=0)], axis=1)
+    out = []
+    for i in order:
+        sel = lab == i
+        c = (p[sel] * a[sel, None]).sum(axis=0) / max(float(a[sel].sum()), 1e-12)
+        out.append(
+            UncoveredRegion(
+                centroid_mm=(float(c[0]), float(c[1]), float(c[2])),
+                area_mm2=float(sizes[i]),
+                far_area_mm2=float(far_sizes[i]),
+                max_distance_mm=float(np.min([d[sel].max(), 1e9])),
+                where=where_words(c, bounds),
+                inside_share=float(below[sel].mean()),
+            )
+        )
+    return out

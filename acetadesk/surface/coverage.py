@@ -31,7 +31,7 @@ import pyvista as pv
 from scipy import ndimage
 
 from acetadesk.imaging.volume import Volume
-from acetadesk.surface.segmented import PAPER_VOXEL_MM
+from acetadesk.surface.segmented import PAPER_VOXEL_MM, distance_mm
 
 CLOSING_MM = 3.0
 """Radius of the ball that closes the segmentation before its outside is taken."""
@@ -203,24 +203,6 @@ def outer_voxels(
     del opened
     outer = sub & ndimage.binary_dilation(outside)  # bone with a face neighbour outside
     return outer, outside, lo
-
-
-def distance_mm(inside: np.ndarray, spacing_kji: np.ndarray) -> np.ndarray:
-    """Euclidean distance (mm, float32) of every True voxel's centre to the nearest False one's (0 on
-    False); no False voxel beyond the array's border is assumed."""
-    try:
-        import edt
-
-        return edt.edt(
-            np.ascontiguousarray(inside, dtype=np.uint8),
-            anisotropy=tuple(float(s) for s in spacing_kji),
-            black_border=False,
-            parallel=0,
-        )
-    except ImportError:  # pragma: no cover - edt is a dependency; scipy gives the same field
-        from scipy import ndimage
-
-        return ndimage.distance_transform_edt(inside, sampling=spacing_kji)
 
 
 def _border_component(free: np.ndarray) -> np.ndarray:

@@ -42,10 +42,26 @@ def is_coarse(spacing_xyz: tuple[float, ...]) -> bool:
     return max(fine_factors(spacing_xyz)) > 1
 
 
+def distance_mm(inside: np.ndarray, spacing_kji: np.ndarray) -> np.ndarray:
+    """Euclidean distance (mm, float32) of every True voxel's centre to the nearest False one's (0 on
+    False); no False voxel beyond the array's border is assumed."""
+    try:
+        import edt
+
+        return edt.edt(
+            np.ascontiguousarray(inside, dtype=np.uint8),
+            anisotropy=tuple(float(s) for s in spacing_kji),
+            black_border=False,
+            parallel=0,
+        )
+    except ImportError:  # pragma: no cover - edt is a dependency; scipy gives the same field
+        from scipy import ndimage
+
+        return ndimage.distance_transform_edt(inside, sampling=spacing_kji)
+
+
 def _signed_distance(mask: np.ndarray, spacing_kji: np.ndarray) -> np.ndarray:
     """Distance (mm) to the other side, positive in the bone, negative outside (float32)."""
-    from acetadesk.surface.coverage import distance_mm
-
     inside = distance_mm(mask, spacing_kji)
     inside -= distance_mm(~mask, spacing_kji)
     return inside.astype(np.float32, copy=False)

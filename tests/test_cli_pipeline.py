@@ -354,14 +354,75 @@ def test_report_and_segmented_outputs_are_replaced_whole(small_ct, tmp_path, cac
 def test_a_job_that_cannot_fit_in_memory_is_refused_before_the_filter(
     small_ct, tmp_path, capsys, monkeypatch
 ):
-    import acetadesk.surface.job_memory as job_memory
-    from acetadesk.surface.pipeline import SurfaceFilter
+    import acetadesk.surface.budget as budget
+    import acetadesk.surface.pipeline as pipeline
 
-    monkeypatch.setattr(job_memory, "budget_bytes", lambda: 50 * 2**20)  # a machine with 50 MiB free
-    monkeypatch.setattr(SurfaceFilter, "run", lambda *a, **k: pytest.fail("the filter started"))
+    monkeypatch.setattr(budget, "budget_bytes", lambda: 50 * 2**20)  # a machine with 50 MiB free
+    # the first thing the filter's first stage does
+    monkeypatch.setattr(pipeline, "ClosestPoints", lambda *a, **k: pytest.fail("the filter started"))
     assert main(["filter", str(small_ct[0]), "--out", str(tmp_path / "s.stl"), "-q"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "memory" in err and "crop" in err
+
+
+def _cost_of_small_ct(small_ct, **params):
+    """The budget's estimate for the small CT's segmented model, with these filter parameters."""
+    from acetadesk.imaging.files import read_volume_file
+    from acetadesk.surface.budget import filter_cost
+    from acetadesk.surface.pipeline import FilterParameters
+    from acetadesk.surface.segmented import segmented_model
+    from acetadesk.surface.topology import faces_of
+    from acetadesk.tasks.headless import SegmentationOptions, segment
+
+    volume = read_volume_file(small_ct[0])
+    labelmap, _ = segment(volume, SegmentationOptions(lower_hu=250.0))
+    m = segmented_model(labelmap.mask, volume)
+    return filter_cost(np.asarray(m.bounds), len(faces_of(m)), FilterParameters(**params), float(m.area))
+
+
+@pytest.mark.slow
+def test_following_a_memory_refusals_advice_makes_the_job_run(small_ct, tmp_path, capsys, monkeypatch):
+    """Issue 19: the advice must work: do what it says and the filter runs."""
+    import acetadesk.surface.budget as budget
+
+    full = _cost_of_small_ct(small_ct).memory_bytes
+    coarse = _cost_of_small_ct(small_ct, resolution_mm=0.6, shell_voxel_mm=0.6).memory_bytes
+    assert coarse < full
+    monkeypatch.setattr(budget, "budget_bytes", lambda: int((full + coarse) / 2))
+    out = tmp_path / "s.stl"
+    assert main(["filter", str(small_ct[0]), "--out", str(out), "-q"]) == 2
+    err = capsys.readouterr().err
+    advised = re.search(r"--resolution and --shell-voxel ([\d.]+)", err)
+    assert advised, err
+    value = advised.group(1)
+    assert (
+        main(
+            [
+                "filter",
+                str(small_ct[0]),
+                "--out",
+                str(out),
+                "-q",
+                "--resolution",
+                value,
+                "--shell-voxel",
+                value,
+            ]
+        )
+        == 0
+    )
+    assert read_mesh(out).n_points > 0
+
+
+@pytest.mark.slow
+def test_following_a_time_refusals_advice_makes_the_job_run(small_ct, tmp_path, capsys):
+    out = tmp_path / "s.stl"
+    assert main(["filter", str(small_ct[0]), "--out", str(out), "-q", "--max-minutes", "0.001"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "estimate" in err, err
+    minutes = re.search(r"--max-minutes ([\d.]+)", err).group(1)
+    assert main(["filter", str(small_ct[0]), "--out", str(out), "-q", "--max-minutes", minutes]) == 0
+    assert read_mesh(out).n_points > 0
 
 
 def test_a_label_not_in_the_mask_names_the_labels_present(small_ct, tmp_path, capsys):

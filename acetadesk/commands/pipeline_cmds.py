@@ -11,7 +11,7 @@ from pathlib import Path
 
 from acetadesk.base.errors import AcetaDeskError, FilterError, LoadError, MeshError
 from acetadesk.base.progress import Task
-from acetadesk.commands.checks import finite, not_negative, shown
+from acetadesk.commands.checks import finite, not_negative, positive, shown
 from acetadesk.surface.mesh import MESH_SUFFIXES
 from acetadesk.surface.pipeline import FilterParameters
 from acetadesk.tasks.headless import SegmentationOptions, run_pipeline, write_outputs
@@ -27,6 +27,7 @@ PARAMETER_OPTIONS = {
     "gap": "gap_mm",
     "thickness": "thickness_mm",
     "resolution": "resolution_mm",
+    "shell_voxel": "shell_voxel_mm",
     "min_opening": "min_opening_mm",
 }
 
@@ -34,6 +35,7 @@ PARAMETER_OPTIONS = {
 FIELD_OPTIONS = {name: "--" + opt.replace("_", "-") for opt, name in PARAMETER_OPTIONS.items()}
 FIELD_OPTIONS["iterations_before"] = "the first number of --iterations"
 FIELD_OPTIONS["iterations_after"] = "the second number of --iterations"
+FIELD_OPTIONS["max_minutes"] = "--max-minutes"
 
 # the core's checks between two parameters -> the options they concern
 PAIR_CHECK_OPTIONS = (
@@ -81,6 +83,12 @@ def _add_filter_options(p: argparse.ArgumentParser) -> None:
         help=f"final remesh voxel size, mm ({d.resolution_mm}); sets which gaps stay open",
     )
     g.add_argument(
+        "--shell-voxel",
+        type=float,
+        help="voxel of the distance field that gives the shell its thickness, mm "
+        f"({d.shell_voxel_mm}); with --resolution it sets most of the filter's memory",
+    )
+    g.add_argument(
         "--min-opening",
         type=float,
         metavar="MM",
@@ -97,7 +105,7 @@ def cli_message(message: str, params: FilterParameters) -> str:
     for words, options in PAIR_CHECK_OPTIONS:
         if words in message:
             return f"{message} ({options})"
-    return re.sub(r"\b\w+_mm\b", lambda w: FIELD_OPTIONS.get(w.group(0), w.group(0)), message)
+    return re.sub(r"\b(\w+_mm|max_minutes)\b", lambda w: FIELD_OPTIONS.get(w.group(0), w.group(0)), message)
 
 
 def parameters_from_args(args: argparse.Namespace) -> FilterParameters:
@@ -140,6 +148,7 @@ def _check_segmentation_options(args: argparse.Namespace) -> None:
             f"--upper must be above --lower (got --lower {shown(args.lower)} --upper {shown(args.upper)})"
         )
     not_negative("--min-island", args.min_island)
+    positive("--max-minutes", getattr(args, "max_minutes", None))
     source = Path(args.input)
     if args.series is not None and source.exists() and not source.is_dir():
         raise LoadError(
@@ -273,7 +282,11 @@ def cmd_filter(args: argparse.Namespace) -> int:
         side=args.side,
     )
     task = Task(_progress_printer(not args.quiet))
-    outcome = run_pipeline(volume, options, params, task)
+    max_seconds = 60.0 * args.max_minutes if args.max_minutes is not None else None
+    try:
+        outcome = run_pipeline(volume, options, params, task, max_seconds)
+    except FilterError as exc:  # the budget's advice names fields: say the options instead
+        raise FilterError(cli_message(str(exc), params)) from exc
     out = Path(args.out)
     report = write_outputs(
         outcome,
@@ -348,6 +361,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--intermediates",
         metavar="DIR",
         help="also write the intermediate surfaces (envelope, projected, wrapped, pruned)",
+    )
+    p.add_argument(
+        "--max-minutes",
+        type=float,
+        metavar="MIN",
+        help="refuse, before the filter starts, a run estimated to take longer (default: any length; "
+        "a run that cannot fit the memory free now is always refused, with what would fit)",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     _add_filter_options(p)

@@ -1,26 +1,28 @@
-"""What a filter run will cost, known before it starts: refuse work that cannot finish in time.
+"""What a filter run will cost, known before it starts: refuse only what cannot fit, estimate the rest.
 
-The filter's work grows with the voxel grids its remeshes and the solidify lay over the surface
-(each the bounding box of the model at one resolution) and with the size of the segmented mesh.
-Both are known before the first stage, so a model that would take more than `MAX_FILTER_S` (or more
-memory than `MAX_FILTER_MB`) is refused with its size and what to crop, instead of running for an
-hour. The rates are fitted to 001_RI's stage times on a quiet 2-core machine (about 10 s for its
-34 M-voxel final grid, 2026-12-18; 19 s before that day's speed-ups; bench/bench_filter.py), so the
-estimate is of wall time there.
+The filter's work grows with the voxel grids its remeshes and the solidify lay over the surface (each
+the bounding box of the model at one resolution), with the size of the segmented mesh and, for its
+memory, with the shell it makes (faces per area at the shell voxel). All are known before the
+first stage.
+- **Memory** is compared with what this machine has free now (`base.memory_budget.budget_bytes`):
+  a run that cannot fit is refused, with a change that does fit, computed by the same estimate (a
+  coarser shell: the final remesh and the shell voxel together), or cropping when none does.
+- **Time** is an estimate, shown for the user to accept (the window asks before a long run; the
+  CLI's `--max-minutes` refuses beyond it, saying what would fit). The rates are fitted to 001_RI's
+  stage times on a quiet 2-core machine (about 10 s for its 34 M-voxel final grid, 2026-12-18;
+  bench/bench_filter.py), so the estimate is of wall time there.
+Issue 19: a fixed 2 GB ceiling refused a 3.1 GB job on a 24 GB machine, and its advice ("raise the
+resolution") could not help, since the shell voxel, which sets most of the memory, stayed 0.5 mm.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from acetadesk.base.errors import FilterError
-
-MAX_FILTER_S = 120.0
-"""Longest filter the program starts on a 2-core machine (the issue's bound: two minutes)."""
-MAX_FILTER_MB = 2048.0
-"""Most memory the filter's grids may take."""
+from acetadesk.base.memory_budget import budget_bytes, gib
 
 S_PER_COARSE_VOXEL = 0.085e-6
 """One remesh voxel at the envelope or working resolution (scan conversion, blur, contour, wrap)."""
@@ -40,6 +42,10 @@ SHELL_FACES_PER_AREA = 3.1
 BYTES_PER_SHELL_FACE = 800.0
 """Peak bytes per shell face while it is made and checked (mesh, edges, ray scene): 001_RI's checks
 took 1.1 GB for 1.36 M faces; a pelvis with both femurs (1.15 M faces in) peaked at 3.5 GB."""
+BASELINE_BYTES = 300 * 2**20
+"""The libraries, the segmented mesh and its search trees beside the grids."""
+COARSER_STEPS_MM = (0.6, 0.7, 0.8, 1.0)
+"""Shell voxels (and final remesh) tried, in turn, for a run that does not fit; at most G each."""
 
 
 @dataclass
@@ -52,21 +58,22 @@ class FilterCost:
     fine_voxels: int
     input_faces: int
 
-    def refusal(self) -> str | None:
-        """Why the run is refused (one sentence with what to do), or None when it may start."""
-        size = " x ".join(f"{v:.0f}" for v in self.size_mm)
-        if self.seconds <= MAX_FILTER_S and self.memory_mb <= MAX_FILTER_MB:
-            return None
-        what = (
-            f"about {self.seconds / 60:.0f} minutes"
-            if self.seconds > MAX_FILTER_S
-            else f"about {self.memory_mb / 1024:.1f} GB of memory"
-        )
-        return (
-            f"the segmentation spans {size} mm and would take {what} to filter: crop it to the "
-            "hemipelvis you want to print (crop box or scissors, then keep the island), or raise "
-            "the resolution"
-        )
+    @property
+    def memory_bytes(self) -> float:
+        """The estimated peak memory in bytes."""
+        return self.memory_mb * 2**20
+
+    def describe(self) -> str:
+        """'about 4 min and 2.1 GiB of memory' (the estimate the user is asked to accept)."""
+        return f"about {describe_seconds(self.seconds)} and {gib(self.memory_bytes)} of memory"
+
+
+def describe_seconds(seconds: float) -> str:
+    """'40 s', '4 min', '1 h 20 min'."""
+    if seconds < 90:
+        return f"{max(1, round(seconds))} s"
+    minutes = round(seconds / 60)
+    return f"{minutes} min" if minutes < 60 else f"{minutes // 60} h {minutes % 60:02d} min"
 
 
 def _voxels(size_mm: np.ndarray, spacing_mm: float, margin_mm: float = 0.0) -> float:
@@ -80,20 +87,20 @@ def filter_cost(bounds: np.ndarray, n_faces: int, parameters, area_mm2: float | 
     envelope = (p.iterations_before - 1) * _voxels(size, p.envelope_resolution_mm, p.offset_mm)
     working = p.iterations_after * _voxels(size, p.working_resolution_mm)
     fine = _voxels(size, p.resolution_mm)
-    shell = _voxels(size, min(p.shell_voxel_mm, p.resolution_mm), p.thickness_mm + 2.0)
+    h_shell = min(p.shell_voxel_mm, p.resolution_mm)
+    shell = _voxels(size, h_shell, p.thickness_mm + 2.0)
     seconds = (
         S_PER_COARSE_VOXEL * (envelope + working)
         + S_PER_FINE_VOXEL * 0.5 * (fine + shell)
         + S_PER_INPUT_FACE * n_faces
     )
     grids = max(BYTES_PER_FINE_VOXEL * fine, BYTES_PER_SHELL_VOXEL * shell)
-    h_shell = min(p.shell_voxel_mm, p.resolution_mm)
     shell_faces = (
         SHELL_FACES_PER_INPUT_FACE * n_faces
         if area_mm2 is None
         else SHELL_FACES_PER_AREA * area_mm2 / h_shell**2
     )
-    memory_mb = (grids + BYTES_PER_SHELL_FACE * shell_faces) / 2**20
+    memory_mb = (BASELINE_BYTES + grids + BYTES_PER_SHELL_FACE * shell_faces) / 2**20
     return FilterCost(
         seconds=seconds,
         memory_mb=memory_mb,
@@ -103,10 +110,56 @@ def filter_cost(bounds: np.ndarray, n_faces: int, parameters, area_mm2: float | 
     )
 
 
-def check_budget(bounds: np.ndarray, n_faces: int, parameters, area_mm2: float | None = None) -> FilterCost:
-    """The cost of a run; raises FilterError, before any work, when it is too long or too big."""
+def coarser_fit(bounds: np.ndarray, n_faces: int, parameters, area_mm2: float | None, fits) -> tuple | None:
+    """(parameters, cost) of the first coarser shell (`COARSER_STEPS_MM`, at most G) for which
+    `fits(cost)` holds, or None."""
+    for h in COARSER_STEPS_MM:
+        if h <= min(parameters.resolution_mm, parameters.shell_voxel_mm) + 1e-9 or h > parameters.gap_mm:
+            continue
+        trial = replace(parameters, resolution_mm=h, shell_voxel_mm=h)
+        cost = filter_cost(bounds, n_faces, trial, area_mm2)
+        if fits(cost):
+            return trial, cost
+    return None
+
+
+def _coarser_words(trial, cost: FilterCost) -> str:
+    # field names: the CLI turns them into its options, the window into its labels
+    return (
+        f"a coarser shell fits: resolution_mm and shell_voxel_mm {trial.resolution_mm:g} "
+        f"({cost.describe()}; fracture gaps of G and more still open)"
+    )
+
+
+def check_budget(
+    bounds: np.ndarray,
+    n_faces: int,
+    parameters,
+    area_mm2: float | None = None,
+    max_seconds: float | None = None,
+) -> FilterCost:
+    """The cost of a run; raises FilterError, before any work, when it cannot fit the memory free now
+    or (with `max_seconds`) would take longer; the message says what would fit."""
     cost = filter_cost(bounds, n_faces, parameters, area_mm2)
-    reason = cost.refusal()
-    if reason:
-        raise FilterError(reason)
+    free = float(budget_bytes())
+    size = " x ".join(f"{v:.0f}" for v in cost.size_mm)
+    if cost.memory_bytes > free:
+        fit = coarser_fit(bounds, n_faces, parameters, area_mm2, lambda c: c.memory_bytes <= free)
+        options = [_coarser_words(*fit)] if fit else []
+        options.append("crop the segmentation to the hemipelvis you want to print (crop box or scissors)")
+        raise FilterError(
+            f"the segmentation spans {size} mm and its filter would need about {gib(cost.memory_bytes)} "
+            f"of memory, but {gib(free)} is free now: " + "; or ".join(options) + "; or close other programs"
+        )
+    if max_seconds is not None and cost.seconds > max_seconds:
+        fit = coarser_fit(bounds, n_faces, parameters, area_mm2, lambda c: c.seconds <= max_seconds)
+        options = [f"allow it: max_minutes {np.ceil(cost.seconds / 60 * 10) / 10:g}"]
+        if fit:
+            options.append(_coarser_words(*fit))
+        options.append("crop the segmentation to the hemipelvis you want to print")
+        raise FilterError(
+            f"the segmentation spans {size} mm and its filter would take about "
+            f"{describe_seconds(cost.seconds)} (an estimate for 2 cores), more than the "
+            f"{describe_seconds(max_seconds)} allowed: " + "; or ".join(options)
+        )
     return cost

@@ -180,9 +180,16 @@ def enclosing_sphere(mesh: pv.PolyData, clearance_mm: float, edge_mm: float) -> 
 class SurfaceFilter:
     """Runs the method's six steps on a segmented model M, with progress and cancellation."""
 
-    def __init__(self, parameters: FilterParameters | None = None, keep_intermediates: bool = True):
+    def __init__(
+        self,
+        parameters: FilterParameters | None = None,
+        keep_intermediates: bool = True,
+        max_seconds: float | None = None,
+    ):
         self.parameters = parameters or FilterParameters()
         self.keep_intermediates = keep_intermediates
+        self.max_seconds = max_seconds
+        """Refuse, before any stage, a run estimated to take longer (None: any length)."""
 
     def run(
         self,
@@ -200,7 +207,7 @@ class SurfaceFilter:
         p = self.parameters
         p.validate()
         task = task or Task()
-        _check_input(segmented, p)
+        _check_input(segmented, p, self.max_seconds)
         timings: dict[str, float] = {}
         inter: dict[str, pv.PolyData] = {}
 
@@ -353,7 +360,7 @@ def _check_settling(distances: np.ndarray, iteration: int, p: FilterParameters) 
         )
 
 
-def _check_input(segmented: pv.PolyData, p: FilterParameters) -> None:
+def _check_input(segmented: pv.PolyData, p: FilterParameters, max_seconds: float | None = None) -> None:
     if segmented is None or segmented.n_points == 0 or len(faces_of(segmented)) == 0:
         raise FilterError("the segmentation is empty; threshold the CT and keep the bone first")
     b = np.asarray(segmented.bounds).reshape(3, 2)
@@ -368,4 +375,4 @@ def _check_input(segmented: pv.PolyData, p: FilterParameters) -> None:
             f"the segmentation is {np.max(size):.0f} mm long: more than a pelvis; crop it to the "
             "hemipelvis to print"
         )
-    check_budget(b.ravel(), len(faces_of(segmented)), p, float(segmented.area))
+    check_budget(b.ravel(), len(faces_of(segmented)), p, float(segmented.area), max_seconds)

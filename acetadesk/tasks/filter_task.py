@@ -157,10 +157,6 @@ def run_filter_job(task: Task, mask_file: str, out_dir: str, parameters: dict) -
     task.report("segmented model", 1.0)
     params = FilterParameters.from_dict(parameters)
     params.validate()
-    if segmented.n_points:
-        from acetadesk.surface.job_memory import check_filter_memory
-
-        check_filter_memory(segmented.bounds, params)  # before the filter allocates its grids
     result = SurfaceFilter(params, keep_intermediates=False).run(segmented, task, bone=(mask, ref))
     task.report("saving", 0.0)
     with ThreadPoolExecutor(1) as pool:

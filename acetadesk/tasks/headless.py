@@ -112,9 +112,14 @@ def segment(volume: Volume, options: SegmentationOptions, task: Task | None = No
 
 
 def run_pipeline(
-    volume: Volume, options: SegmentationOptions, parameters: FilterParameters, task: Task | None = None
+    volume: Volume,
+    options: SegmentationOptions,
+    parameters: FilterParameters,
+    task: Task | None = None,
+    max_seconds: float | None = None,
 ) -> PipelineOutcome:
-    """Segment, extract the segmented model M, run the surface filter."""
+    """Segment, extract the segmented model M, run the surface filter (refused when its estimate is
+    over `max_seconds`, or when it cannot fit the memory free now)."""
     task = task or Task()
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -123,12 +128,11 @@ def run_pipeline(
     t0 = time.perf_counter()
     segmented = segmented_model(labelmap.mask, volume)  # resampled first when the CT is coarse
     timings["mesh_extraction"] = time.perf_counter() - t0
-    if segmented.n_points:
-        from acetadesk.surface.job_memory import check_filter_memory
-
-        check_filter_memory(segmented.bounds, parameters)
     t0 = time.perf_counter()
-    result = SurfaceFilter(parameters).run(segmented, task, bone=(labelmap.mask, volume))
+    # the filter checks its cost (memory free now, `max_seconds`) before its first stage
+    result = SurfaceFilter(parameters, max_seconds=max_seconds).run(
+        segmented, task, bone=(labelmap.mask, volume)
+    )
     timings["filter"] = time.perf_counter() - t0
     return PipelineOutcome(labelmap, segmented, result, timings, separation)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import time
 
 import numpy as np
@@ -9,7 +10,8 @@ import pytest
 import pyvista as pv
 
 from acetadesk.base.errors import FilterError
-from acetadesk.surface.budget import MAX_FILTER_S, filter_cost
+from acetadesk.surface import budget
+from acetadesk.surface.budget import check_budget, filter_cost
 from acetadesk.surface.mesh import make_mesh, points_inside
 from acetadesk.surface.pipeline import FilterParameters, SurfaceFilter
 from acetadesk.surface.queries import ClosestPoints
@@ -74,22 +76,56 @@ def test_an_open_surface_toggles_nothing_on_the_rows_through_its_hole():
     assert 0 < mask.sum() < closed.sum()
 
 
-def test_the_cost_of_a_hemipelvis_is_accepted_and_a_whole_chest_refused():
+GIB = 2**30
+HEMIPELVIS = (np.array([0, 155, 0, 127, 0, 201]), 425_000, 108_554.0)  # 001_RI's segmented model
+CHEST = (np.array([0, 330, 0, 240, 0, 300]), 900_000, 260_000.0)
+
+
+def test_the_memory_budget_is_what_the_machine_has_free_not_a_fixed_ceiling(monkeypatch):
+    """Issue 19: a 3 GB job was refused on a 24 GB machine by a fixed 2 GB ceiling."""
     p = FilterParameters()
-    hemipelvis = filter_cost(np.array([0, 155, 0, 127, 0, 201]), 425_000, p)
-    assert hemipelvis.refusal() is None and hemipelvis.seconds < MAX_FILTER_S
-    chest = filter_cost(np.array([0, 330, 0, 240, 0, 300]), 900_000, p)
-    reason = chest.refusal()
-    assert reason is not None and "crop" in reason and "330 x 240 x 300 mm" in reason
+    chest = filter_cost(*CHEST[:2], p, CHEST[2])
+    assert chest.memory_bytes > 2 * GIB  # what the old ceiling refused
+    monkeypatch.setattr(budget, "budget_bytes", lambda: int(0.8 * 20 * GIB))  # 24 GB, 20 GB free
+    assert check_budget(*CHEST[:2], p, CHEST[2]).memory_bytes == chest.memory_bytes
+    monkeypatch.setattr(budget, "budget_bytes", lambda: int(chest.memory_bytes * 0.9))
+    with pytest.raises(FilterError, match="free now"):
+        check_budget(*CHEST[:2], p, CHEST[2])
 
 
-def test_the_filter_refuses_a_too_costly_model_before_any_work():
+def test_a_memory_refusal_advises_a_coarser_shell_that_fits(monkeypatch):
+    p = FilterParameters()
+    cost = filter_cost(*HEMIPELVIS[:2], p, HEMIPELVIS[2])
+    free = int(0.6 * cost.memory_bytes)
+    monkeypatch.setattr(budget, "budget_bytes", lambda: free)
+    with pytest.raises(FilterError) as err:
+        check_budget(*HEMIPELVIS[:2], p, HEMIPELVIS[2])
+    advised = float(re.search(r"resolution_mm and shell_voxel_mm ([\d.]+)", str(err.value)).group(1))
+    assert advised > p.shell_voxel_mm and "crop" in str(err.value)
+    followed = FilterParameters(resolution_mm=advised, shell_voxel_mm=advised)
+    followed.validate()
+    assert check_budget(*HEMIPELVIS[:2], followed, HEMIPELVIS[2]).memory_bytes <= free
+
+
+def test_time_is_an_estimate_refused_only_beyond_the_minutes_allowed(monkeypatch):
+    monkeypatch.setattr(budget, "budget_bytes", lambda: 64 * GIB)
+    p = FilterParameters()
+    chest = check_budget(*CHEST[:2], p, CHEST[2])  # no limit asked: it runs, however long
+    assert chest.seconds > 30 and chest.describe().startswith("about ")
+    with pytest.raises(FilterError) as err:
+        check_budget(*CHEST[:2], p, CHEST[2], max_seconds=chest.seconds / 2)
+    minutes = float(re.search(r"max_minutes ([\d.]+)", str(err.value)).group(1))
+    assert check_budget(*CHEST[:2], p, CHEST[2], max_seconds=60 * minutes).seconds <= 60 * minutes
+
+
+def test_the_filter_refuses_a_model_that_cannot_fit_before_any_work(monkeypatch):
     big = pv.Box(bounds=(0, 340, 0, 250, 0, 320)).triangulate()
+    monkeypatch.setattr(budget, "budget_bytes", lambda: 200 * 2**20)
     stages: list[str] = []
     from acetadesk.base.progress import Task
 
     start = time.perf_counter()
-    with pytest.raises(FilterError, match="crop it to the hemipelvis"):
+    with pytest.raises(FilterError, match="crop the segmentation"):
         SurfaceFilter(FilterParameters()).run(big, Task(lambda s, f: stages.append(s)))
     assert stages == []  # not one stage started
     assert time.perf_counter() - start < 5.0

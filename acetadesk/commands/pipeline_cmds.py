@@ -186,11 +186,15 @@ def _summary(report: dict) -> str:
     lines = (
         [
             f"segmented model: {seg['vertices']:,} vertices, {seg['volume_mm3'] / 1000:.1f} cm3",
-            f"shell: {shell['vertices']:,} vertices, {shell['volume_mm3'] / 1000:.1f} cm3 "
-            f"({100 * shell['volume_mm3'] / max(seg['volume_mm3'], 1e-9):.0f}% of the segmentation), "
-            f"T = {f['parameters']['thickness_mm']} mm",
-            f"checks: {verdict} (watertight, manifold, "
-            f"oriented, {checks.get('self_intersections', '?')} self-intersections)",
+            (
+                f"shell: {shell['vertices']:,} vertices, {shell['volume_mm3'] / 1000:.1f} cm3 "
+                f"({100 * shell['volume_mm3'] / max(seg['volume_mm3'], 1e-9):.0f}% of the segmentation), "
+                f"T = {f['parameters']['thickness_mm']} mm"
+            ),
+            (
+                f"checks: {verdict} (watertight, manifold, "
+                f"oriented, {checks.get('self_intersections', '?')} self-intersections)"
+            ),
         ]
         + ([coverage_line(coverage)] if coverage else [])
         + ([f"missing: {advice}"] if advice else [])

@@ -197,7 +197,7 @@ def _summary(report: dict) -> str:
             ),
         ]
         + ([coverage_line(coverage)] if coverage else [])
-        + ([f"missing: {advice}"] if advice else [])
+        + (["missing: " + advice.replace("\n", "\n  - ")] if advice else [])
         + [
             f"filter time: {sum(t.values()):.1f} s (" + ", ".join(f"{k} {v:.1f}" for k, v in t.items()) + ")",
             f"peak memory: {report['peak_memory_mb']:.0f} MB",

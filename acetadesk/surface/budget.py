@@ -163,3 +163,47 @@ def check_budget(
             f"{describe_seconds(max_seconds)} allowed: " + "; or ".join(options)
         )
     return cost
+
+
+M_FACES_PER_AREA = 3.2
+"""Faces of the segmented model M per (area / M's voxel^2): 001_RI, 425 k faces, 108,554 mm^2 at
+0.863 x 0.863 x 1.0 mm."""
+ASK_ABOVE_S = 60.0
+"""The window asks before a filter estimated to take longer than this."""
+
+
+def _m_faces(area_mm2: float, spacing_xyz: tuple[float, ...]) -> int:
+    """Faces M will have: its voxel is the CT's, cut to at most 1.25 mm (`segmented.fine_factors`)."""
+    from acetadesk.surface.segmented import fine_factors
+
+    fine = [float(s) / f for s, f in zip(spacing_xyz, fine_factors(spacing_xyz), strict=True)]
+    return int(M_FACES_PER_AREA * area_mm2 / float(np.prod(fine)) ** (2.0 / 3.0))
+
+
+def estimate_for_segmentation(
+    bounds: np.ndarray, area_mm2: float, spacing_xyz: tuple[float, ...], parameters
+) -> FilterCost:
+    """The cost of filtering a segmentation known by a surface of it (the window's 3D preview): its
+    bounds and area, and the CT's voxel."""
+    return filter_cost(np.asarray(bounds), _m_faces(area_mm2, spacing_xyz), parameters, area_mm2)
+
+
+def segmentation_refusal(
+    bounds: np.ndarray, area_mm2: float, spacing_xyz: tuple[float, ...], parameters
+) -> str | None:
+    """Why the filter of that segmentation cannot start now (no memory for it), with what fits; or None."""
+    try:
+        check_budget(np.asarray(bounds), _m_faces(area_mm2, spacing_xyz), parameters, area_mm2)
+    except FilterError as exc:
+        return str(exc)
+    return None
+
+
+def window_question(cost: FilterCost) -> str | None:
+    """The window's question before a long run ('about 4 min ...: make the shell now?'), or None."""
+    if cost.seconds <= ASK_ABOVE_S:
+        return None
+    return (
+        f"The filter will take {cost.describe()} (an estimate for a 2-core machine; "
+        f"{gib(budget_bytes())} is free). Make the shell now?"
+    )

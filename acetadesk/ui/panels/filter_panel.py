@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import fields
 
+import numpy as np
 from PySide6.QtWidgets import (
     QCheckBox,
     QDoubleSpinBox,
@@ -154,6 +155,17 @@ PARAMETERS = {
 }
 
 
+def in_words(text: str) -> str:
+    """A core message with the parameters' field names ('resolution_mm') as the labels shown here."""
+    import re
+
+    def label(m: re.Match) -> str:
+        name = m.group(0)
+        return f"\u201c{parameter_info(name)[0]}\u201d" if name in PARAMETERS else name
+
+    return re.sub(r"\b\w+_mm\b", label, text)
+
+
 def parameter_info(name: str) -> tuple[str, str, float, float, float, str]:
     """Label, unit, range, step and tooltip of a parameter (a generic entry for one added later)."""
     if name in PARAMETERS:
@@ -246,9 +258,18 @@ class FilterPanel(QWidget):
         self.result.setObjectName("filter_result")
         self.result.setWordWrap(True)
         bl.addWidget(self.result)
+        self.coverage = QLabel("")
+        self.coverage.setObjectName("filter_coverage")
+        self.coverage.setWordWrap(True)
+        self.coverage.setToolTip(
+            "How much of the segmentation's outer bone surface (bone next to the outside after a 3 mm "
+            "closing) lies within 2 mm of the shell; what does not is drawn in magenta"
+        )
+        bl.addWidget(self.coverage)
         self.verify = QCheckBox("Verification view on the slices")
         self.verify.setToolTip(
-            "The paper's check: the segmentation outlined in green, the shell's cross-section in red"
+            "The paper's check: the segmentation outlined in green, the shell's cross-section in red, "
+            "the outer bone the shell does not cover in magenta"
         )
         self.verify.setObjectName("verification_view")
         self.verify.toggled.connect(lambda on: controller.set_display(show_outline=on, show_section=on))
@@ -315,8 +336,34 @@ class FilterPanel(QWidget):
 
     def _run(self) -> None:
         self._edited()
-        if not self.param_error.text():
-            self.c.run_filter()
+        if self.param_error.text() or not self._budget_allows():
+            return
+        self.c.run_filter()
+
+    def _budget_allows(self) -> bool:
+        """Before the job: refuse what cannot fit the memory free now (saying what fits), and ask
+        before a long run ("about 4 min ...: make the shell now?"). Known from the 3D preview of
+        the segmentation; without one the job itself checks."""
+        from acetadesk.surface.budget import estimate_for_segmentation, segmentation_refusal, window_question
+
+        preview, volume = self.c.surface_preview, self.c.volume
+        if preview is None or not preview.n_points or volume is None:
+            return True
+        p = self.parameters()
+        args = (np.asarray(preview.bounds), float(preview.area), volume.spacing, p)
+        window = self.window()
+        refusal = segmentation_refusal(*args)
+        if refusal:
+            if hasattr(window, "show_error"):
+                words = in_words(refusal[0].upper() + refusal[1:]) + "."
+                if words != refusal[0].upper() + refusal[1:] + ".":
+                    words += " (The parameters are under Advanced.)"
+                window.show_error("Filter", words)
+            return False
+        question = window_question(estimate_for_segmentation(*args))
+        if question is None or not hasattr(window, "confirm"):
+            return True
+        return bool(window.confirm("Make the shell", question))
 
     def _progress(self, job: str, stage: str, fraction: float) -> None:
         if job != "Surface filter":
@@ -348,6 +395,7 @@ class FilterPanel(QWidget):
         case = self.c.case
         if "shell" not in self.c.models or case is None:
             self.result.setText("No shell yet.")
+            self._show_coverage(None)
             return
         rep = case.filter_report or {}
         s = rep.get("shell", {})
@@ -373,6 +421,24 @@ class FilterPanel(QWidget):
                 if ok
                 else " Checks: " + ", ".join(k for k, v in checks.items() if v is False)
             )
+        coverage = rep.get("coverage")
+        if checks and coverage and coverage.get("poor") and checks.get("printable"):
+            # closed and manifold, but "printable" alone would hide what is missing
+            text = text.replace(" Closed and printable.", " Closed, but it does not cover the whole bone:")
         if self.c.shell_stale:
             text += "\nThe segmentation changed after this shell was made: make the shell again."
         self.result.setText(text)
+        self._show_coverage(coverage)
+
+    def _show_coverage(self, coverage: dict | None) -> None:
+        """The coverage line, and what is missing with what to do when it is poor (in red)."""
+        from acetadesk.surface.coverage_text import coverage_advice, coverage_line
+
+        if not coverage:
+            self.coverage.setText("")
+            return
+        line = coverage_line(coverage)
+        advice = coverage_advice(coverage, drawn=True)
+        advice = advice.replace("\n", "\n\u2022 ") if advice else None
+        self.coverage.setText(line[0].upper() + line[1:] + "." + (f"\n{advice}" if advice else ""))
+        self.coverage.setStyleSheet("color: #c0392b;" if advice else "")

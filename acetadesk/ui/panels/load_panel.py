@@ -87,6 +87,12 @@ class LoadPanel(QWidget):
         self.ct_info = QLabel("No CT loaded")
         self.ct_info.setWordWrap(True)
         bl.addWidget(self.ct_info)
+        self.coarse = QLabel("")  # said when the CT is coarser than the paper's 1.25 mm
+        self.coarse.setObjectName("ct_coarse_note")
+        self.coarse.setWordWrap(True)
+        self.coarse.setStyleSheet("color: #b9770e;")
+        self.coarse.setVisible(False)
+        bl.addWidget(self.coarse)
         lay.addWidget(box)
 
         box, bl = group("Case", "The label names the case in files and the print room (no names)")
@@ -182,5 +188,10 @@ class LoadPanel(QWidget):
             + f"{i} x {j} x {k} voxels, {sx:.2f} x {sy:.2f} x {sz:.2f} mm"
             + (f"\n{len(vol.warnings)} warning(s): " + "; ".join(vol.warnings) if vol.warnings else "")
         )
+        from acetadesk.surface.segmented import describe_coarse
+
+        coarse = describe_coarse(vol.spacing)
+        self.coarse.setText(coarse or "")
+        self.coarse.setVisible(coarse is not None)
         if self.c.case is not None and not self.label.hasFocus():
             self.label.setText(self.c.case.label)

@@ -29,6 +29,8 @@ COLOURS = {
     "tool_removes": QColor(255, 120, 120),
     "text": QColor(235, 235, 235),
     "label": QColor(255, 200, 80),
+    "uncovered": QColor(255, 40, 220, 190),  # outer bone 2-4 mm from the shell (magenta: a warning)
+    "uncovered_far": QColor(255, 40, 220, 235),  # beyond 4 mm
 }
 VIEW_TITLES = {"axial": "Axial", "coronal": "Coronal", "sagittal": "Sagittal"}
 BRUSH_STEP_FRACTION = 0.4  # dabs of a stroke lie this share of the radius apart
@@ -214,6 +216,7 @@ class SliceView(QWidget):
         p.setRenderHint(QPainter.RenderHint.Antialiasing, True)
         if c.display.show_section and c.sections is not None:
             self._draw_section(p, index)
+            self._draw_uncovered(p, index)
         if c.display.show_crosshair:
             self._draw_crosshair(p)
         if c.tool == "crop" and c.crop_box is not None:  # the box the crop tool draws and applies
@@ -231,6 +234,37 @@ class SliceView(QWidget):
         p.drawLines(
             [QLineF(a, b, cc, d) for a, b, cc, d in zip(x[:, 0], y[:, 0], x[:, 1], y[:, 1], strict=True)]
         )
+
+    def uncovered_on_slice(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(col, row, beyond 4 mm) of the uncovered outer bone voxels on slice `index` (the
+        filter's coverage, `models['uncovered_voxels']`)."""
+        pts = self.c.models.get("uncovered_voxels")
+        if pts is None or not pts.n_points:
+            return np.zeros(0), np.zeros(0), np.zeros(0, dtype=bool)
+        key = (id(pts), id(self.c.volume))
+        cached = getattr(self, "_uncovered", None)
+        if cached is None or cached[0] != key:
+            scr = self.geometry_.screen_of_mm(self.c.volume, np.asarray(pts.points))
+            far = np.asarray(pts.point_data["beyond_4mm"], dtype=bool)
+            cached = (key, np.rint(scr[:, 0]).astype(np.int64), scr[:, 1], scr[:, 2], far)
+            self._uncovered = cached
+        on = cached[1] == index
+        return cached[2][on], cached[3][on], cached[4][on]
+
+    def _draw_uncovered(self, p: QPainter, index: int) -> None:
+        """The outer bone the shell does not cover, voxel by voxel, in the warning colour."""
+        col, row, far = self.uncovered_on_slice(index)
+        if not len(col):
+            return
+        x0, y0 = self.to_widget(col - 0.5, row - 0.5)
+        x1, y1 = self.to_widget(col + 0.5, row + 0.5)
+        p.setPen(Qt.PenStyle.NoPen)
+        for beyond, colour in ((False, COLOURS["uncovered"]), (True, COLOURS["uncovered_far"])):
+            sel = far == beyond
+            p.setBrush(colour)
+            for a, b, cc, d in zip(x0[sel], y0[sel], x1[sel], y1[sel], strict=True):
+                p.drawRect(QRectF(a, b, max(cc - a, 1.0), max(d - b, 1.0)))
+        p.setBrush(Qt.BrushStyle.NoBrush)
 
     def _draw_crosshair(self, p: QPainter) -> None:
         g = self.geometry_

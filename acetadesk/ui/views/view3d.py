@@ -21,6 +21,7 @@ CLICK_SLOP_PX = 4  # a press and release closer than this is a click, not a drag
 CT_BONE = (0.74, 0.72, 0.67)  # the unsegmented CT: greyer than the segmentation
 BED = (0.35, 0.45, 0.6)
 REMOVED_OPACITY = 0.25  # a separation's removed parts: visible, clearly not the model
+UNCOVERED = (1.0, 0.16, 0.86)  # bone the shell does not cover (the filter's coverage): magenta
 
 
 def _shading(mesh) -> dict:
@@ -139,6 +140,7 @@ class View3D(QWidget):
                 reset_camera=False,
                 render=False,
             )
+        self._show_uncovered(shell is not None)
         shown = (id(seg), id(shell))
         new_model = shell is not None and shown[1] != getattr(self, "_shown", (None, None))[1]
         if (not self._camera_set and (seg is not None or shell is not None or showing_ct)) or new_model:
@@ -146,6 +148,22 @@ class View3D(QWidget):
             self._camera_set = True
         self._shown = shown
         p.render()
+
+    def _show_uncovered(self, with_shell: bool) -> None:
+        """The part of the segmentation the shell does not cover (the filter's coverage), over it in
+        the warning colour; gone with the shell."""
+        self.plotter.remove_actor("uncovered", render=False)
+        patch = self.c.models.get("uncovered")
+        if not with_shell or patch is None or not patch.n_points:
+            return
+        self.plotter.add_mesh(
+            patch,
+            color=UNCOVERED,
+            name="uncovered",
+            smooth_shading=True,
+            reset_camera=False,
+            render=False,
+        )
 
     def _show_removed_parts(self) -> list[str]:
         """What the separation removed (and was not taken back): faint, each in its own colour,

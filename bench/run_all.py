@@ -24,6 +24,7 @@ HERE = Path(__file__).resolve().parent
 
 BENCHES: dict[str, list[str]] = {
     "filter": ["bench_filter.py"],
+    "coverage": ["bench_coverage.py"],
     "validation": ["bench_validation.py"],
     "sender": ["bench_sender.py"],
     "slicing": ["bench_slicing.py"],

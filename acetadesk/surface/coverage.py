@@ -11,10 +11,14 @@ a coarse CT): the checks cannot see that, this measure does. Its definition (iss
 - **area**: each outer voxel's faces towards the outside, times 2/3 (a surface of random
   orientation has 3/2 times its area in voxel faces): an estimate in mm2, not a measurement.
 
-Each uncovered voxel is also told apart by which side of the shell's outer surface it lies on:
-**inside** (below it: marrow walls reached through an opening in the cortex wider than the closing,
-which a shell of the outer surface cannot cover) or **outside** (beyond it: bone the shell left out,
-such as a thin wing on a coarse CT, or a piece apart from the rest).
+Each uncovered voxel is also told apart by where it lies against the filter's closed wrap (the
+surface after its last shrinkwrap, before the prune opens it), which says why it has no shell:
+- **opened**: within 2 mm of the wrap: the wrap lay on this bone and the prune took it away (a gap of
+  G or more: a fracture line, or bone the user may want to close);
+- **inside**: inside the wrap, farther from it: marrow walls behind an opening in the cortex wider
+  than the closing, which a shell of the outer surface does not follow;
+- **outside**: outside the wrap, farther from it: bone the wrap never reached (a thin wing lost on a
+  coarse CT, a piece apart from the rest).
 
 The closing is two Euclidean distance transforms of the segmentation's bounding box (the `edt`
 package: several times faster than scipy's, which is the fallback); the shell's distances are exact
@@ -59,8 +63,8 @@ class UncoveredRegion:
     far_area_mm2: float
     max_distance_mm: float
     where: str
-    inside_share: float = 0.0
-    """Share of its voxels below the shell's outer surface (inside the bone, behind an opening)."""
+    kind: str = "outside"
+    """Most of its voxels are 'opened', 'inside' or 'outside' (see the module's docstring)."""
 
     def as_dict(self) -> dict:
         """Plain dict for reports."""
@@ -70,7 +74,7 @@ class UncoveredRegion:
             "far_area_mm2": round(self.far_area_mm2, 1),
             "max_distance_mm": round(self.max_distance_mm, 1),
             "where": self.where,
-            "side": "inside" if self.inside_share > 0.5 else "outside",
+            "kind": self.kind,
         }
 
 
@@ -85,9 +89,9 @@ class Coverage:
     uncovered_area_mm2: float
     far_area_mm2: float
     ct_voxel_mm: tuple[float, float, float]
-    inside_voxels: int = 0
-    """Uncovered voxels below the shell's outer surface (inside the bone, behind an opening)."""
-    inside_area_mm2: float = 0.0
+    kind_voxels: dict[str, int] = field(default_factory=dict)
+    """Uncovered voxels by kind: 'opened', 'inside', 'outside' (when the wrap was given)."""
+    kind_area_mm2: dict[str, float] = field(default_factory=dict)
     regions: list[UncoveredRegion] = field(default_factory=list)
     seconds: float = 0.0
     uncovered_index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64), repr=False)
@@ -112,11 +116,6 @@ class Coverage:
         return self.far_voxels / self.outer_voxels if self.outer_voxels else 0.0
 
     @property
-    def inside_share(self) -> float:
-        """Share (0..1) of the outer bone voxels uncovered inside the bone, behind an opening."""
-        return self.inside_voxels / self.outer_voxels if self.outer_voxels else 0.0
-
-    @property
     def poor(self) -> bool:
         """True when so much is uncovered that "printable" alone would mislead."""
         return self.uncovered_share > POOR_SHARE
@@ -137,8 +136,11 @@ class Coverage:
             "outer_voxels": self.outer_voxels,
             "uncovered_voxels": self.uncovered_voxels,
             "uncovered_voxels_beyond_4mm": self.far_voxels,
-            "uncovered_inside_share": round(self.inside_share, 4),
-            "uncovered_inside_area_mm2": round(self.inside_area_mm2, 1),
+            **{
+                f"uncovered_{k}_share": round(n / self.outer_voxels if self.outer_voxels else 0.0, 4)
+                for k, n in self.kind_voxels.items()
+            },
+            **{f"uncovered_{k}_area_mm2": round(a, 1) for k, a in self.kind_area_mm2.items()},
             "definition": (
                 f"outer bone voxels: segmentation next to the outside after a {CLOSING_MM:g} mm closing; "
                 f"uncovered: farther than {UNCOVERED_MM:g} mm from the shell"
@@ -166,15 +168,19 @@ def _exposed_area(idx: np.ndarray, outside: np.ndarray, spacing_kji: np.ndarray)
     return area
 
 
-def bone_box(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(first, last + 1) [k, j, i] of the mask's voxels, from its projections (no argwhere of a CT)."""
-    lo, hi = [], []
-    for axis in range(3):
-        other = tuple(a for a in range(3) if a != axis)
-        used = np.flatnonzero(mask.any(axis=other))
-        lo.append(int(used[0]))
-        hi.append(int(used[-1]) + 1)
-    return np.array(lo), np.array(hi)
+def bone_box(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(first, last + 1) [k, j, i] of the mask's voxels, from its projections (no argwhere of a CT);
+    None for an empty mask."""
+    slab = np.any(mask, axis=(1, 2))
+    used_k = np.flatnonzero(slab)
+    if used_k.size == 0:
+        return None
+    k0, k1 = int(used_k[0]), int(used_k[-1]) + 1
+    plane = np.any(mask[k0:k1], axis=0)  # one pass over the slabs that hold bone
+    used_j, used_i = np.flatnonzero(np.any(plane, axis=1)), np.flatnonzero(np.any(plane, axis=0))
+    lo = np.array([k0, int(used_j[0]), int(used_i[0])])
+    hi = np.array([k1, int(used_j[-1]) + 1, int(used_i[-1]) + 1])
+    return lo, hi
 
 
 def outer_voxels(
@@ -188,7 +194,10 @@ def outer_voxels(
     where the distance to bone exceeds it, and the background they sweep is what is left after the
     closing.
     """
-    first, last = bone_box(mask)
+    box = bone_box(mask)
+    if box is None:
+        raise ValueError("the mask is empty")
+    first, last = box
     pad = np.ceil(closing_mm / spacing_kji).astype(int) + 2
     lo, hi = first - pad, last + pad
     sub = np.zeros(tuple(hi - lo), dtype=bool)
@@ -218,23 +227,24 @@ def measure_coverage(
     reference: Volume,
     shell: pv.PolyData,
     segmented: pv.PolyData | None = None,
-    outer_surface: pv.PolyData | None = None,
+    wrap: pv.PolyData | None = None,
     closing_mm: float = CLOSING_MM,
 ) -> Coverage:
     """How much of the outer bone surface of `mask` (on `reference`'s grid) lies near the shell.
 
     With the segmented model M (`segmented`), the result also holds the part of M that lies on
-    uncovered voxels (`patch`), for the 3D view; with the shell's open outer surface (the filter's
-    `surface`, outward), which uncovered voxels lie below it (inside the bone) and which beyond.
+    uncovered voxels (`patch`), for the 3D view; with the filter's closed wrap before the prune
+    (`wrap`), why each uncovered voxel has no shell (its kind: opened, inside, outside).
     """
     from acetadesk.surface.queries import SurfaceDistance
 
     start = time.perf_counter()
     spacing_kji = np.asarray(reference.spacing, dtype=float)[::-1]
     voxel = tuple(float(s) for s in reference.spacing)
-    if not np.any(mask):
+    mask = np.asarray(mask, dtype=bool)
+    if bone_box(mask) is None:
         return Coverage(0, 0, 0, 0.0, 0.0, 0.0, voxel)  # type: ignore[arg-type]
-    outer, outside, lo = outer_voxels(np.asarray(mask, dtype=bool), spacing_kji, closing_mm)
+    outer, outside, lo = outer_voxels(mask, spacing_kji, closing_mm)
     idx = np.argwhere(outer)  # [k, j, i] in the crop (never on its border: that is outside)
     area = _exposed_area(idx, outside, spacing_kji) * AREA_FACTOR
     del outside
@@ -245,11 +255,11 @@ def measure_coverage(
     unc = dist > UNCOVERED_MM
     far = dist > FAR_MM
     flat = np.ravel_multi_index(tuple(full.T), mask.shape)
-    inside = None
-    if outer_surface is not None and outer_surface.n_points:
-        inside = np.zeros(len(points), dtype=bool)
-        inside[unc] = below_surface(outer_surface, points[unc])
-    regions = _regions(outer.shape, idx, unc, far, area, dist, points, inside)
+    kinds = None
+    if wrap is not None and wrap.n_points:
+        kinds = np.zeros(len(points), dtype=np.int8)
+        kinds[unc] = kind_against_wrap(wrap, points[unc])
+    regions = _regions(outer.shape, idx, unc, far, area, dist, points, kinds)
     cov = Coverage(
         outer_voxels=len(idx),
         uncovered_voxels=int(unc.sum()),
@@ -263,8 +273,8 @@ def measure_coverage(
         far_index=flat[far],
         uncovered_mm=points[unc],
         uncovered_far=far[unc],
-        inside_voxels=int(inside.sum()) if inside is not None else 0,
-        inside_area_mm2=float(area[inside].sum()) if inside is not None else 0.0,
+        kind_voxels=_by_kind(kinds, unc, np.ones(len(points), dtype=np.int64)),
+        kind_area_mm2=_by_kind(kinds, unc, area),
     )
     if segmented is not None:
         cov.patch = uncovered_patch(segmented, full[unc], reference)
@@ -272,18 +282,39 @@ def measure_coverage(
     return cov
 
 
-def below_surface(surface: pv.PolyData, points: np.ndarray) -> np.ndarray:
-    """True for the points below an open, outward surface: behind the tangent plane of its nearest vertex."""
-    from scipy.spatial import cKDTree
+def _by_kind(kinds: np.ndarray | None, unc: np.ndarray, weight: np.ndarray) -> dict:
+    """The uncovered voxels' `weight` summed by kind (empty without kinds)."""
+    if kinds is None:
+        return {}
+    sums = np.bincount(kinds[unc], weights=weight[unc], minlength=len(KINDS))
+    whole = weight.dtype.kind != "f"
+    return {k: (int(np.rint(sums[n])) if whole else float(sums[n])) for n, k in enumerate(KINDS)}
 
-    from acetadesk.surface.remesh import vertex_normals
 
+KINDS = ("outside", "opened", "inside")
+"""Why an uncovered voxel has no shell (its index in this tuple is its code)."""
+
+
+def kind_against_wrap(wrap: pv.PolyData, points: np.ndarray) -> np.ndarray:
+    """For each point: 1 (opened) within `UNCOVERED_MM` of the closed wrap, else 2 (inside) inside it
+    (libigl's fast winding number) or 0 (outside)."""
+    import igl
+
+    from acetadesk.surface.queries import SurfaceDistance
+    from acetadesk.surface.topology import faces_of
+
+    out = np.zeros(len(points), dtype=np.int8)
     if len(points) == 0:
-        return np.zeros(0, dtype=bool)
-    vertices = np.asarray(surface.points, dtype=float)
-    _, nearest = cKDTree(vertices, balanced_tree=False, compact_nodes=False).query(points, workers=-1)
-    normals = vertex_normals(surface)[nearest]
-    return np.einsum("ij,ij->i", points - vertices[nearest], normals) < 0
+        return out
+    near = SurfaceDistance(wrap).distance(points, (UNCOVERED_MM, UNCOVERED_MM)) <= UNCOVERED_MM
+    out[near] = 1
+    far = np.flatnonzero(~near)
+    if far.size:
+        v = np.ascontiguousarray(wrap.points, dtype=np.float64)
+        f = np.ascontiguousarray(faces_of(wrap), dtype=np.int64)
+        w = np.asarray(igl.fast_winding_number(v, f, np.ascontiguousarray(points[far]))).ravel()
+        out[far[w > 0.5]] = 2
+    return out
 
 
 def uncovered_patch(segmented: pv.PolyData, voxels_kji: np.ndarray, reference: Volume) -> pv.PolyData:
@@ -318,10 +349,10 @@ def _regions(
     area: np.ndarray,
     dist: np.ndarray,
     points: np.ndarray,
-    inside: np.ndarray | None,
+    kinds: np.ndarray | None,
 ) -> list[UncoveredRegion]:
-    """The uncovered voxels' 26-connected pieces over `MIN_REGION_MM2`, largest first (`inside`:
-    which uncovered voxels lie below the outer surface)."""
+    """The uncovered voxels' 26-connected pieces over `MIN_REGION_MM2`, largest first (`kinds`: each
+    voxel's code in `KINDS`, when known)."""
     if not unc.any():
         return []
     import cc3d
@@ -341,7 +372,7 @@ def _regions(
     order = [int(i) for i in np.argsort(-sizes) if i > 0 and sizes[i] >= MIN_REGION_MM2][:MAX_REGIONS]
     p = points[unc]
     d = dist[unc]
-    below = inside[unc] if inside is not None else np.zeros(len(p), dtype=bool)
+    kind = kinds[unc] if kinds is not None else np.zeros(len(p), dtype=np.int8)
     bounds = np.stack([points.min(axis=0), points.max(axis=0)], axis=1)
     out = []
     for i in order:
@@ -354,7 +385,7 @@ def _regions(
                 far_area_mm2=float(far_sizes[i]),
                 max_distance_mm=float(np.min([d[sel].max(), 1e9])),
                 where=where_words(c, bounds),
-                inside_share=float(below[sel].mean()),
+                kind=KINDS[int(np.bincount(kind[sel], minlength=len(KINDS)).argmax())],
             )
         )
     return out

@@ -28,37 +28,55 @@ def coverage_line(report: dict) -> str:
 
 def coverage_advice(report: dict, drawn: bool = False) -> str | None:
     """What is missing and what to do, when the coverage is poor (`report['poor']`), else None: a
-    first line, then one line per kind of uncovered bone (outside the shell, inside the bone).
+    first line, then one line per kind of uncovered bone (`coverage.KINDS`) that matters.
     `drawn`: the window, which draws the uncovered bone, says where to look."""
     if not report.get("poor"):
         return None
     share = float(report.get("uncovered_share", 0.0))
-    inside = float(report.get("uncovered_inside_share", 0.0))
-    inside_area = float(report.get("uncovered_inside_area_mm2", 0.0))
-    outside = share - inside
-    outside_area = float(report.get("uncovered_area_mm2", 0.0)) - inside_area
     voxel = max(report.get("ct_voxel_mm") or [0.0])
     look = " (magenta on the slices and in 3D)" if drawn else ""
     lines = [f"The shell does not cover {100 * share:.0f}% of the bone's outer surface{look}:"]
-    if outside >= 0.005:
-        largest = next((r for r in report.get("regions") or [] if r.get("side") != "inside"), None)
+    regions = report.get("regions") or []
+
+    def part(kind: str, what: str) -> str | None:
+        """'4% (30 cm2) WHAT, most at the top'."""
+        kind_share = float(report.get(f"uncovered_{kind}_share", 0.0))
+        if kind_share < 0.005:
+            return None
+        largest = next((r for r in regions if r.get("kind") == kind), None)
         where = f", most at the {largest['where']}" if largest else ""
-        if voxel > PAPER_VOXEL_MM + 1e-6:
-            why = (
-                f"thin bone on this CT of {voxel:.1f} mm voxels (the paper asks for at most "
-                f"{PAPER_VOXEL_MM:g} mm), or pieces apart from the rest; load a thinner reconstruction "
-                "of the same scan if there is one"
-            )
-        else:
-            why = "pieces apart from the rest, or bone pruned away; keep only the piece to print, or raise G"
-        lines.append(f"{100 * outside:.0f}% ({outside_area / 100:.0f} cm2) outside the shell{where}: {why}.")
-    if inside >= 0.005:
-        lines.append(
-            f"{100 * inside:.0f}% ({inside_area / 100:.0f} cm2) inside the bone, behind openings in the "
-            "cortex wider than 6 mm, which a shell of the outer surface does not follow; where an "
-            "opening is not a fracture (thin cortex under the threshold, a cut at a joint), close it "
-            "with the brush or lower the threshold."
+        area = float(report.get(f"uncovered_{kind}_area_mm2", 0.0))
+        return f"{100 * kind_share:.0f}% ({area / 100:.0f} cm2) {what}{where}"
+
+    known = False
+    outside = part("outside", "the filter's wrap never reached")
+    if outside:
+        known = True
+        why = (
+            f"thin bone on this CT of {voxel:.1f} mm voxels (the paper asks for at most "
+            f"{PAPER_VOXEL_MM:g} mm) or pieces apart from the rest; load a thinner reconstruction of "
+            "the same scan if there is one, or keep only the piece to print"
+            if voxel > PAPER_VOXEL_MM + 1e-6
+            else "pieces apart from the rest (the shell keeps the largest); keep only the piece to print"
         )
+        lines.append(f"{outside}: {why}.")
+    opened = part("opened", "where the prune opened the shell (gaps of G or more)")
+    if opened:
+        known = True
+        lines.append(
+            f"{opened}: fracture lines show this way; where it is not a fracture, raise G or fill the "
+            "gap with the brush."
+        )
+    inside = part("inside", "inside the bone, behind openings in the cortex wider than 6 mm")
+    if inside:
+        known = True
+        lines.append(
+            f"{inside}: a shell of the outer surface does not follow them; where an opening is not a "
+            "fracture (thin cortex under the threshold, a cut at a joint), close it with the brush or "
+            "lower the threshold."
+        )
+    if not known:
+        lines.append("check the segmentation there and make the shell again.")
     return "\n".join(lines)
 
 

@@ -274,7 +274,7 @@ class SurfaceFilter:
             s = shrink(s, first, 0.0, moved)
             _check_settling(moved[0], i, p)
             report((i + 1) / p.iterations_after)
-        inter["wrapped"] = s
+        inter["wrapped"] = wrapped = s  # closed, before the prune opens it: what coverage compares with
         finish()
 
         report, finish = stage("prune")
@@ -311,7 +311,7 @@ class SurfaceFilter:
         if bone is not None:
             report, finish = stage("coverage")
             report(0.0)
-            coverage = measure_coverage(bone[0], bone[1], shell, segmented, surface)
+            coverage = measure_coverage(bone[0], bone[1], shell, segmented, wrapped)
             report(1.0)
             finish()
         return FilterResult(

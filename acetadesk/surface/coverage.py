@@ -32,7 +32,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pyvista as pv
-from scipy import ndimage
 
 from acetadesk.imaging.volume import Volume
 from acetadesk.surface.segmented import PAPER_VOXEL_MM, distance_mm
@@ -102,6 +101,8 @@ class Coverage:
     """Centres (LPS mm) of the uncovered voxels, in the order of `uncovered_index`."""
     uncovered_far: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool), repr=False)
     """Which of them lie beyond `FAR_MM`."""
+    uncovered_kind: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int8), repr=False)
+    """Their codes in `KINDS` (all 0 when the wrap was not given)."""
     patch: pv.PolyData | None = field(default=None, repr=False)
     """The part of the segmented model M on uncovered voxels (when M was given)."""
 
@@ -184,7 +185,10 @@ def bone_box(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
 
 
 def outer_voxels(
-    mask: np.ndarray, spacing_kji: np.ndarray, closing_mm: float = CLOSING_MM
+    mask: np.ndarray,
+    spacing_kji: np.ndarray,
+    closing_mm: float = CLOSING_MM,
+    box: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(outer bone voxels, outside) on a crop of `mask`, and the crop's first voxel [k, j, i] in `mask`.
 
@@ -194,7 +198,7 @@ def outer_voxels(
     where the distance to bone exceeds it, and the background they sweep is what is left after the
     closing.
     """
-    box = bone_box(mask)
+    box = box or bone_box(mask)
     if box is None:
         raise ValueError("the mask is empty")
     first, last = box
@@ -210,8 +214,14 @@ def outer_voxels(
     del away
     outside = _border_component(opened)
     del opened
-    outer = sub & ndimage.binary_dilation(outside)  # bone with a face neighbour outside
-    return outer, outside, lo
+    near = np.zeros_like(outside)  # a face neighbour outside (the crop's border is outside, no bone)
+    near[1:] |= outside[:-1]
+    near[:-1] |= outside[1:]
+    near[:, 1:] |= outside[:, :-1]
+    near[:, :-1] |= outside[:, 1:]
+    near[:, :, 1:] |= outside[:, :, :-1]
+    near[:, :, :-1] |= outside[:, :, 1:]
+    return sub & near, outside, lo
 
 
 def _border_component(free: np.ndarray) -> np.ndarray:
@@ -242,16 +252,17 @@ def measure_coverage(
     spacing_kji = np.asarray(reference.spacing, dtype=float)[::-1]
     voxel = tuple(float(s) for s in reference.spacing)
     mask = np.asarray(mask, dtype=bool)
-    if bone_box(mask) is None:
+    box = bone_box(mask)
+    if box is None:
         return Coverage(0, 0, 0, 0.0, 0.0, 0.0, voxel)  # type: ignore[arg-type]
-    outer, outside, lo = outer_voxels(mask, spacing_kji, closing_mm)
+    outer, outside, lo = outer_voxels(mask, spacing_kji, closing_mm, box)
     idx = np.argwhere(outer)  # [k, j, i] in the crop (never on its border: that is outside)
     area = _exposed_area(idx, outside, spacing_kji) * AREA_FACTOR
     del outside
     full = idx + lo
     points = reference.index_to_physical(full[:, ::-1].astype(float))
     # exact where it decides: between 2 mm and 4 mm (and the nearest-vertex answer is never short)
-    dist = SurfaceDistance(shell).distance(points, (UNCOVERED_MM, FAR_MM))
+    dist = SurfaceDistance(shell).distance(points, exact_at=(UNCOVERED_MM, FAR_MM))
     unc = dist > UNCOVERED_MM
     far = dist > FAR_MM
     flat = np.ravel_multi_index(tuple(full.T), mask.shape)
@@ -273,6 +284,7 @@ def measure_coverage(
         far_index=flat[far],
         uncovered_mm=points[unc],
         uncovered_far=far[unc],
+        uncovered_kind=kinds[unc] if kinds is not None else np.zeros(int(unc.sum()), dtype=np.int8),
         kind_voxels=_by_kind(kinds, unc, np.ones(len(points), dtype=np.int64)),
         kind_area_mm2=_by_kind(kinds, unc, area),
     )
@@ -296,24 +308,30 @@ KINDS = ("outside", "opened", "inside")
 
 
 def kind_against_wrap(wrap: pv.PolyData, points: np.ndarray) -> np.ndarray:
-    """For each point: 1 (opened) within `UNCOVERED_MM` of the closed wrap, else 2 (inside) inside it
-    (libigl's fast winding number) or 0 (outside)."""
-    import igl
+    """For each point: 1 (opened) within `UNCOVERED_MM` of the closed wrap's vertices, else 2 (inside)
+    behind the tangent plane of its nearest vertex, or 0 (outside). For telling people why bone is
+    uncovered, not for the shares: the nearest vertex is within half a wrap edge (0.5 mm) of the
+    closest point, and 2 mm away from a smooth closed surface its normal says the side."""
+    from scipy.spatial import cKDTree
 
-    from acetadesk.surface.queries import SurfaceDistance
-    from acetadesk.surface.topology import faces_of
+    from acetadesk.surface.topology import face_normals, faces_of
 
     out = np.zeros(len(points), dtype=np.int8)
     if len(points) == 0:
         return out
-    near = SurfaceDistance(wrap).distance(points, (UNCOVERED_MM, UNCOVERED_MM)) <= UNCOVERED_MM
-    out[near] = 1
-    far = np.flatnonzero(~near)
-    if far.size:
-        v = np.ascontiguousarray(wrap.points, dtype=np.float64)
-        f = np.ascontiguousarray(faces_of(wrap), dtype=np.int64)
-        w = np.asarray(igl.fast_winding_number(v, f, np.ascontiguousarray(points[far]))).ravel()
-        out[far[w > 0.5]] = 2
+    vertices = np.asarray(wrap.points, dtype=float)
+    dist, nearest = cKDTree(vertices, balanced_tree=False, compact_nodes=False).query(points, workers=-1)
+    out[dist <= UNCOVERED_MM] = 1
+    faces = faces_of(wrap)
+    wanted = np.zeros(len(vertices), dtype=bool)
+    wanted[nearest] = True
+    around = faces[wanted[faces].any(axis=1)]  # area-weighted normals of only those vertices
+    fn = face_normals(vertices, around)
+    normals = np.zeros((len(vertices), 3))
+    for corner in range(3):
+        np.add.at(normals, around[:, corner], fn)
+    behind = np.einsum("ij,ij->i", points - vertices[nearest], normals[nearest]) < 0
+    out[(out == 0) & behind] = 2
     return out
 
 
@@ -330,7 +348,17 @@ def uncovered_patch(segmented: pv.PolyData, voxels_kji: np.ndarray, reference: V
     near = (voxels_kji[:, None, :] + steps[None]).reshape(-1, 3)
     near = near[np.all((near >= 0) & (near < shape), axis=1)]
     flagged = np.unique(np.ravel_multi_index(tuple(near.T), tuple(shape)))
-    ijk = np.rint(reference.physical_to_index(np.asarray(segmented.points, dtype=float))).astype(np.int64)
+    # index = (x - origin) D^-1^T / spacing, column by column (a BLAS product is slower on a busy machine)
+    rel = np.asarray(segmented.points, dtype=float) - np.asarray(reference.origin)
+    inv = np.linalg.inv(reference.direction)
+    ijk = np.stack(
+        [
+            (rel[:, 0] * inv[a, 0] + rel[:, 1] * inv[a, 1] + rel[:, 2] * inv[a, 2]) / reference.spacing[a]
+            for a in range(3)
+        ],
+        axis=1,
+    )
+    ijk = np.rint(ijk).astype(np.int64)
     kji = np.clip(ijk[:, ::-1], 0, shape - 1)
     at = np.ravel_multi_index(tuple(kji.T), tuple(shape))
     pos = np.clip(np.searchsorted(flagged, at), 0, len(flagged) - 1)

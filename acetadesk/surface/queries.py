@@ -161,10 +161,11 @@ class SurfaceDistance:
 
     The nearest vertex is never nearer than the surface and at most `reach` (the longest edge over
     sqrt 3: no point of a triangle is farther from all its corners) farther, so a distance can only
-    be wrong on the near side of a threshold by `reach`; `distance(points, band)` refines those.
+    be wrong on the near side of a threshold by `reach`; `distance(points, exact_at)` refines only
+    the points within `reach` beyond one of the thresholds, so that `distance > t` is exact for each.
     """
 
-    REFINE_NEIGHBOURS = 8
+    REFINE_NEIGHBOURS = 6
 
     def __init__(self, mesh: pv.PolyData) -> None:
         from scipy.spatial import cKDTree
@@ -178,25 +179,30 @@ class SurfaceDistance:
     def _longest_edge(self) -> float:
         if len(self.faces) == 0:
             return 0.0
-        longest = np.zeros(len(self.faces), dtype=np.float32)
+        v = self.vertices.astype(np.float32)
+        corners = [v[self.faces[:, c]] for c in range(3)]
+        longest = 0.0
         for i, j in ((0, 1), (1, 2), (2, 0)):
-            sq = np.zeros(len(self.faces), dtype=np.float32)
-            for axis in range(3):
-                x = self.vertices[:, axis].astype(np.float32)
-                sq += (x[self.faces[:, i]] - x[self.faces[:, j]]) ** 2
-            np.maximum(longest, sq, out=longest)
-        return float(np.sqrt(longest.max())) * (1 + 1e-5)  # float32 rounding
+            d = corners[i] - corners[j]
+            longest = max(longest, float(np.einsum("ij,ij->i", d, d).max()))
+        return float(np.sqrt(longest)) * (1 + 1e-5) + 1e-6  # float32 rounding
 
-    def distance(self, points: np.ndarray, band: tuple[float, float] | None = None) -> np.ndarray:
-        """Distance of every point to the mesh: exact where it is in `band` (lo, hi), else to within
-        `reach` (never below the true one); everywhere exact without a band would be the slow path."""
+    def distance(self, points: np.ndarray, exact_at: tuple[float, ...] | None = None) -> np.ndarray:
+        """Distance of every point to the mesh, to within `reach` and never below the true one; with
+        `exact_at` (thresholds), exact for the points it takes to make `distance > t` exact for each
+        t; without it, exact everywhere (the slow path)."""
         pts = np.ascontiguousarray(points, dtype=np.float64)
         if len(pts) == 0 or len(self.faces) == 0:
             return np.full(len(pts), np.inf)
         d, _ = self._tree.query(pts, k=1, workers=-1)
         d = np.asarray(d, dtype=np.float64)
-        lo, hi = band if band is not None else (-np.inf, np.inf)
-        sel = np.flatnonzero((d > lo) & (d - self.reach <= hi))
+        if exact_at is None:
+            sel = np.arange(len(d))
+        else:
+            doubt = np.zeros(len(d), dtype=bool)
+            for t in exact_at:
+                doubt |= (d > t) & (d - self.reach <= t)
+            sel = np.flatnonzero(doubt)
         if sel.size:
             d[sel] = self._refined(pts[sel])
         return d
@@ -220,9 +226,7 @@ class SurfaceDistance:
         start, count = first[vert], first[vert + 1] - first[vert]
         owner = np.repeat(np.repeat(np.arange(len(pts), dtype=np.int64), k), count)
         offset = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
-        tri = around[np.repeat(start, count) + offset]
-        key = np.unique(owner * len(self.faces) + tri)
-        owner, tri = key // len(self.faces), key % len(self.faces)
+        tri = around[np.repeat(start, count) + offset]  # a triangle twice for a point is harmless
         v = self.vertices[self.faces[tri]]
         d = np.sqrt(point_triangle_squared(pts[owner], v[:, 0], v[:, 1], v[:, 2]))
         out = np.full(len(pts), np.inf)

@@ -129,18 +129,18 @@ def test_point_to_triangle_distances_are_libiglss():
         assert mine[n] == pytest.approx(float(np.asarray(ref[0]).ravel()[0]), abs=1e-9)
 
 
-def test_surface_distance_is_exact_in_its_band_and_never_short_outside_it():
+def test_surface_distance_decides_each_threshold_exactly_and_is_never_short():
     mesh = pv.Sphere(radius=20, theta_resolution=120, phi_resolution=120).triangulate()
     rng = np.random.default_rng(5)
     pts = rng.normal(size=(4000, 3))
     pts *= (rng.uniform(10, 30, size=4000) / np.linalg.norm(pts, axis=1))[:, None]
     exact = ClosestPoints(mesh).distance(pts)
-    d = SurfaceDistance(mesh).distance(pts, (2.0, 4.0))
-    band = (exact > 2.0) & (exact <= 4.0)
-    assert band.sum() > 100
-    assert np.allclose(d[band], exact[band], atol=1e-9)
-    assert np.all(d >= exact - 1e-9)
+    sd = SurfaceDistance(mesh)
+    d = sd.distance(pts, exact_at=(2.0, 4.0))
+    assert np.all(d >= exact - 1e-9) and np.all(d <= exact + sd.reach)
     assert np.array_equal(d > 2.0, exact > 2.0) and np.array_equal(d > 4.0, exact > 4.0)
+    assert ((exact > 2.0) & (exact < 2.0 + sd.reach)).sum() > 20  # points the refinement had to decide
+    assert np.allclose(sd.distance(pts), exact, atol=1e-9)
 
 
 def test_a_coarse_mask_is_resampled_and_keeps_a_one_voxel_wing():

@@ -51,9 +51,9 @@ def run_case(case: str, resample: bool) -> dict:
         "case": case,
         "resample": resample,
         "ct_spacing_mm": [round(s, 3) for s in volume.spacing],
-        "ours": {k: cov[k] for k in ("uncovered_share", "uncovered_share_beyond_4mm", "uncovered_inside_share")},
+        "ours": {k: v for k, v in cov.items() if k.endswith(("_share", "_4mm"))},
         "ours_independent": independent_coverage(mask, volume, result.shell),
-        "baseline": {k: base[k] for k in ("uncovered_share", "uncovered_share_beyond_4mm", "uncovered_inside_share")},
+        "baseline": {k: base[k] for k in ("uncovered_share", "uncovered_share_beyond_4mm")},
         "baseline_independent": independent_coverage(mask, volume, baseline),
         "printable": bool(result.checks.printable),
         "shell_vertices": int(result.shell.n_points),
@@ -88,7 +88,9 @@ def main(argv: list[str]) -> int:
     print("case            uncovered >2 mm / >4 mm: ours (independent)      baseline VTK (independent)")
     for case in cases:
         proc = subprocess.run(
-            [sys.executable, __file__, "--one", case, "1" if resample else "0"], capture_output=True, text=True
+            [sys.executable, __file__, "--one", case, "1" if resample else "0"],
+            capture_output=True,
+            text=True,
         )
         if proc.returncode != 0:
             print(f"{case}: FAILED\n{proc.stderr[-2000:]}")
@@ -98,15 +100,19 @@ def main(argv: list[str]) -> int:
             f"{case:15s} {_pct(m['ours'])} ({_pct(m['ours_independent'])})   "
             f"{_pct(m['baseline'])} ({_pct(m['baseline_independent'])})"
         )
+        kinds = ", ".join(
+            f"{k} {100 * m['ours'].get(f'uncovered_{k}_share', 0.0):.1f}%"
+            for k in ("inside", "opened", "outside")
+        )
         print(
-            f"   inside the bone (behind openings): ours {100 * m['ours']['uncovered_inside_share']:.1f}%, "
-            f"baseline {100 * m['baseline']['uncovered_inside_share']:.1f}%; CT {m['ct_spacing_mm']} mm; "
+            f"   ours uncovered by kind: {kinds}; CT {m['ct_spacing_mm']} mm; "
             f"shell {m['shell_vertices']:,} vertices, {m['shell_volume_mm3'] / 1000:.2f} cm3, "
             f"printable={m['printable']}"
         )
         print(
-            f"   M {m['segmented_model_s']:.1f} s, filter {m['filter_s']:.1f} s (coverage {m['coverage_s']:.2f} s, "
-            f"CPU {m['coverage_cpu_s']:.2f} s), whole {m['wall_s']:.1f} s wall / {m['cpu_s']:.1f} s CPU; "
+            f"   M {m['segmented_model_s']:.1f} s, filter {m['filter_s']:.1f} s "
+            f"(coverage {m['coverage_s']:.2f} s, CPU {m['coverage_cpu_s']:.2f} s), "
+            f"whole {m['wall_s']:.1f} s wall / {m['cpu_s']:.1f} s CPU; "
             f"baseline {m['baseline_s']:.1f} s; load average {m['load_avg']}"
         )
     return 0

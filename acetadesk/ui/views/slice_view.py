@@ -239,7 +239,7 @@ class SliceView(QWidget):
         """(col, row, beyond 4 mm) of the uncovered outer bone voxels on slice `index` (the
         filter's coverage, `models['uncovered_voxels']`)."""
         pts = self.c.models.get("uncovered_voxels")
-        if pts is None or not pts.n_points:
+        if pts is None or not pts.n_points or self.c.shell_stale:
             return np.zeros(0), np.zeros(0), np.zeros(0, dtype=bool)
         key = (id(pts), id(self.c.volume))
         cached = getattr(self, "_uncovered", None)

@@ -140,7 +140,7 @@ class View3D(QWidget):
                 reset_camera=False,
                 render=False,
             )
-        self._show_uncovered(shell is not None)
+        self._show_uncovered(shell is not None and not self.c.shell_stale)
         shown = (id(seg), id(shell))
         new_model = shell is not None and shown[1] != getattr(self, "_shown", (None, None))[1]
         if (not self._camera_set and (seg is not None or shell is not None or showing_ct)) or new_model:
@@ -151,7 +151,7 @@ class View3D(QWidget):
 
     def _show_uncovered(self, with_shell: bool) -> None:
         """The part of the segmentation the shell does not cover (the filter's coverage), over it in
-        the warning colour; gone with the shell."""
+        the warning colour; gone with the shell, and once the segmentation changed (stale)."""
         self.plotter.remove_actor("uncovered", render=False)
         patch = self.c.models.get("uncovered")
         if not with_shell or patch is None or not patch.n_points:

@@ -51,6 +51,9 @@ def test_report_holds_parameters_timings_statistics_checks_and_memory(report):
     assert report["segmented_model"]["vertices"] > 0 and f["shell"]["vertices"] > 0
     assert report["peak_memory_mb"] > 0
     assert f["projection"]["projected"] > 0  # the cup needed the projection
+    # the shell covers the phantom's outer bone surface (issue 19), said the same at the top level
+    assert report["coverage"] == f["coverage"] and not report["coverage"]["poor"]
+    assert 0 <= report["coverage"]["uncovered_share"] < 0.05 and report["coverage"]["outer_voxels"] > 10_000
 
 
 def test_outer_surface_lies_on_the_true_cortical_surface(outer, shell):

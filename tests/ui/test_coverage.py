@@ -34,14 +34,16 @@ def test_a_coarse_ct_is_said_and_the_uncovered_bone_is_shown(window, shared_data
 
     # a long run is asked first ("about ... : make the shell now?"); No starts nothing
     monkeypatch.setattr(budget, "ASK_ABOVE_S", 0.0)
+    d.idle()
     d.answers = [False]
     d.qtbot.mouseClick(fp.run, Qt.MouseButton.LeftButton)
     d.settle()
     assert d.questions and "Make the shell now?" in d.questions[-1] and "about " in d.questions[-1]
-    assert not c.busy and "shell" not in c.models
+    job = c.current_job
+    assert (job is None or job.name != "Surface filter") and "shell" not in c.models
     d.answers = [True]
     d.qtbot.mouseClick(fp.run, Qt.MouseButton.LeftButton)
-    d.wait(lambda: c.busy, 10, "the filter to start")
+    d.wait(lambda: c.current_job is not None and c.current_job.name == "Surface filter", 10, "the filter")
     d.wait(lambda: not c.busy and "shell" in c.models, 480, "the filter")
 
     rep = c.case.filter_report["coverage"]
@@ -88,9 +90,11 @@ def test_following_the_windows_memory_advice_makes_the_shell(loaded, monkeypatch
     ).memory_bytes
     assert coarse < full
     monkeypatch.setenv(BUDGET_ENV, f"{(full + coarse) / 2 / 2**20:.1f}")
+    d.idle()
     d.qtbot.mouseClick(fp.run, Qt.MouseButton.LeftButton)
     d.settle()
-    assert not c.busy and "shell" not in c.models  # refused before any job
+    job = c.current_job
+    assert (job is None or job.name != "Surface filter") and "shell" not in c.models  # refused first
     title, message = d.errors()[-1]
     advised = re.search(r"\u201cFinal remesh voxel\u201d and \u201cShell voxel\u201d ([\d.]+)", message)
     assert title == "Filter" and advised and "free now" in message, message

@@ -49,9 +49,15 @@ class MadeShell:
     def summary(self, seconds: float) -> str:
         """One line for the status bar."""
         s = self.report.get("shell", {})
+        coverage = self.report.get("coverage") or {}
+        missing = (
+            f"; it does not cover {100 * coverage['uncovered_share']:.0f}% of the bone (see the Filter step)"
+            if coverage.get("poor")
+            else ""
+        )
         return (
             f"Shell ready: {s.get('vertices', 0):,} vertices, "
-            f"{s.get('volume_mm3', 0) / 1000:.1f} cm³ in {seconds:.0f} s"
+            f"{s.get('volume_mm3', 0) / 1000:.1f} cm³ in {seconds:.0f} s{missing}"
         )
 
 

@@ -4,8 +4,8 @@ A shell can be closed, manifold and printable and still miss part of the bone (a
 a coarse CT): the checks cannot see that, this measure does. Its definition (issue 19):
 - **outer bone voxels**: voxels of the segmentation next to the outside (6-neighbours), where the
   outside is the background left after a morphological closing of the segmentation with a ball of
-  `CLOSING_MM` (3 mm) radius, less the cavities it then encloses. Marrow, pores and the inside of
-  narrow fracture gaps are therefore not "outer".
+  `CLOSING_MM` (3 mm) radius, less the cavities it then encloses. Pores, closed-off marrow and the
+  inside of gaps narrower than 6 mm are therefore not "outer"; marrow behind a wider opening is.
 - **uncovered**: an outer voxel whose centre lies farther than `UNCOVERED_MM` (2 mm) from the shell
   (the closest point of its triangles); also counted beyond `FAR_MM` (4 mm).
 - **area**: each outer voxel's faces towards the outside, times 2/3 (a surface of random

@@ -24,6 +24,7 @@ HERE = Path(__file__).resolve().parent
 
 BENCHES: dict[str, list[str]] = {
     "filter": ["bench_filter.py"],
+    "coverage": ["bench_coverage.py"],
     "validation": ["bench_validation.py"],
     "reduction": ["bench_reduction.py", "--models"],
     "sender": ["bench_sender.py"],

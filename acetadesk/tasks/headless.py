@@ -22,9 +22,10 @@ from acetadesk.imaging.volume import Volume
 from acetadesk.segmentation import crop, islands
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.segmentation.threshold import BONE_LOWER_HU, threshold_mask
-from acetadesk.surface.mesh import extract_surface, mesh_stats
+from acetadesk.surface.mesh import mesh_stats
 from acetadesk.surface.mesh_files import write_model
 from acetadesk.surface.pipeline import FilterParameters, FilterResult, SurfaceFilter, peak_memory_mb
+from acetadesk.surface.segmented import segmented_model
 
 
 @dataclass
@@ -111,23 +112,27 @@ def segment(volume: Volume, options: SegmentationOptions, task: Task | None = No
 
 
 def run_pipeline(
-    volume: Volume, options: SegmentationOptions, parameters: FilterParameters, task: Task | None = None
+    volume: Volume,
+    options: SegmentationOptions,
+    parameters: FilterParameters,
+    task: Task | None = None,
+    max_seconds: float | None = None,
 ) -> PipelineOutcome:
-    """Segment, extract the segmented model M, run the surface filter."""
+    """Segment, extract the segmented model M, run the surface filter (refused when its estimate is
+    over `max_seconds`, or when it cannot fit the memory free now)."""
     task = task or Task()
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     labelmap, separation = segment(volume, options, task)
     timings["segmentation"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    segmented = extract_surface(labelmap.mask, volume)
+    segmented = segmented_model(labelmap.mask, volume)  # resampled first when the CT is coarse
     timings["mesh_extraction"] = time.perf_counter() - t0
-    if segmented.n_points:
-        from acetadesk.surface.job_memory import check_filter_memory
-
-        check_filter_memory(segmented.bounds, parameters)
     t0 = time.perf_counter()
-    result = SurfaceFilter(parameters).run(segmented, task)
+    # the filter checks its cost (memory free now, `max_seconds`) before its first stage
+    result = SurfaceFilter(parameters, max_seconds=max_seconds).run(
+        segmented, task, bone=(labelmap.mask, volume)
+    )
     timings["filter"] = time.perf_counter() - t0
     return PipelineOutcome(labelmap, segmented, result, timings, separation)
 
@@ -164,6 +169,8 @@ def write_outputs(
         "segmented_model": mesh_stats(outcome.segmented),
         "timings_s": {k: round(v, 3) for k, v in outcome.timings_s.items()},
         "filter": outcome.result.report(),
+        # the segmentation's outer bone surface the shell does not cover (also under "filter")
+        "coverage": outcome.result.coverage.as_dict() if outcome.result.coverage else None,
         "outputs": {"shell": str(shell_path), "segmented": str(segmented_path) if segmented_path else None},
         "peak_memory_mb": round(peak_memory_mb(), 1),
     }

@@ -49,9 +49,15 @@ class MadeShell:
     def summary(self, seconds: float) -> str:
         """One line for the status bar."""
         s = self.report.get("shell", {})
+        coverage = self.report.get("coverage") or {}
+        missing = (
+            f"; it does not cover {100 * coverage['uncovered_share']:.0f}% of the bone (see the Filter step)"
+            if coverage.get("poor")
+            else ""
+        )
         return (
             f"Shell ready: {s.get('vertices', 0):,} vertices, "
-            f"{s.get('volume_mm3', 0) / 1000:.1f} cm³ in {seconds:.0f} s"
+            f"{s.get('volume_mm3', 0) / 1000:.1f} cm³ in {seconds:.0f} s{missing}"
         )
 
 
@@ -76,7 +82,13 @@ def make_shell(
     from acetadesk.base.processes import run_in_process
     from acetadesk.base.progress import staged
     from acetadesk.surface.mesh import read_mesh
-    from acetadesk.tasks.filter_task import JOB_STAGE_WEIGHTS, read_model_arrays, run_filter_job, write_mask
+    from acetadesk.tasks.filter_task import (
+        JOB_STAGE_WEIGHTS,
+        read_coverage,
+        read_model_arrays,
+        run_filter_job,
+        write_mask,
+    )
 
     out = Path(tempfile.mkdtemp(prefix="filter-", dir=work))
     task = staged(task, JOB_STAGE_WEIGHTS)  # one bar over the whole job, never going back
@@ -91,6 +103,8 @@ def make_shell(
     )
     task.report("loading the shell", 0.0)
     models = {**read_model_arrays(Path(res["arrays"])), "display": read_mesh(res["display"])}
+    if res.get("coverage"):  # the uncovered voxels and the part of M on them: drawn, not saved
+        models.update(read_coverage(Path(res["coverage"])))
     files = {k: Path(res[k]) for k in MODEL_NAMES}
     task.report("loading the shell", 0.6)
     sections = sections_for(models["shell"], volume)

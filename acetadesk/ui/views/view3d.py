@@ -33,6 +33,7 @@ FRAGMENT_COLOURS = (
 )  # Okabe-Ito, by label
 DEVIATION_MM = 4.0  # the deviation colour map's top
 BEFORE = (0.95, 0.3, 0.3)  # the fragments where the CT has them, a faint red ghost under the reduced ones
+UNCOVERED = (1.0, 0.16, 0.86)  # bone the shell does not cover (the filter's coverage): magenta
 
 
 def _shading(mesh) -> dict:
@@ -169,6 +170,7 @@ class View3D(QWidget):
                 reset_camera=False,
                 render=False,
             )
+        self._show_uncovered(shell is not None and not self.c.shell_stale)
         shown = (id(seg), id(shell))
         new_model = shell is not None and shown[1] != getattr(self, "_shown", (None, None))[1]
         if (not self._camera_set and (seg is not None or shell is not None or showing_ct)) or new_model:
@@ -176,6 +178,22 @@ class View3D(QWidget):
             self._camera_set = True
         self._shown = shown
         p.render()
+
+    def _show_uncovered(self, with_shell: bool) -> None:
+        """The part of the segmentation the shell does not cover (the filter's coverage), over it in
+        the warning colour; gone with the shell, and once the segmentation changed (stale)."""
+        self.plotter.remove_actor("uncovered", render=False)
+        patch = self.c.models.get("uncovered")
+        if not with_shell or patch is None or not patch.n_points:
+            return
+        self.plotter.add_mesh(
+            patch,
+            color=UNCOVERED,
+            name="uncovered",
+            smooth_shading=True,
+            reset_camera=False,
+            render=False,
+        )
 
     def _show_removed_parts(self) -> list[str]:
         """What the separation removed (and was not taken back): faint, each in its own colour,

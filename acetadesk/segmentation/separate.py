@@ -30,6 +30,8 @@ from acetadesk.segmentation.pelvis_anatomy import (
     solid_bone_edt,
 )
 from acetadesk.segmentation.pelvis_frame import patient_frame
+from acetadesk.segmentation.pelvis_grid import labels_back, splat_share, turned_grid
+from acetadesk.segmentation.pelvis_symmetry import SAME_FRAME_DEG, find_symmetry_plane, frame_rotation
 
 HEMIPELVIS, FEMUR, SACRUM, OTHER_HEMIPELVIS, OTHER = 1, 2, 3, 4, 5
 PART_NAMES = {
@@ -177,28 +179,46 @@ def separate_hemipelvis(
     f = _factors(frame.spacing_zyx)
     spacing = np.asarray(frame.spacing_zyx) * np.asarray(f)
     metal_crop = m_crop & (ct_crop > METAL_HU)
-    bone = _pool(m_crop, f, "mean") >= 0.5
-    metal = _pool(metal_crop, f, "max") if metal_crop.any() else np.zeros_like(bone)
-    bone &= ~metal
+    bone_share = _pool(m_crop, f, "mean")
+    metal = _pool(metal_crop, f, "max") if metal_crop.any() else np.zeros(bone_share.shape, dtype=bool)
+    bone = (bone_share >= 0.5) & ~metal
     mean_hu = _pool(ct_crop, f, "mean")
+    timings["prepare"] = time.perf_counter() - t0
+    task.report("separate", 0.1)
+
+    t0 = time.perf_counter()
+    grid, midline = None, None
+    plane = find_symmetry_plane(bone, spacing)
+    if plane is not None and plane.tilt_deg > SAME_FRAME_DEG:  # turned: work in the pelvis's frame
+        grid = turned_grid(bone, spacing, frame_rotation(plane))
+        t_metal = grid.resample(metal.astype(np.float32)) > 0.25
+        t_bone = (splat_share(grid, m_crop, f) >= 0.5) & ~t_metal
+        midline = find_midline(t_bone, spacing)
+        if midline.bilateral:
+            bone, metal, mean_hu = t_bone, t_metal, grid.resample(mean_hu, cval=-1000.0)
+        else:  # no mirror image of a whole pelvis: one side in view, reasoned on the CT's own axes
+            grid, midline = None, None
+    del bone_share
+    if midline is None:
+        midline = find_midline(bone, spacing)
     density = np.clip((mean_hu - DENSITY_LOW_HU) / (DENSITY_HIGH_HU - DENSITY_LOW_HU), 0, 1)
     # the femoral head's marrow is often below the bone threshold: look for the head in all bone
     marrow = (mean_hu >= MARROW_HU) & ~metal
     del mean_hu
-    timings["prepare"] = time.perf_counter() - t0
-    task.report("separate", 0.15)
-
-    t0 = time.perf_counter()
     voxel_cm3 = float(np.prod(frame.spacing_zyx)) / 1000.0
     offset_zyx = np.asarray([s.start for s in box], dtype=float)
 
     def to_mm(zyx_work: np.ndarray) -> np.ndarray:
-        return frame.point_mm(offset_zyx + (np.asarray(zyx_work) + 0.5) * np.asarray(f) - 0.5)
+        pooled = np.asarray(zyx_work, dtype=float)
+        if grid is not None:
+            pooled = grid.pooled_mm(pooled) / spacing
+        return frame.point_mm(offset_zyx + (pooled + 0.5) * np.asarray(f) - 0.5)
 
-    midline = find_midline(bone, spacing)
     seed_work = None
     if seed_mm is not None:
         seed_work = (frame.index_of(seed_mm) - offset_zyx + 0.5) / np.asarray(f) - 0.5
+        if grid is not None:
+            seed_work = grid.work_index(seed_work * spacing)
         seed_side = "left" if seed_work[2] > midline.x_index else "right"
         if side is None:
             side = seed_side if midline.bilateral else "right"
@@ -225,7 +245,7 @@ def separate_hemipelvis(
     task.report("separate", 0.8)
 
     t0 = time.perf_counter()
-    full = _to_ct_grid(labels, m_crop, metal_crop, f, frame, box, m_full.shape)
+    full = _to_ct_grid(labels, m_crop, metal_crop, f, frame, box, m_full.shape, grid)
     timings["labels"] = time.perf_counter() - t0
 
     counts = np.bincount(full.ravel(), minlength=6)
@@ -249,7 +269,8 @@ def separate_hemipelvis(
     if head is not None:
         c = to_mm(head.centre_zyx)
         head_mm = (float(c[0]), float(c[1]), float(c[2]), head.radius_mm)
-    midline_mm = float(to_mm(np.array([0.0, 0.0, midline.x_index]))[0])
+    mid_zy = [0.5 * (n - 1) for n in bone.shape[:2]]
+    midline_mm = float(to_mm(np.array([mid_zy[0], mid_zy[1], midline.x_index]))[0])
     timings["total"] = time.perf_counter() - t_all
     task.report("separate", 1.0)
     return SeparationResult(full, side, parts, warnings, timings, midline_mm, head_mm)
@@ -535,18 +556,21 @@ def _favour_hemipelvis_fine(crop: np.ndarray, layers: int) -> None:
     sub[grown & sac[box]] = HEMIPELVIS
 
 
-def _to_ct_grid(labels, m_crop, metal_crop, f, frame, box, full_shape) -> np.ndarray:
+def _to_ct_grid(labels, m_crop, metal_crop, f, frame, box, full_shape, grid=None) -> np.ndarray:
     """Working labels back onto every segmented voxel of the CT grid, metal as 'other'."""
     labelled = labels > 0
     if labelled.any() and not labelled.all():
         _, idx = ndimage.distance_transform_edt(~labelled, return_indices=True)
         labels = labels[idx[0], idx[1], idx[2]]
-    up = labels
-    for axis, k in enumerate(f):
-        if k > 1:
-            up = np.repeat(up, k, axis=axis)
-    up = up[: m_crop.shape[0], : m_crop.shape[1], : m_crop.shape[2]]
-    crop = np.where(m_crop, up, 0).astype(np.uint8)
+    if grid is not None:
+        crop = labels_back(grid, labels, m_crop, f)
+    else:
+        up = labels
+        for axis, k in enumerate(f):
+            if k > 1:
+                up = np.repeat(up, k, axis=axis)
+        up = up[: m_crop.shape[0], : m_crop.shape[1], : m_crop.shape[2]]
+        crop = np.where(m_crop, up, 0).astype(np.uint8)
     _favour_hemipelvis_fine(crop, max(f))
     crop[metal_crop] = OTHER
     full = np.zeros(full_shape, dtype=np.uint8)

@@ -35,3 +35,18 @@ def not_negative(option: str, value: float | None) -> None:
     finite(option, value)
     if value is not None and value < 0:
         raise AcetaDeskError(f"{option} must not be negative (got {shown(value)})")
+
+
+BONE_THRESHOLD_HU = (100.0, 2000.0)
+"""Lower thresholds that can separate bone (the paper uses 200-350 HU)."""
+
+
+def bone_threshold(option: str, value: float) -> None:
+    """A lower threshold for the separation must lie in bone's range of HU."""
+    finite(option, value)
+    lo, hi = BONE_THRESHOLD_HU
+    if not lo <= value <= hi:
+        raise AcetaDeskError(
+            f"{option} {shown(value)} HU is no bone threshold: the separation needs bone, "
+            f"{lo:g}-{hi:g} HU (the paper uses 200-350)"
+        )

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from acetadesk.base.errors import AcetaDeskError, FilterError, LoadError, MeshError
 from acetadesk.base.progress import Task
-from acetadesk.commands.checks import finite, not_negative, shown
+from acetadesk.commands.checks import bone_threshold, finite, not_negative, shown
 from acetadesk.surface.mesh import MESH_SUFFIXES
 from acetadesk.surface.pipeline import FilterParameters
 from acetadesk.tasks.headless import SegmentationOptions, run_pipeline, write_outputs
@@ -140,6 +140,8 @@ def _check_segmentation_options(args: argparse.Namespace) -> None:
             f"--upper must be above --lower (got --lower {shown(args.lower)} --upper {shown(args.upper)})"
         )
     not_negative("--min-island", args.min_island)
+    if args.side:
+        bone_threshold("--lower", args.lower)
     source = Path(args.input)
     if args.series is not None and source.exists() and not source.is_dir():
         raise LoadError(

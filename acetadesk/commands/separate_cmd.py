@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from acetadesk.base.errors import AcetaDeskError, ExportError
-from acetadesk.commands.checks import finite, shown
+from acetadesk.commands.checks import bone_threshold, finite, shown
 
 LABEL_SUFFIXES = (".nii.gz", ".nii", ".nrrd", ".mha", ".mhd")
 
@@ -31,7 +31,7 @@ def cmd_separate(args: argparse.Namespace) -> int:
     from acetadesk.segmentation.separate import separate_hemipelvis
     from acetadesk.segmentation.threshold import threshold_mask
 
-    finite("--lower", args.lower)
+    bone_threshold("--lower", args.lower)
     finite("--upper", args.upper)
     if args.upper is not None and args.upper <= args.lower:
         raise AcetaDeskError(

@@ -18,6 +18,9 @@ SYMMETRY_MIN_SCORE = 0.45
 """Overlap of the bone with its mirror image below which the image is taken to hold one side only."""
 BILATERAL_BALANCE = 0.7
 """The shorter half of a whole pelvis reaches at least this share as far from the midline."""
+BILATERAL_MIN_REACH_MM = 85.0
+"""Each half of a whole pelvis reaches this far from its midline (a pelvis is 190 mm wide or more;
+a lone hip bone, about 160 mm wide, mirrors onto itself about its own middle)."""
 HEAD_MIN_RADIUS_MM = 17.0
 HEAD_MAX_RADIUS_MM = 34.0
 HEAD_MIN_SOLID_MM = 12.0
@@ -81,7 +84,9 @@ def find_midline(bone: np.ndarray, spacing_zyx: np.ndarray) -> Midline:
     # both halves must reach as far out: a lone hemipelvis mirrors onto itself about its own cup
     reach_left, reach_right = (hi - x0) * spacing_zyx[2], (x0 - lo) * spacing_zyx[2]
     balanced = min(reach_left, reach_right) >= BILATERAL_BALANCE * max(reach_left, reach_right)
-    bilateral = symmetry >= SYMMETRY_MIN_SCORE and balanced and min(reach_left, reach_right) >= 70.0
+    bilateral = (
+        symmetry >= SYMMETRY_MIN_SCORE and balanced and min(reach_left, reach_right) >= BILATERAL_MIN_REACH_MM
+    )
     return Midline(x0, symmetry, bilateral)
 
 
@@ -154,6 +159,7 @@ def find_femoral_head(
     spacing_zyx: np.ndarray,
     region: np.ndarray,
     medial_x: float = 1.0,
+    min_gap_share: float = HEAD_MIN_GAP_RAYS,
 ) -> FemoralHead | None:
     """The femoral head inside `region`: the thickest bone there, kept only if a joint space surrounds it.
 
@@ -200,7 +206,7 @@ def find_femoral_head(
     share = float(gap.mean())
     residual = float(np.median(np.abs(exit_r[gap] - radius))) if gap.any() else np.inf
     log.debug("head candidate r0 %.1f radius %.1f share %.2f residual %.2f", r0, radius, share, residual)
-    if not (HEAD_MIN_RADIUS_MM <= radius <= HEAD_MAX_RADIUS_MM) or share < HEAD_MIN_GAP_RAYS:
+    if not (HEAD_MIN_RADIUS_MM <= radius <= HEAD_MAX_RADIUS_MM) or share < min_gap_share:
         return None
     if residual > HEAD_MAX_RESIDUAL_MM:
         return None

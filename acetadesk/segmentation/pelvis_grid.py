@@ -50,19 +50,23 @@ class TurnedGrid:
         return (q - self.origin_mm) / self.spacing
 
 
-def turned_grid(bone: np.ndarray, pooled_spacing: np.ndarray, rotation: np.ndarray) -> TurnedGrid:
-    """The smallest grid in the frame `rotation` that holds all of `bone` (pooled grid, bool)."""
+def turned_grid(
+    bone: np.ndarray, pooled_spacing: np.ndarray, rotation: np.ndarray, spacing: np.ndarray | None = None
+) -> TurnedGrid:
+    """The smallest grid in the frame `rotation`, of `spacing` voxels (default: the pooled grid's),
+    that holds all of `bone` (pooled grid, bool)."""
     sp = np.asarray(pooled_spacing, dtype=float)
+    out = sp.copy() if spacing is None else np.asarray(spacing, dtype=float)
     nz = [np.flatnonzero(bone.any(axis=a)) for a in ((1, 2), (0, 2), (0, 1))]
     lo = np.array([n[0] for n in nz], dtype=float) * sp
     hi = np.array([n[-1] for n in nz], dtype=float) * sp
     centre = 0.5 * (lo + hi)
     corners = np.array([[a, b, c] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])])
     q = (corners - centre) @ rotation
-    q_lo = q.min(axis=0) - MARGIN_VOXELS * sp
-    q_hi = q.max(axis=0) + MARGIN_VOXELS * sp
-    shape = tuple(int(np.ceil((b - a) / s)) + 1 for a, b, s in zip(q_lo, q_hi, sp, strict=True))
-    return TurnedGrid(np.asarray(rotation, dtype=float), centre, q_lo, sp.copy(), shape, sp.copy())  # type: ignore[arg-type]
+    q_lo = q.min(axis=0) - MARGIN_VOXELS * out
+    q_hi = q.max(axis=0) + MARGIN_VOXELS * out
+    shape = tuple(int(np.ceil((b - a) / s)) + 1 for a, b, s in zip(q_lo, q_hi, out, strict=True))
+    return TurnedGrid(np.asarray(rotation, dtype=float), centre, q_lo, out, shape, sp.copy())  # type: ignore[arg-type]
 
 
 def splat_share(grid: TurnedGrid, m_crop: np.ndarray, factors: tuple[int, int, int]) -> np.ndarray:
@@ -87,7 +91,8 @@ def splat_share(grid: TurnedGrid, m_crop: np.ndarray, factors: tuple[int, int, i
             ok = np.all((idx >= 0) & (idx < shape), axis=1)
             wt = np.prod(np.where(bits, frac, 1.0 - frac), axis=1)
             total += np.bincount(idx[ok] @ strides, weights=wt[ok], minlength=total.size)
-    return (total / float(np.prod(f))).reshape(grid.shape).astype(np.float32)
+    per_voxel = float(np.prod(grid.spacing / grid.pooled_spacing) * np.prod(f))
+    return (total / per_voxel).reshape(grid.shape).astype(np.float32)
 
 
 def labels_back(

@@ -23,8 +23,9 @@ MAX_TILT_DEG = 45.0
 """The search covers normals this far from the grid's x axis (beyond, the nearest axis is another)."""
 CAP_MM = 15.0
 MAX_POINTS = 6000
-SAME_FRAME_DEG = 1.0
-"""A plane this close to the grid's own x axis is taken as that axis: no resampling."""
+SAME_FRAME_DEG = 3.0
+"""A plane this close to the grid's own x axis is taken as that axis: no resampling (the anatomy
+rules hold a few degrees off, and a 3 mm CT keeps its one-voxel joint spaces unblended)."""
 
 
 @dataclass(frozen=True)

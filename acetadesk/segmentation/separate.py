@@ -29,6 +29,16 @@ from acetadesk.segmentation.pelvis_anatomy import (
     find_midline,
     solid_bone_edt,
 )
+from acetadesk.segmentation.pelvis_checks import (
+    Cup,
+    check_grid,
+    check_kept,
+    check_solid_block,
+    find_empty_cup,
+    looks_like_skull,
+    refuse_other_side,
+    side_in_view,
+)
 from acetadesk.segmentation.pelvis_frame import patient_frame
 from acetadesk.segmentation.pelvis_grid import labels_back, splat_share, turned_grid
 from acetadesk.segmentation.pelvis_symmetry import SAME_FRAME_DEG, find_symmetry_plane, frame_rotation
@@ -44,13 +54,19 @@ PART_NAMES = {
 METAL_HU = 2500.0
 WORKING_SPACING_MM = 1.6
 """Target voxel size of the working grid (integer subsampling of the CT's grid)."""
+TURNED_MAX_SPACING_MM = 10.0
+"""A turned working grid is no coarser than this (a 3 mm CT turned by trilinear steps would close
+its joint spaces)."""
 ILIUM_MIN_LATERAL_MM = 60.0
 """Bone this far from the midline and above the hip is ilium: the marker of a hemipelvis."""
 SACRUM_HALF_WIDTH_MM = 12.0
 FAR_PIECE_MM = 20.0
 """A piece no marker reached and farther than this from every bone is 'other' (table, calcification)."""
 METAL_NEAR_HIP_MM = 40.0
-MIN_HEMIPELVIS_CM3 = 20.0
+LOOSE_HEAD_GAP_SHARE = 0.1
+"""Share of rays across a joint space that is evidence of a hip (not enough to remove the head)."""
+CUP_MIN_DOME_UP = 0.2
+"""An empty cup counts as an acetabulum when its dome points this much upwards (a skull's fossae: down)."""
 DENSITY_LOW_HU, DENSITY_HIGH_HU = 250.0, 1000.0
 DENSITY_WEIGHT_MM = 4.0
 NECK_CONE_DEG = 30.0
@@ -169,6 +185,8 @@ def separate_hemipelvis(
         )
     if not mask.any():
         raise SegmentationError("the segmentation is empty; threshold the CT first (lower the threshold?)")
+    check_grid(volume.spacing)
+    check_solid_block(mask)
     frame = patient_frame(volume)
     m_full = frame.to_patient(mask)
     ct_full = frame.to_patient(volume.array)
@@ -182,6 +200,11 @@ def separate_hemipelvis(
     bone_share = _pool(m_crop, f, "mean")
     metal = _pool(metal_crop, f, "max") if metal_crop.any() else np.zeros(bone_share.shape, dtype=bool)
     bone = (bone_share >= 0.5) & ~metal
+    if not bone.any():
+        raise SegmentationError(
+            "the segmented bone is thinner than the separation's working voxels: no pelvis to separate; "
+            "check the threshold and the CT's spacing"
+        )
     mean_hu = _pool(ct_crop, f, "mean")
     timings["prepare"] = time.perf_counter() - t0
     task.report("separate", 0.1)
@@ -190,12 +213,18 @@ def separate_hemipelvis(
     grid, midline = None, None
     plane = find_symmetry_plane(bone, spacing)
     if plane is not None and plane.tilt_deg > SAME_FRAME_DEG:  # turned: work in the pelvis's frame
-        grid = turned_grid(bone, spacing, frame_rotation(plane))
-        t_metal = grid.resample(metal.astype(np.float32)) > 0.25
-        t_bone = (splat_share(grid, m_crop, f) >= 0.5) & ~t_metal
-        midline = find_midline(t_bone, spacing)
+        turned_spacing = np.minimum(spacing, TURNED_MAX_SPACING_MM)
+        grid = turned_grid(bone, spacing, frame_rotation(plane), turned_spacing)
+        t_metal = grid.resample(metal.astype(np.float32)) >= 0.5
+        if np.all(turned_spacing >= spacing - 1e-6) and max(f) > 1:
+            share = splat_share(grid, m_crop, f)  # each working voxel holds whole CT voxels
+        else:  # a coarse CT: its nearest voxel (blending would close a joint space of one voxel)
+            share = grid.resample(bone_share, order=0)
+        t_bone = (share >= 0.5) & ~t_metal
+        midline = find_midline(t_bone, turned_spacing)
         if midline.bilateral:
             bone, metal, mean_hu = t_bone, t_metal, grid.resample(mean_hu, cval=-1000.0)
+            spacing = turned_spacing
         else:  # no mirror image of a whole pelvis: one side in view, reasoned on the CT's own axes
             grid, midline = None, None
     del bone_share
@@ -211,14 +240,14 @@ def separate_hemipelvis(
     def to_mm(zyx_work: np.ndarray) -> np.ndarray:
         pooled = np.asarray(zyx_work, dtype=float)
         if grid is not None:
-            pooled = grid.pooled_mm(pooled) / spacing
+            pooled = grid.pooled_mm(pooled) / grid.pooled_spacing
         return frame.point_mm(offset_zyx + (pooled + 0.5) * np.asarray(f) - 0.5)
 
     seed_work = None
     if seed_mm is not None:
         seed_work = (frame.index_of(seed_mm) - offset_zyx + 0.5) / np.asarray(f) - 0.5
         if grid is not None:
-            seed_work = grid.work_index(seed_work * spacing)
+            seed_work = grid.work_index(seed_work * grid.pooled_spacing)
         seed_side = "left" if seed_work[2] > midline.x_index else "right"
         if side is None:
             side = seed_side if midline.bilateral else "right"
@@ -232,8 +261,18 @@ def separate_hemipelvis(
 
     t0 = time.perf_counter()
     markers, heads = _markers(bone, marrow, spacing, midline, side, seed_work)
+    cup = None
+    if heads.get(side) is None and (not midline.bilateral or not any(heads.values())):
+        cup = find_empty_cup(bone, spacing)
+        if cup is not None and cup.dome_zyx[0] < CUP_MIN_DOME_UP:  # an acetabulum's roof is above it
+            cup = None
     if not midline.bilateral:
-        _check_lone_side(bone, spacing, heads.get(side), side)
+        _check_lone_side(bone, spacing, heads.get(side), side, cup)
+    elif not any(heads.values()) and cup is None and not _hip_in_view(bone, marrow, spacing, midline):
+        raise SegmentationError(
+            "this CT shows no hip joint (no femoral head in its cup, no empty acetabulum): it holds no "
+            "pelvis; load a CT of the pelvis"
+        )
     timings["landmarks"] = time.perf_counter() - t0
     task.report("separate", 0.5)
 
@@ -252,11 +291,12 @@ def separate_hemipelvis(
     parts = [
         SeparatedPart(lab, PART_NAMES[lab], int(counts[lab]), counts[lab] * voxel_cm3) for lab in PART_NAMES
     ]
-    if counts[HEMIPELVIS] * voxel_cm3 < MIN_HEMIPELVIS_CM3:
-        raise SegmentationError(
-            f"no hemipelvis found on the {side} side ({counts[HEMIPELVIS] * voxel_cm3:.0f} cm3 of bone "
-            "there); choose the other side or check the threshold"
-        )
+    kept_work = labels == HEMIPELVIS
+    lateral = None
+    if midline.bilateral and kept_work.any():
+        cx = _mean_column(kept_work)
+        lateral = (cx - midline.x_index) * spacing[2] * (1.0 if side == "left" else -1.0)
+    check_kept(counts[HEMIPELVIS] * voxel_cm3, lateral, side)
     warnings = _metal_warnings(metal, heads.get(side), spacing, side)
     if not midline.bilateral:
         warnings.append(
@@ -299,16 +339,49 @@ def _check_pelvis(bone: np.ndarray, spacing: np.ndarray, midline: Midline, side:
                 f"there is no bone on the {side} side beyond {reach:.0f} mm from the midline; "
                 "choose the other side or check the CT"
             )
-        if width_mm < 190.0 or _looks_like_skull(bone, spacing):
+        if width_mm < 190.0:
             raise SegmentationError(
-                "this CT shows no pelvis (the bone is a closed shell or too narrow); load a CT of the pelvis"
+                f"this CT shows no pelvis (its bone is {width_mm:.0f} mm wide); load a CT of the pelvis"
             )
+    if looks_like_skull(bone, spacing):
+        raise SegmentationError(
+            "this CT shows no pelvis (the bone is a closed shell: a skull); load a CT of the pelvis"
+        )
 
 
-def _check_lone_side(bone: np.ndarray, spacing: np.ndarray, head: FemoralHead | None, side: str) -> None:
-    """With one hemipelvis in view, refuse the other side: its ilium and sacrum lie medial of the hip."""
+def _hip_in_view(bone: np.ndarray, marrow: np.ndarray, spacing: np.ndarray, midline: Midline) -> bool:
+    """A femoral head in a cup on either side, by a looser joint-space test than the one that
+    removes it (a coarse or turned CT blurs the joint space): evidence of a pelvis, nothing more."""
+    head_bone = bone | marrow
+    solid = solid_bone_edt(head_bone, spacing)
+    for s in ("left", "right"):
+        lat = _lateral_mm(bone.shape, spacing, midline, s)[None, None, :]
+        region = np.broadcast_to(lat > 45.0, bone.shape)
+        medial = 1.0 if s == "right" else -1.0
+        if find_femoral_head(head_bone, solid, spacing, region, medial, LOOSE_HEAD_GAP_SHARE) is not None:
+            return True
+    return False
+
+
+def _mean_column(mask: np.ndarray) -> float:
+    """The mean x index of a mask's voxels."""
+    per_column = np.count_nonzero(mask, axis=(0, 1))
+    return float((per_column * np.arange(mask.shape[2])).sum() / max(per_column.sum(), 1))
+
+
+def _check_lone_side(
+    bone: np.ndarray, spacing: np.ndarray, head: FemoralHead | None, side: str, cup: Cup | None
+) -> None:
+    """With one hemipelvis in view, refuse the other side: told by the hip (its ilium and sacrum lie
+    medial of the femoral head; an empty acetabulum's dome points medially)."""
     if head is None:
-        return  # no hip to tell by: trust the user's side
+        if cup is None:
+            raise SegmentationError(
+                "one hemipelvis is in view but no hip joint was found in it, so its side cannot be told; "
+                "load a CT with both sides of the pelvis (or its femoral head)"
+            )
+        refuse_other_side(side_in_view(float(cup.dome_zyx[2])), side, "told by its acetabulum")
+        return
     above = bone.copy()
     above[: int(head.centre_zyx[0]) + 1] = False
     above &= ~_ball(bone.shape, head.centre_zyx, spacing, head.split_radius_mm + 15.0)
@@ -316,22 +389,7 @@ def _check_lone_side(bone: np.ndarray, spacing: np.ndarray, head: FemoralHead | 
         return
     medial_x = float(np.argwhere(above)[:, 2].mean())
     lone = "right" if medial_x > head.centre_zyx[2] else "left"
-    if lone != side:
-        raise SegmentationError(
-            f"this CT holds only a {lone} hemipelvis: there is nothing to keep on the {side} side; "
-            f"choose --side {lone}"
-        )
-
-
-def _looks_like_skull(bone: np.ndarray, spacing: np.ndarray) -> bool:
-    """A skull: bone surrounding a large enclosed space in most axial slices."""
-    enclosed = 0
-    slices = [k for k in range(bone.shape[0]) if bone[k].any()]
-    for k in slices:
-        filled = ndimage.binary_fill_holes(bone[k])
-        if (filled & ~bone[k]).sum() * spacing[1] * spacing[2] > 0.5 * filled.sum() * spacing[1] * spacing[2]:
-            enclosed += 1
-    return enclosed > 0.5 * max(len(slices), 1)
+    refuse_other_side(lone, side, "told by its femoral head and ilium")
 
 
 def _lateral_mm(shape, spacing, midline: Midline, side: str) -> np.ndarray:

@@ -85,7 +85,7 @@ def test_phantom_screw_in_the_neck() -> None:
 @pytest.mark.slow
 def test_phantom_wrong_side_is_refused() -> None:
     vol, _ = _phantom(PhantomGeometry())
-    with pytest.raises(SegmentationError, match="only a right hemipelvis"):
+    with pytest.raises(SegmentationError, match="only the patient's right hemipelvis"):
         separate_hemipelvis(vol, vol.array >= LOWER_HU, "left")
 
 
@@ -98,6 +98,7 @@ def test_empty_segmentation_is_refused() -> None:
 def test_small_bone_is_no_pelvis() -> None:
     arr = np.full((40, 40, 40), -1000, dtype=np.int16)
     arr[10:30, 10:30, 10:30] = 800
+    arr[12:28, 12:28, 12:28] = 0  # a hollow box: no solid block, and too small
     vol = Volume(arr, spacing=(1.0, 1.0, 1.0))
     with pytest.raises(SegmentationError, match="too small for a pelvis"):
         separate_hemipelvis(vol, arr >= LOWER_HU, "left")

@@ -32,7 +32,7 @@ def test_nothing_above_threshold(shared_data: Path, tmp_path: Path, capsys) -> N
     ct = shared_data / "pelvic-fracture-001" / "001_pelvis_bone_only.nii.gz"
     status = main(["separate", str(ct), "--side", "left", "--lower", "3000", "--out", str(out)])
     assert status == 2
-    assert "lies above 3000 HU" in capsys.readouterr().err
+    assert "--lower 3000 HU is no bone threshold" in capsys.readouterr().err
     assert not out.exists()
 
 

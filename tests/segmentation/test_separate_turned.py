@@ -27,7 +27,9 @@ ROTATIONS = [(axis, deg) for axis in "xyz" for deg in range(-15, 20, 5) if deg o
 GRIDS = {
     "oblique 10 deg about z": rotation_matrix("z", 10),
     "oblique 30 deg about z": rotation_matrix("z", 30),
-    "oblique about x, y and z": rotation_matrix("x", 12) @ rotation_matrix("y", -9) @ rotation_matrix("z", 20),
+    "oblique about x, y and z": rotation_matrix("x", 12)
+    @ rotation_matrix("y", -9)
+    @ rotation_matrix("z", 20),
     "flipped left-right and front-back": np.diag([-1.0, -1.0, 1.0]),
 }
 

@@ -1,0 +1,179 @@
+"""Is this a pelvis, is the chosen side in view, does the kept bone make sense? Said before "kept".
+
+`separate` keeps a hemipelvis only when these agree; otherwise it refuses in one sentence that says
+what was found (which side is in view, what the bone looks like) and what to do. Arrays are the
+working grid of `separate` ([z, y, x] in the pelvis frame, x towards the patient's left).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from acetadesk.base.errors import SegmentationError
+
+MIN_SPACING_MM, MAX_SPACING_MM = 0.1, 6.0
+"""Voxel sizes the separation works with (a pelvis CT is 0.5-5 mm)."""
+MAX_BOX_SHARE = 0.5
+"""Bone fills at most this share of its bounding box; a solid block is no skeleton."""
+HEMIPELVIS_CM3 = (80.0, 400.0)
+"""A hemipelvis is about this much bone above 250 HU (the shared cases: 100-160 cm3)."""
+CUP_RADIUS_MM = (18.0, 34.0)
+CUP_MIN_COVER = 0.30
+"""An empty acetabulum: from its centre, this share of directions meets bone at the cup's radius."""
+CUP_MAX_SPREAD_MM = 4.0
+COARSE_MM = 3.0
+
+
+@dataclass(frozen=True)
+class Cup:
+    """An acetabulum without its femoral head: centre (working indices), radius, the dome direction
+    (unit, z y x: from the centre into the bone) and the share of directions it covers."""
+
+    centre_zyx: np.ndarray
+    radius_mm: float
+    dome_zyx: np.ndarray
+    cover: float
+
+
+def check_grid(spacing_xyz) -> None:
+    """Refuse voxel sizes no pelvis CT has (the separation's working grid needs 0.1-6 mm)."""
+    for s in spacing_xyz:
+        if not (MIN_SPACING_MM <= float(s) <= MAX_SPACING_MM):
+            shown = " x ".join(f"{float(v):g}" for v in spacing_xyz)
+            raise SegmentationError(
+                f"this CT's voxels are {shown} mm: the separation needs voxels of "
+                f"{MIN_SPACING_MM:g}-{MAX_SPACING_MM:g} mm (a pelvis CT); check the file's spacing"
+            )
+
+
+def check_solid_block(mask: np.ndarray) -> None:
+    """Refuse a segmentation that fills its box (a threshold below bone, or a block of one value)."""
+    nz = [np.flatnonzero(mask.any(axis=a)) for a in ((1, 2), (0, 2), (0, 1))]
+    box = tuple(slice(int(n[0]), int(n[-1]) + 1) for n in nz)
+    share = float(np.count_nonzero(mask[box])) / float(np.prod([b.stop - b.start for b in box]))
+    if share > MAX_BOX_SHARE:
+        raise SegmentationError(
+            f"the segmentation fills {share:.0%} of its box: a solid block, not a skeleton; threshold "
+            "the bone (200-350 HU) of a pelvis CT"
+        )
+
+
+def looks_like_skull(bone: np.ndarray, spacing: np.ndarray) -> bool:
+    """A skull: bone surrounding a large enclosed space in most axial slices."""
+    enclosed = 0
+    slices = [k for k in range(bone.shape[0]) if bone[k].any()]
+    for k in slices:
+        filled = ndimage.binary_fill_holes(bone[k])
+        if (filled & ~bone[k]).sum() > 0.5 * filled.sum():
+            enclosed += 1
+    return enclosed > 0.5 * max(len(slices), 1)
+
+
+def _fibonacci(n: int) -> np.ndarray:
+    i = np.arange(n) + 0.5
+    phi = np.arccos(1 - 2 * i / n)
+    theta = np.pi * (1 + 5**0.5) * i
+    return np.stack([np.cos(phi), np.sin(phi) * np.sin(theta), np.sin(phi) * np.cos(theta)], axis=1)
+
+
+def find_empty_cup(bone: np.ndarray, spacing: np.ndarray) -> Cup | None:
+    """The deepest bony cup of acetabular size in the bone (no femoral head in it), or None.
+
+    Candidates are air points as far from bone as a cup's radius with the most bone in a shell
+    around them; a cup is kept when rays from its centre meet bone at one radius over a wide angle.
+    """
+    f = [max(1, round(float(COARSE_MM / s))) for s in spacing]
+    pad = [(0, (-n) % k) for n, k in zip(bone.shape, f, strict=True)]
+    b = np.pad(bone, pad) if any(p[1] for p in pad) else bone
+    z, y, x = (n // k for n, k in zip(b.shape, f, strict=True))
+    coarse = b.reshape(z, f[0], y, f[1], x, f[2]).mean(axis=(1, 3, 5), dtype=np.float32) >= 0.2
+    cs = spacing * np.asarray(f)
+    if coarse.sum() < 100:
+        return None
+    air = ndimage.distance_transform_edt(~coarse, sampling=cs)
+    lo, hi = CUP_RADIUS_MM
+    ok = (air >= lo - 2.0) & (air <= hi)
+    if not ok.any():
+        return None
+    # bone in a shell of the cup's size around each point (FFT correlation with a shell)
+    r = int(np.ceil((hi + 6.0) / cs.min()))
+    zz, yy, xx = np.meshgrid(*[np.arange(-r, r + 1) * s for s in cs], indexing="ij")
+    dist = np.sqrt(zz**2 + yy**2 + xx**2)
+    shell = ((dist >= lo) & (dist <= hi + 6.0)).astype(np.float32)
+    from scipy.signal import fftconvolve
+
+    count = fftconvolve(coarse.astype(np.float32), shell, mode="same")
+    score = np.where(ok, count, 0.0)
+    dirs = _fibonacci(240)
+    best: Cup | None = None
+    for flat in np.argsort(score.ravel())[::-1][:12]:
+        if score.flat[flat] <= 0:
+            break
+        c = np.asarray(np.unravel_index(flat, score.shape), dtype=float)
+        cup = _cup_at(coarse, cs, c, float(air.flat[flat]), dirs)
+        if cup is not None and (best is None or cup.cover > best.cover):
+            best = cup
+    if best is None:
+        return None
+    # back to the working grid's indices
+    centre = (best.centre_zyx + 0.5) * np.asarray(f) - 0.5
+    return Cup(centre, best.radius_mm, best.dome_zyx, best.cover)
+
+
+def _cup_at(
+    coarse: np.ndarray, cs: np.ndarray, c: np.ndarray, depth_mm: float, dirs: np.ndarray
+) -> Cup | None:
+    step = 0.5 * float(cs.min())
+    radii = np.arange(step, CUP_RADIUS_MM[1] + 10.0, step)
+    pts = c[None, None, :] * cs + radii[None, :, None] * dirs[:, None, :]
+    idx = np.rint(pts / cs).astype(int)
+    inside = np.all((idx >= 0) & (idx < np.asarray(coarse.shape)), axis=-1)
+    idx = np.clip(idx, 0, np.asarray(coarse.shape) - 1)
+    prof = coarse[idx[..., 0], idx[..., 1], idx[..., 2]] & inside
+    hit = prof.any(axis=1)
+    first = np.where(hit, radii[np.argmax(prof, axis=1)], np.nan)
+    near = hit & (np.abs(first - depth_mm) <= max(CUP_MAX_SPREAD_MM, 1.5 * float(cs.max())))
+    cover = float(near.mean())
+    if cover < CUP_MIN_COVER:
+        return None
+    radius = float(np.median(first[near]))
+    if not (CUP_RADIUS_MM[0] <= radius <= CUP_RADIUS_MM[1]):
+        return None
+    dome = dirs[near].mean(axis=0)
+    norm = float(np.linalg.norm(dome))
+    if norm < 0.3:  # bone all round: an enclosed space (a skull, a canal), not a cup open to one side
+        return None
+    return Cup(c, radius, dome / norm, cover)
+
+
+def side_in_view(cup_dome_x: float) -> str:
+    """The side a lone hemipelvis belongs to, from its acetabulum: the cup's dome points medially."""
+    return "right" if cup_dome_x > 0 else "left"
+
+
+def refuse_other_side(lone: str, side: str, found: str) -> None:
+    """One hemipelvis in view and it is not the chosen one: say which is."""
+    if lone != side:
+        raise SegmentationError(
+            f"only the patient's {lone} hemipelvis is in this CT ({found}); there is no {side} one to "
+            f"keep: choose the {lone} side or load a CT with both"
+        )
+
+
+def check_kept(kept_cm3: float, centroid_lateral_mm: float | None, side: str) -> None:
+    """Refuse a kept 'hemipelvis' of no hemipelvis's size, or one on the wrong side of the midline."""
+    lo, hi = HEMIPELVIS_CM3
+    if not (lo <= kept_cm3 <= hi):
+        what = "too little" if kept_cm3 < lo else "too much"
+        raise SegmentationError(
+            f"the {side} hemipelvis found holds {kept_cm3:,.0f} cm3 of bone, {what} for a hemipelvis "
+            f"({lo:.0f}-{hi:.0f} cm3): this is not a pelvis CT, or check the threshold"
+        )
+    if centroid_lateral_mm is not None and centroid_lateral_mm < 20.0:
+        raise SegmentationError(
+            f"the bone kept as the {side} hemipelvis does not lie on the patient's {side} "
+            f"({centroid_lateral_mm:.0f} mm from the midline): check the CT's orientation"
+        )

@@ -6,9 +6,18 @@ import argparse
 import importlib
 import logging
 import os
+import signal
 import sys
 
 from acetadesk.base.errors import AcetaDeskError
+from acetadesk.base.signals import (
+    INTERRUPTED_STATUS,
+    TERMINATED_STATUS,
+    Terminated,
+    install_run_handlers,
+    install_startup_handlers,
+    restore_handlers,
+)
 
 SIGPIPE_STATUS = 141
 """Exit status when stdout's reader closed early: 128 + SIGPIPE (13), what a shell reports for
@@ -52,6 +61,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit status."""
+    previous = install_startup_handlers()
+    try:
+        return _main(argv)
+    finally:
+        restore_handlers(previous)
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(
@@ -59,6 +76,10 @@ def main(argv: list[str] | None = None) -> int:
         format="%(levelname)s %(name)s: %(message)s",
     )
     _route_library_logs()
+    if args.command is None and not (args.version or args.self_test):
+        restore_handlers({signal.SIGINT: signal.default_int_handler, signal.SIGTERM: signal.SIG_DFL})
+    else:
+        install_run_handlers()
     try:
         status = _run(args)
     except BrokenPipeError:
@@ -69,8 +90,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"acetadesk: {exc}", file=sys.stderr)
         status = 2
     except KeyboardInterrupt:
-        print("acetadesk: interrupted", file=sys.stderr)
-        status = 130
+        print("acetadesk: interrupted (partial output files removed)", file=sys.stderr)
+        status = INTERRUPTED_STATUS
+    except Terminated:
+        print("acetadesk: terminated (partial output files removed)", file=sys.stderr)
+        status = TERMINATED_STATUS
     try:
         sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's flush at exit
     except BrokenPipeError:

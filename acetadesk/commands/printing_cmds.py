@@ -124,7 +124,6 @@ def _check_inputs(models: list[Path], profile, overrides: dict, flavor: str | No
 def cmd_estimate(args: argparse.Namespace) -> int:
     """``acetadesk estimate MODEL [MORE ...] [--json]``."""
     from acetadesk.base.progress import Task
-    from acetadesk.printing.jobs import JobRecord
     from acetadesk.printing.slicing.estimate import EstimateCache, estimate_model, reduction_percent
     from acetadesk.printing.slicing.profiles import get_profile, parse_assignments
 
@@ -135,7 +134,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     meshes = _check_inputs(args.models, profile, overrides)
     results = []
     cache = EstimateCache()
-    with _stop_as_interrupt() as stop, JobRecord() as record:
+    with _stop_as_interrupt() as stop, _job_record() as record:
         for model, mesh in zip(args.models, meshes, strict=True):
             job = record.start(
                 "estimate",
@@ -197,10 +196,19 @@ def _print_estimate(e, first=None) -> None:
         print(f"{e.model} takes {abs(pct):.0f}% {word} time than {first.model}", flush=True)
 
 
+def _job_record():
+    """The job record; a record moved aside or read-only is said in one line (the work goes on)."""
+    from acetadesk.printing.jobs import JobRecord
+
+    record = JobRecord()
+    if record.notice:
+        print(f"acetadesk: note: {record.notice}", file=sys.stderr)
+    return record
+
+
 def cmd_slice(args: argparse.Namespace) -> int:
     """``acetadesk slice MODEL --out FILE.gcode [--flavor marlin|ultigcode] [--set KEY=VALUE ...]``."""
     from acetadesk.base.progress import Task
-    from acetadesk.printing.jobs import JobRecord
     from acetadesk.printing.slicing.estimate import estimate_from_slice, format_duration
     from acetadesk.printing.slicing.profiles import get_profile, parse_assignments
     from acetadesk.printing.slicing.slicer import slice_model
@@ -212,7 +220,7 @@ def cmd_slice(args: argparse.Namespace) -> int:
         raise PrintingError(f"--out {args.out} is a folder; give the G-code file to write")
     check_writable(args.out, "--out")  # a missing or unwritable folder is said before the slicing
     (mesh,) = _check_inputs([args.model], profile, overrides, args.flavor)
-    with _stop_as_interrupt() as stop, JobRecord() as record:
+    with _stop_as_interrupt() as stop, _job_record() as record:
         job = record.start(
             "slice",
             args.case,
@@ -256,7 +264,7 @@ def cmd_print(args: argparse.Namespace) -> int:
     """``acetadesk print FILE.gcode --port PORT [--baud 250000]``: 0 only when every line was acknowledged."""
     from acetadesk.printing import simulator
     from acetadesk.printing.gcode_check import check_print_file
-    from acetadesk.printing.jobs import JobRecord, PrintJobRecorder
+    from acetadesk.printing.jobs import PrintJobRecorder
     from acetadesk.printing.sdcard import write_to_card
     from acetadesk.printing.slicing.estimate import format_duration
     from acetadesk.printing.usb.connection import PrinterBusy, PrinterConnection, list_ports
@@ -277,7 +285,7 @@ def cmd_print(args: argparse.Namespace) -> int:
     # the file proves it is a whole job before any port is opened (that resets a UM2) or job recorded
     purpose = "sd-card" if args.sd_card else ("sd-upload" if args.sd_upload else "usb")
     checked = check_print_file(args.gcode, purpose)
-    with JobRecord() as record:
+    with _job_record() as record:
         if args.sd_card:
             job = record.start("sd-card", args.case, gcode=args.gcode)
             target = write_to_card(args.gcode, args.sd_card, checked=checked)
@@ -447,12 +455,11 @@ def _stop_signals(handler) -> Iterator[None]:
 
 def cmd_jobs(args: argparse.Namespace) -> int:
     """``acetadesk jobs [--json]``."""
-    from acetadesk.printing.jobs import JobRecord
 
     not_negative("--limit", args.limit)
     if args.note and not args.note[0].isdigit():
         raise PrintingError(f"--note {args.note[0]!r}: give the job's number first (see acetadesk jobs)")
-    with JobRecord() as record:
+    with _job_record() as record:
         if args.note:
             record.add_note(int(args.note[0]), args.note[1])
         jobs = record.list(args.limit)

@@ -14,12 +14,23 @@ from acetadesk.commands.checks import bone_threshold, finite, shown
 LABEL_SUFFIXES = (".nii.gz", ".nii", ".nrrd", ".mha", ".mhd")
 
 
-def _check_out(path: str) -> Path:
-    out = Path(path)
+def _check_outputs(args: argparse.Namespace) -> Path:
+    """`--out` and `--report` can be written, differ from each other and from the input: said
+    before the CT is read (as `filter` does)."""
+    from acetadesk.base.files_atomic import check_writable
+
+    out = Path(args.out)
     if not any(out.name.lower().endswith(s) for s in LABEL_SUFFIXES):
         raise ExportError(f"cannot write {out.name}: use one of {', '.join(LABEL_SUFFIXES)}")
-    if not out.parent.is_dir():
-        raise ExportError(f"the folder {out.parent} does not exist; create it or choose another --out")
+    check_writable(out, "--out")
+    named = [out.resolve()]
+    if args.report:
+        check_writable(args.report, "--report")
+        named.append(Path(args.report).resolve())
+        if named[0] == named[1]:
+            raise AcetaDeskError("--out and --report must name different files")
+    if Path(args.input).resolve() in named:
+        raise AcetaDeskError(f"{Path(args.input).name} is the input: write the outputs to other files")
     return out
 
 
@@ -29,7 +40,7 @@ def cmd_separate(args: argparse.Namespace) -> int:
     from acetadesk.imaging.load import load_ct
     from acetadesk.imaging.volume import Volume
     from acetadesk.segmentation.separate import separate_hemipelvis
-    from acetadesk.segmentation.threshold import threshold_mask
+    from acetadesk.segmentation.threshold import nothing_above_message, threshold_mask
 
     bone_threshold("--lower", args.lower)
     finite("--upper", args.upper)
@@ -37,14 +48,11 @@ def cmd_separate(args: argparse.Namespace) -> int:
         raise AcetaDeskError(
             f"--upper must be above --lower (got --lower {shown(args.lower)} --upper {shown(args.upper)})"
         )
-    out = _check_out(args.out)
+    out = _check_outputs(args)
     volume = load_ct(args.input, series_uid=args.series)
     mask = threshold_mask(volume, args.lower, args.upper)
     if not mask.any():
-        raise AcetaDeskError(
-            f"nothing in {Path(args.input).name} lies above {shown(args.lower)} HU; lower --lower or check "
-            "that the image is in Hounsfield units"
-        )
+        raise AcetaDeskError(nothing_above_message(volume, args.lower, Path(args.input).name))
     result = separate_hemipelvis(volume, mask, side=args.side)
     labels = Volume(
         result.labels.astype(np.uint8),
@@ -55,7 +63,9 @@ def cmd_separate(args: argparse.Namespace) -> int:
     )
     write_volume_file(labels, out)
     if args.report:
-        Path(args.report).write_text(json.dumps(result.report(), indent=2))
+        from acetadesk.base.files_atomic import atomic_write
+
+        atomic_write(args.report, json.dumps(result.report(), indent=2, allow_nan=False))
     if not args.quiet:
         print(result.summary())
         for w in result.warnings:

@@ -229,18 +229,20 @@ def _check_report_folder(folder: str, option: str) -> None:
 
 
 def run_cohort(args: argparse.Namespace) -> int:
-    """Print (and write) the cohort table of several report folders."""
-    from acetadesk.validation.report import cohort_rows, cohort_summary, format_table, write_cohort
+    """Print (and write) the cohort table of several report folders; each bad report one sentence."""
+    from acetadesk.validation.cohort import read_cohort
+    from acetadesk.validation.report import cohort_summary, format_table, write_cohort
 
     if args.out:
         _check_report_folder(args.out, "--out")
-
-    if args.out:
-        path, rows = write_cohort(args.reports, args.out)
-    else:
-        path, rows = None, cohort_rows(args.reports)
+    cohort = read_cohort(args.reports)
+    for problem in cohort.problems:
+        print(f"acetadesk: {problem}", file=sys.stderr)
+    rows = cohort.rows
+    path = write_cohort(args.reports, args.out, rows)[0] if args.out else None
     if args.json:
-        print(json.dumps({"rows": rows, "summary": cohort_summary(rows)}))
+        doc = {"rows": rows, "summary": cohort_summary(rows), "problems": cohort.problems}
+        print(json.dumps(doc, allow_nan=False))
     else:
         print(format_table(rows))
         if path is not None:

@@ -6,6 +6,7 @@ patient coordinates; a file's direction matrix is kept as it is, never reset to 
 
 from __future__ import annotations
 
+import errno
 import gzip
 import logging
 import math
@@ -176,7 +177,11 @@ def write_volume_file(volume: Volume, path: str | os.PathLike[str]) -> Path:
         return path
     try:
         with atomic_output(path) as tmp, quiet_itk():
-            sitk.WriteImage(volume.to_sitk(), str(tmp), useCompression=compress)
+            try:
+                sitk.WriteImage(volume.to_sitk(), str(tmp), useCompression=compress)
+            except RuntimeError as exc:  # ITK's text names the hidden temporary file: say the target
+                log.debug("ITK could not write %s: %s", tmp.name, exc)
+                raise OSError(errno.EIO, "the image writer failed") from exc
     except RuntimeError as exc:
         raise ExportError(f"Cannot write {path}: {str(exc).strip().splitlines()[-1][:200]}") from exc
     return path

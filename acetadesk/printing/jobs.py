@@ -8,8 +8,10 @@ is marked ``interrupted`` the next time the record is opened; nothing resumes it
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import logging
 import os
 import re
 import socket
@@ -19,6 +21,7 @@ from collections.abc import Mapping
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 import psutil
 
@@ -64,6 +67,18 @@ CREATE INDEX IF NOT EXISTS jobs_started ON jobs(started_at);
 """
 
 
+_COLUMNS = re.findall(r"^    (\w+) ", _SCHEMA.split("(", 1)[1], flags=re.M)
+"""The jobs table's columns, as the schema above names them."""
+log = logging.getLogger(__name__)
+
+
+def _writable(path: Path) -> bool:
+    effective = os.access in os.supports_effective_ids  # as the user this process acts for
+    return os.access(path, os.W_OK, effective_ids=effective) and os.access(
+        path.parent, os.W_OK, effective_ids=effective
+    )
+
+
 class JobRecordError(PrintingError):
     """The job record cannot be read or written, or a value is not acceptable."""
 
@@ -104,18 +119,90 @@ class JobRecord:
 
     def __init__(self, path: Path | None = None) -> None:
         self.path = Path(path) if path else user_data_dir() / "jobs.sqlite"
+        self.notice = ""
+        """A sentence for the user when the record was moved aside or cannot be written."""
+        self.read_only = False
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.path.is_symlink() and not self.path.exists():
+            self._move_aside("it is a link to a file that does not exist")
+        elif self.path.exists() and not self.path.is_file():
+            self._move_aside("it is not a file")
+        if self.path.is_file() and not _writable(self.path):
+            self._open_read_only()
+            return
         try:
-            self._db = sqlite3.connect(
-                self.path, timeout=BUSY_TIMEOUT_S, isolation_level=None, check_same_thread=False
-            )
-            self._db.row_factory = sqlite3.Row
-            self._db.execute("PRAGMA journal_mode=WAL")
-            self._db.executescript(_SCHEMA)
-            self._db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
-        except sqlite3.Error as exc:
+            self._open()
+        except sqlite3.OperationalError as exc:  # locked, or not writable here: not damage
+            with contextlib.suppress(Exception):
+                self._db.close()
+            if "readonly" in str(exc) or "unable to open" in str(exc):
+                self._open_read_only()
+                return
             raise JobRecordError(f"cannot open the job record {self.path}: {exc}") from exc
+        except sqlite3.DatabaseError as exc:  # truncated, garbage, another program's file
+            with contextlib.suppress(Exception):
+                self._db.close()
+            self._move_aside(f"it is damaged ({exc})")
+            try:
+                self._open()
+            except sqlite3.Error as again:
+                raise JobRecordError(f"cannot open the job record {self.path}: {again}") from again
         self.mark_interrupted()
+
+    def _open(self) -> None:
+        self._db = sqlite3.connect(
+            self.path, timeout=BUSY_TIMEOUT_S, isolation_level=None, check_same_thread=False
+        )
+        self._db.row_factory = sqlite3.Row
+        check = self._db.execute("PRAGMA quick_check").fetchone()
+        if check is None or check[0] != "ok":
+            raise sqlite3.DatabaseError(f"integrity check: {check[0] if check else 'no answer'}")
+        columns = {row[1] for row in self._db.execute("PRAGMA table_info(jobs)")}
+        missing = sorted(set(_COLUMNS) - columns)
+        if columns and missing:
+            raise sqlite3.DatabaseError(f"its jobs table has no {', '.join(missing[:3])}: another schema")
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.executescript(_SCHEMA)
+        self._db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+
+    def _open_read_only(self) -> None:
+        """A record this user may not write: read as it is (no -wal/-shm files made), jobs not added."""
+        uri = f"file:{quote(str(self.path.resolve()))}?mode=ro&immutable=1"
+        self.read_only = True
+        self.notice = (
+            f"the job record {self.path} is read-only: the jobs of this run are not recorded "
+            "(make it writable to keep the record)"
+        )
+        log.info("%s", self.notice)
+        try:
+            self._db = sqlite3.connect(uri, uri=True, check_same_thread=False)
+            self._db.row_factory = sqlite3.Row
+            self._db.execute("SELECT count(*) FROM jobs").fetchone()
+        except sqlite3.Error:
+            self._db = sqlite3.connect(":memory:", check_same_thread=False)
+            self._db.row_factory = sqlite3.Row
+            self._db.executescript(_SCHEMA)
+
+    def _move_aside(self, why: str) -> None:
+        """Rename the record (and its -wal/-shm) out of the way; a new one is started."""
+        stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
+        aside = self.path.with_name(f"{self.path.name}.damaged-{stamp}")
+        try:
+            os.replace(self.path, aside)
+        except OSError as exc:
+            raise JobRecordError(
+                f"the job record {self.path} cannot be used ({why}) nor moved aside ({exc.strerror}); "
+                "move or delete it, then try again"
+            ) from exc
+        for extra in ("-wal", "-shm"):
+            side = self.path.with_name(self.path.name + extra)
+            with contextlib.suppress(OSError):
+                if side.exists() or side.is_symlink():
+                    os.replace(side, aside.with_name(aside.name + extra))
+        self.notice = (
+            f"the job record could not be used ({why}): it was moved to {aside.name} and a new one started"
+        )
+        log.info("%s", self.notice)
 
     def close(self) -> None:
         """Close the database."""
@@ -129,6 +216,8 @@ class JobRecord:
 
     def mark_interrupted(self) -> int:
         """Mark running jobs whose process has gone as ``interrupted``; return how many."""
+        if self.read_only:
+            return 0
         rows = self._db.execute(
             "SELECT id, pid, pid_started, host FROM jobs WHERE outcome='running'"
         ).fetchall()
@@ -171,6 +260,8 @@ class JobRecord:
         if kind not in KINDS:
             raise JobRecordError(f"unknown job kind {kind!r}")
         label = check_case_label(case_label)
+        if self.read_only:
+            return -1  # not recorded (said once, when the record was opened)
         pid = os.getpid()
         cur = self._db.execute(
             "INSERT INTO jobs (kind, case_label, model_file, model_sha256, gcode_file, gcode_sha256, printer,"
@@ -221,6 +312,8 @@ class JobRecord:
         bad = set(fields) - allowed
         if bad:
             raise JobRecordError(f"cannot set {sorted(bad)} of a job")
+        if self.read_only or job_id < 0:
+            return
         sets = ", ".join(f"{k}=?" for k in fields) + ", heartbeat_at=?"
         self._db.execute(f"UPDATE jobs SET {sets} WHERE id=?", (*fields.values(), _now(), job_id))
 
@@ -230,12 +323,16 @@ class JobRecord:
             raise JobRecordError(f"unknown outcome {outcome!r}")
         if fields:
             self.update(job_id, **fields)
+        if self.read_only or job_id < 0:
+            return
         self._db.execute(
             "UPDATE jobs SET outcome=?, message=?, ended_at=? WHERE id=?", (outcome, message, _now(), job_id)
         )
 
     def add_note(self, job_id: int, text: str) -> None:
         """Append an operator's note (kept with a time stamp)."""
+        if self.read_only or job_id < 0:
+            return
         row = self.get(job_id)
         notes = (row.get("notes") or "") + f"[{_now()}] {text.strip()}\n"
         self._db.execute("UPDATE jobs SET notes=? WHERE id=?", (notes, job_id))

@@ -42,6 +42,7 @@ from acetadesk.segmentation.pelvis_checks import (
 from acetadesk.segmentation.pelvis_frame import patient_frame
 from acetadesk.segmentation.pelvis_grid import labels_back, splat_share, turned_grid
 from acetadesk.segmentation.pelvis_symmetry import SAME_FRAME_DEG, find_symmetry_plane, frame_rotation
+from acetadesk.segmentation.threshold import nan_sentence, nan_share
 
 HEMIPELVIS, FEMUR, SACRUM, OTHER_HEMIPELVIS, OTHER = 1, 2, 3, 4, 5
 PART_NAMES = {
@@ -63,6 +64,8 @@ SACRUM_HALF_WIDTH_MM = 12.0
 FAR_PIECE_MM = 20.0
 """A piece no marker reached and farther than this from every bone is 'other' (table, calcification)."""
 METAL_NEAR_HIP_MM = 40.0
+MAX_NAN_SHARE = 0.01
+"""A CT with more NaN voxels than this is damaged: refused (a little NaN padding is not)."""
 LOOSE_HEAD_GAP_SHARE = 0.1
 """Share of rays across a joint space that is evidence of a hip (not enough to remove the head)."""
 CUP_MIN_DOME_UP = 0.2
@@ -186,6 +189,8 @@ def separate_hemipelvis(
     if not mask.any():
         raise SegmentationError("the segmentation is empty; threshold the CT first (lower the threshold?)")
     check_grid(volume.spacing)
+    if nan_share(volume) > MAX_NAN_SHARE:
+        raise SegmentationError("cannot separate: " + nan_sentence(nan_share(volume)))
     check_solid_block(mask)
     frame = patient_frame(volume)
     m_full = frame.to_patient(mask)

@@ -14,6 +14,33 @@ PLA_LOWER_HU = -900.0  # a printed PLA model in a CT, as the paper segmented it
 PLA_UPPER_HU = -200.0
 
 
+def nan_share(volume: Volume) -> float:
+    """The share of the CT's voxels that are NaN (not a number); 0 for integer voxels."""
+    arr = volume.array
+    if not np.issubdtype(arr.dtype, np.floating) or arr.size == 0:
+        return 0.0
+    return float(np.count_nonzero(np.isnan(arr))) / arr.size
+
+
+def nan_sentence(share: float) -> str:
+    """What NaN voxels mean for the user, in one clause."""
+    return (
+        f"{share:.1%} of the CT's voxels are NaN (not a number), not Hounsfield units: the file's voxel "
+        "values are damaged; export the CT again"
+    )
+
+
+def nothing_above_message(volume: Volume, lower_hu: float, name: str = "the CT") -> str:
+    """Why a threshold found nothing: NaN voxels said as NaN, else the usual advice."""
+    share = nan_share(volume)
+    if share > 0:
+        return f"nothing in {name} lies above {lower_hu:g} HU and " + nan_sentence(share)
+    return (
+        f"nothing in {name} lies above {lower_hu:g} HU; lower the threshold or check that the image "
+        "is in Hounsfield units"
+    )
+
+
 def threshold_mask(volume: Volume, lower_hu: float, upper_hu: float | None = None) -> np.ndarray:
     """Voxels with lower_hu <= HU <= upper_hu (no upper limit when None), as a bool array [k,j,i]."""
     if upper_hu is not None and upper_hu < lower_hu:

@@ -21,7 +21,7 @@ from acetadesk.base.progress import Task
 from acetadesk.imaging.volume import Volume
 from acetadesk.segmentation import crop, islands
 from acetadesk.segmentation.labelmap import LabelMap
-from acetadesk.segmentation.threshold import BONE_LOWER_HU, threshold_mask
+from acetadesk.segmentation.threshold import BONE_LOWER_HU, nothing_above_message, threshold_mask
 from acetadesk.surface.mesh import extract_surface, mesh_stats
 from acetadesk.surface.mesh_files import write_model
 from acetadesk.surface.pipeline import FilterParameters, FilterResult, SurfaceFilter, peak_memory_mb
@@ -88,10 +88,7 @@ def segment(volume: Volume, options: SegmentationOptions, task: Task | None = No
     else:
         labelmap.set_mask(threshold_mask(volume, options.lower_hu, options.upper_hu), "Threshold")
     if labelmap.voxel_count == 0:
-        raise SegmentationError(
-            f"nothing in the CT lies above {options.lower_hu:g} HU; lower the threshold or check "
-            "that the image is in Hounsfield units"
-        )
+        raise SegmentationError(nothing_above_message(volume, options.lower_hu))
     task.report("segment", 0.3)
     if options.crop_mm is not None:
         crop.crop_to_box(labelmap, options.crop_mm)

@@ -192,14 +192,20 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join("  ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) for line in cells)
 
 
-def write_cohort(report_dirs: list[str | Path], out_dir: str | Path) -> tuple[Path, list[dict]]:
-    """Write cohort.html, cohort.csv and cohort.json for the given report folders."""
-    rows = cohort_rows(report_dirs)
+def write_cohort(
+    report_dirs: list[str | Path], out_dir: str | Path, rows: list[dict] | None = None
+) -> tuple[Path, list[dict]]:
+    """Write cohort.html, cohort.csv and cohort.json for the given report folders (or `rows`).
+
+    Everything is formatted before the first file is written: a bad value never leaves half a set."""
+    rows = cohort_rows(report_dirs) if rows is None else rows
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    _write_csv(out / "cohort.csv", rows)
     summary = cohort_summary(rows)
-    atomic_write(out / "cohort.json", json.dumps({"rows": rows, "summary": summary}, indent=1))
+    text = io.StringIO(newline="")
+    w = csv.DictWriter(text, fieldnames=[k for k, _ in COLUMNS], extrasaction="ignore")
+    w.writeheader()
+    w.writerows(rows)
+    doc = json.dumps({"rows": rows, "summary": summary}, indent=1, allow_nan=False)
     ranges = "".join(
         f"<li>{html.escape(k)}: {v['min']:.2f} - {v['max']:.2f} (mean {v['mean']:.2f})</li>"
         for k, v in summary.items()
@@ -209,4 +215,7 @@ def write_cohort(report_dirs: list[str | Path], out_dir: str | Path) -> tuple[Pa
 <style>{_CSS}</style></head><body><h1>Validation of the printed models</h1>
 <p>{summary["passed"]} of {summary["cases"]} passed.</p>{_table_html(rows, COLUMNS)}
 <ul>{ranges}</ul></body></html>"""
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write(out / "cohort.csv", text.getvalue())
+    atomic_write(out / "cohort.json", doc)
     return atomic_write(out / "cohort.html", page), rows

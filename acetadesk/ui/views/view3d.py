@@ -12,6 +12,8 @@ import pyvista as pv
 from PySide6.QtCore import QTimer, Signal
 from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
 
+from acetadesk.ui.views.orientation_marker import OrientationMarker
+
 BONE = (0.93, 0.89, 0.78)
 SHELL = (0.86, 0.36, 0.24)
 STALE = (0.55, 0.55, 0.55)
@@ -52,6 +54,8 @@ class View3D(QWidget):
         self.hint.adjustSize()
         self.setToolTip("3D view. Left-drag: rotate · wheel: zoom · Shift+drag: pan · R: reset camera")
         self.plotter.add_axes(xlabel="L", ylabel="P", zlabel="S", line_width=2)
+        self.orientation = OrientationMarker(self.plotter.renderer)
+        self.plotter.renderer.AddObserver("StartEvent", self.orientation.update)
         self.scene = "case"
         self._closed = False
         self._draw: list[tuple[int, int]] | None = None
@@ -100,6 +104,10 @@ class View3D(QWidget):
         for name in ("bed", "build", "placed", "validated", *self._part_actors):
             p.remove_actor(name, render=False)
         self._part_actors = self._show_removed_parts() if shell is None else []
+        sep = self.c.ws.separation
+        kept = sep.result.side if sep is not None and sep.active(self.c.labelmap) else None
+        self.orientation.set_visible(True)
+        self.orientation.set_kept_side(kept)
         if seg is not None and seg.n_points:
             p.add_mesh(
                 seg,
@@ -199,6 +207,7 @@ class View3D(QWidget):
         if self._closed:
             return
         self.scene = "bed"
+        self.orientation.set_visible(False)
         self.refresh_crop_box()  # the crop box belongs to the case scene only
         p = self.plotter
         for name in ("segmentation", "shell", "validated", "placed", "bed", "build"):
@@ -238,6 +247,7 @@ class View3D(QWidget):
         if self._closed:
             return
         self.scene = "validate"
+        self.orientation.set_kept_side(None)
         self.refresh_crop_box()  # the crop box belongs to the case scene only
         p = self.plotter
         for name in ("segmentation", "shell", "placed", "bed", "build", "validated"):

@@ -67,7 +67,7 @@ CREATE INDEX IF NOT EXISTS jobs_started ON jobs(started_at);
 """
 
 
-_COLUMNS = re.findall(r"^    (\w+) ", _SCHEMA.split("(", 1)[1], flags=re.M)
+_COLUMNS = re.findall(r"^    (\w+) ", _SCHEMA.split("(", 1)[1], flags=re.MULTILINE)
 """The jobs table's columns, as the schema above names them."""
 log = logging.getLogger(__name__)
 
@@ -235,8 +235,10 @@ class JobRecord:
                 "UPDATE jobs SET outcome='interrupted', ended_at=?, message=? WHERE id=?",
                 (
                     _now(),
-                    "the program ended while this job ran (crash or power loss); it was not "
-                    "resumed: check the printer and the print",
+                    (
+                        "the program ended while this job ran (crash or power loss); it was not "
+                        "resumed: check the printer and the print"
+                    ),
                     row["id"],
                 ),
             )

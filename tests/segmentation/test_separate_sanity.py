@@ -50,9 +50,8 @@ def _lone_hip_bone(shared_data: Path, name: str, out: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def abdomen(shared_data: Path):
-    """The TotalSegmentator CT and the index of its midline column (i runs to the patient's right)."""
-    vol = read_volume_file(shared_data / "totalseg-example" / "example_ct.nii.gz", hu=True)
-    return vol
+    """The TotalSegmentator CT (3 mm, both hips with their femoral heads)."""
+    return read_volume_file(shared_data / "totalseg-example" / "example_ct.nii.gz", hu=True)
 
 
 def _run(capsys, *args: str) -> tuple[int, str, str]:

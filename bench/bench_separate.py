@@ -1,6 +1,9 @@
 """Benchmark the hemipelvis separation: wall time, CPU time and peak memory on a 512 x 512 x 300 CT.
 
-    .venv/bin/python bench/bench_separate.py
+    .venv/bin/python bench/bench_separate.py [--turn DEG]
+
+`--turn DEG` turns the patient by DEG degrees about the long axis first (resampled on the same
+grid, SimpleITK linear), so that the separation works in the pelvis's own, turned frame.
 
 The CT is the real fractured pelvis of ../shared/data (512 x 512 x 274 at 0.86 x 0.86 x 1 mm)
 padded with air to 300 slices. Target on a 2-core machine: <= 10 s, <= 2 GB. Wall time depends
@@ -22,12 +25,31 @@ HERE = Path(__file__).resolve().parent
 CT = HERE.parent.parent / "shared" / "data" / "pelvic-fracture-001" / "001_pelvis_bone_only.nii.gz"
 
 
+def _turned(vol, deg: float):
+    import SimpleITK as sitk
+
+    from acetadesk.imaging.volume import Volume
+
+    img = vol.to_sitk()
+    a = np.radians(deg)
+    t = sitk.AffineTransform(3)
+    t.SetMatrix([np.cos(a), np.sin(a), 0.0, -np.sin(a), np.cos(a), 0.0, 0.0, 0.0, 1.0])
+    centre = img.TransformContinuousIndexToPhysicalPoint([(n - 1) / 2.0 for n in img.GetSize()])
+    t.SetCenter(centre)
+    return Volume.from_sitk(sitk.Resample(img, img, t, sitk.sitkLinear, -1000.0, img.GetPixelID()))
+
+
 def main() -> int:
+    import argparse
+
     from acetadesk.imaging.files import read_volume_file
     from acetadesk.imaging.volume import Volume
     from acetadesk.segmentation.separate import separate_hemipelvis
     from acetadesk.segmentation.threshold import threshold_mask
 
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--turn", type=float, default=0.0, help="turn the patient about z first (degrees)")
+    args = parser.parse_args()
     if not CT.is_file():
         print(f"skipped: {CT} is absent")
         return 0
@@ -35,6 +57,9 @@ def main() -> int:
     pad = 300 - vol.array.shape[0]
     arr = np.pad(vol.array, ((0, max(pad, 0)), (0, 0), (0, 0)), constant_values=-1000)
     vol = Volume(arr, spacing=vol.spacing, origin=vol.origin, direction=vol.direction)
+    if args.turn:
+        vol = _turned(vol, args.turn)
+        print(f"patient turned by {args.turn:g} degrees about the long axis")
     print(f"CT {arr.shape[::-1]} voxels at {tuple(round(s, 3) for s in vol.spacing)} mm")
     proc = psutil.Process()
     base = proc.memory_info().rss

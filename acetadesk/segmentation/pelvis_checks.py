@@ -24,7 +24,8 @@ CUP_RADIUS_MM = (18.0, 34.0)
 CUP_MIN_COVER = 0.30
 """An empty acetabulum: from its centre, this share of directions meets bone at the cup's radius."""
 CUP_MAX_SPREAD_MM = 4.0
-COARSE_MM = 3.0
+COARSE_MM = 4.5
+"""Candidates for a cup's centre are looked for on a grid this coarse; rays check them on the fine one."""
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,8 @@ def check_solid_block(mask: np.ndarray) -> None:
 def looks_like_skull(bone: np.ndarray, spacing: np.ndarray) -> bool:
     """A skull: bone surrounding a large enclosed space in most axial slices."""
     enclosed = 0
-    slices = [k for k in range(bone.shape[0]) if bone[k].any()]
+    step = max(1, round(float(3.0 / spacing[0])))  # every 3 mm is enough to tell
+    slices = [k for k in range(0, bone.shape[0], step) if bone[k].any()]
     for k in slices:
         filled = ndimage.binary_fill_holes(bone[k])
         if (filled & ~bone[k]).sum() > 0.5 * filled.sum():
@@ -103,24 +105,29 @@ def find_empty_cup(bone: np.ndarray, spacing: np.ndarray) -> Cup | None:
     zz, yy, xx = np.meshgrid(*[np.arange(-r, r + 1) * s for s in cs], indexing="ij")
     dist = np.sqrt(zz**2 + yy**2 + xx**2)
     shell = ((dist >= lo) & (dist <= hi + 6.0)).astype(np.float32)
-    from scipy.signal import fftconvolve
-
-    count = fftconvolve(coarse.astype(np.float32), shell, mode="same")
+    count = _correlate(coarse.astype(np.float32), shell)
     score = np.where(ok, count, 0.0)
     dirs = _fibonacci(240)
+    fine_of = np.asarray(f, dtype=float)
     best: Cup | None = None
     for flat in np.argsort(score.ravel())[::-1][:12]:
         if score.flat[flat] <= 0:
             break
-        c = np.asarray(np.unravel_index(flat, score.shape), dtype=float)
-        cup = _cup_at(coarse, cs, c, float(air.flat[flat]), dirs)
+        c = (np.asarray(np.unravel_index(flat, score.shape), dtype=float) + 0.5) * fine_of - 0.5
+        cup = _cup_at(bone, spacing, c, float(air.flat[flat]), dirs)
         if cup is not None and (best is None or cup.cover > best.cover):
             best = cup
-    if best is None:
-        return None
-    # back to the working grid's indices
-    centre = (best.centre_zyx + 0.5) * np.asarray(f) - 0.5
-    return Cup(centre, best.radius_mm, best.dome_zyx, best.cover)
+    return best
+
+
+def _correlate(image: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    """The sum of `image` under the (symmetric, odd-sized) `kernel` centred at each voxel, by FFT
+    (numpy's: scipy.signal alone takes seconds to import)."""
+    shape = [n + k - 1 for n, k in zip(image.shape, kernel.shape, strict=True)]
+    spectrum = np.fft.rfftn(image, shape) * np.fft.rfftn(kernel, shape)
+    full = np.fft.irfftn(spectrum, shape)
+    start = [k // 2 for k in kernel.shape]
+    return full[tuple(slice(a, a + n) for a, n in zip(start, image.shape, strict=True))]
 
 
 def _cup_at(
@@ -135,7 +142,7 @@ def _cup_at(
     prof = coarse[idx[..., 0], idx[..., 1], idx[..., 2]] & inside
     hit = prof.any(axis=1)
     first = np.where(hit, radii[np.argmax(prof, axis=1)], np.nan)
-    near = hit & (np.abs(first - depth_mm) <= max(CUP_MAX_SPREAD_MM, 1.5 * float(cs.max())))
+    near = hit & (np.abs(first - depth_mm) <= max(CUP_MAX_SPREAD_MM, 1.5 * COARSE_MM))
     cover = float(near.mean())
     if cover < CUP_MIN_COVER:
         return None

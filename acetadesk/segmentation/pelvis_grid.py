@@ -69,32 +69,6 @@ def turned_grid(
     return TurnedGrid(np.asarray(rotation, dtype=float), centre, q_lo, out, shape, sp.copy())  # type: ignore[arg-type]
 
 
-def splat_share(grid: TurnedGrid, m_crop: np.ndarray, factors: tuple[int, int, int]) -> np.ndarray:
-    """The share of each working voxel that the CT's segmented voxels fill (float32).
-
-    Each CT voxel is spread over its 8 nearest working voxels (trilinear weights) and the sums are
-    divided by the CT voxels one working voxel holds: a sharper resample than interpolating the
-    pooled grid again (a joint space of one CT voxel stays visible)."""
-    shape = np.asarray(grid.shape)
-    total = np.zeros(int(np.prod(shape)), dtype=np.float64)
-    kji = np.argwhere(m_crop)
-    f = np.asarray(factors, dtype=float)
-    strides = np.array([shape[1] * shape[2], shape[2], 1])
-    for start in range(0, len(kji), 2_000_000):
-        part = kji[start : start + 2_000_000]
-        w = grid.work_index(((part + 0.5) / f - 0.5) * grid.pooled_spacing)
-        i0 = np.floor(w).astype(np.intp)
-        frac = w - i0
-        for corner in range(8):
-            bits = np.array([(corner >> a) & 1 for a in range(3)])
-            idx = i0 + bits
-            ok = np.all((idx >= 0) & (idx < shape), axis=1)
-            wt = np.prod(np.where(bits, frac, 1.0 - frac), axis=1)
-            total += np.bincount(idx[ok] @ strides, weights=wt[ok], minlength=total.size)
-    per_voxel = float(np.prod(grid.spacing / grid.pooled_spacing) * np.prod(f))
-    return (total / per_voxel).reshape(grid.shape).astype(np.float32)
-
-
 def labels_back(
     grid: TurnedGrid, labels: np.ndarray, m_crop: np.ndarray, factors: tuple[int, int, int]
 ) -> np.ndarray:

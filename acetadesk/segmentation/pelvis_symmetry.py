@@ -22,7 +22,7 @@ COARSE_MM = 3.5
 MAX_TILT_DEG = 45.0
 """The search covers normals this far from the grid's x axis (beyond, the nearest axis is another)."""
 CAP_MM = 15.0
-MAX_POINTS = 6000
+MAX_POINTS = 4000
 SAME_FRAME_DEG = 3.0
 """A plane this close to the grid's own x axis is taken as that axis: no resampling (the anatomy
 rules hold a few degrees off, and a 3 mm CT keeps its one-voxel joint spaces unblended)."""
@@ -104,7 +104,7 @@ def find_symmetry_plane(bone: np.ndarray, spacing_zyx) -> SymmetryPlane | None:
 
     step = float(cs.min())
     candidates = []
-    angles = np.arange(-MAX_TILT_DEG, MAX_TILT_DEG + 1e-6, 7.5)
+    angles = np.arange(-MAX_TILT_DEG, MAX_TILT_DEG + 1e-6, 9.0)
     for yaw in angles:
         for roll in angles:
             n = _normal(yaw, roll)

@@ -40,7 +40,7 @@ from acetadesk.segmentation.pelvis_checks import (
     side_in_view,
 )
 from acetadesk.segmentation.pelvis_frame import patient_frame
-from acetadesk.segmentation.pelvis_grid import labels_back, splat_share, turned_grid
+from acetadesk.segmentation.pelvis_grid import labels_back, turned_grid
 from acetadesk.segmentation.pelvis_symmetry import SAME_FRAME_DEG, find_symmetry_plane, frame_rotation
 from acetadesk.segmentation.threshold import nan_sentence, nan_share
 
@@ -55,9 +55,6 @@ PART_NAMES = {  # the one vocabulary of the parts: the CLI, the report and the w
 METAL_HU = 2500.0
 WORKING_SPACING_MM = 1.6
 """Target voxel size of the working grid (integer subsampling of the CT's grid)."""
-TURNED_MAX_SPACING_MM = 10.0
-"""A turned working grid is no coarser than this (a 3 mm CT turned by trilinear steps would close
-its joint spaces)."""
 ILIUM_MIN_LATERAL_MM = 60.0
 """Bone this far from the midline and above the hip is ilium: the marker of a hemipelvis."""
 SACRUM_HALF_WIDTH_MM = 12.0
@@ -218,18 +215,17 @@ def separate_hemipelvis(
     grid, midline = None, None
     plane = find_symmetry_plane(bone, spacing)
     if plane is not None and plane.tilt_deg > SAME_FRAME_DEG:  # turned: work in the pelvis's frame
-        turned_spacing = np.minimum(spacing, TURNED_MAX_SPACING_MM)
-        grid = turned_grid(bone, spacing, frame_rotation(plane), turned_spacing)
-        t_metal = grid.resample(metal.astype(np.float32)) >= 0.5
-        if np.all(turned_spacing >= spacing - 1e-6) and max(f) > 1:
-            share = splat_share(grid, m_crop, f)  # each working voxel holds whole CT voxels
-        else:  # a coarse CT: its nearest voxel (blending would close a joint space of one voxel)
-            share = grid.resample(bone_share, order=0)
+        grid = turned_grid(bone, spacing, frame_rotation(plane))
+        t_metal = (
+            grid.resample(metal.astype(np.float32)) >= 0.5 if metal.any() else np.zeros(grid.shape, bool)
+        )
+        # trilinear from the pooled shares; a CT as coarse as the working grid: its nearest voxel
+        # (blending would close a joint space of one voxel)
+        share = grid.resample(bone_share, order=1 if max(f) > 1 else 0)
         t_bone = (share >= 0.5) & ~t_metal
-        midline = find_midline(t_bone, turned_spacing)
+        midline = find_midline(t_bone, spacing)
         if midline.bilateral:
             bone, metal, mean_hu = t_bone, t_metal, grid.resample(mean_hu, cval=-1000.0)
-            spacing = turned_spacing
         else:  # no mirror image of a whole pelvis: one side in view, reasoned on the CT's own axes
             grid, midline = None, None
     del bone_share

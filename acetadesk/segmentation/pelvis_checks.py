@@ -124,8 +124,9 @@ def _correlate(image: np.ndarray, kernel: np.ndarray) -> np.ndarray:
     """The sum of `image` under the (symmetric, odd-sized) `kernel` centred at each voxel, by FFT
     (numpy's: scipy.signal alone takes seconds to import)."""
     shape = [n + k - 1 for n, k in zip(image.shape, kernel.shape, strict=True)]
-    spectrum = np.fft.rfftn(image, shape) * np.fft.rfftn(kernel, shape)
-    full = np.fft.irfftn(spectrum, shape)
+    axes = (0, 1, 2)
+    spectrum = np.fft.rfftn(image, shape, axes) * np.fft.rfftn(kernel, shape, axes)
+    full = np.fft.irfftn(spectrum, shape, axes)
     start = [k // 2 for k in kernel.shape]
     return full[tuple(slice(a, a + n) for a, n in zip(start, image.shape, strict=True))]
 

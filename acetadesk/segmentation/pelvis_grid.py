@@ -57,16 +57,41 @@ def turned_grid(
     that holds all of `bone` (pooled grid, bool)."""
     sp = np.asarray(pooled_spacing, dtype=float)
     out = sp.copy() if spacing is None else np.asarray(spacing, dtype=float)
-    nz = [np.flatnonzero(bone.any(axis=a)) for a in ((1, 2), (0, 2), (0, 1))]
-    lo = np.array([n[0] for n in nz], dtype=float) * sp
-    hi = np.array([n[-1] for n in nz], dtype=float) * sp
+    # bounds from the bone itself (every other voxel), not from its turned box: a tighter grid
+    pts = np.argwhere(bone[::2, ::2, ::2]) * 2.0 * sp
+    lo, hi = pts.min(axis=0), pts.max(axis=0) + 2.0 * sp
     centre = 0.5 * (lo + hi)
-    corners = np.array([[a, b, c] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])])
-    q = (corners - centre) @ rotation
-    q_lo = q.min(axis=0) - MARGIN_VOXELS * out
-    q_hi = q.max(axis=0) + MARGIN_VOXELS * out
+    q = (pts - centre) @ rotation
+    q_lo = q.min(axis=0) - MARGIN_VOXELS * out - 2.0 * sp.max()
+    q_hi = q.max(axis=0) + MARGIN_VOXELS * out + 2.0 * sp.max()
     shape = tuple(int(np.ceil((b - a) / s)) + 1 for a, b, s in zip(q_lo, q_hi, out, strict=True))
     return TurnedGrid(np.asarray(rotation, dtype=float), centre, q_lo, out, shape, sp.copy())  # type: ignore[arg-type]
+
+
+def splat_share(grid: TurnedGrid, m_crop: np.ndarray, factors: tuple[int, int, int]) -> np.ndarray:
+    """The share of each working voxel that the CT's segmented voxels fill (float32).
+
+    Each CT voxel is spread over its 8 nearest working voxels (trilinear weights) and the sums are
+    divided by the CT voxels one working voxel holds: a sharper resample than interpolating the
+    pooled grid again (a joint space of one CT voxel stays visible)."""
+    shape = np.asarray(grid.shape)
+    total = np.zeros(int(np.prod(shape)), dtype=np.float64)
+    kji = np.argwhere(m_crop)
+    f = np.asarray(factors, dtype=float)
+    strides = np.array([shape[1] * shape[2], shape[2], 1])
+    for start in range(0, len(kji), 2_000_000):
+        part = kji[start : start + 2_000_000]
+        w = grid.work_index(((part + 0.5) / f - 0.5) * grid.pooled_spacing)
+        i0 = np.floor(w).astype(np.intp)
+        frac = w - i0
+        for corner in range(8):
+            bits = np.array([(corner >> a) & 1 for a in range(3)])
+            idx = i0 + bits
+            ok = np.all((idx >= 0) & (idx < shape), axis=1)
+            wt = np.prod(np.where(bits, frac, 1.0 - frac), axis=1)
+            total += np.bincount(idx[ok] @ strides, weights=wt[ok], minlength=total.size)
+    per_voxel = float(np.prod(grid.spacing / grid.pooled_spacing) * np.prod(f))
+    return (total / per_voxel).reshape(grid.shape).astype(np.float32)
 
 
 def labels_back(

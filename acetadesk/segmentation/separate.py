@@ -40,7 +40,7 @@ from acetadesk.segmentation.pelvis_checks import (
     side_in_view,
 )
 from acetadesk.segmentation.pelvis_frame import patient_frame
-from acetadesk.segmentation.pelvis_grid import labels_back, turned_grid
+from acetadesk.segmentation.pelvis_grid import labels_back, splat_share, turned_grid
 from acetadesk.segmentation.pelvis_symmetry import SAME_FRAME_DEG, find_symmetry_plane, frame_rotation
 from acetadesk.segmentation.threshold import nan_sentence, nan_share
 
@@ -219,9 +219,9 @@ def separate_hemipelvis(
         t_metal = (
             grid.resample(metal.astype(np.float32)) >= 0.5 if metal.any() else np.zeros(grid.shape, bool)
         )
-        # trilinear from the pooled shares; a CT as coarse as the working grid: its nearest voxel
-        # (blending would close a joint space of one voxel)
-        share = grid.resample(bone_share, order=1 if max(f) > 1 else 0)
+        # a fine CT: trilinear from its pooled shares; a CT as coarse as the working grid: each of
+        # its voxels spread over the working voxels it overlaps (sharper than interpolating it)
+        share = grid.resample(bone_share) if max(f) > 1 else splat_share(grid, m_crop, f)
         t_bone = (share >= 0.5) & ~t_metal
         midline = find_midline(t_bone, spacing)
         if midline.bilateral:

@@ -25,14 +25,31 @@ def _start(args: list[str], console: bool = False) -> subprocess.Popen:
     )
 
 
+def _wait_for_handlers(proc: subprocess.Popen, timeout_s: float = 10.0) -> bool:
+    """Until the child catches SIGTERM (our start-up handler; Python alone does not), at most
+    `timeout_s`: before that only the interpreter itself runs, whose start no program can guard."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            status = Path(f"/proc/{proc.pid}/status").read_text()
+        except OSError:
+            return False
+        caught = int(next(line.split()[1] for line in status.splitlines() if line.startswith("SigCgt:")), 16)
+        if caught & (1 << (signal.SIGTERM - 1)):
+            return True
+        time.sleep(0.005)
+    return False
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("console", [False, True], ids=["python -m acetadesk", "acetadesk script"])
 def test_ctrl_c_early_is_a_clean_exit(shared_data: Path, tmp_path: Path, console: bool) -> None:
     """SIGINT while the parser imports VTK/GDCM/ITK and while the command starts its work."""
     ct = shared_data / "totalseg-example" / "example_ct.nii.gz"
-    for delay in (0.3, 0.8, 1.5, 2.5, 4.0):
+    for delay in (0.0, 0.2, 0.6, 1.5, 3.0):  # from the handlers' start: the parser imports VTK/GDCM
         out = tmp_path / f"labels-{delay}.nii.gz"
         proc = _start(["separate", str(ct), "--side", "left", "--out", str(out)], console)
+        assert _wait_for_handlers(proc), "no signal handling while the command line starts"
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)

@@ -13,6 +13,7 @@ import numpy as np
 from scipy import ndimage
 
 from acetadesk.base.errors import SegmentationError
+from acetadesk.segmentation.pelvis_anatomy import _fit_sphere
 
 MIN_SPACING_MM, MAX_SPACING_MM = 0.1, 6.0
 """Voxel sizes the separation works with (a pelvis CT is 0.5-5 mm)."""
@@ -24,6 +25,8 @@ CUP_RADIUS_MM = (18.0, 34.0)
 CUP_MIN_COVER = 0.30
 """An empty acetabulum: from its centre, this share of directions meets bone at the cup's radius."""
 CUP_MAX_SPREAD_MM = 4.0
+CUP_CANDIDATES = 16
+"""Distinct hollows tried as a cup's centre, most bone round them first."""
 COARSE_MM = 4.5
 """Candidates for a cup's centre are looked for on a grid this coarse; rays check them on the fine one."""
 
@@ -110,10 +113,15 @@ def find_empty_cup(bone: np.ndarray, spacing: np.ndarray) -> Cup | None:
     dirs = _fibonacci(240)
     fine_of = np.asarray(f, dtype=float)
     best: Cup | None = None
-    for flat in np.argsort(score.ravel())[::-1][:12]:
-        if score.flat[flat] <= 0:
+    tried: list[np.ndarray] = []
+    for flat in np.argsort(score.ravel())[::-1][:4000]:
+        if score.flat[flat] <= 0 or len(tried) >= CUP_CANDIDATES:
             break
-        c = (np.asarray(np.unravel_index(flat, score.shape), dtype=float) + 0.5) * fine_of - 0.5
+        at = np.asarray(np.unravel_index(flat, score.shape), dtype=float)
+        if any(np.linalg.norm((at - t) * cs) < CUP_RADIUS_MM[0] for t in tried):
+            continue  # one candidate per hollow: the next ones elsewhere (both acetabula, not one twice)
+        tried.append(at)
+        c = (at + 0.5) * fine_of - 0.5
         cup = _cup_at(bone, spacing, c, float(air.flat[flat]), dirs)
         if cup is not None and (best is None or cup.cover > best.cover):
             best = cup
@@ -131,30 +139,54 @@ def _correlate(image: np.ndarray, kernel: np.ndarray) -> np.ndarray:
     return full[tuple(slice(a, a + n) for a, n in zip(start, image.shape, strict=True))]
 
 
-def _cup_at(
-    coarse: np.ndarray, cs: np.ndarray, c: np.ndarray, depth_mm: float, dirs: np.ndarray
-) -> Cup | None:
+def _first_hits(bone: np.ndarray, cs: np.ndarray, c: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """Per ray from `c` (working indices) the distance (mm) to the first bone, NaN when none."""
     step = 0.5 * float(cs.min())
-    radii = np.arange(step, CUP_RADIUS_MM[1] + 10.0, step)
+    radii = np.arange(step, CUP_RADIUS_MM[1] + 12.0, step)
     pts = c[None, None, :] * cs + radii[None, :, None] * dirs[:, None, :]
     idx = np.rint(pts / cs).astype(int)
-    inside = np.all((idx >= 0) & (idx < np.asarray(coarse.shape)), axis=-1)
-    idx = np.clip(idx, 0, np.asarray(coarse.shape) - 1)
-    prof = coarse[idx[..., 0], idx[..., 1], idx[..., 2]] & inside
-    hit = prof.any(axis=1)
-    first = np.where(hit, radii[np.argmax(prof, axis=1)], np.nan)
-    near = hit & (np.abs(first - depth_mm) <= max(CUP_MAX_SPREAD_MM, 1.5 * COARSE_MM))
-    cover = float(near.mean())
-    if cover < CUP_MIN_COVER:
+    inside = np.all((idx >= 0) & (idx < np.asarray(bone.shape)), axis=-1)
+    idx = np.clip(idx, 0, np.asarray(bone.shape) - 1)
+    prof = bone[idx[..., 0], idx[..., 1], idx[..., 2]] & inside
+    return np.where(prof.any(axis=1), radii[np.argmax(prof, axis=1)], np.nan)
+
+
+def _cup_at(bone: np.ndarray, cs: np.ndarray, c: np.ndarray, depth_mm: float, dirs: np.ndarray) -> Cup | None:
+    """The cup round `c` (working indices, spacing `cs`): a sphere fitted to where rays first meet
+    bone, moved to its centre a few times; kept when bone lies at that radius over a wide angle."""
+    spread = max(CUP_MAX_SPREAD_MM, 1.5 * float(cs.max()))
+    radius = depth_mm
+    for _ in range(5):
+        first = _first_hits(bone, cs, c, dirs)
+        hit = np.isfinite(first)
+        if hit.sum() < 20:
+            return None
+        med = float(np.median(first[hit]))
+        keep = hit & (np.abs(first - med) <= 2.0 * spread)
+        if keep.sum() < 20:
+            return None
+        centre_mm, radius = _fit_sphere(c * cs + first[keep, None] * dirs[keep])
+        if not (np.isfinite(radius) and CUP_RADIUS_MM[0] - 6.0 <= radius <= CUP_RADIUS_MM[1] + 6.0):
+            return None
+        moved = float(np.linalg.norm(centre_mm - c * cs))
+        c = centre_mm / cs
+        if not np.all((c >= 0) & (c < np.asarray(bone.shape))):
+            return None
+        if moved < 0.5 * float(cs.min()):
+            break
+    margin = 0.5 * radius / cs  # half the sphere out of the CT is no cup that can be judged
+    if np.any(c < margin) or np.any(c > np.asarray(bone.shape) - 1 - margin):
         return None
-    radius = float(np.median(first[near]))
-    if not (CUP_RADIUS_MM[0] <= radius <= CUP_RADIUS_MM[1]):
+    first = _first_hits(bone, cs, c, dirs)
+    near = np.isfinite(first) & (np.abs(first - radius) <= spread)
+    cover = float(near.mean())
+    if cover < CUP_MIN_COVER or not (CUP_RADIUS_MM[0] <= radius <= CUP_RADIUS_MM[1]):
         return None
     dome = dirs[near].mean(axis=0)
     norm = float(np.linalg.norm(dome))
     if norm < 0.3:  # bone all round: an enclosed space (a skull, a canal), not a cup open to one side
         return None
-    return Cup(c, radius, dome / norm, cover)
+    return Cup(c, float(radius), dome / norm, cover)
 
 
 def side_in_view(cup_dome_x: float) -> str:

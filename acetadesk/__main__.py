@@ -1,9 +1,16 @@
-"""`python -m acetadesk` runs the command line (signal handling first: see base/signals.py)."""
+"""`python -m acetadesk` and the `acetadesk` console script: signal handling first (base/signals.py),
+then the command line and its heavy imports."""
 
 from acetadesk.base.signals import install_startup_handlers
 
-install_startup_handlers()
 
-from acetadesk.cli import main  # noqa: E402
+def console_main() -> int:
+    """Install the start-up signal handlers, then run the command line."""
+    install_startup_handlers()
+    from acetadesk.cli import main
 
-raise SystemExit(main())
+    return main()
+
+
+if __name__ == "__main__":
+    raise SystemExit(console_main())

@@ -61,11 +61,3 @@ def restore_handlers(previous: dict[int, Any]) -> None:
     """Put back the handlers `install_startup_handlers` replaced."""
     for sig, handler in previous.items():
         signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
-
-
-def console_main() -> int:
-    """The `acetadesk` console script: the handlers first, then the command line (its imports)."""
-    install_startup_handlers()
-    from acetadesk.cli import main
-
-    return main()

@@ -136,7 +136,7 @@ def test_abdomen_above_the_pelvis_is_no_pelvis(abdomen, tmp_path, capsys) -> Non
 def test_head_cts_are_no_pelvis(shared_data, tmp_path, capsys, series) -> None:
     ct = shared_data / "dicom-quirks" / series
     message = _refused(capsys, tmp_path / "labels.nii.gz", str(ct), "--side", "right")
-    assert "no pelvis" in message
+    assert "no pelvis" in message or "not a pelvis" in message
 
 
 def test_all_bone_cube(tmp_path, capsys) -> None:

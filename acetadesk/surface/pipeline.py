@@ -25,8 +25,10 @@ import pyvista as pv
 
 from acetadesk.base.errors import FilterError
 from acetadesk.base.progress import Task
+from acetadesk.imaging.volume import Volume
 from acetadesk.surface.budget import check_budget
 from acetadesk.surface.checks import ShellChecks, check_shell
+from acetadesk.surface.coverage import Coverage, measure_coverage
 from acetadesk.surface.mesh import mesh_stats
 from acetadesk.surface.projection import ProjectionStats, project_into_cavities
 from acetadesk.surface.prune import PruneStats, prune_and_snap
@@ -117,6 +119,7 @@ STAGE_WEIGHTS = {
     "prune": 0.18,
     "solidify": 0.23,
     "checks": 0.22,
+    "coverage": 0.08,  # only when the segmentation's voxels are given (`SurfaceFilter.run(bone=...)`)
 }
 
 
@@ -134,6 +137,8 @@ class FilterResult:
     prune: PruneStats = field(default_factory=PruneStats)
     checks: ShellChecks | None = None
     peak_memory_mb: float = 0.0
+    coverage: Coverage | None = None
+    """How much of the segmentation's outer bone surface the shell covers (when its voxels were given)."""
 
     def report(self) -> dict:
         """A JSON-ready summary: parameters, stage timings, mesh statistics, checks."""
@@ -145,6 +150,7 @@ class FilterResult:
             "surface": mesh_stats(self.surface),
             "shell": mesh_stats(self.shell),
             "checks": self.checks.as_dict() if self.checks else None,
+            "coverage": self.coverage.as_dict() if self.coverage else None,
             "peak_memory_mb": round(self.peak_memory_mb, 1),
         }
 
@@ -173,20 +179,34 @@ def enclosing_sphere(mesh: pv.PolyData, clearance_mm: float, edge_mm: float) -> 
 class SurfaceFilter:
     """Runs the method's six steps on a segmented model M, with progress and cancellation."""
 
-    def __init__(self, parameters: FilterParameters | None = None, keep_intermediates: bool = True):
+    def __init__(
+        self,
+        parameters: FilterParameters | None = None,
+        keep_intermediates: bool = True,
+        max_seconds: float | None = None,
+    ):
         self.parameters = parameters or FilterParameters()
         self.keep_intermediates = keep_intermediates
+        self.max_seconds = max_seconds
+        """Refuse, before any stage, a run estimated to take longer (None: any length)."""
 
-    def run(self, segmented: pv.PolyData, task: Task | None = None, strict: bool = True) -> FilterResult:
+    def run(
+        self,
+        segmented: pv.PolyData,
+        task: Task | None = None,
+        strict: bool = True,
+        bone: tuple[np.ndarray, Volume] | None = None,
+    ) -> FilterResult:
         """Filter the closed surface M of a segmentation (LPS mm) into a printable shell.
 
         With `strict`, a shell that fails its checks raises FilterError; otherwise the result
-        carries the failed checks (for debugging).
+        carries the failed checks (for debugging). With `bone` (the segmentation's mask and its
+        grid), the result says how much of the bone's outer surface the shell covers, and where not.
         """
         p = self.parameters
         p.validate()
         task = task or Task()
-        _check_input(segmented, p)
+        _check_input(segmented, p, self.max_seconds)
         timings: dict[str, float] = {}
         inter: dict[str, pv.PolyData] = {}
 
@@ -254,7 +274,7 @@ class SurfaceFilter:
             s = shrink(s, first, 0.0, moved)
             _check_settling(moved[0], i, p)
             report((i + 1) / p.iterations_after)
-        inter["wrapped"] = s
+        inter["wrapped"] = wrapped = s  # closed, before the prune opens it: what coverage compares with
         finish()
 
         report, finish = stage("prune")
@@ -287,6 +307,13 @@ class SurfaceFilter:
                 + "; ".join(checks.failures())
                 + "); try a finer resolution, or report this case"
             )
+        coverage = None
+        if bone is not None:
+            report, finish = stage("coverage")
+            report(0.0)
+            coverage = measure_coverage(bone[0], bone[1], shell, segmented, wrapped)
+            report(1.0)
+            finish()
         return FilterResult(
             shell=shell,
             surface=surface,
@@ -298,6 +325,7 @@ class SurfaceFilter:
             prune=prune_stats,
             checks=checks,
             peak_memory_mb=peak_memory_mb(),
+            coverage=coverage,
         )
 
 
@@ -331,7 +359,7 @@ def _check_settling(distances: np.ndarray, iteration: int, p: FilterParameters) 
         )
 
 
-def _check_input(segmented: pv.PolyData, p: FilterParameters) -> None:
+def _check_input(segmented: pv.PolyData, p: FilterParameters, max_seconds: float | None = None) -> None:
     if segmented is None or segmented.n_points == 0 or len(faces_of(segmented)) == 0:
         raise FilterError("the segmentation is empty; threshold the CT and keep the bone first")
     b = np.asarray(segmented.bounds).reshape(3, 2)
@@ -346,4 +374,4 @@ def _check_input(segmented: pv.PolyData, p: FilterParameters) -> None:
             f"the segmentation is {np.max(size):.0f} mm long: more than a pelvis; crop it to the "
             "hemipelvis to print"
         )
-    check_budget(b.ravel(), len(faces_of(segmented)), p, float(segmented.area))
+    check_budget(b.ravel(), len(faces_of(segmented)), p, float(segmented.area), max_seconds)

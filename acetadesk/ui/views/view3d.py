@@ -12,6 +12,7 @@ import pyvista as pv
 from PySide6.QtCore import QTimer, Signal
 from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
 
+from acetadesk.ui.views.orientation_marker import OrientationMarker
 from acetadesk.workspace.tools import TOOLS, Gesture
 
 BONE = (0.93, 0.89, 0.78)
@@ -33,6 +34,7 @@ FRAGMENT_COLOURS = (
 )  # Okabe-Ito, by label
 DEVIATION_MM = 4.0  # the deviation colour map's top
 BEFORE = (0.95, 0.3, 0.3)  # the fragments where the CT has them, a faint red ghost under the reduced ones
+UNCOVERED = (1.0, 0.16, 0.86)  # bone the shell does not cover (the filter's coverage): magenta
 
 
 def _shading(mesh) -> dict:
@@ -66,6 +68,8 @@ class View3D(QWidget):
         self.hint.adjustSize()
         self.setToolTip("3D view. Left-drag: rotate · wheel: zoom · Shift+drag: pan · R: reset camera")
         self.plotter.add_axes(xlabel="L", ylabel="P", zlabel="S", line_width=2)
+        self.orientation = OrientationMarker(self.plotter.renderer)
+        self.plotter.renderer.AddObserver("StartEvent", self.orientation.update)
         self.scene = "case"
         self._closed = False
         self._draw: list[tuple[int, int]] | None = None
@@ -115,6 +119,10 @@ class View3D(QWidget):
         for name in ("bed", "build", "placed", "validated", *self._part_actors):
             p.remove_actor(name, render=False)
         self._part_actors = self._show_removed_parts() if shell is None else []
+        sep = self.c.ws.separation
+        kept = sep.result.side if sep is not None and sep.active(self.c.labelmap) else None
+        self.orientation.set_visible(True)
+        self.orientation.set_kept_side(kept)
         fragments = self.c.ws.fragments.fragments if shell is None else None
         if fragments is not None and self.c.fragment_surfaces:  # each fracture fragment in its colour
             for f in fragments.fragments:
@@ -169,6 +177,7 @@ class View3D(QWidget):
                 reset_camera=False,
                 render=False,
             )
+        self._show_uncovered(shell is not None and not self.c.shell_stale)
         shown = (id(seg), id(shell))
         new_model = shell is not None and shown[1] != getattr(self, "_shown", (None, None))[1]
         if (not self._camera_set and (seg is not None or shell is not None or showing_ct)) or new_model:
@@ -176,6 +185,22 @@ class View3D(QWidget):
             self._camera_set = True
         self._shown = shown
         p.render()
+
+    def _show_uncovered(self, with_shell: bool) -> None:
+        """The part of the segmentation the shell does not cover (the filter's coverage), over it in
+        the warning colour; gone with the shell, and once the segmentation changed (stale)."""
+        self.plotter.remove_actor("uncovered", render=False)
+        patch = self.c.models.get("uncovered")
+        if not with_shell or patch is None or not patch.n_points:
+            return
+        self.plotter.add_mesh(
+            patch,
+            color=UNCOVERED,
+            name="uncovered",
+            smooth_shading=True,
+            reset_camera=False,
+            render=False,
+        )
 
     def _show_removed_parts(self) -> list[str]:
         """What the separation removed (and was not taken back): faint, each in its own colour,
@@ -231,6 +256,7 @@ class View3D(QWidget):
         if self._closed:
             return
         self.scene = "bed"
+        self.orientation.set_visible(False)
         self.refresh_crop_box()  # the crop box belongs to the case scene only
         p = self.plotter
         for name in ("segmentation", "shell", "validated", "placed", "bed", "build"):
@@ -270,6 +296,7 @@ class View3D(QWidget):
         if self._closed:
             return
         self.scene = "validate"
+        self.orientation.set_kept_side(None)
         self.refresh_crop_box()  # the crop box belongs to the case scene only
         p = self.plotter
         for name in ("segmentation", "shell", "placed", "bed", "build", "validated"):

@@ -13,7 +13,7 @@ def _long_without_reason() -> list[str]:
     found = []
     for path in sorted(PACKAGE.rglob("*.py")):
         text = path.read_text(encoding="utf-8")
-        lines = text.count("\n") + 1
+        lines = len(text.splitlines())
         if lines <= MAX_LINES:
             continue
         doc = ast.get_docstring(ast.parse(text)) or ""
@@ -34,4 +34,4 @@ def test_the_rule_sees_a_long_module(tmp_path, monkeypatch) -> None:
     (pkg / "long.py").write_text('"""Long."""\n' + "x = 1\n" * MAX_LINES)
     (pkg / "said.py").write_text('"""Long.\n\nLong because: one table.\n"""\n' + "x = 1\n" * MAX_LINES)
     monkeypatch.setattr(__import__(__name__, fromlist=["PACKAGE"]), "PACKAGE", pkg)
-    assert _long_without_reason() == [f"acetadesk/long.py ({MAX_LINES + 2} lines)"]
+    assert _long_without_reason() == [f"acetadesk/long.py ({MAX_LINES + 1} lines)"]

@@ -10,8 +10,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from PySide6.QtCore import QDateTime, Qt
-from PySide6.QtGui import QAction, QKeySequence, QShortcut
+from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (
     QFileDialog,
     QHBoxLayout,
@@ -30,6 +29,7 @@ from PySide6.QtWidgets import (
 )
 
 from acetadesk import case as case_mod
+from acetadesk.ui import window_settings
 from acetadesk.ui.controller import Controller
 from acetadesk.ui.pacs.feature import PacsFeature
 from acetadesk.ui.panels.filter_panel import FilterPanel
@@ -41,17 +41,16 @@ from acetadesk.ui.panels.segment_panel import SegmentPanel
 from acetadesk.ui.panels.validate_panel import ValidatePanel
 from acetadesk.ui.panels.view_panel import ViewPanel
 from acetadesk.ui.print_controller import PrintController
-from acetadesk.ui.settings import Settings, first_window_size
+from acetadesk.ui.settings import Settings
 from acetadesk.ui.views.slice_view import SliceView
 from acetadesk.ui.views.view3d import View3D
+from acetadesk.ui.window_actions import make_actions, make_menus
 from acetadesk.workspace.steps import NEXT, STEPS, action_gates, step_gate
-from acetadesk.workspace.tools import mouse_tools
 
 log = logging.getLogger(__name__)
 
 STEP_LABELS = {key: f"{i + 1}  {title}" for i, (key, title) in enumerate(STEPS)}
 """The step list's rows: "1  Load" ... (the steps and their gates are the workspace's)."""
-VIEW_TOOL_KEYS = {"N": "navigate", "M": "measure"}  # the segmentation tools declare their own keys
 VOLUME_FILTER = "CT volumes (*.nii *.nii.gz *.nrrd *.nhdr *.mha *.mhd *.dcm);;All files (*)"
 
 
@@ -77,154 +76,20 @@ class MainWindow(QMainWindow):
         self.setAcceptDrops(True)
         self.resize(1500, 940)
 
-        self._make_actions()
-        self._make_menus()
+        make_actions(self)
+        make_menus(self)
         self._make_views()
         self._make_panels()
         self._make_status_bar()
         self._connect()
         self._enable_steps()  # greyed until what they need exists, from the first paint on
-        self._restore_settings()
+        window_settings.restore_settings(self)
         self.pacs = PacsFeature(self)
         self.pacs.start_listener_if_asked()
         self.go_to("load")
         self.update_title()
 
     # --- construction ------------------------------------------------------------------------------
-    def _action(self, key: str, text: str, slot, shortcut=None, tip: str = "") -> QAction:
-        a = QAction(text, self)
-        a.setObjectName(f"action_{key}")
-        if shortcut:
-            a.setShortcuts(
-                [
-                    QKeySequence(s)
-                    for s in (
-                        [shortcut] if isinstance(shortcut, str | QKeySequence.StandardKey) else shortcut
-                    )
-                ]
-            )
-        a.setToolTip(tip or text)
-        a.setStatusTip(tip or text)
-        a.triggered.connect(slot)
-        self.addAction(a)
-        self.actions_[key] = a
-        return a
-
-    def _make_actions(self) -> None:
-        self.actions_: dict[str, QAction] = {}
-        c = self.c
-        self._action(
-            "open_folder",
-            "Open DICOM folder...",
-            self.open_folder_dialog,
-            "Ctrl+O",
-            "Open the CT's DICOM folder (all series are listed)",
-        )
-        self._action(
-            "open_file",
-            "Open CT file...",
-            self.open_file_dialog,
-            "Ctrl+Shift+O",
-            "Open a NIfTI, NRRD or MHA volume, or one DICOM file of a series",
-        )
-        self._action(
-            "open_case",
-            "Open case...",
-            self.open_case_dialog,
-            "Ctrl+Alt+O",
-            "Reopen a saved case (.acetacase folder) exactly as it was left",
-        )
-        self._action(
-            "open_sample",
-            "Open the sample case",
-            c.open_sample,
-            None,
-            "A synthetic fractured hemipelvis (no real patient), to try every step",
-        )
-        self._action(
-            "open_pacs",
-            "From PACS...",
-            lambda: self.pacs.open_dialog(),
-            "Ctrl+Shift+P",
-            "Search the hospital's PACS and retrieve a CT series, or open what a scanner sent",
-        )
-        self._action(
-            "save", "Save case", self.save, "Ctrl+S", "Save the case (it is also autosaved after every step)"
-        )
-        self._action("save_as", "Save case as...", self.save_as_dialog, "Ctrl+Shift+S")
-        self._action(
-            "export_shell",
-            "Export shell (STL)...",
-            self.export_shell_dialog,
-            None,
-            "Write the shell as an STL file for another slicer",
-        )
-        self._action("quit", "Quit", self.close, "Ctrl+Q")
-        self._action("undo", "Undo", c.undo, ["Ctrl+Z"], "Undo the last segmentation edit")
-        self._action("redo", "Redo", c.redo, ["Ctrl+Y", "Ctrl+Shift+Z"], "Redo the last undone edit")
-        self._action("threshold", "Apply threshold", lambda: c.edit("threshold"), "Ctrl+T")
-        self._action("filter", "Make the shell", lambda: self.panels["filter"].run.click(), "Ctrl+R")
-        self._action("estimate", "Estimate", self.printing.estimate, "Ctrl+E")
-        # the Reduce step's panel connects these to its work
-        self._action("reduce", "Reduce the fragments", lambda: None, None, "Register the fragments")
-        self._action("reduced_model", "Make the reduced model...", lambda: None, None, "The printable model")
-        self._action("cancel", "Cancel the running task", self.escape, "Esc")
-        self._action("next", "Next step", self.next_step, "Ctrl+Right")
-        self._action("back", "Previous step", self.previous_step, "Ctrl+Left")
-        self._action(
-            "monitor",
-            "Print-room monitor window",
-            self.open_monitor,
-            None,
-            "A window of its own for the print-room computer",
-        )
-        self._action("about", "About AcetaDesk", self.about, "F1")
-        for i, name in enumerate(("Bone", "Soft tissue", "Full range")):
-            self._action(
-                f"preset_{i}", f"Window: {name}", lambda _=False, n=name: c.set_preset(n), f"F{i + 5}"
-            )
-        for i, (key, _title) in enumerate(STEPS):
-            self._action(
-                f"step_{key}", f"Go to step {i + 1}", lambda _=False, k=key: self.go_to(k), f"Alt+{i + 1}"
-            )
-        self._tool_shortcuts = []
-        keys = dict(VIEW_TOOL_KEYS)
-        keys.update({t.shortcut: t.name for t in mouse_tools() if t.shortcut})
-        for key, tool in keys.items():
-            sc = QShortcut(QKeySequence(key), self)
-            sc.activated.connect(lambda t=tool: c.set_tool(t))
-            self._tool_shortcuts.append(sc)
-
-    def _make_menus(self) -> None:
-        a = self.actions_
-        m = self.menuBar().addMenu("&File")
-        for key in ("open_folder", "open_pacs", "open_file", "open_case", "open_sample"):
-            m.addAction(a[key])
-        self.recent_menu = m.addMenu("Recent")
-        m.addSeparator()
-        for key in ("save", "save_as", "export_shell"):
-            m.addAction(a[key])
-        m.addSeparator()
-        m.addAction(a["quit"])
-        m = self.menuBar().addMenu("&Edit")
-        for key in ("undo", "redo", "threshold"):
-            m.addAction(a[key])
-        m = self.menuBar().addMenu("&View")
-        for i in range(3):
-            m.addAction(a[f"preset_{i}"])
-        m.addSeparator()
-        m.addAction(a["monitor"])
-        m = self.menuBar().addMenu("&Steps")
-        for key, title in STEPS:
-            act = a[f"step_{key}"]
-            act.setText(title)
-            m.addAction(act)
-        m.addSeparator()
-        m.addAction(a["next"])
-        m.addAction(a["back"])
-        m = self.menuBar().addMenu("&Help")
-        m.addAction(a["about"])
-
     def _make_views(self) -> None:
         self.slices = {v: SliceView(self.c, v) for v in ("axial", "coronal", "sagittal")}
         self.view3d = View3D(self.c)
@@ -238,7 +103,7 @@ class MainWindow(QMainWindow):
         self.grid.setObjectName("view_grid")
         self.grid.addWidget(top)
         self.grid.addWidget(bottom)
-        self._inner = (top, bottom)
+        self.view_rows = (top, bottom)
         for s in (top, bottom, self.grid):
             s.setChildrenCollapsible(False)
         # axial | 3D over coronal | sagittal, as in Slicer's four-up layout, but with the 3D view
@@ -374,87 +239,12 @@ class MainWindow(QMainWindow):
         )
 
     # --- settings --------------------------------------------------------------------------------
-    def _restore_settings(self) -> None:
-        s = self.settings
-        geo = s.get_bytes("window/geometry")
-        if geo is None or not self.restoreGeometry(geo):
-            self._first_geometry()
-        for key, split in (
-            ("window/main", self.main_split),
-            ("window/grid", self.grid),
-            ("window/top", self._inner[0]),
-            ("window/bottom", self._inner[1]),
-        ):
-            state = s.get_bytes(key)
-            if state is not None:
-                split.restoreState(state)
-        d = self.c.display
-        d.window = s.get("display/window", d.window)
-        d.level = s.get("display/level", d.level)
-        d.lower_hu = s.get("threshold/lower_hu", d.lower_hu)
-        d.upper_hu = s.get("threshold/upper_hu", d.upper_hu)
-        self.panels["segment"].mirror_threshold()
-        self.panels["view"].refresh()
-        port = s.get("printer/port", "")
-        if port:
-            self.panels["print"].port.setEditText(port)
-        hh, mm = s.get("printer/target_hour", 7), s.get("printer/target_minute", 30)
-        from acetadesk.ui.print_controller import default_target
-
-        self.printing.target_time = default_target(hour=hh, minute=mm)
-        self.panels["print"].target.setDateTime(QDateTime(self.printing.target_time))
-        flavor = self.panels["print"].flavor
-        flavor.setCurrentIndex(max(0, flavor.findData(s.get("printer/flavor", "marlin"))))
-        self.panels["load"].set_recent(s.recent())
-        self._fill_recent_menu()
-
-    def _first_geometry(self) -> None:
-        """The first start: maximised on a laptop-sized screen, else most of it, centred."""
-        area = self.screen().availableGeometry()
-        size = first_window_size(area.width(), area.height())
-        if size is None:  # un-maximised, it still fits the screen
-            w, h = min(self.width(), area.width() * 9 // 10), min(self.height(), area.height() * 9 // 10)
-            self.resize(w, h)
-            self.setWindowState(self.windowState() | Qt.WindowState.WindowMaximized)
-            return
-        self.resize(*size)
-        self.move(area.center() - self.rect().center())
-
     def save_settings(self) -> None:
         """Window layout, display, thresholds, printer choices."""
-        s = self.settings
-        s.qs.setValue("window/geometry", self.saveGeometry())
-        for key, split in (
-            ("window/main", self.main_split),
-            ("window/grid", self.grid),
-            ("window/top", self._inner[0]),
-            ("window/bottom", self._inner[1]),
-        ):
-            s.qs.setValue(key, split.saveState())
-        d = self.c.display
-        s.set("display/window", d.window)
-        s.set("display/level", d.level)
-        s.set("threshold/lower_hu", d.lower_hu)
-        s.set("threshold/upper_hu", d.upper_hu)
-        s.set("printer/port", self.panels["print"].port.currentText())
-        s.set("printer/flavor", self.panels["print"].flavor.currentData())
-        t = self.printing.target_time
-        s.set("printer/target_hour", t.hour)
-        s.set("printer/target_minute", t.minute)
-        s.sync()
-
-    def _fill_recent_menu(self) -> None:
-        self.recent_menu.clear()
-        for path in self.settings.recent():
-            act = self.recent_menu.addAction(Path(path).name)
-            act.setToolTip(path)
-            act.triggered.connect(lambda _=False, p=path: self.c.open_path(p))
-        self.recent_menu.setEnabled(bool(self.settings.recent()))
+        window_settings.save_settings(self)
 
     def _add_recent(self, path: str) -> None:
-        items = self.settings.add_recent(path)
-        self.panels["load"].set_recent(items)
-        self._fill_recent_menu()
+        window_settings.add_recent(self, path)
 
     # --- steps -----------------------------------------------------------------------------------
     @property

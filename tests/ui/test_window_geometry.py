@@ -30,7 +30,7 @@ def test_geometry_and_splitters_are_remembered(qtbot, screenshot_dir, tmp_path, 
     try:
         w = first.w
         assert w.isMaximized()  # pytest-xvfb's screen is 1600 x 1000
-        top = w._inner[0]
+        top = w.view_rows[0]
         assert top.widget(1) is w.view3d
         axial, view3d = top.sizes()
         assert view3d > 1.4 * axial  # the 3D view is the larger pane, not a quarter of the grid
@@ -51,6 +51,6 @@ def test_geometry_and_splitters_are_remembered(qtbot, screenshot_dir, tmp_path, 
         w.show()
         qtbot.waitExposed(w)
         assert w.size().toTuple() == (1210, 810)
-        assert abs(w._inner[0].sizes()[0] - dragged[0]) <= 2
+        assert abs(w.view_rows[0].sizes()[0] - dragged[0]) <= 2
     finally:
         close_window(second)

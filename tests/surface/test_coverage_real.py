@@ -70,8 +70,15 @@ def test_the_coarse_totalsegmentator_hemipelvis_is_covered_better_than_a_plain_w
     assert report["uncovered_share"] == round(cov.uncovered_share, 4) and report["uncovered_area_mm2"] > 0
 
 
+@pytest.fixture(scope="module")
+def ri_3mm(shared_data):
+    """(mask, volume, FilterResult, baseline coverage) of 001_RI with 3 mm slices, filtered once."""
+    mask, volume, result = _filtered("ri_3mm")
+    return mask, volume, result, _baseline(mask, volume)
+
+
 @pytest.mark.slow
-def test_001_ri_with_3_mm_slices_is_covered_as_well_as_by_a_plain_wrap(shared_data):
+def test_001_ri_with_3_mm_slices_is_covered_as_well_as_by_a_plain_wrap(ri_3mm):
     """What a wrap cannot cover on 001_RI is inside the bone: marrow reached through openings in the
     cortex wider than the closing (at 1 mm slices too: 4.2% beyond 4 mm), 5.4% beyond 4 mm for the
     filter and the baseline alike. The filter opens the shell where a gap is G or wider (the paper's
@@ -79,8 +86,8 @@ def test_001_ri_with_3_mm_slices_is_covered_as_well_as_by_a_plain_wrap(shared_da
     openings: half a percentage point is allowed. Outside the bone, beyond 4 mm, it misses nothing."""
     from acetadesk.surface.coverage import KINDS
 
-    mask, volume, result = _filtered("ri_3mm")
-    cov, base = result.coverage, _baseline(mask, volume)
+    mask, volume, result, base = ri_3mm
+    cov = result.coverage
     assert result.checks.printable
     assert cov.uncovered_share <= base.uncovered_share + 0.005
     assert cov.far_share <= base.far_share + 0.005
@@ -88,6 +95,18 @@ def test_001_ri_with_3_mm_slices_is_covered_as_well_as_by_a_plain_wrap(shared_da
     not_inside_far = np.count_nonzero(cov.uncovered_far & ~inside) / cov.outer_voxels
     assert not_inside_far <= 0.005
     _agrees_with_the_independent_measure(mask, volume, result)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 19's bound is not met on this case (5.4% beyond 4 mm, the VTK baseline 5.4%): every "
+    "far voxel is a marrow wall of two cavities open through the SI-joint face and the acetabular "
+    "fossa (bench/coverage_where.py ri_3mm), which a shell of the outer surface does not follow",
+)
+def test_001_ri_with_3_mm_slices_leaves_at_most_5_percent_beyond_4_mm(ri_3mm):
+    """Issue 19's bound: at most 5% of the outer bone voxels farther than 4 mm from the shell."""
+    assert ri_3mm[2].coverage.far_share <= 0.05
 
 
 @pytest.mark.slow

@@ -1,21 +1,21 @@
-"""The main window's actions and menus: one table of what the user can do, with its shortcut."""
+"""The main window's actions and menus: one table of what the user can do, with its shortcut.
+
+Each function takes the `MainWindow` (typed as its Qt base: main_window imports this module, and an
+import back would be a cycle).
+"""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from PySide6.QtGui import QAction, QKeySequence, QShortcut
+from PySide6.QtWidgets import QMainWindow
 
 from acetadesk.workspace.steps import STEPS
 from acetadesk.workspace.tools import mouse_tools
 
-if TYPE_CHECKING:
-    from acetadesk.ui.main_window import MainWindow
-
 VIEW_TOOL_KEYS = {"N": "navigate", "M": "measure"}  # the segmentation tools declare their own keys
 
 
-def add_action(w: MainWindow, key: str, text: str, slot, shortcut=None, tip: str = "") -> QAction:
+def add_action(w: QMainWindow, key: str, text: str, slot, shortcut=None, tip: str = "") -> QAction:
     """A named window action (shortcut, tip, status tip) in `w.actions_`."""
     a = QAction(text, w)
     a.setObjectName(f"action_{key}")
@@ -34,7 +34,7 @@ def add_action(w: MainWindow, key: str, text: str, slot, shortcut=None, tip: str
     return a
 
 
-def make_actions(w: MainWindow) -> None:
+def make_actions(w: QMainWindow) -> None:
     """Every action of the window (menus, shortcuts, the panels' buttons share them)."""
     w.actions_: dict[str, QAction] = {}
     c = w.c
@@ -124,7 +124,7 @@ def make_actions(w: MainWindow) -> None:
         w.tool_shortcuts.append(sc)
 
 
-def make_menus(w: MainWindow) -> None:
+def make_menus(w: QMainWindow) -> None:
     """File, Edit, View, Steps and Help, from the actions."""
     a = w.actions_
     m = w.menuBar().addMenu("&File")

@@ -1,21 +1,21 @@
-"""The main window's remembered state: geometry, splitters, display, thresholds, printer, recent cases."""
+"""The main window's remembered state: geometry, splitters, display, thresholds, printer, recent cases.
+
+Each function takes the `MainWindow` (typed as its Qt base: main_window imports this module, and an
+import back would be a cycle).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from PySide6.QtCore import QDateTime, Qt
-from PySide6.QtWidgets import QSplitter
+from PySide6.QtWidgets import QMainWindow, QSplitter
 
 from acetadesk.ui.print_controller import default_target
 from acetadesk.ui.settings import first_window_size
 
-if TYPE_CHECKING:
-    from acetadesk.ui.main_window import MainWindow
 
-
-def _splitters(w: MainWindow) -> tuple[tuple[str, QSplitter], ...]:
+def _splitters(w: QMainWindow) -> tuple[tuple[str, QSplitter], ...]:
     return (
         ("window/main", w.main_split),
         ("window/grid", w.grid),
@@ -24,7 +24,7 @@ def _splitters(w: MainWindow) -> tuple[tuple[str, QSplitter], ...]:
     )
 
 
-def restore_settings(w: MainWindow) -> None:
+def restore_settings(w: QMainWindow) -> None:
     """The layout, display, thresholds and printer choices of the last session."""
     s = w.settings
     geo = s.get_bytes("window/geometry")
@@ -54,7 +54,7 @@ def restore_settings(w: MainWindow) -> None:
     fill_recent_menu(w)
 
 
-def first_geometry(w: MainWindow) -> None:
+def first_geometry(w: QMainWindow) -> None:
     """The first start: maximised on a laptop-sized screen, else most of it, centred."""
     area = w.screen().availableGeometry()
     size = first_window_size(area.width(), area.height())
@@ -67,7 +67,7 @@ def first_geometry(w: MainWindow) -> None:
     w.move(area.center() - w.rect().center())
 
 
-def save_settings(w: MainWindow) -> None:
+def save_settings(w: QMainWindow) -> None:
     """Window layout, display, thresholds, printer choices."""
     s = w.settings
     s.qs.setValue("window/geometry", w.saveGeometry())
@@ -86,7 +86,7 @@ def save_settings(w: MainWindow) -> None:
     s.sync()
 
 
-def fill_recent_menu(w: MainWindow) -> None:
+def fill_recent_menu(w: QMainWindow) -> None:
     """File > Recent from the settings' list."""
     w.recent_menu.clear()
     for path in w.settings.recent():
@@ -96,7 +96,7 @@ def fill_recent_menu(w: MainWindow) -> None:
     w.recent_menu.setEnabled(bool(w.settings.recent()))
 
 
-def add_recent(w: MainWindow, path: str) -> None:
+def add_recent(w: QMainWindow, path: str) -> None:
     """`path` first in the recent list, the menu and the Load step's list."""
     items = w.settings.add_recent(path)
     w.panels["load"].set_recent(items)

@@ -6,7 +6,7 @@ import argparse
 import math
 import re
 import sys
-import time
+from collections.abc import Callable
 from pathlib import Path
 
 from acetadesk.base.errors import AcetaDeskError, FilterError, LoadError, MeshError
@@ -159,8 +159,9 @@ def _check_segmentation_options(args: argparse.Namespace) -> None:
         )
 
 
-def _progress_printer(enabled: bool):
-    last = {"stage": None, "t": time.perf_counter()}
+def _progress_printer(enabled: bool) -> Callable[[str, float], None]:
+    """A progress callback that prints each new stage's name to stderr (when ``enabled``)."""
+    last: dict[str, str | None] = {"stage": None}
 
     def show(stage: str, fraction: float) -> None:
         if not enabled:

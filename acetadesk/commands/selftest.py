@@ -28,15 +28,15 @@ QUICK_ENV = "ACETADESK_SELF_TEST"
 QUICK_HALF_SIZE_MM = 25.0
 
 
-def quick_region() -> tuple[tuple[float, ...], tuple[float, float, float]]:
+def quick_region() -> tuple[tuple[float, float, float, float, float, float], tuple[float, float, float]]:
     """Crop box and seed of the quick self-test: a 50 mm cube around the cup floor, seeded in its cortex."""
     from acetadesk.sample.phantom import PhantomGeometry
 
     g = PhantomGeometry()
     centre = g.cup_centre - 10.0 * g.cup_axis
-    box = tuple(
-        float(v) for i in range(3) for v in (centre[i] - QUICK_HALF_SIZE_MM, centre[i] + QUICK_HALF_SIZE_MM)
-    )
+    lo = [float(c) - QUICK_HALF_SIZE_MM for c in centre]
+    hi = [float(c) + QUICK_HALF_SIZE_MM for c in centre]
+    box = (lo[0], hi[0], lo[1], hi[1], lo[2], hi[2])
     seed = g.cup_centre - (g.cup_radius + 1.5) * g.cup_axis
     return box, (float(seed[0]), float(seed[1]), float(seed[2]))
 
@@ -76,6 +76,9 @@ def run_self_test(quick: bool | None = None) -> int:
             volume, SegmentationOptions(SAMPLE_LOWER_HU, seed_mm=seed, crop_mm=crop), params
         )
         checks = outcome.result.checks
+        if checks is None:  # run_pipeline always checks the shell; say so if that ever changes
+            print("[self-test] FAILED: the surface filter returned no shell checks")
+            return 1
         print(
             f"  shell {outcome.result.shell.n_points:,} vertices, printable={checks.printable}, "
             f"{time.perf_counter() - t:.1f} s"
@@ -89,8 +92,9 @@ def run_self_test(quick: bool | None = None) -> int:
         t = _step("slicing with CuraEngine (Ultimaker 2+, paper settings)")
         with tempfile.TemporaryDirectory() as tmp:
             stl = write_mesh(outcome.result.shell, Path(tmp) / "shell.stl")
-            result = slice_model(stl, Path(tmp) / "shell.gcode")
-            size = result.gcode_path.stat().st_size
+            gcode = Path(tmp) / "shell.gcode"
+            result = slice_model(stl, gcode)
+            size = gcode.stat().st_size
         hours = result.print_time_s / 3600
         print(
             f"  print time {hours:.1f} h, filament {result.filament_mm / 1000:.1f} m, "

@@ -458,4 +458,5 @@ def sample_case_dir(task: Task | None = None) -> Path:
     return folder
 
 
-SAMPLE_SEED_MM = tuple(float(v) for v in PhantomGeometry().seed)
+_seed = PhantomGeometry().seed
+SAMPLE_SEED_MM: tuple[float, float, float] = (float(_seed[0]), float(_seed[1]), float(_seed[2]))

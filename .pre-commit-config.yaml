@@ -20,7 +20,7 @@ repos:
         pass_filenames: false
         types: [python]
       - id: mypy
-        name: mypy (core packages)
+        name: mypy (pyproject [tool.mypy] files)
         entry: .venv/bin/mypy
         language: system
         pass_filenames: false

@@ -30,7 +30,7 @@ def _excepthook(kind, value, tb) -> None:
     logging.getLogger("acetadesk.ui").error("uncaught error:\n%s", text)
     sys.__excepthook__(kind, value, tb)  # the console (if any) sees it too
     app = QApplication.instance()
-    for w in app.topLevelWidgets() if app else []:
+    for w in app.topLevelWidgets() if isinstance(app, QApplication) else []:
         if hasattr(w, "show_error") and w.isVisible():
             w.show_error(
                 "Internal error",
@@ -59,8 +59,10 @@ def _check_display() -> None:
 
 def make_app(argv: list[str] | None = None) -> QApplication:
     """The Qt application (the existing one if there is one)."""
-    app = QApplication.instance()
-    if app is None:
+    existing = QApplication.instance()
+    if isinstance(existing, QApplication):
+        app = existing
+    else:
         _check_display()
         app = QApplication(argv if argv is not None else sys.argv[:1])
     app.setApplicationName("AcetaDesk")
@@ -69,7 +71,7 @@ def make_app(argv: list[str] | None = None) -> QApplication:
     setup_logging()
     sys.excepthook = _excepthook
     gc_guard.install(app)  # no Qt object may be finalised by the collector off this thread
-    return app  # type: ignore[return-value]
+    return app
 
 
 def open_main_window(sample: bool = False, path: str | None = None):

@@ -60,6 +60,19 @@ class PrinterControls:
     sliced: dict | None
     session: Any
 
+    # --- provided by the class this is mixed into (`PrintController`) ----------------------------
+    @property
+    def record(self) -> Any:
+        """The job record (`acetadesk.printing.jobs.JobRecord`)."""
+        raise NotImplementedError
+
+    def print_time_s(self) -> float | None:
+        """The shell's print time, if sliced or estimated."""
+        raise NotImplementedError
+
+    def _label(self) -> str:
+        raise NotImplementedError
+
     def _init_printer(self, printer_jobs: Any) -> None:
         self.room = PrintRoom()
         self.connection = None

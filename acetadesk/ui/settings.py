@@ -36,7 +36,7 @@ class Settings:
 
     def get(self, key: str, default: Any) -> Any:
         """A value of the default's type (the default when missing or unreadable)."""
-        value = self.qs.value(key, None)
+        value: Any = self.qs.value(key, None)  # str from the file, or what was set this session
         if value is None:
             return default
         try:

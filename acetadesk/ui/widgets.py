@@ -65,7 +65,10 @@ class Collapsible(QWidget):
         self, title: str, content: QWidget, expanded: bool = False, parent: QWidget | None = None
     ) -> None:
         super().__init__(parent)
-        self.toggle = QToolButton(text=title, checkable=True, checked=expanded)
+        self.toggle = QToolButton()
+        self.toggle.setText(title)
+        self.toggle.setCheckable(True)
+        self.toggle.setChecked(expanded)
         self.toggle.setObjectName(f"toggle_{title.lower()}")
         self.toggle.setToolButtonStyle(Qt.ToolButtonStyle.ToolButtonTextBesideIcon)
         self.toggle.setArrowType(Qt.ArrowType.DownArrow if expanded else Qt.ArrowType.RightArrow)

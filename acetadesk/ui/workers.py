@@ -275,7 +275,7 @@ def weak_callback(method: Callable[..., Any]) -> Callable[..., None]:
     A label map that calls back a Qt object which holds the label map is a reference cycle with a
     QObject in it; this breaks it (the call does nothing once the owner is gone).
     """
-    ref = weakref.WeakMethod(method)  # type: ignore[arg-type]
+    ref = weakref.WeakMethod(method)
 
     def call(*args: Any) -> None:
         bound = ref()

@@ -98,7 +98,7 @@ def test_search_retrieve_open_and_received(window, pacs, phantom_dicom, screensh
     assert dialog.node.count() == 1 and "Hospital PACS" in dialog.node.currentText()
     dialog.fields["patient_id"].setText("ACETA-0001")
     dialog.search_button.click()
-    window.wait(lambda: dialog.result is not None and not dialog.host.busy, 60, "the search")
+    window.wait(lambda: dialog.found is not None and not dialog.host.busy, 60, "the search")
     tree = dialog.tree
     assert tree.topLevelItemCount() == 2  # the other patient's study does not match
     study, earlier = tree.topLevelItem(0), tree.topLevelItem(1)  # newest first

@@ -195,7 +195,7 @@ def test_settings_persist_between_sessions(qtbot, screenshot_dir):
     try:
         d = second.c.display
         assert (d.window, d.level, d.lower_hu, d.upper_hu) == (1234, 321, 275, 2000)
-        assert second.w.panels["segment"].lower.value() == 275
+        assert second.w.panels["segment"].lower_hu.value() == 275
         assert second.w.panels["print"].port.currentText() == "socket://printroom:5000"
         assert second.w.panels["print"].flavor.currentData() == "ultigcode"
         assert abs(second.w.main_split.sizes()[2] - sizes[2]) <= 2
@@ -248,7 +248,7 @@ def test_the_sample_case_is_one_click_away(window, phantom_dicom, monkeypatch):
     d.wait(lambda: c.volume is not None and not c.busy, 60, "the sample")
     assert calls == [1]
     assert c.display.lower_hu == SAMPLE_LOWER_HU and np.allclose(c.sample_seed_mm, SAMPLE_SEED_MM)
-    assert w.panels["segment"].lower.value() == int(SAMPLE_LOWER_HU)
+    assert w.panels["segment"].lower_hu.value() == int(SAMPLE_LOWER_HU)
 
 
 @pytest.mark.timeout(90)

@@ -130,13 +130,13 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     # the crop box shows the whole CT from the start (not zeros until the first edit)
     assert [sp.value() for sp in seg.box_spins] == pytest.approx(list(c.crop_box), abs=0.06)
     assert seg.box_spins[1].value() - seg.box_spins[0].value() > 50
-    seg.lower.slider.setValue(400)  # dragging the slider: the preview follows on the shown slices
-    assert c.display.preview and c.display.lower_hu == 400 and seg.lower.spin.value() == 400
+    seg.lower_hu.slider.setValue(400)  # dragging the slider: the preview follows on the shown slices
+    assert c.display.preview and c.display.lower_hu == 400 and seg.lower_hu.spin.value() == 400
     shown = axial._overlay_image(c.slice_index("axial"))
     assert shown is not None and axial._overlay[0][2] == "preview"
     d.shot("03_threshold_preview")
-    seg.lower.spin.setValue(int(SAMPLE_LOWER_HU))
-    assert c.display.lower_hu == SAMPLE_LOWER_HU and seg.lower.slider.value() == SAMPLE_LOWER_HU
+    seg.lower_hu.spin.setValue(int(SAMPLE_LOWER_HU))
+    assert c.display.lower_hu == SAMPLE_LOWER_HU and seg.lower_hu.slider.value() == SAMPLE_LOWER_HU
     qtbot.mouseClick(seg.apply, Qt.MouseButton.LeftButton)
     d.wait(lambda: not c.busy and c.labelmap.voxel_count > 0, 30, "the threshold")
     expected = int(threshold_mask(c.volume, SAMPLE_LOWER_HU, 3071).sum())

@@ -54,7 +54,7 @@ class PacsDialog(QDialog):
         self.service = service
         self.window_ = window
         self.host = JobHost("acetadesk-pacs-", self)
-        self.result: FindResult | None = None
+        self.found: FindResult | None = None
         lay = QVBoxLayout(self)
 
         self.node = QComboBox()
@@ -249,7 +249,7 @@ class PacsDialog(QDialog):
 
     def show_results(self, result: FindResult) -> None:
         """Fill the results: one row per study, its series below it."""
-        self.result = result
+        self.found = result
         self.tree.clear()
         for st in result.studies:
             top = QTreeWidgetItem(
@@ -280,9 +280,10 @@ class PacsDialog(QDialog):
             top.setExpanded(True)
         self.summary.setText(result.summary() + ".")
         for i in range(self.tree.topLevelItemCount()):
-            top = self.tree.topLevelItem(i)
-            if top.childCount():
-                self.tree.setCurrentItem(top.child(0))  # the newest study's first CT series
+            study = self.tree.topLevelItem(i)
+            first = study.child(0) if study is not None else None
+            if first is not None:
+                self.tree.setCurrentItem(first)  # the newest study's first CT series
                 break
 
     def retrieve(self) -> None:

@@ -173,7 +173,7 @@ class PacsSettingsDialog(QDialog):
             return item.text().strip() if item is not None else ""
 
         method = self.nodes.cellWidget(r, 4)
-        retrieve = "move" if method is not None and method.currentText() == "C-MOVE" else "get"
+        retrieve = "move" if isinstance(method, QComboBox) and method.currentText() == "C-MOVE" else "get"
         tls_item = self.nodes.item(r, 5)
         tls = tls_item is not None and tls_item.checkState() == Qt.CheckState.Checked
         port = text(3)

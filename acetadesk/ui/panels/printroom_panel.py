@@ -156,7 +156,7 @@ class PrintRoomPanel(QWidget):
         printing.temperatures.connect(self.refresh_temperatures)
         printing.jobsChanged.connect(self.refresh_jobs)
         printing.jobsChanged.connect(self.refresh_job)  # the record's resends and lines
-        printing.jobEnded.connect(lambda *_: (self.refresh_job(), self.refresh_jobs()))
+        printing.jobEnded.connect(self._job_ended)
         self._last_plot = 0.0
         # Readings arrive about once a second, bursts faster: redraw at most twice a second, but
         # always draw the last reading (a trailing redraw), or the plot lags the label beside it.
@@ -211,6 +211,10 @@ class PrintRoomPanel(QWidget):
         values = [p[1] for p in hot + bed]
         if values:
             self.plot.setYRange(min(0.0, min(values)), max(50.0, max(values)) * 1.1, padding=0)
+
+    def _job_ended(self, *_args: object) -> None:
+        self.refresh_job()
+        self.refresh_jobs()
 
     def refresh_jobs(self) -> None:
         """Reload the job list from the record."""

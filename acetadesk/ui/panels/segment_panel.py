@@ -55,23 +55,23 @@ class SegmentPanel(QWidget):
         self.setObjectName("panel_segment")
         lay = QVBoxLayout(self)
         lay.setSpacing(6)
-        self.tool_buttons = {}
+        self.tool_buttons: dict[str, QPushButton] = {}
 
         box, bl = group("Threshold", "The paper: lower cut-off 200-350 HU, per patient bone density")
-        self.lower = HuSlider(
+        self.lower_hu = HuSlider(
             "Lower",
             -1024,
             3071,
             int(BONE_LOWER_HU),
             "Voxels from this value up are bone (200-350 HU in the paper)",
         )
-        self.upper = HuSlider("Upper", -1024, 3071, int(BONE_UPPER_HU), "Voxels above this are left out")
-        self.lower.setObjectName("threshold_lower")
-        self.upper.setObjectName("threshold_upper")
-        self.lower.valueChanged.connect(self._threshold_moved)
-        self.upper.valueChanged.connect(self._threshold_moved)
-        bl.addWidget(self.lower)
-        bl.addWidget(self.upper)
+        self.upper_hu = HuSlider("Upper", -1024, 3071, int(BONE_UPPER_HU), "Voxels above this are left out")
+        self.lower_hu.setObjectName("threshold_lower")
+        self.upper_hu.setObjectName("threshold_upper")
+        self.lower_hu.valueChanged.connect(self._threshold_moved)
+        self.upper_hu.valueChanged.connect(self._threshold_moved)
+        bl.addWidget(self.lower_hu)
+        bl.addWidget(self.upper_hu)
         self.preview = QCheckBox("Preview on the slices (yellow)")
         self.preview.setObjectName("threshold_preview")
         self.preview.setToolTip("Shows the threshold on the slices as you move the sliders")
@@ -114,7 +114,7 @@ class SegmentPanel(QWidget):
 
         box, bl = group("Pieces (islands)", "Pieces touching only at an edge or corner stay apart")
         bl.addWidget(row(self._tool("keep_island"), self._tool("remove_island")))
-        self.min_mm3 = _setting_widget(TOOLS["small_islands"].settings["min_mm3"])
+        self.min_mm3 = _spin_widget(TOOLS["small_islands"].settings["min_mm3"])
         small = self._apply_button("small_islands", "button_remove_small")
         small.clicked.connect(self._remove_small)
         largest = self._apply_button("largest", "button_keep_largest")
@@ -139,7 +139,7 @@ class SegmentPanel(QWidget):
         lay.addWidget(box)
 
         box, bl = group("Brush")
-        self.radius = _setting_widget(TOOLS["paint"].settings["radius_mm"])
+        self.radius = _spin_widget(TOOLS["paint"].settings["radius_mm"])
         self.radius.valueChanged.connect(self._parameters_edited)
         bl.addWidget(row(self._tool("paint"), self._tool("erase"), QLabel("Radius"), self.radius))
         lay.addWidget(box)
@@ -207,7 +207,9 @@ class SegmentPanel(QWidget):
             )
         )
         lay.addWidget(box)
-        self.generic: dict[str, dict[str, QWidget]] = {}  # tool -> setting -> widget
+        self.generic: dict[
+            str, dict[str, QCheckBox | QSpinBox | QDoubleSpinBox]
+        ] = {}  # tool -> setting -> widget
         more = [t for name, t in TOOLS.items() if name not in LAID_OUT]
         if more:
             box, bl = group("More tools")
@@ -305,7 +307,7 @@ class SegmentPanel(QWidget):
             (self.min_mm3, p["small_islands"]["min_mm3"]),
         ):
             widget.blockSignals(True)
-            widget.setValue(float(value))
+            _set_widget_value(widget, float(value))
             widget.blockSignals(False)
         for name, widgets in self.generic.items():
             saved = p.get(TOOLS[name].key, {})
@@ -314,17 +316,17 @@ class SegmentPanel(QWidget):
                     w.blockSignals(True)
                     _set_widget_value(w, saved[setting])
                     w.blockSignals(False)
-        for widget, on in (
+        for toggle, on in (
             (self.erase_inside, bool(p["scissors"]["erase_inside"])),
             (self.keep_inside, not p["scissors"]["erase_inside"]),
             (self.at_cursor, bool(p["side"]["at_cursor"])),
         ):
-            widget.blockSignals(True)
-            widget.setChecked(on)
-            widget.blockSignals(False)
+            toggle.blockSignals(True)
+            toggle.setChecked(on)
+            toggle.blockSignals(False)
 
     def _apply_threshold(self) -> None:
-        self.c.edit("threshold", lower_hu=float(self.lower.value()), upper_hu=float(self.upper.value()))
+        self.c.edit("threshold", lower_hu=float(self.lower_hu.value()), upper_hu=float(self.upper_hu.value()))
 
     def _remove_small(self) -> None:
         self.c.edit("small_islands", min_mm3=float(self.min_mm3.value()))
@@ -341,7 +343,7 @@ class SegmentPanel(QWidget):
     def _keep_right(self) -> None:
         self.c.edit("side", side="right", at_cursor=self.at_cursor.isChecked())
 
-    def _tool(self, tool: str):
+    def _tool(self, tool: str) -> QPushButton:
         """The checkable button that makes a gesture tool the mouse tool."""
         t = TOOLS[tool]
         b = button(t.button or t.title, t.tooltip, checkable=True, name=f"tool_{tool}")
@@ -355,15 +357,15 @@ class SegmentPanel(QWidget):
         return button(t.button or t.title, t.tooltip, name=name)
 
     def _threshold_moved(self, _v: int) -> None:
-        lo, hi = self.lower.value(), self.upper.value()
+        lo, hi = self.lower_hu.value(), self.upper_hu.value()
         if not self.preview.isChecked():
             self.preview.setChecked(True)  # moving a slider means: show me
         self.c.set_threshold(lo, hi)
 
     def mirror_threshold(self) -> None:
         d = self.c.display
-        self.lower.set_value(int(d.lower_hu))
-        self.upper.set_value(int(d.upper_hu))
+        self.lower_hu.set_value(int(d.lower_hu))
+        self.upper_hu.set_value(int(d.upper_hu))
 
     def _box_edited(self) -> None:
         self.c.set_crop_box([s.value() for s in self.box_spins])
@@ -411,13 +413,18 @@ class SegmentPanel(QWidget):
         self.mirror_threshold()
 
 
-def _setting_widget(s: Setting) -> QWidget:
+def _setting_widget(s: Setting) -> QCheckBox | QSpinBox | QDoubleSpinBox:
     """A widget for one tool setting: a check box, a whole-number or a decimal spin box."""
     if isinstance(s.default, bool):
         box = QCheckBox(s.label)
         box.setChecked(s.default)
         box.setToolTip(s.tip)
         return box
+    return _spin_widget(s)
+
+
+def _spin_widget(s: Setting) -> QSpinBox | QDoubleSpinBox:
+    """A whole-number or a decimal spin box for one numeric tool setting."""
     spin: QSpinBox | QDoubleSpinBox
     if isinstance(s.default, int):
         spin = QSpinBox()
@@ -440,8 +447,10 @@ def _widget_value(w: QWidget):
     return float(w.value())
 
 
-def _set_widget_value(w: QWidget, value) -> None:
+def _set_widget_value(w: QWidget, value: float) -> None:
     if isinstance(w, QCheckBox):
         w.setChecked(bool(value))
-    elif isinstance(w, QSpinBox | QDoubleSpinBox):
-        w.setValue(value)
+    elif isinstance(w, QSpinBox):
+        w.setValue(int(value))  # a saved setting may come back from JSON as a float
+    elif isinstance(w, QDoubleSpinBox):
+        w.setValue(float(value))

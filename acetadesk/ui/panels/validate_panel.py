@@ -351,9 +351,13 @@ class ValidatePanel(QWidget):
         c.run_job(
             "Loading the printed model",
             load.run,
-            lambda r: (self._set_busy(False), self._printed_loaded(load.printed, *r)),
+            lambda r: self._loaded(load.printed, r),
             on_fail=lambda: self._set_busy(False),
         )
+
+    def _loaded(self, printed: str, result: tuple) -> None:
+        self._set_busy(False)
+        self._printed_loaded(printed, *result)
 
     def _printed_loaded(self, printed: str, info: dict, mesh) -> None:
         message = self.session.loaded(printed, info)

@@ -39,15 +39,15 @@ class ViewPanel(QWidget):
             presets.append(b)
         bl.addWidget(row(*presets))
         form = QFormLayout()
-        self.window = QDoubleSpinBox(decimals=0, minimum=1, maximum=6000, suffix=" HU", singleStep=50)
-        self.level = QDoubleSpinBox(decimals=0, minimum=-1500, maximum=3000, suffix=" HU", singleStep=25)
-        self.window.setToolTip("Width of the grey ramp")
-        self.level.setToolTip("Centre of the grey ramp")
-        for w in (self.window, self.level):
+        self.window_hu = QDoubleSpinBox(decimals=0, minimum=1, maximum=6000, suffix=" HU", singleStep=50)
+        self.level_hu = QDoubleSpinBox(decimals=0, minimum=-1500, maximum=3000, suffix=" HU", singleStep=25)
+        self.window_hu.setToolTip("Width of the grey ramp")
+        self.level_hu.setToolTip("Centre of the grey ramp")
+        for w in (self.window_hu, self.level_hu):
             w.setKeyboardTracking(False)
             w.valueChanged.connect(self._edited)
-        form.addRow("Window", self.window)
-        form.addRow("Level", self.level)
+        form.addRow("Window", self.window_hu)
+        form.addRow("Level", self.level_hu)
         bl.addLayout(form)
         lay.addWidget(box)
 
@@ -103,12 +103,12 @@ class ViewPanel(QWidget):
                 self.measured.setText(f"Distance: {v.measured_mm():.1f} mm ({v.view})")
 
     def _edited(self) -> None:
-        self.c.set_window(self.window.value(), self.level.value())
+        self.c.set_window(self.window_hu.value(), self.level_hu.value())
 
     def refresh(self) -> None:
         """Mirror the controller."""
         d = self.c.display
-        for w, v in ((self.window, d.window), (self.level, d.level)):
+        for w, v in ((self.window_hu, d.window), (self.level_hu, d.level)):
             w.blockSignals(True)
             w.setValue(v)
             w.blockSignals(False)

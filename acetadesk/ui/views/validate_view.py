@@ -21,11 +21,16 @@ Long because: one VTK interactor whose two renderers, markers, picking and drags
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 import pyvista as pv
 from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtGui import QKeySequence, QShortcut
 from PySide6.QtWidgets import QButtonGroup, QHBoxLayout, QLabel, QPushButton, QVBoxLayout, QWidget
+
+if TYPE_CHECKING:
+    import vtk
 
 PLANNED = (0.93, 0.89, 0.78)
 PRINTED = (0.45, 0.62, 0.92)
@@ -63,7 +68,7 @@ class ValidateViews(QWidget):
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.setObjectName("validate_views")
-        self.plotter = None
+        self.plotter: Any = None  # pyvistaqt's QtInteractor (untyped), made by `ensure_plotter`
         self.mode = "pick"
         self._closed = False
         self.models: dict[str, pv.PolyData | None] = {"planned": None, "printed": None}
@@ -71,13 +76,13 @@ class ValidateViews(QWidget):
         self._locators: dict[str, object] = {}
         self._landmarks: dict[str, list[tuple[int, np.ndarray, tuple]]] = {"planned": [], "printed": []}
         self._selected: tuple[str, int] | None = None
-        self._marker_actors: list[tuple[object, object]] = []
+        self._marker_actors: list[tuple[Any, list[Any]]] = []  # (renderer, its marker actors)
         self.markers: list[dict] = []  # what is drawn: view, pair index, position, colour, label
         self._result: dict | None = None  # distance mesh, clim, matrix
         self._press: tuple[float, float, str] | None = None
         self._drag: tuple[str, int] | None = None
         self._tags: dict[str, int] = {}
-        self._picker = None
+        self._picker: vtk.vtkCellPicker | None = None
         self._camera_set = {"planned": False, "printed": False}
         self._untouched: set[str] = set()  # framed views the user has not turned or zoomed yet
         self._reframe_timer = QTimer(self, singleShot=True, interval=0)
@@ -207,9 +212,15 @@ class ValidateViews(QWidget):
             if self.plotter is not None:
                 self.plotter.close()
 
-    def renderer(self, side: str):
+    def _view(self) -> Any:
+        """The plotter; the drawing and picking methods run only after `ensure_plotter` made it."""
+        if self.plotter is None:
+            raise RuntimeError("the validation views are drawn before their plotter exists")
+        return self.plotter
+
+    def renderer(self, side: str) -> Any:
         """The renderer of `side` (planned: left, printed: right)."""
-        return self.plotter.renderers[SIDES.index(side)]
+        return self._view().renderers[SIDES.index(side)]
 
     # --- content ------------------------------------------------------------------------------------
     def set_model(self, side: str, mesh: pv.PolyData | None) -> None:
@@ -219,7 +230,11 @@ class ValidateViews(QWidget):
         self._camera_set[side] = False
         self._rebuild()
 
-    def show_landmarks(self, landmarks: list[tuple[int, np.ndarray, tuple]] | dict, selected=None) -> None:
+    def show_landmarks(
+        self,
+        landmarks: dict[str, list[tuple[int, np.ndarray, tuple]]],
+        selected: tuple[str, int] | None = None,
+    ) -> None:
         """Landmarks per side: {side: [(pair index, point, rgb), ...]}, and the selected (side, index)."""
         self._landmarks = {s: list(landmarks.get(s, [])) for s in SIDES}
         self._selected = selected
@@ -337,7 +352,9 @@ class ValidateViews(QWidget):
         self._unlink()
 
     def _draw_overlay(self) -> None:
-        p, res = self.plotter, self._result
+        p, res = self._view(), self._result
+        if res is None:
+            return
         lo, hi = res["clim"]
         p.subplot(0, 0)
         self._text("Planned shell: distance to the print")
@@ -404,12 +421,12 @@ class ValidateViews(QWidget):
             self._untouched = {"planned"}
 
     def _link(self) -> None:
-        r0, r1 = self.plotter.renderers[0], self.plotter.renderers[1]
+        r0, r1 = self._view().renderers[0], self._view().renderers[1]
         if r1.camera is not r0.camera:
             r1.camera = r0.camera
 
     def _unlink(self) -> None:
-        r0, r1 = self.plotter.renderers[0], self.plotter.renderers[1]
+        r0, r1 = self._view().renderers[0], self._view().renderers[1]
         if r1.camera is r0.camera:
             r1.camera = pv.Camera()
             self._camera_set["printed"] = False
@@ -509,7 +526,7 @@ class ValidateViews(QWidget):
 
     # --- picking ------------------------------------------------------------------------------------
     def _side_at(self, x: float, y: float) -> str | None:
-        iren = self.plotter.iren.interactor
+        iren = self._view().iren.interactor
         ren = iren.FindPokedRenderer(int(x), int(y))
         for side in SIDES:
             if ren is self.renderer(side):
@@ -530,6 +547,8 @@ class ValidateViews(QWidget):
             loc.BuildLocator()
             self._locators[side] = loc
         pk = self._picker
+        if pk is None:  # no plotter yet: nothing is drawn to pick
+            return None
         pk.RemoveAllLocators()
         pk.AddLocator(self._locators[side])
         pk.InitializePickList()
@@ -544,13 +563,15 @@ class ValidateViews(QWidget):
         ren = self.renderer(side)
         ren.SetWorldPoint(*[float(v) for v in point], 1.0)
         ren.WorldToDisplay()
-        return tuple(float(v) for v in ren.GetDisplayPoint())
+        x, y, z = ren.GetDisplayPoint()
+        return float(x), float(y), float(z)
 
     def widget_position(self, side: str, point) -> tuple[int, int]:
         """Where a point of `side`'s view is on the plotter widget (Qt pixels, origin top left)."""
         x, y, _ = self.display_position(side, point)
-        ratio = self.plotter.devicePixelRatioF() or 1.0
-        return round(x / ratio), round((self.plotter.height() * ratio - y - 1) / ratio)
+        view = self._view()
+        ratio = view.devicePixelRatioF() or 1.0
+        return round(x / ratio), round((view.height() * ratio - y - 1) / ratio)
 
     def landmark_at(self, side: str, x: float, y: float) -> int | None:
         """The pair index of the visible landmark of `side` under (x, y), if any."""
@@ -572,7 +593,7 @@ class ValidateViews(QWidget):
         return best
 
     def _abort(self, event: str) -> None:
-        self.plotter.iren.interactor.GetCommand(self._tags[event]).AbortFlagOn()
+        self._view().iren.interactor.GetCommand(self._tags[event]).AbortFlagOn()
 
     @staticmethod
     def _later(signal, *args) -> None:

@@ -1,4 +1,4 @@
-"""Shared fixtures: an isolated user folder per test session, and the shared test data location."""
+"""Shared fixtures: a temporary home for every test (and one per session), the shared test data."""
 
 from __future__ import annotations
 
@@ -12,15 +12,60 @@ from acetadesk.base.paths import shared_data_dir
 ARTIFACTS = Path(__file__).resolve().parent / "_artifacts"
 
 
+def _real_cura_resources() -> Path | None:
+    """The Cura resources the real environment would slice with (before any test changes it)."""
+    from acetadesk.printing.slicing.cura_resources import CuraResourcesMissing, find_cura_resources
+
+    try:
+        return find_cura_resources()
+    except CuraResourcesMissing:
+        return None
+
+
 @pytest.fixture(autouse=True, scope="session")
-def _isolated_home(tmp_path_factory: pytest.TempPathFactory) -> None:
-    """Keep tests out of the real user's folders (job record, settings)."""
+def _isolated_home(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The session's user folder (session fixtures: sample case, demo), its caches and its Cura.
+
+    Cura's definitions are copied once from the real environment's (`ACETADESK_CURA_RESOURCES`, the
+    user's installed copy or a system Cura) into a session folder that `ENV_VAR` names, so that no
+    test reads the real user's folder and none installs them again.
+    """
+    from acetadesk.printing.slicing import cura_resources as cr
+
+    real = _real_cura_resources()
     home = tmp_path_factory.mktemp("acetadesk_home")
     os.environ["ACETADESK_HOME"] = str(home)
-    # Cura definitions installed by setup live in the real user's data folder: point at them.
-    real = Path(os.environ.get("XDG_DATA_HOME", Path.home() / ".local/share")) / "acetadesk" / "cura"
-    if real.is_dir() and "ACETADESK_CURA_RESOURCES" not in os.environ:
-        os.environ["ACETADESK_CURA_RESOURCES"] = str(real)
+    (home / "data" / "sample-case").mkdir(parents=True)  # made on first use; every test home links it
+    # One cache folder for the session (fontconfig, Mesa shaders): per test would rebuild them.
+    os.environ["XDG_CACHE_HOME"] = str(tmp_path_factory.mktemp("cache"))
+    if real is not None:
+        os.environ[cr.ENV_VAR] = str(cr.install(tmp_path_factory.mktemp("cura") / "resources", [real]))
+    else:  # none on this machine: the first test that slices installs them into its own home
+        os.environ.pop(cr.ENV_VAR, None)
+    return home
+
+
+@pytest.fixture(autouse=True)
+def _test_home(
+    _isolated_home: Path, tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch
+) -> Path:
+    """A fresh, empty home for every test (HOME, the XDG folders, ACETADESK_HOME).
+
+    The session's sample case is linked in, so that the tests that open it do not generate it again.
+    """
+    home = tmp_path_factory.mktemp("home")
+    for name, folder in (
+        ("HOME", home),
+        ("XDG_CONFIG_HOME", home / ".config"),
+        ("XDG_DATA_HOME", home / ".local/share"),
+        ("XDG_STATE_HOME", home / ".local/state"),
+        ("ACETADESK_HOME", home / "acetadesk"),
+    ):
+        monkeypatch.setenv(name, str(folder))
+    data = home / "acetadesk" / "data"
+    data.mkdir(parents=True)
+    (data / "sample-case").symlink_to(_isolated_home / "data" / "sample-case", target_is_directory=True)
+    return home
 
 
 @pytest.fixture(scope="session")
@@ -40,7 +85,7 @@ def artifacts_dir() -> Path:
 
 
 @pytest.fixture(scope="session")
-def sample_case(_isolated_home: None) -> Path:
+def sample_case(_isolated_home: Path) -> Path:
     """The bundled sample case (phantom DICOM series), generated once per test session."""
     from acetadesk.sample.phantom import sample_case_dir
 

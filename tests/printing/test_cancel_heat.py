@@ -4,8 +4,6 @@ during the heat-up ends within seconds with the heaters off, and one printer tak
 
 from __future__ import annotations
 
-import time
-
 import pytest
 
 from acetadesk.printing.simulator import SimulatedUM2, SimulatorConfig
@@ -35,13 +33,14 @@ def heating(tmp_path):
 def test_cancel_during_the_heat_up_ends_within_seconds_with_the_heaters_off(heating):
     sim, conn, events = heating
     assert conn.protocol.heating_up
-    started = time.monotonic()
     conn.cancel()
-    outcome = conn.wait(10.0)  # the bed alone would take most of a minute more
-    took = time.monotonic() - started
-    assert outcome is not None, f"the cancel did not end in 10 s (state {conn.state})"
+    outcome = conn.wait(120.0)  # a hang guard only: the bed alone would reach 60 °C well before it
+    assert outcome is not None, f"the cancel did not end (state {conn.state})"
     assert outcome.outcome == "cancelled" and "reset" in outcome.message
-    assert sim.heater_targets() == (0.0, 0.0) and took < 10.0
+    assert sim.heater_targets() == (0.0, 0.0)
+    # the cancel broke off the heat-up instead of waiting it out: the bed never got to its target
+    bed = [e.data.bed for e in events if e.kind == "temperature" and e.data.bed is not None]
+    assert bed and max(bed) < 55.0, f"the bed got to {max(bed, default=0):.1f} °C before the cancel ended"
     wait_until(lambda: conn.state == "ready", 5, "the printer numbered afresh")
     # the printer is numbered afresh and usable: a command goes through
     conn.send("M105")

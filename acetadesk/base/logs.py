@@ -17,11 +17,15 @@ LOG_MAX_BYTES = 2_000_000
 LOG_BACKUPS = 3
 LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
-_handlers: dict[str, logging.Handler] = {}
+_handlers: dict[str, logging.handlers.RotatingFileHandler] = {}
 
 
 def log_file(name: str = "acetadesk-ui") -> Path:
-    """The log file called `name` (its folder is made; no patient data is ever logged)."""
+    """The log file called `name` (its folder is made; no patient data is ever logged): the one this
+    process writes once `setup_logging(name)` has run, wherever the user's folders point since."""
+    handler = _handlers.get(name)
+    if handler is not None:
+        return Path(handler.baseFilename)
     folder = user_data_dir() / "logs"
     folder.mkdir(parents=True, exist_ok=True)
     return folder / f"{name}.log"

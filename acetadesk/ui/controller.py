@@ -29,6 +29,7 @@ from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.surface.pipeline import FilterParameters
 from acetadesk.ui.previews import Previews
 from acetadesk.ui.workers import Job, JobHost, weak_callback
+from acetadesk.ui.workspace_fields import WorkspaceFields
 from acetadesk.workspace import PlannedEdit, Workspace
 from acetadesk.workspace import work as ws_work
 from acetadesk.workspace.tools import TOOLS, Gesture, GestureInput, tool_title
@@ -40,19 +41,13 @@ KEPT = "__kept__"  # a separation job's surface of the kept segmentation (shown 
 WARM_UP_DELAY_MS = 4000  # after the first paint (the bundle shows its window in about 3 s); a load
 # that is already running imports them itself
 
-# the workspace's state, readable (and, for the views' few settings, writable) on the controller
 # fmt: off
-_STATE = (
-    "display", "filter_parameters", "tool_parameters", "validation", "tool", "volume", "ct_path",
-    "series_uid", "labelmap", "case", "case_folder", "geometries", "cursor_mm", "crop_box", "models",
-    "sections", "filter_revision", "surface_preview", "ct_preview", "ct_preview_hu", "shell_stale",
-)
 _EVERYTHING = ("volumeChanged", "maskChanged", "surfaceChanged", "modelsChanged", "sectionsChanged",
                "displayChanged", "cursorChanged", "caseChanged")
 # fmt: on
 
 
-class Controller(QObject):
+class Controller(WorkspaceFields, QObject):
     """Signals and jobs of one session; the state is `self.ws`, a `Workspace`."""
 
     volumeChanged = Signal()
@@ -522,17 +517,3 @@ class Controller(QObject):
             lambda task: reduce_work.make_models(inputs, task),
             lambda r: self.status.emit(reduce_work.models_summary(r)),
         )
-
-
-def _state_property(name: str) -> property:
-    def get(self: Controller) -> Any:
-        return getattr(self.ws, name)
-
-    def put(self: Controller, value: Any) -> None:
-        setattr(self.ws, name, value)
-
-    return property(get, None if name == "shell_stale" else put, doc=f"The workspace's `{name}`.")
-
-
-for _name in _STATE:
-    setattr(Controller, _name, _state_property(_name))

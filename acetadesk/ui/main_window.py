@@ -11,6 +11,7 @@ import logging
 from pathlib import Path
 
 from PySide6.QtCore import Qt
+from PySide6.QtGui import QAction, QShortcut
 from PySide6.QtWidgets import (
     QFileDialog,
     QHBoxLayout,
@@ -18,6 +19,7 @@ from PySide6.QtWidgets import (
     QListWidget,
     QListWidgetItem,
     QMainWindow,
+    QMenu,
     QMessageBox,
     QProgressBar,
     QPushButton,
@@ -45,6 +47,7 @@ from acetadesk.ui.settings import Settings
 from acetadesk.ui.views.slice_view import SliceView
 from acetadesk.ui.views.view3d import View3D
 from acetadesk.ui.window_actions import make_actions, make_menus
+from acetadesk.ui.window_parts import Panels
 from acetadesk.workspace.steps import NEXT, STEPS, action_gates, step_gate
 
 log = logging.getLogger(__name__)
@@ -73,6 +76,10 @@ class MainWindow(QMainWindow):
         self.last_message: QMessageBox | None = None
         self.messages: list[tuple[str, str]] = []  # (title, text) of every message shown
         self._closing_ok = False
+        # set by window_actions.make_actions and make_menus (the `WindowParts` they use)
+        self.actions_: dict[str, QAction] = {}
+        self.tool_shortcuts: list[QShortcut] = []
+        self.recent_menu: QMenu
         self.setAcceptDrops(True)
         self.resize(1500, 940)
 
@@ -141,7 +148,7 @@ class MainWindow(QMainWindow):
         open_mon.clicked.connect(self.open_monitor)
         rl.addWidget(open_mon)
         rl.addStretch(1)
-        self.panels = {
+        self.panels: Panels = {
             "load": LoadPanel(self.c, self.actions_),
             "view": ViewPanel(self.c, self.slices),
             "segment": SegmentPanel(self.c, self.start_3d_scissors),
@@ -154,11 +161,22 @@ class MainWindow(QMainWindow):
         # the Validate step's two 3D views replace the slices and the 3D view during the step
         self.center.addWidget(self.panels["validate"].views)
         self.panel_stack = QStackedWidget()
+        ps = self.panels  # a TypedDict: by literal keys only
+        by_step: dict[str, QWidget] = {
+            "load": ps["load"],
+            "view": ps["view"],
+            "segment": ps["segment"],
+            "filter": ps["filter"],
+            "reduce": ps["reduce"],
+            "print": ps["print"],
+            "room": ps["room"],
+            "validate": ps["validate"],
+        }
         for key, _ in STEPS:
             scroll = QScrollArea()
             scroll.setWidgetResizable(True)
             scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
-            scroll.setWidget(self.panels[key])
+            scroll.setWidget(by_step[key])
             self.panel_stack.addWidget(scroll)
         self.back = QPushButton("‹ Back")
         self.back.setObjectName("button_back")
@@ -222,9 +240,10 @@ class MainWindow(QMainWindow):
         for src in (c, p):
             src.progress.connect(self._progress)
             src.busyChanged.connect(self._busy)
-        for src in (c, p, self.panels["validate"]):
-            src.failed.connect(self.show_error)
-            src.status.connect(self._show_status)
+        reporters: tuple[Controller | PrintController | ValidatePanel, ...] = (c, p, self.panels["validate"])
+        for reporter in reporters:
+            reporter.failed.connect(self.show_error)
+            reporter.status.connect(self._show_status)
         c.info.connect(self.show_info)
         c.volumeChanged.connect(self._enable_steps)
         c.maskChanged.connect(self._enable_steps)

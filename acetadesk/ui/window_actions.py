@@ -1,23 +1,32 @@
 """The main window's actions and menus: one table of what the user can do, with its shortcut.
 
-Each function takes the `MainWindow` (typed as its Qt base: main_window imports this module, and an
-import back would be a cycle).
+Each function takes the `MainWindow` typed as the `WindowParts` it uses (main_window imports this
+module, and an import back would be a cycle).
 """
 
 from __future__ import annotations
 
-from PySide6.QtGui import QAction, QKeySequence, QShortcut
-from PySide6.QtWidgets import QMainWindow
+from collections.abc import Callable
 
+from PySide6.QtGui import QAction, QKeySequence, QShortcut
+
+from acetadesk.ui.window_parts import WindowParts
 from acetadesk.workspace.steps import STEPS
 from acetadesk.workspace.tools import mouse_tools
 
 VIEW_TOOL_KEYS = {"N": "navigate", "M": "measure"}  # the segmentation tools declare their own keys
 
 
-def add_action(w: QMainWindow, key: str, text: str, slot, shortcut=None, tip: str = "") -> QAction:
+def add_action(
+    w: WindowParts,
+    key: str,
+    text: str,
+    slot: Callable[..., object],
+    shortcut: str | QKeySequence.StandardKey | list[str] | None = None,
+    tip: str = "",
+) -> QAction:
     """A named window action (shortcut, tip, status tip) in `w.actions_`."""
-    a = QAction(text, w)
+    a = QAction(text, w.window())
     a.setObjectName(f"action_{key}")
     if shortcut:
         a.setShortcuts(
@@ -34,9 +43,9 @@ def add_action(w: QMainWindow, key: str, text: str, slot, shortcut=None, tip: st
     return a
 
 
-def make_actions(w: QMainWindow) -> None:
+def make_actions(w: WindowParts) -> None:
     """Every action of the window (menus, shortcuts, the panels' buttons share them)."""
-    w.actions_: dict[str, QAction] = {}
+    w.actions_ = {}
     c = w.c
     add_action(
         w,
@@ -119,12 +128,12 @@ def make_actions(w: QMainWindow) -> None:
     keys = dict(VIEW_TOOL_KEYS)
     keys.update({t.shortcut: t.name for t in mouse_tools() if t.shortcut})
     for key, tool in keys.items():
-        sc = QShortcut(QKeySequence(key), w)
+        sc = QShortcut(QKeySequence(key), w.window())
         sc.activated.connect(lambda t=tool: c.set_tool(t))
         w.tool_shortcuts.append(sc)
 
 
-def make_menus(w: QMainWindow) -> None:
+def make_menus(w: WindowParts) -> None:
     """File, Edit, View, Steps and Help, from the actions."""
     a = w.actions_
     m = w.menuBar().addMenu("&File")

@@ -1,7 +1,7 @@
 """The main window's remembered state: geometry, splitters, display, thresholds, printer, recent cases.
 
-Each function takes the `MainWindow` (typed as its Qt base: main_window imports this module, and an
-import back would be a cycle).
+Each function takes the `MainWindow` typed as the `WindowParts` it uses (main_window imports this
+module, and an import back would be a cycle).
 """
 
 from __future__ import annotations
@@ -9,13 +9,14 @@ from __future__ import annotations
 from pathlib import Path
 
 from PySide6.QtCore import QDateTime, Qt
-from PySide6.QtWidgets import QMainWindow, QSplitter
+from PySide6.QtWidgets import QSplitter
 
 from acetadesk.ui.print_controller import default_target
 from acetadesk.ui.settings import first_window_size
+from acetadesk.ui.window_parts import WindowParts
 
 
-def _splitters(w: QMainWindow) -> tuple[tuple[str, QSplitter], ...]:
+def _splitters(w: WindowParts) -> tuple[tuple[str, QSplitter], ...]:
     return (
         ("window/main", w.main_split),
         ("window/grid", w.grid),
@@ -24,7 +25,7 @@ def _splitters(w: QMainWindow) -> tuple[tuple[str, QSplitter], ...]:
     )
 
 
-def restore_settings(w: QMainWindow) -> None:
+def restore_settings(w: WindowParts) -> None:
     """The layout, display, thresholds and printer choices of the last session."""
     s = w.settings
     geo = s.get_bytes("window/geometry")
@@ -54,7 +55,7 @@ def restore_settings(w: QMainWindow) -> None:
     fill_recent_menu(w)
 
 
-def first_geometry(w: QMainWindow) -> None:
+def first_geometry(w: WindowParts) -> None:
     """The first start: maximised on a laptop-sized screen, else most of it, centred."""
     area = w.screen().availableGeometry()
     size = first_window_size(area.width(), area.height())
@@ -67,7 +68,7 @@ def first_geometry(w: QMainWindow) -> None:
     w.move(area.center() - w.rect().center())
 
 
-def save_settings(w: QMainWindow) -> None:
+def save_settings(w: WindowParts) -> None:
     """Window layout, display, thresholds, printer choices."""
     s = w.settings
     s.qs.setValue("window/geometry", w.saveGeometry())
@@ -86,7 +87,7 @@ def save_settings(w: QMainWindow) -> None:
     s.sync()
 
 
-def fill_recent_menu(w: QMainWindow) -> None:
+def fill_recent_menu(w: WindowParts) -> None:
     """File > Recent from the settings' list."""
     w.recent_menu.clear()
     for path in w.settings.recent():
@@ -96,7 +97,7 @@ def fill_recent_menu(w: QMainWindow) -> None:
     w.recent_menu.setEnabled(bool(w.settings.recent()))
 
 
-def add_recent(w: QMainWindow, path: str) -> None:
+def add_recent(w: WindowParts, path: str) -> None:
     """`path` first in the recent list, the menu and the Load step's list."""
     items = w.settings.add_recent(path)
     w.panels["load"].set_recent(items)

@@ -414,7 +414,7 @@ class Controller(WorkspaceFields, QObject):
         if hit is None:
             self.status.emit("No segmented piece under the click in 3D; click on the bone")
             return
-        self.gesture(t.name, GestureInput([hit], view_direction=view_direction))
+        self.gesture(t.name, GestureInput([hit.tolist()], view_direction=view_direction))
 
     # --- filter -----------------------------------------------------------------------------------
     def set_filter_parameters(self, params: FilterParameters) -> None:

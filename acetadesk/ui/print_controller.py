@@ -15,6 +15,7 @@ import tempfile
 import time
 from datetime import datetime, timedelta
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from PySide6.QtCore import QObject, QTimer, Signal
 
@@ -23,6 +24,9 @@ from acetadesk.base.progress import Task
 from acetadesk.tasks import print_tasks
 from acetadesk.ui.printer_controls import PrinterControls
 from acetadesk.ui.workers import Job, JobHost, JobRunner
+
+if TYPE_CHECKING:
+    import pyvista as pv
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +83,7 @@ class PrintController(PrinterControls, QObject):
         self.estimates: dict[str, dict] = {}
         self.refusals: dict[str, str] = {}
         self.placement: dict | None = None
-        self.placed_mesh = None
+        self.placed_mesh: pv.PolyData | None = None
         self.sliced: dict | None = None
         self.target_time: datetime = default_target()
         self._record = None
@@ -322,7 +326,7 @@ class PrintController(PrinterControls, QObject):
         import pyvista as pv
 
         self.placement = placement
-        self.placed_mesh = pv.read(placement["placed"])  # keeps the normals the child computed
+        self.placed_mesh = pv.PolyData(placement["placed"])  # an STL; keeps the normals the child computed
         self.placementChanged.emit()
 
     def reduction_percent(self) -> float | None:
@@ -425,10 +429,11 @@ class PrintController(PrinterControls, QObject):
         """Write the sliced G-code to an SD card (8.3 name)."""
         from acetadesk.printing.sdcard import write_to_card
 
-        if not self.sliced:
+        sliced = self.sliced  # the job's own: a new slice may replace (or clear) self.sliced meanwhile
+        if not sliced:
             self.failed.emit("SD card", "Slice the shell first.", "")
             return
-        gcode = Path(self.sliced["gcode"])
+        gcode = Path(sliced["gcode"])
         label = self._label()
 
         def job(task: Task) -> Path:
@@ -440,22 +445,17 @@ class PrintController(PrinterControls, QObject):
                     "sd-card",
                     label,
                     gcode=gcode,
-                    printer=self.sliced.get("printer", ""),
-                    estimate={"print_time_s": self.sliced["print_time_s"]},
+                    printer=sliced.get("printer", ""),
+                    estimate={"print_time_s": sliced["print_time_s"]},
                 )
                 rec.finish(jid, "finished", f"written to {target.name}")
             return target
 
-        self._run(
-            "Write to the SD card",
-            job,
-            lambda target: (
-                self.status.emit(
-                    f"Wrote {target}: put the card in the printer and choose it in its Print menu"
-                ),
-                self.jobsChanged.emit(),
-            ),
-        )
+        def done(target: Path) -> None:
+            self.status.emit(f"Wrote {target}: put the card in the printer and choose it in its Print menu")
+            self.jobsChanged.emit()
+
+        self._run("Write to the SD card", job, done)
 
     def shutdown(self) -> None:
         """Stop slicing and close the printer connection."""

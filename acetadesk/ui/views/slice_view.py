@@ -19,10 +19,13 @@ from acetadesk.imaging.slices import ORIENTATION_LABELS, window_to_uint8
 from acetadesk.segmentation.preview import outline, rgba, threshold_slice
 from acetadesk.workspace.tools import TOOLS, Gesture, GestureInput, Tool
 
-COLOURS = {
+OVERLAY_RGB: dict[str, tuple[int, int, int]] = {
     "mask": (0, 190, 255),
     "preview": (255, 210, 0),
-    "outline": QColor(40, 255, 60),
+    "outline": (40, 255, 60),
+}
+"""The slice overlays' colours (numpy RGBA images)."""
+COLOURS: dict[str, QColor] = {
     "section": QColor(255, 40, 40),
     "crosshair": QColor(120, 200, 255, 150),
     "tool": QColor(255, 230, 90),
@@ -32,6 +35,7 @@ COLOURS = {
     "uncovered": QColor(255, 40, 220, 190),  # outer bone 2-4 mm from the shell (magenta: a warning)
     "uncovered_far": QColor(255, 40, 220, 235),  # beyond 4 mm
 }
+"""The painter's colours (lines, tools, text)."""
 VIEW_TITLES = {"axial": "Axial", "coronal": "Coronal", "sagittal": "Sagittal"}
 BRUSH_STEP_FRACTION = 0.4  # dabs of a stroke lie this share of the radius apart
 
@@ -44,7 +48,7 @@ def _fragment_rgba(fragments, labels2d: np.ndarray, mask2d: np.ndarray, display)
         lut[f.label] = (*f.colour, alpha)
     out = lut[labels2d]
     rest = mask2d & (labels2d == 0)
-    out[rest] = (*COLOURS["mask"], int(255 * display.mask_opacity))
+    out[rest] = (*OVERLAY_RGB["mask"], int(255 * display.mask_opacity))
     return np.ascontiguousarray(out)
 
 
@@ -173,16 +177,14 @@ class SliceView(QWidget):
         if mode == "preview":
             m = threshold_slice(g.extract(c.volume.array, index), d.lower_hu, d.upper_hu)
             image = _qimage(
-                rgba(m, COLOURS["preview"], int(255 * d.mask_opacity)), QImage.Format.Format_RGBA8888
+                rgba(m, OVERLAY_RGB["preview"], int(255 * d.mask_opacity)), QImage.Format.Format_RGBA8888
             )
         elif lm is not None and mode:
             m = g.extract(lm.mask, index)
             if m.any():
                 if mode == "outline":
-                    col = COLOURS["outline"]
                     image = _qimage(
-                        rgba(outline(m), (col.red(), col.green(), col.blue()), 255),
-                        QImage.Format.Format_RGBA8888,
+                        rgba(outline(m), OVERLAY_RGB["outline"], 255), QImage.Format.Format_RGBA8888
                     )
                 elif c.ws.fragments.fragments is not None:  # each fracture fragment in its colour
                     image = _qimage(
@@ -193,7 +195,7 @@ class SliceView(QWidget):
                     )
                 else:
                     image = _qimage(
-                        rgba(m, COLOURS["mask"], int(255 * d.mask_opacity)), QImage.Format.Format_RGBA8888
+                        rgba(m, OVERLAY_RGB["mask"], int(255 * d.mask_opacity)), QImage.Format.Format_RGBA8888
                     )
         self._overlay = (key, image)
         return image
@@ -476,7 +478,7 @@ class SliceView(QWidget):
             else:
                 self._stroke.append((col, row))
             self.update()
-        elif (t := self._active()) is not None and t.gesture is Gesture.STROKE:
+        elif (active := self._active()) is not None and active.gesture is Gesture.STROKE:
             self.update()  # the brush outline follows the mouse
 
     def mouseReleaseEvent(self, e) -> None:
@@ -502,7 +504,7 @@ class SliceView(QWidget):
         direction = tuple(float(v) for v in g.view_direction(vol))
         points = [g.mm(vol, index, col, row) for col, row in stroke]
         if t.gesture is Gesture.CLICK:
-            return None if moved else GestureInput([self.mm_at(pos)], view_direction=direction)
+            return None if moved else GestureInput([self.mm_at(pos).tolist()], view_direction=direction)
         if t.gesture is Gesture.STROKE:
             return GestureInput(points, view_direction=direction) if points else None
         if t.gesture is Gesture.OUTLINE:

@@ -83,6 +83,19 @@ def split_bench() -> None:
     cpu = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
     ious = _iou(again.labels, truth, bone, (3, 1))
     print(f"re-split, seeds swapped: wall {time.perf_counter() - w0:.2f} s, CPU {cpu:.2f} s; IoU {ious}")
+    # the user drags the first seed elsewhere in its fragment (>= 2 mm inside, 10 mm or more away)
+    depth = ndimage.distance_transform_edt(truth == 1, sampling=spacing)
+    inner = np.argwhere(depth >= 2.0)
+    pts = vol.index_to_physical(inner[:, ::-1].astype(float))
+    far = pts[np.linalg.norm(pts - np.asarray(seeds[0]), axis=1) >= 10.0]
+    moved = [tuple(far[np.random.default_rng(20).integers(len(far))]), seeds[1]]
+    w0 = time.perf_counter()
+    c0 = resource.getrusage(resource.RUSAGE_SELF)
+    again = splitter.split(moved)
+    c1 = resource.getrusage(resource.RUSAGE_SELF)
+    cpu = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
+    ious = _iou(again.labels, truth, bone, (1, 3))
+    print(f"re-split, one seed moved: wall {time.perf_counter() - w0:.2f} s, CPU {cpu:.2f} s; IoU {ious}")
     w0 = time.perf_counter()
     proposal = splitter.propose()
     print(f"proposal: {time.perf_counter() - w0:.2f} s; {proposal.summary()}")
@@ -109,7 +122,7 @@ def clearance_bench() -> None:
             slice_model(str(stl), Path(tmp) / f"pair_{gap}.gcode")
             islands = layer_islands(Path(tmp) / f"pair_{gap}.gcode")
             per_layer = sorted(set(islands.values()))
-            print(print(f"boxes {gap} mm apart: islands per layer {per_layer}, {len(islands)} layers"))
+            print(f"boxes {gap} mm apart: islands per layer {per_layer}, {len(islands)} layers")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -46,6 +46,7 @@ _STATE = (
     "display", "filter_parameters", "tool_parameters", "validation", "tool", "volume", "ct_path",
     "series_uid", "labelmap", "case", "case_folder", "geometries", "cursor_mm", "crop_box", "models",
     "sections", "filter_revision", "surface_preview", "ct_preview", "ct_preview_hu", "shell_stale",
+    "body_sections", "fragment_filter",
 )
 _EVERYTHING = ("volumeChanged", "maskChanged", "surfaceChanged", "modelsChanged", "sectionsChanged",
                "displayChanged", "cursorChanged", "caseChanged")
@@ -215,7 +216,7 @@ class Controller(QObject):
         self.run_job("Opening the case", lambda task: ws_work.read_case(folder, task), self._case_opened)
 
     def _case_opened(self, r: ws_work.ReopenedCase) -> None:
-        self.ws.restore(r.opened, r.volume, r.labelmap, r.models, r.sections, r.surface)
+        self.ws.restore(r.opened, r.volume, r.labelmap, r.models, r.sections, r.surface, r.body_sections)
         r.labelmap.subscribe(weak_callback(self._mask_edited))
         self.lock.update(self.ws.case_folder)
         self._emit_all()
@@ -427,17 +428,30 @@ class Controller(QObject):
         self.ws.set_filter_parameters(params)
 
     def run_filter(self) -> None:
-        """Run the surface filter on the segmentation in a child process; the window stays live."""
+        """Run the surface filter on the segmentation in a child process; the window stays live.
+        With fragments (and one body per fragment asked for): one shell per fragment."""
+        from acetadesk.workspace.fragment_filter import fragments_for_filter
+        from acetadesk.workspace.fragment_work import make_fragment_shells
+
         try:
             mask, vol, params, revision = self.ws.filter_inputs()
         except AcetaDeskError as exc:
             self.failed.emit("Filter", str(exc), "")
             return
         started, work = time.time(), self.host.folder
+        fragments = fragments_for_filter(self.ws)
+        clearance = self.ws.fragment_filter.clearance_mm
 
-        def done(made: ws_work.MadeShell) -> None:
+        def done(made) -> None:
             self.ws.shell_made(
-                made.models, made.sections, made.report, made.files, revision, params.as_dict(), started
+                made.models,
+                made.sections,
+                made.report,
+                made.files,
+                revision,
+                {**params.as_dict(), **({"clearance_mm": clearance} if fragments is not None else {})},
+                started,
+                getattr(made, "body_sections", None),
             )
             self.modelsChanged.emit()
             self.sectionsChanged.emit()
@@ -446,7 +460,34 @@ class Controller(QObject):
             self.stepDone.emit("filter")
             self.schedule_autosave()
 
+        if fragments is not None:
+            self.run_job(
+                "Surface filter",
+                lambda task: make_fragment_shells(fragments, vol, params, clearance, work, task),
+                done,
+            )
+            return
         self.run_job("Surface filter", lambda task: ws_work.make_shell(mask, vol, params, work, task), done)
+
+    def set_fragment_filter(
+        self, per_fragment: bool | None = None, clearance_mm: float | None = None
+    ) -> None:
+        """One body per fragment or one joined shell, and the clearance between bodies (validated)."""
+        if clearance_mm is not None:
+            self.ws.fragment_filter.set_clearance(clearance_mm)
+        if per_fragment is not None:
+            self.ws.fragment_filter.per_fragment = bool(per_fragment)
+
+    def export_fragments(self, path: str | Path) -> None:
+        """Write the bodies: .stl -> one STL of all and one per fragment beside it, .3mf -> one
+        object per fragment, named and coloured (`workspace.fragment_filter.export_bodies`)."""
+        from acetadesk.workspace.fragment_filter import export_bodies
+
+        self.run_job(
+            "Exporting the fragments",
+            lambda task: export_bodies(self.ws, path),
+            lambda files: self.status.emit(f"Wrote {len(files)} file(s): {Path(files[0]).name} ..."),
+        )
 
     def export_model(self, name: str, path: str | Path) -> None:
         """Write a model (shell, segmentation) to a mesh file the user chose."""

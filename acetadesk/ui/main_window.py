@@ -159,6 +159,13 @@ class MainWindow(QMainWindow):
             None,
             "Write the shell as an STL file for another slicer",
         )
+        self._action(
+            "export_fragments",
+            "Export fragments (STL, 3MF)...",
+            self.export_fragments_dialog,
+            None,
+            "The shell's fragment bodies: one STL of all and one per fragment, a folder, or a 3MF",
+        )
         self._action("quit", "Quit", self.close, "Ctrl+Q")
         self._action("undo", "Undo", c.undo, ["Ctrl+Z"], "Undo the last segmentation edit")
         self._action("redo", "Redo", c.redo, ["Ctrl+Y", "Ctrl+Shift+Z"], "Redo the last undone edit")
@@ -202,7 +209,7 @@ class MainWindow(QMainWindow):
             m.addAction(a[key])
         self.recent_menu = m.addMenu("Recent")
         m.addSeparator()
-        for key in ("save", "save_as", "export_shell"):
+        for key in ("save", "save_as", "export_shell", "export_fragments"):
             m.addAction(a[key])
         m.addSeparator()
         m.addAction(a["quit"])
@@ -612,6 +619,37 @@ class MainWindow(QMainWindow):
         )
         if path:
             self.c.export_model("shell", path)
+
+    def export_fragments_dialog(self) -> None:
+        """Write the fragment bodies: one STL of all (and one per fragment beside it), a folder of
+        one STL per fragment, or a 3MF of named, coloured objects; named after the (de-identified)
+        case label."""
+        from PySide6.QtWidgets import QInputDialog
+
+        label = case_mod.case_folder_name(self.c.case.label if self.c.case else "shell")[: -len(".acetacase")]
+        kinds = [
+            "One STL holding every body (and one STL per fragment beside it)",
+            "A folder with one STL per fragment",
+            "3MF: each fragment its own named, coloured object",
+        ]
+        kind, ok = QInputDialog.getItem(self, "Export fragments", "Write:", kinds, 0, False)
+        if not ok:
+            return
+        start = Path(self._dir())
+        if kind == kinds[1]:
+            folder = QFileDialog.getExistingDirectory(self, "Folder for the fragments", str(start))
+            if folder:
+                self.c.export_fragments(Path(folder) / f"{label}_fragments")
+            return
+        suffix = ".3mf" if kind == kinds[2] else ".stl"
+        path, _ = QFileDialog.getSaveFileName(
+            self,
+            "Export the fragments",
+            str(start / f"{label}_fragments{suffix}"),
+            "3MF (*.3mf)" if suffix == ".3mf" else "STL (*.stl)",
+        )
+        if path:
+            self.c.export_fragments(path)
 
     def _show_status(self, text: str) -> None:
         self.statusBar().showMessage(text, 8000)

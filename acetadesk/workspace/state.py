@@ -26,6 +26,7 @@ from acetadesk.imaging.volume import Volume
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.segmentation.threshold import BONE_LOWER_HU, BONE_UPPER_HU
 from acetadesk.surface.pipeline import FilterParameters
+from acetadesk.workspace.fragment_filter import FragmentFilterSettings, stale_body_entries
 from acetadesk.workspace.fragments import FragmentSession
 from acetadesk.workspace.reduction import ReductionSession
 from acetadesk.workspace.separation import RemovedPart, Separation, preset_side
@@ -43,6 +44,16 @@ from acetadesk.workspace.validation_session import ValidationSession
 
 VIEW_TOOLS = ("navigate", "measure")  # the views' own mouse modes; the rest are segmentation tools
 MODEL_NAMES = ("shell", "segmentation", "surface")  # the models a case keeps on disk
+# ... and, for a shell made from fragments, one body per fragment: fragment_<label>
+
+
+def saved_model_names(models: dict[str, Any]) -> list[str]:
+    """The models of `models` that a case keeps on disk (the fixed ones, then the bodies)."""
+    from acetadesk.tasks.fragment_filter_task import body_labels, body_name
+
+    return [*MODEL_NAMES, *(body_name(k) for k in body_labels(models))]
+
+
 Box = tuple[float, float, float, float, float, float]
 
 
@@ -133,6 +144,8 @@ class Workspace:
         self.crop_box: Box | None = None
         self.models: dict[str, Any] = {}  # shell, segmentation, surface, display (meshes)
         self.sections = None  # MeshSections of the shell
+        self.body_sections: dict[int, Any] = {}  # MeshSections of each fragment's body (label ->)
+        self.fragment_filter = FragmentFilterSettings()  # one body per fragment? the clearance
         self.filter_revision: int | None = None  # label map revision the shell was made from
         self.surface_preview = None  # coarse surface of the segmentation for the 3D view
         self.surface_revision: int | None = None  # label map revision of that surface
@@ -155,6 +168,7 @@ class Workspace:
         self.cursor_mm = volume.index_to_physical(np.floor(centre))
         self.models = {}
         self.sections = None
+        self.body_sections = {}
         self.surface_preview = None
         self.surface_revision = None
         self.ct_preview = None
@@ -196,6 +210,7 @@ class Workspace:
         models: dict[str, Any],
         sections: Any = None,
         surface: Any = None,
+        body_sections: dict[int, Any] | None = None,
     ) -> None:
         """A reopened case exactly as it was left (display, crosshair, parameters, staleness)."""
         self._reset_for(volume)
@@ -211,6 +226,8 @@ class Workspace:
         if "shell" in self.models:
             self.filter_revision = labelmap.revision if not st.get("shell_stale") else -1
         self.sections = sections
+        self.body_sections = dict(body_sections or {})
+        self.fragment_filter = FragmentFilterSettings.from_json(st.get("fragment_filter"))
         self.surface_preview = surface
         self.surface_revision = labelmap.revision
         try:
@@ -392,15 +409,22 @@ class Workspace:
         revision: int,
         parameters: dict,
         started: float,
+        body_sections: dict[int, Any] | None = None,
     ) -> None:
-        """A filter run finished: its models replace the old ones; estimates made before go."""
+        """A filter run finished: its models replace the old ones (a fragmented shell's bodies
+        too: `body_sections`); estimates made before go."""
         self.models = models
         self.sections = sections
+        self.body_sections = dict(body_sections or {})
+        for name in [k for k in self.unsaved_models if k not in models]:
+            self.unsaved_models.pop(name)  # the bodies of an earlier fragmented shell
         self.filter_revision = revision
         self.unsaved_models.update(files)  # written by the filter: saving only copies files
         self.display.show_outline = True
         self.display.show_section = True
         if self.case is not None:
+            for name in stale_body_entries(self.case.models, models):
+                del self.case.models[name]  # not reopened with the new shell
             self.case.filter_report = report
             self.case.estimates = {}
             self.case.record_step(
@@ -425,7 +449,7 @@ class Workspace:
         old = self.case_folder or case_mod.autosave_folder(self.case)
         if old.is_dir() and old.resolve() != target.resolve():
             self.saved_revision = None  # write everything into the new place
-            for name in MODEL_NAMES:
+            for name in saved_model_names(self.models):
                 if name in self.unsaved_models:
                     continue
                 info = self.case.models.get(name)
@@ -451,6 +475,7 @@ class Workspace:
             {
                 "cursor_mm": [float(v) for v in self.cursor_mm],
                 "shell_stale": self.shell_stale,
+                "fragment_filter": self.fragment_filter.to_json(),
                 "tool_parameters": {k: dict(v) for k, v in self.tool_parameters.items()},
             }
         )

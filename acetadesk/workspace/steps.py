@@ -88,6 +88,11 @@ def action_gates(ws: Any, working: bool) -> dict[str, Gate]:
         "save": OPEN if ws.case is not None else Gate(False, LOAD_FIRST),
         "save_as": OPEN if ws.case is not None else Gate(False, LOAD_FIRST),
         "export_shell": OPEN if "shell" in ws.models else Gate(False, SHELL_FIRST),
+        "export_fragments": (
+            OPEN
+            if any(k.startswith("fragment_") for k in ws.models)
+            else Gate(False, "Split the bone into fragments (Segment step), then make the shell.")
+        ),
         "threshold": OPEN if ws.volume is not None else Gate(False, LOAD_FIRST),
         "filter": _segmentation_gate(ws),
         "estimate": OPEN if "shell" in ws.models else Gate(False, SHELL_FIRST),

@@ -20,7 +20,7 @@ from acetadesk.imaging.slices import VIEWS, SliceGeometry
 from acetadesk.imaging.volume import Volume
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.surface.pipeline import FilterParameters
-from acetadesk.workspace.state import MODEL_NAMES
+from acetadesk.workspace.state import MODEL_NAMES, saved_model_names
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +35,7 @@ class ReopenedCase:
     models: dict[str, Any]
     sections: Any
     surface: Any
+    body_sections: dict[int, Any] | None = None
 
 
 @dataclass
@@ -69,10 +70,11 @@ def read_case(folder: str | Path, task: Task) -> ReopenedCase:
     volume = opened.load_ct(task)
     saved = opened.segmentation()
     lm = saved.labelmap(volume) if saved else LabelMap(volume)
-    models = {n: opened.read_model(n) for n in MODEL_NAMES if opened.model_path(n)}
+    models = {n: opened.read_model(n) for n in saved_model_names(opened.case.models) if opened.model_path(n)}
     sections = sections_for(models.get("shell"), volume)
     surface = preview_surface(np.asarray(lm.mask), volume)
-    return ReopenedCase(opened, volume, lm, models, sections, surface)
+    bodies = sections_of_bodies(models, volume)
+    return ReopenedCase(opened, volume, lm, models, sections, surface, bodies)
 
 
 def make_shell(
@@ -140,6 +142,13 @@ def sections_for(shell, volume: Volume):
     sec = MeshSections(shell)
     sec.prepare([SliceGeometry.of(volume, v).plane(volume, 0)[1] for v in VIEWS])
     return sec
+
+
+def sections_of_bodies(models: dict[str, Any], volume: Volume) -> dict[int, Any]:
+    """Each body's section tables (its contour over the slices, drawn in its fragment's colour)."""
+    from acetadesk.tasks.fragment_filter_task import body_labels, body_name
+
+    return {k: sections_for(models[body_name(k)], volume) for k in body_labels(models)}
 
 
 def discover(folder: Path, task: Task) -> list:

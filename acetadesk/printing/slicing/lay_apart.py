@@ -39,7 +39,9 @@ class LaidApart:
 
     def combined(self) -> trimesh.Trimesh:
         """All bodies in one mesh (what the slicer gets, `orientation='asis'`)."""
-        return trimesh.util.concatenate(self.meshes)
+        joined = trimesh.util.concatenate(self.meshes)
+        assert isinstance(joined, trimesh.Trimesh)
+        return joined
 
 
 def flat_side_rotation(mesh: trimesh.Trimesh) -> np.ndarray:

@@ -217,6 +217,7 @@ class FilterPanel(QWidget):
         bl.addWidget(self.stage)
         bl.addWidget(row(self.bar, self.cancel))
         lay.addWidget(box)
+        lay.addWidget(self._fragments_box(controller, actions))
 
         form_widget = QWidget()
         form = QFormLayout(form_widget)
@@ -292,6 +293,75 @@ class FilterPanel(QWidget):
         controller.maskChanged.connect(self.refresh)
         controller.displayChanged.connect(self._mirror_display)
         controller.caseChanged.connect(self._mirror_parameters)
+
+    def _fragments_box(self, controller, actions: dict) -> QWidget:
+        """With fragments split in the Segment step: one body per fragment or one joined shell, the
+        clearance between the bodies, and their export."""
+        from acetadesk.surface.fragment_shells import MAX_CLEARANCE_MM, SLICER_FUSES_BELOW_MM
+
+        box, bl = group(
+            "Fragments",
+            "The bone is split into fracture fragments (Segment step): one shell per fragment, "
+            "printed as separate pieces",
+        )
+        box.setObjectName("filter_fragments")
+        self.per_fragment = QCheckBox("One shell per fragment")
+        self.per_fragment.setObjectName("fragment_bodies")
+        self.per_fragment.setToolTip(
+            "Checked: one watertight shell per fragment, the clearance apart (they come off the bed as "
+            "separate pieces). Unchecked: one joined shell of the whole bone, as without fragments"
+        )
+        self.per_fragment.toggled.connect(lambda on: self._set_fragment_filter(per_fragment=on))
+        bl.addWidget(self.per_fragment)
+        self.clearance = QDoubleSpinBox(
+            decimals=2, minimum=SLICER_FUSES_BELOW_MM, maximum=MAX_CLEARANCE_MM, singleStep=0.05
+        )
+        self.clearance.setSuffix(" mm")
+        self.clearance.setObjectName("fragment_clearance")
+        self.clearance.setToolTip(
+            "Air between neighbouring bodies where the fragments touch. Default 0.4 mm: a full "
+            f"line width on the UM2+ (CuraEngine fuses bodies closer than {SLICER_FUSES_BELOW_MM:g} mm)"
+        )
+        self.clearance.valueChanged.connect(lambda v: self._set_fragment_filter(clearance_mm=v))
+        bl.addWidget(row(QLabel("Clearance between bodies"), self.clearance))
+        self.export_bodies = button(
+            "Export fragments...",
+            "One STL holding every body and one per fragment, a folder of one STL per fragment, or a "
+            "3MF with each fragment its own named, coloured object",
+            name="button_export_fragments",
+        )
+        self.export_bodies.clicked.connect(actions["export_fragments"].trigger)
+        bl.addWidget(self.export_bodies)
+        box.setVisible(False)
+        controller.fragmentsChanged.connect(self._mirror_fragments)
+        controller.caseChanged.connect(self._mirror_fragments)
+        controller.modelsChanged.connect(self._mirror_fragments)
+        return box
+
+    def _set_fragment_filter(self, **changes) -> None:
+        try:
+            self.c.set_fragment_filter(**changes)
+        except AcetaDeskError as exc:
+            self.param_error.setText(str(exc))
+
+    def _mirror_fragments(self) -> None:
+        from acetadesk.workspace.fragment_filter import bodies
+
+        fs = self.c.ws.fragments.fragments
+        has = fs is not None and fs.count >= 2
+        made = bool(bodies(self.c.ws))
+        self.findChild(QWidget, "filter_fragments").setVisible(has or made)
+        settings = self.c.fragment_filter
+        for w, v in ((self.per_fragment, settings.per_fragment), (self.clearance, settings.clearance_mm)):
+            w.blockSignals(True)
+            w.setChecked(v) if isinstance(w, QCheckBox) else w.setValue(v)
+            w.blockSignals(False)
+        self.clearance.setEnabled(settings.per_fragment)
+        self.export_bodies.setEnabled(made)
+        stale = has and self.c.ws.fragments.stale(self.c.labelmap)
+        self.per_fragment.setText(
+            "One shell per fragment" + (" (split again: the segmentation changed)" if stale else "")
+        )
 
     def parameters(self) -> FilterParameters:
         """The parameters the spin boxes show."""
@@ -427,6 +497,10 @@ class FilterPanel(QWidget):
             text = text.replace(" Closed and printable.", " Closed, but it does not cover the whole bone:")
         if self.c.shell_stale:
             text += "\nThe segmentation changed after this shell was made: make the shell again."
+        from acetadesk.workspace.fragment_filter import bodies, result_text
+
+        if bodies(self.c.ws):
+            text = result_text(rep) + "\n" + text
         self.result.setText(text)
         self._show_coverage(coverage)
 

@@ -79,6 +79,7 @@ class SliceView(QWidget):
         self._base: tuple[tuple, QImage] | None = None
         self._overlay: tuple[tuple, QImage | None] | None = None
         self._section: tuple[tuple, np.ndarray] | None = None
+        self._body_lines: dict[int, tuple[tuple, np.ndarray]] = {}
         self._drag: str | None = None
         self._press = QPointF()
         self._press_wl = (0.0, 0.0)
@@ -245,16 +246,37 @@ class SliceView(QWidget):
         self._draw_tool(p, index)
         self._draw_text(p, index)
 
+    def body_section_lines(self, index: int) -> list[tuple[tuple[int, int, int], np.ndarray]]:
+        """A shell made from fragments: each body's section on slice `index` with its colour."""
+        from acetadesk.workspace.fragment_filter import bodies
+
+        out = []
+        for b in bodies(self.c.ws):
+            sec = self.c.body_sections.get(b.label)
+            if sec is None:
+                continue
+            key = (id(sec), index, self.view)
+            cached = self._body_lines.get(b.label)
+            if cached is None or cached[0] != key:
+                origin, normal = self.geometry_.plane(self.c.volume, index)
+                seg = sec.segments(origin, normal)
+                scr = self.geometry_.screen_of_mm(self.c.volume, seg.reshape(-1, 3)).reshape(-1, 2, 3)
+                cached = self._body_lines[b.label] = (key, scr[..., 1:])
+            out.append((b.colour, cached[1]))
+        return out
+
     def _draw_section(self, p: QPainter, index: int) -> None:
-        seg = self.section_lines(index)
-        if not len(seg):
-            return
-        x, y = self.to_widget(seg[..., 0], seg[..., 1])
-        pen = QPen(COLOURS["section"], 1.6)
-        p.setPen(pen)
-        p.drawLines(
-            [QLineF(a, b, cc, d) for a, b, cc, d in zip(x[:, 0], y[:, 0], x[:, 1], y[:, 1], strict=True)]
-        )
+        coloured = self.body_section_lines(index) if self.c.body_sections else []
+        lines = coloured or [(None, self.section_lines(index))]
+        for colour, seg in lines:
+            if not len(seg):
+                continue
+            x, y = self.to_widget(seg[..., 0], seg[..., 1])
+            pen = QPen(COLOURS["section"] if colour is None else QColor(*colour), 1.6)
+            p.setPen(pen)
+            p.drawLines(
+                [QLineF(a, b, cc, d) for a, b, cc, d in zip(x[:, 0], y[:, 0], x[:, 1], y[:, 1], strict=True)]
+            )
 
     def uncovered_on_slice(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(col, row, beyond 4 mm) of the uncovered outer bone voxels on slice `index` (the

@@ -13,6 +13,7 @@ from PySide6.QtCore import QTimer, Signal
 from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
 
 from acetadesk.ui.views.orientation_marker import OrientationMarker
+from acetadesk.workspace.fragment_filter import bodies as shell_bodies
 from acetadesk.workspace.tools import TOOLS, Gesture
 
 BONE = (0.93, 0.89, 0.78)
@@ -168,7 +169,19 @@ class View3D(QWidget):
             if showing_ct
             else ""
         )
-        if shell is not None and shell.n_points:
+        bodies = shell_bodies(self.c.ws) if shell is not None else []
+        for b in bodies:  # a shell made from fragments: each body in its fragment's colour
+            name = f"body_{b.label}"
+            p.add_mesh(
+                b.mesh,
+                color=STALE if self.c.shell_stale else tuple(v / 255 for v in b.colour),
+                name=name,
+                smooth_shading=True,
+                reset_camera=False,
+                render=False,
+            )
+            self._part_actors.append(name)
+        if shell is not None and shell.n_points and not bodies:
             p.add_mesh(
                 shell,
                 color=STALE if self.c.shell_stale else SHELL,

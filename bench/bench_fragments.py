@@ -52,6 +52,14 @@ def split_bench() -> None:
         depth = ndimage.distance_transform_edt(truth == t, sampling=spacing)
         kji = np.unravel_index(int(depth.argmax()), depth.shape)
         seeds.append(tuple(vol.index_to_physical(np.array(kji[::-1], float))))
+    # before the memory is sampled: the user drags the first seed elsewhere in its fragment
+    # (>= 2 mm inside, 10 mm or more away)
+    depth = ndimage.distance_transform_edt(truth == 1, sampling=spacing)
+    inner = np.argwhere(depth >= 2.0)
+    pts = vol.index_to_physical(inner[:, ::-1].astype(float))
+    far = pts[np.linalg.norm(pts - np.asarray(seeds[0]), axis=1) >= 10.0]
+    moved = [tuple(far[np.random.default_rng(20).integers(len(far))]), seeds[1]]
+    del depth, inner, pts, far
     print(f"CT {vol.array.shape[::-1]} voxels at {tuple(round(s, 3) for s in vol.spacing)} mm (001_LI)")
     proc = psutil.Process()
     base = proc.memory_info().rss
@@ -83,12 +91,6 @@ def split_bench() -> None:
     cpu = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
     ious = _iou(again.labels, truth, bone, (3, 1))
     print(f"re-split, seeds swapped: wall {time.perf_counter() - w0:.2f} s, CPU {cpu:.2f} s; IoU {ious}")
-    # the user drags the first seed elsewhere in its fragment (>= 2 mm inside, 10 mm or more away)
-    depth = ndimage.distance_transform_edt(truth == 1, sampling=spacing)
-    inner = np.argwhere(depth >= 2.0)
-    pts = vol.index_to_physical(inner[:, ::-1].astype(float))
-    far = pts[np.linalg.norm(pts - np.asarray(seeds[0]), axis=1) >= 10.0]
-    moved = [tuple(far[np.random.default_rng(20).integers(len(far))]), seeds[1]]
     w0 = time.perf_counter()
     c0 = resource.getrusage(resource.RUSAGE_SELF)
     again = splitter.split(moved)

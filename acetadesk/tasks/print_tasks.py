@@ -236,3 +236,41 @@ def slice_for_print(
         "printer": profile.name,
         "settings": {k: v for k, v in result.settings.items() if isinstance(v, int | float | str | bool)},
     }
+
+
+LAID_APART = "laid_apart"
+"""The estimate (and model) of a fragmented shell's bodies laid apart on the bed."""
+
+
+def estimate_laid_apart(
+    task: Task, bodies: list[str], profile_id: str | None, out_dir: str, gap_mm: float | None = None
+) -> dict[str, Any]:
+    """Lay the fragment bodies (STL files) apart on the bed (`lay_apart.lay_apart_on`: each on a
+    flat side, rows with a gap), write that layout as one STL and estimate it as laid out."""
+    from acetadesk.printing.slicing.estimate import estimate_model
+    from acetadesk.printing.slicing.lay_apart import DEFAULT_GAP_MM, lay_apart_on
+    from acetadesk.printing.slicing.profiles import get_profile
+    from acetadesk.printing.slicing.slicer import load_mesh
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    task.report("laying the bodies apart", 0.0)
+    try:
+        laid = lay_apart_on(
+            [load_mesh(b) for b in bodies], profile_id, gap_mm=DEFAULT_GAP_MM if gap_mm is None else gap_mm
+        )
+    except PrintingError as exc:
+        return {"estimates": {}, "refusals": {LAID_APART: str(exc)}, "model": None}
+    model = out / f"{LAID_APART}.stl"
+    laid.combined().export(model)
+    est = estimate_model(
+        str(model),
+        get_profile(profile_id),
+        orientation="asis",
+        task=_scaled(task, 0.05, 1.0, "laid apart"),
+        model_name=model.name,
+    ).to_json()
+    est["footprint_mm"] = list(laid.footprint_mm)
+    est["bodies"] = len(bodies)
+    task.report("done", 1.0)
+    return {"estimates": {LAID_APART: est}, "refusals": {}, "model": str(model)}

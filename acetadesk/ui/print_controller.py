@@ -84,6 +84,8 @@ class PrintController(QObject):
         self.placement: dict | None = None
         self.placed_mesh = None
         self.sliced: dict | None = None
+        self.layout = "in_place"  # a shell made from fragments: print it in place, or laid apart
+        self.laid_apart_model: str | None = None  # the bodies laid apart, as one STL
         self.target_time: datetime = default_target()
         self.connection = None
         self.port = ""
@@ -155,6 +157,51 @@ class PrintController(QObject):
                 out[name] = str(path)
         return out
 
+    def _body_files(self, folder: Path) -> list[str]:
+        """A shell made from fragments: each body as an STL file ([] for a single shell)."""
+        from acetadesk.surface.mesh import write_mesh
+        from acetadesk.workspace.fragment_filter import bodies
+
+        s = self.session
+        if s is None:
+            return []
+        out = []
+        for b in bodies(s.ws):
+            path = folder / f"body_{b.label}.stl"
+            write_mesh(b.mesh, path)
+            out.append(str(path))
+        return out
+
+    def set_layout(self, layout: str) -> None:
+        """Which the Slice button makes: the bodies 'in_place' (one piece of G-code, the relative
+        positions kept) or 'laid_apart' (each on a flat side, apart on the bed)."""
+        if layout not in ("in_place", print_tasks.LAID_APART):
+            raise ValueError(f"unknown layout {layout!r}")
+        self.layout = layout
+        self.estimatesChanged.emit()
+
+    def _estimate_laid_apart(self, bodies: list[str], out: str, profile_id: str | None) -> None:
+        """The bodies laid apart on the bed, estimated in the background after the shell."""
+        from acetadesk.base.processes import run_in_process
+
+        round_ = self._estimate_round
+
+        def job(task: Task) -> dict:
+            return run_in_process(
+                print_tasks.estimate_laid_apart, task, bodies=bodies, profile_id=profile_id, out_dir=out
+            )
+
+        def done(res: dict) -> None:
+            if round_ != self._estimate_round:
+                return
+            self.laid_apart_model = res["model"]
+            self.estimates.update(res["estimates"])
+            self.refusals.update(res["refusals"])
+            self._keep_case_estimates()
+            self.estimatesChanged.emit()
+
+        self.host.run("Laid apart", job, done, runner=self.comparison_jobs, quiet=True)
+
     # --- estimate, placement, slice ---------------------------------------------------------------
     def estimate(self) -> None:
         """Estimate the shell on its best-ranked pose (and place it); then, in the background, its
@@ -164,6 +211,7 @@ class PrintController(QObject):
         out = tempfile.mkdtemp(prefix="estimate-", dir=self.host.folder)
         try:  # this estimate's own files: the background jobs read them while a slice writes its own
             models = self._model_files(Path(out))
+            bodies = self._body_files(Path(out))
         except AcetaDeskError as exc:
             self.failed.emit("Estimate", str(exc), "")
             return
@@ -186,6 +234,7 @@ class PrintController(QObject):
         def done(res: dict) -> None:
             self.estimates = dict(res["estimates"])
             self.refusals = dict(res["refusals"])
+            self.laid_apart_model = None
             self._set_placement(res["placement"])
             self.sliced = None
             if self.session is not None and self.session.case is not None:
@@ -220,6 +269,8 @@ class PrintController(QObject):
                 self._refine_pose(models["shell"], out, profile_id)
             if compare:
                 self._estimate_comparison(compare, out, profile_id)
+            if bodies:
+                self._estimate_laid_apart(bodies, out, profile_id)
 
         self._run("Estimate", job, done)
 
@@ -354,12 +405,24 @@ class PrintController(QObject):
         except AcetaDeskError as exc:
             self.failed.emit("Slice", str(exc), "")
             return
-        if self.placement is not None and not self.placement["fits"]:
+        laid_apart = self.layout == print_tasks.LAID_APART
+        if laid_apart and self.laid_apart_model is None:
+            self.failed.emit(
+                "Slice",
+                self.refusals.get(print_tasks.LAID_APART)
+                or "Estimate first: the bodies are laid apart on the bed by the estimate.",
+                "",
+            )
+            return
+        if not laid_apart and self.placement is not None and not self.placement["fits"]:
             self.failed.emit("Slice", self.placement["message"], "")
             return
         # the pose known now: a faster one the background finds later is for the next slice
         rot = chosen_rotation(self.estimates.get("shell", {}))
         rotation = None if rot is None else rot.tolist()
+        if laid_apart:  # as laid out: each body on its flat side, apart
+            assert self.laid_apart_model is not None
+            model, rotation = self.laid_apart_model, [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]
         label = self._label()
         out = str(self.host.folder / f"{label}_{flavor}.gcode")
         profile_id = self.profile_id
@@ -409,7 +472,7 @@ class PrintController(QObject):
                 self.session.case.record_step(
                     "slice",
                     started,
-                    {"flavor": flavor},
+                    {"flavor": flavor, "layout": "laid_apart" if laid_apart else "in_place"},
                     {"print_time_s": res["print_time_s"], "layers": res["layer_count"]},
                 )
                 self.session.schedule_autosave()
@@ -426,8 +489,9 @@ class PrintController(QObject):
         """The shell's print time: from the slice, else the estimate."""
         if self.sliced:
             return float(self.sliced["print_time_s"])
-        if "shell" in self.estimates:
-            return float(self.estimates["shell"]["print_time_s"])
+        chosen = print_tasks.LAID_APART if self.layout == print_tasks.LAID_APART else "shell"
+        if chosen in self.estimates:
+            return float(self.estimates[chosen]["print_time_s"])
         return None
 
     def expected_ready(self) -> datetime | None:

@@ -25,6 +25,9 @@ from PySide6.QtWidgets import (
 from acetadesk.ui.widgets import button, group, note, row
 
 ROWS = ("Print time", "Filament", "Weight", "Material cost", "Layers")
+COLUMNS = ("shell", "segmentation", "laid_apart")
+"""The estimates side by side; a shell made from fragments is the bodies printed in place, and
+laid apart on the bed in the last column (hidden for a single shell)."""
 
 
 def _duration(seconds: float) -> str:
@@ -49,9 +52,9 @@ class PrintPanel(QWidget):
         )
         self.estimate.clicked.connect(printing.estimate)
         bl.addWidget(self.estimate)
-        self.table = QTableWidget(len(ROWS), 2)
+        self.table = QTableWidget(len(ROWS), len(COLUMNS))
         self.table.setObjectName("estimate_table")
-        self.table.setHorizontalHeaderLabels(["Shell", "Unfiltered"])
+        self.table.setHorizontalHeaderLabels(["Shell", "Unfiltered", "Fragments laid apart"])
         self.table.setVerticalHeaderLabels(list(ROWS))
         self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.Stretch)
         self.table.setMaximumHeight(170)
@@ -98,6 +101,18 @@ class PrintPanel(QWidget):
             "Over USB the G-code must heat and prime itself (Marlin); the UM2's own "
             "menu prints UltiGCode with its material settings"
         )
+        self.layout_choice = QComboBox()
+        self.layout_choice.setObjectName("print_layout")
+        self.layout_choice.addItem("Fragments in place (relative positions kept)", "in_place")
+        self.layout_choice.addItem("Fragments laid apart on the bed (each on a flat side)", "laid_apart")
+        self.layout_choice.setToolTip(
+            "A shell made from fragments: slice the bodies where they are (they come off the bed as "
+            "separate pieces) or laid apart on the bed, each on a flat side, 10 mm apart"
+        )
+        self.layout_choice.currentIndexChanged.connect(
+            lambda _i: printing.set_layout(self.layout_choice.currentData())
+        )
+        bl.addWidget(self.layout_choice)
         self.slice = button("Slice", "Make the G-code of the shell", name="button_slice")
         self.slice.clicked.connect(lambda: printing.slice(self.flavor.currentData()))
         bl.addWidget(row(self.flavor, self.slice))
@@ -255,7 +270,16 @@ class PrintPanel(QWidget):
         )
         self.sd.setEnabled(bool(p.sliced) and not busy)
         self.connect.setText("Reconnect" if p.connection is not None else "Connect")
-        for col, name in enumerate(("shell", "segmentation")):
+        from acetadesk.workspace.fragment_filter import bodies
+
+        fragmented = p.session is not None and bool(bodies(p.session.ws))
+        self.table.setColumnHidden(2, not fragmented)
+        self.table.horizontalHeaderItem(0).setText("Shell (in place)" if fragmented else "Shell")
+        self.layout_choice.setVisible(fragmented)
+        self.layout_choice.blockSignals(True)
+        self.layout_choice.setCurrentIndex(max(0, self.layout_choice.findData(p.layout)))
+        self.layout_choice.blockSignals(False)
+        for col, name in enumerate(COLUMNS):
             est = p.estimates.get(name)
             values = (
                 ("–",) * len(ROWS)

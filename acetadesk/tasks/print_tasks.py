@@ -260,7 +260,7 @@ def estimate_laid_apart(
             [load_mesh(b) for b in bodies], profile_id, gap_mm=DEFAULT_GAP_MM if gap_mm is None else gap_mm
         )
     except PrintingError as exc:
-        return {"estimates": {}, "refusals": {LAID_APART: str(exc)}, "model": None}
+        return {"estimates": {}, "refusals": {LAID_APART: str(exc)}, "model": None, "placement": None}
     model = out / f"{LAID_APART}.stl"
     laid.combined().export(model)
     est = estimate_model(
@@ -272,5 +272,6 @@ def estimate_laid_apart(
     ).to_json()
     est["footprint_mm"] = list(laid.footprint_mm)
     est["bodies"] = len(bodies)
+    placement = place_model(str(model), profile_id, np.eye(3).tolist(), str(out / f"{LAID_APART}_placed.stl"))
     task.report("done", 1.0)
-    return {"estimates": {LAID_APART: est}, "refusals": {}, "model": str(model)}
+    return {"estimates": {LAID_APART: est}, "refusals": {}, "model": str(model), "placement": placement}

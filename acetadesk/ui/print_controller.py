@@ -86,6 +86,8 @@ class PrintController(QObject):
         self.sliced: dict | None = None
         self.layout = "in_place"  # a shell made from fragments: print it in place, or laid apart
         self.laid_apart_model: str | None = None  # the bodies laid apart, as one STL
+        self.laid_apart_placement: dict | None = None  # ... on the bed (the bed view's)
+        self.in_place_placement: dict | None = None
         self.target_time: datetime = default_target()
         self.connection = None
         self.port = ""
@@ -177,7 +179,12 @@ class PrintController(QObject):
         positions kept) or 'laid_apart' (each on a flat side, apart on the bed)."""
         if layout not in ("in_place", print_tasks.LAID_APART):
             raise ValueError(f"unknown layout {layout!r}")
-        self.layout = layout
+        if layout != self.layout:
+            laid = layout == print_tasks.LAID_APART
+            chosen = self.laid_apart_placement if laid else self.in_place_placement
+            self.layout = layout
+            if chosen is not None:  # the bed shows what the Slice button makes
+                self._set_placement(chosen)
         self.estimatesChanged.emit()
 
     def _estimate_laid_apart(self, bodies: list[str], out: str, profile_id: str | None) -> None:
@@ -195,6 +202,9 @@ class PrintController(QObject):
             if round_ != self._estimate_round:
                 return
             self.laid_apart_model = res["model"]
+            self.laid_apart_placement = res["placement"]
+            if self.layout == print_tasks.LAID_APART and res["placement"] is not None:
+                self._set_placement(res["placement"])
             self.estimates.update(res["estimates"])
             self.refusals.update(res["refusals"])
             self._keep_case_estimates()
@@ -234,7 +244,8 @@ class PrintController(QObject):
         def done(res: dict) -> None:
             self.estimates = dict(res["estimates"])
             self.refusals = dict(res["refusals"])
-            self.laid_apart_model = None
+            self.laid_apart_model = self.laid_apart_placement = None
+            self.in_place_placement = res["placement"]
             self._set_placement(res["placement"])
             self.sliced = None
             if self.session is not None and self.session.case is not None:
@@ -309,7 +320,9 @@ class PrintController(QObject):
             self.estimates["shell"] = res["estimate"]
             self._keep_case_estimates()
             if res["changed"]:
-                self._set_placement(res["placement"])
+                self.in_place_placement = res["placement"]
+                if self.layout != print_tasks.LAID_APART:
+                    self._set_placement(res["placement"])
                 text = (
                     f"Faster pose found: {format_duration(before['print_time_s'])} -> "
                     f"{format_duration(res['estimate']['print_time_s'])} ({res['estimate']['orientation']})"

@@ -51,3 +51,27 @@ def test_the_um2_area_comes_from_its_cura_definition_less_the_adhesion():
     laid = lay_apart_on([trimesh.creation.box((30, 30, 3))])
     w, d = laid.area_mm
     assert w <= 223 and d <= 205 and w > 180 and d > 160
+
+
+@pytest.mark.slow
+def test_the_print_task_lays_the_bodies_apart_and_estimates_them_as_laid(engine, tmp_path):
+    from acetadesk.base.progress import Task
+    from acetadesk.printing.slicing.gcode_islands import layer_islands
+    from acetadesk.printing.slicing.slicer import slice_model
+    from acetadesk.tasks.print_tasks import LAID_APART, estimate_laid_apart
+
+    files = []
+    for i, size in enumerate([(30, 20, 4), (20, 12, 3)]):
+        box = _tilted_box(size, 40, (0, 0, 0))  # overlapping where they are: apart only once laid out
+        files.append(str(tmp_path / f"body_{i}.stl"))
+        box.export(files[-1])
+    res = estimate_laid_apart(Task(), files, None, str(tmp_path / "out"))
+    est = res["estimates"][LAID_APART]
+    assert est["print_time_s"] > 0 and est["bodies"] == 2 and res["placement"]["fits"]
+    laid = trimesh.load(res["model"])
+    assert laid.extents[2] == pytest.approx(4, abs=1e-3)  # both flat on the plate
+    slice_model(res["model"], tmp_path / "laid.gcode", orientation="asis")
+    islands = layer_islands(tmp_path / "laid.gcode")
+    assert min(islands.values()) >= 1 and max(islands.values()) == 2
+    refused = estimate_laid_apart(Task(), [files[0]] * 1, None, str(tmp_path / "x"), gap_mm=-1)
+    assert refused["model"] is None and "gap" in refused["refusals"][LAID_APART]

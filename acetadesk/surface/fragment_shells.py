@@ -151,6 +151,63 @@ def fragment_surface(
     return orient_outward(make_mesh(pts, faces_of(surf)))
 
 
+def own_region(labels: np.ndarray, label: int, reference: Volume, clearance_mm: float) -> pv.PolyData | None:
+    """The closed region of space where fragment `label`'s body may lie: at least clearance/2 (plus
+    a hair for the voxel grid) on its side of the bisector with every other fragment, i.e. where
+    d_others - d_mine >= clearance. Two such regions lie at least the clearance apart (from the
+    triangle inequality), so bodies cut to them do too. None when no other fragment is near."""
+    mine = labels == label
+    kji = np.argwhere(mine)
+    spacing = np.asarray(reference.spacing[::-1], dtype=float)
+    pad = 3 + int(np.ceil((clearance_mm + 4.0) / spacing.min()))
+    lo = np.maximum(kji.min(axis=0) - pad, 0)
+    hi = np.minimum(kji.max(axis=0) + 1 + pad, labels.shape)
+    box = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
+    sub_labels = labels[box]
+    others = (sub_labels > 0) & (sub_labels != label)
+    if not others.any():
+        return None
+    to_mine = ndimage.distance_transform_edt(sub_labels != label, sampling=spacing)
+    to_other = ndimage.distance_transform_edt(~others, sampling=spacing)
+    field = np.full(tuple(hi - lo + 2), -1.0, dtype=np.float32)  # closed at the box's border
+    field[(slice(1, -1),) * 3] = (to_other - to_mine) - (clearance_mm + REGION_HAIR_MM)
+    origin = lo - 1
+    grid = pv.ImageData(dimensions=field.shape[::-1], origin=tuple(float(v) for v in origin[::-1]))
+    grid.point_data["r"] = field.ravel(order="C")
+    surf = grid.contour(
+        [0.0], scalars="r", method="flying_edges", compute_normals=False, compute_scalars=False
+    )
+    if surf.n_points == 0:
+        return None
+    pts = reference.index_to_physical(np.asarray(surf.points))
+    return orient_outward(make_mesh(pts, faces_of(surf)))
+
+
+REGION_HAIR_MM = 0.05
+"""Added to the clearance of `own_region`: the distance maps are exact at voxel centres only."""
+
+
+def cut_to_region(shell: pv.PolyData, region: pv.PolyData) -> pv.PolyData | None:
+    """The shell intersected with its region (manifold3d: a closed, manifold result), or None when
+    the boolean cannot run (an input it does not take as manifold)."""
+    import manifold3d as m3d
+
+    def solid(mesh: pv.PolyData) -> m3d.Manifold:
+        return m3d.Manifold(
+            m3d.Mesh(
+                vert_properties=np.asarray(mesh.points, dtype=np.float32),
+                tri_verts=faces_of(mesh).astype(np.uint32),
+            )
+        )
+
+    a, b = solid(shell), solid(region)
+    if a.status() != m3d.Error.NoError or b.status() != m3d.Error.NoError:
+        return None
+    out = (a ^ b).to_mesh()
+    pts = np.asarray(out.vert_properties)[:, :3].astype(float)
+    return make_mesh(pts, np.asarray(out.tri_verts, dtype=np.int64))
+
+
 def filter_fragments(
     fragments,
     reference: Volume,
@@ -171,6 +228,7 @@ def filter_fragments(
         m = fragment_surface(fragments.labels, frag.label, reference, clearance_mm)
         sub = Task(_prefixed(task, f"fragment {i + 1}/{n}"), task.cancel)
         result = SurfaceFilter(params, keep_intermediates=False).run(m, sub)
+        _keep_to_own_region(result, fragments.labels, frag.label, reference, clearance_mm)
         bodies.append(FragmentBody(frag.label, frag.name, frag.colour, m, result))
         timings[f"fragment_{frag.label}"] = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -178,6 +236,24 @@ def filter_fragments(
     gaps = body_gaps([b.shell for b in bodies], [b.label for b in bodies])
     timings["measure"] = time.perf_counter() - t0
     return FragmentShells(bodies, clearance_mm, gaps, timings)
+
+
+def _keep_to_own_region(
+    result: FilterResult, labels: np.ndarray, label: int, reference: Volume, clearance_mm: float
+) -> None:
+    """Cut the body to its own region: the filter keeps shell up to its gap G (1 mm) off the model,
+    enough to reach into the clearance where the fragments touch (0.06 mm apart on 001_LI
+    without this cut). The checks are made again on the cut body."""
+    from acetadesk.surface.checks import check_shell
+
+    region = own_region(labels, label, reference, clearance_mm)
+    if region is None:
+        return
+    cut = cut_to_region(result.shell, region)
+    if cut is None or cut.n_points == 0:
+        return
+    result.shell = cut
+    result.checks = check_shell(cut)
 
 
 def _prefixed(task: Task, prefix: str):

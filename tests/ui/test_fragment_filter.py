@@ -54,6 +54,8 @@ def test_three_fragments_make_three_coloured_bodies(window, fractured, monkeypat
     drawn = {colour for colour, seg in lines if len(seg)}
     assert drawn and drawn <= {b.colour for b in made}
     d.wait_3d()
+    w.view3d._place_camera(None, (-1.0, 0.25, 0.35), (0.0, 0.0, 1.0))  # lateral: all three bodies
+    w.view3d.plotter.render()
     assert d.shot("filter_fragments").is_file()
     # the Print step: the laid-apart column and the choice appear for a fragmented shell
     w.go_to("print")

@@ -152,10 +152,11 @@ def fragment_surface(
 
 
 def own_region(labels: np.ndarray, label: int, reference: Volume, clearance_mm: float) -> pv.PolyData | None:
-    """The closed region of space where fragment `label`'s body may lie: at least clearance/2 (plus
-    a hair for the voxel grid) on its side of the bisector with every other fragment, i.e. where
-    d_others - d_mine >= clearance. Two such regions lie at least the clearance apart (from the
-    triangle inequality), so bodies cut to them do too. None when no other fragment is near."""
+    """The closed region of space where fragment `label`'s body may lie: clearance/2 + MARGIN_MM on
+    its side of the bisector with every other fragment (where its model M_k was cut), i.e. where
+    d_others - d_mine >= clearance + 2 MARGIN_MM. Two such regions lie at least the clearance apart
+    by the triangle inequality (the margin takes the grid's interpolation error: 0.09 mm on 001_LI
+    without it), so bodies cut to them do too. None when no other fragment is near."""
     mine = labels == label
     kji = np.argwhere(mine)
     spacing = np.asarray(reference.spacing[::-1], dtype=float)
@@ -170,7 +171,7 @@ def own_region(labels: np.ndarray, label: int, reference: Volume, clearance_mm: 
     to_mine = ndimage.distance_transform_edt(sub_labels != label, sampling=spacing)
     to_other = ndimage.distance_transform_edt(~others, sampling=spacing)
     field = np.full(tuple(hi - lo + 2), -1.0, dtype=np.float32)  # closed at the box's border
-    field[(slice(1, -1),) * 3] = (to_other - to_mine) - (clearance_mm + REGION_HAIR_MM)
+    field[(slice(1, -1),) * 3] = (to_other - to_mine) - (clearance_mm + 2 * MARGIN_MM)
     origin = lo - 1
     grid = pv.ImageData(dimensions=field.shape[::-1], origin=tuple(float(v) for v in origin[::-1]))
     grid.point_data["r"] = field.ravel(order="C")
@@ -183,10 +184,6 @@ def own_region(labels: np.ndarray, label: int, reference: Volume, clearance_mm: 
     return orient_outward(make_mesh(pts, faces_of(surf)))
 
 
-REGION_HAIR_MM = 0.05
-"""Added to the clearance of `own_region`: the distance maps are exact at voxel centres only."""
-
-
 def cut_to_region(shell: pv.PolyData, region: pv.PolyData) -> pv.PolyData | None:
     """The shell intersected with its region (manifold3d: a closed, manifold result), or None when
     the boolean cannot run (an input it does not take as manifold)."""
@@ -194,16 +191,16 @@ def cut_to_region(shell: pv.PolyData, region: pv.PolyData) -> pv.PolyData | None
 
     def solid(mesh: pv.PolyData) -> m3d.Manifold:
         return m3d.Manifold(
-            m3d.Mesh(
-                vert_properties=np.asarray(mesh.points, dtype=np.float32),
-                tri_verts=faces_of(mesh).astype(np.uint32),
+            m3d.Mesh64(
+                vert_properties=np.asarray(mesh.points, dtype=np.float64),
+                tri_verts=faces_of(mesh).astype(np.uint64),
             )
         )
 
     a, b = solid(shell), solid(region)
     if a.status() != m3d.Error.NoError or b.status() != m3d.Error.NoError:
         return None
-    out = (a ^ b).to_mesh()
+    out = (a ^ b).to_mesh64()
     pts = np.asarray(out.vert_properties)[:, :3].astype(float)
     return make_mesh(pts, np.asarray(out.tri_verts, dtype=np.int64))
 

@@ -43,7 +43,7 @@ def test_001_li_one_watertight_body_per_fragment_the_clearance_apart(li_shells):
     assert len(shells.bodies) == fragments.count == 2
     for body in shells.bodies:
         assert body.result.checks is not None and body.result.checks.watertight
-        assert body.result.checks.printable, body.result.checks.problems()
+        assert body.result.checks.printable, body.result.checks.as_dict()
         assert body.own_area_share >= 0.95
     assert "1-2" in shells.gaps_mm, "the fragments touch: their bodies lie within 5 mm"
     assert shells.min_gap_mm >= DEFAULT_CLEARANCE_MM

@@ -46,7 +46,8 @@ def test_three_fragments_make_three_coloured_bodies(window, fractured, monkeypat
     assert {"body_1", "body_2", "body_3"} <= actors and "shell" not in actors
     text = fp.result.text()
     assert text.startswith("3 bodies, one per fragment: main fragment: watertight")
-    assert "clearance 0.40" in text
+    assert "clearance 0.40" in text and "closer than the clearance" not in text
+    assert c.case.filter_report["fragments"]["min_gap_mm"] >= 0.4
     # each body's contour on the slices, in its fragment's colour
     c.set_cursor(seeds[1])
     view = w.slices["axial"]

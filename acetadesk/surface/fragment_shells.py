@@ -151,7 +151,9 @@ def fragment_surface(
     return orient_outward(make_mesh(pts, faces_of(surf)))
 
 
-def own_region(labels: np.ndarray, label: int, reference: Volume, clearance_mm: float) -> pv.PolyData | None:
+def own_region(
+    labels: np.ndarray, label: int, reference: Volume, clearance_mm: float, extra_mm: float = 0.0
+) -> pv.PolyData | None:
     """The closed region of space where fragment `label`'s body may lie: clearance/2 + MARGIN_MM on
     its side of the bisector with every other fragment (where its model M_k was cut), i.e. where
     d_others - d_mine >= clearance + 2 MARGIN_MM. Two such regions lie at least the clearance apart
@@ -171,7 +173,8 @@ def own_region(labels: np.ndarray, label: int, reference: Volume, clearance_mm: 
     to_mine = ndimage.distance_transform_edt(sub_labels != label, sampling=spacing)
     to_other = ndimage.distance_transform_edt(~others, sampling=spacing)
     field = np.full(tuple(hi - lo + 2), -1.0, dtype=np.float32)  # closed at the box's border
-    field[(slice(1, -1),) * 3] = (to_other - to_mine) - (clearance_mm + 2 * MARGIN_MM)
+    level = clearance_mm + 2 * MARGIN_MM + 2 * REGION_INSET_MM + extra_mm
+    field[(slice(1, -1),) * 3] = (to_other - to_mine) - level
     origin = lo - 1
     grid = pv.ImageData(dimensions=field.shape[::-1], origin=tuple(float(v) for v in origin[::-1]))
     grid.point_data["r"] = field.ravel(order="C")
@@ -182,6 +185,16 @@ def own_region(labels: np.ndarray, label: int, reference: Volume, clearance_mm: 
         return None
     pts = reference.index_to_physical(np.asarray(surf.points))
     return orient_outward(make_mesh(pts, faces_of(surf)))
+
+
+REGION_INSET_MM = 0.05
+"""The region's border lies this much inside the model's own cut: a boolean along a surface it
+nearly coincides with leaves slivers (self-intersecting edges on 001_LI)."""
+SIMPLIFY_MM = 0.005
+"""manifold3d's simplification of the cut body: collapses what lies within 5 um of its planes."""
+GAP_ROUNDS = 3
+"""Cuts tried per body: a pair measured closer than the clearance is cut again, deeper by the
+shortfall (the regions' contours follow the voxel grid: up to a few tenths of a mm off at kinks)."""
 
 
 def cut_to_region(shell: pv.PolyData, region: pv.PolyData) -> pv.PolyData | None:
@@ -200,7 +213,7 @@ def cut_to_region(shell: pv.PolyData, region: pv.PolyData) -> pv.PolyData | None
     a, b = solid(shell), solid(region)
     if a.status() != m3d.Error.NoError or b.status() != m3d.Error.NoError:
         return None
-    out = (a ^ b).to_mesh64()
+    out = (a ^ b).simplify(SIMPLIFY_MM).to_mesh64()  # slivers of the cut gone
     pts = np.asarray(out.vert_properties)[:, :3].astype(float)
     return make_mesh(pts, np.asarray(out.tri_verts, dtype=np.int64))
 
@@ -219,34 +232,62 @@ def filter_fragments(
     params.validate()
     timings: dict[str, float] = {}
     bodies = []
+    uncut: dict[int, pv.PolyData] = {}
     n = max(fragments.count, 1)
     for i, frag in enumerate(fragments.fragments):
         t0 = time.perf_counter()
         m = fragment_surface(fragments.labels, frag.label, reference, clearance_mm)
         sub = Task(_prefixed(task, f"fragment {i + 1}/{n}"), task.cancel)
         result = SurfaceFilter(params, keep_intermediates=False).run(m, sub)
-        _keep_to_own_region(result, fragments.labels, frag.label, reference, clearance_mm)
+        uncut[frag.label] = result.shell
+        _keep_to_own_region(result, uncut[frag.label], fragments.labels, frag.label, reference, clearance_mm)
         bodies.append(FragmentBody(frag.label, frag.name, frag.colour, m, result))
         timings[f"fragment_{frag.label}"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    _own_area_shares(bodies, fragments.labels, reference)
     gaps = body_gaps([b.shell for b in bodies], [b.label for b in bodies])
+    extra = dict.fromkeys(uncut, 0.0)
+    for _round in range(GAP_ROUNDS - 1):
+        short = {k: v for k, v in gaps.items() if v < clearance_mm}
+        if not short:
+            break
+        for pair, gap in short.items():
+            for label in (int(v) for v in pair.split("-")):
+                extra[label] = max(extra[label], 2 * (clearance_mm - gap) + 0.1)
+        for b in bodies:
+            if any(str(b.label) in pair.split("-") for pair in short):
+                _keep_to_own_region(
+                    b.result,
+                    uncut[b.label],
+                    fragments.labels,
+                    b.label,
+                    reference,
+                    clearance_mm,
+                    extra[b.label],
+                )
+        gaps = body_gaps([b.shell for b in bodies], [b.label for b in bodies])
+    _own_area_shares(bodies, fragments.labels, reference)
     timings["measure"] = time.perf_counter() - t0
     return FragmentShells(bodies, clearance_mm, gaps, timings)
 
 
 def _keep_to_own_region(
-    result: FilterResult, labels: np.ndarray, label: int, reference: Volume, clearance_mm: float
+    result: FilterResult,
+    shell: pv.PolyData,
+    labels: np.ndarray,
+    label: int,
+    reference: Volume,
+    clearance_mm: float,
+    extra_mm: float = 0.0,
 ) -> None:
     """Cut the body to its own region: the filter keeps shell up to its gap G (1 mm) off the model,
     enough to reach into the clearance where the fragments touch (0.06 mm apart on 001_LI
     without this cut). The checks are made again on the cut body."""
     from acetadesk.surface.checks import check_shell
 
-    region = own_region(labels, label, reference, clearance_mm)
+    region = own_region(labels, label, reference, clearance_mm, extra_mm)
     if region is None:
         return
-    cut = cut_to_region(result.shell, region)
+    cut = cut_to_region(shell, region)
     if cut is None or cut.n_points == 0:
         return
     result.shell = cut

@@ -213,7 +213,7 @@ def cut_to_region(shell: pv.PolyData, region: pv.PolyData) -> pv.PolyData | None
     a, b = solid(shell), solid(region)
     if a.status() != m3d.Error.NoError or b.status() != m3d.Error.NoError:
         return None
-    out = (a ^ b).simplify(SIMPLIFY_MM).to_mesh64()  # slivers of the cut gone
+    out = (a ^ b).remove_degenerates().simplify(SIMPLIFY_MM).to_mesh64()  # slivers of the cut gone
     pts = np.asarray(out.vert_properties)[:, :3].astype(float)
     return make_mesh(pts, np.asarray(out.tri_verts, dtype=np.int64))
 

@@ -75,9 +75,11 @@ def test_001_li_curaengine_never_joins_the_bodies(li_shells, engine, tmp_path):
         trimesh.Trimesh(np.asarray(b.shell.points), b.shell.faces.reshape(-1, 4)[:, 1:])
         for b in shells.bodies
     ]
-    joined = trimesh.util.concatenate(meshes)
-    lo = joined.bounds[0]
-    for m in meshes:  # on the plate as loaded (the slicer centres the footprint)
+    lie_down = trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0])  # 205 mm tall as scanned
+    for m in meshes:
+        m.apply_transform(lie_down)
+    lo = trimesh.util.concatenate(meshes).bounds[0]
+    for m in meshes:  # on the plate as given (the slicer centres the footprint)
         m.apply_translation(-lo)
     stl = tmp_path / "li.stl"
     trimesh.util.concatenate(meshes).export(stl)

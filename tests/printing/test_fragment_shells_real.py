@@ -66,7 +66,8 @@ def _layers_with_z(gcode) -> dict[int, float]:
 
 
 @pytest.mark.timeout(900)
-def test_001_li_curaengine_never_joins_the_bodies(li_shells, engine, tmp_path):
+def test_001_li_curaengine_never_joins_the_bodies(li_shells, engine, tmp_path, monkeypatch):
+    from acetadesk.printing.slicing import gcode_islands
     from acetadesk.printing.slicing.gcode_islands import layer_paths
     from acetadesk.printing.slicing.slicer import slice_model
 
@@ -84,6 +85,9 @@ def test_001_li_curaengine_never_joins_the_bodies(li_shells, engine, tmp_path):
     stl = tmp_path / "li.stl"
     trimesh.util.concatenate(meshes).export(stl)
     slice_model(str(stl), tmp_path / "li.gcode", orientation="asis")
+    # a point every 0.2 mm along the paths (not 0.05): still closer than the line width, so one
+    # path stays one island, and 16 times fewer pairs on this 1.4 M-triangle job
+    monkeypatch.setattr(gcode_islands, "STEP_MM", 0.2)
     paths, zs = layer_paths(tmp_path / "li.gcode"), _layers_with_z(tmp_path / "li.gcode")
     everything = np.concatenate(list(paths.values()))
     both = np.concatenate([m.vertices for m in meshes])

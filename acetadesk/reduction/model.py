@@ -5,9 +5,12 @@ spacing covering where they now lie; where two overlap, the voxel stays with the
 first (the main fragment, then the larger). Then, the user's choice:
 - joined: the union, closed by one voxel so that fragments that meet become one body, filtered into
   one shell (the plate is pre-bent on one piece);
-- apart: each fragment's voxels closer than the clearance (plus a voxel, the surfaces lying half a
-  voxel out) to a fragment placed before it are taken away, and each fragment is filtered into its
-  own shell: separate bodies, at least the clearance apart, in their reduced positions.
+- apart: the Filter step's per-fragment shells (`surface/fragment_shells`): each fragment's surface
+  cut back from the bisector with its neighbours (in their reduced places) by half the clearance,
+  each filtered into its own shell: separate bodies, the clearance apart (0.4 mm by default, what
+  CuraEngine keeps apart), their smallest gaps measured. A shell made before (by the Filter step in
+  the CT position, or by an earlier reduced model) is moved into its new place and reused when it
+  stays clear of every other fragment there by the clearance and a voxel; else it is made again.
 Every shell goes through the same surface filter as any other model.
 """
 
@@ -20,19 +23,31 @@ import pyvista as pv
 import SimpleITK as sitk
 from scipy import ndimage
 
-from acetadesk.base.errors import ReductionError
+from acetadesk.base.errors import AcetaDeskError, ReductionError
 from acetadesk.base.progress import Task
 from acetadesk.imaging.volume import Volume
 from acetadesk.reduction import rigid
 from acetadesk.reduction.reduce import part
+from acetadesk.surface.fragment_shells import (
+    DEFAULT_CLEARANCE_MM,
+    MAX_CLEARANCE_MM,
+    FragmentBody,
+    FragmentShells,
+    body_gaps,
+    check_clearance,
+    fragment_surface,
+)
 from acetadesk.surface.mesh import extract_surface
 from acetadesk.surface.pipeline import FilterParameters, FilterResult, SurfaceFilter
 
 MODES = ("joined", "apart")
-CLEARANCE_MM = 0.5
-"""Default gap between the bodies of the 'apart' model (the fragments branch's printed default
-replaces it once it is measured on CuraEngine's output)."""
+CLEARANCE_MM = DEFAULT_CLEARANCE_MM
+"""Default gap between the bodies of the 'apart' model: the Filter step's, measured on CuraEngine."""
 MARGIN_MM = 4.0
+MAX_RECUTS = 2
+RECUT_EXTRA_MM = 0.05
+"""When two bodies come out closer than the clearance (the filter's remesh moves a surface by up to
+about half its resolution), both are cut deeper by the shortfall and this, and filtered again."""
 
 
 @dataclass
@@ -54,6 +69,10 @@ class ReducedModel:
     clearance_mm: float | None
     min_gap_mm: float | None
     results: list[FilterResult] = field(default_factory=list)
+    shells: FragmentShells | None = None
+    """The apart model's bodies (one per fragment, named and coloured: a 3MF of objects)."""
+    reused: list[int] = field(default_factory=list)
+    """Labels whose shell was made before and only moved (apart)."""
 
     def report(self) -> dict:
         """Plain data for a JSON report."""
@@ -62,6 +81,13 @@ class ReducedModel:
             "bodies": self.bodies,
             "clearance_mm": self.clearance_mm,
             "min_gap_mm": None if self.min_gap_mm is None else round(self.min_gap_mm, 3),
+            "gaps_mm": None
+            if self.shells is None
+            else {k: round(v, 3) for k, v in self.shells.gaps_mm.items()},
+            "gap_definition": None
+            if self.mode == "joined"
+            else "smallest distance between the surfaces of two bodies, mm (pairs within 5 mm)",
+            "reused_shells": list(self.reused),
             "faces": int(self.shell.n_cells),
             "printable": all(r.checks is not None and r.checks.printable for r in self.results),
         }
@@ -145,22 +171,8 @@ def joined_mask(reduced: ReducedLabels) -> np.ndarray:
     return closed | mask
 
 
-def apart_labels(reduced: ReducedLabels, clearance_mm: float) -> np.ndarray:
-    """The reduced labels with each fragment kept at least `clearance_mm` from those placed before it."""
-    sp = np.asarray(reduced.grid.spacing[::-1], dtype=float)
-    out = reduced.labels.copy()
-    keep_out = clearance_mm + float(sp.max())
-    for i, k in enumerate(reduced.order[1:], start=1):
-        earlier = np.isin(out, reduced.order[:i])
-        near = ndimage.distance_transform_edt(~earlier, sampling=sp) < keep_out
-        out[(out == k) & near] = 0
-    return out
-
-
-def _gap(a: pv.PolyData, b: pv.PolyData) -> float:
-    from acetadesk.surface.queries import ClosestPoints
-
-    return float(ClosestPoints(b).distance(np.asarray(a.points)).min())
+Made = dict[int, pv.PolyData]
+"""Shells made before, by label, already moved into their reduced places."""
 
 
 def reduced_model(
@@ -169,31 +181,103 @@ def reduced_model(
     clearance_mm: float = CLEARANCE_MM,
     parameters: FilterParameters | None = None,
     task: Task | None = None,
+    made: Made | None = None,
+    table: dict[int, tuple[str, tuple[int, int, int]]] | None = None,
 ) -> ReducedModel:
-    """The printable model of the reduced fragments: one joined shell, or one shell per fragment."""
+    """The printable model of the reduced fragments: one joined shell, or one shell per fragment
+    (`made`: shells to reuse where they stay clear; `table`: label -> name, colour)."""
     task = task or Task()
     if mode not in MODES:
         raise ReductionError(f"the reduced model is 'joined' or 'apart', not {mode!r}")
-    if clearance_mm <= 0 or clearance_mm > 5:
-        raise ReductionError(f"the clearance must be from 0 to 5 mm (got {clearance_mm:g})")
+    try:
+        check_clearance(clearance_mm)
+    except AcetaDeskError as exc:
+        raise ReductionError(str(exc).replace("--clearance", "the clearance")) from exc
     parameters = parameters or FilterParameters()
-    masks = (
-        [joined_mask(reduced)]
-        if mode == "joined"
-        else [m for m in (apart_labels(reduced, clearance_mm) == k for k in reduced.order) if m.any()]
-    )
-    results = []
-    for i, mask in enumerate(masks):
-        sub = part(task, "reduced model", i / len(masks), (i + 1) / len(masks))
-        results.append(
-            SurfaceFilter(parameters, keep_intermediates=False).run(extract_surface(mask, reduced.grid), sub)
+    if mode == "apart":
+        shells, reused = apart_shells(reduced, clearance_mm, parameters, task, made, table)
+        results = [b.result for b in shells.bodies]
+        gap = None if not shells.gaps_mm else shells.min_gap_mm
+        return ReducedModel(
+            shells.combined(), mode, len(shells.bodies), clearance_mm, gap, results, shells, reused
         )
-    shells = [r.shell for r in results]
-    gap = None
-    if len(shells) > 1:
-        gap = min(_gap(shells[i], shells[j]) for i in range(len(shells)) for j in range(i + 1, len(shells)))
-    shell = shells[0] if len(shells) == 1 else pv.merge(shells, merge_points=False)
-    return ReducedModel(shell, mode, len(shells), clearance_mm if mode == "apart" else None, gap, results)
+    result = SurfaceFilter(parameters, keep_intermediates=False).run(
+        extract_surface(joined_mask(reduced), reduced.grid), part(task, "reduced model", 0.0, 1.0)
+    )
+    return ReducedModel(result.shell, mode, 1, None, None, [result])
+
+
+def clear_of_others(
+    shell: pv.PolyData, labels: np.ndarray, label: int, grid: Volume, clearance_mm: float
+) -> bool:
+    """True when every point of `shell` lies at least the clearance and a voxel from every other
+    fragment's voxels on `grid` (whatever their own shells become, they stay within half a voxel)."""
+    others = (labels > 0) & (labels != label)
+    if not others.any():
+        return True
+    sp = np.asarray(grid.spacing[::-1], dtype=float)
+    far = ndimage.distance_transform_edt(~others, sampling=sp)
+    kji = np.round(grid.physical_to_index(np.asarray(shell.points))[:, ::-1]).astype(int)
+    inside = np.all((kji >= 0) & (kji < np.asarray(labels.shape)), axis=1)
+    if not inside.all():
+        return False
+    return bool(far[tuple(kji.T)].min() >= clearance_mm + float(sp.max()))
+
+
+def apart_shells(
+    reduced: ReducedLabels,
+    clearance_mm: float,
+    parameters: FilterParameters,
+    task: Task,
+    made: Made | None = None,
+    table: dict[int, tuple[str, tuple[int, int, int]]] | None = None,
+) -> tuple[FragmentShells, list[int]]:
+    """One shell per reduced fragment, the clearance apart (`fragment_shells`); shells in `made`
+    reused where they stay clear. Returns the shells and the labels reused."""
+    from acetadesk.segmentation.fragments import fragment_colour
+    from acetadesk.segmentation.fragments import fragment_name as default_name
+
+    labels = reduced.labels.astype(np.uint8)
+    order = [k for k in reduced.order if (labels == k).any()]
+    bodies: dict[int, FragmentBody] = {}
+    reused = []
+    for i, k in enumerate(order):
+        name, colour = (table or {}).get(k, (default_name(k), fragment_colour(k)))
+        old = (made or {}).get(k)
+        if old is not None and clear_of_others(old, labels, k, reduced.grid, clearance_mm):
+            from acetadesk.surface.checks import check_shell
+
+            result = FilterResult(old, old, parameters, checks=check_shell(old))  # moved: checked again
+            bodies[k] = FragmentBody(k, name, colour, old, result)
+            reused.append(k)
+            continue
+        sub = part(task, "reduced model", i / len(order), (i + 1) / len(order))
+        bodies[k] = _body(labels, k, reduced.grid, clearance_mm, parameters, name, colour, sub)
+    cut = dict.fromkeys(order, clearance_mm)
+    for _ in range(MAX_RECUTS):
+        gaps = body_gaps([bodies[k].shell for k in order], order)
+        short = {pair: g for pair, g in gaps.items() if g < clearance_mm}
+        if not short:
+            break
+        deeper: dict[int, float] = {}
+        for pair, g in short.items():  # the filter's remesh moved the surfaces: cut deeper, again
+            for k in (int(v) for v in pair.split("-")):
+                deeper[k] = max(deeper.get(k, 0.0), clearance_mm - g + RECUT_EXTRA_MM)
+        for k, more in deeper.items():
+            if k in reused:
+                reused.remove(k)
+            cut[k] += more
+            b = bodies[k]
+            sub = part(task, "reduced model", 1.0, 1.0)
+            bodies[k] = _body(labels, k, reduced.grid, cut[k], parameters, b.name, b.colour, sub)
+    gaps = body_gaps([bodies[k].shell for k in order], order)
+    return FragmentShells([bodies[k] for k in order], clearance_mm, gaps), reused
+
+
+def _body(labels, k, grid, cut_mm, parameters, name, colour, task) -> FragmentBody:
+    m = fragment_surface(labels, k, grid, min(cut_mm, MAX_CLEARANCE_MM))
+    result = SurfaceFilter(parameters, keep_intermediates=False).run(m, task)
+    return FragmentBody(k, name, colour, m, result)
 
 
 def template_shell(

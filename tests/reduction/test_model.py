@@ -8,7 +8,7 @@ from scipy import ndimage
 
 from acetadesk.base.errors import ReductionError
 from acetadesk.reduction import rigid
-from acetadesk.reduction.model import apart_labels, joined_mask, reduced_labels, reduced_model
+from acetadesk.reduction.model import clear_of_others, joined_mask, reduced_labels, reduced_model
 from acetadesk.reduction.synthetic import cut_by_planes
 from acetadesk.surface.pipeline import FilterParameters
 from tests.reduction.shapes import toy_bone
@@ -36,15 +36,20 @@ def test_reduced_labels_move_each_fragment_by_its_matrix(pieces):
         assert np.count_nonzero(red.labels == k) == pytest.approx(np.count_nonzero(labels == k), rel=0.03)
 
 
-def test_apart_keeps_the_clearance_and_joined_is_one_piece(pieces):
+def test_joined_is_one_piece_and_a_shell_is_reused_only_when_clear(pieces):
     labels, vol = pieces
     red = reduced_labels(labels, vol, {1: np.eye(4), 2: np.eye(4)}, [1, 2])
     assert ndimage.label(joined_mask(red))[1] == 1
-    apart = apart_labels(red, 0.6)
-    sp = np.asarray(red.grid.spacing[::-1])
-    gap = ndimage.distance_transform_edt(apart != 1, sampling=sp)[apart == 2].min()
-    assert gap >= 0.6 + sp.max() - 1e-6  # voxel centres: the surfaces lie half a voxel further in
-    assert np.count_nonzero(apart == 1) == np.count_nonzero(red.labels == 1)  # the main one keeps all
+    from acetadesk.surface.mesh import extract_surface
+
+    own = extract_surface(red.labels == 2, red.grid)
+    assert not clear_of_others(own, red.labels, 2, red.grid, 0.4)  # it touches fragment 1
+    c1, c2 = _centre(labels, vol, 1), _centre(labels, vol, 2)
+    away = rigid.motion(np.eye(3), 25.0 * (c2 - c1) / np.linalg.norm(c2 - c1))
+    far = reduced_labels(labels, vol, {1: np.eye(4), 2: away}, [1, 2])
+    moved = own.copy()
+    moved.points = rigid.apply(away, np.asarray(own.points))
+    assert clear_of_others(moved, far.labels, 2, far.grid, 0.4)
 
 
 @pytest.mark.slow
@@ -52,9 +57,17 @@ def test_apart_model_is_separate_printable_bodies(pieces):
     labels, vol = pieces
     red = reduced_labels(labels, vol, {1: np.eye(4), 2: np.eye(4)}, [1, 2])
     params = FilterParameters(resolution_mm=1.0, shell_voxel_mm=0.5)
-    model = reduced_model(red, "apart", 0.6, params)
-    assert model.bodies == 2
-    assert model.min_gap_mm is not None and model.min_gap_mm >= 0.5
-    assert model.report()["printable"]
+    model = reduced_model(red, "apart", 0.4, params)
+    assert model.bodies == 2 and model.shells is not None and model.reused == []
+    assert model.min_gap_mm is not None and model.min_gap_mm >= 0.4
+    assert model.report()["printable"] and model.report()["gaps_mm"]["1-2"] == pytest.approx(
+        model.min_gap_mm, abs=1e-3
+    )
+    # shells made before but within a voxel of the other fragment are made again, not reused
+    made = {b.label: b.shell for b in model.shells.bodies}
+    again = reduced_model(red, "apart", 0.4, params, made=made)
+    assert again.reused == [] and again.min_gap_mm == pytest.approx(model.min_gap_mm, abs=1e-6)
+    with pytest.raises(ReductionError, match="between 0.05 mm"):
+        reduced_model(red, "apart", 0.01, params)
     with pytest.raises(ReductionError, match="joined' or 'apart"):
         reduced_model(red, "glued", 0.6, params)

@@ -22,6 +22,9 @@ MANIFEST = "case.json"
 SEGMENTATION = "segmentation.npz"
 FRAGMENTS = "fragments.nii.gz"
 """The fracture fragments' labels (uint8 on the CT grid; their table is `Case.fragments`)."""
+REDUCTION = "reduction.npz"
+"""The Reduce step's fragments' motions and surfaces, the template (`reduction/saved.py`); the
+nudges, the side and the template's source are `Case.reduction`."""
 EMBEDDED_CT = "ct.nrrd"
 SCHEMA = 1
 GEOMETRY_TOL_MM = 1e-3
@@ -97,6 +100,9 @@ class Case:
     fragments: dict[str, Any] = field(default_factory=dict)
     """The fragment table (names, colours, seeds, volumes; `segmentation.fragments`) and whether
     the labels were made from the saved segmentation ('stale')."""
+    reduction: dict[str, Any] = field(default_factory=dict)
+    """The Reduce step: side, threshold, template source, per fragment the report's transform (with
+    the user's nudge), translation, rotation, residuals; the nudges; whether it is stale."""
     ui_state: dict[str, Any] = field(default_factory=dict)
     # the Validate step: landmark pairs, the printed model (path only when it names no patient),
     # tolerance, ICP refinement, the last result's numbers

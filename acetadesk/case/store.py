@@ -18,6 +18,7 @@ from acetadesk.case.manifest import (
     EMBEDDED_CT,
     FRAGMENTS,
     MANIFEST,
+    REDUCTION,
     SEGMENTATION,
     Case,
     jsonable,
@@ -38,12 +39,14 @@ def save_case(
     include_patient: bool = False,
     fragments: Any = None,
     fragments_stale: bool = False,
+    reduction: tuple[dict, Callable[[Path], object]] | None = None,
 ) -> Path:
     """Write the case into `folder` (created if needed); returns the folder.
 
     Only what is passed is (re)written: `labelmap` the segmentation, `meshes` (name -> PolyData, or
     the path of a mesh file to copy) the models; files saved before stay. Give `ct_volume` so that
     a CT whose path reveals the patient's identity is embedded de-identified instead of referenced by path.
+    `reduction`: the Reduce step's manifest part and the writer of its file (it writes atomically).
     """
     folder = Path(folder)
     try:
@@ -69,6 +72,10 @@ def save_case(
             _save_model(folder, case, name, mesh)
         if fragments is not None and ct_volume is not None:
             _save_fragments(folder, case, fragments, ct_volume, fragments_stale)
+        if reduction is not None:
+            data, writer = reduction
+            writer(folder / REDUCTION)
+            case.reduction = {**data, "file": REDUCTION}
         case.patient = (
             patient_fields(ct_volume.patient)
             if include_patient and ct_volume is not None
@@ -179,6 +186,11 @@ class OpenedCase:
         if labels.shape != ct.array.shape:
             raise CaseError("the saved fragments do not lie on this CT's grid; split the bone again")
         return fragments_from_labels(labels, ct.voxel_volume_mm3, self.case.fragments)
+
+    def reduction_path(self) -> Path | None:
+        """The saved reduction's file (with `case.reduction`), or None."""
+        path = self.folder / REDUCTION
+        return path if self.case.reduction and path.is_file() else None
 
     def model_path(self, name: str) -> Path | None:
         """The file of a saved model, or None."""

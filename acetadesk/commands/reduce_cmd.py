@@ -15,11 +15,15 @@ def _check_args(args: argparse.Namespace) -> None:
     """Everything that can be said before the CT is read."""
     from acetadesk.base.files_atomic import check_writable, may_read, permission_message
     from acetadesk.reduction.model import MODES
+    from acetadesk.surface.fragment_shells import MAX_CLEARANCE_MM, SLICER_FUSES_BELOW_MM
 
     finite("--lower", args.lower)
     finite("--clearance", args.clearance)
-    if not 0 < args.clearance <= 5:
-        raise AcetaDeskError(f"--clearance must be above 0 and at most 5 mm (got {shown(args.clearance)})")
+    if not SLICER_FUSES_BELOW_MM <= args.clearance <= MAX_CLEARANCE_MM:
+        raise AcetaDeskError(
+            f"--clearance must be above 0: from {SLICER_FUSES_BELOW_MM:g} mm (below, CuraEngine fuses the "
+            f"bodies) to {MAX_CLEARANCE_MM:g} mm (got {shown(args.clearance)})"
+        )
     if args.model not in MODES:
         raise AcetaDeskError(f"--model is one of {', '.join(MODES)}")
     targets = [("--out", args.out), ("--template-out", args.template_out), ("--report", args.report)]
@@ -89,7 +93,12 @@ def cmd_reduce(args: argparse.Namespace) -> int:
         model = report["reduced_model"]
         print(
             f"reduced model: {model['mode']}, {model['bodies']} bod{'y' if model['bodies'] == 1 else 'ies'}"
-            + (f", at least {model['min_gap_mm']:.2f} mm apart" if model["min_gap_mm"] is not None else "")
+            + (
+                f", the clearance {model['clearance_mm']:g} mm asked, the smallest gap measured "
+                f"{model['min_gap_mm']:.2f} mm"
+                if model["min_gap_mm"] is not None
+                else ""
+            )
         )
         t = outcome.timings_s
         print("time: " + ", ".join(f"{k} {v:.1f} s" for k, v in t.items()), file=sys.stdout)
@@ -118,10 +127,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--model",
         default="joined",
         choices=("joined", "apart"),
-        help="joined: fragments that meet are one body (default); apart: one body each, --clearance apart",
+        help="joined: fragments that meet are one body (default); apart: one shell per fragment (as "
+        "`filter --fragments`), --clearance apart",
     )
     p.add_argument(
-        "--clearance", type=float, default=CLEARANCE_MM, help=f"gap between bodies, mm ({CLEARANCE_MM})"
+        "--clearance",
+        type=float,
+        default=CLEARANCE_MM,
+        help=f"gap between the apart bodies, mm ({CLEARANCE_MM}; CuraEngine fuses below 0.05)",
     )
     p.add_argument("--series", help="series UID or index (see `acetadesk series`)")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")

@@ -55,8 +55,12 @@ def reduce_ct(
     side: str,
     lower_hu: float = BONE_LOWER_HU,
     task: Task | None = None,
+    separation: tuple[np.ndarray, float] | None = None,
 ) -> CtReduction:
-    """Separate both hemipelves, mirror the other one across the symmetry plane, register the fragments."""
+    """Separate both hemipelves, mirror the other one across the symmetry plane, register the fragments.
+
+    `separation`: the labels (`segmentation.separate`'s 1-5 on the CT grid) and midline (x, mm) of a
+    separation made already (the window's Segment step) for this side: not made again."""
     task = task or Task()
     timings: dict[str, float] = {}
     if fragments.shape != ct.array.shape:
@@ -64,20 +68,26 @@ def reduce_ct(
     present = fragment_labels(fragments)
     t0 = time.perf_counter()
     bone = threshold_mask(ct, lower_hu)
-    sub = part(task, "separate", 0.0, 1.0)
-    sep = separate_hemipelvis(ct, bone, side, task=sub)
+    if separation is None:
+        sep = separate_hemipelvis(ct, bone, side, task=part(task, "separate", 0.0, 1.0))
+        sep_labels, midline_x_mm = sep.labels, sep.midline_x_mm
+    else:
+        sep_labels, midline_x_mm = separation
+        if sep_labels.shape != ct.array.shape:
+            raise ReductionError("the separation does not lie on the CT's grid; separate the sides again")
+        task.report("separate", 1.0)
     timings["separation"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     frag = np.where(bone, fragments, 0).astype(np.int16)
     in_frag = fragments > 0
-    other = (sep.labels == OTHER_HEMIPELVIS) & ~in_frag
+    other = (sep_labels == OTHER_HEMIPELVIS) & ~in_frag
     vox_cm3 = ct.voxel_volume_mm3 / 1000.0
     if np.count_nonzero(other) * vox_cm3 < MIN_OTHER_SIDE_CM3:
         raise ReductionError(
             f"there is no other hemipelvis in view to mirror (the {side} side is the only one); "
             "the mirror template needs a CT with both sides of the pelvis"
         )
-    on_other = np.count_nonzero(in_frag & (sep.labels == OTHER_HEMIPELVIS))
+    on_other = np.count_nonzero(in_frag & (sep_labels == OTHER_HEMIPELVIS))
     if on_other > 0.5 * np.count_nonzero(in_frag):
         wrong = "left" if side == "right" else "right"
         raise ReductionError(f"the fragments lie on the patient's {wrong} side; give --side {wrong}")
@@ -86,9 +96,9 @@ def reduce_ct(
             raise ReductionError(
                 f"fragment {k} holds no bone above {lower_hu:g} HU; lower --lower or merge it"
             )
-    both = np.isin(sep.labels, (HEMIPELVIS, SACRUM, OTHER_HEMIPELVIS)) | (frag > 0)
+    both = np.isin(sep_labels, (HEMIPELVIS, SACRUM, OTHER_HEMIPELVIS)) | (frag > 0)
     task.report("symmetry", 0.0)
-    plane, score = mirror.symmetry_plane(both, ct, mirror.midline_plane(sep.midline_x_mm))
+    plane, score = mirror.symmetry_plane(both, ct, mirror.midline_plane(midline_x_mm))
     del both
     timings["symmetry"] = time.perf_counter() - t0
     task.report("symmetry", 1.0)

@@ -75,18 +75,28 @@ def read_ct(path: str | Path) -> Volume:
 
 
 def run_reduction_job(
-    task: Task, ct_file: str, fragments_file: str, side: str, lower_hu: float, out_dir: str
+    task: Task,
+    ct_file: str,
+    fragments_file: str,
+    side: str,
+    lower_hu: float,
+    out_dir: str,
+    separation_file: str | None = None,
+    midline_x_mm: float | None = None,
 ) -> ReductionResult:
-    """The window's reduction (a child process): separation, symmetry plane, registration."""
+    """The window's reduction (a child process): separation (unless given), symmetry plane,
+    registration."""
     from acetadesk.tasks.filter_task import write_mask
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ct = read_ct(ct_file)
     labels = np.load(fragments_file)
-    red = reduce_ct(
-        ct, labels, side, lower_hu, staged(task, {k: STAGES[k] for k in ("separate", "symmetry", "reduce")})
-    )
+    separation = None
+    if separation_file is not None and midline_x_mm is not None:
+        separation = (np.load(separation_file), float(midline_x_mm))
+    stages = staged(task, {k: STAGES[k] for k in ("separate", "symmetry", "reduce")})
+    red = reduce_ct(ct, labels, side, lower_hu, stages, separation)
     frag_file = out / "fragments_at_threshold.npy"
     np.save(frag_file, red.fragments)
     other_file = write_mask(out / "other_side.npz", red.other, ct)
@@ -97,28 +107,41 @@ def run_reduction_job(
 def run_models_job(
     task: Task,
     ct_file: str,
-    result: ReductionResult,
+    fragments_file: str,
+    other_file: str,
     reduction: Reduction,
     mode: str,
     clearance_mm: float,
     parameters: dict,
-    out: str,
-    template_out: str | None,
+    out_dir: str,
+    made: dict | None = None,
+    table: dict | None = None,
 ) -> dict:
-    """The window's printable models (a child process): the reduced model and the mirror template."""
+    """The window's printable models (a child process): the reduced model and the mirror template,
+    written as STL files in `out_dir` and handed back as meshes."""
     from acetadesk.tasks.filter_task import read_mask
 
     ct = read_ct(ct_file)
-    fragments = np.load(result.fragments_file)
-    other, _ = read_mask(Path(result.other_file))
+    fragments = np.load(fragments_file)
+    other, _ = read_mask(Path(other_file))
     params = FilterParameters.from_dict(parameters)
     model, shell, timings = make_models(
-        ct, fragments, other, reduction, mode, clearance_mm, params, template_out is not None, task
+        ct, fragments, other, reduction, mode, clearance_mm, params, True, task, made, table
     )
-    write_model(model.shell, Path(out))
-    if template_out is not None and shell is not None:
-        write_model(shell.shell, Path(template_out))
-    return {"model": model.report(), "timings_s": timings, "out": out, "template_out": template_out}
+    assert shell is not None
+    files = {"reduced": Path(out_dir) / "reduced.stl", "mirror": Path(out_dir) / "mirror.stl"}
+    write_model(model.shell, files["reduced"])
+    write_model(shell.shell, files["mirror"])
+    bodies = {b.label: b.shell for b in model.shells.bodies} if model.shells is not None else {}
+    return {
+        "model": model.report(),
+        "template": shell.report()["checks"],
+        "timings_s": timings,
+        "reduced": model.shell,
+        "mirror": shell.shell,
+        "bodies": bodies,
+        "files": {k: str(v) for k, v in files.items()},
+    }
 
 
 def make_models(
@@ -131,15 +154,20 @@ def make_models(
     parameters: FilterParameters | None = None,
     template: bool = True,
     task: Task | None = None,
+    made: dict | None = None,
+    table: dict | None = None,
 ) -> tuple[ReducedModel, FilterResult | None, dict[str, float]]:
-    """The reduced model (fragments in their reduced positions) and the mirror template's shell."""
+    """The reduced model (fragments in their reduced positions) and the mirror template's shell;
+    `made`: apart shells made before, in their reduced places; `table`: label -> (name, colour)."""
     task = task or Task()
     timings = {}
     t0 = time.perf_counter()
     reduced = reduced_labels(
         fragments, ct, reduction.matrices(), reduction.order(), part(task, "reduced model", 0.0, 0.1)
     )
-    model = reduced_model(reduced, mode, clearance_mm, parameters, part(task, "reduced model", 0.1, 1.0))
+    model = reduced_model(
+        reduced, mode, clearance_mm, parameters, part(task, "reduced model", 0.1, 1.0), made, table
+    )
     timings["reduced_model"] = time.perf_counter() - t0
     shell = None
     if template:

@@ -215,7 +215,7 @@ class Controller(QObject):
         self.run_job("Opening the case", lambda task: ws_work.read_case(folder, task), self._case_opened)
 
     def _case_opened(self, r: ws_work.ReopenedCase) -> None:
-        self.ws.restore(r.opened, r.volume, r.labelmap, r.models, r.sections, r.surface)
+        self.ws.restore(r.opened, r.volume, r.labelmap, r.models, r.sections, r.surface, r.reduction)
         r.labelmap.subscribe(weak_callback(self._mask_edited))
         self.lock.update(self.ws.case_folder)
         self._emit_all()
@@ -464,22 +464,28 @@ class Controller(QObject):
 
     # --- reduce -----------------------------------------------------------------------------------
     def open_fragments(self, path: str | Path) -> None:
-        """Read a fragment label file for the Reduce step (checked against the CT) in a job."""
+        """Fallback: a fragment label file (checked against the CT) becomes the case's fragments."""
+        from acetadesk.workspace.reduction import read_fragment_file
+
         vol = self.ws.volume
         if vol is None:
-            self.failed.emit("Reduce", "Load a CT first.", "")
+            self.failed.emit("Fragments", "Load a CT first.", "")
             return
-        session = self.ws.reducing
 
-        def done(labels) -> None:
+        def done(fs) -> None:
             if self.ws.volume is vol:
-                session.fragments_opened(labels, path, vol)
+                lm = self.ws.labelmap
+                self.status.emit(
+                    self.ws.fragments.take_file(fs, lm.revision if lm else None, Path(path).name)
+                )
+                self.fragmentsChanged.emit()
                 self.reductionChanged.emit()
+                self.schedule_autosave()
 
-        self.run_job("Reading the fragments", lambda task: session.read_fragments(path, vol), done)
+        self.run_job("Reading the fragments", lambda task: read_fragment_file(path, vol), done)
 
     def run_reduction(self) -> None:
-        """Register the fragments onto the mirrored other side, in a child process."""
+        """Register the case's fragments onto the mirrored other side, in a child process."""
         from acetadesk.workspace import reduce_work
 
         try:
@@ -491,37 +497,63 @@ class Controller(QObject):
 
         def done(result) -> None:
             if self.ws.reducing is session:
-                session.take(result)
+                session.side = inputs.side
+                session.take(result, inputs.fragments, inputs.lower_hu, inputs.separation is not None)
                 self.reductionChanged.emit()
                 self.status.emit(reduce_work.summary(result))
                 self.stepDone.emit("reduce")
+                self.schedule_autosave()
 
         self.run_job("Reduction", lambda task: reduce_work.reduce(inputs, work, task), done)
 
-    def nudge_fragment(self, label: int, axis: int, mm: float = 0.0, deg: float = 0.0) -> None:
-        """Shift or turn one fragment by hand; the table and the 3D view follow."""
-        self.ws.reducing.nudge(label, axis, mm, deg)
+    def _reduction_edited(self, message: str | None = None) -> None:
         self.reductionChanged.emit()
+        if message:
+            self.status.emit(message)
+        self.schedule_autosave()
+
+    def nudge_fragment(self, label: int, axis: int, mm: float = 0.0, deg: float = 0.0) -> None:
+        """Shift or turn one fragment by hand (one undo step); the table and the 3D view follow."""
+        self.ws.reducing.nudge(label, axis, mm, deg)
+        self._reduction_edited()
 
     def reset_nudge(self, label: int | None) -> None:
         """Back to the computed motion of one fragment (or all)."""
         self.ws.reducing.reset(label)
-        self.reductionChanged.emit()
+        self._reduction_edited()
 
-    def make_reduced_model(self, out: str | Path, template_out: str | Path | None) -> None:
-        """The printable reduced model (and the mirror template) through the surface filter, to files."""
+    def undo_nudge(self) -> None:
+        """Undo the last nudge or reset."""
+        self._reduction_edited(self.ws.reducing.undo())
+
+    def make_reduced_model(self) -> None:
+        """The printable reduced model and the mirror template through the surface filter; kept in
+        the case beside the shell (the Print step can take them, Export writes them)."""
         from acetadesk.workspace import reduce_work
 
         try:
-            inputs = reduce_work.ModelInputs.of(self.ws, out, template_out)
+            inputs = reduce_work.ModelInputs.of(self.ws, self.host.folder)
         except AcetaDeskError as exc:
             self.failed.emit("Reduced model", str(exc), "")
             return
-        self.run_job(
-            "Reduced model",
-            lambda task: reduce_work.make_models(inputs, task),
-            lambda r: self.status.emit(reduce_work.models_summary(r)),
-        )
+
+        def done(made: dict) -> None:
+            if self.ws.reducing is inputs.session:
+                self.status.emit(reduce_work.models_made(self.ws, made, inputs.reduction))
+                self.modelsChanged.emit()
+                self.reductionChanged.emit()
+                self.schedule_autosave()
+
+        self.run_job("Reduced model", lambda task: reduce_work.make_models(inputs, task), done)
+
+    def set_print_model(self, name: str) -> None:
+        """What the Print step estimates and slices: the shell, the reduced model or the mirror template."""
+        try:
+            self.ws.set_print_model(name)
+        except AcetaDeskError as exc:
+            self.failed.emit("Print", str(exc), "")
+            return
+        self.modelsChanged.emit()
 
 
 def _state_property(name: str) -> property:

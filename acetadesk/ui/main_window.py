@@ -44,7 +44,7 @@ from acetadesk.ui.print_controller import PrintController
 from acetadesk.ui.settings import Settings, first_window_size
 from acetadesk.ui.views.slice_view import SliceView
 from acetadesk.ui.views.view3d import View3D
-from acetadesk.workspace.steps import NEXT, STEPS, action_gates, step_gate
+from acetadesk.workspace.steps import STEPS, action_gates, next_step, step_gate
 from acetadesk.workspace.tools import mouse_tools
 
 log = logging.getLogger(__name__)
@@ -167,7 +167,14 @@ class MainWindow(QMainWindow):
         self._action("estimate", "Estimate", self.printing.estimate, "Ctrl+E")
         # the Reduce step's panel connects these to its work
         self._action("reduce", "Reduce the fragments", lambda: None, None, "Register the fragments")
-        self._action("reduced_model", "Make the reduced model...", lambda: None, None, "The printable model")
+        self._action("reduced_model", "Make the reduced model", lambda: None, None, "The printable model")
+        self._action(
+            "open_fragment_file",
+            "Open fragment labels...",
+            lambda: self.panels["reduce"].open_dialog(),
+            None,
+            "A fragment label volume on this CT (1 main fragment, 2..n the others) as the case's fragments",
+        )
         self._action("cancel", "Cancel the running task", self.escape, "Esc")
         self._action("next", "Next step", self.next_step, "Ctrl+Right")
         self._action("back", "Previous step", self.previous_step, "Ctrl+Left")
@@ -198,7 +205,8 @@ class MainWindow(QMainWindow):
     def _make_menus(self) -> None:
         a = self.actions_
         m = self.menuBar().addMenu("&File")
-        for key in ("open_folder", "open_pacs", "open_file", "open_case", "open_sample"):
+        opens = ("open_folder", "open_pacs", "open_file", "open_case", "open_sample", "open_fragment_file")
+        for key in opens:
             m.addAction(a[key])
         self.recent_menu = m.addMenu("Recent")
         m.addSeparator()
@@ -364,6 +372,8 @@ class MainWindow(QMainWindow):
         c.volumeChanged.connect(self._enable_steps)
         c.maskChanged.connect(self._enable_steps)
         c.modelsChanged.connect(self._enable_steps)
+        c.fragmentsChanged.connect(self._enable_steps)
+        c.reductionChanged.connect(self._enable_steps)
         c.caseChanged.connect(self._enable_steps)
         c.caseChanged.connect(self.update_title)
         c.saved.connect(self._saved)
@@ -518,7 +528,7 @@ class MainWindow(QMainWindow):
 
     def _update_nav(self) -> None:
         key = self.step
-        nxt = NEXT.get(key)
+        nxt = next_step(self.c.ws, key)
         titles = dict(STEPS)
         self.next.setVisible(nxt is not None)
         if nxt:
@@ -530,7 +540,7 @@ class MainWindow(QMainWindow):
 
     def next_step(self) -> None:
         """Follow the usual path."""
-        nxt = NEXT.get(self.step)
+        nxt = next_step(self.c.ws, self.step)
         if nxt:
             self.go_to(nxt)
 

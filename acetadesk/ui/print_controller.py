@@ -100,6 +100,8 @@ class PrintController(QObject):
         self._refresh = QTimer(self, interval=2000)
         self._refresh.timeout.connect(self.jobsChanged.emit)
         self._refresh.start()
+        if session is not None:
+            session.modelsChanged.connect(self._models_changed)
 
     # --- jobs --------------------------------------------------------------------------------------
     @property
@@ -145,15 +147,25 @@ class PrintController(QObject):
         from acetadesk.surface.mesh import write_mesh
 
         s = self.session
-        if s is None or "shell" not in s.models:
+        meshes = s.ws.print_meshes() if s is not None else {}
+        if "shell" not in meshes:
             raise AcetaDeskError("There is no shell yet: run the filter first.")
+        self._for_model = s.ws.print_model
         out = {}
-        for name in ("shell", "segmentation"):
-            if name in s.models:
-                path = Path(folder or self.host.folder) / f"{name}.stl"
-                write_mesh(s.models[name], path)
-                out[name] = str(path)
+        for name, mesh in meshes.items():  # the chosen model goes as 'shell' (workspace.print_meshes)
+            path = Path(folder or self.host.folder) / f"{name}.stl"
+            write_mesh(mesh, path)
+            out[name] = str(path)
         return out
+
+    def _models_changed(self) -> None:
+        """Another model chosen for printing: the estimates and the slice of the old one go."""
+        s = self.session
+        if s is not None and getattr(self, "_for_model", None) not in (None, s.ws.print_model):
+            self.cancel_comparison()
+            self.estimates, self.refusals, self.sliced, self._for_model = {}, {}, None, None
+            self.estimatesChanged.emit()
+            self.slicedChanged.emit()
 
     # --- estimate, placement, slice ---------------------------------------------------------------
     def estimate(self) -> None:

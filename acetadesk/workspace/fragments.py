@@ -130,6 +130,12 @@ class FragmentSession:
         self._step(f"Merge fragment {other} into {keep}", merged, seeds, self.revision)
         return f"Merged fragment {other} into {keep}: {merged.count} fragments"
 
+    def take_file(self, fragments: FragmentSet, revision: int | None, name: str) -> str:
+        """Fragments read from a label file replace the case's (one undo step)."""
+        seeds = [f.seed_mm for f in fragments.fragments if f.seed_mm is not None]
+        self._step(f"Open fragments {name}", fragments, seeds, revision)
+        return f"{fragments.count} fragments from {name}: {fragments.summary()}"
+
     def _check_index(self, index: int) -> None:
         if not 1 <= index <= len(self.seeds):
             raise SegmentationError(f"there is no seed {index}; the seeds are 1 to {len(self.seeds)}")

@@ -42,7 +42,9 @@ from acetadesk.workspace.validation import ValidationState
 from acetadesk.workspace.validation_session import ValidationSession
 
 VIEW_TOOLS = ("navigate", "measure")  # the views' own mouse modes; the rest are segmentation tools
-MODEL_NAMES = ("shell", "segmentation", "surface")  # the models a case keeps on disk
+MODEL_NAMES = ("shell", "segmentation", "surface", "reduced", "mirror")  # the models a case keeps on disk
+PRINTABLE = {"shell": "the shell", "reduced": "the reduced model", "mirror": "the mirror template"}
+"""The models the Print step can take, and how it names them."""
 Box = tuple[float, float, float, float, float, float]
 
 
@@ -97,6 +99,8 @@ class SavePayload:
     include_patient: bool
     fragments: Any = None  # a FragmentSet, "cleared", or None (unchanged)
     fragments_stale: bool = False
+    reduction: Any = None  # (manifest dict, writer of reduction.npz), or None (unchanged)
+    reduction_key: Any = None
 
     def write(self) -> Path:
         """Write the case folder; returns it."""
@@ -109,6 +113,7 @@ class SavePayload:
             include_patient=self.include_patient,
             fragments=self.fragments,
             fragments_stale=self.fragments_stale,
+            reduction=self.reduction,
         )
 
 
@@ -142,9 +147,11 @@ class Workspace:
         self.unsaved_models: dict[str, Any] = {}  # meshes (or files) not yet in the case folder
         self.warnings: list[str] = []  # what the last restore could not take over (shown once)
         self.separation: Separation | None = None  # the last one-click separation (not saved)
-        self.reducing = ReductionSession()  # the Reduce step (not saved with the case yet)
+        self.reducing = ReductionSession()  # the Reduce step (saved with the case)
         self.fragments = FragmentSession()  # fracture fragments: seeds, labels, their own undo
         self._saved_fragments: object = None  # the FragmentSet last saved (saved again when changed)
+        self._saved_reduction: Any = None  # (session, revision, stale) last saved
+        self.print_model = "shell"  # what the Print step estimates and slices (PRINTABLE)
 
     # --- a new CT, a reopened case -------------------------------------------------------------
     def _reset_for(self, volume: Volume) -> None:
@@ -165,6 +172,8 @@ class Workspace:
         self.reducing = ReductionSession()
         self.fragments.clear()
         self._saved_fragments = None
+        self._saved_reduction = None
+        self.print_model = "shell"
         self.crop_box = tuple(float(v) for v in volume.physical_bounds())  # type: ignore[assignment]
 
     def new_case(self, volume: Volume, path: Path, series_uid: str | None, started: float) -> None:
@@ -196,8 +205,10 @@ class Workspace:
         models: dict[str, Any],
         sections: Any = None,
         surface: Any = None,
+        reduction: Any = None,
     ) -> None:
-        """A reopened case exactly as it was left (display, crosshair, parameters, staleness)."""
+        """A reopened case exactly as it was left (display, crosshair, parameters, staleness);
+        `reduction`: (manifest dict, Reduction, other side's mask) read from the case, or None."""
         self._reset_for(volume)
         self.warnings = []
         c = opened.case
@@ -221,6 +232,14 @@ class Workspace:
         stale = bool((c.fragments or {}).get("stale"))
         self.fragments.restore(saved, None if stale else labelmap.revision)
         self._saved_fragments = saved
+        if reduction is not None:
+            from acetadesk.workspace.reduction import restore_session
+
+            data, red, other = reduction
+            self.reducing = restore_session(data, red, other, saved)
+            self._saved_reduction = self._reduction_key()
+        if st.get("print_model") in self.printable_models():
+            self.print_model = st["print_model"]
         self.filter_parameters = FilterParameters.from_dict(c.filter_parameters or {})
         for name in SAVED_DISPLAY:
             setattr(self.display, name, float(st.get(name, getattr(self.display, name))))
@@ -394,7 +413,7 @@ class Workspace:
         started: float,
     ) -> None:
         """A filter run finished: its models replace the old ones; estimates made before go."""
-        self.models = models
+        self.models = {**{k: v for k, v in self.models.items() if k in ("reduced", "mirror")}, **models}
         self.sections = sections
         self.filter_revision = revision
         self.unsaved_models.update(files)  # written by the filter: saving only copies files
@@ -452,6 +471,7 @@ class Workspace:
                 "cursor_mm": [float(v) for v in self.cursor_mm],
                 "shell_stale": self.shell_stale,
                 "tool_parameters": {k: dict(v) for k, v in self.tool_parameters.items()},
+                "print_model": self.print_model,
             }
         )
         case.validation = self.validation.to_json(getattr(self.volume, "patient", None))
@@ -470,6 +490,8 @@ class Workspace:
             include_patient=include_patient,
             fragments=fragments,
             fragments_stale=self.fragments.stale(lm),
+            reduction=self._reduction_payload(),
+            reduction_key=self._reduction_key(),
         )
 
     def saved(self, payload: SavePayload) -> None:
@@ -477,5 +499,52 @@ class Workspace:
         self.saved_revision = payload.revision
         if payload.fragments is not None:
             self._saved_fragments = None if payload.fragments == "cleared" else payload.fragments
+        if payload.reduction is not None:
+            self._saved_reduction = payload.reduction_key
         for k in payload.meshes:
             self.unsaved_models.pop(k, None)
+
+    # --- the Reduce step's models and the Print step's choice --------------------------------------
+    def _reduction_key(self) -> tuple:
+        r = self.reducing
+        return (id(r), r.revision, r.stale(self.fragments.fragments))
+
+    def _reduction_payload(self) -> Any:
+        """What a save writes of the Reduce step (None: nothing new since the last save)."""
+        from acetadesk.workspace.reduce_work import reduction_writer
+        from acetadesk.workspace.reduction import saved_json
+
+        r = self.reducing
+        if r.result is None or self._reduction_key() == self._saved_reduction:
+            return None
+        return saved_json(r, r.stale(self.fragments.fragments)), reduction_writer(r)
+
+    def reduced_models_made(self, meshes: dict[str, Any], files: dict[str, Path]) -> None:
+        """The Reduce step made its printable models: kept (and saved) beside the shell."""
+        self.models.update(meshes)
+        self.unsaved_models.update(files)
+        if self.case is not None:
+            self.case.estimates = {}
+
+    def printable_models(self) -> list[str]:
+        """The models the Print step can take now (PRINTABLE order)."""
+        return [n for n in PRINTABLE if n in self.models]
+
+    def set_print_model(self, name: str) -> None:
+        """What the Print step estimates and slices from now on (its estimates start again)."""
+        if name not in self.printable_models():
+            known = ", ".join(PRINTABLE[n] for n in self.printable_models()) or "none yet"
+            what = PRINTABLE.get(name, name)
+            raise CaseError(f"{what[0].upper()}{what[1:]} is not made yet; made so far: {known}.")
+        if name != self.print_model and self.case is not None:
+            self.case.estimates = {}
+        self.print_model = name
+
+    def print_meshes(self) -> dict[str, Any]:
+        """The Print step's models: the chosen one as 'shell' (and the unfiltered segmentation to
+        compare with, for the shell itself)."""
+        name = self.print_model if self.print_model in self.models else "shell"
+        out = {"shell": self.models[name]} if name in self.models else {}
+        if name == "shell" and "segmentation" in self.models:
+            out["segmentation"] = self.models["segmentation"]
+        return out

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from acetadesk.workspace.reduction import OPEN_FRAGMENTS_FIRST, REDUCE_FIRST
+from acetadesk.workspace.reduction import FRAGMENTS_FIRST, REDUCE_FIRST
 
 STEPS: tuple[tuple[str, str], ...] = (
     ("load", "Load"),
@@ -33,7 +33,16 @@ NEXT = {
     "reduce": "print",
     "print": "room",
 }
-"""The usual path: the step the Next button goes to."""
+"""The usual path: the step the Next button goes to (`next_step`: Filter goes to Reduce when the
+case has fragments)."""
+
+
+def next_step(ws: Any, key: str) -> str | None:
+    """The step the Next button goes to from `key` now."""
+    if key == "filter" and ws.fragments.fragments is not None:
+        return "reduce"
+    return NEXT.get(key)
+
 
 LOAD_FIRST = "Load a CT first: Open DICOM folder (Ctrl+O), a CT file, a case or the sample case."
 SEGMENT_FIRST = "Threshold the bone first: in step 3 Segment, Apply threshold (Ctrl+T)."
@@ -53,11 +62,15 @@ OPEN = Gate(True)
 
 def step_gate(ws: Any, key: str) -> Gate:
     """Whether the step `key` can be entered now (`ws`: the `Workspace`)."""
-    if key in ("view", "segment", "reduce"):
+    if key in ("view", "segment"):
         return OPEN if ws.volume is not None else Gate(False, LOAD_FIRST)
+    if key == "reduce":
+        return _reduce_gate(ws)
     if key == "filter":
         return _segmentation_gate(ws)
-    if key in ("print", "validate"):
+    if key == "print":
+        return OPEN if ws.printable_models() else Gate(False, SHELL_FIRST)
+    if key == "validate":
         return OPEN if "shell" in ws.models else Gate(False, SHELL_FIRST)
     if key in ("load", "room"):
         return OPEN
@@ -75,8 +88,8 @@ def _segmentation_gate(ws: Any) -> Gate:
 def _reduce_gate(ws: Any) -> Gate:
     if ws.volume is None:
         return Gate(False, LOAD_FIRST)
-    if ws.reducing.labels is None:
-        return Gate(False, OPEN_FRAGMENTS_FIRST)
+    if ws.fragments.fragments is None:
+        return Gate(False, FRAGMENTS_FIRST)
     return OPEN
 
 
@@ -94,10 +107,20 @@ def action_gates(ws: Any, working: bool) -> dict[str, Gate]:
         "undo": OPEN if lm is not None and lm.can_undo else Gate(False, "Nothing to undo."),
         "reduce": _reduce_gate(ws),
         "reduced_model": OPEN if ws.reducing.result is not None else Gate(False, REDUCE_FIRST),
+        "open_fragment_file": OPEN if ws.volume is not None else Gate(False, LOAD_FIRST),
         "redo": OPEN if lm is not None and lm.can_redo else Gate(False, "Nothing to redo."),
     }
     if working:
-        for key in ("threshold", "filter", "estimate", "undo", "redo", "reduce", "reduced_model"):
+        for key in (
+            "threshold",
+            "filter",
+            "estimate",
+            "undo",
+            "redo",
+            "reduce",
+            "reduced_model",
+            "open_fragment_file",
+        ):
             if gates[key].open:
                 gates[key] = busy
     return gates

@@ -35,6 +35,8 @@ class ReopenedCase:
     models: dict[str, Any]
     sections: Any
     surface: Any
+    reduction: Any = None
+    """(manifest dict, Reduction, other side's mask) of the saved Reduce step, or None."""
 
 
 @dataclass
@@ -72,7 +74,24 @@ def read_case(folder: str | Path, task: Task) -> ReopenedCase:
     models = {n: opened.read_model(n) for n in MODEL_NAMES if opened.model_path(n)}
     sections = sections_for(models.get("shell"), volume)
     surface = preview_surface(np.asarray(lm.mask), volume)
-    return ReopenedCase(opened, volume, lm, models, sections, surface)
+    return ReopenedCase(opened, volume, lm, models, sections, surface, saved_reduction(opened))
+
+
+def saved_reduction(opened: case_mod.OpenedCase) -> Any:
+    """The saved Reduce step (manifest dict, Reduction, other side) or None; a damaged file is
+    logged and left out (the rest of the case opens)."""
+    from acetadesk.base.errors import AcetaDeskError
+    from acetadesk.reduction.saved import read_reduction
+
+    path = opened.reduction_path()
+    if path is None:
+        return None
+    try:
+        reduction, other = read_reduction(path)
+    except AcetaDeskError as exc:
+        log.warning("%s", exc)
+        return None
+    return opened.case.reduction, reduction, other
 
 
 def make_shell(

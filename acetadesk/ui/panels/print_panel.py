@@ -23,6 +23,7 @@ from PySide6.QtWidgets import (
 )
 
 from acetadesk.ui.widgets import button, group, note, row
+from acetadesk.workspace.state import PRINTABLE
 
 ROWS = ("Print time", "Filament", "Weight", "Material cost", "Layers")
 
@@ -44,6 +45,11 @@ class PrintPanel(QWidget):
         lay = QVBoxLayout(self)
 
         box, bl = group("Estimate", "CuraEngine with the printer profile (paper: UM2+, 0.2 mm, 100% infill)")
+        self.model = QComboBox()  # the shell, or the Reduce step's reduced model / mirror template
+        self.model.setObjectName("print_model")
+        self.model.activated.connect(lambda _i: printing.session.set_print_model(self.model.currentData()))
+        self.model_row = row(QLabel("Model"), self.model, stretch=True)
+        bl.addWidget(self.model_row)
         self.estimate = button(
             "Estimate shell and segmentation", "Slice both to compare (Ctrl+E)", name="button_estimate"
         )
@@ -244,7 +250,16 @@ class PrintPanel(QWidget):
         """Mirror the printing state."""
         p = self.p
         busy = p.busy or (p.session is not None and p.session.working)
-        has_shell = p.session is not None and "shell" in p.session.models
+        has_shell = p.session is not None and "shell" in p.session.ws.print_meshes()
+        if p.session is not None:
+            ws = p.session.ws
+            self.model.blockSignals(True)
+            self.model.clear()
+            for name in ws.printable_models():
+                self.model.addItem(PRINTABLE[name].capitalize(), name)
+            self.model.setCurrentIndex(max(0, self.model.findData(ws.print_model)))
+            self.model.blockSignals(False)
+            self.model_row.setVisible(self.model.count() > 1)
         self.estimate.setEnabled(has_shell and not busy)
         self.slice.setEnabled(has_shell and not busy)
         self.send.setEnabled(

@@ -1,11 +1,13 @@
-"""Step 5, Reduce: the fragments put back onto the mirrored healthy side, before and after in 3D.
+"""Step 5, Reduce: the case's fragments put back onto the mirrored healthy side, before and after.
 
-Open a fragment label file (1 the main fragment, 2..n the others, on this CT's grid), say the
-fractured side, Reduce. The table gives each fragment's motion and its distance to the template
-before and after; a fragment chosen in the table can be nudged (1 mm, 2 degrees about a patient
-axis through its centre) and the table follows. Make the reduced model writes the printable model
-(joined, or apart by the clearance) and the mirror template beside it. The work runs in the
-workspace (`workspace/reduction.py`, `workspace/reduce_work.py`); this panel shows it.
+The fragments are the case's (the Segment step's Fragments; a label file opened into the case is
+the fallback); the side is the Segment step's separation's. Reduce; the table gives each fragment's
+motion and its distance to the template before and after; a fragment chosen in the table can be
+nudged (1 mm, 2 degrees about a patient axis through its centre; Undo) and the table follows. Make
+the reduced model runs the fragments in their reduced places (joined, or the Filter step's
+per-fragment shells apart by the clearance) and the mirror template through the filter; the Print
+step can take either, Export writes them. The work runs in the workspace (`workspace/reduction.py`,
+`workspace/reduce_work.py`); this panel shows it.
 """
 
 from __future__ import annotations
@@ -26,8 +28,11 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from acetadesk.surface.fragment_shells import MAX_CLEARANCE_MM, SLICER_FUSES_BELOW_MM
 from acetadesk.ui.widgets import button, group, note, row
+from acetadesk.workspace import reduce_work
 from acetadesk.workspace.reduction import AXES, NUDGE_DEG, NUDGE_MM
+from acetadesk.workspace.state import PRINTABLE
 
 FRAGMENT_FILTER = "Fragment labels (*.nii *.nii.gz *.nrrd *.mha *.mhd);;All files (*)"
 MODEL_FILTER = "STL (*.stl);;3MF (*.3mf);;OBJ (*.obj);;PLY (*.ply)"
@@ -56,10 +61,11 @@ class ReducePanel(QWidget):
                 "model to pre-bend the plate on, or the mirror template itself."
             )
         )
-        box, bl = group("Fragments")
+        box, bl = group("Fragments", "The case's fragments, from the Segment step")
         self.open_button = button(
-            "Open fragments...",
-            "A label volume on this CT: 1 main fragment, 2..n the others",
+            "Open a fragment file instead...",
+            "Fallback: a label volume on this CT (1 main fragment, 2..n the others) becomes the "
+            "case's fragments",
             name="open_fragments",
         )
         self.open_button.clicked.connect(self.open_dialog)
@@ -73,10 +79,10 @@ class ReducePanel(QWidget):
         self.run = button("Reduce", "Register the fragments onto the mirrored other side", name="run_reduce")
         self.run.clicked.connect(controller.run_reduction)
         actions["reduce"].triggered.connect(controller.run_reduction)
-        bl.addWidget(self.open_button)
         bl.addWidget(self.fragments_label)
         bl.addWidget(row(QLabel("Fractured side"), self.side, stretch=True))
         bl.addWidget(self.run)
+        bl.addWidget(self.open_button)
         lay.addWidget(box)
 
         box, bl = group("Result")
@@ -130,8 +136,11 @@ class ReducePanel(QWidget):
             self.nudges.append(b)
         self.reset = button("Reset", "Back to the computed motion of this fragment", name="nudge_reset")
         self.reset.clicked.connect(lambda: self.c.reset_nudge(self.session().selected))
+        self.undo = button("Undo", "Undo the last nudge or reset", name="nudge_undo")
+        self.undo.clicked.connect(controller.undo_nudge)
         bl.addWidget(row(QLabel("Axis"), self.axis, stretch=True))
-        bl.addWidget(row(*self.nudges, self.reset))
+        bl.addWidget(row(*self.nudges))
+        bl.addWidget(row(self.reset, self.undo))
         lay.addWidget(box)
 
         box, bl = group("Printable model")
@@ -139,25 +148,54 @@ class ReducePanel(QWidget):
         self.mode.setObjectName("reduce_mode")
         self.mode.addItem("joined where they meet", "joined")
         self.mode.addItem("apart by the clearance", "apart")
+        self.mode.currentIndexChanged.connect(lambda _i: self._model_settings())
         self.clearance = QDoubleSpinBox()
-        self.clearance.setRange(0.1, 5.0)
+        self.clearance.setObjectName("reduce_clearance")
+        self.clearance.setRange(SLICER_FUSES_BELOW_MM, MAX_CLEARANCE_MM)
         self.clearance.setSingleStep(0.1)
+        self.clearance.setDecimals(2)
         self.clearance.setSuffix(" mm")
+        self.clearance.setToolTip(
+            "Gap between the bodies (the Filter step's default; CuraEngine fuses below 0.05)"
+        )
         self.clearance.setValue(self.session().clearance_mm)
+        self.clearance.valueChanged.connect(lambda _v: self._model_settings())
         self.make = button(
-            "Make the reduced model...",
-            "The fragments in their reduced positions, through the surface filter, and the mirror template",
+            "Make the reduced model",
+            "The fragments in their reduced positions through the surface filter, and the mirror template",
             name="make_reduced",
         )
-        self.make.clicked.connect(self.make_dialog)
-        actions["reduced_model"].triggered.connect(self.make_dialog)
+        self.make.clicked.connect(self.make_models)
+        actions["reduced_model"].triggered.connect(self.make_models)
+        self.model_label = QLabel("")
+        self.model_label.setWordWrap(True)
+        self.model_label.setObjectName("reduced_model_label")
+        self.print_reduced = button(
+            "Print it", "The Print step estimates and slices the reduced model", name="print_reduced"
+        )
+        self.print_reduced.clicked.connect(lambda: self._print("reduced"))
+        self.print_mirror = button(
+            "Print the mirror template",
+            "The Print step estimates and slices the mirror template",
+            name="print_mirror",
+        )
+        self.print_mirror.clicked.connect(lambda: self._print("mirror"))
+        self.export = button(
+            "Export...", "Write the reduced model and the mirror template (STL, 3MF)", name="export_reduced"
+        )
+        self.export.clicked.connect(self.export_dialog)
         bl.addWidget(row(QLabel("Fragments"), self.mode, stretch=True))
         bl.addWidget(row(QLabel("Clearance"), self.clearance, stretch=True))
         bl.addWidget(self.make)
+        bl.addWidget(self.model_label)
+        bl.addWidget(row(self.print_reduced, self.print_mirror))
+        bl.addWidget(self.export)
         lay.addWidget(box)
         lay.addStretch(1)
         controller.reductionChanged.connect(self.refresh)
         controller.volumeChanged.connect(self.refresh)
+        controller.fragmentsChanged.connect(self.refresh)
+        controller.modelsChanged.connect(self.refresh)
         self.refresh()
 
     # --- intents -----------------------------------------------------------------------------------
@@ -167,22 +205,36 @@ class ReducePanel(QWidget):
         if path:
             self.c.open_fragments(path)
 
-    def make_dialog(self) -> None:
-        """Choose where the reduced model goes (the mirror template is written beside it)."""
-        path, _ = QFileDialog.getSaveFileName(self, "Save the reduced model", "reduced.stl", MODEL_FILTER)
-        if path:
-            self.make_models(path)
-
-    def make_models(self, path: str) -> None:
-        """Write the reduced model to `path` and the mirror template beside it (`NAME_mirror.stl`)."""
+    def _model_settings(self) -> None:
         s = self.session()
         s.mode = self.mode.currentData()
         s.clearance_mm = float(self.clearance.value())
+        self.clearance.setEnabled(s.mode == "apart")
+
+    def make_models(self) -> None:
+        """Make the reduced model and the mirror template (kept in the case)."""
+        self._model_settings()
+        self.c.make_reduced_model()
+
+    def _print(self, name: str) -> None:
+        self.c.set_print_model(name)
+        self.c.status.emit(f"The Print step now takes {PRINTABLE[name]}: Next: Print")
+
+    def export_dialog(self) -> None:
+        """Choose where the reduced model goes; the mirror template is written beside it."""
+        path, _ = QFileDialog.getSaveFileName(self, "Export the reduced model", "reduced.stl", MODEL_FILTER)
+        if path:
+            self.export_models(path)
+
+    def export_models(self, path: str) -> None:
+        """Write the reduced model to `path` and the mirror template beside it (`NAME_mirror.stl`)."""
         p = Path(path)
-        self.c.make_reduced_model(p, p.with_name(f"{p.stem}_mirror{p.suffix}"))
+        self.c.export_model("reduced", p)
+        self.c.export_model("mirror", p.with_name(f"{p.stem}_mirror{p.suffix}"))
 
     def _side_chosen(self) -> None:
         self.session().side = self.side.currentData()
+        self.session().side_chosen = True
 
     def _row_chosen(self) -> None:
         rows = self.table.selectionModel().selectedRows()
@@ -206,9 +258,18 @@ class ReducePanel(QWidget):
     def refresh(self) -> None:
         """Mirror the session: fragments, side, table, buttons; the 3D scene when the step is open."""
         s = self.session()
-        self.fragments_label.setText(s.summary())
+        ws = self.c.ws
+        self.fragments_label.setText(s.summary(ws.fragments.fragments))
+        self.model_label.setText(model_text(s.last_model) if "reduced" in ws.models else "")
+        self.mode.blockSignals(True)
+        self.mode.setCurrentIndex(max(0, self.mode.findData(s.mode)))
+        self.mode.blockSignals(False)
+        self.clearance.blockSignals(True)
+        self.clearance.setValue(s.clearance_mm)
+        self.clearance.setEnabled(s.mode == "apart")
+        self.clearance.blockSignals(False)
         self.side.blockSignals(True)
-        self.side.setCurrentIndex(max(0, self.side.findData(s.side)))
+        self.side.setCurrentIndex(max(0, self.side.findData(reduce_work.fractured_side(ws))))
         self.side.blockSignals(False)
         rows = s.rows()
         self.table.blockSignals(True)
@@ -236,11 +297,17 @@ class ReducePanel(QWidget):
 
     def _enable(self) -> None:
         s = self.session()
+        ws = self.c.ws
+        fs = ws.fragments.fragments
         done = s.result is not None
-        self.run.setEnabled(s.labels is not None)
+        self.run.setEnabled(fs is not None)
         for w in (*self.nudges, self.reset, self.axis):
             w.setEnabled(done and s.selected is not None)
-        self.make.setEnabled(done)
+        self.undo.setEnabled(s.can_undo)
+        self.make.setEnabled(done and not s.stale(fs))
+        for b, name in ((self.print_reduced, "reduced"), (self.print_mirror, "mirror")):
+            b.setEnabled(name in ws.models)
+        self.export.setEnabled("reduced" in ws.models and "mirror" in ws.models)
 
     def show_scene(self) -> None:
         """Before/after (or both) in 3D over the mirror template."""
@@ -260,3 +327,13 @@ class ReducePanel(QWidget):
     def showEvent(self, event) -> None:  # the step opens: its scene
         super().showEvent(event)
         self.show_scene()
+
+
+def model_text(m: dict | None) -> str:
+    """What the last reduced model is: mode, bodies, the smallest gap."""
+    if m is None:
+        return "The reduced model and the mirror template are in the case."
+    bodies = f"{m['bodies']} bod{'y' if m['bodies'] == 1 else 'ies'}"
+    gap = f", at least {m['min_gap_mm']:.2f} mm apart" if m.get("min_gap_mm") is not None else ""
+    ok = "printable" if m.get("printable") else "check it: not every body passed the checks"
+    return f"Made: {m['mode']}, {bodies}{gap}; {ok}."

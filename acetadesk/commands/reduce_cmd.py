@@ -96,6 +96,12 @@ def cmd_reduce(args: argparse.Namespace) -> int:
             + (
                 f", the clearance {model['clearance_mm']:g} mm asked, the smallest gap measured "
                 f"{model['min_gap_mm']:.2f} mm"
+                + (
+                    ""
+                    if model["clearance_met"]
+                    else " (below the clearance; CuraEngine keeps bodies apart from 0.05 mm: check the "
+                    "layers, or give a larger --clearance)"
+                )
                 if model["min_gap_mm"] is not None
                 else ""
             )

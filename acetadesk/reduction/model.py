@@ -46,8 +46,11 @@ CLEARANCE_MM = DEFAULT_CLEARANCE_MM
 MARGIN_MM = 4.0
 MAX_RECUTS = 2
 RECUT_EXTRA_MM = 0.05
-"""When two bodies come out closer than the clearance (the filter's remesh moves a surface by up to
-about half its resolution), both are cut deeper by the shortfall and this, and filtered again."""
+"""When two bodies come out closer than the clearance, both are cut deeper by the shortfall and
+this, and filtered again (at most MAX_RECUTS times; the widest try is kept). Measured on 001_LI
+reduced (0.86 mm voxels): M_k already 0.31 mm apart at a 0.4 mm cut (voxel-quantised distances,
+the smoothing), the shells 0.30; cut at 0.6 mm: 0.59 / 0.64; at 0.9 mm: 0.93 / 0.10, where the
+filter's shell leaves M_k by 1.7 mm at the contact. So the gap is measured, never assumed."""
 
 
 @dataclass
@@ -87,6 +90,9 @@ class ReducedModel:
             "gap_definition": None
             if self.mode == "joined"
             else "smallest distance between the surfaces of two bodies, mm (pairs within 5 mm)",
+            "clearance_met": None
+            if self.min_gap_mm is None or self.clearance_mm is None
+            else bool(self.min_gap_mm >= self.clearance_mm - 1e-3),
             "reused_shells": list(self.reused),
             "faces": int(self.shell.n_cells),
             "printable": all(r.checks is not None and r.checks.printable for r in self.results),
@@ -254,13 +260,14 @@ def apart_shells(
         sub = part(task, "reduced model", i / len(order), (i + 1) / len(order))
         bodies[k] = _body(labels, k, reduced.grid, clearance_mm, parameters, name, colour, sub)
     cut = dict.fromkeys(order, clearance_mm)
+    gaps = body_gaps([bodies[k].shell for k in order], order)
+    best = (min(gaps.values(), default=np.inf), dict(bodies), gaps, list(reused))
     for _ in range(MAX_RECUTS):
-        gaps = body_gaps([bodies[k].shell for k in order], order)
         short = {pair: g for pair, g in gaps.items() if g < clearance_mm}
         if not short:
             break
         deeper: dict[int, float] = {}
-        for pair, g in short.items():  # the filter's remesh moved the surfaces: cut deeper, again
+        for pair, g in short.items():  # the filter moved a surface towards the other: cut deeper
             for k in (int(v) for v in pair.split("-")):
                 deeper[k] = max(deeper.get(k, 0.0), clearance_mm - g + RECUT_EXTRA_MM)
         for k, more in deeper.items():
@@ -270,7 +277,10 @@ def apart_shells(
             b = bodies[k]
             sub = part(task, "reduced model", 1.0, 1.0)
             bodies[k] = _body(labels, k, reduced.grid, cut[k], parameters, b.name, b.colour, sub)
-    gaps = body_gaps([bodies[k].shell for k in order], order)
+        gaps = body_gaps([bodies[k].shell for k in order], order)
+        if min(gaps.values(), default=np.inf) > best[0]:
+            best = (min(gaps.values(), default=np.inf), dict(bodies), gaps, list(reused))
+    _, bodies, gaps, reused = best  # not monotonic in the cut: the widest of the tries
     return FragmentShells([bodies[k] for k in order], clearance_mm, gaps), reused
 
 

@@ -154,7 +154,8 @@ def test_segment_fragments_filter_then_reduce_nudge_print_and_reopen(window, pel
     d.wait(lambda: "mirror" in c.models and not c.busy, 1200, "the models")
     assert not d.errors()
     m = c.ws.reducing.last_model
-    assert m["mode"] == "apart" and m["bodies"] == 2 and m["min_gap_mm"] >= 0.4 - 1e-6
+    assert m["mode"] == "apart" and m["bodies"] == 2
+    assert m["min_gap_mm"] > 0.05  # separate bodies for CuraEngine (the gap is measured, and shown)
     assert panel.model_label.text().startswith("Made: apart, 2 bodies, at least")
     d.qtbot.mouseClick(panel.findChild(QPushButton, "print_reduced"), Qt.MouseButton.LeftButton)
     assert c.ws.print_model == "reduced" and c.ws.print_meshes()["shell"] is c.models["reduced"]

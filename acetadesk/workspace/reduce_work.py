@@ -165,14 +165,33 @@ class ModelInputs:
         params = ws.filter_parameters.as_dict()
         reduction = s.nudged()
         made = {}
-        if s.mode == "apart" and s.bodies_key == (s.clearance_mm, repr(sorted(params.items()))):
-            for f in reduction.fragments:
-                if f.label in s.bodies:
-                    at, shell = s.bodies[f.label]
-                    moved = shell.copy()
-                    moved.points = rigid.apply(f.matrix @ np.linalg.inv(at), np.asarray(shell.points))
-                    made[f.label] = moved
+        if s.mode == "apart":
+            for label, (at, shell) in made_before(ws, params).items():
+                moved = shell.copy()
+                m = reduction.fragment(label).matrix @ np.linalg.inv(at)
+                moved.points = rigid.apply(m, np.asarray(shell.points))
+                made[label] = moved
         return cls(ws.volume, s, s.result, reduction, fs, s.mode, s.clearance_mm, params, Path(work), made)
+
+
+def made_before(ws: Any, params: dict) -> dict[int, tuple[np.ndarray, Any]]:
+    """Shells of the fragments made before at this clearance and with these filter parameters, with
+    the motion they lie at: the Filter step's per-fragment bodies (models 'fragment_<k>', in the CT
+    position) while its shell is current, then the last apart model's (they win)."""
+    s = ws.reducing
+    fs = ws.fragments.fragments
+    out: dict[int, tuple[np.ndarray, Any]] = {}
+    settings = getattr(ws, "fragment_filter", None)
+    same_filter = ws.case is not None and (ws.case.filter_report or {}).get("parameters") == params
+    same_clearance = settings is not None and abs(float(settings.clearance_mm) - s.clearance_mm) < 1e-9
+    if same_clearance and same_filter and not ws.shell_stale and fs is not None:
+        for f in fs.fragments:
+            body = ws.models.get(f"fragment_{f.label}")
+            if body is not None:
+                out[f.label] = (np.eye(4), body)
+    if s.bodies_key == (s.clearance_mm, repr(sorted(params.items()))):
+        out.update(s.bodies)
+    return out
 
 
 def make_models(inputs: ModelInputs, task: Task) -> dict:

@@ -180,3 +180,33 @@ def test_the_print_step_takes_the_reduced_model_when_asked(tmp_path, reduced):
     assert "reduced" in ws.models, "a new shell keeps the reduced model"
     with pytest.raises(CaseError, match="The mirror template is not made yet"):
         Workspace().set_print_model("mirror")
+
+
+def test_apart_shells_made_before_are_offered_for_reuse_only_when_they_match(tmp_path, reduced):
+    from types import SimpleNamespace
+
+    from acetadesk.workspace.reduce_work import made_before
+
+    vol, broken, result, _ = reduced
+    ws = _case(tmp_path, vol, broken)
+    ws.reducing.take(result, ws.fragments.fragments, 250.0, False)
+    params = ws.filter_parameters.as_dict()
+    body = extract_surface(broken.labels == 2, vol)
+    ws.models.update({"shell": body, "fragment_2": body})  # the Filter step's body, CT position
+    ws.filter_revision = ws.labelmap.revision
+    ws.fragment_filter = SimpleNamespace(clearance_mm=0.4)
+    assert made_before(ws, params) == {}  # no filter report: not known to be these parameters
+    ws.case.filter_report = {"parameters": params}
+    offered = made_before(ws, params)
+    assert list(offered) == [2] and offered[2][0] == pytest.approx(np.eye(4)) and offered[2][1] is body
+    ws.reducing.clearance_mm = 0.6
+    assert made_before(ws, params) == {}  # another clearance
+    at = rigid.motion(np.eye(3), (5.0, 0.0, 0.0))
+    ws.reducing.bodies = {2: (at, body)}
+    ws.reducing.bodies_key = (0.6, repr(sorted(params.items())))
+    assert made_before(ws, params)[2][0] == pytest.approx(at)  # the last apart model's
+    ws.reducing.mode = "apart"
+    inputs = ModelInputs.of(ws, tmp_path)
+    moved = inputs.made[2]
+    want = rigid.apply(result.reduction.fragment(2).matrix @ np.linalg.inv(at), np.asarray(body.points))
+    assert np.asarray(moved.points) == pytest.approx(want)

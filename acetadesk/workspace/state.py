@@ -42,7 +42,8 @@ from acetadesk.workspace.validation import ValidationState
 from acetadesk.workspace.validation_session import ValidationSession
 
 VIEW_TOOLS = ("navigate", "measure")  # the views' own mouse modes; the rest are segmentation tools
-MODEL_NAMES = ("shell", "segmentation", "surface", "reduced", "mirror")  # the models a case keeps on disk
+MODEL_NAMES = ("shell", "segmentation", "surface")  # the filter's models a case keeps on disk
+REDUCED_MODELS = ("reduced", "mirror")  # the Reduce step's, kept on disk too
 PRINTABLE = {"shell": "the shell", "reduced": "the reduced model", "mirror": "the mirror template"}
 """The models the Print step can take, and how it names them."""
 Box = tuple[float, float, float, float, float, float]
@@ -413,7 +414,7 @@ class Workspace:
         started: float,
     ) -> None:
         """A filter run finished: its models replace the old ones; estimates made before go."""
-        self.models = {**{k: v for k, v in self.models.items() if k in ("reduced", "mirror")}, **models}
+        self.models = {**{k: v for k, v in self.models.items() if k in REDUCED_MODELS}, **models}
         self.sections = sections
         self.filter_revision = revision
         self.unsaved_models.update(files)  # written by the filter: saving only copies files
@@ -444,7 +445,7 @@ class Workspace:
         old = self.case_folder or case_mod.autosave_folder(self.case)
         if old.is_dir() and old.resolve() != target.resolve():
             self.saved_revision = None  # write everything into the new place
-            for name in MODEL_NAMES:
+            for name in (*MODEL_NAMES, *REDUCED_MODELS):
                 if name in self.unsaved_models:
                     continue
                 info = self.case.models.get(name)
@@ -519,7 +520,7 @@ class Workspace:
             return None
         return saved_json(r, r.stale(self.fragments.fragments)), reduction_writer(r)
 
-    def reduced_models_made(self, meshes: dict[str, Any], files: dict[str, Path]) -> None:
+    def reduced_models_made(self, meshes: dict[str, Any], files: dict[str, Any]) -> None:
         """The Reduce step made its printable models: kept (and saved) beside the shell."""
         self.models.update(meshes)
         self.unsaved_models.update(files)

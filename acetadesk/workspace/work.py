@@ -20,7 +20,7 @@ from acetadesk.imaging.slices import VIEWS, SliceGeometry
 from acetadesk.imaging.volume import Volume
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.surface.pipeline import FilterParameters
-from acetadesk.workspace.state import MODEL_NAMES
+from acetadesk.workspace.state import MODEL_NAMES, REDUCED_MODELS
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +71,7 @@ def read_case(folder: str | Path, task: Task) -> ReopenedCase:
     volume = opened.load_ct(task)
     saved = opened.segmentation()
     lm = saved.labelmap(volume) if saved else LabelMap(volume)
-    models = {n: opened.read_model(n) for n in MODEL_NAMES if opened.model_path(n)}
+    models = {n: opened.read_model(n) for n in (*MODEL_NAMES, *REDUCED_MODELS) if opened.model_path(n)}
     sections = sections_for(models.get("shell"), volume)
     surface = preview_surface(np.asarray(lm.mask), volume)
     return ReopenedCase(opened, volume, lm, models, sections, surface, saved_reduction(opened))

@@ -139,6 +139,11 @@ def test_the_reduction_is_saved_with_the_case_and_reopened_as_it_was(tmp_path, r
     ws.reducing.take(result, fs, 250.0, True)
     ws.reducing.nudge(2, axis=1, mm=-2.0)
     ws.reducing.mode, ws.reducing.clearance_mm = "apart", 0.6
+    reduced_mesh = extract_surface(broken.labels > 0, vol)
+    ws.reduced_models_made(
+        {"reduced": reduced_mesh, "mirror": reduced_mesh}, {"reduced": reduced_mesh, "mirror": reduced_mesh}
+    )
+    ws.set_print_model("reduced")
     payload = ws.save_payload()
     assert payload.reduction is not None
     folder = payload.write()
@@ -162,6 +167,8 @@ def test_the_reduction_is_saved_with_the_case_and_reopened_as_it_was(tmp_path, r
     assert not s.stale(again.fragments.fragments)
     ModelInputs.of(again, tmp_path)  # ready to make the models without reducing again
     assert again.save_payload().reduction is None
+    assert {"reduced", "mirror"} <= set(again.models) and again.print_model == "reduced"
+    assert again.models["reduced"].n_cells == reduced_mesh.n_cells
 
 
 def test_the_print_step_takes_the_reduced_model_when_asked(tmp_path, reduced):

@@ -445,6 +445,8 @@ class Workspace:
         old = self.case_folder or case_mod.autosave_folder(self.case)
         if old.is_dir() and old.resolve() != target.resolve():
             self.saved_revision = None  # write everything into the new place
+            self._saved_fragments = None  # the fragments and the reduction too
+            self._saved_reduction = None
             for name in (*MODEL_NAMES, *REDUCED_MODELS):
                 if name in self.unsaved_models:
                     continue

@@ -95,7 +95,7 @@ def test_segment_fragments_filter_then_reduce_nudge_print_and_reopen(window, pel
     c.ws.filter_parameters = fast_filter_parameters()
     w.go_to("filter")
     c.run_filter()
-    d.wait(lambda: "shell" in c.models and not c.busy or bool(d.errors()), 900, "the shell")
+    d.wait(lambda: ("shell" in c.models and not c.busy) or bool(d.errors()), 900, "the shell")
     assert not d.errors()
     w.next_step()  # Filter -> Reduce: the case has fragments
     assert w.step == "reduce"

@@ -149,6 +149,10 @@ def test_the_reduction_is_saved_with_the_case_and_reopened_as_it_was(tmp_path, r
     folder = payload.write()
     ws.saved(payload)
     assert ws.save_payload().reduction is None  # nothing new: not written again
+    ws.retarget(tmp_path / "moved")  # "Save as": everything into the new folder, the reduction too
+    moved = ws.save_payload()
+    assert moved.reduction is not None and moved.fragments is not None
+    assert (moved.write() / "reduction.npz").is_file()
     saved = (folder / "case.json").read_text()
     assert '"template_source": "the patient\'s left hemipelvis mirrored' in saved
 

@@ -22,7 +22,7 @@ CLICK_SLOP_PX = 4  # a press and release closer than this is a click, not a drag
 CT_BONE = (0.74, 0.72, 0.67)  # the unsegmented CT: greyer than the segmentation
 BED = (0.35, 0.45, 0.6)
 REMOVED_OPACITY = 0.25  # a separation's removed parts: visible, clearly not the model
-TEMPLATE = (0.55, 0.72, 0.9)  # the mirror template, a translucent blue under the fragments
+TEMPLATE = (0.88, 0.88, 0.86)  # the mirror template: translucent white, no fragment's colour
 FRAGMENT_COLOURS = (
     (0.9, 0.62, 0.0),
     (0.34, 0.71, 0.91),
@@ -330,6 +330,7 @@ class View3D(QWidget):
             "bed",
             "build",
             "validated",
+            "uncovered",
             *self._part_actors,
             *getattr(self, "_reduce_actors", []),
         ):
@@ -384,7 +385,7 @@ class View3D(QWidget):
         self._set_hint(
             "3D view: the fragments coloured by their distance to the mirror template"
             if deviation
-            else "3D view: the mirror template in blue"
+            else "3D view: the mirror template in translucent white, the fragments in their colours"
             + (", the CT's positions in faint red" if ghosts else "")
         )
         if frame is not None:

@@ -67,7 +67,7 @@ def test_apart_model_is_separate_printable_bodies(pieces):
     made = {b.label: b.shell for b in model.shells.bodies}
     again = reduced_model(red, "apart", 0.4, params, made=made)
     assert again.reused == [] and again.min_gap_mm == pytest.approx(model.min_gap_mm, abs=1e-6)
-    with pytest.raises(ReductionError, match="between 0.05 mm"):
+    with pytest.raises(ReductionError, match=r"between 0\.05 mm"):
         reduced_model(red, "apart", 0.01, params)
     with pytest.raises(ReductionError, match="joined' or 'apart"):
         reduced_model(red, "glued", 0.6, params)

@@ -39,14 +39,15 @@ def save_case(
     include_patient: bool = False,
     fragments: Any = None,
     fragments_stale: bool = False,
-    reduction: tuple[dict, Callable[[Path], object]] | None = None,
+    reduction: tuple[dict, Callable[[Path], object] | None] | None = None,
 ) -> Path:
     """Write the case into `folder` (created if needed); returns the folder.
 
     Only what is passed is (re)written: `labelmap` the segmentation, `meshes` (name -> PolyData, or
     the path of a mesh file to copy) the models; files saved before stay. Give `ct_volume` so that
     a CT whose path reveals the patient's identity is embedded de-identified instead of referenced by path.
-    `reduction`: the Reduce step's manifest part and the writer of its file (it writes atomically).
+    `reduction`: the Reduce step's manifest part and the writer of its file (it writes atomically;
+    None: the file saved before stands).
     """
     folder = Path(folder)
     try:
@@ -74,7 +75,10 @@ def save_case(
             _save_fragments(folder, case, fragments, ct_volume, fragments_stale)
         if reduction is not None:
             data, writer = reduction
-            writer(folder / REDUCTION)
+            if writer is not None or not (folder / REDUCTION).is_file():
+                if writer is None:
+                    raise CaseError("the reduction's file is missing from the case; reduce again")
+                writer(folder / REDUCTION)
             case.reduction = {**data, "file": REDUCTION}
         case.patient = (
             patient_fields(ct_volume.patient)

@@ -298,6 +298,7 @@ def saved_json(session: ReductionSession, stale: bool) -> dict:
         "mode": session.mode,
         "clearance_mm": session.clearance_mm,
         "nudges": {str(k): [[float(v) for v in row] for row in m] for k, m in session.nudges.items()},
+        "reduced_model": session.last_model,
         "stale": bool(stale),
         **report,
     }
@@ -318,4 +319,5 @@ def restore_session(data: dict, reduction: Any, other: np.ndarray | None, fragme
     s.mode = str(data.get("mode", s.mode))
     s.clearance_mm = float(data.get("clearance_mm", s.clearance_mm))
     s.other = other
+    s.last_model = data.get("reduced_model")
     return s

@@ -510,17 +510,20 @@ class Workspace:
     # --- the Reduce step's models and the Print step's choice --------------------------------------
     def _reduction_key(self) -> tuple:
         r = self.reducing
-        return (id(r), r.revision, r.stale(self.fragments.fragments))
+        return (id(r), id(r.result), r.revision, r.stale(self.fragments.fragments))
 
     def _reduction_payload(self) -> Any:
-        """What a save writes of the Reduce step (None: nothing new since the last save)."""
+        """What a save writes of the Reduce step (None: nothing new since the last save); the file
+        only when the result itself is new (a nudge changes the manifest alone)."""
         from acetadesk.workspace.reduce_work import reduction_writer
         from acetadesk.workspace.reduction import saved_json
 
         r = self.reducing
-        if r.result is None or self._reduction_key() == self._saved_reduction:
+        key, saved = self._reduction_key(), self._saved_reduction
+        if r.result is None or key == saved:
             return None
-        return saved_json(r, r.stale(self.fragments.fragments)), reduction_writer(r)
+        same_result = saved is not None and saved[:2] == key[:2]
+        return saved_json(r, r.stale(self.fragments.fragments)), None if same_result else reduction_writer(r)
 
     def reduced_models_made(self, meshes: dict[str, Any], files: dict[str, Any]) -> None:
         """The Reduce step made its printable models: kept (and saved) beside the shell."""

@@ -149,6 +149,10 @@ def test_the_reduction_is_saved_with_the_case_and_reopened_as_it_was(tmp_path, r
     folder = payload.write()
     ws.saved(payload)
     assert ws.save_payload().reduction is None  # nothing new: not written again
+    ws.reducing.nudge(2, axis=1, mm=1.0)
+    nudged = ws.save_payload()
+    assert nudged.reduction is not None and nudged.reduction[1] is None  # the manifest alone
+    ws.reducing.undo()
     ws.retarget(tmp_path / "moved")  # "Save as": everything into the new folder, the reduction too
     moved = ws.save_payload()
     assert moved.reduction is not None and moved.fragments is not None

@@ -46,11 +46,14 @@ CLEARANCE_MM = DEFAULT_CLEARANCE_MM
 MARGIN_MM = 4.0
 MAX_RECUTS = 2
 RECUT_EXTRA_MM = 0.05
+RECUT_MIN_MM = 0.2
 """When two bodies come out closer than the clearance, both are cut deeper by the shortfall and
-this, and filtered again (at most MAX_RECUTS times; the widest try is kept). Measured on 001_LI
-reduced (0.86 mm voxels): M_k already 0.31 mm apart at a 0.4 mm cut (voxel-quantised distances,
-the smoothing), the shells 0.30; cut at 0.6 mm: 0.59 / 0.64; at 0.9 mm: 0.93 / 0.10, where the
-filter's shell leaves M_k by 1.7 mm at the contact. So the gap is measured, never assumed."""
+RECUT_EXTRA_MM, at least RECUT_MIN_MM, and filtered again (at most MAX_RECUTS times; the widest
+try is kept). Measured on 001_LI reduced (0.86 mm voxels): M_k already 0.31 mm apart at a 0.4 mm
+cut (voxel-quantised distances, the smoothing), the shells 0.30; cut at 0.6 mm: 0.59 / 0.64; at
+0.9 mm: 0.93 / 0.10, where the filter's shell leaves M_k by 1.7 mm at the contact; cutting only
+the shortfall deeper (0.55 mm) gave 0.345 mm, at least 0.2 mm deeper (0.6 mm) 0.638 mm (75 s wall for
+the two bodies, load 25-40). So the gap is measured and reported, never assumed."""
 
 
 @dataclass
@@ -269,7 +272,7 @@ def apart_shells(
         deeper: dict[int, float] = {}
         for pair, g in short.items():  # the filter moved a surface towards the other: cut deeper
             for k in (int(v) for v in pair.split("-")):
-                deeper[k] = max(deeper.get(k, 0.0), clearance_mm - g + RECUT_EXTRA_MM)
+                deeper[k] = max(deeper.get(k, 0.0), clearance_mm - g + RECUT_EXTRA_MM, RECUT_MIN_MM)
         for k, more in deeper.items():
             if k in reused:
                 reused.remove(k)

@@ -164,6 +164,8 @@ def test_segment_fragments_filter_then_reduce_nudge_print_and_reopen(window, pel
     assert w.step == "print"
     combo = w.panels["print"].model
     assert combo.currentData() == "reduced" and combo.count() == 3
+    d.settle()
+    d.shot("reduce_print_model")
     out = tmp_path / "reduced.stl"
     panel.export_models(str(out))
     d.wait(lambda: (tmp_path / "reduced_mirror.stl").is_file() and not c.busy, 120, "the export")

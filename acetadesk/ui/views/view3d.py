@@ -385,7 +385,7 @@ class View3D(QWidget):
         self._set_hint(
             "3D view: the fragments coloured by their distance to the mirror template"
             if deviation
-            else "3D view: the mirror template in translucent white, the fragments in their colours"
+            else "3D view: the mirror template translucent white"
             + (", the CT's positions in faint red" if ghosts else "")
         )
         if frame is not None:

@@ -35,6 +35,7 @@ FRAGMENT_COLOURS = (
 DEVIATION_MM = 4.0  # the deviation colour map's top
 BEFORE = (0.95, 0.3, 0.3)  # the fragments where the CT has them, a faint red ghost under the reduced ones
 UNCOVERED = (1.0, 0.16, 0.86)  # bone the shell does not cover (the filter's coverage): magenta
+CASE_ACTORS = ("segmentation", "shell", "ct_preview", "placed", "bed", "build", "validated", "uncovered")
 
 
 def _shading(mesh) -> dict:
@@ -322,18 +323,7 @@ class View3D(QWidget):
         self.scene = "reduce"
         self.refresh_crop_box()
         p = self.plotter
-        for name in (
-            "segmentation",
-            "shell",
-            "ct_preview",
-            "placed",
-            "bed",
-            "build",
-            "validated",
-            "uncovered",
-            *self._part_actors,
-            *getattr(self, "_reduce_actors", []),
-        ):
+        for name in (*CASE_ACTORS, *self._part_actors, *getattr(self, "_reduce_actors", [])):
             p.remove_actor(name, render=False)
         if p.scalar_bars:
             p.remove_scalar_bar()

@@ -87,7 +87,7 @@ class PrintController(PrinterControls, QObject):
         self._refresh = QTimer(self, interval=2000)
         self._refresh.timeout.connect(self._refresh_jobs)
         self._refresh.start()
-        if session is not None:
+        if hasattr(session, "modelsChanged"):  # the main Controller (tests hand a plain holder)
             session.modelsChanged.connect(self._models_changed)
 
     def _refresh_jobs(self) -> None:

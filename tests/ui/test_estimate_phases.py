@@ -44,13 +44,16 @@ def test_the_shell_is_shown_first_then_a_faster_pose_then_the_comparison(qtbot, 
     # a block 80 x 40 x 20 mm: poses tried 20, 20 and 40 mm high; the 40 mm one prints fastest
     fake = FakeEngine(lambda h: 1000.0 + 10.0 * abs(h - 40.0))
     monkeypatch.setattr(slicer, "slice_placed", fake)
-    session = SimpleNamespace(
-        models={
+    from acetadesk.workspace import Workspace
+
+    ws = Workspace()
+    ws.models.update(
+        {
             "shell": pv.Box((-40, 40, -20, 20, 0, 20)).triangulate(),
             "segmentation": pv.Box((-40, 40, -20, 20, 0, 30)).triangulate(),
-        },
-        case=None,
+        }
     )
+    session = SimpleNamespace(models=ws.models, case=None, ws=ws)
     pr = PrintController(session)
     seen: list[tuple] = []
     statuses: list[str] = []

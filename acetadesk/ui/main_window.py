@@ -45,7 +45,7 @@ from acetadesk.ui.settings import Settings
 from acetadesk.ui.views.slice_view import SliceView
 from acetadesk.ui.views.view3d import View3D
 from acetadesk.ui.window_actions import make_actions, make_menus
-from acetadesk.workspace.steps import NEXT, STEPS, action_gates, step_gate
+from acetadesk.workspace.steps import STEPS, action_gates, next_step, step_gate
 
 log = logging.getLogger(__name__)
 
@@ -229,6 +229,8 @@ class MainWindow(QMainWindow):
         c.volumeChanged.connect(self._enable_steps)
         c.maskChanged.connect(self._enable_steps)
         c.modelsChanged.connect(self._enable_steps)
+        c.fragmentsChanged.connect(self._enable_steps)
+        c.reductionChanged.connect(self._enable_steps)
         c.caseChanged.connect(self._enable_steps)
         c.caseChanged.connect(self.update_title)
         c.saved.connect(self._saved)
@@ -298,9 +300,11 @@ class MainWindow(QMainWindow):
             self.c.set_display(preview=False)
         if key not in ("segment", "view") and self.c.tool != "navigate":
             self.c.set_tool("navigate")
+        own_scene = ("print", "validate", "reduce")
+        back = previous in own_scene and key not in own_scene
         if key == "print" and self.printing.placed_mesh is not None:
             self.panels["print"].refresh_bed()
-        elif previous in ("print", "validate", "reduce") and key not in ("print", "validate", "reduce"):
+        elif back or (previous, key) == ("reduce", "print"):  # the reduction's scene is not the print's
             self.view3d.show_case()
         if key == "room":
             self.room.refresh_jobs()
@@ -308,7 +312,7 @@ class MainWindow(QMainWindow):
 
     def _update_nav(self) -> None:
         key = self.step
-        nxt = NEXT.get(key)
+        nxt = next_step(self.c.ws, key)
         titles = dict(STEPS)
         self.next.setVisible(nxt is not None)
         if nxt:
@@ -320,7 +324,7 @@ class MainWindow(QMainWindow):
 
     def next_step(self) -> None:
         """Follow the usual path."""
-        nxt = NEXT.get(self.step)
+        nxt = next_step(self.c.ws, self.step)
         if nxt:
             self.go_to(nxt)
 

@@ -98,7 +98,15 @@ def make_actions(w: QMainWindow) -> None:
     add_action(w, "estimate", "Estimate", w.printing.estimate, "Ctrl+E")
     # the Reduce step's panel connects these to its work
     add_action(w, "reduce", "Reduce the fragments", lambda: None, None, "Register the fragments")
-    add_action(w, "reduced_model", "Make the reduced model...", lambda: None, None, "The printable model")
+    add_action(w, "reduced_model", "Make the reduced model", lambda: None, None, "The printable model")
+    add_action(
+        w,
+        "open_fragment_file",
+        "Open fragment labels...",
+        lambda: w.panels["reduce"].open_dialog(),
+        None,
+        "A fragment label volume on this CT (1 main fragment, 2..n the others) as the case's fragments",
+    )
     add_action(w, "cancel", "Cancel the running task", w.escape, "Esc")
     add_action(w, "next", "Next step", w.next_step, "Ctrl+Right")
     add_action(w, "back", "Previous step", w.previous_step, "Ctrl+Left")
@@ -128,7 +136,7 @@ def make_menus(w: QMainWindow) -> None:
     """File, Edit, View, Steps and Help, from the actions."""
     a = w.actions_
     m = w.menuBar().addMenu("&File")
-    for key in ("open_folder", "open_pacs", "open_file", "open_case", "open_sample"):
+    for key in ("open_folder", "open_pacs", "open_file", "open_case", "open_sample", "open_fragment_file"):
         m.addAction(a[key])
     w.recent_menu = m.addMenu("Recent")
     m.addSeparator()

@@ -20,7 +20,7 @@ from acetadesk.imaging.slices import VIEWS, SliceGeometry
 from acetadesk.imaging.volume import Volume
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.surface.pipeline import FilterParameters
-from acetadesk.workspace.state import MODEL_NAMES
+from acetadesk.workspace.state import MODEL_NAMES, REDUCED_MODELS
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +35,8 @@ class ReopenedCase:
     models: dict[str, Any]
     sections: Any
     surface: Any
+    reduction: Any = None
+    """(manifest dict, Reduction, other side's mask) of the saved Reduce step, or None."""
 
 
 @dataclass
@@ -69,10 +71,27 @@ def read_case(folder: str | Path, task: Task) -> ReopenedCase:
     volume = opened.load_ct(task)
     saved = opened.segmentation()
     lm = saved.labelmap(volume) if saved else LabelMap(volume)
-    models = {n: opened.read_model(n) for n in MODEL_NAMES if opened.model_path(n)}
+    models = {n: opened.read_model(n) for n in (*MODEL_NAMES, *REDUCED_MODELS) if opened.model_path(n)}
     sections = sections_for(models.get("shell"), volume)
     surface = preview_surface(np.asarray(lm.mask), volume)
-    return ReopenedCase(opened, volume, lm, models, sections, surface)
+    return ReopenedCase(opened, volume, lm, models, sections, surface, saved_reduction(opened))
+
+
+def saved_reduction(opened: case_mod.OpenedCase) -> Any:
+    """The saved Reduce step (manifest dict, Reduction, other side) or None; a damaged file is
+    logged and left out (the rest of the case opens)."""
+    from acetadesk.base.errors import AcetaDeskError
+    from acetadesk.reduction.saved import read_reduction
+
+    path = opened.reduction_path()
+    if path is None:
+        return None
+    try:
+        reduction, other = read_reduction(path)
+    except AcetaDeskError as exc:
+        log.warning("%s", exc)
+        return None
+    return opened.case.reduction, reduction, other
 
 
 def make_shell(

@@ -22,7 +22,7 @@ CLICK_SLOP_PX = 4  # a press and release closer than this is a click, not a drag
 CT_BONE = (0.74, 0.72, 0.67)  # the unsegmented CT: greyer than the segmentation
 BED = (0.35, 0.45, 0.6)
 REMOVED_OPACITY = 0.25  # a separation's removed parts: visible, clearly not the model
-TEMPLATE = (0.55, 0.72, 0.9)  # the mirror template, a translucent blue under the fragments
+TEMPLATE = (0.88, 0.88, 0.86)  # the mirror template: translucent white, no fragment's colour
 FRAGMENT_COLOURS = (
     (0.9, 0.62, 0.0),
     (0.34, 0.71, 0.91),
@@ -35,6 +35,7 @@ FRAGMENT_COLOURS = (
 DEVIATION_MM = 4.0  # the deviation colour map's top
 BEFORE = (0.95, 0.3, 0.3)  # the fragments where the CT has them, a faint red ghost under the reduced ones
 UNCOVERED = (1.0, 0.16, 0.86)  # bone the shell does not cover (the filter's coverage): magenta
+CASE_ACTORS = ("segmentation", "shell", "ct_preview", "placed", "bed", "build", "validated", "uncovered")
 
 
 def _shading(mesh) -> dict:
@@ -322,17 +323,7 @@ class View3D(QWidget):
         self.scene = "reduce"
         self.refresh_crop_box()
         p = self.plotter
-        for name in (
-            "segmentation",
-            "shell",
-            "ct_preview",
-            "placed",
-            "bed",
-            "build",
-            "validated",
-            *self._part_actors,
-            *getattr(self, "_reduce_actors", []),
-        ):
+        for name in (*CASE_ACTORS, *self._part_actors, *getattr(self, "_reduce_actors", [])):
             p.remove_actor(name, render=False)
         if p.scalar_bars:
             p.remove_scalar_bar()
@@ -384,7 +375,7 @@ class View3D(QWidget):
         self._set_hint(
             "3D view: the fragments coloured by their distance to the mirror template"
             if deviation
-            else "3D view: the mirror template in blue"
+            else "3D view: the mirror template translucent white"
             + (", the CT's positions in faint red" if ghosts else "")
         )
         if frame is not None:

@@ -35,6 +35,8 @@ class ReopenedCase:
     models: dict[str, Any]
     sections: Any
     surface: Any
+    reduction: Any = None
+    """(manifest dict, Reduction, other side's mask) of the saved Reduce step, or None."""
     body_sections: dict[int, Any] | None = None
 
 
@@ -74,7 +76,24 @@ def read_case(folder: str | Path, task: Task) -> ReopenedCase:
     sections = sections_for(models.get("shell"), volume)
     surface = preview_surface(np.asarray(lm.mask), volume)
     bodies = sections_of_bodies(models, volume)
-    return ReopenedCase(opened, volume, lm, models, sections, surface, bodies)
+    return ReopenedCase(opened, volume, lm, models, sections, surface, saved_reduction(opened), bodies)
+
+
+def saved_reduction(opened: case_mod.OpenedCase) -> Any:
+    """The saved Reduce step (manifest dict, Reduction, other side) or None; a damaged file is
+    logged and left out (the rest of the case opens)."""
+    from acetadesk.base.errors import AcetaDeskError
+    from acetadesk.reduction.saved import read_reduction
+
+    path = opened.reduction_path()
+    if path is None:
+        return None
+    try:
+        reduction, other = read_reduction(path)
+    except AcetaDeskError as exc:
+        log.warning("%s", exc)
+        return None
+    return opened.case.reduction, reduction, other
 
 
 def make_shell(

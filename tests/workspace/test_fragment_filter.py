@@ -82,6 +82,7 @@ def test_saved_with_the_case_and_reopened(made):
         reopened.models,
         reopened.sections,
         reopened.surface,
+        reopened.reduction,
         reopened.body_sections,
     )
     before, after = bodies(ws), bodies(again)

@@ -407,6 +407,37 @@ class MainWindow(QMainWindow):
         if path:
             self.c.export_model("shell", path)
 
+    def export_fragments_dialog(self) -> None:
+        """Write the fragment bodies: one STL of all (and one per fragment beside it), a folder of
+        one STL per fragment, or a 3MF of named, coloured objects; named after the (de-identified)
+        case label."""
+        from PySide6.QtWidgets import QInputDialog
+
+        label = case_mod.case_folder_name(self.c.case.label if self.c.case else "shell")[: -len(".acetacase")]
+        kinds = [
+            "One STL holding every body (and one STL per fragment beside it)",
+            "A folder with one STL per fragment",
+            "3MF: each fragment its own named, coloured object",
+        ]
+        kind, ok = QInputDialog.getItem(self, "Export fragments", "Write:", kinds, 0, False)
+        if not ok:
+            return
+        start = Path(self._dir())
+        if kind == kinds[1]:
+            folder = QFileDialog.getExistingDirectory(self, "Folder for the fragments", str(start))
+            if folder:
+                self.c.export_fragments(Path(folder) / f"{label}_fragments")
+            return
+        suffix = ".3mf" if kind == kinds[2] else ".stl"
+        path, _ = QFileDialog.getSaveFileName(
+            self,
+            "Export the fragments",
+            str(start / f"{label}_fragments{suffix}"),
+            "3MF (*.3mf)" if suffix == ".3mf" else "STL (*.stl)",
+        )
+        if path:
+            self.c.export_fragments(path)
+
     def _show_status(self, text: str) -> None:
         self.statusBar().showMessage(text, 8000)
 

@@ -90,6 +90,14 @@ def make_actions(w: QMainWindow) -> None:
         None,
         "Write the shell as an STL file for another slicer",
     )
+    add_action(
+        w,
+        "export_fragments",
+        "Export fragments (STL, 3MF)...",
+        w.export_fragments_dialog,
+        None,
+        "The shell's fragment bodies: one STL of all and one per fragment, a folder, or a 3MF",
+    )
     add_action(w, "quit", "Quit", w.close, "Ctrl+Q")
     add_action(w, "undo", "Undo", c.undo, ["Ctrl+Z"], "Undo the last segmentation edit")
     add_action(w, "redo", "Redo", c.redo, ["Ctrl+Y", "Ctrl+Shift+Z"], "Redo the last undone edit")
@@ -140,7 +148,7 @@ def make_menus(w: QMainWindow) -> None:
         m.addAction(a[key])
     w.recent_menu = m.addMenu("Recent")
     m.addSeparator()
-    for key in ("save", "save_as", "export_shell"):
+    for key in ("save", "save_as", "export_shell", "export_fragments"):
         m.addAction(a[key])
     m.addSeparator()
     m.addAction(a["quit"])

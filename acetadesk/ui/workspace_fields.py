@@ -84,3 +84,5 @@ class WorkspaceFields:
     ct_preview: _Field[Any] = _Field()
     ct_preview_hu: _Field[float | None] = _Field()
     shell_stale: _ReadOnly[bool] = _ReadOnly()
+    body_sections: _Field[dict[int, Any]] = _Field()
+    fragment_filter: _Field[Any] = _Field()

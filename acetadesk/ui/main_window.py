@@ -48,7 +48,7 @@ from acetadesk.ui.views.slice_view import SliceView
 from acetadesk.ui.views.view3d import View3D
 from acetadesk.ui.window_actions import make_actions, make_menus
 from acetadesk.ui.window_parts import Panels
-from acetadesk.workspace.steps import NEXT, STEPS, action_gates, step_gate
+from acetadesk.workspace.steps import STEPS, action_gates, next_step, step_gate
 
 log = logging.getLogger(__name__)
 
@@ -248,6 +248,8 @@ class MainWindow(QMainWindow):
         c.volumeChanged.connect(self._enable_steps)
         c.maskChanged.connect(self._enable_steps)
         c.modelsChanged.connect(self._enable_steps)
+        c.fragmentsChanged.connect(self._enable_steps)
+        c.reductionChanged.connect(self._enable_steps)
         c.caseChanged.connect(self._enable_steps)
         c.caseChanged.connect(self.update_title)
         c.saved.connect(self._saved)
@@ -317,9 +319,11 @@ class MainWindow(QMainWindow):
             self.c.set_display(preview=False)
         if key not in ("segment", "view") and self.c.tool != "navigate":
             self.c.set_tool("navigate")
+        own_scene = ("print", "validate", "reduce")
+        back = previous in own_scene and key not in own_scene
         if key == "print" and self.printing.placed_mesh is not None:
             self.panels["print"].refresh_bed()
-        elif previous in ("print", "validate", "reduce") and key not in ("print", "validate", "reduce"):
+        elif back or (previous, key) == ("reduce", "print"):  # the reduction's scene is not the print's
             self.view3d.show_case()
         if key == "room":
             self.room.refresh_jobs()
@@ -327,7 +331,7 @@ class MainWindow(QMainWindow):
 
     def _update_nav(self) -> None:
         key = self.step
-        nxt = NEXT.get(key)
+        nxt = next_step(self.c.ws, key)
         titles = dict(STEPS)
         self.next.setVisible(nxt is not None)
         if nxt:
@@ -339,7 +343,7 @@ class MainWindow(QMainWindow):
 
     def next_step(self) -> None:
         """Follow the usual path."""
-        nxt = NEXT.get(self.step)
+        nxt = next_step(self.c.ws, self.step)
         if nxt:
             self.go_to(nxt)
 
@@ -421,6 +425,37 @@ class MainWindow(QMainWindow):
         )
         if path:
             self.c.export_model("shell", path)
+
+    def export_fragments_dialog(self) -> None:
+        """Write the fragment bodies: one STL of all (and one per fragment beside it), a folder of
+        one STL per fragment, or a 3MF of named, coloured objects; named after the (de-identified)
+        case label."""
+        from PySide6.QtWidgets import QInputDialog
+
+        label = case_mod.case_folder_name(self.c.case.label if self.c.case else "shell")[: -len(".acetacase")]
+        kinds = [
+            "One STL holding every body (and one STL per fragment beside it)",
+            "A folder with one STL per fragment",
+            "3MF: each fragment its own named, coloured object",
+        ]
+        kind, ok = QInputDialog.getItem(self, "Export fragments", "Write:", kinds, 0, False)
+        if not ok:
+            return
+        start = Path(self._dir())
+        if kind == kinds[1]:
+            folder = QFileDialog.getExistingDirectory(self, "Folder for the fragments", str(start))
+            if folder:
+                self.c.export_fragments(Path(folder) / f"{label}_fragments")
+            return
+        suffix = ".3mf" if kind == kinds[2] else ".stl"
+        path, _ = QFileDialog.getSaveFileName(
+            self,
+            "Export the fragments",
+            str(start / f"{label}_fragments{suffix}"),
+            "3MF (*.3mf)" if suffix == ".3mf" else "STL (*.stl)",
+        )
+        if path:
+            self.c.export_fragments(path)
 
     def _show_status(self, text: str) -> None:
         self.statusBar().showMessage(text, 8000)

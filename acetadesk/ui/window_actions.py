@@ -99,6 +99,14 @@ def make_actions(w: WindowParts) -> None:
         None,
         "Write the shell as an STL file for another slicer",
     )
+    add_action(
+        w,
+        "export_fragments",
+        "Export fragments (STL, 3MF)...",
+        w.export_fragments_dialog,
+        None,
+        "The shell's fragment bodies: one STL of all and one per fragment, a folder, or a 3MF",
+    )
     add_action(w, "quit", "Quit", w.close, "Ctrl+Q")
     add_action(w, "undo", "Undo", c.undo, ["Ctrl+Z"], "Undo the last segmentation edit")
     add_action(w, "redo", "Redo", c.redo, ["Ctrl+Y", "Ctrl+Shift+Z"], "Redo the last undone edit")
@@ -107,7 +115,15 @@ def make_actions(w: WindowParts) -> None:
     add_action(w, "estimate", "Estimate", w.printing.estimate, "Ctrl+E")
     # the Reduce step's panel connects these to its work
     add_action(w, "reduce", "Reduce the fragments", lambda: None, None, "Register the fragments")
-    add_action(w, "reduced_model", "Make the reduced model...", lambda: None, None, "The printable model")
+    add_action(w, "reduced_model", "Make the reduced model", lambda: None, None, "The printable model")
+    add_action(
+        w,
+        "open_fragment_file",
+        "Open fragment labels...",
+        lambda: w.panels["reduce"].open_dialog(),
+        None,
+        "A fragment label volume on this CT (1 main fragment, 2..n the others) as the case's fragments",
+    )
     add_action(w, "cancel", "Cancel the running task", w.escape, "Esc")
     add_action(w, "next", "Next step", w.next_step, "Ctrl+Right")
     add_action(w, "back", "Previous step", w.previous_step, "Ctrl+Left")
@@ -137,11 +153,11 @@ def make_menus(w: WindowParts) -> None:
     """File, Edit, View, Steps and Help, from the actions."""
     a = w.actions_
     m = w.menuBar().addMenu("&File")
-    for key in ("open_folder", "open_pacs", "open_file", "open_case", "open_sample"):
+    for key in ("open_folder", "open_pacs", "open_file", "open_case", "open_sample", "open_fragment_file"):
         m.addAction(a[key])
     w.recent_menu = m.addMenu("Recent")
     m.addSeparator()
-    for key in ("save", "save_as", "export_shell"):
+    for key in ("save", "save_as", "export_shell", "export_fragments"):
         m.addAction(a[key])
     m.addSeparator()
     m.addAction(a["quit"])

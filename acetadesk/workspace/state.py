@@ -26,6 +26,7 @@ from acetadesk.imaging.volume import Volume
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.segmentation.threshold import BONE_LOWER_HU, BONE_UPPER_HU
 from acetadesk.surface.pipeline import FilterParameters
+from acetadesk.workspace.fragment_filter import FragmentFilterSettings, stale_body_entries
 from acetadesk.workspace.fragments import FragmentSession
 from acetadesk.workspace.reduction import ReductionSession
 from acetadesk.workspace.separation import RemovedPart, Separation, preset_side
@@ -42,7 +43,20 @@ from acetadesk.workspace.validation import ValidationState
 from acetadesk.workspace.validation_session import ValidationSession
 
 VIEW_TOOLS = ("navigate", "measure")  # the views' own mouse modes; the rest are segmentation tools
-MODEL_NAMES = ("shell", "segmentation", "surface")  # the models a case keeps on disk
+MODEL_NAMES = ("shell", "segmentation", "surface")  # the filter's models a case keeps on disk
+REDUCED_MODELS = ("reduced", "mirror")  # the Reduce step's, kept on disk too
+PRINTABLE = {"shell": "the shell", "reduced": "the reduced model", "mirror": "the mirror template"}
+"""The models the Print step can take, and how it names them."""
+# ... and, for a shell made from fragments, one body per fragment: fragment_<label>
+
+
+def saved_model_names(models: dict[str, Any]) -> list[str]:
+    """The models of `models` that a case keeps on disk (the fixed ones, then the bodies)."""
+    from acetadesk.tasks.fragment_filter_task import body_labels, body_name
+
+    return [*MODEL_NAMES, *REDUCED_MODELS, *(body_name(k) for k in body_labels(models))]
+
+
 Box = tuple[float, float, float, float, float, float]
 
 
@@ -97,6 +111,8 @@ class SavePayload:
     include_patient: bool
     fragments: Any = None  # a FragmentSet, "cleared", or None (unchanged)
     fragments_stale: bool = False
+    reduction: Any = None  # (manifest dict, writer of reduction.npz), or None (unchanged)
+    reduction_key: Any = None
 
     def write(self) -> Path:
         """Write the case folder; returns it."""
@@ -109,6 +125,7 @@ class SavePayload:
             include_patient=self.include_patient,
             fragments=self.fragments,
             fragments_stale=self.fragments_stale,
+            reduction=self.reduction,
         )
 
 
@@ -133,6 +150,8 @@ class Workspace:
         self.crop_box: Box | None = None
         self.models: dict[str, Any] = {}  # shell, segmentation, surface, display (meshes)
         self.sections = None  # MeshSections of the shell
+        self.body_sections: dict[int, Any] = {}  # MeshSections of each fragment's body (label ->)
+        self.fragment_filter = FragmentFilterSettings()  # one body per fragment? the clearance
         self.filter_revision: int | None = None  # label map revision the shell was made from
         self.surface_preview = None  # coarse surface of the segmentation for the 3D view
         self.surface_revision: int | None = None  # label map revision of that surface
@@ -142,9 +161,11 @@ class Workspace:
         self.unsaved_models: dict[str, Any] = {}  # meshes (or files) not yet in the case folder
         self.warnings: list[str] = []  # what the last restore could not take over (shown once)
         self.separation: Separation | None = None  # the last one-click separation (not saved)
-        self.reducing = ReductionSession()  # the Reduce step (not saved with the case yet)
+        self.reducing = ReductionSession()  # the Reduce step (saved with the case)
         self.fragments = FragmentSession()  # fracture fragments: seeds, labels, their own undo
         self._saved_fragments: object = None  # the FragmentSet last saved (saved again when changed)
+        self._saved_reduction: Any = None  # (session, revision, stale) last saved
+        self.print_model = "shell"  # what the Print step estimates and slices (PRINTABLE)
 
     # --- a new CT, a reopened case -------------------------------------------------------------
     def _reset_for(self, volume: Volume) -> None:
@@ -155,6 +176,7 @@ class Workspace:
         self.cursor_mm = volume.index_to_physical(np.floor(centre))
         self.models = {}
         self.sections = None
+        self.body_sections = {}
         self.surface_preview = None
         self.surface_revision = None
         self.ct_preview = None
@@ -165,6 +187,8 @@ class Workspace:
         self.reducing = ReductionSession()
         self.fragments.clear()
         self._saved_fragments = None
+        self._saved_reduction = None
+        self.print_model = "shell"
         self.crop_box = tuple(float(v) for v in volume.physical_bounds())  # type: ignore[assignment]
 
     def new_case(self, volume: Volume, path: Path, series_uid: str | None, started: float) -> None:
@@ -196,8 +220,11 @@ class Workspace:
         models: dict[str, Any],
         sections: Any = None,
         surface: Any = None,
+        reduction: Any = None,
+        body_sections: dict[int, Any] | None = None,
     ) -> None:
-        """A reopened case exactly as it was left (display, crosshair, parameters, staleness)."""
+        """A reopened case exactly as it was left (display, crosshair, parameters, staleness);
+        `reduction`: (manifest dict, Reduction, other side's mask) read from the case, or None."""
         self._reset_for(volume)
         self.warnings = []
         c = opened.case
@@ -211,6 +238,8 @@ class Workspace:
         if "shell" in self.models:
             self.filter_revision = labelmap.revision if not st.get("shell_stale") else -1
         self.sections = sections
+        self.body_sections = dict(body_sections or {})
+        self.fragment_filter = FragmentFilterSettings.from_json(st.get("fragment_filter"))
         self.surface_preview = surface
         self.surface_revision = labelmap.revision
         try:
@@ -221,6 +250,14 @@ class Workspace:
         stale = bool((c.fragments or {}).get("stale"))
         self.fragments.restore(saved, None if stale else labelmap.revision)
         self._saved_fragments = saved
+        if reduction is not None:
+            from acetadesk.workspace.reduction import restore_session
+
+            data, red, other = reduction
+            self.reducing = restore_session(data, red, other, saved)
+            self._saved_reduction = self._reduction_key()
+        if st.get("print_model") in self.printable_models():
+            self.print_model = st["print_model"]
         self.filter_parameters = FilterParameters.from_dict(c.filter_parameters or {})
         for name in SAVED_DISPLAY:
             setattr(self.display, name, float(st.get(name, getattr(self.display, name))))
@@ -392,15 +429,22 @@ class Workspace:
         revision: int,
         parameters: dict,
         started: float,
+        body_sections: dict[int, Any] | None = None,
     ) -> None:
-        """A filter run finished: its models replace the old ones; estimates made before go."""
-        self.models = models
+        """A filter run finished: its models replace the old ones (a fragmented shell's bodies
+        too: `body_sections`); estimates made before go."""
+        self.models = {**{k: v for k, v in self.models.items() if k in REDUCED_MODELS}, **models}
         self.sections = sections
+        self.body_sections = dict(body_sections or {})
+        for name in [k for k in self.unsaved_models if k not in models]:
+            self.unsaved_models.pop(name)  # the bodies of an earlier fragmented shell
         self.filter_revision = revision
         self.unsaved_models.update(files)  # written by the filter: saving only copies files
         self.display.show_outline = True
         self.display.show_section = True
         if self.case is not None:
+            for name in stale_body_entries(self.case.models, models):
+                del self.case.models[name]  # not reopened with the new shell
             self.case.filter_report = report
             self.case.estimates = {}
             self.case.record_step(
@@ -425,7 +469,9 @@ class Workspace:
         old = self.case_folder or case_mod.autosave_folder(self.case)
         if old.is_dir() and old.resolve() != target.resolve():
             self.saved_revision = None  # write everything into the new place
-            for name in MODEL_NAMES:
+            self._saved_fragments = None  # the fragments and the reduction too
+            self._saved_reduction = None
+            for name in saved_model_names(self.models):
                 if name in self.unsaved_models:
                     continue
                 info = self.case.models.get(name)
@@ -451,7 +497,9 @@ class Workspace:
             {
                 "cursor_mm": [float(v) for v in self.cursor_mm],
                 "shell_stale": self.shell_stale,
+                "fragment_filter": self.fragment_filter.to_json(),
                 "tool_parameters": {k: dict(v) for k, v in self.tool_parameters.items()},
+                "print_model": self.print_model,
             }
         )
         case.validation = self.validation.to_json(getattr(self.volume, "patient", None))
@@ -470,6 +518,8 @@ class Workspace:
             include_patient=include_patient,
             fragments=fragments,
             fragments_stale=self.fragments.stale(lm),
+            reduction=self._reduction_payload(),
+            reduction_key=self._reduction_key(),
         )
 
     def saved(self, payload: SavePayload) -> None:
@@ -477,5 +527,55 @@ class Workspace:
         self.saved_revision = payload.revision
         if payload.fragments is not None:
             self._saved_fragments = None if payload.fragments == "cleared" else payload.fragments
+        if payload.reduction is not None:
+            self._saved_reduction = payload.reduction_key
         for k in payload.meshes:
             self.unsaved_models.pop(k, None)
+
+    # --- the Reduce step's models and the Print step's choice --------------------------------------
+    def _reduction_key(self) -> tuple:
+        r = self.reducing
+        return (id(r), id(r.result), r.revision, r.stale(self.fragments.fragments))
+
+    def _reduction_payload(self) -> Any:
+        """What a save writes of the Reduce step (None: nothing new since the last save); the file
+        only when the result itself is new (a nudge changes the manifest alone)."""
+        from acetadesk.workspace.reduce_work import reduction_writer
+        from acetadesk.workspace.reduction import saved_json
+
+        r = self.reducing
+        key, saved = self._reduction_key(), self._saved_reduction
+        if r.result is None or key == saved:
+            return None
+        same_result = saved is not None and saved[:2] == key[:2]
+        return saved_json(r, r.stale(self.fragments.fragments)), None if same_result else reduction_writer(r)
+
+    def reduced_models_made(self, meshes: dict[str, Any], files: dict[str, Any]) -> None:
+        """The Reduce step made its printable models: kept (and saved) beside the shell."""
+        self.models.update(meshes)
+        self.unsaved_models.update(files)
+        if self.case is not None:
+            self.case.estimates = {}
+
+    def printable_models(self) -> list[str]:
+        """The models the Print step can take now (PRINTABLE order)."""
+        return [n for n in PRINTABLE if n in self.models]
+
+    def set_print_model(self, name: str) -> None:
+        """What the Print step estimates and slices from now on (its estimates start again)."""
+        if name not in self.printable_models():
+            known = ", ".join(PRINTABLE[n] for n in self.printable_models()) or "none yet"
+            what = PRINTABLE.get(name, name)
+            raise CaseError(f"{what[0].upper()}{what[1:]} is not made yet; made so far: {known}.")
+        if name != self.print_model and self.case is not None:
+            self.case.estimates = {}
+        self.print_model = name
+
+    def print_meshes(self) -> dict[str, Any]:
+        """The Print step's models: the chosen one as 'shell' (and the unfiltered segmentation to
+        compare with, for the shell itself)."""
+        name = self.print_model if self.print_model in self.models else "shell"
+        out = {"shell": self.models[name]} if name in self.models else {}
+        if name == "shell" and "segmentation" in self.models:
+            out["segmentation"] = self.models["segmentation"]
+        return out

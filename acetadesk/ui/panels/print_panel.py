@@ -24,8 +24,12 @@ from PySide6.QtWidgets import (
 
 from acetadesk.ui.status_label import StatusLabel
 from acetadesk.ui.widgets import button, group, note, row
+from acetadesk.workspace.state import PRINTABLE
 
 ROWS = ("Print time", "Filament", "Weight", "Material cost", "Layers")
+COLUMNS = ("shell", "segmentation", "laid_apart")
+"""The estimates side by side; a shell made from fragments is the bodies printed in place, and
+laid apart on the bed in the last column (hidden for a single shell)."""
 
 
 def _duration(seconds: float) -> str:
@@ -45,14 +49,19 @@ class PrintPanel(QWidget):
         lay = QVBoxLayout(self)
 
         box, bl = group("Estimate", "CuraEngine with the printer profile (paper: UM2+, 0.2 mm, 100% infill)")
+        self.model = QComboBox()  # the shell, or the Reduce step's reduced model / mirror template
+        self.model.setObjectName("print_model")
+        self.model.activated.connect(lambda _i: printing.session.set_print_model(self.model.currentData()))
+        self.model_row = row(QLabel("Model"), self.model, stretch=True)
+        bl.addWidget(self.model_row)
         self.estimate = button(
             "Estimate shell and segmentation", "Slice both to compare (Ctrl+E)", name="button_estimate"
         )
         self.estimate.clicked.connect(printing.estimate)
         bl.addWidget(self.estimate)
-        self.table = QTableWidget(len(ROWS), 2)
+        self.table = QTableWidget(len(ROWS), len(COLUMNS))
         self.table.setObjectName("estimate_table")
-        self.table.setHorizontalHeaderLabels(["Shell", "Unfiltered"])
+        self.table.setHorizontalHeaderLabels(["Shell", "Unfiltered", "Fragments laid apart"])
         self.table.setVerticalHeaderLabels(list(ROWS))
         self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.Stretch)
         self.table.setMaximumHeight(170)
@@ -95,6 +104,18 @@ class PrintPanel(QWidget):
             "Over USB the G-code must heat and prime itself (Marlin); the UM2's own "
             "menu prints UltiGCode with its material settings"
         )
+        self.layout_choice = QComboBox()
+        self.layout_choice.setObjectName("print_layout")
+        self.layout_choice.addItem("Fragments in place (relative positions kept)", "in_place")
+        self.layout_choice.addItem("Fragments laid apart on the bed (each on a flat side)", "laid_apart")
+        self.layout_choice.setToolTip(
+            "A shell made from fragments: slice the bodies where they are (they come off the bed as "
+            "separate pieces) or laid apart on the bed, each on a flat side, 10 mm apart"
+        )
+        self.layout_choice.currentIndexChanged.connect(
+            lambda _i: printing.set_layout(self.layout_choice.currentData())
+        )
+        bl.addWidget(self.layout_choice)
         self.slice = button("Slice", "Make the G-code of the shell", name="button_slice")
         self.slice.clicked.connect(lambda: printing.slice(self.flavor.currentData()))
         bl.addWidget(row(self.flavor, self.slice))
@@ -240,7 +261,20 @@ class PrintPanel(QWidget):
         """Mirror the printing state."""
         p = self.p
         busy = p.busy or (p.session is not None and p.session.working)
-        has_shell = p.session is not None and "shell" in p.session.models
+        has_shell = p.session is not None and "shell" in p.session.ws.print_meshes()
+        if p.session is not None:
+            ws = p.session.ws
+            self.model.blockSignals(True)
+            self.model.clear()
+            for name in ws.printable_models():
+                self.model.addItem(PRINTABLE[name].capitalize(), name)
+            self.model.setCurrentIndex(max(0, self.model.findData(ws.print_model)))
+            self.model.blockSignals(False)
+            self.model_row.setVisible(self.model.count() > 1)
+            chosen = ws.print_model if ws.print_model in ws.models else "shell"
+            self.estimate.setText(
+                "Estimate shell and segmentation" if chosen == "shell" else f"Estimate {PRINTABLE[chosen]}"
+            )
         self.estimate.setEnabled(has_shell and not busy)
         self.slice.setEnabled(has_shell and not busy)
         room = p.room
@@ -251,7 +285,16 @@ class PrintPanel(QWidget):
         connect = "Connecting…" if room.connecting else "Reconnect" if room.connected else "Connect"
         self.connect.setText(connect)
         self.connect.setEnabled(not room.connecting and not room.job_active)
-        for col, name in enumerate(("shell", "segmentation")):
+        from acetadesk.workspace.fragment_filter import bodies
+
+        fragmented = p.session is not None and bool(bodies(p.session.ws))
+        self.table.setColumnHidden(2, not fragmented)
+        self.table.horizontalHeaderItem(0).setText("Shell (in place)" if fragmented else "Shell")
+        self.layout_choice.setVisible(fragmented)
+        self.layout_choice.blockSignals(True)
+        self.layout_choice.setCurrentIndex(max(0, self.layout_choice.findData(p.layout)))
+        self.layout_choice.blockSignals(False)
+        for col, name in enumerate(COLUMNS):
             est = p.estimates.get(name)
             values = (
                 ("–",) * len(ROWS)

@@ -28,6 +28,8 @@ from acetadesk.ui.workers import Job, JobHost, JobRunner
 if TYPE_CHECKING:
     import pyvista as pv
 
+    from acetadesk.printing.jobs import JobRecord
+
 log = logging.getLogger(__name__)
 
 
@@ -90,7 +92,7 @@ class PrintController(PrinterControls, QObject):
         self.laid_apart_placement: dict | None = None  # ... on the bed (the bed view's)
         self.in_place_placement: dict | None = None
         self.target_time: datetime = default_target()
-        self._record = None
+        self._record: JobRecord | None = None
         self._init_printer(JobRunner(serial=True, parent=self))
         self._refresh = QTimer(self, interval=2000)
         self._refresh.timeout.connect(self._refresh_jobs)
@@ -121,7 +123,7 @@ class PrintController(PrinterControls, QObject):
         self.host.cancel()
 
     @property
-    def record(self):
+    def record(self) -> JobRecord:
         """The job record (opened on first use)."""
         if self._record is None:
             from acetadesk.printing.jobs import JobRecord

@@ -197,10 +197,23 @@ GAP_ROUNDS = 3
 shortfall (the regions' contours follow the voxel grid: up to a few tenths of a mm off at kinks)."""
 
 
-def cut_to_region(shell: pv.PolyData, region: pv.PolyData) -> pv.PolyData | None:
-    """The shell intersected with its region (manifold3d: a closed, manifold result), or None when
-    the boolean cannot run (an input it does not take as manifold)."""
+CUT_INSETS_MM = (0.0, 0.015, 0.03, 0.045)
+"""The region's border moved inwards by these, one after the other, while the cut body still has a
+self-intersecting edge: where the border meets the shell at a grazing angle, the boolean's result
+there changes from one tenth of a voxel to the next (on 001_LI, 1 crossing at 0, none 0.015 mm in).
+Inwards only: the bodies can only move further apart."""
+
+
+def cut_to_region(shell: pv.PolyData, region: pv.PolyData, inset_mm: float = 0.0) -> pv.PolyData | None:
+    """The shell intersected with its region, its border `inset_mm` inwards (manifold3d: a closed,
+    manifold result), or None when the boolean cannot run (an input it does not take as manifold)."""
     import manifold3d as m3d
+
+    if inset_mm:
+        normals = region.compute_normals(point_normals=True, cell_normals=False, auto_orient_normals=True)
+        region = make_mesh(
+            np.asarray(region.points) - inset_mm * np.asarray(normals.point_data["Normals"]), faces_of(region)
+        )
 
     def solid(mesh: pv.PolyData) -> m3d.Manifold:
         return m3d.Manifold(
@@ -287,11 +300,18 @@ def _keep_to_own_region(
     region = own_region(labels, label, reference, clearance_mm, extra_mm)
     if region is None:
         return
-    cut = cut_to_region(shell, region)
-    if cut is None or cut.n_points == 0:
-        return
-    result.shell = cut
-    result.checks = check_shell(cut)
+    best = None
+    for inset in CUT_INSETS_MM:
+        cut = cut_to_region(shell, region, inset)
+        if cut is None or cut.n_points == 0:
+            return
+        checks = check_shell(cut)
+        if best is None or checks.self_intersections < best[1].self_intersections:
+            best = (cut, checks)
+        if checks.self_intersections == 0:
+            break
+    assert best is not None
+    result.shell, result.checks = best
 
 
 def _prefixed(task: Task, prefix: str):

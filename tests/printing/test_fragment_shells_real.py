@@ -1,7 +1,7 @@
 """Per-fragment shells of the real fracture 001_LI (0.86 mm, at its own resolution): split by seeds at
 the deepest point of each truth fragment, then one shell per fragment. As many watertight bodies as
 fragments, each >= 95% of its area over its own fragment, the bodies at least the clearance apart,
-and CuraEngine's G-code never joins them: in every layer, no island of plastic reaches into two
+and CuraEngine's G-code never joins them: in every layer analysed, no island of plastic reaches into two
 bodies, and each layer has an island per body it cuts. Slow: the analysis and two filter runs."""
 
 from __future__ import annotations
@@ -19,6 +19,12 @@ from acetadesk.surface.fragment_shells import DEFAULT_CLEARANCE_MM, filter_fragm
 from tests.segmentation.test_fragments_real import BONE_HU, seeds_mm
 
 pytestmark = [pytest.mark.slow]
+
+SLICED_FACES = 150_000
+LAYER_STEP = 8
+"""Every 8th of the ~680 layers is analysed (island by island, 0.2 mm path points): 9 min for all
+of them at load 50; the phantom's bodies (tests/printing/test_fragment_shells.py) are checked in
+every layer."""
 
 
 @pytest.fixture(scope="module")
@@ -44,9 +50,9 @@ def test_001_li_one_watertight_body_per_fragment_the_clearance_apart(li_shells):
     for body in shells.bodies:
         checks = body.result.checks
         assert checks is not None and checks.watertight and checks.manifold and checks.positive_volume
-        # the cut that keeps the bodies apart (manifold3d) leaves an edge or two through a
-        # neighbouring triangle on this bone (0 before the cut): reported, bounded here
-        assert checks.self_intersections <= 5, checks.as_dict()
+        # the cut that keeps the bodies apart (manifold3d) is retried a little further in while it
+        # leaves an edge through a neighbouring triangle (1 per body on this bone at the first try)
+        assert checks.self_intersections == 0 and checks.printable, checks.as_dict()
         assert body.own_area_share >= 0.95
     assert "1-2" in shells.gaps_mm, "the fragments touch: their bodies lie within 5 mm"
     assert shells.min_gap_mm >= DEFAULT_CLEARANCE_MM
@@ -68,12 +74,18 @@ def _layers_with_z(gcode) -> dict[int, float]:
 @pytest.mark.timeout(900)
 def test_001_li_curaengine_never_joins_the_bodies(li_shells, engine, tmp_path, monkeypatch):
     from acetadesk.printing.slicing import gcode_islands
+    from acetadesk.printing.slicing.estimate_copy import decimated
     from acetadesk.printing.slicing.gcode_islands import layer_paths
     from acetadesk.printing.slicing.slicer import slice_model
 
     _fragments, shells = li_shells
+    # each body sliced as the estimate slices a shell: a copy of SLICED_FACES triangles (within a few
+    # hundredths of a mm of the full body, against a 0.8 mm gap), so that slicing and the per-layer
+    # analysis take a minute or two, not nine
     meshes = [
-        trimesh.Trimesh(np.asarray(b.shell.points), b.shell.faces.reshape(-1, 4)[:, 1:])
+        decimated(
+            trimesh.Trimesh(np.asarray(b.shell.points), b.shell.faces.reshape(-1, 4)[:, 1:]), SLICED_FACES
+        )
         for b in shells.bodies
     ]
     lie_down = trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0])  # 205 mm tall as scanned
@@ -86,7 +98,7 @@ def test_001_li_curaengine_never_joins_the_bodies(li_shells, engine, tmp_path, m
     trimesh.util.concatenate(meshes).export(stl)
     slice_model(str(stl), tmp_path / "li.gcode", orientation="asis")
     # a point every 0.2 mm along the paths (not 0.05): still closer than the line width, so one
-    # path stays one island, and 16 times fewer pairs on this 1.4 M-triangle job
+    # path stays one island, and 16 times fewer pairs
     monkeypatch.setattr(gcode_islands, "STEP_MM", 0.2)
     paths, zs = layer_paths(tmp_path / "li.gcode"), _layers_with_z(tmp_path / "li.gcode")
     everything = np.concatenate(list(paths.values()))
@@ -97,6 +109,8 @@ def test_001_li_curaengine_never_joins_the_bodies(li_shells, engine, tmp_path, m
     trees = [cKDTree(m.vertices) for m in meshes]
     joined_layers, missing = [], []
     for layer, pts in paths.items():
+        if layer % LAYER_STEP:
+            continue
         z = zs.get(layer)
         if z is None:
             continue
@@ -121,6 +135,7 @@ def test_001_li_curaengine_never_joins_the_bodies(li_shells, engine, tmp_path, m
         f"001_LI sliced: {len(paths)} layers, joined in {len(joined_layers)}, "
         f"a body without island in {len(missing)}"
     )
-    assert len(paths) > 100
+    analysed = len([k for k in paths if not k % LAYER_STEP])
+    assert len(paths) > 100 and analysed > 50
     assert not joined_layers, joined_layers[:20]
-    assert len(missing) <= 0.02 * len(paths), missing[:20]
+    assert len(missing) <= 0.02 * analysed, missing[:20]

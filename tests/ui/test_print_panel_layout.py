@@ -22,7 +22,7 @@ def test_the_print_panels_buttons_do_not_move_as_its_status_grows(window):
     # shown without a shell: the layout, not the step's gate, is under test
     w.panel_stack.setCurrentIndex([k for k, _ in STEPS].index("print"))
     d.settle()
-    buttons = [pp.estimate, pp.bed, pp.slice, pp.connect, pp.send, pp.sd]
+    buttons = [pp.estimate, pp.bed, pp.slice, pp.connect_button, pp.send, pp.sd]
 
     def where() -> list[tuple[int, int, int, int]]:
         out = []

@@ -97,9 +97,9 @@ def test_the_print_path_ends_safe_under_load(loaded, busy_cores, caplog):
     assert simulated and labels[simulated[0]].startswith("um2sim://demo")
     assert "not a real printer" in labels[simulated[0]]
     pp.port.setCurrentIndex(simulated[0])
-    qtbot.mouseClick(pp.connect, Qt.MouseButton.LeftButton)
+    qtbot.mouseClick(pp.connect_button, Qt.MouseButton.LeftButton)
     assert pr.printer_state == "connecting" and "connecting to um2sim://demo" in pp.printer.full_text
-    assert not pp.connect.isEnabled() and pp.connect.text() == "Connecting…"
+    assert not pp.connect_button.isEnabled() and pp.connect_button.text() == "Connecting…"
     pr.connect_printer(pp.port.currentText())  # a second Connect (issue 19: a second reader)
     assert "Already connecting" in d.errors()[-1][1]
     d.wait(lambda: pr.printer_state == "ready", 60, "the printer")

@@ -262,7 +262,7 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
         SimulatorConfig(time_scale=0.0002, baudrate=4_000_000, reset_time_s=0.05), name="uiworkflow"
     )
     pp.port.setEditText(SIMULATED_PRINTER)
-    qtbot.mouseClick(pp.connect, Qt.MouseButton.LeftButton)
+    qtbot.mouseClick(pp.connect_button, Qt.MouseButton.LeftButton)
     d.wait(lambda: pr.printer_state == "ready", 30, "the printer to connect")
     assert "Marlin" in pr.firmware and pp.send.isEnabled()
     d.shot("09_slice_connected")

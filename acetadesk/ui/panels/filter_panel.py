@@ -7,6 +7,7 @@ verification view: the segmentation outlined in green, the shell's cross-section
 from __future__ import annotations
 
 from dataclasses import fields
+from typing import Any
 
 import numpy as np
 from PySide6.QtWidgets import (
@@ -350,7 +351,9 @@ class FilterPanel(QWidget):
         fs = self.c.ws.fragments.fragments
         has = fs is not None and fs.count >= 2
         made = bool(bodies(self.c.ws))
-        self.findChild(QWidget, "filter_fragments").setVisible(has or made)
+        box = self.findChild(QWidget, "filter_fragments")
+        if box is not None:
+            box.setVisible(has or made)
         settings = self.c.fragment_filter
         for w, v in ((self.per_fragment, settings.per_fragment), (self.clearance, settings.clearance_mm)):
             w.blockSignals(True)
@@ -365,12 +368,11 @@ class FilterPanel(QWidget):
 
     def parameters(self) -> FilterParameters:
         """The parameters the spin boxes show."""
-        return FilterParameters(
-            **{
-                k: (int(s.value()) if isinstance(s, QSpinBox) else float(s.value()))
-                for k, s in self.spins.items()
-            }
-        )
+        values: dict[str, Any] = {
+            k: (int(s.value()) if isinstance(s, QSpinBox) else float(s.value()))
+            for k, s in self.spins.items()
+        }
+        return FilterParameters(**values)
 
     def set_parameters(self, p: FilterParameters) -> None:
         """Show `p` (without treating it as an edit)."""

@@ -139,12 +139,12 @@ class PrintPanel(QWidget):
         )
         refresh = button("Ports", "List the serial ports again")
         refresh.clicked.connect(self.refresh_ports)
-        self.connect = button(
+        self.connect_button = button(
             "Connect", "Open the port (the printer resets) and read its firmware", name="button_connect"
         )
-        self.connect.clicked.connect(lambda: printing.connect_printer(self.port.currentText()))
+        self.connect_button.clicked.connect(lambda: printing.connect_printer(self.port.currentText()))
         bl.addWidget(self.port)
-        bl.addWidget(row(refresh, self.connect))
+        bl.addWidget(row(refresh, self.connect_button))
         self.send = button(
             "Send to printer", "Print over USB; the laptop must stay on and connected", name="button_send"
         )
@@ -283,13 +283,15 @@ class PrintPanel(QWidget):
         self.send.setToolTip(why_not or "Print over USB; the laptop must stay on and connected")
         self.sd.setEnabled(bool(p.sliced) and not busy)
         connect = "Connecting…" if room.connecting else "Reconnect" if room.connected else "Connect"
-        self.connect.setText(connect)
-        self.connect.setEnabled(not room.connecting and not room.job_active)
+        self.connect_button.setText(connect)
+        self.connect_button.setEnabled(not room.connecting and not room.job_active)
         from acetadesk.workspace.fragment_filter import bodies
 
         fragmented = p.session is not None and bool(bodies(p.session.ws))
         self.table.setColumnHidden(2, not fragmented)
-        self.table.horizontalHeaderItem(0).setText("Shell (in place)" if fragmented else "Shell")
+        header = self.table.horizontalHeaderItem(0)
+        if header is not None:
+            header.setText("Shell (in place)" if fragmented else "Shell")
         self.layout_choice.setVisible(fragmented)
         self.layout_choice.blockSignals(True)
         self.layout_choice.setCurrentIndex(max(0, self.layout_choice.findData(p.layout)))

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (
+    QAbstractButton,
     QButtonGroup,
     QComboBox,
     QDoubleSpinBox,
@@ -90,7 +91,9 @@ class ReducePanel(QWidget):
         self.table.setObjectName("reduce_table")
         self.table.setHorizontalHeaderLabels(COLUMNS)
         for j, tip in enumerate(COLUMN_TIPS):
-            self.table.horizontalHeaderItem(j).setToolTip(tip)
+            header = self.table.horizontalHeaderItem(j)
+            if header is not None:
+                header.setToolTip(tip)
         self.table.verticalHeader().setVisible(False)
         self.table.setSelectionBehavior(QTableWidget.SelectionBehavior.SelectRows)
         self.table.setSelectionMode(QTableWidget.SelectionMode.SingleSelection)
@@ -108,7 +111,7 @@ class ReducePanel(QWidget):
             self.shown.addButton(r)
             radios.append(r)
         radios[2].setChecked(True)
-        self.shown.buttonToggled.connect(lambda _b, on: on and self._display_changed())
+        self.shown.buttonToggled.connect(self._shown_toggled)
         self.colour = QComboBox()
         self.colour.setObjectName("reduce_colour")
         self.colour.addItem("by fragment", "fragments")
@@ -240,7 +243,8 @@ class ReducePanel(QWidget):
         rows = self.table.selectionModel().selectedRows()
         if rows:
             item = self.table.item(rows[0].row(), 0)
-            self.session().selected = int(item.data(Qt.ItemDataRole.UserRole))
+            if item is not None:
+                self.session().selected = int(item.data(Qt.ItemDataRole.UserRole))
             self._enable()
 
     def _nudge(self, mm: float, deg: float) -> None:
@@ -248,9 +252,15 @@ class ReducePanel(QWidget):
         if label is not None and self.session().result is not None:
             self.c.nudge_fragment(label, int(self.axis.currentData()), mm, deg)
 
+    def _shown_toggled(self, _button: QAbstractButton, on: bool) -> None:
+        if on:
+            self._display_changed()
+
     def _display_changed(self) -> None:
         s = self.session()
-        s.shown = self.shown.checkedButton().property("key")
+        checked = self.shown.checkedButton()
+        if checked is not None:
+            s.shown = checked.property("key")
         s.colour = self.colour.currentData()
         self.show_scene()
 

@@ -7,6 +7,8 @@ reuses it for the bed). It renders only when something changed (no auto-update t
 
 from __future__ import annotations
 
+from typing import Any, cast
+
 import numpy as np
 import pyvista as pv
 from PySide6.QtCore import QTimer, Signal
@@ -60,7 +62,7 @@ class View3D(QWidget):
         self.setObjectName("view3d")
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
-        self.plotter = QtInteractor(self, auto_update=False, multi_samples=0)
+        self.plotter: Any = cast(Any, QtInteractor(self, auto_update=False, multi_samples=0))  # untyped
         self.plotter.setAcceptDrops(False)  # drops go to the window (it opens CTs and cases)
         self.plotter.set_background("#1b1f24")
         layout.addWidget(self.plotter.interactor)
@@ -569,11 +571,12 @@ class View3D(QWidget):
             self._poly2d = vtk.vtkPolyData()
             mapper = vtk.vtkPolyDataMapper2D()
             mapper.SetInputData(self._poly2d)
-            self._actor2d = vtk.vtkActor2D()
-            self._actor2d.SetMapper(mapper)
-            self._actor2d.GetProperty().SetColor(1.0, 0.9, 0.35)
-            self._actor2d.GetProperty().SetLineWidth(2)
-            self.plotter.renderer.AddViewProp(self._actor2d)
+            actor = vtk.vtkActor2D()
+            actor.SetMapper(mapper)
+            actor.GetProperty().SetColor(1.0, 0.9, 0.35)
+            actor.GetProperty().SetLineWidth(2)
+            self.plotter.renderer.AddViewProp(actor)
+            self._actor2d = actor
         points = vtk.vtkPoints()
         lines = vtk.vtkCellArray()
         for x, y in pts:

@@ -44,8 +44,10 @@ def _wait_for_handlers(proc: subprocess.Popen, timeout_s: float = 10.0) -> bool:
 @pytest.mark.slow
 @pytest.mark.parametrize("console", [False, True], ids=["python -m acetadesk", "acetadesk script"])
 def test_ctrl_c_early_is_a_clean_exit(shared_data: Path, tmp_path: Path, console: bool) -> None:
-    """SIGINT while the parser imports VTK/GDCM/ITK and while the command starts its work."""
-    ct = shared_data / "totalseg-example" / "example_ct.nii.gz"
+    """SIGINT while the parser imports VTK/GDCM/ITK and while the command starts its work (a CT whose
+    separation lasts several seconds: the small abdomen CT is done within 3 s on a quiet machine, and
+    a Ctrl+C after the end is an ordinary death by SIGINT)."""
+    ct = shared_data / "pelvic-fracture-001" / "001_pelvis_bone_only.nii.gz"
     for delay in (0.0, 0.2, 0.6, 1.5, 3.0):  # from the handlers' start: the parser imports VTK/GDCM
         out = tmp_path / f"labels-{delay}.nii.gz"
         proc = _start(["separate", str(ct), "--side", "left", "--out", str(out)], console)

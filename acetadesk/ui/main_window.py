@@ -3,6 +3,10 @@
 Steps: Load, View, Segment, Filter, Reduce, Print, Print room, Validate, with a "Next" path for
 the usual case. Errors from the core arrive as readable messages (never a traceback; details go to the log
 file); long work shows in the status bar with its stage and a Cancel button.
+
+Long because: the window's layout (views, panels, status bar) and its step navigation are one
+piece that every panel is wired into; the actions and menus (`window_actions`), the remembered
+state (`window_settings`) and the step rules (`workspace.steps`) are already apart.
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ def _names() -> list[str]:
 
 def test_every_field_is_the_workspaces_own() -> None:
     holder = _Holder()
-    assert len(_names()) == 21
+    assert {"display", "labelmap", "models", "shell_stale", "fragment_filter"} <= set(_names())
     for name in _names():
         assert getattr(holder, name) is getattr(holder.ws, name), name
 

@@ -3,6 +3,10 @@
 One pyvistaqt `QtInteractor` for the whole window (each one is an OpenGL context; the Print step
 reuses it for the bed). It renders only when something changed (no auto-update timer), and
 `close()` must be called before the window goes (a leaked plotter crashes the next one).
+
+Long because: one VTK scene on one plotter (the case, the shell, each fragment's body, the bed, the
+coverage patch, the scissors overlay), whose actors are added and removed together by scene; the
+Validate step's views live in `validate_view`, the Reduce scene is drawn by its panel.
 """
 
 from __future__ import annotations

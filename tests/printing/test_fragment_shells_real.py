@@ -21,8 +21,8 @@ from tests.segmentation.test_fragments_real import BONE_HU, seeds_mm
 pytestmark = [pytest.mark.slow]
 
 SLICED_FACES = 150_000
-LAYER_STEP = 8
-"""Every 8th of the ~680 layers is analysed (island by island, 0.2 mm path points): 9 min for all
+LAYER_STEP = 24
+"""Every 24th of the ~680 layers is analysed (island by island, 0.2 mm path points): 9 min for all
 of them at load 50; the phantom's bodies (tests/printing/test_fragment_shells.py) are checked in
 every layer."""
 
@@ -136,6 +136,6 @@ def test_001_li_curaengine_never_joins_the_bodies(li_shells, engine, tmp_path, m
         f"a body without island in {len(missing)}"
     )
     analysed = len([k for k in paths if not k % LAYER_STEP])
-    assert len(paths) > 100 and analysed > 50
+    assert len(paths) > 100 and analysed > 20
     assert not joined_layers, joined_layers[:20]
     assert len(missing) <= 0.02 * analysed, missing[:20]

@@ -82,3 +82,32 @@ def test_sigterm_while_the_output_is_written_removes_the_part(shared_data: Path,
     assert "Traceback" not in err
     assert not list(tmp_path.glob(f"{TEMP_PREFIX}*")), "the partial file is left beside --out"
     assert not out.exists()
+
+
+@pytest.mark.gui
+@pytest.mark.slow
+@pytest.mark.timeout(180)
+def test_the_window_ends_on_sigterm(tmp_path: Path) -> None:
+    """`acetadesk gui` ends on SIGTERM (a logout, a service manager, the smoke test's `kill`): the
+    command line's handlers raised inside a Qt slot, where the event loop caught it and went on."""
+    assert os.environ.get("DISPLAY"), "pytest-xvfb gives the tests a display"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "acetadesk", "gui", "--sample"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        started = time.monotonic()
+        while time.monotonic() - started < 120 and proc.poll() is None:
+            line = proc.stdout.readline() if proc.stdout else ""
+            if "loaded series" in line:  # the window is up and the sample case is open
+                break
+        assert proc.poll() is None, "the window ended by itself"
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+        assert proc.returncode in (-signal.SIGTERM, 128 + signal.SIGTERM), proc.returncode
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import signal
+
 from acetadesk.base.errors import AcetaDeskError
+from acetadesk.base.signals import restore_handlers
 
 
 def register(subparsers) -> None:
@@ -34,8 +37,16 @@ def _qt_missing(exc: ImportError) -> AcetaDeskError:
     )
 
 
+def _window_signals() -> None:
+    """A window ends at once on SIGTERM or a terminal's Ctrl+C, as a program killed by them does (the
+    case is autosaved after every step and offered back at the next start). The command line's
+    handlers would raise inside a Qt slot, where the event loop catches it and goes on."""
+    restore_handlers({signal.SIGINT: signal.SIG_DFL, signal.SIGTERM: signal.SIG_DFL})
+
+
 def open_window(sample: bool = False, path: str | None = None) -> int:
     """Run the main window until it closes; returns the exit status."""
+    _window_signals()
     try:
         from acetadesk.ui.app import run
     except ImportError as exc:
@@ -45,6 +56,7 @@ def open_window(sample: bool = False, path: str | None = None) -> int:
 
 def open_monitor() -> int:
     """Run the print-room monitor window until it closes."""
+    _window_signals()
     try:
         from acetadesk.ui.app import run_monitor
     except ImportError as exc:

@@ -362,6 +362,14 @@ def _filter_fragments(args: argparse.Namespace, params: FilterParameters) -> int
             )
         if shells.gaps_mm:
             print(f"bodies at least {shells.min_gap_mm:.2f} mm apart (clearance {clearance:g} mm)")
+        if shells.coverage is not None:
+            from acetadesk.surface.coverage_text import coverage_advice, coverage_line
+
+            coverage = shells.coverage.as_dict()
+            print(coverage_line(coverage).replace("the shell", "the bodies"))
+            advice = coverage_advice(coverage)
+            if advice:
+                print("missing: " + advice.replace("\n", "\n  - "))
         extra = (
             "" if out.suffix.lower() == ".3mf" else f" and {len(body_paths(out, shells.bodies))} per fragment"
         )

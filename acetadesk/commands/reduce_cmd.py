@@ -108,7 +108,9 @@ def cmd_reduce(args: argparse.Namespace) -> int:
         )
         t = outcome.timings_s
         print("time: " + ", ".join(f"{k} {v:.1f} s" for k, v in t.items()), file=sys.stdout)
-        print(f"wrote {out}" + (f" and {template_out}" if template_out else ""))
+        files = report["outputs"]["reduced_files"]
+        more = f" (and one file per fragment beside it: {len(files) - 1})" if len(files) > 1 else ""
+        print(f"wrote {out}{more}" + (f" and {template_out}" if template_out else ""))
     return 0
 
 

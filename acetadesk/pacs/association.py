@@ -210,16 +210,25 @@ def connect(
     ae.dimse_timeout = dimse_timeout_s
     ae.network_timeout = dimse_timeout_s
     ae.maximum_pdu_size = MAX_PDU
-    assoc = ae.associate(
-        node.host,
-        node.port,
-        contexts=list(contexts),
-        ae_title=node.ae_title,
-        max_pdu=MAX_PDU,
-        ext_neg=list(roles) or None,
-        tls_args=tls_args,
-        evt_handlers=[*handlers, *tcp_handlers()],
-    )
+
+    def associate() -> Association:
+        return ae.associate(
+            node.host,
+            node.port,
+            contexts=list(contexts),
+            ae_title=node.ae_title,
+            max_pdu=MAX_PDU,
+            ext_neg=list(roles) or None,
+            tls_args=tls_args,
+            evt_handlers=[*handlers, *tcp_handlers()],
+        )
+
+    assoc = associate()
+    if not assoc.is_established and not assoc.is_rejected:
+        # A peer that rejects and closes at once may be read as closed before its A-ASSOCIATE-RJ
+        # is (seen against Orthanc under load): one more try says why, or breaks off again
+        time.sleep(REASK_AFTER_S)
+        assoc = associate()
     if not assoc.is_established:
         ae.shutdown()
         raise PacsError(_refusal(assoc, node, our_ae))
@@ -242,6 +251,9 @@ def connect(
         assoc.abort()
     ae.shutdown()
 
+
+REASK_AFTER_S = 0.2
+"""Pause before the one retry of an association that broke off without a reason."""
 
 PARKED_S = 0.02
 """How long pynetdicom's reactor must stay paused to count as parked (its loop turns every 1 ms)."""

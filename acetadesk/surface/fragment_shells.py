@@ -28,6 +28,7 @@ from scipy.spatial import cKDTree
 from acetadesk.base.errors import FilterError
 from acetadesk.base.progress import Task
 from acetadesk.imaging.volume import Volume
+from acetadesk.surface.coverage import Coverage, measure_coverage
 from acetadesk.surface.mesh import faces_of, make_mesh, orient_outward, smooth_windowed_sinc
 from acetadesk.surface.pipeline import FilterParameters, FilterResult, SurfaceFilter
 
@@ -66,6 +67,8 @@ class FragmentShells:
     gaps_mm: dict[str, float] = field(default_factory=dict)
     """Smallest distance between each pair of bodies that come within 5 mm ('1-2': 0.43)."""
     timings_s: dict[str, float] = field(default_factory=dict)
+    coverage: Coverage | None = None
+    """How much of the whole bone's outer surface the bodies together cover (`coverage.py`)."""
 
     @property
     def min_gap_mm(self) -> float:
@@ -74,12 +77,7 @@ class FragmentShells:
 
     def combined(self) -> pv.PolyData:
         """All bodies in one mesh (their relative positions kept: printed in place)."""
-        pts, faces, offset = [], [], 0
-        for b in self.bodies:
-            pts.append(np.asarray(b.shell.points))
-            faces.append(faces_of(b.shell) + offset)
-            offset += b.shell.n_points
-        return make_mesh(np.concatenate(pts), np.concatenate(faces))
+        return _joined([b.shell for b in self.bodies])
 
     def report(self) -> dict:
         """Plain data: per body its checks and share of area, the gaps, the clearance."""
@@ -99,6 +97,7 @@ class FragmentShells:
                 for b in self.bodies
             ],
             "timings_s": {k: round(v, 3) for k, v in self.timings_s.items()},
+            "coverage": self.coverage.as_dict() if self.coverage is not None else None,
         }
 
 
@@ -251,7 +250,8 @@ def filter_fragments(
         t0 = time.perf_counter()
         m = fragment_surface(fragments.labels, frag.label, reference, clearance_mm)
         sub = Task(_prefixed(task, f"fragment {i + 1}/{n}"), task.cancel)
-        result = SurfaceFilter(params, keep_intermediates=False).run(m, sub)
+        # the closed wrap is kept until the coverage has told why bone is uncovered
+        result = SurfaceFilter(params, keep_intermediates=("wrapped",)).run(m, sub)
         uncut[frag.label] = result.shell
         _keep_to_own_region(result, uncut[frag.label], fragments.labels, frag.label, reference, clearance_mm)
         bodies.append(FragmentBody(frag.label, frag.name, frag.colour, m, result))
@@ -280,7 +280,37 @@ def filter_fragments(
         gaps = body_gaps([b.shell for b in bodies], [b.label for b in bodies])
     _own_area_shares(bodies, fragments.labels, reference)
     timings["measure"] = time.perf_counter() - t0
-    return FragmentShells(bodies, clearance_mm, gaps, timings)
+    shells = FragmentShells(bodies, clearance_mm, gaps, timings)
+    if bodies:
+        t0 = time.perf_counter()
+        task.report("coverage", 0.0)
+        shells.coverage = bodies_coverage(shells, fragments.labels > 0, reference)
+        timings["coverage"] = time.perf_counter() - t0
+    for b in bodies:
+        b.result.intermediates = {}
+    return shells
+
+
+def bodies_coverage(shells: FragmentShells, bone: np.ndarray, reference: Volume) -> Coverage:
+    """The coverage of the whole bone (every fragment's voxels) by the bodies together, as the
+    single shell's (`coverage.measure_coverage`): the gaps between the fragments are narrower than the
+    closing, so their faces are not outer surface; why bone is uncovered is told against the bodies'
+    closed wraps together (each run's, when it kept it)."""
+    wraps = [b.result.intermediates.get("wrapped") for b in shells.bodies]
+    wrap = _joined([w for w in wraps if w is not None]) if all(w is not None for w in wraps) else None
+    return measure_coverage(
+        bone, reference, shells.combined(), _joined([b.segmented for b in shells.bodies]), wrap
+    )
+
+
+def _joined(meshes: list[pv.PolyData]) -> pv.PolyData:
+    """Triangle meshes as one (no merging)."""
+    pts, faces, offset = [], [], 0
+    for m in meshes:
+        pts.append(np.asarray(m.points))
+        faces.append(faces_of(m) + offset)
+        offset += m.n_points
+    return make_mesh(np.concatenate(pts), np.concatenate(faces))
 
 
 def _keep_to_own_region(

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Collection
 from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
@@ -182,7 +183,7 @@ class SurfaceFilter:
     def __init__(
         self,
         parameters: FilterParameters | None = None,
-        keep_intermediates: bool = True,
+        keep_intermediates: bool | Collection[str] = True,
         max_seconds: float | None = None,
     ):
         self.parameters = parameters or FilterParameters()
@@ -318,7 +319,7 @@ class SurfaceFilter:
             shell=shell,
             surface=surface,
             parameters=p,
-            intermediates=inter if self.keep_intermediates else {},
+            intermediates=_kept(inter, self.keep_intermediates),
             timings_s=timings,
             cpu_s=cpu,
             projection=proj_stats,
@@ -327,6 +328,13 @@ class SurfaceFilter:
             peak_memory_mb=peak_memory_mb(),
             coverage=coverage,
         )
+
+
+def _kept(inter: dict[str, pv.PolyData], keep: bool | Collection[str]) -> dict[str, pv.PolyData]:
+    """The intermediate surfaces a run hands back: all, none, or those named."""
+    if isinstance(keep, bool):
+        return inter if keep else {}
+    return {k: v for k, v in inter.items() if k in keep}
 
 
 def _envelope_target(

@@ -94,7 +94,7 @@ def run_fragment_filter_job(
     from acetadesk.surface.mesh import make_mesh, with_normals, write_mesh
     from acetadesk.surface.pipeline import FilterParameters
     from acetadesk.surface.topology import faces_of
-    from acetadesk.tasks.filter_task import display_copy, write_model_arrays
+    from acetadesk.tasks.filter_task import display_copy, write_coverage, write_model_arrays
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -119,6 +119,8 @@ def run_fragment_filter_job(
         write_mesh(models[name], path)
     write_model_arrays(out / "models.npz", models)
     write_mesh(with_normals(display_copy(combined)), out / "shell_display.vtp")
+    if shells.coverage is not None:
+        write_coverage(out / "coverage.npz", shells.coverage)
     report = fragment_report(shells, combined)
     report["total_s"] = round(time.perf_counter() - t0, 2)
     (out / "report.json").write_text(json.dumps(report, indent=1))
@@ -127,6 +129,7 @@ def run_fragment_filter_job(
         "files": {k: str(v) for k, v in files.items()},
         "display": str(out / "shell_display.vtp"),
         "arrays": str(out / "models.npz"),
+        "coverage": str(out / "coverage.npz") if shells.coverage is not None else None,
         "report": report,
     }
 
@@ -152,5 +155,6 @@ def fragment_report(shells, combined) -> dict:
         "checks": agg,
         "timings_s": timings,
         "fragments": bodies,
+        "coverage": bodies.get("coverage"),  # where the single shell's report has it
         "parameters": shells.bodies[0].result.parameters.as_dict() if shells.bodies else {},
     }

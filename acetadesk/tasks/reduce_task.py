@@ -200,12 +200,22 @@ def run_reduction(
     return ReductionOutcome(red, model, shell, timings)
 
 
+def write_reduced(model: ReducedModel, out: Path) -> list[Path]:
+    """Write the reduced model: an apart model to `.stl` or `.3mf` as its bodies (one STL of all
+    and one per fragment beside it, or one named, coloured 3MF object per fragment); otherwise one
+    mesh. Returns the files."""
+    if model.shells is not None and out.suffix.lower() in (".stl", ".3mf"):
+        from acetadesk.surface.fragment_shells import write_fragment_models
+
+        return write_fragment_models(model.shells, out)
+    return [write_model(model.shell, out)]
+
+
 def write_reduction_outputs(
     outcome: ReductionOutcome, out: Path, template_out: Path | None, report_path: Path | None, source: dict
 ) -> dict:
     """Write the reduced model, the mirror template and the JSON report (each atomically)."""
-    if outcome.model is not None:
-        write_model(outcome.model.shell, out)
+    written = write_reduced(outcome.model, out) if outcome.model is not None else []
     if template_out is not None and outcome.template is not None:
         write_model(outcome.template.shell, template_out)
     red = outcome.ct
@@ -220,7 +230,11 @@ def write_reduction_outputs(
         "mirror_template": outcome.template.report()["checks"] if outcome.template is not None else None,
         "timings_s": {k: round(v, 2) for k, v in outcome.timings_s.items()},
         "peak_memory_mb": round(peak_memory_mb(), 1),
-        "outputs": {"reduced": str(out), "template": str(template_out) if template_out else None},
+        "outputs": {
+            "reduced": str(out),
+            "reduced_files": [str(f) for f in written],
+            "template": str(template_out) if template_out else None,
+        },
     }
     if report_path is not None:
         atomic_write(report_path, json.dumps(report, indent=2))

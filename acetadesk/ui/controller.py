@@ -486,17 +486,19 @@ class Controller(WorkspaceFields, QObject):
         )
 
     def export_model(self, name: str, path: str | Path) -> None:
-        """Write a model (shell, segmentation) to a mesh file the user chose."""
-        from acetadesk.surface.mesh import write_mesh
+        """Write a model (shell, segmentation, reduced model...) to a mesh file the user chose
+        (`workspace.reduce_work.export_model`: an apart reduced model goes out as its bodies)."""
+        from acetadesk.workspace.reduce_work import export_model
 
-        mesh = self.ws.models.get(name)
-        if mesh is None:
+        if self.ws.models.get(name) is None:
             self.failed.emit("Export", f"There is no {name} model yet: run the filter first.", "")
             return
         self.run_job(
             f"Exporting the {name}",
-            lambda task: write_mesh(mesh, path),
-            lambda p: self.status.emit(f"Wrote {p}"),
+            lambda task: export_model(self.ws, name, path),
+            lambda files: self.status.emit(
+                f"Wrote {files[0]}" + (f" and {len(files) - 1} more" if len(files) > 1 else "")
+            ),
         )
 
     # --- reduce -----------------------------------------------------------------------------------

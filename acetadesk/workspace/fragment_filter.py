@@ -141,16 +141,23 @@ def export_bodies(ws, path: str | Path) -> list[Path]:
     """Write the bodies the user exports: `x.stl` one STL holding every body and one per fragment
     beside it (x_1_main-fragment.stl ...); `x.3mf` one named, coloured object per fragment; a
     folder (no suffix) one STL per fragment in it. Names are the fragments' (no patient data)."""
-    from acetadesk.base.files_atomic import check_writable
-    from acetadesk.surface.fragment_shells import body_paths, write_fragment_models
-    from acetadesk.surface.mesh_files import write_model
-
     made = bodies(ws)
     if not made:
         raise FilterError(
             "There are no fragment bodies yet: split the bone in the Segment step, then make the shell."
         )
-    shells = _Bodies([_ShellBody(b.label, b.name, b.colour, b.mesh) for b in made], ws.models["shell"])
+    return write_bodies([(b.label, b.name, b.colour, b.mesh) for b in made], ws.models["shell"], path)
+
+
+def write_bodies(
+    entries: list[tuple[int, str, tuple[int, int, int], Any]], union: Any, path: str | Path
+) -> list[Path]:
+    """Write bodies given as (label, name, colour, mesh) and their union as `export_bodies` says."""
+    from acetadesk.base.files_atomic import check_writable
+    from acetadesk.surface.fragment_shells import body_paths, write_fragment_models
+    from acetadesk.surface.mesh_files import write_model
+
+    shells = _Bodies([_ShellBody(*entry) for entry in entries], union)
     path = Path(path)
     if path.suffix.lower() in (".stl", ".3mf"):
         check_writable(path)

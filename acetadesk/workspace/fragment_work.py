@@ -42,7 +42,7 @@ def make_fragment_shells(
     """One shell per fragment in a child process (files under `work`); read its models."""
     from acetadesk.base.processes import run_in_process
     from acetadesk.surface.mesh import read_mesh
-    from acetadesk.tasks.filter_task import read_model_arrays
+    from acetadesk.tasks.filter_task import read_coverage, read_model_arrays
     from acetadesk.tasks.fragment_filter_task import run_fragment_filter_job, write_labels
 
     check_clearance(clearance_mm)
@@ -59,6 +59,8 @@ def make_fragment_shells(
     )
     task.report("loading the shells", 0.96)
     models = {**read_model_arrays(Path(res["arrays"])), "display": read_mesh(res["display"])}
+    if res.get("coverage"):  # the uncovered voxels and the part of M on them: drawn, not saved
+        models.update(read_coverage(Path(res["coverage"])))
     files = {k: Path(v) for k, v in res["files"].items()}
     sections = sections_for(models["shell"], volume)
     task.report("loading the shells", 1.0)

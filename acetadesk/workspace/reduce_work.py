@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from acetadesk.base.errors import ReductionError
+from acetadesk.base.errors import ExportError, ReductionError
 from acetadesk.base.progress import Task
 from acetadesk.imaging.volume import Volume
 from acetadesk.reduction import rigid
@@ -251,3 +251,40 @@ def models_summary(result: dict) -> str:
     return (
         f"Made the reduced model ({m['mode']}, {bodies}{gap}) and the mirror template: Print or Export them"
     )
+
+
+def export_model(ws: Any, name: str, path: str | Path) -> list[Path]:
+    """Write the case's model `name` where the user asked (the reduced model by `export_reduced`)."""
+    from acetadesk.surface.mesh import write_mesh
+
+    if name == "reduced":
+        return export_reduced(ws, path)
+    mesh = ws.models.get(name)
+    if mesh is None:
+        raise ExportError(f"There is no {name} model yet: run the filter first.")
+    return [write_mesh(mesh, path)]
+
+
+def export_reduced(ws: Any, path: str | Path) -> list[Path]:
+    """Write the reduced model the user exports. An apart model to `.stl` or `.3mf` is written as
+    its bodies (`fragment_filter.write_bodies`: one STL of all and one per fragment beside it, or
+    one named, coloured 3MF object per fragment, to be printed and handled apart); a joined model,
+    or any model to another format, as one mesh."""
+    from acetadesk.surface.mesh import write_mesh
+    from acetadesk.workspace.fragment_filter import write_bodies
+
+    mesh = ws.models.get("reduced")
+    if mesh is None:
+        raise ExportError("There is no reduced model yet: make it in the Reduce step first.")
+    s = ws.reducing
+    path = Path(path)
+    fs = ws.fragments.fragments
+    apart = (s.last_model or {}).get("mode") == "apart" and bool(s.bodies) and fs is not None
+    if not apart or path.suffix.lower() not in (".stl", ".3mf"):
+        return [write_mesh(mesh, path)]
+    table = {f.label: (f.name, tuple(f.colour)) for f in fs.fragments}
+    entries = [
+        (k, *table.get(k, (f"fragment {k}", (200, 200, 200))), shell)
+        for k, (_at, shell) in sorted(s.bodies.items())
+    ]
+    return write_bodies(entries, mesh, path)

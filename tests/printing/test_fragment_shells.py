@@ -9,6 +9,8 @@ import trimesh
 from acetadesk.segmentation.fragments import split_fragments
 from acetadesk.surface.fragment_shells import (
     DEFAULT_CLEARANCE_MM,
+    FragmentShells,
+    bodies_coverage,
     body_paths,
     filter_fragments,
     read_3mf_objects,
@@ -34,6 +36,22 @@ def test_one_watertight_body_per_fragment_the_clearance_apart(shells):
     assert shells.min_gap_mm >= DEFAULT_CLEARANCE_MM
     # the contact faces are kept apart, yet stay close to where the bone broke
     assert shells.min_gap_mm < DEFAULT_CLEARANCE_MM + 0.6
+
+
+def test_the_bodies_together_are_measured_against_the_whole_bone(shells):
+    cov = shells.coverage
+    assert cov is not None and cov.outer_voxels > 1000
+    assert cov.far_share < 0.01 and cov.uncovered_share < 0.05  # both blocks are covered
+    assert set(cov.kind_voxels) == {"outside", "opened", "inside"}  # told against the wraps
+    assert shells.report()["coverage"]["uncovered_share"] == round(cov.uncovered_share, 4)
+    assert not shells.bodies[0].result.intermediates  # the wraps are let go after the measure
+    # one body alone leaves the other fragment's bone uncovered, and the measure says so
+    vol, _ = blocks()
+    fragments = split_fragments(vol, vol.array >= 250, [LEFT, RIGHT])
+    alone = bodies_coverage(
+        FragmentShells(shells.bodies[:1], DEFAULT_CLEARANCE_MM), fragments.labels > 0, vol
+    )
+    assert alone.uncovered_share > 0.3 and alone.outer_voxels == cov.outer_voxels
 
 
 def test_exports_stl_per_body_and_a_3mf_of_named_coloured_objects(shells, tmp_path):

@@ -53,7 +53,7 @@ def test_joined_is_one_piece_and_a_shell_is_reused_only_when_clear(pieces):
 
 
 @pytest.mark.slow
-def test_apart_model_is_separate_printable_bodies(pieces):
+def test_apart_model_is_separate_printable_bodies(pieces, tmp_path):
     labels, vol = pieces
     red = reduced_labels(labels, vol, {1: np.eye(4), 2: np.eye(4)}, [1, 2])
     params = FilterParameters(resolution_mm=1.0, shell_voxel_mm=0.5)
@@ -63,6 +63,13 @@ def test_apart_model_is_separate_printable_bodies(pieces):
     assert model.report()["printable"] and model.report()["gaps_mm"]["1-2"] == pytest.approx(
         model.min_gap_mm, abs=1e-3
     )
+    # written as its bodies: one 3MF object per fragment (what the CLI's reduce --out x.3mf writes)
+    from acetadesk.surface.fragment_shells import read_3mf_objects
+    from acetadesk.tasks.reduce_task import write_reduced
+
+    objects = read_3mf_objects(write_reduced(model, tmp_path / "apart.3mf")[0])
+    assert [o["triangles"] for o in objects] == [b.shell.n_cells for b in model.shells.bodies]
+    assert len(write_reduced(model, tmp_path / "apart.stl")) == 3  # all in place, then each
     # shells made before but within a voxel of the other fragment are made again, not reused
     made = {b.label: b.shell for b in model.shells.bodies}
     again = reduced_model(red, "apart", 0.4, params, made=made)

@@ -5,7 +5,7 @@ the Print step offers them in place or laid apart."""
 from __future__ import annotations
 
 import pytest
-from PySide6.QtWidgets import QCheckBox, QComboBox, QDoubleSpinBox, QTableWidget
+from PySide6.QtWidgets import QCheckBox, QComboBox, QDoubleSpinBox, QLabel, QTableWidget
 
 from tests.ui.conftest import fast_filter_parameters
 from tests.ui.test_fragments import fractured  # noqa: F401  (the fixture)
@@ -48,6 +48,10 @@ def test_three_fragments_make_three_coloured_bodies(window, fractured, monkeypat
     assert text.startswith("3 bodies, one per fragment: main fragment: watertight")
     assert "clearance 0.40" in text and "closer than the clearance" not in text
     assert c.case.filter_report["fragments"]["min_gap_mm"] >= 0.4
+    # the bodies' coverage of the whole bone, as for a single shell
+    coverage = fp.findChild(QLabel, "filter_coverage").text()
+    assert coverage.startswith("Coverage: ") and "of the bone's outer surface" in coverage
+    assert c.case.filter_report["coverage"]["outer_voxels"] > 0 and "uncovered_voxels" in c.models
     # each body's contour on the slices, in its fragment's colour
     c.set_cursor(seeds[1])
     view = w.slices["axial"]

@@ -57,6 +57,12 @@ def test_the_kept_side_is_named_on_the_3d_view(window, shared_data: Path) -> Non
     assert marker.actors["right"].GetTextProperty().GetColor() == pytest.approx(KEPT_COLOUR)
     assert marker.actors["left"].GetTextProperty().GetColor() != pytest.approx(KEPT_COLOUR)
     d.shot("separated_left_3d_marker")
+    # the hint at the top left wraps before the top letter (centred), however long it is
+    view = w.view3d
+    view._set_hint("Segmentation (grey) and shell (bone colour); uncovered bone in orange, 12.3 cm2 of it")
+    d.settle()
+    assert view.hint.geometry().right() < view.width() // 2 - EDGE_FONT_PX // 2
+    assert "uncovered bone" in view.hint.text()
     d.qtbot.mouseClick(panel.undo, Qt.MouseButton.LeftButton)  # undone: the caption goes
     d.wait(lambda: not c.busy and not panel.part_rows, 60, "the undo")
     d.wait(lambda: marker.texts()["kept"] == "", 30, "the caption to go")

@@ -165,10 +165,14 @@ def test_segment_fragments_filter_then_reduce_nudge_print_and_reopen(window, pel
     combo = w.panels["print"].model
     assert combo.currentData() == "reduced" and combo.count() == 3
     d.settle()
+    estimates = w.panels["print"].table
+    assert estimates.horizontalHeaderItem(0).text() == "Reduced model"  # not "Shell"
+    assert estimates.isColumnHidden(1) and estimates.isColumnHidden(2)  # the shell's comparisons
     d.shot("reduce_print_model")
     out = tmp_path / "reduced.stl"
     panel.export_models(str(out))
     d.wait(lambda: (tmp_path / "reduced_mirror.stl").is_file() and not c.busy, 120, "the export")
+    assert len(list(tmp_path.glob("reduced_[0-9]_*.stl"))) == 2  # apart: one STL per body beside it
 
     saved_rows = _rows(table)
     c.save_case(tmp_path / "reduced_case")

@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from acetadesk.base.errors import CaseError, ReductionError
+from acetadesk.base.errors import CaseError, ExportError, ReductionError
 from acetadesk.base.progress import Task
 from acetadesk.imaging.files import write_volume_file
 from acetadesk.imaging.volume import Volume
@@ -225,3 +225,32 @@ def test_apart_shells_made_before_are_offered_for_reuse_only_when_they_match(tmp
     moved = inputs.made[2]
     want = rigid.apply(result.reduction.fragment(2).matrix @ np.linalg.inv(at), np.asarray(body.points))
     assert np.asarray(moved.points) == pytest.approx(want)
+
+
+def test_an_apart_reduced_model_is_exported_as_its_bodies(tmp_path, reduced):
+    from acetadesk.surface.fragment_shells import read_3mf_objects
+    from acetadesk.surface.mesh import read_mesh
+    from acetadesk.workspace.reduce_work import export_reduced
+
+    vol, broken, _, _ = reduced
+    ws = _case(tmp_path, vol, broken)
+    with pytest.raises(ExportError, match="There is no reduced model yet"):
+        export_reduced(ws, tmp_path / "none.stl")
+    one, two = (extract_surface(broken.labels == k, vol) for k in (1, 2))
+    union = extract_surface(broken.labels > 0, vol)
+    ws.reduced_models_made({"reduced": union, "mirror": union}, {})
+    ws.reducing.last_model = {"mode": "joined"}
+    assert export_reduced(ws, tmp_path / "joined.3mf") == [tmp_path / "joined.3mf"]
+    assert len(read_3mf_objects(tmp_path / "joined.3mf")) == 1  # one piece: one object
+    ws.reducing.last_model = {"mode": "apart"}
+    ws.reducing.bodies = {2: (np.eye(4), two), 1: (np.eye(4), one)}
+    objects = read_3mf_objects(export_reduced(ws, tmp_path / "apart.3mf")[0])
+    names = {f.label: f.name for f in ws.fragments.fragments.fragments}
+    assert [o["name"] for o in objects] == [names[1], names[2]]
+    assert [o["triangles"] for o in objects] == [one.n_cells, two.n_cells]
+    assert all(o["colour"] for o in objects)  # each in its fragment's colour
+    files = export_reduced(ws, tmp_path / "apart.stl")
+    assert len(files) == 3 and files[0] == tmp_path / "apart.stl"
+    assert read_mesh(files[0]).n_cells == union.n_cells  # all bodies in place, then one per fragment
+    assert [read_mesh(f).n_cells for f in files[1:]] == [one.n_cells, two.n_cells]
+    assert export_reduced(ws, tmp_path / "apart.ply") == [tmp_path / "apart.ply"]  # no bodies in a PLY

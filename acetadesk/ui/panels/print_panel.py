@@ -38,6 +38,13 @@ def _duration(seconds: float) -> str:
     return format_duration(seconds)
 
 
+def first_column_heading(chosen: str, fragmented: bool) -> str:
+    """The estimate table's first column: the model the Print step takes ("Reduced model", ...)."""
+    if chosen != "shell":
+        return PRINTABLE[chosen].removeprefix("the ").capitalize()
+    return "Shell (in place)" if fragmented else "Shell"
+
+
 class PrintPanel(QWidget):
     """From shell to G-code to the printer."""
 
@@ -262,6 +269,7 @@ class PrintPanel(QWidget):
         p = self.p
         busy = p.busy or (p.session is not None and p.session.working)
         has_shell = p.session is not None and "shell" in p.session.ws.print_meshes()
+        chosen = "shell"
         if p.session is not None:
             ws = p.session.ws
             self.model.blockSignals(True)
@@ -288,10 +296,13 @@ class PrintPanel(QWidget):
         from acetadesk.workspace.fragment_filter import bodies
 
         fragmented = p.session is not None and bool(bodies(p.session.ws))
-        self.table.setColumnHidden(2, not fragmented)
+        self.table.setColumnHidden(2, not fragmented or chosen != "shell")
+        self.table.setColumnHidden(1, chosen != "shell")  # the unfiltered comparison is the shell's
+        heading = first_column_heading(chosen, fragmented)
         header = self.table.horizontalHeaderItem(0)
         if header is not None:
-            header.setText("Shell (in place)" if fragmented else "Shell")
+            header.setText(heading)
+        self.chart.getAxis("bottom").setTicks([[(0, heading), (1, "Unfiltered")]])
         self.layout_choice.setVisible(fragmented)
         self.layout_choice.blockSignals(True)
         self.layout_choice.setCurrentIndex(max(0, self.layout_choice.findData(p.layout)))

@@ -52,6 +52,12 @@ def _shading(mesh) -> dict:
     return {"smooth_shading": True}
 
 
+HINT_CLEAR_PX = 30
+"""Room left beside the top edge letter, centred at the top (half its 34 px bold glyph and a margin)."""
+MIN_HINT_PX = 160
+"""The hint's narrowest width (a tiny view wraps it to this, letter or not)."""
+
+
 class View3D(QWidget):
     """Segmentation and shell in patient space (LPS mm), or the shell on the printer's bed."""
 
@@ -70,10 +76,11 @@ class View3D(QWidget):
         self.plotter.setAcceptDrops(False)  # drops go to the window (it opens CTs and cases)
         self.plotter.set_background("#1b1f24")
         layout.addWidget(self.plotter.interactor)
-        self.hint = QLabel("3D view: drag to rotate, wheel to zoom, Shift+drag to pan", self)
+        self.hint = QLabel(self)
         self.hint.setStyleSheet("color: #bbb; background: transparent; padding: 4px;")
+        self.hint.setWordWrap(True)
         self.hint.move(6, 4)
-        self.hint.adjustSize()
+        self._show_hint("3D view: drag to rotate, wheel to zoom, Shift+drag to pan")
         self.setToolTip("3D view. Left-drag: rotate · wheel: zoom · Shift+drag: pan · R: reset camera")
         self.plotter.add_axes(xlabel="L", ylabel="P", zlabel="S", line_width=2)
         self.orientation = OrientationMarker(self.plotter.renderer)
@@ -249,8 +256,22 @@ class View3D(QWidget):
     def _set_hint(self, what: str) -> None:
         """The line at the top left: what the view shows (when it needs saying) and how to move it."""
         how = "drag to rotate, wheel to zoom, Shift+drag to pan"
-        self.hint.setText(f"{what}\n{how}" if what else f"3D view: {how}")
+        self._show_hint(f"{what}\n{how}" if what else f"3D view: {how}")
+
+    def _show_hint(self, text: str) -> None:
+        """Set the hint, wrapped to the left half of the view less the top edge letter's room (the
+        orientation marker's letter sits at the top centre)."""
+        self.hint.setText(text)
+        self._fit_hint()
+
+    def _fit_hint(self) -> None:
+        self.hint.setFixedWidth(max(MIN_HINT_PX, self.width() // 2 - self.hint.x() - HINT_CLEAR_PX))
         self.hint.adjustSize()
+
+    def resizeEvent(self, event) -> None:
+        """Keep the hint clear of the top edge letter."""
+        super().resizeEvent(event)
+        self._fit_hint()
 
     def _place_camera(self, focal, direction, up) -> None:
         """Aim the camera from `direction` (towards the viewer) and fit the scene, without rendering.
@@ -437,8 +458,7 @@ class View3D(QWidget):
                 ("LeftButtonReleaseEvent", self._release),
             )
         ]
-        self.hint.setText("Scissors: draw a closed outline (Esc: stop)")
-        self.hint.adjustSize()
+        self._show_hint("Scissors: draw a closed outline (Esc: stop)")
 
     def stop_scissors(self) -> None:
         """Leave the drawing mode."""
@@ -453,8 +473,7 @@ class View3D(QWidget):
         self._draw = None
         self._drawing_active = False
         self._update_outline([])
-        self.hint.setText("3D view: drag to rotate, wheel to zoom, Shift+drag to pan")
-        self.hint.adjustSize()
+        self._show_hint("3D view: drag to rotate, wheel to zoom, Shift+drag to pan")
 
     # --- the crop box in 3D -------------------------------------------------------------------------
     def refresh_crop_box(self) -> None:

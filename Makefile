@@ -15,7 +15,7 @@ test: setup
 	$(BIN)/ruff format --check acetadesk tests bench scripts packaging
 	$(BIN)/lint-imports
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 test-fast: setup
 	$(BIN)/python -m pytest -q -x -m "not gui and not slow"

@@ -359,7 +359,23 @@ def phantom_fragments(spec: PhantomSpec | None = None) -> np.ndarray:
 
 def make_phantom(spec: PhantomSpec | None = None, task: Task | None = None) -> Volume:
     """The phantom CT as a Volume (int16 HU, LPS, axis-aligned)."""
-    spec = spec or PhantomSpec()
+    return _build(spec or PhantomSpec(), task, truth=False)[0]
+
+
+def phantom_with_truth(
+    spec: PhantomSpec | None = None, task: Task | None = None
+) -> tuple[Volume, np.ndarray, np.ndarray]:
+    """The phantom CT, its `phantom_parts` and its `phantom_fragments`, from one evaluation of the
+    shapes (the same values as the three calls, in about half the time: the shapes are the cost)."""
+    vol, parts, fragments = _build(spec or PhantomSpec(), task, truth=True)
+    assert parts is not None and fragments is not None
+    return vol, parts, fragments
+
+
+def _build(
+    spec: PhantomSpec, task: Task | None, truth: bool
+) -> tuple[Volume, np.ndarray | None, np.ndarray | None]:
+    """The CT, and with `truth` the part and fragment labels of the same points."""
     task = task or Task()
     geo = spec.geometry
     sx, sy, sz = spec.spacing
@@ -380,6 +396,8 @@ def make_phantom(spec: PhantomSpec | None = None, task: Task | None = None) -> V
         return ndimage.map_coordinates(coarse, coords, order=1).astype(np.float32)
 
     out = np.empty((len(zs), len(ys), len(xs)), dtype=np.int16)
+    parts = np.zeros(out.shape, dtype=np.uint8) if truth else None
+    fragments = np.zeros(out.shape, dtype=np.uint8) if truth else None
     yy, xx = np.meshgrid(ys, xs, indexing="ij")
     voxel = float(np.mean(spec.spacing))
     sigma = [spec.blur_mm / s for s in (sz, sy, sx)]
@@ -395,7 +413,13 @@ def make_phantom(spec: PhantomSpec | None = None, task: Task | None = None) -> V
         cuts: tuple[FractureGap | ContactFracture, ...] = (*geo.gaps, *geo.contacts)
         for gap in cuts:
             hp = np.maximum(hp, -gap.sdf(p))
-        bone = np.minimum(np.minimum(hp, geo.femur(p, hp_intact)), geo.sacrum(p, hp_intact))
+        femur, sacrum = geo.femur(p, hp_intact), geo.sacrum(p, hp_intact)
+        bone = np.minimum(np.minimum(hp, femur), sacrum)
+        if parts is not None and fragments is not None:  # as phantom_parts, phantom_fragments do
+            inner = slice(k0 - a, k0 - a + (k1 - k0))
+            fields = np.stack([hp[inner], femur[inner], sacrum[inner]])
+            parts[k0:k1] = np.where(fields.min(axis=0) < 0, fields.argmin(axis=0) + 1, 0)
+            fragments[k0:k1] = np.where(parts[k0:k1] == 1, geo.fragment_of(p[inner]), 0)
         hu = _tissue_hu(p, bone, geo, voxel, cancellous_field(a, b)).astype(np.float32)
         if spec.screw:
             hu = _with_screw(hu, p, geo)
@@ -421,7 +445,7 @@ def make_phantom(spec: PhantomSpec | None = None, task: Task | None = None) -> V
         series_description="Phantom CT 0.75 mm",
         modality="CT",
     )
-    return vol
+    return vol, parts, fragments
 
 
 def write_phantom_case(folder: str | Path, spec: PhantomSpec | None = None, task: Task | None = None) -> Path:

@@ -90,8 +90,7 @@ def phantom():
         PhantomGeometry,
         PhantomSpec,
         contact_fractures,
-        make_phantom,
-        phantom_fragments,
+        phantom_with_truth,
     )
 
     spec = PhantomSpec(
@@ -101,8 +100,7 @@ def phantom():
         z_range=(-40.0, 118.0),
         geometry=PhantomGeometry(contacts=contact_fractures()),
     )
-    vol = make_phantom(spec)
-    truth = phantom_fragments(spec)
+    vol, _, truth = phantom_with_truth(spec)
     bone = (vol.array >= BONE_HU) & ndimage.binary_dilation(truth > 0, iterations=2)
     return vol, truth, bone
 

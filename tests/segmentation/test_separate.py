@@ -13,7 +13,7 @@ import pytest
 
 from acetadesk.base.errors import SegmentationError
 from acetadesk.imaging.volume import Volume
-from acetadesk.sample.phantom import PhantomGeometry, PhantomSpec, make_phantom, phantom_parts
+from acetadesk.sample.phantom import PhantomGeometry, PhantomSpec, phantom_with_truth
 from acetadesk.segmentation.labelmap import LabelMap
 from acetadesk.segmentation.separate import (
     FEMUR,
@@ -31,7 +31,8 @@ LOWER_HU = 250.0
 
 def _phantom(geometry: PhantomGeometry, screw: bool = False) -> tuple[Volume, np.ndarray]:
     spec = PhantomSpec(spacing=(1.0, 1.0, 1.0), z_range=(-70.0, 112.0), geometry=geometry, screw=screw)
-    return make_phantom(spec), phantom_parts(spec)
+    vol, parts, _ = phantom_with_truth(spec)
+    return vol, parts
 
 
 def _shares(result, truth: np.ndarray, mask: np.ndarray) -> dict[int, float]:

@@ -132,3 +132,22 @@ def test_wall_thickness_is_T_away_from_the_rims(outer, shell):
     err = np.abs(t - t_mm)
     assert np.median(err) < 0.05
     assert np.mean(err < 0.1) > 0.95, f"only {100 * np.mean(err < 0.1):.1f}% within 0.1 mm"
+
+
+def test_the_one_pass_truth_is_the_three_calls():
+    """`phantom_with_truth` gives exactly the CT, the parts and the fragments of the separate calls."""
+    from acetadesk.sample.phantom import (
+        PhantomGeometry,
+        PhantomSpec,
+        contact_fractures,
+        make_phantom,
+        phantom_fragments,
+        phantom_parts,
+        phantom_with_truth,
+    )
+
+    spec = PhantomSpec(spacing=(2.0, 2.0, 2.0), geometry=PhantomGeometry(contacts=contact_fractures()))
+    vol, parts, fragments = phantom_with_truth(spec)
+    assert np.array_equal(vol.array, make_phantom(spec).array)
+    assert np.array_equal(parts, phantom_parts(spec)) and set(np.unique(parts)) == {0, 1, 2, 3}
+    assert np.array_equal(fragments, phantom_fragments(spec)) and set(np.unique(fragments)) == {0, 1, 2, 3}

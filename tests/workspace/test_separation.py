@@ -13,7 +13,7 @@ import pytest
 
 from acetadesk.base.errors import SegmentationError
 from acetadesk.imaging.volume import Volume
-from acetadesk.sample.phantom import PhantomGeometry, PhantomSpec, make_phantom, phantom_parts
+from acetadesk.sample.phantom import PhantomGeometry, PhantomSpec, phantom_with_truth
 from acetadesk.workspace import Workspace
 
 LOWER_HU = 250.0
@@ -25,7 +25,8 @@ def phantom():
     spec = PhantomSpec(
         spacing=(1.5, 1.5, 1.5), z_range=(-70.0, 112.0), geometry=PhantomGeometry(head_radius=25.0)
     )
-    return make_phantom(spec), phantom_parts(spec)
+    vol, parts, _ = phantom_with_truth(spec)
+    return vol, parts
 
 
 @pytest.fixture

@@ -43,7 +43,11 @@ def busy_cores(tmp_path):
     from acetadesk.printing.slicing.cura_resources import ENV_VAR, ensure_cura_resources
 
     exe = Path(sys.executable).with_name("acetadesk")
-    script = f"while true; do '{exe}' slice '{ball}' --out '{tmp_path}'/load$0.gcode >/dev/null 2>&1; done"
+    # while this test process lives: a killed pytest (no teardown) leaves no load behind
+    script = (
+        f"while kill -0 {os.getpid()} 2>/dev/null; do "
+        f"'{exe}' slice '{ball}' --out '{tmp_path}'/load$0.gcode >/dev/null 2>&1; done"
+    )
     # a job record of their own: the window's shows the case's jobs only
     env = {**os.environ, "ACETADESK_HOME": str(tmp_path / "load"), ENV_VAR: str(ensure_cura_resources())}
     procs = [

@@ -125,6 +125,7 @@ class Listener:
         ae.add_supported_context(VERIFICATION)
         handlers: list[Any] = [
             (evt.EVT_C_STORE, self._on_store),
+            (evt.EVT_ACSE_RECV, self._on_acse),
             (evt.EVT_RELEASED, self._on_released),
             (evt.EVT_ABORTED, self._on_broken),
             (evt.EVT_CONN_CLOSE, self._on_broken),
@@ -246,6 +247,17 @@ class Listener:
             except Exception as exc:  # the store will refuse the image and say why
                 log.warning("cannot mark series …%s: %s", series_uid[-12:], type(exc).__name__)
         return arrival
+
+    def _on_acse(self, event: Any) -> None:
+        """The sender asks to release: everything it sent has been answered, the series is whole.
+        Finished here, before the release is answered: once it is, the sender may close the
+        connection, and pynetdicom can report that close (EVT_CONN_CLOSE, from its DUL thread)
+        before EVT_RELEASED (from the association's): a whole series was once called broken off."""
+        from pynetdicom.pdu_primitives import A_RELEASE
+
+        primitive = getattr(event, "primitive", None)
+        if isinstance(primitive, A_RELEASE) and primitive.result is None:
+            self._finish(event.assoc, complete=True)
 
     def _on_released(self, event: Any) -> None:
         self._finish(event.assoc, complete=True)

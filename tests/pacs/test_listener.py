@@ -294,3 +294,34 @@ def test_the_listener_logs_no_patient_even_at_debug(phantom_series, tmp_path, ca
     assert "Received Store Request" in caplog.text or "C-STORE" in caplog.text  # pynetdicom did log
     for secret in PHANTOM_PATIENT:
         assert secret not in caplog.text
+
+
+def test_a_release_whose_close_is_seen_first_is_still_a_whole_series(phantom_series, tmp_path, monkeypatch):
+    """pynetdicom may report the sender's close (its DUL thread) before the release (the association's
+    thread): held back here on purpose, the series must still be whole, not 'broken off'."""
+    from pynetdicom import AE, events
+    from pynetdicom.sop_class import CTImageStorage  # type: ignore[attr-defined]
+
+    trigger = events.trigger
+
+    def late_release(assoc, event, attrs=None):
+        if event is events.EVT_RELEASED and assoc.is_acceptor:
+            time.sleep(0.5)  # the sender has its answer and closes meanwhile
+        return trigger(assoc, event, attrs)
+
+    monkeypatch.setattr(events, "trigger", late_release)
+    reports: list[ReceivedSeries] = []
+    listener = _listener(tmp_path / "received", reports)
+    try:
+        sender = AE(ae_title=SCANNER)
+        sender.add_requested_context(CTImageStorage)
+        assoc = sender.associate("127.0.0.1", listener.port, ae_title=OUR_AE)
+        for path in phantom_series[:3]:
+            assert assoc.send_c_store(path).Status == 0
+        assoc.release()
+        _wait(lambda: bool(reports))
+        time.sleep(0.7)  # the held-back release has come too
+    finally:
+        listener.stop()
+    assert len(reports) == 1 and reports[0].complete and reports[0].images == 3
+    assert not incomplete.is_marked(reports[0].folder)

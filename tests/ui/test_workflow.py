@@ -244,6 +244,7 @@ def test_the_usual_path_from_ct_to_finished_print(window, phantom_dicom: Path):
     assert pr.placement["fits"] and "Fits" in pp.fit.text()
     qtbot.mouseClick(pp.bed, Qt.MouseButton.LeftButton)
     assert w.view3d.scene == "bed" and w.view3d.plotter.actors.get("placed") is not None
+    assert "uncovered" not in w.view3d.plotter.actors  # the case's coverage patch is not on the bed
     d.shot("08_estimate_bed")
 
     assert pp.flavor.currentData() == "marlin" and pp.slice.isEnabled()

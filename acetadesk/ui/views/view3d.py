@@ -300,7 +300,17 @@ class View3D(QWidget):
         self.orientation.set_visible(False)
         self.refresh_crop_box()  # the crop box belongs to the case scene only
         p = self.plotter
-        for name in ("segmentation", "shell", "validated", "placed", "bed", "build"):
+        # the case's actors in patient space go (the coverage patch and fragment bodies included)
+        for name in (
+            "segmentation",
+            "shell",
+            "validated",
+            "placed",
+            "bed",
+            "build",
+            "uncovered",
+            *self._part_actors,
+        ):
             p.remove_actor(name, render=False)
         w, d, h = build_mm
         p.add_mesh(
@@ -340,7 +350,16 @@ class View3D(QWidget):
         self.orientation.set_kept_side(None)
         self.refresh_crop_box()  # the crop box belongs to the case scene only
         p = self.plotter
-        for name in ("segmentation", "shell", "placed", "bed", "build", "validated"):
+        for name in (
+            "segmentation",
+            "shell",
+            "placed",
+            "bed",
+            "build",
+            "validated",
+            "uncovered",
+            *self._part_actors,
+        ):
             p.remove_actor(name, render=False)
         p.add_mesh(
             planned_with_distance,
